@@ -1,0 +1,77 @@
+"""Linear bottleneck assignment of vehicles to target replicas.
+
+Threshold algorithm: binary search over the sorted distinct costs for the smallest threshold
+under which a perfect matching exists (scipy's Hopcroft-Karp ``maximum_bipartite_matching``).
+Tie rule among all bottleneck-optimal assignments: the one needing the least total prolongation,
+i.e. maximising the sum of the assigned costs subject to every cost <= the bottleneck
+(``linear_sum_assignment``), because every vehicle must be prolonged up to the bottleneck.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import linear_sum_assignment
+from scipy.sparse.csgraph import maximum_bipartite_matching
+
+
+@dataclass(frozen=True, slots=True)
+class Assignment:
+    cols: tuple[int, ...]  # column (target replica) of every row (vehicle)
+    bottleneck: float
+    total: float
+
+
+def _matching(mask: np.ndarray) -> np.ndarray:
+    m = maximum_bipartite_matching(sp.csr_array(mask.astype(np.int8)), perm_type="column")
+    return m
+
+
+def bottleneck_assignment(cost: np.ndarray, forbidden: set[tuple[int, int]] | None = None) -> Assignment | None:
+    """Optimal bottleneck assignment of every row to a distinct column (rows <= columns).
+
+    ``inf`` marks impossible pairs, ``forbidden`` excludes further pairs. None if no assignment exists.
+    """
+    c = np.array(cost, dtype=float)
+    n, m = c.shape
+    if n == 0:
+        return Assignment((), 0.0, 0.0)
+    if n > m:
+        return None
+    for i, j in forbidden or ():
+        c[i, j] = np.inf
+    finite = np.isfinite(c)
+    if not finite.any(axis=1).all():
+        return None
+    vals = np.unique(c[finite])
+    # a perfect matching must exist with everything finite
+    if (_matching(finite) < 0).any():
+        return None
+    lo, hi = 0, len(vals) - 1
+    # the bottleneck is at least the largest row minimum and column minimum over used columns
+    lo = int(np.searchsorted(vals, np.min(np.where(finite, c, np.inf), axis=1).max()))
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if (_matching(c <= vals[mid]) < 0).any():
+            lo = mid + 1
+        else:
+            hi = mid
+    tau = vals[lo]
+    ok = c <= tau
+    big = 1e18
+    w = np.where(ok, c, -big)
+    rows, cols = linear_sum_assignment(w, maximize=True)
+    if not ok[rows, cols].all():  # cannot happen: a perfect matching exists under tau
+        match = _matching(ok)
+        rows, cols = np.arange(n), match
+    out = np.empty(n, dtype=np.int64)
+    out[rows] = cols
+    return Assignment(tuple(int(x) for x in out), float(tau), float(c[np.arange(n), out].sum()))
+
+
+def cut_off(cost: np.ndarray) -> tuple[list[int], list[int]]:
+    """Rows and columns with no finite entry at all (vehicles / targets cut off from everything)."""
+    finite = np.isfinite(np.asarray(cost, dtype=float))
+    return list(np.nonzero(~finite.any(axis=1))[0]), list(np.nonzero(~finite.any(axis=0))[0])

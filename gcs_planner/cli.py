@@ -1,0 +1,243 @@
+"""Command-line interface: ``gcs-planner <command> ...`` (also ``python -m gcs_planner``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+import traceback
+from pathlib import Path
+
+from . import __version__
+from .errors import EXIT_INFEASIBLE, EXIT_INTERNAL, EXIT_INVALID_INPUT, EXIT_OK, GcsPlannerError
+
+EXIT_CODES_HELP = """exit codes:
+  0  ok
+  1  internal error (a bug: please report it with the traceback)
+  2  invalid input (scenario, mission file or command line)
+  3  infeasible mission, or a check failed (verify, simulate)
+  4  link or transport failure (upload, download, start)
+"""
+
+
+class Output:
+    """Where messages go: human text on stdout, progress on a TTY's stderr, JSON on request."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.quiet = getattr(args, "quiet", False)
+        self.verbose = getattr(args, "verbose", False)
+        self.json = getattr(args, "json", False)
+        self.tty = sys.stderr.isatty()
+        self._t0 = time.perf_counter()
+
+    def progress(self, msg: str) -> None:
+        if self.verbose or (self.tty and not self.quiet and not self.json):
+            print(f"[{time.perf_counter() - self._t0:6.2f} s] {msg}", file=sys.stderr, flush=True)
+
+    def text(self, msg: str = "") -> None:
+        if not self.quiet and not self.json:
+            print(msg)
+
+    def emit_json(self, obj) -> None:
+        if self.json:
+            print(json.dumps(obj, indent=2, allow_nan=False))
+
+    def warn(self, msg: str) -> None:
+        if not self.quiet:
+            print(f"warning: {msg}", file=sys.stderr)
+
+
+# ----------------------------------------------------------------------------- commands
+def _load(args, out: Output):
+    from .scenario import load_scenario, parse_scenario
+
+    if getattr(args, "fence", None):
+        from .fence import scenario_with_fence
+
+        doc = scenario_with_fence(Path(args.scenario), Path(args.fence))
+        return parse_scenario(doc, source=str(args.scenario))
+    return load_scenario(args.scenario)
+
+
+def cmd_validate(args, out: Output) -> int:
+    from .scenario import summary
+
+    sc = _load(args, out)
+    s = summary(sc)
+    out.emit_json(s)
+    out.text(f"{args.scenario}: valid — {s['vehicles']} vehicles, {s['targets']} targets, {s['obstacles']} obstacles, "
+             f"{s['threats']} threats, area {s['area_km'][0]} x {s['area_km'][1]} km, {s['arrival']} arrival")
+    return EXIT_OK
+
+
+def cmd_network(args, out: Output) -> int:
+    import numpy as np
+
+    from .network import build_network
+    from .scenario import with_overrides
+
+    sc = with_overrides(_load(args, out), lines=args.lines, seed=args.seed)
+    rng = np.random.default_rng(sc.mission.seed)
+    stats = []
+    for vt in sc.vehicle_types():
+        net = build_network(sc, vt, rng, progress=out.progress)
+        stats.append(net.stats | {"speed_mps": vt.speed_mps, "max_lateral_accel_mps2": vt.max_lateral_accel_mps2})
+    doc = stats[0] if len(stats) == 1 else {"networks": stats}
+    print(json.dumps(doc, indent=2))
+    return EXIT_OK
+
+
+def _print_plan_table(out: Output, plan, summary: dict) -> None:
+    out.text(f"{plan.scenario.mission.name}: {plan.arrival} arrival, mission time {plan.mission_time_s:.2f} s, "
+             f"min separation {plan.min_separation_m:.0f} m (safety {plan.scenario.mission.safety_distance_m:.0f} m), "
+             f"{len(plan.attempts)} attempt(s), {summary['timings_s']['total']:.2f} s")
+    out.text(f"{'vehicle':<10} {'target':<10} {'length m':>10} {'dev m':>8} {'speed m/s':>10} {'cmd EAS':>8} "
+             f"{'arrival s':>10}")
+    for vid, v in summary["vehicles"].items():
+        mark = " *" if v["critical"] else ""
+        out.text(f"{vid:<10} {v['target']:<10} {v['length_m']:>10.1f} {v['deviation_m']:>8.2f} {v['speed_mps']:>10.3f} "
+                 f"{v['commanded_speed_mps']:>8.3f} {v['arrival_time_s']:>10.2f}{mark}")
+    out.text("(* critical path; dev = length deviation before speed adaptation)")
+
+
+def cmd_plan(args, out: Output) -> int:
+    from .coordinate import plan_mission
+    from .export import export_plan
+    from .scenario import with_overrides
+
+    t0 = time.perf_counter()
+    sc = with_overrides(_load(args, out), lines=args.lines, seed=args.seed)
+    plan = plan_mission(sc, fallback=not args.no_fallback, progress=out.progress)
+    out.progress("planned; writing files")
+    summary = export_plan(plan, args.out, firmware=args.firmware, speed_as_true=args.speed_as_true,
+                          xtrack_tol_m=args.xtrack_tol, exit_m=args.exit_distance, kml=args.kml,
+                          plots=not args.no_plots, network_in_map=args.network_in_map,
+                          scenario_file=Path(args.scenario), fence_file=Path(args.fence) if args.fence else None)
+    for w in summary.get("warnings", []):
+        out.warn(w)
+    summary["timings_s"]["command"] = round(time.perf_counter() - t0, 4)
+    out.emit_json(summary)
+    _print_plan_table(out, plan, summary)
+    out.text(f"wrote {args.out}/")
+    return EXIT_OK
+
+
+def cmd_verify(args, out: Output) -> int:
+    from .scenario import load_scenario
+    from .verify import verify_dir
+
+    d = Path(args.dir)
+    scen = Path(args.scenario) if args.scenario else d / "scenario.geojson"
+    if not d.is_dir():
+        raise _usage(f"{d} is not a directory")
+    if not scen.exists():
+        raise _usage(f"no scenario: give --scenario (no {scen})")
+    sc = load_scenario(scen)
+    res = verify_dir(sc, d)
+    out.emit_json(res)
+    for vid, r in res["vehicles"].items():
+        out.text(f"{vid}: " + ", ".join(f"{k}={v}" for k, v in r.items()))
+    out.text("figures: " + json.dumps(res["figures"]))
+    for f in res["failures"]:
+        print(f"FAIL {f}", file=sys.stderr)
+    out.text(f"{len(res['failures'])} failures")
+    return EXIT_OK if not res["failures"] else EXIT_INFEASIBLE
+
+
+def _usage(msg: str) -> GcsPlannerError:
+    e = GcsPlannerError(msg)
+    e.exit_code = EXIT_INVALID_INPUT
+    return e
+
+
+# ----------------------------------------------------------------------------- parser
+def build_parser() -> argparse.ArgumentParser:
+    common = argparse.ArgumentParser(add_help=False)
+    g = common.add_argument_group("output")
+    g.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    g.add_argument("-v", "--verbose", action="store_true", help="print progress even when stderr is not a terminal")
+    g.add_argument("--json", action="store_true", help="print a machine-readable JSON result on stdout")
+
+    p = argparse.ArgumentParser(
+        prog="gcs-planner",
+        description="Plan coordinated fixed-wing UAV missions (simultaneous or sequential arrival) on a "
+                    "Mikado flight network and export them as MAVLink missions (.plan / .waypoints).",
+        epilog=EXIT_CODES_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"gcs-planner {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    def add(name, help_, fn):
+        sp = sub.add_parser(name, parents=[common], help=help_, description=help_, epilog=EXIT_CODES_HELP,
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
+        sp.set_defaults(fn=fn)
+        return sp
+
+    sp = add("validate", "check a scenario file and print a short summary", cmd_validate)
+    sp.add_argument("scenario", help="scenario GeoJSON file (see docs/scenario-format.md)")
+    sp.add_argument("--fence", metavar="FILE.plan", help="add a QGC plan's geofence exclusions as obstacles/threats")
+
+    sp = add("network", "build the flight network and print its statistics as JSON", cmd_network)
+    sp.add_argument("scenario")
+    sp.add_argument("--lines", type=int, help="random lines (default: the scenario's network.lines)")
+    sp.add_argument("--seed", type=int, help="random seed (default: the scenario's network.seed)")
+    sp.add_argument("--fence", metavar="FILE.plan", help="add a QGC plan's geofence exclusions as obstacles/threats")
+
+    sp = add("plan", "plan the mission and write per-vehicle .plan/.waypoints, summary.json, paths.geojson, "
+                     "map.png, timeline.png into DIR", cmd_plan)
+    sp.add_argument("scenario")
+    sp.add_argument("--out", required=True, metavar="DIR", help="output directory (created; files replaced "
+                                                                "only when everything succeeded)")
+    sp.add_argument("--lines", type=int, help="random lines (default: the scenario's network.lines)")
+    sp.add_argument("--seed", type=int, help="random seed (default: the scenario's network.seed)")
+    sp.add_argument("--firmware", choices=["ardupilot", "px4"], default="ardupilot",
+                    help="firmwareType written into .plan files (default ardupilot)")
+    sp.add_argument("--speed-as-true", action="store_true",
+                    help="write DO_CHANGE_SPEED as the planned true airspeed instead of the equivalent airspeed")
+    sp.add_argument("--xtrack-tol", type=float, default=2.0, metavar="M",
+                    help="max distance of the waypoint polyline from the planned curves (default 2 m)")
+    sp.add_argument("--exit-distance", type=float, default=1000.0, metavar="M",
+                    help="exit waypoint distance past the target along the approach heading (default 1000 m)")
+    sp.add_argument("--fence", metavar="FILE.plan", help="add a QGC plan's geofence exclusions as obstacles/threats")
+    sp.add_argument("--no-plots", action="store_true", help="do not write map.png and timeline.png")
+    sp.add_argument("--network-in-map", action="store_true", help="draw the straight network edges faintly")
+    sp.add_argument("--kml", action="store_true", help="also write fleet.kml (KML 2.2)")
+    sp.add_argument("--no-fallback", action="store_true", help="try only the first network and assignment")
+
+    sp = add("verify", "re-read the mission files in DIR and check them against the scenario and plan", cmd_verify)
+    sp.add_argument("dir", metavar="DIR")
+    sp.add_argument("--scenario", help="scenario file (default: DIR/scenario.geojson written by plan)")
+
+    from .cli_link import add_link_commands
+
+    add_link_commands(add)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "fn", None):
+        parser.print_help()
+        return EXIT_INVALID_INPUT
+    out = Output(args)
+    try:
+        return int(args.fn(args, out))
+    except GcsPlannerError as e:
+        print(f"error: {e}", file=sys.stderr)
+        if args.json and getattr(e, "attempts", None):
+            print(json.dumps({"error": str(e), "attempts": e.attempts}, indent=2))
+        return int(getattr(e, "exit_code", EXIT_INTERNAL))
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return EXIT_OK
+    except Exception:  # noqa: BLE001 - last resort: report as an internal error
+        traceback.print_exc()
+        print("error: internal error (exit 1) — this is a bug in gcs-planner", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+_ = (shutil, EXIT_INFEASIBLE)

@@ -1,0 +1,349 @@
+"""Coordinated planning: the seed paper's Algorithm I (simultaneous) and II (sequential arrival).
+
+Pipeline per attempt: build one flight network per vehicle type, 2n shortest-path trees,
+bottleneck assignment, then fix vehicles one by one, prolonging each path through a network
+vertex p so that it arrives at its required time, and rejecting candidates that come closer than
+the safety distance to vehicles already fixed. Attempts fall back automatically (see
+``attempt_schedule``); every attempt is reported.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .assign import Assignment, bottleneck_assignment, cut_off
+from .errors import InfeasibleError
+from .network import Network, build_network, path_points
+from .scenario import Scenario, VehicleType
+from .search import Trees, shortest_path_trees
+from .trajectory import Trajectory, closest_approach, make_trajectory, shared_target_exemption
+
+# speed window kept slightly inside [vmin, vmax] so that the exported polyline (whose speed is
+# re-derived from its own length) stays inside the tolerance too
+SPEED_MARGIN = 0.002
+MAX_CANDIDATES = 500
+ASSIGNMENTS_PER_NETWORK = 3
+ORDERS_PER_ASSIGNMENT = 4
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class VehiclePlan:
+    vehicle_id: str
+    target_id: str
+    approach_index: int
+    approach_heading_deg: float
+    trajectory: Trajectory
+    shortest_length_m: float
+    goal_length_m: float  # length flown at the nominal speed in the required time
+    via_vertex: int
+    vertices: np.ndarray
+    critical: bool
+
+    @property
+    def length_m(self) -> float:
+        return self.trajectory.length_m
+
+    @property
+    def speed_mps(self) -> float:
+        return self.trajectory.speed_mps
+
+    @property
+    def arrival_time_s(self) -> float:
+        return self.trajectory.arrival_time_s
+
+    @property
+    def deviation_m(self) -> float:
+        """Length deviation from the goal before speed adaptation."""
+        return self.length_m - self.goal_length_m
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FleetPlan:
+    scenario: Scenario
+    arrival: str
+    mission_time_s: float
+    vehicles: tuple[VehiclePlan, ...]
+    min_separation_m: float
+    min_separation_pair: tuple[str, str] | None
+    networks: tuple[Network, ...]
+    attempts: tuple[dict, ...]
+    timings_s: dict = field(default_factory=dict)
+    lines: int = 0
+    seed: int = 0
+
+    def vehicle(self, vid: str) -> VehiclePlan:
+        for v in self.vehicles:
+            if v.vehicle_id == vid:
+                return v
+        raise KeyError(vid)
+
+    @property
+    def critical(self) -> VehiclePlan:
+        return next(v for v in self.vehicles if v.critical)
+
+
+@dataclass
+class _Fixed:
+    vid: str
+    samples: np.ndarray
+    target_xy: np.ndarray
+
+
+class _Conflict(Exception):
+    def __init__(self, vid: str, reason: str, pair: tuple[int, int] | None) -> None:
+        super().__init__(reason)
+        self.vid = vid
+        self.reason = reason
+        self.pair = pair
+
+
+def attempt_schedule(seed: int, lines: int) -> list[tuple[int, int]]:
+    """Networks tried in order: the scenario's seed, two new seeds, then 1.5x and 2x the lines."""
+    l15, l2 = int(round(lines * 1.5)), lines * 2
+    return [(seed, lines), (seed + 1, lines), (seed + 2, lines), (seed, l15), (seed + 1, l15), (seed, l2)]
+
+
+def replica_columns(sc: Scenario) -> list[tuple[str, int, str]]:
+    """Assignment columns: (target id, approach index, replica key) — one per vehicle a target needs."""
+    cols = []
+    for t in sc.targets:
+        if sc.mission.arrival == "sequential":
+            cols += [(t.id, 0, f"{t.id}#0")] * t.vehicles
+        else:
+            cols += [(t.id, k, f"{t.id}#{k}") for k in range(t.vehicles)]
+    return cols
+
+
+def candidate_order(lp: np.ndarray, goal: float, lo: float, hi: float) -> np.ndarray:
+    """Vertices whose through-length lies in [lo, hi], one per distinct length, closest to ``goal`` first."""
+    ok = np.nonzero((lp >= lo) & (lp <= hi))[0]
+    if len(ok) == 0:
+        return ok
+    key = np.round(lp[ok], 6)
+    _, first = np.unique(key, return_index=True)
+    ok = ok[first]
+    order = np.argsort(np.abs(lp[ok] - goal), kind="stable")
+    return ok[order]
+
+
+def sequential_times(shortest_times: list[float], delays: tuple[float, ...],
+                     mode: str) -> tuple[list[int], list[float]]:
+    """Arrival order and times (paper, Algorithm II): sort by shortest time, then tight or loose delays.
+
+    Tight: T_k = T_1 + sum(d_1..d_{k-1}) with T_1 as small as every vehicle's shortest time allows.
+    Loose: T_1 = t_1, T_k = max(t_k, T_{k-1} + d_{k-1}).
+    """
+    order = sorted(range(len(shortest_times)), key=lambda i: (shortest_times[i], i))
+    t = [shortest_times[i] for i in order]
+    offs = np.concatenate([[0.0], np.cumsum(delays[: len(t) - 1])])
+    if mode == "tight":
+        t1 = max(t[k] - offs[k] for k in range(len(t)))
+        times = [float(t1 + offs[k]) for k in range(len(t))]
+    else:
+        times = [t[0]]
+        for k in range(1, len(t)):
+            times.append(max(t[k], times[-1] + delays[k - 1]))
+    return order, times
+
+
+def _min_separation(sc: Scenario, plans: list[VehiclePlan]) -> tuple[float, tuple[str, str] | None]:
+    dsafe = sc.mission.safety_distance_m
+    samples = [p.trajectory.sample() for p in plans]
+    tx = [np.asarray(sc.target(p.target_id).xy) for p in plans]
+    best, pair = float("inf"), None
+    for a in range(len(plans)):
+        for b in range(a + 1, len(plans)):
+            ex = shared_target_exemption(samples[a], samples[b], tx[a], tx[b], dsafe)
+            d, _ = closest_approach(samples[a], samples[b], ex)
+            if d < best:
+                best, pair = d, (plans[a].vehicle_id, plans[b].vehicle_id)
+    return best, pair
+
+
+def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, vtype: VehicleType,
+                 fixed: list[_Fixed], target_xy: np.ndarray) -> tuple[int, np.ndarray, dict, float, int]:
+    """Find the closest safe prolongation of vehicle ``vid`` arriving at ``t_req``."""
+    i = trees.source_index(vid)
+    j = trees.sink_index(key)
+    lp = trees.fwd_dist[i] + trees.rev_dist[j]
+    lo = t_req * vtype.min_speed_mps * (1 + SPEED_MARGIN)
+    hi = t_req * vtype.max_speed_mps * (1 - SPEED_MARGIN)
+    goal = t_req * vtype.speed_mps
+    cands = candidate_order(lp, goal, lo, hi)
+    if len(cands) == 0:
+        raise _Conflict(vid, f"{vid}: no network path of length {lo:.0f}..{hi:.0f} m to {key.split('#')[0]}", None)
+    dsafe = sc.mission.safety_distance_m
+    worst = {}
+    for n_tried, p in enumerate(cands[:MAX_CANDIDATES]):
+        verts = trees.path_via(vid, key, int(p))
+        pts = path_points(trees.net, verts)
+        v = pts["s"][-1] / t_req
+        traj = make_trajectory(pts, v)
+        smp = traj.sample()
+        ok = True
+        for f in fixed:
+            ex = shared_target_exemption(smp, f.samples, target_xy, f.target_xy, dsafe)
+            d, _ = closest_approach(smp, f.samples, ex)
+            if d < dsafe:
+                worst[f.vid] = worst.get(f.vid, 0) + 1
+                ok = False
+                break
+        if ok:
+            return int(p), verts, pts, v, n_tried + 1
+    who = ", ".join(f"{k} ({n}x)" for k, n in sorted(worst.items(), key=lambda kv: -kv[1]))
+    raise _Conflict(vid, f"{vid}: all {min(len(cands), MAX_CANDIDATES)} candidate paths come closer than "
+                         f"{dsafe:.0f} m to {who}", None)
+
+
+def _coordinate(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, int, str]], asg: Assignment,
+                cost: np.ndarray, promote: tuple[int, ...] = ()) -> tuple[list[VehiclePlan], float, dict]:
+    """Fix every vehicle of one assignment; ``promote`` lists vehicles to fix right after the first."""
+    vids = [v.id for v in sc.vehicles]
+    shortest_t = [float(cost[i, asg.cols[i]]) for i in range(len(vids))]
+    if sc.mission.arrival == "simultaneous":
+        T = max(shortest_t)
+        crit = int(np.argmax(shortest_t))
+        order = [crit] + sorted((i for i in range(len(vids)) if i != crit), key=lambda i: (-shortest_t[i], i))
+        t_req = {i: T for i in range(len(vids))}
+    else:
+        order, times = sequential_times(shortest_t, sc.mission.delays_s, sc.mission.delay_mode)
+        t_req = dict(zip(order, times))
+        T = max(times)
+        # the vehicle whose own shortest time sets the schedule flies its shortest path
+        crit = min(order, key=lambda i: (t_req[i] - shortest_t[i], -t_req[i]))
+        order = [crit] + [i for i in order if i != crit]
+    order = [order[0]] + [i for i in promote if i != order[0]] + [i for i in order[1:] if i not in promote]
+    fixed: list[_Fixed] = []
+    plans: dict[int, VehiclePlan] = {}
+    stats = {"candidates_tried": {}}
+    for i in order:
+        vid = vids[i]
+        veh = sc.vehicles[i]
+        tid, k, key = cols[asg.cols[i]]
+        tgt = sc.target(tid)
+        txy = np.asarray(tgt.xy)
+        trees = trees_of[vid]
+        try:
+            p, verts, pts, v, tried = _fit_vehicle(sc, trees, vid, key, t_req[i], veh.type, fixed, txy)
+        except _Conflict as c:
+            c.pair = (i, asg.cols[i])
+            c.vehicle_index = i
+            raise
+        stats["candidates_tried"][vid] = tried
+        stats["order"] = [vids[o] for o in order]
+        traj = make_trajectory(pts, v)
+        fixed.append(_Fixed(vid, traj.sample(), txy))
+        plans[i] = VehiclePlan(vehicle_id=vid, target_id=tid, approach_index=k,
+                               approach_heading_deg=tgt.approach_headings_deg[k], trajectory=traj,
+                               shortest_length_m=shortest_t[i] * veh.type.speed_mps,
+                               goal_length_m=t_req[i] * veh.type.speed_mps, via_vertex=p, vertices=verts,
+                               critical=(i == crit))
+    return [plans[i] for i in range(len(vids))], T, stats
+
+
+def plan_mission(sc: Scenario, *, lines: int | None = None, seed: int | None = None, fallback: bool = True,
+                 progress: Callable[[str], None] | None = None) -> FleetPlan:
+    """Plan a scenario; raises InfeasibleError (with every attempt) when nothing works."""
+    t_start = time.perf_counter()
+    n_lines = sc.mission.lines if lines is None else int(lines)
+    seed0 = sc.mission.seed if seed is None else int(seed)
+    schedule = attempt_schedule(seed0, n_lines) if fallback else [(seed0, n_lines)]
+    cols = replica_columns(sc)
+    vids = [v.id for v in sc.vehicles]
+    attempts: list[dict] = []
+    last_cut: tuple[list[str], list[str]] = ([], [])
+    timings = {"network": 0.0, "search": 0.0, "assign": 0.0, "coordinate": 0.0}
+    for a_no, (seed_k, lines_k) in enumerate(schedule):
+        if progress and a_no:
+            progress(f"attempt {a_no + 1}: seed {seed_k}, {lines_k} lines")
+        rng = np.random.default_rng(seed_k)
+        t0 = time.perf_counter()
+        nets = {}
+        for vt in sc.vehicle_types():
+            nets[vt] = build_network(sc, vt, rng, n_lines=lines_k, progress=progress)
+        timings["network"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        keys = sorted({c[2] for c in cols})
+        trees_by_type = {vt: shortest_path_trees(net, [v.id for v in sc.vehicles if v.type == vt], keys)
+                         for vt, net in nets.items()}
+        trees_of = {v.id: trees_by_type[v.type] for v in sc.vehicles}
+        timings["search"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        cost = np.array([[trees_of[v.id].length(v.id, c[2]) / v.type.speed_mps for c in cols] for v in sc.vehicles])
+        forbidden: set[tuple[int, int]] = set()
+        asg = None
+        for a_k in range(ASSIGNMENTS_PER_NETWORK):
+            t0 = time.perf_counter()
+            asg = bottleneck_assignment(cost, forbidden)
+            timings["assign"] += time.perf_counter() - t0
+            rec = {"attempt": len(attempts) + 1, "seed": seed_k, "lines": lines_k, "assignment": a_k + 1}
+            if asg is None:
+                rows, ccols = cut_off(cost)
+                last_cut = ([vids[r] for r in rows], sorted({cols[c][0] for c in ccols}))
+                rec["result"] = "no assignment"
+                rec["reason"] = _cut_reason(last_cut) if a_k == 0 else "no further assignment"
+                attempts.append(rec)
+                break
+            rec["assigned"] = {vids[i]: cols[c][2] for i, c in enumerate(asg.cols)}
+            t0 = time.perf_counter()
+            promote: tuple[int, ...] = ()
+            result = None
+            conflict = None
+            for _ in range(ORDERS_PER_ASSIGNMENT):
+                try:
+                    result = _coordinate(sc, trees_of, cols, asg, cost, promote)
+                    break
+                except _Conflict as c:
+                    conflict = c
+                    failed = getattr(c, "vehicle_index", None)
+                    if progress:
+                        progress(f"attempt {rec['attempt']}: {c.reason}")
+                    if failed is None or failed in promote:
+                        break
+                    # fix the vehicle that found no room earlier, before the ones it ran into
+                    promote = (failed,) + promote
+                    rec.setdefault("reorders", []).append(vids[failed])
+            timings["coordinate"] += time.perf_counter() - t0
+            if result is None:
+                rec["result"] = "conflict"
+                rec["reason"] = conflict.reason if conflict else "no plan"
+                attempts.append(rec)
+                if conflict is None or conflict.pair is None:
+                    break
+                forbidden.add(conflict.pair)
+                # for sequential missions every column is the same target: a new network is needed
+                if sc.mission.arrival == "sequential":
+                    break
+                continue
+            plans, T, stats = result
+            rec["result"] = "ok"
+            rec.update(stats)
+            attempts.append(rec)
+            dmin, pair = _min_separation(sc, plans)
+            timings["total_planning"] = time.perf_counter() - t_start
+            return FleetPlan(scenario=sc, arrival=sc.mission.arrival, mission_time_s=float(T),
+                             vehicles=tuple(plans), min_separation_m=float(dmin), min_separation_pair=pair,
+                             networks=tuple(nets.values()), attempts=tuple(attempts),
+                             timings_s={k: round(v, 4) for k, v in timings.items()}, lines=lines_k, seed=seed_k)
+    reasons = "; ".join(f"attempt {r['attempt']} (seed {r['seed']}, {r['lines']} lines): {r['reason']}"
+                        for r in attempts)
+    advice = ("try a smaller safety_distance_m, more network lines (--lines), a larger speed_tolerance, "
+              "or moving the release points or targets")
+    if last_cut[0] or last_cut[1]:
+        advice = "cut off from the network: " + _cut_reason(last_cut) + "; " + advice
+    raise InfeasibleError(f"no feasible coordinated plan after {len(attempts)} attempts: {reasons}. "
+                          f"What to change: {advice}", attempts)
+
+
+def _cut_reason(cut: tuple[list[str], list[str]]) -> str:
+    vs, ts = cut
+    parts = []
+    if vs:
+        parts.append("vehicles " + ", ".join(vs) + " reach no target")
+    if ts:
+        parts.append("targets " + ", ".join(ts) + " are reached by no vehicle")
+    return "; ".join(parts) if parts else "no assignment covers every vehicle (some targets share too few vehicles)"

@@ -1,0 +1,192 @@
+"""Writing a fleet plan's files atomically: missions, summary, paths, KML (and plots)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+from xml.sax.saxutils import escape
+
+import numpy as np
+
+from .coordinate import FleetPlan
+from .mission import VehicleMission, fleet_missions
+
+
+def _round(v: float, n: int = 4) -> float:
+    return float(round(float(v), n))
+
+
+def summary_dict(plan: FleetPlan, missions: list[VehicleMission], export_s: float | None = None) -> dict:
+    sc = plan.scenario
+    vehicles = {}
+    for vp, vm in zip(plan.vehicles, missions):
+        vehicles[vp.vehicle_id] = {
+            "target": vp.target_id,
+            "approach_heading_deg": vp.approach_heading_deg,
+            "length_m": _round(vp.length_m, 3),
+            "shortest_length_m": _round(vp.shortest_length_m, 3),
+            "goal_length_m": _round(vp.goal_length_m, 3),
+            "deviation_m": _round(vp.deviation_m, 3),
+            "deviation_pct": _round(100 * vp.deviation_m / vp.goal_length_m, 5),
+            "speed_mps": _round(vp.speed_mps, 5),
+            "arrival_time_s": _round(vp.arrival_time_s, 4),
+            "critical": vp.critical,
+            "polyline_length_m": _round(vm.polyline_length_m, 3),
+            "commanded_speed_mps": _round(vm.commanded_speed_mps, 5),
+            "commanded_true_speed_mps": _round(vm.commanded_true_speed_mps, 5),
+            "mission_items": len(vm.items),
+        }
+    nets = plan.networks
+    net = {
+        "lines": int(sum(n.stats["lines"] for n in nets)),
+        "vertices": int(sum(n.n_vertices for n in nets)),
+        "edges": int(sum(n.n_edges for n in nets)),
+        "per_vehicle_type": [{k: v for k, v in n.stats.items() if k != "timings_s"} |
+                             {"speed_mps": n.vtype.speed_mps, "max_lateral_accel_mps2": n.vtype.max_lateral_accel_mps2}
+                             for n in nets],
+    }
+    out = {
+        "scenario": sc.mission.name,
+        "arrival": plan.arrival,
+        "mission_time_s": _round(plan.mission_time_s, 4),
+        "critical_vehicle": plan.critical.vehicle_id,
+        "critical_length_m": _round(plan.critical.length_m, 3),
+        "max_deviation_m": _round(max(abs(v.deviation_m) for v in plan.vehicles), 3),
+        "max_deviation_pct": _round(max(abs(v.deviation_m) / v.goal_length_m for v in plan.vehicles) * 100, 5),
+        "min_separation_m": _round(plan.min_separation_m, 2),
+        "min_separation_pair": list(plan.min_separation_pair) if plan.min_separation_pair else None,
+        "safety_distance_m": sc.mission.safety_distance_m,
+        "seed": plan.seed,
+        "vehicles": vehicles,
+        "network": net,
+        "attempts": list(plan.attempts),
+    }
+    if plan.arrival == "sequential":
+        order = sorted(plan.vehicles, key=lambda v: v.arrival_time_s)
+        out["sequence"] = {
+            "order": [v.vehicle_id for v in order],
+            "arrival_times_s": [_round(v.arrival_time_s, 4) for v in order],
+            "gaps_s": [_round(b.arrival_time_s - a.arrival_time_s, 4) for a, b in zip(order[:-1], order[1:])],
+            "delays_s": list(sc.mission.delays_s),
+            "delay_mode": sc.mission.delay_mode,
+        }
+    t = dict(plan.timings_s)
+    timings = {k: t.get(k, 0.0) for k in ("network", "search", "assign", "coordinate")}
+    timings["export"] = _round(export_s or 0.0, 4)
+    timings["total"] = _round(t.get("total_planning", 0.0) + (export_s or 0.0), 4)
+    timings["network_phases"] = [n.stats.get("timings_s", {}) for n in nets]
+    out["timings_s"] = timings
+    return out
+
+
+def paths_geojson(plan: FleetPlan) -> dict:
+    sc = plan.scenario
+    feats = []
+    for vp in plan.vehicles:
+        tr = vp.trajectory
+        # straight pieces are exact between their end points; keep the curve samples
+        lon, lat = sc.frame.to_lonlat(tr.x, tr.y)
+        coords = [[round(float(a), 8), round(float(b), 8)] for a, b in zip(lon, lat)]
+        feats.append({"type": "Feature", "geometry": {"type": "LineString", "coordinates": coords},
+                      "properties": {"vehicle": vp.vehicle_id, "target": vp.target_id,
+                                     "length_m": _round(vp.length_m, 3), "speed_mps": _round(vp.speed_mps, 5),
+                                     "arrival_time_s": _round(vp.arrival_time_s, 4), "critical": vp.critical}})
+    return {"type": "FeatureCollection", "features": feats}
+
+
+def fleet_kml(plan: FleetPlan) -> str:
+    sc = plan.scenario
+    parts = ['<?xml version="1.0" encoding="UTF-8"?>', '<kml xmlns="http://www.opengis.net/kml/2.2">', "<Document>",
+             f"<name>{escape(sc.mission.name)}</name>"]
+    for vp in plan.vehicles:
+        tr = vp.trajectory
+        lon, lat = sc.frame.to_lonlat(tr.x, tr.y)
+        alt = sc.vehicle(vp.vehicle_id).altitude_m
+        coords = " ".join(f"{a:.8f},{b:.8f},{alt:.1f}" for a, b in zip(lon, lat))
+        parts += ["<Placemark>", f"<name>{escape(vp.vehicle_id)} -&gt; {escape(vp.target_id)}</name>",
+                  f"<description>length {vp.length_m:.1f} m, speed {vp.speed_mps:.3f} m/s, arrival "
+                  f"{vp.arrival_time_s:.2f} s</description>",
+                  "<LineString><altitudeMode>relativeToGround</altitudeMode>",
+                  f"<coordinates>{coords}</coordinates></LineString>", "</Placemark>"]
+    parts += ["</Document>", "</kml>"]
+    return "\n".join(parts) + "\n"
+
+
+def fence_lists(plan: FleetPlan) -> tuple[list[list[tuple[float, float]]], list[tuple[float, float, float]]]:
+    sc = plan.scenario
+    polys = []
+    for o in sc.obstacles:
+        for rings in o.rings_lonlat:
+            ext = np.asarray(rings[0])[:-1]
+            polys.append([(float(lat), float(lon)) for lon, lat in ext])
+    circles = [(t.lat_deg, t.lon_deg, t.radius_m) for t in sc.threats]
+    return polys, circles
+
+
+def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupilot", speed_as_true: bool = False,
+                xtrack_tol_m: float = 2.0, exit_m: float = 1000.0, kml: bool = False, plots: bool = True,
+                network_in_map: bool = False, scenario_file: Path | None = None,
+                fence_file: Path | None = None) -> dict:
+    """Write every file into ``out_dir``; nothing (new) is left there if anything fails.
+
+    Files are generated in a temporary directory beside ``out_dir`` and moved in at the end.
+    Returns the summary dict.
+    """
+    from .mavlink.files import write_plan, write_waypoints
+
+    t0 = time.perf_counter()
+    out_dir = Path(out_dir)
+    parent = out_dir.parent if str(out_dir.parent) else Path(".")
+    parent.mkdir(parents=True, exist_ok=True)
+    if out_dir.exists() and not out_dir.is_dir():
+        from .errors import GcsPlannerError
+
+        err = GcsPlannerError(f"--out {out_dir} exists and is not a directory")
+        err.exit_code = 2
+        raise err
+    missions = fleet_missions(plan, xtrack_tol_m=xtrack_tol_m, exit_m=exit_m, speed_as_true=speed_as_true)
+    polys, circles = fence_lists(plan)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=parent))
+    try:
+        for vm in missions:
+            write_plan(tmp / f"{vm.vehicle_id}.plan", list(vm.items), vm.home, cruise_speed=vm.planned_speed_mps,
+                       firmware=firmware, fence_polygons=polys, fence_circles=circles)
+            write_waypoints(tmp / f"{vm.vehicle_id}.waypoints", list(vm.items), vm.home)
+        if scenario_file is not None:
+            if fence_file is not None:
+                from .fence import scenario_with_fence
+
+                doc = scenario_with_fence(scenario_file, fence_file)
+                (tmp / "scenario.geojson").write_text(json.dumps(doc, indent=1) + "\n")
+            else:
+                shutil.copyfile(scenario_file, tmp / "scenario.geojson")
+        (tmp / "paths.geojson").write_text(json.dumps(paths_geojson(plan), allow_nan=False) + "\n")
+        if kml:
+            (tmp / "fleet.kml").write_text(fleet_kml(plan))
+        if plots:
+            from .plot import plot_map, plot_timeline
+
+            plot_map(plan, tmp / "map.png", network=network_in_map)
+            plot_timeline(plan, tmp / "timeline.png")
+        summary = summary_dict(plan, missions, time.perf_counter() - t0)
+        summary["warnings"] = [w for vm in missions for w in vm.warnings]
+        summary["export"] = {"firmware": firmware, "speed_as_true": speed_as_true, "xtrack_tol_m": xtrack_tol_m,
+                             "exit_m": exit_m}
+        (tmp / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+        _move_in(tmp, out_dir)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return summary
+
+
+def _move_in(tmp: Path, out_dir: Path) -> None:
+    if not out_dir.exists():
+        os.replace(tmp, out_dir)
+        return
+    for f in sorted(tmp.iterdir()):
+        os.replace(f, out_dir / f.name)

@@ -1,0 +1,94 @@
+"""Mission items <-> MISSION_ITEM_INT messages and MAVLink 2 bytes (pymavlink)."""
+
+from __future__ import annotations
+
+import math
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from ..mission import MissionItem
+
+MAV_MISSION_TYPE_MISSION = 0
+NAV_COMMANDS_WITH_POSITION = {16, 17, 18, 19, 21, 22, 31, 82}
+
+
+def deg_to_int(v: float) -> int:
+    """Degrees to MAVLink 1e-7 degree integers, rounded (never truncated)."""
+    return int(round(v * 1e7))
+
+
+def is_global(item: MissionItem) -> bool:
+    return item.frame in (0, 3, 5, 6, 10, 11)
+
+
+def make_mav(src_system: int = 255, src_component: int = 190) -> mavlink2.MAVLink:
+    mav = mavlink2.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
+    mav.robust_parsing = True
+    return mav
+
+
+def item_to_msg(item: MissionItem, seq: int, target_system: int = 1, target_component: int = 1,
+                current: int = 0, mission_type: int = MAV_MISSION_TYPE_MISSION):
+    if is_global(item):
+        x, y = deg_to_int(item.x), deg_to_int(item.y)
+    else:
+        x, y = int(round(item.x)), int(round(item.y))
+    return mavlink2.MAVLink_mission_item_int_message(
+        target_system, target_component, seq, item.frame, item.command, current, int(item.autocontinue),
+        item.param1, item.param2, item.param3, item.param4, x, y, item.z, mission_type)
+
+
+def msg_to_item(msg) -> MissionItem:
+    """MISSION_ITEM_INT (or legacy MISSION_ITEM) -> MissionItem."""
+    frame = int(msg.frame)
+    if msg.get_type() == "MISSION_ITEM_INT":
+        glob = frame in (0, 3, 5, 6, 10, 11)
+        x = msg.x / 1e7 if glob else float(msg.x)
+        y = msg.y / 1e7 if glob else float(msg.y)
+    else:
+        x, y = float(msg.x), float(msg.y)
+    return MissionItem(command=int(msg.command), frame=frame, param1=float(msg.param1), param2=float(msg.param2),
+                       param3=float(msg.param3), param4=float(msg.param4), x=x, y=y, z=float(msg.z),
+                       autocontinue=bool(msg.autocontinue))
+
+
+def pack_items(items: list[MissionItem], target_system: int = 1, target_component: int = 1) -> bytes:
+    """The MISSION_ITEM_INT messages of a mission as MAVLink 2 bytes."""
+    mav = make_mav()
+    out = bytearray()
+    for seq, it in enumerate(items):
+        out += item_to_msg(it, seq, target_system, target_component).pack(mav)
+    return bytes(out)
+
+
+def parse_items(data: bytes) -> list[MissionItem]:
+    """Parse MAVLink bytes back into items (in sequence order)."""
+    mav = make_mav(1, 1)
+    msgs = mav.parse_buffer(data) or []
+    got = {}
+    for m in msgs:
+        if m.get_type() == "MISSION_ITEM_INT":
+            got[int(m.seq)] = msg_to_item(m)
+    return [got[k] for k in sorted(got)]
+
+
+def items_equal(a: MissionItem, b: MissionItem, deg_tol: float = 1.0000001e-7, tol: float = 1e-4) -> bool:
+    """Equal within MAVLink precision: 1e-7 deg for lat/lon, float32 for params and altitude."""
+    if (a.command, a.frame, bool(a.autocontinue)) != (b.command, b.frame, bool(b.autocontinue)):
+        return False
+    for u, v in zip((a.param1, a.param2, a.param3, a.param4, a.z), (b.param1, b.param2, b.param3, b.param4, b.z)):
+        if math.isnan(u) or math.isnan(v):
+            if not (math.isnan(u) and math.isnan(v)):
+                return False
+            continue
+        if abs(u - v) > tol * max(1.0, abs(u)):
+            return False
+    dt = deg_tol if is_global(a) else 0.5
+    return abs(a.x - b.x) <= dt and abs(a.y - b.y) <= dt
+
+
+def compare_missions(sent: list[MissionItem], got: list[MissionItem]) -> list[str]:
+    """Differences between two item lists ([] when equal)."""
+    if len(sent) != len(got):
+        return [f"{len(got)} items, {len(sent)} expected"]
+    return [f"item {k} differs: {a} != {b}" for k, (a, b) in enumerate(zip(sent, got)) if not items_equal(a, b)]

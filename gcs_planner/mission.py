@@ -1,0 +1,152 @@
+"""Neutral mission items from timed trajectories (no MAVLink library in here).
+
+Per vehicle: home = release point; DO_CHANGE_SPEED (in force from the release point on);
+NAV_WAYPOINT at the release point; waypoints sampled from the trajectory (straight pieces as
+single legs, curves sampled so the polyline stays within a cross-track tolerance of the planned
+curve and no waypoint turns more than 10 deg); the target waypoint exactly on the target; an exit
+waypoint along the approach heading. The commanded speed is derived from the polyline actually
+flown (its length over the planned arrival time), so the planned arrival time holds for it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .coordinate import FleetPlan, VehiclePlan
+from .geodesy import GEOD, tas_to_eas
+
+MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_DO_CHANGE_SPEED = 178
+MAV_FRAME_GLOBAL = 0
+MAV_FRAME_MISSION = 2
+MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
+NAN = float("nan")
+
+DEFAULT_XTRACK_TOL_M = 2.0
+MAX_TURN_PER_WAYPOINT_DEG = 10.0
+DEFAULT_EXIT_M = 1000.0
+ACCEPT_RADIUS_M = 0.0  # p2 = 0: the autopilot's own WP_RADIUS / turn-angle scaling applies
+MIN_WAYPOINT_SPACING_M = 1.0
+# airspeed window the autopilots accept at all (ArduPlane AIRSPEED_MAX is limited to 100 m/s;
+# PX4 and smaller airframes set lower limits): outside it only a warning
+AIRSPEED_WARN_RANGE = (5.0, 100.0)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MissionItem:
+    """One mission item; x/y are latitude/longitude in degrees for NAV items, 0 for DO items."""
+
+    command: int
+    frame: int
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    autocontinue: bool = True
+
+    @property
+    def params(self) -> tuple[float, float, float, float, float, float, float]:
+        return (self.param1, self.param2, self.param3, self.param4, self.x, self.y, self.z)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class VehicleMission:
+    vehicle_id: str
+    home: tuple[float, float, float]  # lat, lon, alt AMSL
+    items: tuple[MissionItem, ...]
+    planned_speed_mps: float  # true airspeed of the plan
+    commanded_true_speed_mps: float  # from the polyline length
+    commanded_speed_mps: float  # DO_CHANGE_SPEED p2 (equivalent airspeed unless speed_as_true)
+    polyline_length_m: float
+    planned_length_m: float
+    arrival_time_s: float
+    altitude_m: float
+    target_index: int  # index in items of the target waypoint
+    warnings: tuple[str, ...] = ()
+
+
+def sample_curve_points(traj_s: np.ndarray, traj_k: np.ndarray, tol_m: float) -> np.ndarray:
+    """Arc lengths of the waypoints along a dense trajectory.
+
+    Every dense point where a straight piece meets a curve is kept; each curved run between two
+    such points is split evenly with a step h satisfying kmax*h^2/8 <= tol (chord error) and
+    kmax*h <= 10 deg.
+    """
+    k = np.abs(traj_k)
+    n = len(traj_s)
+    straight = (k[:-1] == 0) & (k[1:] == 0)
+    # run boundaries: indices where the segment type changes
+    change = np.nonzero(straight[1:] != straight[:-1])[0] + 1
+    bounds = np.concatenate([[0], change, [n - 1]])
+    out = [float(traj_s[0])]
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        if straight[a]:
+            out.append(float(traj_s[b]))
+            continue
+        kmax = float(k[a:b + 1].max())
+        span = float(traj_s[b] - traj_s[a])
+        h = min(math.sqrt(8.0 * tol_m / kmax), math.radians(MAX_TURN_PER_WAYPOINT_DEG) / kmax)
+        m = max(1, math.ceil(span / h))
+        out.extend(np.linspace(traj_s[a], traj_s[b], m + 1)[1:].tolist())
+    s = np.array(out)
+    keep = np.concatenate([[True], np.diff(s) > MIN_WAYPOINT_SPACING_M])
+    keep[-1] = True
+    s = s[keep]
+    # the dropped near-duplicate before the end point must not leave a tiny last leg either
+    if len(s) > 2 and s[-1] - s[-2] <= MIN_WAYPOINT_SPACING_M:
+        s = np.delete(s, -2)
+    return s
+
+
+def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = DEFAULT_XTRACK_TOL_M,
+                    exit_m: float = DEFAULT_EXIT_M, speed_as_true: bool = False) -> VehicleMission:
+    sc = plan.scenario
+    veh = sc.vehicle(vp.vehicle_id)
+    tgt = sc.target(vp.target_id)
+    tr = vp.trajectory
+    s = sample_curve_points(tr.s, tr.curvature, xtrack_tol_m)
+    px = np.interp(s, tr.s, tr.x)
+    py = np.interp(s, tr.s, tr.y)
+    lon, lat = sc.frame.to_lonlat(px, py)
+    lon = np.asarray(lon, float).copy()
+    lat = np.asarray(lat, float).copy()
+    # exact release point and target
+    lon[0], lat[0] = veh.lon_deg, veh.lat_deg
+    lon[-1], lat[-1] = tgt.lon_deg, tgt.lat_deg
+    _, _, seg = GEOD.inv(lon[:-1], lat[:-1], lon[1:], lat[1:])
+    poly_len = float(np.sum(seg))
+    t_arr = vp.arrival_time_s
+    v_true = poly_len / t_arr
+    alt = veh.altitude_m
+    alt_amsl = sc.mission.home_alt_amsl_m + alt
+    v_cmd = v_true if speed_as_true else tas_to_eas(v_true, alt_amsl)
+    elon, elat, _ = GEOD.fwd(tgt.lon_deg, tgt.lat_deg, vp.approach_heading_deg, exit_m)
+    items = [MissionItem(command=MAV_CMD_DO_CHANGE_SPEED, frame=MAV_FRAME_MISSION, param1=0.0, param2=v_cmd,
+                         param3=-1.0)]
+    for la, lo in zip(lat, lon):
+        items.append(MissionItem(command=MAV_CMD_NAV_WAYPOINT, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT, param1=0.0,
+                                 param2=ACCEPT_RADIUS_M, param3=0.0, param4=NAN, x=float(la), y=float(lo),
+                                 z=float(alt)))
+    target_index = len(items) - 1
+    items.append(MissionItem(command=MAV_CMD_NAV_WAYPOINT, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT, param1=0.0,
+                             param2=ACCEPT_RADIUS_M, param3=0.0, param4=NAN, x=float(elat), y=float(elon),
+                             z=float(alt)))
+    warnings = []
+    if not AIRSPEED_WARN_RANGE[0] <= v_cmd <= AIRSPEED_WARN_RANGE[1]:
+        warnings.append(f"{vp.vehicle_id}: commanded airspeed {v_cmd:.1f} m/s is outside the usual autopilot "
+                        f"airspeed window {AIRSPEED_WARN_RANGE[0]:g}..{AIRSPEED_WARN_RANGE[1]:g} m/s "
+                        "(check AIRSPEED_MIN/MAX or FW_AIRSPD_MIN/MAX)")
+    return VehicleMission(vehicle_id=vp.vehicle_id, home=(veh.lat_deg, veh.lon_deg, sc.mission.home_alt_amsl_m),
+                          items=tuple(items), planned_speed_mps=vp.speed_mps, commanded_true_speed_mps=v_true,
+                          commanded_speed_mps=v_cmd, polyline_length_m=poly_len, planned_length_m=vp.length_m,
+                          arrival_time_s=t_arr, altitude_m=alt, target_index=target_index, warnings=tuple(warnings))
+
+
+def fleet_missions(plan: FleetPlan, **kwargs) -> list[VehicleMission]:
+    return [vehicle_mission(plan, vp, **kwargs) for vp in plan.vehicles]

@@ -1,0 +1,330 @@
+"""Building the Mikado flight network: crossings, transitions, feasibility filter and CSR graph."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import shapely
+
+from ..scenario import Scenario, VehicleType
+from . import clothoid as cl
+from .lines import APPROACH, RANDOM, RELEASE, TANGENT, LineSet, approach_line, random_lines, release_line, tangent_lines
+
+MIN_TURN_RAD = np.radians(1.0)  # crossings flatter than this get no transition
+CURVE_TEST_STEP_M = 80.0  # curve sampling for the obstacle test: chord error <= 0.8 m at R = 1000 m
+CIRCLE_SEGMENTS = 64  # polygon circumscribing a threat circle
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Network:
+    """A flight network for one vehicle type. Edge arrays are in CSR order (edge id = CSR index)."""
+
+    vtype: VehicleType
+    sigma: float
+    lines: LineSet
+    vx: np.ndarray
+    vy: np.ndarray
+    vangle: np.ndarray
+    vline: np.ndarray
+    vs: np.ndarray
+    graph: sp.csr_array
+    e_src: np.ndarray
+    e_dst: np.ndarray
+    e_len: np.ndarray
+    e_dpsi: np.ndarray  # signed turn of a transition (0 for straight edges)
+    e_kappa: np.ndarray  # manoeuvre curvature of a transition (0 for straight edges)
+    release_vertex: dict[str, int]
+    target_vertex: dict[str, int]  # key "target_id#k" (k-th approach heading)
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.vx)
+
+    @property
+    def n_edges(self) -> int:
+        return len(self.e_src)
+
+    def reversed_graph(self) -> sp.csr_array:
+        return self.graph.T.tocsr()
+
+    def edge_ids(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Edge ids of the edges u -> v (which must exist)."""
+        u = np.asarray(u, dtype=np.int64)
+        v = np.asarray(v, dtype=np.int64)
+        key = self.e_src.astype(np.int64) * self.n_vertices + self.e_dst
+        q = u * self.n_vertices + v
+        idx = np.searchsorted(key, q)
+        if np.any(idx >= len(key)) or np.any(key[np.minimum(idx, len(key) - 1)] != q):
+            raise ValueError("path uses an edge that is not in the network")
+        return idx
+
+
+def forbidden_geometries(sc: Scenario) -> tuple[list[shapely.Geometry], shapely.Geometry]:
+    """Inflated obstacles, threat circles (circumscribed polygons) and the area's outside; free space."""
+    clr = sc.mission.clearance_m
+    geoms: list[shapely.Geometry] = []
+    for o in sc.obstacles:
+        for part in shapely.get_parts(o.polygon):
+            geoms.append(part.buffer(clr, quad_segs=8) if clr > 0 else part)
+    q = CIRCLE_SEGMENTS // 4
+    for t in sc.threats:
+        r = (t.radius_m + clr) / np.cos(np.pi / CIRCLE_SEGMENTS) + 0.01
+        geoms.append(shapely.Point(t.xy).buffer(r, quad_segs=q))
+    hull = sc.area.convex_hull
+    outside = hull.difference(sc.area)
+    if not outside.is_empty and outside.area > 1e-6 * sc.area.area:
+        geoms.extend(g for g in shapely.get_parts(outside) if g.area > 0)
+    free = sc.area.difference(shapely.union_all(geoms)) if geoms else sc.area
+    shapely.prepare(free)
+    return geoms, free
+
+
+def _free_intervals(p0: np.ndarray, d: np.ndarray, length: np.ndarray, free: shapely.Geometry
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Free pieces of every line as (line, s_start, s_end), sorted by line then s."""
+    segs = shapely.linestrings(np.stack([p0, p0 + length[:, None] * d], axis=1))
+    inter = shapely.intersection(segs, free)
+    parts, idx = shapely.get_parts(inter, return_index=True)
+    if len(parts) == 0:
+        return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
+    # only line parts (points where a line grazes the free space are useless)
+    is_line = shapely.get_type_id(parts) == 1
+    parts, idx = parts[is_line], idx[is_line]
+    coords, cidx = shapely.get_coordinates(parts, return_index=True)
+    s = np.einsum("ij,ij->i", coords - p0[idx[cidx]], d[idx[cidx]])
+    smin = np.full(len(parts), np.inf)
+    smax = np.full(len(parts), -np.inf)
+    np.minimum.at(smin, cidx, s)
+    np.maximum.at(smax, cidx, s)
+    order = np.lexsort((smin, idx))
+    return idx[order].astype(np.int64), smin[order], smax[order]
+
+
+class _Intervals:
+    def __init__(self, line: np.ndarray, s0: np.ndarray, s1: np.ndarray, scale: float) -> None:
+        self.scale = scale
+        self.k0 = line * scale + s0
+        self.k1 = line * scale + s1
+        self.line = line
+
+    def which(self, line: np.ndarray, s: np.ndarray, tol: float = 1e-6) -> np.ndarray:
+        """Index of the free interval holding (line, s), or -1."""
+        k = line * self.scale + s
+        i = np.searchsorted(self.k0, k + tol, side="right") - 1
+        ok = (i >= 0)
+        ic = np.maximum(i, 0)
+        ok &= (self.line[ic] == line) & (k <= self.k1[ic] + tol)
+        return np.where(ok, i, -1)
+
+
+def build_lines(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, n_lines: int,
+                free: shapely.Geometry) -> LineSet:
+    """All lines of one network: random, tangent, release (vehicles of this type), approach (all targets)."""
+    area = sc.area
+    p_r, a_r, l_r = random_lines(area, n_lines, rng)
+    cap = max(8, n_lines // 10)
+    p_t, a_t, l_t = tangent_lines(sc, [], free, cap)
+    p0 = [p_r, p_t]
+    ang = [a_r, a_t]
+    ln = [l_r, l_t]
+    kind = [np.full(len(a_r), RANDOM, np.int8), np.full(len(a_t), TANGENT, np.int8)]
+    owner = [""] * (len(a_r) + len(a_t))
+    special = [np.full(len(a_r) + len(a_t), np.nan)]
+    for v in sc.vehicles:
+        if v.type != vtype:
+            continue
+        p, a, L = release_line(area, v.xy, v.angle_rad)
+        p0.append(p[None]), ang.append(np.array([a])), ln.append(np.array([L]))
+        kind.append(np.array([RELEASE], np.int8)), owner.append(v.id), special.append(np.array([0.0]))
+    for t in sc.targets:
+        for k, a_t in enumerate(t.approach_angles_rad):
+            p, a, L, st = approach_line(area, t.xy, a_t)
+            p0.append(p[None]), ang.append(np.array([a])), ln.append(np.array([L]))
+            kind.append(np.array([APPROACH], np.int8)), owner.append(f"{t.id}#{k}"), special.append(np.array([st]))
+    return LineSet(p0=np.vstack(p0), angle=np.mod(np.concatenate(ang), 2 * np.pi), length=np.concatenate(ln),
+                   kind=np.concatenate(kind), owner=tuple(owner), special_s=np.concatenate(special))
+
+
+def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *, n_lines: int | None = None,
+                  progress: Callable[[str], None] | None = None) -> Network:
+    """Build the flight network of one vehicle type."""
+    t_all = time.perf_counter()
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    n_lines = sc.mission.lines if n_lines is None else n_lines
+    forbidden, free = forbidden_geometries(sc)
+    lines = build_lines(sc, vtype, rng, n_lines, free)
+    timings["lines"] = time.perf_counter() - t0
+    if progress:
+        progress(f"network: {len(lines)} lines")
+
+    # ---------------------------------------------------------------- free pieces of the lines
+    t0 = time.perf_counter()
+    P, A, Ln = lines.p0, lines.angle, lines.length
+    D = lines.direction
+    iv_line, iv_s0, iv_s1 = _free_intervals(P, D, Ln, free)
+    scale = float(Ln.max() + 1e4) if len(Ln) else 1.0
+    iv = _Intervals(iv_line, iv_s0, iv_s1, scale)
+    timings["free_intervals"] = time.perf_counter() - t0
+
+    # ---------------------------------------------------------------- crossings
+    t0 = time.perf_counter()
+    n = len(lines)
+    ii, jj = np.triu_indices(n, k=1)
+    cross = D[ii, 0] * D[jj, 1] - D[ii, 1] * D[jj, 0]
+    ok = np.abs(cross) > np.sin(MIN_TURN_RAD)
+    ii, jj, cross = ii[ok], jj[ok], cross[ok]
+    w = P[jj] - P[ii]
+    ti = (w[:, 0] * D[jj, 1] - w[:, 1] * D[jj, 0]) / cross
+    tj = (w[:, 0] * D[ii, 1] - w[:, 1] * D[ii, 0]) / cross
+    ok = (ti >= 0) & (ti <= Ln[ii]) & (tj >= 0) & (tj <= Ln[jj])
+    ii, jj, ti, tj = ii[ok], jj[ok], ti[ok], tj[ok]
+    # turn from line i onto line j (signed, CCW positive)
+    dpsi = np.mod(A[jj] - A[ii] + np.pi, 2 * np.pi) - np.pi
+    n_cross = len(ii)
+    timings["crossings"] = time.perf_counter() - t0
+
+    # ---------------------------------------------------------------- transitions (candidates)
+    t0 = time.perf_counter()
+    sigma = cl.sharpness_from_roll_rate(vtype.speed_mps, vtype.roll_rate_dps)
+    max_turn = np.radians(sc.mission.max_turn_deg)
+    kappas = np.array([a / vtype.speed_mps**2 for a in vtype.maneuver_lateral_accels_mps2])
+    # both directions: (from, to, s_from_at_crossing, s_to_at_crossing, signed turn)
+    f_line = np.concatenate([ii, jj])
+    t_line = np.concatenate([jj, ii])
+    f_s = np.concatenate([ti, tj])
+    t_s = np.concatenate([tj, ti])
+    turn = np.concatenate([dpsi, -dpsi])
+    allowed = np.abs(turn) <= max_turn
+    f_line, t_line, f_s, t_s, turn = f_line[allowed], t_line[allowed], f_s[allowed], t_s[allowed], turn[allowed]
+    cand = []
+    for kap in kappas:
+        dist = cl.tangent_distance(turn, kap, sigma)
+        s_a = f_s - dist
+        s_b = t_s + dist
+        good = (s_a >= 0) & (s_b <= Ln[t_line])
+        # both ends in free space and in the same free piece as the crossing on each line
+        ia = iv.which(f_line[good], s_a[good])
+        ic_a = iv.which(f_line[good], f_s[good])
+        ib = iv.which(t_line[good], s_b[good])
+        ic_b = iv.which(t_line[good], t_s[good])
+        g2 = (ia >= 0) & (ia == ic_a) & (ib >= 0) & (ib == ic_b)
+        idx = np.nonzero(good)[0][g2]
+        cand.append((idx, np.full(len(idx), kap), s_a[idx], s_b[idx], dist[idx]))
+    c_idx = np.concatenate([c[0] for c in cand])
+    c_kap = np.concatenate([c[1] for c in cand])
+    c_sa = np.concatenate([c[2] for c in cand])
+    c_sb = np.concatenate([c[3] for c in cand])
+    c_from, c_to, c_turn = f_line[c_idx], t_line[c_idx], turn[c_idx]
+    n_candidates = len(c_idx)
+    timings["transitions"] = time.perf_counter() - t0
+
+    # ---------------------------------------------------------------- obstacle test of the curves
+    t0 = time.perf_counter()
+    start = P[c_from] + c_sa[:, None] * D[c_from]
+    end = P[c_to] + c_sb[:, None] * D[c_to]
+    crossing = P[c_from] + f_s[c_idx][:, None] * D[c_from]
+    keep = np.ones(len(c_idx), bool)
+    n_tri_hits = 0
+    n_curves_tested = 0
+    if forbidden and len(c_idx):
+        tri = np.stack([start, crossing, end], axis=1)
+        tmin = tri.min(axis=1)
+        tmax = tri.max(axis=1)
+        fb = shapely.bounds(np.array(forbidden, dtype=object))
+        hit = ((tmin[:, None, 0] <= fb[None, :, 2]) & (tmax[:, None, 0] >= fb[None, :, 0]) &
+               (tmin[:, None, 1] <= fb[None, :, 3]) & (tmax[:, None, 1] >= fb[None, :, 1]))
+        suspect = np.nonzero(hit.any(axis=1))[0]
+        if len(suspect):
+            tri_poly = shapely.polygons(np.concatenate([tri[suspect], tri[suspect, :1]], axis=1))
+            tree = shapely.STRtree(forbidden)
+            pairs = tree.query(tri_poly, predicate="intersects")
+            hit_t = np.unique(suspect[pairs[0]])
+            n_tri_hits = len(hit_t)
+            if len(hit_t):
+                _, _, _, ltot = cl.transition_params(c_turn[hit_t], c_kap[hit_t], sigma)
+                nseg = np.maximum(2, np.ceil(ltot / CURVE_TEST_STEP_M).astype(np.int64))
+                owner = np.repeat(np.arange(len(hit_t)), nseg + 1)
+                first = np.concatenate([[0], np.cumsum(nseg + 1)[:-1]])
+                frac = (np.arange(len(owner)) - first[owner]) / nseg[owner]
+                s = frac * ltot[owner]
+                h = hit_t[owner]
+                wx, wy, _, _ = cl.world_points(start[h], A[c_from[h]], c_turn[h], c_kap[h], sigma, s)
+                curves = shapely.linestrings(np.column_stack([wx, wy]), indices=owner)
+                n_curves_tested = len(hit_t)
+                bad = np.unique(tree.query(curves, predicate="intersects")[0])
+                keep[hit_t[bad]] = False
+    c_from, c_to, c_sa, c_sb, c_turn, c_kap = (x[keep] for x in (c_from, c_to, c_sa, c_sb, c_turn, c_kap))
+    c_len = cl.transition_params(c_turn, c_kap, sigma)[3]
+    timings["obstacle_filter"] = time.perf_counter() - t0
+
+    # ---------------------------------------------------------------- vertices and edges
+    t0 = time.perf_counter()
+    nt = len(c_from)
+    sp_lines = np.nonzero(~np.isnan(lines.special_s))[0]
+    v_line = np.concatenate([c_from, c_to, sp_lines]).astype(np.int64)
+    v_s = np.concatenate([c_sa, c_sb, lines.special_s[sp_lines]])
+    order = np.lexsort((v_s, v_line))  # number vertices along lines
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    v_line, v_s = v_line[order], v_s[order]
+    vx = P[v_line, 0] + v_s * D[v_line, 0]
+    vy = P[v_line, 1] + v_s * D[v_line, 1]
+    vang = A[v_line]
+    tr_src, tr_dst = rank[:nt], rank[nt:2 * nt]
+    special_vertex = rank[2 * nt:]
+    # straight edges between consecutive vertices of one line inside one free piece
+    vpiece = iv.which(v_line, v_s)
+    same = (v_line[1:] == v_line[:-1]) & (vpiece[1:] == vpiece[:-1]) & (vpiece[1:] >= 0)
+    st_src = np.nonzero(same)[0]
+    st_dst = st_src + 1
+    st_len = v_s[st_dst] - v_s[st_src]
+    src = np.concatenate([st_src, tr_src])
+    dst = np.concatenate([st_dst, tr_dst])
+    elen = np.concatenate([st_len, c_len])
+    edpsi = np.concatenate([np.zeros(len(st_src)), c_turn])
+    ekap = np.concatenate([np.zeros(len(st_src)), c_kap])
+    # CSR order; parallel edges deduplicated by minimum length (COO -> CSR would sum them)
+    o = np.lexsort((elen, dst, src))
+    src, dst, elen, edpsi, ekap = src[o], dst[o], elen[o], edpsi[o], ekap[o]
+    first = np.ones(len(src), bool)
+    first[1:] = (src[1:] != src[:-1]) | (dst[1:] != dst[:-1])
+    src, dst, elen, edpsi, ekap = src[first], dst[first], elen[first], edpsi[first], ekap[first]
+    nv = len(vx)
+    indptr = np.zeros(nv + 1, np.int64)
+    np.add.at(indptr, src + 1, 1)
+    indptr = np.cumsum(indptr)
+    # zero-length edges (coincident vertices) must stay edges: floor at 1 nm
+    graph = sp.csr_array((np.maximum(elen, 1e-9), dst.astype(np.int32), indptr), shape=(nv, nv))
+    rel = {}
+    tgt = {}
+    for k, li in enumerate(sp_lines):
+        if lines.kind[li] == RELEASE:
+            rel[lines.owner[li]] = int(special_vertex[k])
+        else:
+            tgt[lines.owner[li]] = int(special_vertex[k])
+    timings["graph"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_all
+    for a in (vx, vy, vang, v_line, v_s, src, dst, elen, edpsi, ekap):
+        a.setflags(write=False)
+    stats = {
+        "lines": len(lines),
+        "line_kinds": lines.counts(),
+        "crossings": int(n_cross),
+        "transition_candidates": int(n_candidates),
+        "triangles_hitting_obstacles": int(n_tri_hits),
+        "curves_sampled": int(n_curves_tested),
+        "transitions": int(nt),
+        "vertices": int(nv),
+        "edges": int(len(src)),
+        "straight_edges": int(np.count_nonzero(ekap == 0)),
+        "timings_s": {k: round(v, 4) for k, v in timings.items()},
+    }
+    return Network(vtype=vtype, sigma=float(sigma), lines=lines, vx=vx, vy=vy, vangle=vang, vline=v_line, vs=v_s,
+                   graph=graph, e_src=src, e_dst=dst, e_len=elen, e_dpsi=edpsi, e_kappa=ekap, release_vertex=rel,
+                   target_vertex=tgt, stats=stats)

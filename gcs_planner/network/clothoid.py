@@ -1,0 +1,123 @@
+"""Symmetric clothoid-arc-clothoid transitions between two straight lines.
+
+Canonical frame: the transition starts at the origin heading along +x with curvature 0 and turns
+left by ``dpsi`` (0 < dpsi < pi). Each clothoid has sharpness ``sigma`` (curvature per metre);
+the arc in between has curvature ``kappa``. When ``dpsi < kappa**2 / sigma`` the arc vanishes and
+two clothoids meet at the peak curvature ``sqrt(sigma * dpsi)``. Points come from the Fresnel
+integrals: a clothoid of sharpness sigma is (a C(s/a), a S(s/a)) with a = sqrt(pi / sigma).
+Right turns are the mirror image (y -> -y). All functions are vectorised over transitions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.special import fresnel
+
+G0 = 9.80665
+
+
+def sharpness_from_roll_rate(speed_mps: float, roll_rate_dps: float) -> float:
+    """Curvature sharpness sigma (1/m^2) a roll-rate limit allows at a speed: sigma = g * p / v^3."""
+    return G0 * np.radians(roll_rate_dps) / speed_mps**3
+
+
+def transition_params(dpsi: np.ndarray, kappa: np.ndarray | float, sigma: float) -> tuple[np.ndarray, ...]:
+    """Clothoid length, arc length, peak curvature and total length for |turn| ``dpsi`` (rad)."""
+    dpsi = np.abs(np.asarray(dpsi, dtype=float))
+    kappa = np.broadcast_to(np.asarray(kappa, dtype=float), dpsi.shape)
+    full = dpsi >= kappa**2 / sigma
+    lc = np.where(full, kappa / sigma, np.sqrt(dpsi / sigma))
+    kp = np.where(full, kappa, sigma * lc)
+    la = np.where(full, dpsi / np.where(kappa > 0, kappa, 1.0) - kappa / sigma, 0.0)
+    la = np.maximum(la, 0.0)
+    return lc, la, kp, 2.0 * lc + la
+
+
+def _clothoid(s: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    a = np.sqrt(np.pi / sigma)
+    sf, cf = fresnel(s / a)
+    return a * cf, a * sf
+
+
+def canonical_points(s: np.ndarray, dpsi: np.ndarray, kappa: np.ndarray, sigma: float) -> tuple[np.ndarray, ...]:
+    """Points of left-turning transitions at arc lengths ``s`` (arrays broadcast together).
+
+    Returns x, y, heading (rad, relative to the start heading) and curvature (1/m).
+    """
+    s, dpsi, kappa = np.broadcast_arrays(np.asarray(s, float), np.abs(np.asarray(dpsi, float)),
+                                         np.asarray(kappa, float))
+    lc, la, kp, ltot = transition_params(dpsi, kappa, sigma)
+    s = np.clip(s, 0.0, ltot)
+    # first clothoid end
+    x1, y1 = _clothoid(lc, sigma)
+    th1 = 0.5 * sigma * lc**2
+    # end point and heading by symmetry about the perpendicular to the mid heading
+    xm, ym, _ = _arc(x1, y1, th1, kp, 0.5 * la)
+    hx, hy = np.cos(0.5 * dpsi), np.sin(0.5 * dpsi)
+    dot = xm * hx + ym * hy
+    xe, ye = 2 * dot * hx, 2 * dot * hy
+
+    in1 = s <= lc
+    in3 = s >= lc + la
+    x = np.empty_like(s)
+    y = np.empty_like(s)
+    th = np.empty_like(s)
+    k = np.empty_like(s)
+    # clothoid 1
+    cx, cy = _clothoid(np.where(in1, s, 0.0), sigma)
+    x[in1], y[in1] = cx[in1], cy[in1]
+    th[in1] = 0.5 * sigma * s[in1] ** 2
+    k[in1] = sigma * s[in1]
+    # arc
+    mid = ~in1 & ~in3
+    if mid.any():
+        ax, ay, ath = _arc(x1[mid], y1[mid], th1[mid], kp[mid], s[mid] - lc[mid])
+        x[mid], y[mid], th[mid] = ax, ay, ath
+        k[mid] = kp[mid]
+    # clothoid 2: the mirror of clothoid 1 seen backwards from the end point
+    if in3.any():
+        sp = ltot[in3] - s[in3]
+        qx, qy = _clothoid(sp, sigma)
+        c, sn = np.cos(dpsi[in3]), np.sin(dpsi[in3])
+        # E - R(dpsi) (qx, -qy)
+        x[in3] = xe[in3] - (c * qx + sn * qy)
+        y[in3] = ye[in3] - (sn * qx - c * qy)
+        th[in3] = dpsi[in3] - 0.5 * sigma * sp**2
+        k[in3] = sigma * sp
+    return x, y, th, k
+
+
+def _arc(x1, y1, th1, kp, u):
+    th = th1 + kp * u
+    x = x1 + (np.sin(th) - np.sin(th1)) / kp
+    y = y1 - (np.cos(th) - np.cos(th1)) / kp
+    return x, y, th
+
+
+def tangent_distance(dpsi: np.ndarray, kappa: np.ndarray | float, sigma: float) -> np.ndarray:
+    """Distance D from the crossing of the two lines to either end of the transition.
+
+    The transition leaves the first line at C - D*d1 and joins the second at C + D*d2.
+    """
+    dpsi = np.abs(np.asarray(dpsi, dtype=float))
+    kappa = np.broadcast_to(np.asarray(kappa, dtype=float), dpsi.shape)
+    lc, la, kp, _ = transition_params(dpsi, kappa, sigma)
+    x1, y1 = _clothoid(lc, sigma)
+    th1 = 0.5 * sigma * lc**2
+    xm, ym, _ = _arc(x1, y1, th1, kp, 0.5 * la)
+    h = 0.5 * dpsi
+    return (xm * np.cos(h) + ym * np.sin(h)) / np.cos(h)
+
+
+def world_points(start_xy: np.ndarray, start_angle: np.ndarray, dpsi_signed: np.ndarray, kappa: np.ndarray,
+                 sigma: float, s: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Transition points in the world frame. ``dpsi_signed`` > 0 turns left (CCW)."""
+    x, y, th, k = canonical_points(s, dpsi_signed, kappa, sigma)
+    sgn = np.sign(dpsi_signed)
+    y = y * sgn
+    th = th * sgn
+    k = k * sgn
+    c, sn = np.cos(start_angle), np.sin(start_angle)
+    wx = start_xy[..., 0] + c * x - sn * y
+    wy = start_xy[..., 1] + sn * x + c * y
+    return wx, wy, start_angle + th, k

@@ -1,0 +1,136 @@
+"""Pictures of a plan: map of the paths and distance-to-target timeline (matplotlib, Agg)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import shapely  # noqa: E402
+
+COLORS = ["#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#7f7f7f"]
+CRITICAL = "#d62728"
+META = {"Software": "gcs-planner"}
+
+
+def _km(a):
+    return np.asarray(a) / 1000.0
+
+
+def _scene(ax, sc) -> None:
+    ex = np.asarray(sc.area.exterior.coords)
+    ax.plot(_km(ex[:, 0]), _km(ex[:, 1]), color="0.4", lw=1.0)
+    for o in sc.obstacles:
+        for part in shapely.get_parts(o.polygon):
+            c = np.asarray(part.exterior.coords)
+            ax.fill(_km(c[:, 0]), _km(c[:, 1]), color="0.55", alpha=0.8, lw=0)
+    for t in sc.threats:
+        a = np.linspace(0, 2 * np.pi, 120)
+        ax.fill(_km(t.xy[0] + t.radius_m * np.cos(a)), _km(t.xy[1] + t.radius_m * np.sin(a)), color="#f4a3a3",
+                alpha=0.6, lw=0)
+        ax.plot(_km(t.xy[0] + t.radius_m * np.cos(a)), _km(t.xy[1] + t.radius_m * np.sin(a)), color="#c44", lw=0.6)
+
+
+def _scale_bar(ax, sc) -> None:
+    x0, y0, x1, y1 = sc.area.bounds
+    span = (x1 - x0) / 1000
+    length = 1 if span < 8 else 2 if span < 20 else 5 if span < 60 else 10
+    bx, by = _km(x0) + 0.03 * span, _km(y0) + 0.04 * (y1 - y0) / 1000
+    ax.plot([bx, bx + length], [by, by], color="k", lw=3)
+    ax.text(bx + length / 2, by + 0.015 * (y1 - y0) / 1000, f"{length} km", ha="center", va="bottom", fontsize=8)
+
+
+def plot_map(plan, path: str | Path, network: bool = False, flown: dict | None = None) -> None:
+    """Map: area, obstacles, threats, every path (critical in red), starts, targets, scale bar."""
+    sc = plan.scenario
+    x0, y0, x1, y1 = sc.area.bounds
+    w = 11.0
+    h = max(4.0, min(11.0, w * (y1 - y0) / max(x1 - x0, 1.0) + 1.2))
+    fig, ax = plt.subplots(figsize=(w, h), dpi=110)
+    _scene(ax, sc)
+    if network:
+        for net in plan.networks:
+            st = net.e_kappa == 0
+            u, v = net.e_src[st], net.e_dst[st]
+            segs = np.stack([np.column_stack([net.vx[u], net.vy[u]]), np.column_stack([net.vx[v], net.vy[v]])], 1)
+            from matplotlib.collections import LineCollection
+
+            ax.add_collection(LineCollection(segs / 1000.0, colors="0.85", linewidths=0.3, zorder=0))
+    for k, vp in enumerate(plan.vehicles):
+        tr = vp.trajectory
+        col = CRITICAL if vp.critical else COLORS[k % len(COLORS)]
+        lw = 2.4 if vp.critical else 1.5
+        ax.plot(_km(tr.x), _km(tr.y), color=col, lw=lw, label=f"{vp.vehicle_id} -> {vp.target_id}"
+                + (" (critical)" if vp.critical else ""), zorder=3)
+        if flown and vp.vehicle_id in flown:
+            fx, fy = flown[vp.vehicle_id]
+            ax.plot(_km(fx), _km(fy), color=col, lw=0.8, ls="--", zorder=4)
+        ang = tr.heading[0]
+        ax.annotate("", xy=(_km(tr.x[0] + 900 * np.cos(ang)), _km(tr.y[0] + 900 * np.sin(ang))),
+                    xytext=(_km(tr.x[0]), _km(tr.y[0])),
+                    arrowprops=dict(arrowstyle="-|>", color=col, lw=1.5), zorder=5)
+        ax.plot(_km(tr.x[0]), _km(tr.y[0]), "o", color=col, ms=5, zorder=5)
+        ax.text(_km(tr.x[0]) - 0.25, _km(tr.y[0]) + 0.25, vp.vehicle_id, fontsize=8, color=col, ha="right",
+                zorder=6)
+    for t in sc.targets:
+        ax.plot(_km(t.xy[0]), _km(t.xy[1]), marker="*", color="k", ms=12, zorder=6)
+        for a in t.approach_angles_rad:
+            ax.annotate("", xy=(_km(t.xy[0]), _km(t.xy[1])),
+                        xytext=(_km(t.xy[0] - 1500 * np.cos(a)), _km(t.xy[1] - 1500 * np.sin(a))),
+                        arrowprops=dict(arrowstyle="-|>", color="k", lw=1.2), zorder=6)
+        ax.text(_km(t.xy[0]) + 0.3, _km(t.xy[1]) + 0.3, t.id, fontsize=9, weight="bold", zorder=7)
+    _scale_bar(ax, sc)
+    ax.set_aspect("equal")
+    ax.set_xlim(_km(x0) - 0.5, _km(x1) + 0.5)
+    ax.set_ylim(_km(y0) - 0.5, _km(y1) + 0.5)
+    ax.set_xlabel("east [km]")
+    ax.set_ylabel("north [km]")
+    kind = "simultaneous" if plan.arrival == "simultaneous" else f"sequential ({sc.mission.delay_mode})"
+    ax.set_title(f"{sc.mission.name}: {kind}, mission time {plan.mission_time_s:.1f} s, "
+                 f"min separation {plan.min_separation_m:.0f} m (safety {sc.mission.safety_distance_m:.0f} m)",
+                 fontsize=10)
+    ax.legend(loc="upper right", fontsize=7, framealpha=0.85)
+    fig.tight_layout()
+    fig.savefig(path, metadata=META)
+    plt.close(fig)
+
+
+def plot_timeline(plan, path: str | Path) -> None:
+    """Distance to the target over time for every vehicle (the paper's second figure)."""
+    sc = plan.scenario
+    fig, ax = plt.subplots(figsize=(9, 4.8), dpi=110)
+    for k, vp in enumerate(plan.vehicles):
+        tr = vp.trajectory
+        t = np.linspace(0, vp.arrival_time_s, 400)
+        pos = tr.position_at(t)
+        tx, ty = sc.target(vp.target_id).xy
+        d = np.hypot(pos[:, 0] - tx, pos[:, 1] - ty)
+        col = CRITICAL if vp.critical else COLORS[k % len(COLORS)]
+        ax.plot(t, d / 1000, color=col, lw=2.2 if vp.critical else 1.4, label=f"{vp.vehicle_id} -> {vp.target_id}")
+    if plan.arrival == "sequential":
+        order = sorted(plan.vehicles, key=lambda v: v.arrival_time_s)
+        for v in order:
+            ax.axvline(v.arrival_time_s, color="0.5", ls=":", lw=1)
+        for a, b, d in zip(order[:-1], order[1:], sc.mission.delays_s):
+            y = 0.5
+            ax.annotate("", xy=(b.arrival_time_s, y), xytext=(a.arrival_time_s, y),
+                        arrowprops=dict(arrowstyle="<->", color="k"))
+            ax.text(0.5 * (a.arrival_time_s + b.arrival_time_s), y + 0.3,
+                    f"{b.arrival_time_s - a.arrival_time_s:.1f} s\n(asked {d:g} s, {sc.mission.delay_mode})",
+                    ha="center", fontsize=8)
+    else:
+        ax.axvline(plan.mission_time_s, color="0.5", ls=":", lw=1)
+    ax.set_xlabel("time since release [s]")
+    ax.set_ylabel("straight-line distance to target [km]")
+    ax.set_xlim(0, None)
+    ax.set_ylim(0, None)
+    ax.grid(alpha=0.3)
+    ax.set_title(f"{sc.mission.name}: distance to target over time (mission time {plan.mission_time_s:.1f} s)",
+                 fontsize=10)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, metadata=META)
+    plt.close(fig)

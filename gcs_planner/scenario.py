@@ -1,0 +1,704 @@
+"""Reading and validating geodetic scenarios (GeoJSON) into a frozen :class:`Scenario`.
+
+This is the only module that touches the raw JSON. Every problem of a file is collected and
+raised at once as one :class:`~gcs_planner.errors.ScenarioError` whose lines name the feature
+(index and id) and the field.
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import shapely
+from shapely.geometry import Point, Polygon, box
+from shapely.validation import explain_validity
+
+from .errors import ScenarioError
+from .geodesy import LocalFrame, densify_lonlat
+
+ID_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+KINDS = ("vehicle", "target", "obstacle", "threat", "area")
+MAX_ABS_LAT = 80.0
+DEFAULT_AREA_MARGIN_M = 5000.0
+
+VEHICLE_DEFAULTS: dict[str, Any] = {
+    "speed_mps": 100.0,
+    "speed_tolerance": 0.05,
+    "max_lateral_accel_mps2": 10.0,
+    "maneuver_lateral_accels_mps2": [10.0, 5.0],
+    "roll_rate_dps": 10.0,
+}
+NETWORK_DEFAULTS: dict[str, Any] = {"lines": 300, "seed": 1, "clearance_m": 25.0, "max_turn_deg": 150.0}
+MISSION_DEFAULTS: dict[str, Any] = {
+    "name": "",
+    "arrival": "simultaneous",
+    "delays_s": [],
+    "delay_mode": "tight",
+    "safety_distance_m": 350.0,
+    "altitude_m": 300.0,
+    "home_alt_amsl_m": 0.0,
+    "vehicle": VEHICLE_DEFAULTS,
+    "network": NETWORK_DEFAULTS,
+}
+VEHICLE_PROPS = {"kind", "id", "heading_deg", "speed_mps", "max_lateral_accel_mps2", "altitude_m", "name"}
+TARGET_PROPS = {"kind", "id", "approach_heading_deg", "vehicles", "name"}
+OBSTACLE_PROPS = {"kind", "id", "name"}
+THREAT_PROPS = {"kind", "id", "radius_m", "name"}
+AREA_PROPS = {"kind", "id", "name"}
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class VehicleType:
+    """Performance of a vehicle type; vehicles of one type share one flight network."""
+
+    speed_mps: float
+    speed_tolerance: float
+    max_lateral_accel_mps2: float
+    maneuver_lateral_accels_mps2: tuple[float, ...]
+    roll_rate_dps: float
+
+    @property
+    def min_speed_mps(self) -> float:
+        return self.speed_mps * (1.0 - self.speed_tolerance)
+
+    @property
+    def max_speed_mps(self) -> float:
+        return self.speed_mps * (1.0 + self.speed_tolerance)
+
+    @property
+    def max_curvature(self) -> float:
+        """kappa_max = a / v^2 at the nominal speed (1/m)."""
+        return self.max_lateral_accel_mps2 / self.speed_mps**2
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Vehicle:
+    id: str
+    feature_index: int
+    lon_deg: float
+    lat_deg: float
+    heading_deg: float
+    altitude_m: float
+    type: VehicleType
+    xy: tuple[float, float]
+    angle_rad: float  # release heading in the local frame (CCW from +x)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Target:
+    id: str
+    feature_index: int
+    lon_deg: float
+    lat_deg: float
+    approach_headings_deg: tuple[float, ...]
+    vehicles: int
+    xy: tuple[float, float]
+    approach_angles_rad: tuple[float, ...]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Threat:
+    feature_index: int
+    id: str | None
+    lon_deg: float
+    lat_deg: float
+    radius_m: float
+    xy: tuple[float, float]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Obstacle:
+    feature_index: int
+    id: str | None
+    rings_lonlat: tuple[tuple[np.ndarray, ...], ...]  # per polygon: exterior, holes (lon, lat)
+    polygon: shapely.Geometry  # local frame, Polygon or MultiPolygon
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Mission:
+    name: str
+    arrival: str
+    delays_s: tuple[float, ...]
+    delay_mode: str
+    safety_distance_m: float
+    altitude_m: float
+    home_alt_amsl_m: float
+    vehicle: VehicleType
+    lines: int
+    seed: int
+    clearance_m: float
+    max_turn_deg: float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Scenario:
+    source: str
+    mission: Mission
+    frame: LocalFrame
+    vehicles: tuple[Vehicle, ...]
+    targets: tuple[Target, ...]
+    obstacles: tuple[Obstacle, ...]
+    threats: tuple[Threat, ...]
+    area: Polygon  # local frame
+    area_lonlat: np.ndarray = field(repr=False)  # (N, 2) exterior ring lon/lat
+    area_given: bool = True
+
+    def vehicle(self, vid: str) -> Vehicle:
+        for v in self.vehicles:
+            if v.id == vid:
+                return v
+        raise KeyError(vid)
+
+    def target(self, tid: str) -> Target:
+        for t in self.targets:
+            if t.id == tid:
+                return t
+        raise KeyError(tid)
+
+    def vehicle_types(self) -> list[VehicleType]:
+        """Distinct vehicle types in first-seen order."""
+        out: list[VehicleType] = []
+        for v in self.vehicles:
+            if v.type not in out:
+                out.append(v.type)
+        return out
+
+
+# --------------------------------------------------------------------------- helpers
+class _Collector:
+    def __init__(self) -> None:
+        self.problems: list[str] = []
+
+    def add(self, where: str, msg: str) -> None:
+        self.problems.append(f"{where}: {msg}" if where else msg)
+
+
+def _num(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _check_number(c: _Collector, where: str, name: str, v: Any, *, lo: float | None = None,
+                  hi: float | None = None, lo_open: bool = False, hi_open: bool = False,
+                  integer: bool = False) -> float | None:
+    if not _num(v):
+        c.add(where, f"field '{name}' must be a number, got {json.dumps(v) if _jsonable(v) else type(v).__name__}")
+        return None
+    if integer and (not float(v).is_integer()):
+        c.add(where, f"field '{name}' must be an integer, got {v}")
+        return None
+    if not math.isfinite(v):
+        c.add(where, f"field '{name}' must be finite, got {v}")
+        return None
+    bad = (lo is not None and (v < lo or (lo_open and v == lo))) or \
+        (hi is not None and (v > hi or (hi_open and v == hi)))
+    if bad:
+        lb = "(" if lo_open else "["
+        rb = ")" if hi_open else "]"
+        los = "-inf" if lo is None else f"{lo:g}"
+        his = "inf" if hi is None else f"{hi:g}"
+        rng = f"{lb}{los}, {his}{rb}"
+        c.add(where, f"field '{name}' = {v:g} is out of range {rng}")
+        return None
+    return float(v)
+
+
+def _jsonable(v: Any) -> bool:
+    try:
+        json.dumps(v)
+        return True
+    except (TypeError, ValueError):
+        return False
+
+
+def _unknown_keys(c: _Collector, where: str, got: dict, allowed: set[str] | dict) -> None:
+    for k in got:
+        if k not in allowed:
+            sugg = difflib.get_close_matches(str(k), list(allowed), n=1)
+            hint = f" (did you mean '{sugg[0]}'?)" if sugg else f" (allowed: {', '.join(sorted(allowed))})"
+            c.add(where, f"unknown key '{k}'{hint}")
+
+
+def _position(c: _Collector, where: str, coords: Any) -> tuple[float, float] | None:
+    if not isinstance(coords, list) or len(coords) not in (2, 3):
+        c.add(where, "field 'geometry.coordinates' must be [lon, lat] or [lon, lat, alt]")
+        return None
+    lon = _check_number(c, where, "geometry.coordinates[0] (longitude)", coords[0], lo=-180, hi=180)
+    lat = _check_number(c, where, "geometry.coordinates[1] (latitude)", coords[1], lo=-MAX_ABS_LAT, hi=MAX_ABS_LAT)
+    if len(coords) == 3:
+        _check_number(c, where, "geometry.coordinates[2] (altitude)", coords[2])
+    if lon is None or lat is None:
+        return None
+    return lon, lat
+
+
+def _ring(c: _Collector, where: str, ring: Any, name: str) -> np.ndarray | None:
+    if not isinstance(ring, list) or len(ring) < 4:
+        c.add(where, f"field '{name}' must be a closed ring of at least 4 positions")
+        return None
+    pts = []
+    for k, p in enumerate(ring):
+        pos = _position(c, where, p) if isinstance(p, list) else None
+        if pos is None:
+            if not isinstance(p, list):
+                c.add(where, f"field '{name}[{k}]' must be a position [lon, lat]")
+            return None
+        pts.append(pos)
+    a = np.array(pts)
+    if not np.allclose(a[0], a[-1], atol=1e-12):
+        c.add(where, f"field '{name}' is not closed (first and last positions differ)")
+        return None
+    return a
+
+
+def _polygon_rings(c: _Collector, where: str, geom: dict, allow_multi: bool) -> list[list[np.ndarray]] | None:
+    gtype = geom.get("type")
+    coords = geom.get("coordinates")
+    if gtype == "Polygon":
+        polys = [coords]
+    elif gtype == "MultiPolygon" and allow_multi:
+        polys = coords if isinstance(coords, list) else None
+    else:
+        want = "Polygon or MultiPolygon" if allow_multi else "Polygon"
+        c.add(where, f"field 'geometry.type' must be {want}, got {gtype!r}")
+        return None
+    if not isinstance(polys, list) or not polys:
+        c.add(where, "field 'geometry.coordinates' must be a non-empty list of rings")
+        return None
+    out = []
+    for pi, poly in enumerate(polys):
+        if not isinstance(poly, list) or not poly:
+            c.add(where, f"field 'geometry.coordinates[{pi}]' must be a list of rings")
+            return None
+        rings = []
+        for ri, ring in enumerate(poly):
+            r = _ring(c, where, ring, f"geometry.coordinates[{pi}][{ri}]" if gtype == "MultiPolygon"
+                      else f"geometry.coordinates[{ri}]")
+            if r is None:
+                return None
+            rings.append(r)
+        out.append(rings)
+    return out
+
+
+# --------------------------------------------------------------------------- loading
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(f"file not found: {path}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ScenarioError(f"cannot read {path}: {e}") from None
+    return parse_scenario(text, source=str(path))
+
+
+def parse_scenario(text: str | bytes | dict, source: str = "<scenario>") -> Scenario:
+    """Validate a scenario given as JSON text or an already parsed dict."""
+    if isinstance(text, dict):
+        doc = text
+    else:
+        try:
+            doc = json.loads(text, parse_constant=_reject_constant)
+        except (ValueError, RecursionError) as e:
+            raise ScenarioError(f"not valid JSON: {e}", source) from None
+    try:
+        return _build(doc, source)
+    except ScenarioError:
+        raise
+    except (TypeError, KeyError, AttributeError, IndexError, ValueError, shapely.errors.GEOSException) as e:
+        raise ScenarioError(f"malformed scenario ({type(e).__name__}: {e})", source) from None
+
+
+def _reject_constant(name: str) -> float:
+    raise ValueError(f"{name} is not allowed in JSON")
+
+
+def _mission(c: _Collector, m: Any) -> dict | None:
+    where = "mission"
+    if m is None:
+        m = {}
+    if not isinstance(m, dict):
+        c.add(where, "top-level 'mission' must be an object")
+        return None
+    _unknown_keys(c, where, m, MISSION_DEFAULTS)
+    out: dict[str, Any] = {}
+    name = m.get("name", "")
+    if not isinstance(name, str):
+        c.add(where, "field 'mission.name' must be a string")
+    out["name"] = name if isinstance(name, str) else ""
+    arrival = m.get("arrival", "simultaneous")
+    if arrival not in ("simultaneous", "sequential"):
+        c.add(where, f"field 'mission.arrival' must be 'simultaneous' or 'sequential', got {arrival!r}")
+    out["arrival"] = arrival
+    dm = m.get("delay_mode", "tight")
+    if dm not in ("tight", "loose"):
+        c.add(where, f"field 'mission.delay_mode' must be 'tight' or 'loose', got {dm!r}")
+    out["delay_mode"] = dm
+    delays = m.get("delays_s", [])
+    ds: list[float] = []
+    if not isinstance(delays, list):
+        c.add(where, "field 'mission.delays_s' must be a list of numbers")
+    else:
+        for k, d in enumerate(delays):
+            v = _check_number(c, where, f"mission.delays_s[{k}]", d, lo=0)
+            if v is not None:
+                ds.append(v)
+    if arrival == "simultaneous" and delays:
+        c.add(where, "field 'mission.delays_s' is only allowed with arrival 'sequential'")
+    out["delays_s"] = tuple(ds)
+    out["safety_distance_m"] = _check_number(c, where, "mission.safety_distance_m",
+                                             m.get("safety_distance_m", 350.0), lo=0)
+    out["altitude_m"] = _check_number(c, where, "mission.altitude_m", m.get("altitude_m", 300.0), lo=0, lo_open=True,
+                                      hi=10000)
+    out["home_alt_amsl_m"] = _check_number(c, where, "mission.home_alt_amsl_m", m.get("home_alt_amsl_m", 0.0),
+                                           lo=-500, hi=9000)
+    veh = m.get("vehicle", {})
+    if not isinstance(veh, dict):
+        c.add(where, "field 'mission.vehicle' must be an object")
+        veh = {}
+    _unknown_keys(c, "mission.vehicle", veh, VEHICLE_DEFAULTS)
+    vd = dict(VEHICLE_DEFAULTS)
+    vd.update(veh)
+    out["speed_mps"] = _check_number(c, where, "mission.vehicle.speed_mps", vd["speed_mps"], lo=1, hi=400)
+    out["speed_tolerance"] = _check_number(c, where, "mission.vehicle.speed_tolerance", vd["speed_tolerance"], lo=0,
+                                           hi=1, lo_open=True, hi_open=True)
+    out["max_lateral_accel_mps2"] = _check_number(c, where, "mission.vehicle.max_lateral_accel_mps2",
+                                                  vd["max_lateral_accel_mps2"], lo=0, lo_open=True, hi=100)
+    out["roll_rate_dps"] = _check_number(c, where, "mission.vehicle.roll_rate_dps", vd["roll_rate_dps"], lo=0,
+                                         lo_open=True, hi=360)
+    man = vd["maneuver_lateral_accels_mps2"]
+    mv: list[float] = []
+    if not isinstance(man, list) or not man:
+        c.add(where, "field 'mission.vehicle.maneuver_lateral_accels_mps2' must be a non-empty list of numbers")
+    else:
+        for k, a in enumerate(man):
+            v = _check_number(c, where, f"mission.vehicle.maneuver_lateral_accels_mps2[{k}]", a, lo=0, lo_open=True,
+                              hi=100)
+            if v is not None:
+                mv.append(v)
+    out["maneuver"] = tuple(mv)
+    net = m.get("network", {})
+    if not isinstance(net, dict):
+        c.add(where, "field 'mission.network' must be an object")
+        net = {}
+    _unknown_keys(c, "mission.network", net, NETWORK_DEFAULTS)
+    nd = dict(NETWORK_DEFAULTS)
+    nd.update(net)
+    out["lines"] = _check_number(c, where, "mission.network.lines", nd["lines"], lo=0, hi=20000, integer=True)
+    out["seed"] = _check_number(c, where, "mission.network.seed", nd["seed"], lo=0, hi=2**63 - 1, integer=True)
+    out["clearance_m"] = _check_number(c, where, "mission.network.clearance_m", nd["clearance_m"], lo=0, hi=1000)
+    out["max_turn_deg"] = _check_number(c, where, "mission.network.max_turn_deg", nd["max_turn_deg"], lo=1, hi=170)
+    return out
+
+
+def _build(doc: Any, source: str) -> Scenario:
+    c = _Collector()
+    if not isinstance(doc, dict) or doc.get("type") != "FeatureCollection":
+        raise ScenarioError("top level must be a GeoJSON object with \"type\": \"FeatureCollection\"", source)
+    feats = doc.get("features")
+    if not isinstance(feats, list):
+        raise ScenarioError("field 'features' must be a list", source)
+    m = _mission(c, doc.get("mission"))
+
+    raw_veh, raw_tgt, raw_obs, raw_thr, raw_area = [], [], [], [], []
+    ids: dict[str, int] = {}
+    for i, f in enumerate(feats):
+        where = f"feature {i}"
+        if not isinstance(f, dict) or f.get("type") != "Feature":
+            c.add(where, "must be a GeoJSON Feature object")
+            continue
+        props = f.get("properties")
+        geom = f.get("geometry")
+        if not isinstance(props, dict):
+            c.add(where, "field 'properties' must be an object")
+            continue
+        fid = props.get("id")
+        if fid is not None:
+            where = f"feature {i} (id {fid!r})" if isinstance(fid, str) else where
+        if not isinstance(geom, dict):
+            c.add(where, "field 'geometry' must be a geometry object")
+            continue
+        kind = props.get("kind")
+        if kind not in KINDS:
+            sugg = difflib.get_close_matches(str(kind), KINDS, n=1)
+            hint = f" (did you mean '{sugg[0]}'?)" if sugg else ""
+            c.add(where, f"field 'properties.kind' must be one of {', '.join(KINDS)}, got {kind!r}{hint}")
+            continue
+        allowed = {"vehicle": VEHICLE_PROPS, "target": TARGET_PROPS, "obstacle": OBSTACLE_PROPS,
+                   "threat": THREAT_PROPS, "area": AREA_PROPS}[kind]
+        _unknown_keys(c, where, props, allowed)
+        if kind in ("vehicle", "target"):
+            if fid is None:
+                c.add(where, "field 'properties.id' is missing")
+                continue
+            if not isinstance(fid, str) or not ID_RE.match(fid):
+                c.add(where, f"field 'properties.id' = {fid!r} is not a safe id (1-64 of A-Z a-z 0-9 _ -)")
+                continue
+        if fid is not None and isinstance(fid, str):
+            if fid in ids:
+                c.add(where, f"field 'properties.id' = {fid!r} duplicates the id of feature {ids[fid]}")
+                continue
+            ids[fid] = i
+        if kind in ("vehicle", "target", "threat"):
+            if geom.get("type") != "Point":
+                c.add(where, f"field 'geometry.type' must be Point for a {kind}, got {geom.get('type')!r}")
+                continue
+            pos = _position(c, where, geom.get("coordinates"))
+            if pos is None:
+                continue
+        if kind == "vehicle":
+            hdg = _check_number(c, where, "properties.heading_deg", props.get("heading_deg"), lo=0, hi=360,
+                                hi_open=True) if "heading_deg" in props else c.add(
+                where, "field 'properties.heading_deg' is missing")
+            ov = {}
+            for key, lo, hi in (("speed_mps", 1, 400), ("max_lateral_accel_mps2", 0, 100), ("altitude_m", 0, 10000)):
+                if key in props:
+                    ov[key] = _check_number(c, where, f"properties.{key}", props[key], lo=lo, hi=hi, lo_open=True)
+            if hdg is not None and None not in ov.values():
+                raw_veh.append((i, fid, pos, hdg, ov, where))
+        elif kind == "target":
+            h = props.get("approach_heading_deg")
+            hs: list[float] = []
+            ok = True
+            if h is None:
+                c.add(where, "field 'properties.approach_heading_deg' is missing")
+                ok = False
+            elif isinstance(h, list):
+                if not h:
+                    c.add(where, "field 'properties.approach_heading_deg' must not be an empty list")
+                    ok = False
+                for k, x in enumerate(h):
+                    v = _check_number(c, where, f"properties.approach_heading_deg[{k}]", x, lo=0, hi=360, hi_open=True)
+                    ok = ok and v is not None
+                    if v is not None:
+                        hs.append(v)
+            else:
+                v = _check_number(c, where, "properties.approach_heading_deg", h, lo=0, hi=360, hi_open=True)
+                ok = v is not None
+                if ok:
+                    hs = [v]
+            n = props.get("vehicles")
+            if n is not None:
+                nv = _check_number(c, where, "properties.vehicles", n, lo=1, hi=1000, integer=True)
+                if nv is None:
+                    ok = False
+                else:
+                    n = int(nv)
+                    if isinstance(h, list) and ok and len(hs) != n:
+                        c.add(where, f"field 'properties.vehicles' = {n} but 'approach_heading_deg' lists "
+                                     f"{len(hs)} headings")
+                        ok = False
+            else:
+                n = len(hs) if isinstance(h, list) else 1
+            if ok:
+                raw_tgt.append((i, fid, pos, hs, n, isinstance(h, list), where))
+        elif kind == "threat":
+            r = _check_number(c, where, "properties.radius_m", props.get("radius_m"), lo=0, lo_open=True, hi=1e6) \
+                if "radius_m" in props else c.add(where, "field 'properties.radius_m' is missing")
+            if r is not None:
+                raw_thr.append((i, fid, pos, r, where))
+        elif kind == "obstacle":
+            rings = _polygon_rings(c, where, geom, allow_multi=True)
+            if rings is not None:
+                raw_obs.append((i, fid, rings, where))
+        elif kind == "area":
+            rings = _polygon_rings(c, where, geom, allow_multi=False)
+            if rings is not None:
+                if len(raw_area) >= 1:
+                    c.add(where, "only one 'area' feature is allowed")
+                else:
+                    raw_area.append((i, rings, where))
+
+    if not raw_veh and not any("kind" in p and "vehicle" in p for p in c.problems):
+        c.add("", "the scenario has no vehicle features")
+    if not raw_tgt and not any("target" in p for p in c.problems):
+        c.add("", "the scenario has no target features")
+    if m is None or c.problems:
+        raise ScenarioError(c.problems, source)
+
+    # ---- the local frame, from every position in the file
+    allpts = [np.array([p[2] for p in raw_veh]).reshape(-1, 2), np.array([p[2] for p in raw_tgt]).reshape(-1, 2),
+              np.array([p[2] for p in raw_thr]).reshape(-1, 2)]
+    for _, _, rings, _ in raw_obs:
+        allpts += [r for poly in rings for r in poly]
+    for _, rings, _ in raw_area:
+        allpts += [r for poly in rings for r in poly]
+    frame = LocalFrame.around(np.vstack(allpts))
+
+    vtype = VehicleType(speed_mps=m["speed_mps"], speed_tolerance=m["speed_tolerance"],
+                        max_lateral_accel_mps2=m["max_lateral_accel_mps2"],
+                        maneuver_lateral_accels_mps2=m["maneuver"], roll_rate_dps=m["roll_rate_dps"])
+    if any(a > vtype.max_lateral_accel_mps2 * (1 + 1e-12) for a in vtype.maneuver_lateral_accels_mps2):
+        c.add("mission", "field 'mission.vehicle.maneuver_lateral_accels_mps2' has a value above "
+                         f"max_lateral_accel_mps2 = {vtype.max_lateral_accel_mps2:g}")
+
+    def to_poly(rings: list[np.ndarray]) -> Polygon:
+        loc = [frame.points_xy(densify_lonlat(r)) for r in rings]
+        return Polygon(loc[0], loc[1:])
+
+    obstacles = []
+    for i, fid, rings, where in raw_obs:
+        polys = [to_poly(r) for r in rings]
+        bad = [explain_validity(p) for p in polys if not p.is_valid]
+        if bad:
+            c.add(where, f"field 'geometry' is not a valid polygon ({bad[0]})")
+            continue
+        if any(p.area <= 0 for p in polys):
+            c.add(where, "field 'geometry' has zero area")
+            continue
+        geom = polys[0] if len(polys) == 1 else shapely.MultiPolygon(polys)
+        if not geom.is_valid:
+            c.add(where, f"field 'geometry' is not a valid multipolygon ({explain_validity(geom)})")
+            continue
+        obstacles.append(Obstacle(feature_index=i, id=fid if isinstance(fid, str) else None,
+                                  rings_lonlat=tuple(tuple(r for r in poly) for poly in rings), polygon=geom))
+    threats = []
+    for i, fid, (lon, lat), r, _where in raw_thr:
+        x, y = frame.to_xy(lon, lat)
+        threats.append(Threat(feature_index=i, id=fid if isinstance(fid, str) else None, lon_deg=lon, lat_deg=lat,
+                              radius_m=r, xy=(float(x), float(y))))
+
+    vehicles = []
+    for i, fid, (lon, lat), hdg, ov, _where in raw_veh:
+        t = vtype
+        if "speed_mps" in ov or "max_lateral_accel_mps2" in ov:
+            sp = ov.get("speed_mps", vtype.speed_mps)
+            am = ov.get("max_lateral_accel_mps2", vtype.max_lateral_accel_mps2)
+            man = tuple(min(a, am) for a in vtype.maneuver_lateral_accels_mps2)
+            man = tuple(dict.fromkeys(man))
+            t = VehicleType(speed_mps=sp, speed_tolerance=vtype.speed_tolerance, max_lateral_accel_mps2=am,
+                            maneuver_lateral_accels_mps2=man, roll_rate_dps=vtype.roll_rate_dps)
+        x, y = frame.to_xy(lon, lat)
+        ang = float(frame.heading_to_angle(lon, lat, hdg))
+        vehicles.append(Vehicle(id=fid, feature_index=i, lon_deg=lon, lat_deg=lat, heading_deg=hdg,
+                                altitude_m=ov.get("altitude_m", m["altitude_m"]), type=t, xy=(float(x), float(y)),
+                                angle_rad=ang))
+    targets = []
+    for i, fid, (lon, lat), hs, n, is_list, where in raw_tgt:
+        if m["arrival"] == "simultaneous" and n > 1:
+            if not is_list:
+                c.add(where, f"field 'properties.approach_heading_deg' must list {n} distinct headings: in a "
+                             "simultaneous mission vehicles arriving together on one heading would collide")
+                continue
+            if len({round(h % 360, 6) for h in hs}) != len(hs):
+                c.add(where, "field 'properties.approach_heading_deg' must list distinct headings in a "
+                             "simultaneous mission")
+                continue
+        if m["arrival"] == "sequential" and len(hs) > 1 and len({round(h, 6) for h in hs}) > 1:
+            c.add(where, "field 'properties.approach_heading_deg' must be one heading in a sequential mission "
+                         "(all vehicles arrive one after another on it)")
+            continue
+        if m["arrival"] == "sequential":
+            hs = hs[:1]
+        x, y = frame.to_xy(lon, lat)
+        angs = tuple(float(a) for a in np.atleast_1d(frame.heading_to_angle(np.full(len(hs), lon),
+                                                                            np.full(len(hs), lat), np.array(hs))))
+        targets.append(Target(id=fid, feature_index=i, lon_deg=lon, lat_deg=lat, approach_headings_deg=tuple(hs),
+                              vehicles=n, xy=(float(x), float(y)), approach_angles_rad=angs))
+
+    # ---- area
+    if raw_area:
+        i, rings, where = raw_area[0]
+        area = to_poly(rings[0])
+        if not area.is_valid:
+            c.add(where, f"field 'geometry' is not a valid polygon ({explain_validity(area)})")
+        area_ll = np.asarray(rings[0][0])
+        area_given = True
+    else:
+        geoms = [Point(v.xy) for v in vehicles] + [Point(t.xy) for t in targets] + \
+                [Point(t.xy).buffer(t.radius_m) for t in threats] + [o.polygon for o in obstacles]
+        x0, y0, x1, y1 = shapely.GeometryCollection(geoms).bounds
+        g = DEFAULT_AREA_MARGIN_M
+        area = box(x0 - g, y0 - g, x1 + g, y1 + g)
+        ex = np.asarray(area.exterior.coords)
+        lon, lat = frame.to_lonlat(ex[:, 0], ex[:, 1])
+        area_ll = np.column_stack([lon, lat])
+        area_given = False
+        if np.any(np.abs(lat) > MAX_ABS_LAT):
+            c.add("", f"the default area (features grown by 5 km) reaches beyond {MAX_ABS_LAT:g} deg latitude")
+
+    # ---- placement rules
+    def place(where: str, what: str, xy: tuple[float, float]) -> None:
+        p = Point(xy)
+        if area.is_valid and not area.contains(p):
+            c.add(where, f"{what} lies outside the operating area")
+        for o in obstacles:
+            if o.polygon.intersects(p):
+                c.add(where, f"{what} lies inside obstacle feature {o.feature_index}")
+        for t in threats:
+            if p.distance(Point(t.xy)) <= t.radius_m:
+                c.add(where, f"{what} lies inside threat feature {t.feature_index}")
+
+    for v in vehicles:
+        place(f"feature {v.feature_index} (id {v.id!r})", "release point", v.xy)
+    for t in targets:
+        place(f"feature {t.feature_index} (id {t.id!r})", "target", t.xy)
+
+    n = len(vehicles)
+    need = sum(t.vehicles for t in targets)
+    if m["arrival"] == "simultaneous" and need != n and targets:
+        c.add("", f"targets need {need} vehicles in all (sum of 'vehicles'), the scenario has {n} vehicles")
+    if m["arrival"] == "sequential":
+        if len(raw_tgt) != 1:
+            c.add("", f"a sequential mission needs exactly one target, the scenario has {len(raw_tgt)}")
+        if targets and len(targets) == 1:
+            t0 = targets[0]
+            targets = [Target(id=t0.id, feature_index=t0.feature_index, lon_deg=t0.lon_deg, lat_deg=t0.lat_deg,
+                              approach_headings_deg=t0.approach_headings_deg, vehicles=n, xy=t0.xy,
+                              approach_angles_rad=t0.approach_angles_rad)]
+            explicit = [r[4] for r in raw_tgt][0]
+            if explicit not in (1, n) or (explicit == 1 and n > 1 and _explicit_vehicles(feats, t0.feature_index)):
+                c.add(f"feature {t0.feature_index} (id {t0.id!r})",
+                      f"field 'properties.vehicles' = {explicit} but the sequential mission has {n} vehicles")
+        if len(m["delays_s"]) != max(n - 1, 0):
+            c.add("mission", f"field 'mission.delays_s' must list {max(n - 1, 0)} delays (vehicles - 1), "
+                             f"got {len(m['delays_s'])}")
+    if c.problems:
+        raise ScenarioError(c.problems, source)
+
+    mission = Mission(name=m["name"] or Path(source).stem, arrival=m["arrival"], delays_s=m["delays_s"],
+                      delay_mode=m["delay_mode"], safety_distance_m=m["safety_distance_m"],
+                      altitude_m=m["altitude_m"], home_alt_amsl_m=m["home_alt_amsl_m"], vehicle=vtype,
+                      lines=int(m["lines"]), seed=int(m["seed"]), clearance_m=m["clearance_m"],
+                      max_turn_deg=m["max_turn_deg"])
+    return Scenario(source=source, mission=mission, frame=frame, vehicles=tuple(vehicles), targets=tuple(targets),
+                    obstacles=tuple(obstacles), threats=tuple(threats), area=area, area_lonlat=area_ll,
+                    area_given=area_given)
+
+
+def _explicit_vehicles(feats: list, index: int) -> bool:
+    return "vehicles" in feats[index].get("properties", {})
+
+
+def with_overrides(sc: Scenario, *, lines: int | None = None, seed: int | None = None) -> Scenario:
+    """A copy of the scenario with network settings replaced (CLI --lines / --seed)."""
+    import dataclasses
+
+    mi = sc.mission
+    mi = dataclasses.replace(mi, lines=mi.lines if lines is None else int(lines),
+                             seed=mi.seed if seed is None else int(seed))
+    return dataclasses.replace(sc, mission=mi)
+
+
+def summary(sc: Scenario) -> dict[str, Any]:
+    """Short facts about a scenario (``gcs-planner validate``)."""
+    x0, y0, x1, y1 = sc.area.bounds
+    return {
+        "name": sc.mission.name,
+        "arrival": sc.mission.arrival,
+        "vehicles": len(sc.vehicles),
+        "targets": len(sc.targets),
+        "obstacles": len(sc.obstacles),
+        "threats": len(sc.threats),
+        "area_km": [round((x1 - x0) / 1000, 2), round((y1 - y0) / 1000, 2)],
+        "area_km2": round(sc.area.area / 1e6, 2),
+        "frame_origin_deg": [round(sc.frame.lon0_deg, 6), round(sc.frame.lat0_deg, 6)],
+    }

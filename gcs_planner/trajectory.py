@@ -1,0 +1,90 @@
+"""Timed trajectories: dense path geometry flown at a constant speed, and time sampling."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+SAFETY_DT_S = 0.5
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Trajectory:
+    """A path flown at constant speed from the release point (t = 0) to the target (t = arrival)."""
+
+    x: np.ndarray
+    y: np.ndarray
+    heading: np.ndarray  # local frame, rad, unwrapped
+    curvature: np.ndarray
+    s: np.ndarray
+    speed_mps: float
+
+    @property
+    def length_m(self) -> float:
+        return float(self.s[-1])
+
+    @property
+    def arrival_time_s(self) -> float:
+        return float(self.s[-1] / self.speed_mps)
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.s / self.speed_mps
+
+    def xy(self) -> np.ndarray:
+        return np.column_stack([self.x, self.y])
+
+    def sample(self, dt: float = SAFETY_DT_S) -> np.ndarray:
+        """Positions at t = 0, dt, 2 dt, ... while t <= arrival time; shape (K, 2)."""
+        k = int(np.floor(self.arrival_time_s / dt + 1e-9)) + 1
+        s = np.minimum(np.arange(k) * dt * self.speed_mps, self.s[-1])
+        return np.column_stack([np.interp(s, self.s, self.x), np.interp(s, self.s, self.y)])
+
+    def position_at(self, t: np.ndarray) -> np.ndarray:
+        s = np.clip(np.asarray(t, float) * self.speed_mps, 0.0, self.s[-1])
+        return np.column_stack([np.interp(s, self.s, self.x), np.interp(s, self.s, self.y)])
+
+
+def make_trajectory(points: dict[str, np.ndarray], speed_mps: float) -> Trajectory:
+    arrs = {k: np.asarray(points[k], dtype=float).copy() for k in ("x", "y", "heading", "curvature", "s")}
+    for a in arrs.values():
+        a.setflags(write=False)
+    return Trajectory(speed_mps=float(speed_mps), **arrs)
+
+
+def closest_approach(a: np.ndarray, b: np.ndarray, exempt: np.ndarray | None = None) -> tuple[float, int]:
+    """Minimum distance of two time-synchronous sample tracks (same dt, common prefix).
+
+    Motion between samples is taken as straight and uniform, so the exact closest approach inside
+    each step is found. ``exempt[k]`` drops the step starting at sample k. Returns (distance, k).
+    """
+    k = min(len(a), len(b))
+    if k == 0:
+        return float("inf"), -1
+    r = a[:k] - b[:k]
+    if k == 1:
+        d = np.hypot(r[:, 0], r[:, 1])
+    else:
+        r0 = r[:-1]
+        dr = r[1:] - r0
+        u = np.clip(-(r0 * dr).sum(1) / np.maximum((dr * dr).sum(1), 1e-12), 0.0, 1.0)
+        c = r0 + dr * u[:, None]
+        d = np.empty(k)
+        d[:-1] = np.hypot(c[:, 0], c[:, 1])
+        d[-1] = np.hypot(r[-1, 0], r[-1, 1])
+    if exempt is not None:
+        d = np.where(exempt[:k], np.inf, d)
+    i = int(np.argmin(d))
+    return float(d[i]), i
+
+
+def shared_target_exemption(a: np.ndarray, b: np.ndarray, ta: np.ndarray, tb: np.ndarray,
+                            dsafe: float) -> np.ndarray | None:
+    """Samples where two vehicles converging on one target point are both inside its safety radius."""
+    if np.hypot(*(np.asarray(ta) - np.asarray(tb))) >= 1.0:
+        return None
+    k = min(len(a), len(b))
+    na = np.hypot(*(a[:k] - ta).T) < dsafe
+    nb = np.hypot(*(b[:k] - tb).T) < dsafe
+    return na & nb

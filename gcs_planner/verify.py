@@ -1,0 +1,157 @@
+"""Re-reading exported mission files and checking them against the scenario and the summary."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString, Point
+
+from .errors import MissionFormatError
+from .geodesy import GEOD, eas_to_tas
+from .mavlink.encode import compare_missions
+from .mavlink.files import read_plan, read_waypoints
+from .mission import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_WAYPOINT
+from .scenario import Scenario
+
+LOITER_LIKE = {17, 18, 19, 31, 93, 112, 177}  # LOITER_*, NAV_DELAY, CONDITION_DELAY, DO_JUMP
+
+
+def flight_of(items, home_alt: float, speed_as_true: bool):
+    """(lon, lat) waypoints and the true speed in force on each leg (DO_CHANGE_SPEED as EAS)."""
+    wps, speeds, speed = [], [], None
+    bad = []
+    for k, it in enumerate(items):
+        if it.command == MAV_CMD_DO_CHANGE_SPEED:
+            speed = it.param2
+        elif it.command == MAV_CMD_NAV_WAYPOINT:
+            if wps:
+                v = speed if speed else float("nan")
+                if speed and not speed_as_true:
+                    v = eas_to_tas(speed, home_alt + it.z)
+                speeds.append(v)
+            wps.append((it.y, it.x))
+        elif it.command in LOITER_LIKE:
+            bad.append(f"item {k}: command {it.command} is not allowed in a loiter-free mission")
+    return wps, np.array(speeds), bad
+
+
+def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -> dict:
+    """Check every vehicle's files; returns {"vehicles": {...}, "failures": [...], "figures": {...}}."""
+    out_dir = Path(out_dir)
+    res: dict = {"vehicles": {}, "failures": [], "figures": {}}
+    fail = res["failures"].append
+    summary = None
+    sp = out_dir / "summary.json"
+    if sp.exists():
+        try:
+            summary = json.loads(sp.read_text())
+        except ValueError:
+            fail("summary.json is not valid JSON")
+    fr = sc.frame
+    clr_geoms = [o.polygon for o in sc.obstacles]
+    speed_as_true = bool(summary and summary.get("export", {}).get("speed_as_true"))
+    arrivals = {}
+    for veh in sc.vehicles:
+        vid = veh.id
+        rec: dict = {}
+        res["vehicles"][vid] = rec
+        try:
+            home, items, _ = read_plan(out_dir / f"{vid}.plan")
+            home_w, items_w = read_waypoints(out_dir / f"{vid}.waypoints")
+        except MissionFormatError as e:
+            fail(str(e))
+            continue
+        except FileNotFoundError as e:
+            fail(f"{vid}: missing file {e.filename}")
+            continue
+        diff = compare_missions(items, items_w)
+        if diff:
+            fail(f"{vid}: .plan and .waypoints differ: {diff[0]}")
+        wps, speeds, bad = flight_of(items, sc.mission.home_alt_amsl_m, speed_as_true)
+        for b in bad:
+            fail(f"{vid}: {b}")
+        if len(wps) < 3:
+            fail(f"{vid}: fewer than three waypoints")
+            continue
+        ll = np.array(wps)
+        # target: the waypoint on the assigned target (last but one: the last is the exit waypoint)
+        info = (summary or {}).get("vehicles", {}).get(vid, {})
+        tid = info.get("target")
+        if tid is None:
+            d = [min(GEOD.inv(ll[k, 0], ll[k, 1], t.lon_deg, t.lat_deg)[2] for t in sc.targets) for k in range(len(ll))]
+            ti = int(np.argmin(d))
+            tgt = min(sc.targets, key=lambda t: GEOD.inv(ll[ti, 0], ll[ti, 1], t.lon_deg, t.lat_deg)[2])
+        else:
+            tgt = sc.target(tid)
+            ti = len(ll) - 2
+        _, _, dt = GEOD.inv(ll[ti, 0], ll[ti, 1], tgt.lon_deg, tgt.lat_deg)
+        _, _, d0 = GEOD.inv(ll[0, 0], ll[0, 1], veh.lon_deg, veh.lat_deg)
+        h0, _, _ = GEOD.inv(ll[0, 0], ll[0, 1], ll[1, 0], ll[1, 1])
+        _, az_back, _ = GEOD.inv(ll[ti - 1, 0], ll[ti - 1, 1], ll[ti, 0], ll[ti, 1])
+        h_arr = (az_back + 180) % 360
+        herr0 = abs((h0 - veh.heading_deg + 180) % 360 - 180)
+        herr = min(abs((h_arr - h + 180) % 360 - 180) for h in tgt.approach_headings_deg)
+        _, _, seg = GEOD.inv(ll[:ti, 0], ll[:ti, 1], ll[1:ti + 1, 0], ll[1:ti + 1, 1])
+        v = speeds[:ti]
+        t_arr = float(np.sum(seg / v))
+        arrivals[vid] = t_arr
+        vt = veh.type
+        rec.update(target=tgt.id, release_miss_m=round(d0, 3), target_miss_m=round(dt, 3),
+                   release_heading_err_deg=round(herr0, 3), approach_heading_err_deg=round(herr, 3),
+                   polyline_length_m=round(float(seg.sum()), 3), arrival_s=round(t_arr, 4),
+                   speed_min=round(float(v.min()), 4), speed_max=round(float(v.max()), 4))
+        if d0 > 1.0:
+            fail(f"{vid}: first waypoint is {d0:.1f} m from the release point")
+        if dt > 1.0:
+            fail(f"{vid}: target waypoint is {dt:.1f} m from target {tgt.id}")
+        if herr0 > 1.0:
+            fail(f"{vid}: leaves {herr0:.2f} deg off its release heading")
+        if herr > 1.0:
+            fail(f"{vid}: arrives at {tgt.id} {herr:.2f} deg off its approach heading")
+        if not np.all(np.isfinite(v)) or v.min() < vt.min_speed_mps - 1e-6 or v.max() > vt.max_speed_mps + 1e-6:
+            fail(f"{vid}: speed {v.min():.3f}..{v.max():.3f} m/s outside {vt.min_speed_mps:.2f}.."
+                 f"{vt.max_speed_mps:.2f}")
+        if info and abs(t_arr - info["arrival_time_s"]) > time_tol_s:
+            fail(f"{vid}: files give arrival {t_arr:.3f} s, the plan {info['arrival_time_s']:.3f} s")
+        xy = fr.points_xy(ll[: ti + 1])
+        d = np.diff(xy, axis=0)
+        hd = np.arctan2(d[:, 1], d[:, 0])
+        turn = np.abs((np.diff(hd) + np.pi) % (2 * np.pi) - np.pi)
+        sl = np.hypot(d[:, 0], d[:, 1])
+        if len(turn):
+            acc = turn / ((sl[:-1] + sl[1:]) / 2) * v[1:] ** 2
+            rec.update(max_turn_deg=round(math.degrees(float(turn.max())), 3),
+                       max_lateral_accel=round(float(acc.max()), 3))
+            if acc.max() > vt.max_lateral_accel_mps2 * 1.05:
+                fail(f"{vid}: a turn needs {acc.max():.2f} m/s^2 (limit {vt.max_lateral_accel_mps2:g})")
+            if math.degrees(turn.max()) > 10.0 + 1e-6:
+                fail(f"{vid}: one waypoint turns {math.degrees(turn.max()):.1f} deg (max 10)")
+        line = LineString(xy)
+        clear = [float(line.distance(g)) for g in clr_geoms]
+        clear += [float(line.distance(Point(t.xy)) - t.radius_m) for t in sc.threats]
+        rec["clearance_m"] = round(min(clear), 2) if clear else None
+        if clear and min(clear) <= 0:
+            fail(f"{vid}: path touches an obstacle or threat ({min(clear):.1f} m)")
+        if not sc.area.buffer(1.0).contains(line):
+            fail(f"{vid}: path leaves the operating area")
+    if arrivals:
+        if sc.mission.arrival == "simultaneous":
+            spread = max(arrivals.values()) - min(arrivals.values())
+            res["figures"]["arrival_spread_s"] = round(spread, 4)
+            if spread > 2 * time_tol_s:
+                fail(f"arrivals spread over {spread:.3f} s")
+        else:
+            order = sorted(arrivals, key=arrivals.get)
+            gaps = [arrivals[b] - arrivals[a] for a, b in zip(order[:-1], order[1:])]
+            res["figures"]["gaps_s"] = [round(g, 4) for g in gaps]
+            for k, (g, want) in enumerate(zip(gaps, sc.mission.delays_s)):
+                if sc.mission.delay_mode == "tight" and abs(g - want) > 2 * time_tol_s:
+                    fail(f"gap {k + 1} is {g:.3f} s, tight delay {want:g} s asked")
+                if sc.mission.delay_mode == "loose" and g < want - 2 * time_tol_s:
+                    fail(f"gap {k + 1} is {g:.3f} s, at least {want:g} s asked")
+    _ = shapely
+    return res
