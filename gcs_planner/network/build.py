@@ -16,7 +16,8 @@ from .lines import APPROACH, RANDOM, RELEASE, TANGENT, LineSet, approach_line, r
 
 MIN_TURN_RAD = np.radians(1.0)  # crossings flatter than this get no transition
 CURVE_TEST_STEP_M = 80.0  # curve sampling for the obstacle test: chord error <= 0.8 m at R = 1000 m
-CIRCLE_SEGMENTS = 64  # polygon circumscribing a threat circle
+CIRCLE_SEGMENTS = 64  # polygon circumscribing a threat circle (for the straight-line intervals)
+CHORD_MARGIN_M = 1.0  # the curve bulges <= 0.8 m from its 80 m test chords
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -82,6 +83,39 @@ def forbidden_geometries(sc: Scenario) -> tuple[list[shapely.Geometry], shapely.
     free = sc.area.difference(shapely.union_all(geoms)) if geoms else sc.area
     shapely.prepare(free)
     return geoms, free
+
+
+def forbidden_parts(sc: Scenario) -> tuple[list[shapely.Geometry], list[tuple[float, float, float]]]:
+    """Forbidden polygons (inflated obstacles, the area's outside) and exact circles (inflated threats)."""
+    clr = sc.mission.clearance_m
+    polys: list[shapely.Geometry] = []
+    for o in sc.obstacles:
+        for part in shapely.get_parts(o.polygon):
+            polys.append(part.buffer(clr, quad_segs=8) if clr > 0 else part)
+    outside = sc.area.convex_hull.difference(sc.area)
+    if not outside.is_empty and outside.area > 1e-6 * sc.area.area:
+        polys.extend(g for g in shapely.get_parts(outside) if g.area > 0)
+    circles = [(t.xy[0], t.xy[1], t.radius_m + clr) for t in sc.threats]
+    return polys, circles
+
+
+def _segment_distance(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    ab = b - a
+    u = np.clip(((c - a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-18), 0.0, 1.0)
+    q = a + ab * u[:, None]
+    return np.hypot(q[:, 0] - c[0], q[:, 1] - c[1])
+
+
+def _triangle_hits_circle(p: np.ndarray, q: np.ndarray, r: np.ndarray, c: np.ndarray, R: float) -> np.ndarray:
+    """Triangles (p, q, r) that intersect the closed disc (c, R)."""
+    near = (_segment_distance(p, q, c) <= R) | (_segment_distance(q, r, c) <= R) | (_segment_distance(r, p, c) <= R)
+
+    def side(a, b):
+        return (b[:, 0] - a[:, 0]) * (c[1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[0] - a[:, 0])
+
+    s1, s2, s3 = side(p, q), side(q, r), side(r, p)
+    inside = ((s1 >= 0) & (s2 >= 0) & (s3 >= 0)) | ((s1 <= 0) & (s2 <= 0) & (s3 <= 0))
+    return near | inside
 
 
 def _free_intervals(p0: np.ndarray, d: np.ndarray, length: np.ndarray, free: shapely.Geometry
@@ -225,40 +259,68 @@ def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *,
     timings["transitions"] = time.perf_counter() - t0
 
     # ---------------------------------------------------------------- obstacle test of the curves
+    # A transition lies inside the triangle (start, crossing, end). Cheap conservative tests first
+    # (bounding boxes, a clearance field), exact shapely tests only for what remains.
     t0 = time.perf_counter()
     start = P[c_from] + c_sa[:, None] * D[c_from]
-    end = P[c_to] + c_sb[:, None] * D[c_to]
-    crossing = P[c_from] + f_s[c_idx][:, None] * D[c_from]
     keep = np.ones(len(c_idx), bool)
     n_tri_hits = 0
     n_curves_tested = 0
-    if forbidden and len(c_idx):
-        tri = np.stack([start, crossing, end], axis=1)
-        tmin = tri.min(axis=1)
-        tmax = tri.max(axis=1)
-        fb = shapely.bounds(np.array(forbidden, dtype=object))
-        hit = ((tmin[:, None, 0] <= fb[None, :, 2]) & (tmax[:, None, 0] >= fb[None, :, 0]) &
-               (tmin[:, None, 1] <= fb[None, :, 3]) & (tmax[:, None, 1] >= fb[None, :, 1]))
-        suspect = np.nonzero(hit.any(axis=1))[0]
-        if len(suspect):
-            tri_poly = shapely.polygons(np.concatenate([tri[suspect], tri[suspect, :1]], axis=1))
-            tree = shapely.STRtree(forbidden)
-            pairs = tree.query(tri_poly, predicate="intersects")
-            hit_t = np.unique(suspect[pairs[0]])
-            n_tri_hits = len(hit_t)
-            if len(hit_t):
-                _, _, _, ltot = cl.transition_params(c_turn[hit_t], c_kap[hit_t], sigma)
-                nseg = np.maximum(2, np.ceil(ltot / CURVE_TEST_STEP_M).astype(np.int64))
-                owner = np.repeat(np.arange(len(hit_t)), nseg + 1)
-                first = np.concatenate([[0], np.cumsum(nseg + 1)[:-1]])
-                frac = (np.arange(len(owner)) - first[owner]) / nseg[owner]
-                s = frac * ltot[owner]
-                h = hit_t[owner]
-                wx, wy, _, _ = cl.world_points(start[h], A[c_from[h]], c_turn[h], c_kap[h], sigma, s)
-                curves = shapely.linestrings(np.column_stack([wx, wy]), indices=owner)
-                n_curves_tested = len(hit_t)
-                bad = np.unique(tree.query(curves, predicate="intersects")[0])
-                keep[hit_t[bad]] = False
+    polys, circles = forbidden_parts(sc)
+    if (polys or len(circles)) and len(c_idx):
+        crossing = P[c_from] + f_s[c_idx][:, None] * D[c_from]
+        end = P[c_to] + c_sb[:, None] * D[c_to]
+        hit = np.zeros(len(c_idx), bool)
+        # bounding circle of each triangle around its centroid
+        g = (start + crossing + end) / 3.0
+        r = np.sqrt(np.maximum.reduce([((start - g) ** 2).sum(1), ((crossing - g) ** 2).sum(1),
+                                       ((end - g) ** 2).sum(1)]))
+        for cx, cy, R in circles:  # threat circles: exact triangle test in numpy
+            near = np.nonzero(np.hypot(g[:, 0] - cx, g[:, 1] - cy) <= r + R)[0]
+            hit[near] |= _triangle_hits_circle(start[near], crossing[near], end[near], np.array([cx, cy]), R)
+        if polys:
+            tree = shapely.STRtree(polys)
+            fb = shapely.bounds(np.array(polys, dtype=object))
+            tmin = np.minimum(np.minimum(start, crossing), end)
+            tmax = np.maximum(np.maximum(start, crossing), end)
+            box_hit = np.zeros(len(c_idx), bool)
+            for bx0, by0, bx1, by1 in fb:
+                box_hit |= (tmin[:, 0] <= bx1) & (tmax[:, 0] >= bx0) & (tmin[:, 1] <= by1) & (tmax[:, 1] >= by0)
+            suspect = np.nonzero(box_hit & ~hit)[0]
+            if len(suspect):
+                tri = np.stack([start[suspect], crossing[suspect], end[suspect], start[suspect]], axis=1)
+                pairs = tree.query(shapely.polygons(tri), predicate="intersects")
+                hit[suspect[pairs[0]]] = True
+        hit_t = np.nonzero(hit)[0]
+        n_tri_hits = len(hit_t)
+        if len(hit_t):
+            _, _, _, ltot = cl.transition_params(c_turn[hit_t], c_kap[hit_t], sigma)
+            nseg = np.maximum(2, np.ceil(ltot / CURVE_TEST_STEP_M).astype(np.int64))
+            owner = np.repeat(np.arange(len(hit_t)), nseg + 1)
+            first = np.concatenate([[0], np.cumsum(nseg + 1)[:-1]])
+            frac = (np.arange(len(owner)) - first[owner]) / nseg[owner]
+            s_smp = frac * ltot[owner]
+            wx, wy, _, _ = cl.world_points_grouped(start[hit_t], A[c_from[hit_t]], c_turn[hit_t], c_kap[hit_t],
+                                                   sigma, s_smp, owner)
+            pts = np.column_stack([wx, wy])
+            bad = np.zeros(len(hit_t), bool)
+            # segments between consecutive samples of one curve
+            seg_ok = np.ones(len(owner), bool)
+            seg_ok[np.cumsum(nseg + 1) - 1] = False
+            i0 = np.nonzero(seg_ok)[0]
+            for cx, cy, R in circles:
+                d = _segment_distance(pts[i0], pts[i0 + 1], np.array([cx, cy]))
+                np.logical_or.at(bad, owner[i0], d <= R + CHORD_MARGIN_M)
+            if polys:
+                cu = np.nonzero(~bad)[0]
+                n_curves_tested = len(cu)
+                if len(cu):
+                    sel = ~bad[owner]
+                    compact = np.cumsum(~bad) - 1  # linestrings() needs indices 0..n-1
+                    curves = shapely.linestrings(pts[sel], indices=compact[owner[sel]])
+                    bad_local = np.unique(tree.query(curves, predicate="intersects")[0])
+                    bad[cu[bad_local]] = True
+            keep[hit_t[bad]] = False
     c_from, c_to, c_sa, c_sb, c_turn, c_kap = (x[keep] for x in (c_from, c_to, c_sa, c_sb, c_turn, c_kap))
     c_len = cl.transition_params(c_turn, c_kap, sigma)[3]
     timings["obstacle_filter"] = time.perf_counter() - t0
@@ -269,33 +331,51 @@ def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *,
     sp_lines = np.nonzero(~np.isnan(lines.special_s))[0]
     v_line = np.concatenate([c_from, c_to, sp_lines]).astype(np.int64)
     v_s = np.concatenate([c_sa, c_sb, lines.special_s[sp_lines]])
-    order = np.lexsort((v_s, v_line))  # number vertices along lines
+    order = np.argsort(v_line * scale + v_s, kind="stable")  # number vertices along lines
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
     v_line, v_s = v_line[order], v_s[order]
     vx = P[v_line, 0] + v_s * D[v_line, 0]
     vy = P[v_line, 1] + v_s * D[v_line, 1]
     vang = A[v_line]
-    tr_src, tr_dst = rank[:nt], rank[nt:2 * nt]
     special_vertex = rank[2 * nt:]
+    # transitions in the order of their start vertices (no sort needed: read off the vertex order)
+    t_ord = order[order < nt]
+    tr_src, tr_dst = rank[t_ord], rank[nt + t_ord]
+    c_turn, c_kap, c_len = c_turn[t_ord], c_kap[t_ord], c_len[t_ord]
     # straight edges between consecutive vertices of one line inside one free piece
     vpiece = iv.which(v_line, v_s)
     same = (v_line[1:] == v_line[:-1]) & (vpiece[1:] == vpiece[:-1]) & (vpiece[1:] >= 0)
     st_src = np.nonzero(same)[0]
     st_dst = st_src + 1
     st_len = v_s[st_dst] - v_s[st_src]
+    nv = len(vx)
+    # CSR order (src, then dst): both runs are sorted by src, a stable merge keeps that cheap
     src = np.concatenate([st_src, tr_src])
     dst = np.concatenate([st_dst, tr_dst])
-    elen = np.concatenate([st_len, c_len])
-    edpsi = np.concatenate([np.zeros(len(st_src)), c_turn])
-    ekap = np.concatenate([np.zeros(len(st_src)), c_kap])
-    # CSR order; parallel edges deduplicated by minimum length (COO -> CSR would sum them)
-    o = np.lexsort((elen, dst, src))
-    src, dst, elen, edpsi, ekap = src[o], dst[o], elen[o], edpsi[o], ekap[o]
-    first = np.ones(len(src), bool)
-    first[1:] = (src[1:] != src[:-1]) | (dst[1:] != dst[:-1])
-    src, dst, elen, edpsi, ekap = src[first], dst[first], elen[first], edpsi[first], ekap[first]
-    nv = len(vx)
+    key = src.astype(np.int64) * nv + dst
+    o = np.argsort(key, kind="stable")
+    src, dst, key = src[o], dst[o], key[o]
+    elen = np.concatenate([st_len, c_len])[o]
+    edpsi = np.concatenate([np.zeros(len(st_src)), c_turn])[o]
+    ekap = np.concatenate([np.zeros(len(st_src)), c_kap])[o]
+    # parallel edges deduplicated by minimum length (COO -> CSR would sum them)
+    dup = np.nonzero(key[1:] == key[:-1])[0]
+    if len(dup):
+        first = np.ones(len(src), bool)
+        first[dup + 1] = False
+        starts = np.nonzero(first)[0]
+        best = np.minimum.reduceat(elen, starts)
+        # keep the attributes of the shortest edge of each group
+        grp = np.cumsum(first) - 1
+        is_best = elen == best[grp]
+        pick = np.zeros(len(src), bool)
+        pick[starts] = True
+        sel = np.nonzero(is_best)[0]
+        _, fi = np.unique(grp[sel], return_index=True)
+        pick[:] = False
+        pick[sel[fi]] = True
+        src, dst, elen, edpsi, ekap = src[pick], dst[pick], elen[pick], edpsi[pick], ekap[pick]
     indptr = np.zeros(nv + 1, np.int64)
     np.add.at(indptr, src + 1, 1)
     indptr = np.cumsum(indptr)

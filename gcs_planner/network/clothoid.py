@@ -46,44 +46,57 @@ def canonical_points(s: np.ndarray, dpsi: np.ndarray, kappa: np.ndarray, sigma: 
     """
     s, dpsi, kappa = np.broadcast_arrays(np.asarray(s, float), np.abs(np.asarray(dpsi, float)),
                                          np.asarray(kappa, float))
+    return grouped_points(s.ravel(), np.arange(s.size), dpsi.ravel(), kappa.ravel(), sigma, shape=s.shape)
+
+
+def grouped_points(s: np.ndarray, owner: np.ndarray, dpsi: np.ndarray, kappa: np.ndarray, sigma: float,
+                   shape: tuple | None = None) -> tuple[np.ndarray, ...]:
+    """Points at arc lengths ``s[i]`` of transition ``owner[i]`` (per-transition ``dpsi``, ``kappa``).
+
+    The per-transition constants are computed once per transition and the Fresnel integrals only
+    for the samples on a clothoid, so sampling many points of few transitions is cheap.
+    """
+    dpsi = np.abs(np.asarray(dpsi, float))
+    kappa = np.asarray(kappa, float)
     lc, la, kp, ltot = transition_params(dpsi, kappa, sigma)
-    s = np.clip(s, 0.0, ltot)
-    # first clothoid end
     x1, y1 = _clothoid(lc, sigma)
     th1 = 0.5 * sigma * lc**2
-    # end point and heading by symmetry about the perpendicular to the mid heading
     xm, ym, _ = _arc(x1, y1, th1, kp, 0.5 * la)
     hx, hy = np.cos(0.5 * dpsi), np.sin(0.5 * dpsi)
     dot = xm * hx + ym * hy
     xe, ye = 2 * dot * hx, 2 * dot * hy
-
-    in1 = s <= lc
-    in3 = s >= lc + la
+    o = np.asarray(owner)
+    s = np.clip(np.asarray(s, float), 0.0, ltot[o])
+    lco, lao = lc[o], la[o]
+    in1 = s <= lco
+    in3 = (s >= lco + lao) & ~in1
+    mid = ~in1 & ~in3
     x = np.empty_like(s)
     y = np.empty_like(s)
     th = np.empty_like(s)
     k = np.empty_like(s)
-    # clothoid 1
-    cx, cy = _clothoid(np.where(in1, s, 0.0), sigma)
-    x[in1], y[in1] = cx[in1], cy[in1]
-    th[in1] = 0.5 * sigma * s[in1] ** 2
-    k[in1] = sigma * s[in1]
-    # arc
-    mid = ~in1 & ~in3
+    if in1.any():
+        s1 = s[in1]
+        x[in1], y[in1] = _clothoid(s1, sigma)
+        th[in1] = 0.5 * sigma * s1**2
+        k[in1] = sigma * s1
     if mid.any():
-        ax, ay, ath = _arc(x1[mid], y1[mid], th1[mid], kp[mid], s[mid] - lc[mid])
+        om = o[mid]
+        ax, ay, ath = _arc(x1[om], y1[om], th1[om], kp[om], s[mid] - lc[om])
         x[mid], y[mid], th[mid] = ax, ay, ath
-        k[mid] = kp[mid]
-    # clothoid 2: the mirror of clothoid 1 seen backwards from the end point
+        k[mid] = kp[om]
     if in3.any():
-        sp = ltot[in3] - s[in3]
+        o3 = o[in3]
+        sp = ltot[o3] - s[in3]
         qx, qy = _clothoid(sp, sigma)
-        c, sn = np.cos(dpsi[in3]), np.sin(dpsi[in3])
-        # E - R(dpsi) (qx, -qy)
-        x[in3] = xe[in3] - (c * qx + sn * qy)
-        y[in3] = ye[in3] - (sn * qx - c * qy)
-        th[in3] = dpsi[in3] - 0.5 * sigma * sp**2
+        c, sn = np.cos(dpsi[o3]), np.sin(dpsi[o3])
+        # the mirror of clothoid 1 seen backwards from the end point: E - R(dpsi) (qx, -qy)
+        x[in3] = xe[o3] - (c * qx + sn * qy)
+        y[in3] = ye[o3] - (sn * qx - c * qy)
+        th[in3] = dpsi[o3] - 0.5 * sigma * sp**2
         k[in3] = sigma * sp
+    if shape is not None:
+        return x.reshape(shape), y.reshape(shape), th.reshape(shape), k.reshape(shape)
     return x, y, th, k
 
 
@@ -107,6 +120,21 @@ def tangent_distance(dpsi: np.ndarray, kappa: np.ndarray | float, sigma: float) 
     xm, ym, _ = _arc(x1, y1, th1, kp, 0.5 * la)
     h = 0.5 * dpsi
     return (xm * np.cos(h) + ym * np.sin(h)) / np.cos(h)
+
+
+def world_points_grouped(start_xy: np.ndarray, start_angle: np.ndarray, dpsi_signed: np.ndarray,
+                         kappa: np.ndarray, sigma: float, s: np.ndarray, owner: np.ndarray) -> tuple[np.ndarray, ...]:
+    """World points at ``s[i]`` of transition ``owner[i]``; per-transition start, angle, turn, curvature."""
+    x, y, th, k = grouped_points(s, owner, dpsi_signed, kappa, sigma)
+    sgn = np.sign(dpsi_signed)[owner]
+    y = y * sgn
+    th = th * sgn
+    k = k * sgn
+    a = start_angle[owner]
+    c, sn = np.cos(a), np.sin(a)
+    wx = start_xy[owner, 0] + c * x - sn * y
+    wy = start_xy[owner, 1] + sn * x + c * y
+    return wx, wy, a + th, k
 
 
 def world_points(start_xy: np.ndarray, start_angle: np.ndarray, dpsi_signed: np.ndarray, kappa: np.ndarray,

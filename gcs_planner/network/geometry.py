@@ -34,9 +34,13 @@ def edge_points(net: Network, edges: np.ndarray, step_m: float = DEFAULT_STEP_M)
     k = np.zeros(len(owner))
     c = net.e_kappa[e] != 0
     if c.any():
-        start = np.column_stack([net.vx[u[c]], net.vy[u[c]]])
-        wx, wy, wh, wk = cl.world_points(start, net.vangle[u[c]], net.e_dpsi[e[c]], net.e_kappa[e[c]], net.sigma,
-                                         s_in[c])
+        ce = curved.nonzero()[0]  # curved edges of the sequence
+        cu = net.e_src[edges[ce]]
+        remap = np.full(len(edges), -1)
+        remap[ce] = np.arange(len(ce))
+        start = np.column_stack([net.vx[cu], net.vy[cu]])
+        wx, wy, wh, wk = cl.world_points_grouped(start, net.vangle[cu], net.e_dpsi[edges[ce]], net.e_kappa[edges[ce]],
+                                                 net.sigma, s_in[c], remap[owner[c]])
         x[c], y[c], hd[c], k[c] = wx, wy, wh, wk
     s0 = np.concatenate([[0.0], np.cumsum(ln)[:-1]])
     s = s0[owner] + s_in

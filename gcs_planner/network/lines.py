@@ -113,7 +113,7 @@ def _support_point(shape, n: np.ndarray) -> np.ndarray:
     return v[int(np.argmax(v @ n))]
 
 
-def _roots(f, samples: int = 2880, iters: int = 50) -> np.ndarray:
+def _roots(f, samples: int = 1440, iters: int = 36) -> np.ndarray:
     phi = np.linspace(0.0, 2 * np.pi, samples + 1)
     val = f(phi)
     sgn = np.signbit(val)
