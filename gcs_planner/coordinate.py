@@ -28,6 +28,7 @@ SPEED_MARGIN = 0.002
 MAX_CANDIDATES = 500
 ASSIGNMENTS_PER_NETWORK = 3
 ORDERS_PER_ASSIGNMENT = 4
+CANDIDATES_BEFORE_REORDER = 150
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -165,7 +166,8 @@ def _min_separation(sc: Scenario, plans: list[VehiclePlan]) -> tuple[float, tupl
 
 
 def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, vtype: VehicleType,
-                 fixed: list[_Fixed], target_xy: np.ndarray) -> tuple[int, np.ndarray, dict, float, int]:
+                 fixed: list[_Fixed], target_xy: np.ndarray, budget: int = MAX_CANDIDATES
+                 ) -> tuple[int, np.ndarray, dict, float, int]:
     """Find the closest safe prolongation of vehicle ``vid`` arriving at ``t_req``."""
     i = trees.source_index(vid)
     j = trees.sink_index(key)
@@ -178,7 +180,7 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
         raise _Conflict(vid, f"{vid}: no network path of length {lo:.0f}..{hi:.0f} m to {key.split('#')[0]}", None)
     dsafe = sc.mission.safety_distance_m
     worst = {}
-    for n_tried, p in enumerate(cands[:MAX_CANDIDATES]):
+    for n_tried, p in enumerate(cands[:budget]):
         verts = trees.path_via(vid, key, int(p))
         pts = path_points(trees.net, verts)
         v = pts["s"][-1] / t_req
@@ -195,12 +197,13 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
         if ok:
             return int(p), verts, pts, v, n_tried + 1
     who = ", ".join(f"{k} ({n}x)" for k, n in sorted(worst.items(), key=lambda kv: -kv[1]))
-    raise _Conflict(vid, f"{vid}: all {min(len(cands), MAX_CANDIDATES)} candidate paths come closer than "
+    raise _Conflict(vid, f"{vid}: all {min(len(cands), budget)} closest candidate paths come closer than "
                          f"{dsafe:.0f} m to {who}", None)
 
 
 def _coordinate(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, int, str]], asg: Assignment,
-                cost: np.ndarray, promote: tuple[int, ...] = ()) -> tuple[list[VehiclePlan], float, dict]:
+                cost: np.ndarray, promote: tuple[int, ...] = (), budget: int = MAX_CANDIDATES
+                ) -> tuple[list[VehiclePlan], float, dict]:
     """Fix every vehicle of one assignment; ``promote`` lists vehicles to fix right after the first."""
     vids = [v.id for v in sc.vehicles]
     shortest_t = [float(cost[i, asg.cols[i]]) for i in range(len(vids))]
@@ -228,7 +231,7 @@ def _coordinate(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, 
         txy = np.asarray(tgt.xy)
         trees = trees_of[vid]
         try:
-            p, verts, pts, v, tried = _fit_vehicle(sc, trees, vid, key, t_req[i], veh.type, fixed, txy)
+            p, verts, pts, v, tried = _fit_vehicle(sc, trees, vid, key, t_req[i], veh.type, fixed, txy, budget)
         except _Conflict as c:
             c.pair = (i, asg.cols[i])
             c.vehicle_index = i
@@ -293,20 +296,28 @@ def plan_mission(sc: Scenario, *, lines: int | None = None, seed: int | None = N
             promote: tuple[int, ...] = ()
             result = None
             conflict = None
-            for _ in range(ORDERS_PER_ASSIGNMENT):
+            full = False
+            for o_k in range(ORDERS_PER_ASSIGNMENT):
+                # reordered tries look at the closest candidates only; the last try gets the full budget
+                budget = MAX_CANDIDATES if full or o_k == ORDERS_PER_ASSIGNMENT - 1 else CANDIDATES_BEFORE_REORDER
                 try:
-                    result = _coordinate(sc, trees_of, cols, asg, cost, promote)
+                    result = _coordinate(sc, trees_of, cols, asg, cost, promote, budget)
                     break
                 except _Conflict as c:
                     conflict = c
                     failed = getattr(c, "vehicle_index", None)
                     if progress:
                         progress(f"attempt {rec['attempt']}: {c.reason}")
-                    if failed is None or failed in promote:
+                    if failed is None:
                         break
-                    # fix the vehicle that found no room earlier, before the ones it ran into
-                    promote = (failed,) + promote
-                    rec.setdefault("reorders", []).append(vids[failed])
+                    if failed not in promote:
+                        # fix the vehicle that found no room earlier, before the ones it ran into
+                        promote = (failed,) + promote
+                        rec.setdefault("reorders", []).append(vids[failed])
+                    elif budget < MAX_CANDIDATES:
+                        full = True  # same order again, looking further down the candidate list
+                    else:
+                        break
             timings["coordinate"] += time.perf_counter() - t0
             if result is None:
                 rec["result"] = "conflict"

@@ -38,6 +38,7 @@ class Network:
     e_len: np.ndarray
     e_dpsi: np.ndarray  # signed turn of a transition (0 for straight edges)
     e_kappa: np.ndarray  # manoeuvre curvature of a transition (0 for straight edges)
+    e_key: np.ndarray  # src * n_vertices + dst, sorted (edge lookup)
     release_vertex: dict[str, int]
     target_vertex: dict[str, int]  # key "target_id#k" (k-th approach heading)
     stats: dict = field(default_factory=dict)
@@ -57,7 +58,7 @@ class Network:
         """Edge ids of the edges u -> v (which must exist)."""
         u = np.asarray(u, dtype=np.int64)
         v = np.asarray(v, dtype=np.int64)
-        key = self.e_src.astype(np.int64) * self.n_vertices + self.e_dst
+        key = self.e_key
         q = u * self.n_vertices + v
         idx = np.searchsorted(key, q)
         if np.any(idx >= len(key)) or np.any(key[np.minimum(idx, len(key) - 1)] != q):
@@ -390,7 +391,8 @@ def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *,
             tgt[lines.owner[li]] = int(special_vertex[k])
     timings["graph"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
-    for a in (vx, vy, vang, v_line, v_s, src, dst, elen, edpsi, ekap):
+    key = src.astype(np.int64) * nv + dst
+    for a in (vx, vy, vang, v_line, v_s, src, dst, elen, edpsi, ekap, key):
         a.setflags(write=False)
     stats = {
         "lines": len(lines),
@@ -406,5 +408,6 @@ def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *,
         "timings_s": {k: round(v, 4) for k, v in timings.items()},
     }
     return Network(vtype=vtype, sigma=float(sigma), lines=lines, vx=vx, vy=vy, vangle=vang, vline=v_line, vs=v_s,
-                   graph=graph, e_src=src, e_dst=dst, e_len=elen, e_dpsi=edpsi, e_kappa=ekap, release_vertex=rel,
+                   graph=graph, e_src=src, e_dst=dst, e_len=elen, e_dpsi=edpsi, e_kappa=ekap, e_key=key,
+                   release_vertex=rel,
                    target_vertex=tgt, stats=stats)

@@ -1,0 +1,297 @@
+"""Trees, bottleneck assignment, prolongation, safety check, sequences and `gcs-planner plan`."""
+
+from __future__ import annotations
+
+import itertools
+import json
+
+import numpy as np
+import pytest
+
+from gcs_planner.assign import bottleneck_assignment, cut_off
+from gcs_planner.cli import main
+from gcs_planner.coordinate import (
+    _fit_vehicle,
+    _Fixed,
+    candidate_order,
+    plan_mission,
+    sequential_times,
+)
+from gcs_planner.network import build_network, path_points
+from gcs_planner.scenario import load_scenario, parse_scenario
+from gcs_planner.search import shortest_path_trees
+from gcs_planner.trajectory import closest_approach, shared_target_exemption
+
+from .conftest import MISSIONS, ROOT, small_doc
+
+
+def brute_bottleneck(c):
+    n, m = c.shape
+    best = np.inf
+    for cols in itertools.permutations(range(m), n):
+        best = min(best, max(c[i, cols[i]] for i in range(n)))
+    return best
+
+
+@pytest.mark.parametrize("seed", range(200))
+def test_lbap_matches_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 8))
+    c = rng.integers(1, 30, (n, n)).astype(float)
+    c[rng.random((n, n)) < 0.25] = np.inf
+    best = brute_bottleneck(c)
+    a = bottleneck_assignment(c)
+    if np.isinf(best):
+        assert a is None
+        return
+    assert a.bottleneck == best
+    assert len(set(a.cols)) == n
+    assert max(c[i, a.cols[i]] for i in range(n)) == best
+    # tie rule: among bottleneck-optimal assignments the one with the largest total (least prolongation)
+    best_total = max(sum(c[i, p[i]] for i in range(n)) for p in itertools.permutations(range(n))
+                     if max(c[i, p[i]] for i in range(n)) <= best)
+    assert a.total == pytest.approx(best_total)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_lbap_k_vehicles_per_target(seed):
+    rng = np.random.default_rng(1000 + seed)
+    n_t = int(rng.integers(1, 4))
+    need = rng.integers(1, 3, n_t)
+    n = int(need.sum())
+    base = rng.integers(1, 50, (n, n_t)).astype(float)
+    c = np.repeat(base, need, axis=1)  # one column per replica
+    a = bottleneck_assignment(c)
+    assert a.bottleneck == brute_bottleneck(c)
+    owner = np.repeat(np.arange(n_t), need)
+    counts = np.bincount(owner[list(a.cols)], minlength=n_t)
+    assert np.array_equal(counts, need)
+
+
+def test_cut_off_names_rows_and_columns():
+    c = np.array([[1.0, np.inf], [np.inf, np.inf]])
+    assert bottleneck_assignment(c) is None
+    assert cut_off(c) == ([1], [1])
+
+
+def test_candidate_order_closest_first_and_in_window():
+    lp = np.array([100.0, 97.0, 103.0, 100.5, 120.0, 99.8, 99.8, 80.0])
+    order = candidate_order(lp, 100.0, 95.0, 105.0)
+    assert list(lp[order]) == [100.0, 99.8, 100.5, 97.0, 103.0]  # one vertex per distinct length
+
+
+@pytest.fixture(scope="module")
+def small_trees():
+    sc = parse_scenario(small_doc())
+    net = build_network(sc, sc.vehicles[0].type, np.random.default_rng(3))
+    keys = ["t1#0", "t2#0"]
+    return sc, net, shortest_path_trees(net, ["a", "b"], keys)
+
+
+def test_trees_distances_and_paths(small_trees):
+    sc, net, tr = small_trees
+    for vid in ("a", "b"):
+        for key in ("t1#0", "t2#0"):
+            L = tr.length(vid, key)
+            assert np.isfinite(L)
+            verts = tr.path_via(vid, key, net.target_vertex[key])
+            pts = path_points(net, verts)
+            assert pts["s"][-1] == pytest.approx(L, rel=1e-9)
+            assert verts[0] == net.release_vertex[vid] and verts[-1] == net.target_vertex[key]
+    # reversed tree distance at the release vertex equals the forward distance to the target
+    j = tr.sink_index("t1#0")
+    assert tr.rev_dist[j, net.release_vertex["a"]] == pytest.approx(tr.length("a", "t1#0"))
+
+
+def test_prolongation_picks_the_closest_viable_candidate(small_trees):
+    sc, net, tr = small_trees
+    vt = sc.vehicles[0].type
+    L0 = tr.length("a", "t1#0")
+    t_req = L0 * 1.03 / vt.speed_mps  # ask for 3 % more time than the shortest path needs
+    p, verts, pts, v, tried = _fit_vehicle(sc, tr, "a", "t1#0", t_req, vt, [], np.array(sc.target("t1").xy))
+    lp = tr.fwd_dist[0] + tr.rev_dist[tr.sink_index("t1#0")]
+    goal = t_req * vt.speed_mps
+    lo, hi = t_req * vt.min_speed_mps * 1.002, t_req * vt.max_speed_mps * 0.998
+    ok = (lp >= lo) & (lp <= hi)
+    assert tried == 1
+    assert abs(lp[p] - goal) == pytest.approx(np.abs(lp[ok] - goal).min())
+    assert pts["s"][-1] == pytest.approx(lp[p], rel=1e-9)
+    assert v == pytest.approx(pts["s"][-1] / t_req)
+
+
+def test_safety_check_catches_conflict_and_passes_near_miss():
+    t = np.arange(0, 60, 0.5)
+    a = np.column_stack([100.0 * t, np.zeros_like(t)])
+    crossing = np.column_stack([3000.0 + np.zeros_like(t), -3000.0 + 100.0 * t])  # meets a at t = 30 s
+    d, k = closest_approach(a, crossing)
+    assert d < 1.0 and k in (59, 60)
+    parallel = a + np.array([0.0, 351.0])
+    d, _ = closest_approach(a, parallel)
+    assert d == pytest.approx(351.0)
+    assert d >= 350.0
+    # between samples: two vehicles passing head-on at 200 m/s closing speed, closest mid-step
+    b = np.column_stack([6025.0 - 100.0 * t, np.full_like(t, 10.0)])
+    d, _ = closest_approach(a, b)
+    assert d == pytest.approx(10.0, abs=1e-6)
+
+
+def test_safety_check_in_the_planner_rejects_a_crafted_conflict(small_trees):
+    sc, net, tr = small_trees
+    vt = sc.vehicles[0].type
+    L0 = tr.length("a", "t1#0")
+    t_req = L0 / vt.speed_mps
+    p, verts, pts, v, _ = _fit_vehicle(sc, tr, "a", "t1#0", t_req, vt, [], np.array(sc.target("t1").xy))
+    from gcs_planner.trajectory import make_trajectory
+
+    # a fixed vehicle that sits on the chosen path exactly when our vehicle passes there, late in the flight
+    ghost = make_trajectory(pts, v).sample()
+    k = len(ghost)
+    window = (np.arange(k) > 0.6 * k) & (np.arange(k) < 0.7 * k)
+    ghost[~window] = 1e7
+    p2, _, pts2, v2, tried = _fit_vehicle(sc, tr, "a", "t1#0", t_req, vt,
+                                          [_Fixed("ghost", ghost, np.array([1e9, 1e9]))],
+                                          np.array(sc.target("t1").xy))
+    assert p2 != p and tried > 1
+    d, _ = closest_approach(make_trajectory(pts2, v2).sample(), ghost)
+    assert d >= sc.mission.safety_distance_m
+
+
+def test_shared_target_exemption_only_near_the_point():
+    t = np.arange(0, 20, 0.5)
+    tgt = np.array([1000.0, 0.0])
+    a = np.column_stack([100.0 * t - 1000.0 + 1000.0, np.zeros_like(t)])
+    ex = shared_target_exemption(a, a, tgt, tgt, 350.0)
+    near = np.hypot(a[:, 0] - 1000.0, a[:, 1]) < 350.0
+    assert np.array_equal(ex, near)
+    assert shared_target_exemption(a, a, tgt, tgt + 5.0, 350.0) is None
+
+
+def test_fig5_style_delays_tight_and_loose():
+    # shortest times 100, 104, 130 s; delays 10 s and 10 s
+    order, tight = sequential_times([104.0, 130.0, 100.0], (10.0, 10.0), "tight")
+    assert order == [2, 0, 1]
+    assert tight == [110.0, 120.0, 130.0]
+    _, loose = sequential_times([104.0, 130.0, 100.0], (10.0, 10.0), "loose")
+    assert loose == [100.0, 110.0, 130.0]
+    _, loose2 = sequential_times([100.0, 101.0, 102.0], (40.0, 40.0), "loose")
+    assert loose2 == [100.0, 140.0, 180.0]
+
+
+@pytest.fixture(scope="module")
+def plans():
+    return {p.stem: plan_mission(load_scenario(p)) for p in MISSIONS}
+
+
+@pytest.mark.parametrize("name", [p.stem for p in MISSIONS])
+def test_every_mission_plans(plans, name):
+    plan = plans[name]
+    sc = plan.scenario
+    assert plan.min_separation_m >= sc.mission.safety_distance_m
+    for vp in plan.vehicles:
+        vt = sc.vehicle(vp.vehicle_id).type
+        assert vt.min_speed_mps <= vp.speed_mps <= vt.max_speed_mps
+        assert vp.trajectory.s[-1] == pytest.approx(vp.length_m)
+        tgt = sc.target(vp.target_id)
+        assert np.hypot(vp.trajectory.x[-1] - tgt.xy[0], vp.trajectory.y[-1] - tgt.xy[1]) < 1e-6
+        assert np.hypot(vp.trajectory.x[0] - sc.vehicle(vp.vehicle_id).xy[0],
+                        vp.trajectory.y[0] - sc.vehicle(vp.vehicle_id).xy[1]) < 1e-6
+    if plan.arrival == "simultaneous":
+        arr = [v.arrival_time_s for v in plan.vehicles]
+        assert max(arr) - min(arr) < 1e-6
+        assert sum(v.critical for v in plan.vehicles) == 1
+        # each replica (target, approach) exactly once
+        assert len({(v.target_id, v.approach_index) for v in plan.vehicles}) == len(plan.vehicles)
+    else:
+        arr = sorted(v.arrival_time_s for v in plan.vehicles)
+        gaps = np.diff(arr)
+        for g, d in zip(gaps, sc.mission.delays_s):
+            if sc.mission.delay_mode == "tight":
+                assert g == pytest.approx(d, abs=1e-6)
+            else:
+                assert g >= d - 1e-6
+
+
+def test_deviation_figures(plans):
+    for name, plan in plans.items():
+        dev = max(abs(v.deviation_m) / v.goal_length_m for v in plan.vehicles)
+        if plan.arrival == "sequential":
+            assert max(abs(v.deviation_m) for v in plan.vehicles) <= 3.0, name
+        else:
+            assert dev <= 0.005, name  # 0.5 %; the figures per mission are in docs/results.md
+
+
+def _write(tmp_path, doc, name="s.geojson"):
+    p = tmp_path / name
+    p.write_text(json.dumps(doc))
+    return p
+
+
+def test_plan_cli_writes_summary_and_is_deterministic(tmp_path, capsys):
+    scen = ROOT / "missions" / "fig8.geojson"
+    assert main(["plan", str(scen), "--out", str(tmp_path / "a"), "--no-plots"]) == 0
+    assert main(["plan", str(scen), "--out", str(tmp_path / "b"), "--no-plots", "--quiet"]) == 0
+    s = json.loads((tmp_path / "a" / "summary.json").read_text())
+    for k in ("mission_time_s", "arrival", "vehicles", "min_separation_m", "network", "attempts", "timings_s"):
+        assert k in s
+    assert set(s["timings_s"]) >= {"network", "search", "assign", "coordinate", "export", "total"}
+    assert set(s["network"]) >= {"lines", "vertices", "edges"}
+    for v in s["vehicles"].values():
+        assert set(v) >= {"target", "length_m", "speed_mps", "arrival_time_s"}
+    files_a = sorted(f.name for f in (tmp_path / "a").iterdir())
+    assert files_a == sorted(f.name for f in (tmp_path / "b").iterdir())
+    for f in files_a:
+        ta = (tmp_path / "a" / f).read_bytes()
+        tb = (tmp_path / "b" / f).read_bytes()
+        if f == "summary.json":
+            ja, jb = json.loads(ta), json.loads(tb)
+            ja.pop("timings_s"), jb.pop("timings_s")
+            assert ja == jb
+        else:
+            assert ta == tb, f
+    out = capsys.readouterr().out
+    assert "mission time" in out
+
+
+def test_seed_and_lines_options(tmp_path):
+    scen = ROOT / "missions" / "fig8.geojson"
+    assert main(["plan", str(scen), "--out", str(tmp_path / "c"), "--no-plots", "--seed", "7", "--lines", "200"]) == 0
+    s = json.loads((tmp_path / "c" / "summary.json").read_text())
+    assert s["seed"] == 7 and s["network"]["per_vehicle_type"][0]["line_kinds"]["random"] == 200
+
+
+def test_infeasible_safety_distance_exit_3(tmp_path, capsys):
+    d = small_doc()
+    d["mission"]["safety_distance_m"] = 6000
+    d["mission"]["network"]["lines"] = 60
+    p = _write(tmp_path, d)
+    assert main(["plan", str(p), "--out", str(tmp_path / "o"), "--no-plots"]) == 3
+    err = capsys.readouterr().err
+    assert "safety_distance_m" in err and "attempt" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_cut_off_target_exit_3_names_it(tmp_path, capsys):
+    d = small_doc()
+    # a ring-shaped obstacle whose 400 m hole holds target t2: nothing can turn into it
+    lon, lat = 8.47, 47.37
+    outer = [[lon - 0.02, lat - 0.013], [lon + 0.02, lat - 0.013], [lon + 0.02, lat + 0.013],
+             [lon - 0.02, lat + 0.013], [lon - 0.02, lat - 0.013]]
+    hole = [[lon - 0.003, lat - 0.002], [lon - 0.003, lat + 0.002], [lon + 0.003, lat + 0.002],
+            [lon + 0.003, lat - 0.002], [lon - 0.003, lat - 0.002]]
+    d["features"].append({"type": "Feature", "properties": {"kind": "obstacle"},
+                          "geometry": {"type": "Polygon", "coordinates": [outer, hole]}})
+    d["mission"]["network"]["lines"] = 40
+    p = _write(tmp_path, d)
+    assert main(["plan", str(p), "--out", str(tmp_path / "o"), "--no-plots"]) == 3
+    err = capsys.readouterr().err
+    assert "t2" in err and "reached by no vehicle" in err
+
+
+def test_heterogeneous_fleet_plans(tmp_path):
+    d = small_doc()
+    d["features"][2]["properties"]["speed_mps"] = 45
+    plan = plan_mission(parse_scenario(d))
+    assert len(plan.networks) == 2
+    b = plan.vehicle("b")
+    assert 45 * 0.9 <= b.speed_mps <= 45 * 1.1
+    assert abs(plan.vehicle("a").arrival_time_s - b.arrival_time_s) < 1e-6
