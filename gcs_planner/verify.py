@@ -7,7 +7,6 @@ import math
 from pathlib import Path
 
 import numpy as np
-import shapely
 from shapely.geometry import LineString, Point
 
 from .errors import MissionFormatError
@@ -55,6 +54,7 @@ def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -
     clr_geoms = [o.polygon for o in sc.obstacles]
     speed_as_true = bool(summary and summary.get("export", {}).get("speed_as_true"))
     arrivals = {}
+    tracks = {}
     for veh in sc.vehicles:
         vid = veh.id
         rec: dict = {}
@@ -130,6 +130,8 @@ def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -
                 fail(f"{vid}: a turn needs {acc.max():.2f} m/s^2 (limit {vt.max_lateral_accel_mps2:g})")
             if math.degrees(turn.max()) > 10.0 + 1e-6:
                 fail(f"{vid}: one waypoint turns {math.degrees(turn.max()):.1f} deg (max 10)")
+        cum_t = np.concatenate([[0.0], np.cumsum(seg / v)])
+        tracks[vid] = (cum_t, xy, np.asarray(tgt.xy))
         line = LineString(xy)
         clear = [float(line.distance(g)) for g in clr_geoms]
         clear += [float(line.distance(Point(t.xy)) - t.radius_m) for t in sc.threats]
@@ -153,5 +155,30 @@ def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -
                     fail(f"gap {k + 1} is {g:.3f} s, tight delay {want:g} s asked")
                 if sc.mission.delay_mode == "loose" and g < want - 2 * time_tol_s:
                     fail(f"gap {k + 1} is {g:.3f} s, at least {want:g} s asked")
-    _ = shapely
+    _separation(sc, tracks, res)
     return res
+
+
+def _separation(sc: Scenario, tracks: dict, res: dict) -> None:
+    """Time-synchronous separation of the polyline flights (each vehicle until it arrives)."""
+    from .trajectory import closest_approach, shared_target_exemption
+
+    if len(tracks) < 2:
+        return
+    dt = 0.25
+    smp = {}
+    for vid, (ct, pts, txy) in tracks.items():
+        t = np.arange(0.0, ct[-1] + 1e-9, dt)
+        smp[vid] = (np.column_stack([np.interp(t, ct, pts[:, 0]), np.interp(t, ct, pts[:, 1])]), txy)
+    ids = list(smp)
+    dmin, worst = float("inf"), None
+    dsafe = sc.mission.safety_distance_m
+    for a in range(len(ids)):
+        for b in range(a + 1, len(ids)):
+            (pa, ta), (pb, tb) = smp[ids[a]], smp[ids[b]]
+            d, _ = closest_approach(pa, pb, shared_target_exemption(pa, pb, ta, tb, dsafe))
+            if d < dmin:
+                dmin, worst = d, (ids[a], ids[b])
+    res["figures"]["min_separation_m"] = round(dmin, 2)
+    if dmin < dsafe:
+        res["failures"].append(f"{worst[0]} and {worst[1]} come {dmin:.0f} m apart (safety {dsafe:.0f} m)")
