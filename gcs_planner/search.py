@@ -85,26 +85,93 @@ def walk(pred: np.ndarray, v: int) -> np.ndarray:
     return np.array(out, dtype=np.int64)
 
 
-def shortest_path_trees(net: Network, vehicle_ids: list[str], target_keys: list[str]) -> Trees:
-    """2n Dijkstra trees (scipy.sparse.csgraph): forward per vehicle, reversed per target replica."""
+PARALLEL_MIN_WORK = 6_000_000  # vertices x trees above which the trees are computed in two processes
+_SHARED: dict = {}
+
+
+def _runs(pred: np.ndarray, same_line: np.ndarray, forward: bool) -> np.ndarray:
+    """Straight-run jump table of one tree (see walk_runs)."""
+    ar = np.arange(len(pred))
+    if forward:
+        straight = (pred == ar - 1) & same_line
+        return np.maximum.accumulate(np.where(straight, 0, ar)).astype(np.int32)
+    straight = (pred == ar + 1) & same_line
+    return np.minimum.accumulate(np.where(straight, len(pred), ar)[::-1])[::-1].astype(np.int32)
+
+
+def _tree_rows(which: str, rows: list[int]) -> None:
+    """Dijkstra from some sources, results written into the (shared) output arrays."""
+    sh = _SHARED
+    g = sh["graph"] if which == "fwd" else sh["rgraph"]
+    srcs = sh["src"] if which == "fwd" else sh["dst"]
+    dist, pred, run = sh[which]
+    same = sh["same_prev"] if which == "fwd" else sh["same_next"]
+    d, p = dijkstra(g, directed=True, indices=[srcs[r] for r in rows], return_predecessors=True)
+    d, p = np.atleast_2d(d), np.atleast_2d(p)
+    for k, r in enumerate(rows):
+        dist[r] = d[k]
+        pred[r] = p[k]
+        run[r] = _runs(p[k], same, which == "fwd")
+
+
+def _job(job: tuple[str, list[int]]) -> None:
+    _tree_rows(*job)
+
+
+def _shared_array(shape: tuple[int, int], dtype) -> np.ndarray:
+    """An array in anonymous shared memory: forked children write into the parent's copy."""
+    import mmap
+
+    n = int(np.prod(shape)) * np.dtype(dtype).itemsize
+    buf = mmap.mmap(-1, max(n, 1), flags=mmap.MAP_SHARED)
+    return np.frombuffer(buf, dtype=dtype, count=int(np.prod(shape))).reshape(shape)
+
+
+def _all_trees(net: Network, src: list[int], dst: list[int], workers: int) -> tuple[np.ndarray, ...]:
+    nv = net.n_vertices
+    same_prev = np.zeros(nv, bool)
+    same_prev[1:] = net.vline[1:] == net.vline[:-1]
+    same_next = np.zeros(nv, bool)
+    same_next[:-1] = same_prev[1:]
+    alloc = _shared_array if workers > 1 else (lambda shape, dtype: np.empty(shape, dtype))
+    out = {}
+    for which, n in (("fwd", len(src)), ("rev", len(dst))):
+        out[which] = (alloc((n, nv), np.float64), alloc((n, nv), np.int32), alloc((n, nv), np.int32))
+    _SHARED.update(graph=net.graph, rgraph=net.reversed_graph(), src=src, dst=dst, same_prev=same_prev,
+                   same_next=same_next, **out)
+    try:
+        jobs = [(which, list(range(k, len(src if which == "fwd" else dst), workers)))
+                for which in ("fwd", "rev") for k in range(workers)]
+        jobs = [j for j in jobs if j[1]]
+        if workers > 1:
+            import multiprocessing as mp
+
+            with mp.get_context("fork").Pool(workers) as pool:
+                pool.map(_job, jobs, chunksize=1)
+        else:
+            for j in jobs:
+                _job(j)
+    finally:
+        _SHARED.clear()
+    return out["fwd"] + out["rev"]
+
+
+def shortest_path_trees(net: Network, vehicle_ids: list[str], target_keys: list[str],
+                        workers: int | None = None) -> Trees:
+    """2n Dijkstra trees (scipy.sparse.csgraph): forward per vehicle, reversed per target replica.
+
+    Large problems (vertices x trees above PARALLEL_MIN_WORK) use both cores: the trees are
+    split over forked processes that write into shared memory (scipy's Dijkstra holds the GIL).
+    """
+    import os
+
     src = [net.release_vertex[v] for v in vehicle_ids]
     dst = [net.target_vertex[k] for k in target_keys]
-    fd, fp = dijkstra(net.graph, directed=True, indices=src, return_predecessors=True)
-    rd, rp = dijkstra(net.reversed_graph(), directed=True, indices=dst, return_predecessors=True)
-    fd, fp, rd, rp = (np.atleast_2d(a) for a in (fd, fp, rd, rp))
-    ar = np.arange(net.n_vertices)
-    same_prev = np.zeros(net.n_vertices, bool)
-    same_prev[1:] = net.vline[1:] == net.vline[:-1]
-    same_next = np.zeros(net.n_vertices, bool)
-    same_next[:-1] = same_prev[1:]
-    fwd_run = np.empty(fp.shape, dtype=np.int32)
-    rev_run = np.empty(rp.shape, dtype=np.int32)
-    for k in range(len(fp)):
-        straight = (fp[k] == ar - 1) & same_prev
-        fwd_run[k] = np.maximum.accumulate(np.where(straight, 0, ar))
-    big = net.n_vertices
-    for k in range(len(rp)):
-        straight = (rp[k] == ar + 1) & same_next
-        rev_run[k] = np.minimum.accumulate(np.where(straight, big, ar)[::-1])[::-1]
+    if workers is None:
+        big = net.n_vertices * (len(src) + len(dst)) >= PARALLEL_MIN_WORK
+        workers = min(2, os.cpu_count() or 1) if big and hasattr(os, "fork") else 1
+    fd, fp, fwd_run, rd, rp, rev_run = _all_trees(net, src, dst, workers)
+    for a in (fd, fp, fwd_run, rd, rp, rev_run):
+        a.setflags(write=False)
     return Trees(net=net, sources=tuple(vehicle_ids), sinks=tuple(target_keys), fwd_dist=fd, fwd_pred=fp,
                  rev_dist=rd, rev_pred=rp, fwd_run=fwd_run, rev_run=rev_run)

@@ -103,6 +103,13 @@ def test_trees_distances_and_paths(small_trees):
     assert tr.rev_dist[j, net.release_vertex["a"]] == pytest.approx(tr.length("a", "t1#0"))
 
 
+def test_parallel_trees_equal_serial(small_trees):
+    sc, net, tr = small_trees
+    par = shortest_path_trees(net, ["a", "b"], ["t1#0", "t2#0"], workers=2)
+    for name in ("fwd_dist", "fwd_pred", "rev_dist", "rev_pred", "fwd_run", "rev_run"):
+        assert np.array_equal(getattr(par, name), getattr(tr, name)), name
+
+
 def test_prolongation_picks_the_closest_viable_candidate(small_trees):
     sc, net, tr = small_trees
     vt = sc.vehicles[0].type
