@@ -112,7 +112,8 @@ def cmd_plan(args, out: Output) -> int:
     plan = plan_mission(sc, fallback=not args.no_fallback, progress=out.progress)
     out.progress("planned; writing files")
     summary = export_plan(plan, args.out, firmware=args.firmware, speed_as_true=args.speed_as_true,
-                          xtrack_tol_m=args.xtrack_tol, exit_m=args.exit_distance, kml=args.kml,
+                          xtrack_tol_m=args.xtrack_tol, exit_m=args.exit_distance, l1_period_s=args.l1_period,
+                          l1_damping=args.l1_damping, kml=args.kml,
                           plots=not args.no_plots, network_in_map=args.network_in_map,
                           scenario_file=Path(args.scenario), fence_file=Path(args.fence) if args.fence else None)
     for w in summary.get("warnings", []):
@@ -199,6 +200,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="max distance of the waypoint polyline from the planned curves (default 2 m)")
     sp.add_argument("--exit-distance", type=float, default=1000.0, metavar="M",
                     help="exit waypoint distance past the target along the approach heading (default 1000 m)")
+    sp.add_argument("--l1-period", type=float, default=17.0, metavar="S",
+                    help="the autopilot's NAVL1_PERIOD, for the turn anticipation of curve waypoints (default 17)")
+    sp.add_argument("--l1-damping", type=float, default=0.75, metavar="D",
+                    help="the autopilot's NAVL1_DAMPING (default 0.75)")
     sp.add_argument("--fence", metavar="FILE.plan", help="add a QGC plan's geofence exclusions as obstacles/threats")
     sp.add_argument("--no-plots", action="store_true", help="do not write map.png and timeline.png")
     sp.add_argument("--network-in-map", action="store_true", help="draw the straight network edges faintly")

@@ -279,7 +279,7 @@ def plan_mission(sc: Scenario, *, lines: int | None = None, seed: int | None = N
         cost = np.array([[trees_of[v.id].length(v.id, c[2]) / v.type.speed_mps for c in cols] for v in sc.vehicles])
         forbidden: set[tuple[int, int]] = set()
         asg = None
-        for a_k in range(ASSIGNMENTS_PER_NETWORK):
+        for a_k in range(ASSIGNMENTS_PER_NETWORK if fallback else 1):
             t0 = time.perf_counter()
             asg = bottleneck_assignment(cost, forbidden)
             timings["assign"] += time.perf_counter() - t0

@@ -128,7 +128,8 @@ def fence_lists(plan: FleetPlan) -> tuple[list[list[tuple[float, float]]], list[
 
 
 def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupilot", speed_as_true: bool = False,
-                xtrack_tol_m: float = 2.0, exit_m: float = 1000.0, kml: bool = False, plots: bool = True,
+                xtrack_tol_m: float = 2.0, exit_m: float = 1000.0, l1_period_s: float = 17.0,
+                l1_damping: float = 0.75, kml: bool = False, plots: bool = True,
                 network_in_map: bool = False, scenario_file: Path | None = None,
                 fence_file: Path | None = None) -> dict:
     """Write every file into ``out_dir``; nothing (new) is left there if anything fails.
@@ -148,7 +149,8 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
         err = GcsPlannerError(f"--out {out_dir} exists and is not a directory")
         err.exit_code = 2
         raise err
-    missions = fleet_missions(plan, xtrack_tol_m=xtrack_tol_m, exit_m=exit_m, speed_as_true=speed_as_true)
+    missions = fleet_missions(plan, xtrack_tol_m=xtrack_tol_m, exit_m=exit_m, speed_as_true=speed_as_true,
+                              l1_period_s=l1_period_s, l1_damping=l1_damping)
     polys, circles = fence_lists(plan)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=parent))
     try:
@@ -175,7 +177,10 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
         summary = summary_dict(plan, missions, time.perf_counter() - t0)
         summary["warnings"] = [w for vm in missions for w in vm.warnings]
         summary["export"] = {"firmware": firmware, "speed_as_true": speed_as_true, "xtrack_tol_m": xtrack_tol_m,
-                             "exit_m": exit_m}
+                             "exit_m": exit_m, "l1_period_s": l1_period_s, "l1_damping": l1_damping,
+                             "curve_accept_radius_m": {vm.vehicle_id: next((it.param2 for it in vm.items
+                                                                            if it.param2 > 0 and it.command == 16), 0.0)
+                                                       for vm in missions}}
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
         _move_in(tmp, out_dir)
     finally:

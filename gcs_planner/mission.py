@@ -28,8 +28,24 @@ NAN = float("nan")
 DEFAULT_XTRACK_TOL_M = 2.0
 MAX_TURN_PER_WAYPOINT_DEG = 10.0
 DEFAULT_EXIT_M = 1000.0
-ACCEPT_RADIUS_M = 0.0  # p2 = 0: the autopilot's own WP_RADIUS / turn-angle scaling applies
+ACCEPT_RADIUS_M = 0.0  # p2 = 0 on straight-leg waypoints: the autopilot's own WP_RADIUS / turn scaling applies
 MIN_WAYPOINT_SPACING_M = 1.0
+# Turn anticipation: ArduPlane's L1 controller steers at a point on the *current* leg's line, so on a
+# densely sampled curve it lags outwards by about L1^2 * kappa / 2 and arrives late. Curve waypoints
+# therefore carry an acceptance radius (NAV_WAYPOINT param2, which in ArduPlane replaces the
+# turn-scaled WP_RADIUS) of 0.7 L1: the autopilot moves on to the next leg early and flies the curve.
+# ArduPlane stores that radius in one byte, so it is capped at 255 m.
+ANTICIPATION_FACTOR = 0.7
+MAX_ACCEPT_RADIUS_M = 255.0
+DEFAULT_L1_PERIOD_S = 17.0  # ArduPlane NAVL1_PERIOD default
+DEFAULT_L1_DAMPING = 0.75  # ArduPlane NAVL1_DAMPING default
+
+
+def anticipation_radius(speed_mps: float, l1_period_s: float = DEFAULT_L1_PERIOD_S,
+                        l1_damping: float = DEFAULT_L1_DAMPING) -> float:
+    """Acceptance radius for curve waypoints: 0.7 x the L1 distance at the speed, at most 255 m (whole metres)."""
+    l1 = l1_damping * l1_period_s * speed_mps / math.pi
+    return float(min(MAX_ACCEPT_RADIUS_M, round(ANTICIPATION_FACTOR * l1)))
 # airspeed window the autopilots accept at all (ArduPlane AIRSPEED_MAX is limited to 100 m/s;
 # PX4 and smaller airframes set lower limits): outside it only a warning
 AIRSPEED_WARN_RANGE = (5.0, 100.0)
@@ -105,7 +121,9 @@ def sample_curve_points(traj_s: np.ndarray, traj_k: np.ndarray, tol_m: float) ->
 
 
 def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = DEFAULT_XTRACK_TOL_M,
-                    exit_m: float = DEFAULT_EXIT_M, speed_as_true: bool = False) -> VehicleMission:
+                    exit_m: float = DEFAULT_EXIT_M, speed_as_true: bool = False,
+                    l1_period_s: float = DEFAULT_L1_PERIOD_S, l1_damping: float = DEFAULT_L1_DAMPING,
+                    anticipation_m: float | None = None) -> VehicleMission:
     sc = plan.scenario
     veh = sc.vehicle(vp.vehicle_id)
     tgt = sc.target(vp.target_id)
@@ -129,10 +147,14 @@ def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = D
     elon, elat, _ = GEOD.fwd(tgt.lon_deg, tgt.lat_deg, vp.approach_heading_deg, exit_m)
     items = [MissionItem(command=MAV_CMD_DO_CHANGE_SPEED, frame=MAV_FRAME_MISSION, param1=0.0, param2=v_cmd,
                          param3=-1.0)]
-    for la, lo in zip(lat, lon):
+    k_at = np.abs(np.interp(s, tr.s, tr.curvature))
+    on_curve = k_at > 0
+    on_curve[0] = on_curve[-1] = False
+    rho = anticipation_radius(v_true, l1_period_s, l1_damping) if anticipation_m is None else anticipation_m
+    for la, lo, c in zip(lat, lon, on_curve):
         items.append(MissionItem(command=MAV_CMD_NAV_WAYPOINT, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT, param1=0.0,
-                                 param2=ACCEPT_RADIUS_M, param3=0.0, param4=NAN, x=float(la), y=float(lo),
-                                 z=float(alt)))
+                                 param2=rho if c else ACCEPT_RADIUS_M, param3=0.0, param4=NAN, x=float(la),
+                                 y=float(lo), z=float(alt)))
     target_index = len(items) - 1
     items.append(MissionItem(command=MAV_CMD_NAV_WAYPOINT, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT, param1=0.0,
                              param2=ACCEPT_RADIUS_M, param3=0.0, param4=NAN, x=float(elat), y=float(elon),

@@ -134,3 +134,46 @@ def plot_timeline(plan, path: str | Path) -> None:
     fig.tight_layout()
     fig.savefig(path, metadata=META)
     plt.close(fig)
+
+
+def plot_flight(sc, planned_paths: dict, flight_doc: dict, tracks: dict, path: str | Path) -> None:
+    """Planned paths (solid) and flown tracks (dashed), with every vehicle's timing error."""
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(14, 5.8), dpi=100, gridspec_kw={"width_ratios": [2.6, 1]})
+    _scene(ax, sc)
+    vids = list(flight_doc["vehicles"])
+    for k, vid in enumerate(vids):
+        col = COLORS[k % len(COLORS)]
+        if vid in planned_paths:
+            pp = planned_paths[vid]
+            ax.plot(_km(pp[:, 0]), _km(pp[:, 1]), color=col, lw=1.6, label=f"{vid} planned")
+        if vid in tracks:
+            t, x, y = tracks[vid]
+            arr = flight_doc["vehicles"][vid]["flown_arrival_s"] or t[-1]
+            m = t <= arr
+            ax.plot(_km(x[m]), _km(y[m]), color="k", lw=0.7, ls="--")
+    for t in sc.targets:
+        ax.plot(_km(t.xy[0]), _km(t.xy[1]), marker="*", color="k", ms=11)
+    _scale_bar(ax, sc)
+    ax.set_aspect("equal")
+    ax.set_xlabel("east [km]")
+    ax.set_ylabel("north [km]")
+    ax.plot([], [], color="k", lw=0.7, ls="--", label="flown (simulated autopilot)")
+    ax.legend(fontsize=7, loc="upper right")
+    fl = flight_doc["fleet"]
+    extra = (f"arrival spread {fl['arrival_spread_s']:.2f} s" if "arrival_spread_s" in fl
+             else f"gaps {fl.get('gaps_s')} s (asked {fl.get('delays_s')})")
+    ax.set_title(f"{sc.mission.name}: flown vs planned — {extra}, min separation {fl['min_separation_m']:.0f} m",
+                 fontsize=10)
+    errs = [flight_doc["vehicles"][v]["error_s"] or 0.0 for v in vids]
+    bx.barh(vids, errs, color=[COLORS[k % len(COLORS)] for k in range(len(vids))])
+    tol = flight_doc["settings"]["arrival_tolerance_s"]
+    for s in (-tol, tol):
+        bx.axvline(s, color="r", ls=":", lw=1)
+    bx.axvline(0, color="k", lw=0.8)
+    bx.set_xlim(-max(tol * 1.3, max(abs(e) for e in errs) * 1.2), max(tol * 1.3, max(abs(e) for e in errs) * 1.2))
+    bx.set_xlabel("flown - planned arrival [s]")
+    bx.set_title(f"timing error (tolerance ±{tol:g} s)", fontsize=10)
+    bx.invert_yaxis()
+    fig.tight_layout()
+    fig.savefig(path, metadata=META)
+    plt.close(fig)

@@ -1,0 +1,209 @@
+"""Flying a directory of exported missions and measuring timing, tracking and separation."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from shapely.geometry import LineString, Point
+
+from ..errors import GcsPlannerError, MissionFormatError
+from ..mavlink.files import read_mission_file
+from ..mission import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_WAYPOINT, MissionItem
+from ..scenario import Scenario, load_scenario
+from ..trajectory import closest_approach, shared_target_exemption
+from .model import AutopilotParams, FleetSim
+
+RECORD_DT_S = 0.25
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FlightResult:
+    doc: dict  # flight.json content
+    tracks: dict  # vehicle id -> (t, x, y) flown until the end of the run
+    ok: bool
+
+
+def mission_legs(items: list[MissionItem]) -> tuple[list[tuple[float, float, float, float]], list[float]]:
+    """NAV waypoints (lat, lon, alt, acceptance radius) and the commanded airspeed on every leg after each one."""
+    wps, leg_speed, speed = [], [], math.nan
+    for it in items:
+        if it.command == MAV_CMD_DO_CHANGE_SPEED and it.param2 > 0:
+            speed = it.param2
+        elif it.command == MAV_CMD_NAV_WAYPOINT:
+            if wps:
+                leg_speed.append(speed)
+            wps.append((it.x, it.y, it.z, it.param2))
+    return wps, leg_speed
+
+
+def simulate_missions(sc: Scenario, missions: dict[str, list[MissionItem]], assigned: dict[str, str],
+                      params: AutopilotParams | None = None, planned: dict | None = None,
+                      planned_paths: dict | None = None, arrival_tol_s: float = 1.0) -> FlightResult:
+    """Fly every vehicle's items together from t = 0 and measure the flight.
+
+    ``assigned``: vehicle -> target id; ``planned``: vehicle -> planned arrival time (s);
+    ``planned_paths``: vehicle -> (N, 2) local planned path for the cross-track figure.
+    """
+    params = params or AutopilotParams()
+    vids = [v.id for v in sc.vehicles if v.id in missions]
+    wps_xy, speeds, alts, headings, amax, accept = [], [], [], [], [], []
+    target_leg = {}
+    for vid in vids:
+        veh = sc.vehicle(vid)
+        wps, sp = mission_legs(missions[vid])
+        if len(wps) < 2 or any(math.isnan(s) for s in sp):
+            raise MissionFormatError(f"{vid}: mission needs a speed command and at least two waypoints")
+        lat = np.array([w[0] for w in wps])
+        lon = np.array([w[1] for w in wps])
+        x, y = sc.frame.to_xy(lon, lat)
+        wps_xy.append(np.column_stack([x, y]))
+        accept.append(np.array([w[3] for w in wps]))
+        speeds.append(np.array(sp))
+        alts.append(sc.mission.home_alt_amsl_m + wps[0][2])
+        headings.append(veh.angle_rad)
+        amax.append(veh.type.max_lateral_accel_mps2)
+        tgt = sc.target(assigned[vid])
+        d = np.hypot(x - tgt.xy[0], y - tgt.xy[1])
+        target_leg[vid] = int(np.nonzero(d < 1.0)[0][-1]) if (d < 1.0).any() else len(wps) - 2
+    sim = FleetSim(wps_xy, speeds, np.array(alts), np.array(headings), np.array(amax), params, accept)
+    n = len(vids)
+    tgt_xy = np.array([sc.target(assigned[v]).xy for v in vids])
+    # approach direction: the vehicle's last leg into the target waypoint
+    app = np.array([wps_xy[i][target_leg[v]] - wps_xy[i][target_leg[v] - 1] for i, v in enumerate(vids)])
+    app /= np.hypot(app[:, 0], app[:, 1])[:, None]
+    arrival = np.full(n, np.nan)
+    prev_along = ((sim.pos - tgt_xy) * app).sum(1)
+    rec_every = max(1, int(round(RECORD_DT_S / params.dt_s)))
+    t_rec, p_rec = [0.0], [sim.pos.copy()]
+    t_max = 4.0 * max(float(np.sum(np.hypot(*np.diff(w, axis=0).T)) / np.min(s)) for w, s in zip(wps_xy, speeds)) \
+        + 60.0
+    k = 0
+    while not np.all(sim.done) and sim.t < t_max:
+        sim.step()
+        k += 1
+        along = ((sim.pos - tgt_xy) * app).sum(1)
+        lateral = np.abs((sim.pos - tgt_xy)[:, 0] * app[:, 1] - (sim.pos - tgt_xy)[:, 1] * app[:, 0])
+        near_end = sim.leg >= np.array([target_leg[v] for v in vids])
+        cross = np.isnan(arrival) & (prev_along < 0) & (along >= 0) & near_end & (lateral < 1000.0)
+        if cross.any():
+            frac = -prev_along[cross] / (along[cross] - prev_along[cross])
+            arrival[cross] = sim.t - params.dt_s + frac * params.dt_s
+        prev_along = along
+        if k % rec_every == 0:
+            t_rec.append(sim.t)
+            p_rec.append(sim.pos.copy())
+        if np.all(~np.isnan(arrival)) and sim.t > np.nanmax(arrival) + 5.0:
+            break
+    t_rec = np.array(t_rec)
+    p_rec = np.array(p_rec)  # (T, n, 2)
+    obstacles = [o.polygon for o in sc.obstacles]
+    dsafe = sc.mission.safety_distance_m
+    per = {}
+    failures = []
+    for i, vid in enumerate(vids):
+        alive = t_rec <= (arrival[i] if not np.isnan(arrival[i]) else t_rec[-1])
+        track = LineString(p_rec[alive, i]) if alive.sum() > 1 else None
+        clear = []
+        if track is not None:
+            clear += [float(track.distance(g)) for g in obstacles]
+            clear += [float(track.distance(Point(t.xy)) - t.radius_m) for t in sc.threats]
+        xt = None
+        if planned_paths and vid in planned_paths and track is not None:
+            ref = LineString(planned_paths[vid])
+            xt = float(max(ref.distance(Point(q)) for q in p_rec[alive, i][::4]))
+        rec = {"target": assigned[vid], "flown_arrival_s": None if np.isnan(arrival[i]) else round(float(arrival[i]), 3),
+               "planned_arrival_s": None, "error_s": None,
+               "max_cross_track_m": None if xt is None else round(xt, 2),
+               "min_clearance_m": round(min(clear), 1) if clear else None}
+        if planned and vid in planned:
+            rec["planned_arrival_s"] = round(float(planned[vid]), 3)
+            if rec["flown_arrival_s"] is not None:
+                rec["error_s"] = round(rec["flown_arrival_s"] - rec["planned_arrival_s"], 3)
+                if abs(rec["error_s"]) > arrival_tol_s:
+                    failures.append(f"{vid}: arrives {rec['error_s']:+.2f} s off the plan (tolerance "
+                                    f"{arrival_tol_s:g} s)")
+        if rec["flown_arrival_s"] is None:
+            failures.append(f"{vid}: never crossed the line through {assigned[vid]}")
+        if clear and min(clear) <= 0.0:
+            failures.append(f"{vid}: flies into an obstacle or threat ({min(clear):.1f} m)")
+        per[vid] = rec
+    # separation, time-synchronous, each vehicle until it arrives
+    dmin, pair = float("inf"), None
+    for a in range(n):
+        for b in range(a + 1, n):
+            ka = int(np.searchsorted(t_rec, arrival[a] if not np.isnan(arrival[a]) else t_rec[-1], "right"))
+            kb = int(np.searchsorted(t_rec, arrival[b] if not np.isnan(arrival[b]) else t_rec[-1], "right"))
+            pa, pb = p_rec[:ka, a], p_rec[:kb, b]
+            d, _ = closest_approach(pa, pb, shared_target_exemption(pa, pb, tgt_xy[a], tgt_xy[b], dsafe))
+            if d < dmin:
+                dmin, pair = d, (vids[a], vids[b])
+    fleet: dict = {"min_separation_m": round(dmin, 2) if np.isfinite(dmin) else None,
+                   "min_separation_pair": list(pair) if pair else None, "safety_distance_m": dsafe}
+    if np.isfinite(dmin) and dmin < dsafe:
+        failures.append(f"{pair[0]} and {pair[1]} come {dmin:.0f} m apart (safety {dsafe:g} m)")
+    arr = {v: per[v]["flown_arrival_s"] for v in vids if per[v]["flown_arrival_s"] is not None}
+    if arr and sc.mission.arrival == "simultaneous":
+        fleet["arrival_spread_s"] = round(max(arr.values()) - min(arr.values()), 3)
+    elif arr:
+        order = sorted(arr, key=arr.get)
+        gaps = [round(arr[b] - arr[a], 3) for a, b in zip(order[:-1], order[1:])]
+        fleet.update(order=order, gaps_s=gaps, delays_s=list(sc.mission.delays_s), delay_mode=sc.mission.delay_mode)
+        for k2, (g, want) in enumerate(zip(gaps, sc.mission.delays_s)):
+            if sc.mission.delay_mode == "tight" and abs(g - want) > arrival_tol_s:
+                failures.append(f"gap {k2 + 1} is {g:.2f} s, tight delay {want:g} s asked")
+            if sc.mission.delay_mode == "loose" and g < want - arrival_tol_s:
+                failures.append(f"gap {k2 + 1} is {g:.2f} s, at least {want:g} s asked")
+    doc = {"vehicles": per, "fleet": fleet, "failures": failures,
+           "settings": {"dt_s": params.dt_s, "l1_period_s": params.l1_period_s, "l1_damping": params.l1_damping,
+                        "wp_radius_m": params.wp_radius_m, "speed_time_constant_s": params.speed_time_constant_s,
+                        "max_roll_rate_dps": params.max_roll_rate_dps,
+                        "wind_mps": list(params.wind_mps), "arrival_tolerance_s": arrival_tol_s}}
+    tracks = {vid: (t_rec, p_rec[:, i, 0], p_rec[:, i, 1]) for i, vid in enumerate(vids)}
+    return FlightResult(doc=doc, tracks=tracks, ok=not failures)
+
+
+def planned_paths_of(d: Path, sc: Scenario) -> dict:
+    """Planned paths (local frame) from DIR/paths.geojson, if present."""
+    paths = {}
+    pg = Path(d) / "paths.geojson"
+    if pg.exists():
+        for f in json.loads(pg.read_text())["features"]:
+            c = np.array(f["geometry"]["coordinates"])
+            x, y = sc.frame.to_xy(c[:, 0], c[:, 1])
+            paths[f["properties"]["vehicle"]] = np.column_stack([x, y])
+    return paths
+
+
+def simulate_dir(out_dir: str | Path, scenario: str | Path | None = None, params: AutopilotParams | None = None,
+                 arrival_tol_s: float = 1.0, fmt: str = "plan") -> tuple[FlightResult, Scenario]:
+    d = Path(out_dir)
+    scen = Path(scenario) if scenario else d / "scenario.geojson"
+    if not scen.exists():
+        err = GcsPlannerError(f"no scenario: give --scenario (no {scen})")
+        err.exit_code = 2
+        raise err
+    sc = load_scenario(scen)
+    summary = json.loads((d / "summary.json").read_text()) if (d / "summary.json").exists() else {}
+    missions, assigned, planned = {}, {}, {}
+    for v in sc.vehicles:
+        f = d / f"{v.id}.{fmt}"
+        if not f.exists():
+            raise MissionFormatError(f"{f}: missing (every vehicle of the scenario needs its mission file)")
+        _, items = read_mission_file(f)
+        missions[v.id] = items
+        info = summary.get("vehicles", {}).get(v.id)
+        if info:
+            assigned[v.id] = info["target"]
+            planned[v.id] = info["arrival_time_s"]
+        else:  # no summary: the target is the scenario target nearest to the last-but-one waypoint
+            wps, _ = mission_legs(items)
+            lat, lon = wps[-2][0], wps[-2][1]
+            x, y = sc.frame.to_xy(lon, lat)
+            assigned[v.id] = min(sc.targets, key=lambda t: math.hypot(t.xy[0] - x, t.xy[1] - y)).id
+    paths = planned_paths_of(d, sc)
+    res = simulate_missions(sc, missions, assigned, params, planned or None, paths or None, arrival_tol_s)
+    return res, sc
