@@ -115,7 +115,8 @@ def simulate_missions(sc: Scenario, missions: dict[str, list[MissionItem]], assi
         if planned_paths and vid in planned_paths and track is not None:
             ref = LineString(planned_paths[vid])
             xt = float(max(ref.distance(Point(q)) for q in p_rec[alive, i][::4]))
-        rec = {"target": assigned[vid], "flown_arrival_s": None if np.isnan(arrival[i]) else round(float(arrival[i]), 3),
+        flown_t = None if np.isnan(arrival[i]) else round(float(arrival[i]), 3)
+        rec = {"target": assigned[vid], "flown_arrival_s": flown_t,
                "planned_arrival_s": None, "error_s": None,
                "max_cross_track_m": None if xt is None else round(xt, 2),
                "min_clearance_m": round(min(clear), 1) if clear else None}
