@@ -43,6 +43,203 @@ def cmd_simulate(args, out) -> int:
     return EXIT_OK if res.ok else EXIT_INFEASIBLE
 
 
+def _links(args) -> dict[str, str]:
+    links = {}
+    for spec in args.link or []:
+        vid, sep, url = spec.partition("=")
+        if not sep or not vid or not url:
+            raise _usage(f"--link {spec!r}: use VEHICLE=URL, e.g. uav1=udpout:127.0.0.1:14550")
+        links[vid] = url
+    return links
+
+
+def _sysids(args) -> dict[str, int]:
+    out = {}
+    for spec in args.sysid or []:
+        vid, sep, num = spec.partition("=")
+        if not sep or not num.isdigit():
+            raise _usage(f"--sysid {spec!r}: use VEHICLE=N")
+        out[vid] = int(num)
+    return out
+
+
+def _usage(msg: str):
+    from .errors import GcsPlannerError
+
+    e = GcsPlannerError(msg)
+    e.exit_code = 2
+    return e
+
+
+def _fleet_jobs(d: Path, links: dict[str, str]):
+    from .mavlink.files import read_mission_file
+
+    jobs = []
+    for vid, url in links.items():
+        f = d / f"{vid}.plan"
+        if not f.exists():
+            f = d / f"{vid}.waypoints"
+        if not f.exists():
+            raise _usage(f"no mission file for vehicle {vid!r} in {d} (expected {vid}.plan or {vid}.waypoints)")
+        home, items = read_mission_file(f)
+        jobs.append((vid, url, items, home or (items[1].x, items[1].y, 0.0)))
+    return jobs
+
+
+class _Progress:
+    def __init__(self, out) -> None:
+        self.out = out
+        self.last: dict[str, float] = {}
+
+    def __call__(self, vid: str, stage: str, k: int, n: int) -> None:
+        import time
+
+        now = time.monotonic()
+        if k == n or now - self.last.get(vid, 0.0) > 0.5:
+            self.last[vid] = now
+            self.out.progress(f"{vid}: {stage} {k}/{n}")
+
+
+def cmd_upload(args, out) -> int:
+    from .errors import EXIT_LINK
+    from .mavlink.link import fleet_upload, read_signing_key
+    from .mavlink.protocol import ProtocolConfig
+
+    d = Path(args.dir)
+    links = _links(args)
+    if not links:
+        raise _usage("give at least one --link VEHICLE=URL")
+    jobs = _fleet_jobs(d, links)
+    key = read_signing_key(args.signing_key) if args.signing_key else None
+    if args.backend == "mavsdk":
+        if key is not None:
+            raise _usage("--signing-key is supported by the pymavlink backend only")
+        import threading
+
+        from .mavlink.mavsdk_backend import upload_mavsdk
+
+        results: dict = {}
+        ths = [threading.Thread(target=lambda j=j: results.__setitem__(j[0], upload_mavsdk(j[0], j[1], j[2],
+                                                                                            args.heartbeat_timeout)))
+               for j in jobs]
+        for t in ths:
+            t.start()
+        for t in ths:
+            t.join()
+        res = [results[j[0]] for j in jobs]
+    else:
+        cfg = ProtocolConfig(ack_timeout_s=args.ack_timeout, item_timeout_s=args.item_timeout, retries=args.retries)
+        res = fleet_upload(jobs, cfg, _sysids(args), key, args.heartbeat_timeout, args.attempts,
+                           progress=_Progress(out))
+    doc = {"backend": args.backend, "vehicles": [r.as_dict() for r in res], "ok": all(r.ok for r in res)}
+    out.emit_json(doc)
+    out.text(f"{'vehicle':<10} {'sysid':>5} {'items':>5} {'upload s':>9} {'read-back s':>11} {'retries':>7}  result")
+    for r in res:
+        out.text(f"{r.vehicle_id:<10} {r.sysid if r.sysid is not None else '-':>5} {r.items:>5} {r.upload_s:>9.2f} "
+                 f"{r.readback_s:>11.2f} {r.retries:>7}  {'verified' if r.ok else 'FAILED at ' + r.stage}")
+    for r in res:
+        if not r.ok:
+            print(f"FAIL {r.vehicle_id} ({r.url}): {r.error}", file=sys.stderr)
+    return EXIT_OK if doc["ok"] else EXIT_LINK
+
+
+def cmd_download(args, out) -> int:
+    from .mavlink.files import write_plan, write_waypoints
+    from .mavlink.link import MAV_AUTOPILOT_ARDUPILOTMEGA, Link, read_signing_key
+    from .mavlink.protocol import MissionClient, ProtocolConfig
+
+    dest = Path(args.out)
+    if dest.suffix not in (".plan", ".waypoints"):
+        raise _usage(f"--out {dest}: the file must end in .plan or .waypoints")
+    key = read_signing_key(args.signing_key) if args.signing_key else None
+    link = Link(args.link, key)
+    try:
+        hb = link.heartbeat(args.heartbeat_timeout, args.sysid)
+        cfg = ProtocolConfig(ack_timeout_s=args.ack_timeout, item_timeout_s=args.item_timeout, retries=args.retries)
+        client = MissionClient(link.send, link.recv, hb.get_srcSystem(), hb.get_srcComponent(), cfg)
+        items = client.download()
+    finally:
+        link.close()
+    home = (0.0, 0.0, 0.0)
+    if int(hb.autopilot) == MAV_AUTOPILOT_ARDUPILOTMEGA and items:
+        home, items = (items[0].x, items[0].y, items[0].z), items[1:]
+    else:
+        first = next((it for it in items if it.command == 16), None)
+        if first is not None:
+            home = (first.x, first.y, 0.0)
+    tmp = dest.with_name(f".{dest.name}.tmp")
+    if dest.suffix == ".plan":
+        speed = next((it.param2 for it in items if it.command == 178), 0.0)
+        write_plan(tmp, items, home, cruise_speed=speed,
+                   firmware="ardupilot" if int(hb.autopilot) == MAV_AUTOPILOT_ARDUPILOTMEGA else "px4")
+    else:
+        write_waypoints(tmp, items, home)
+    tmp.replace(dest)
+    out.emit_json({"items": len(items), "file": str(dest), "sysid": hb.get_srcSystem()})
+    out.text(f"downloaded {len(items)} items from system {hb.get_srcSystem()} into {dest}")
+    return EXIT_OK
+
+
+def cmd_start(args, out) -> int:
+    import threading
+
+    from .errors import EXIT_LINK, LinkError
+    from .mavlink.link import Link, read_signing_key, start_mission
+
+    links = _links(args)
+    if not links:
+        raise _usage("give at least one --link VEHICLE=URL")
+    key = read_signing_key(args.signing_key) if args.signing_key else None
+    sysids = _sysids(args)
+    barrier = threading.Barrier(len(links))
+    results: dict = {}
+
+    def run(vid, url):
+        try:
+            link = Link(url, key)
+        except LinkError as e:
+            results[vid] = {"ok": False, "error": str(e)}
+            barrier.abort()
+            return
+        try:
+            results[vid] = start_mission(link, sysids.get(vid), args.heartbeat_timeout, barrier)
+        except (LinkError, threading.BrokenBarrierError) as e:
+            results[vid] = {"ok": False, "error": str(e) or "another link failed before the start"}
+            barrier.abort()
+        finally:
+            link.close()
+
+    ths = [threading.Thread(target=run, args=(v, u)) for v, u in links.items()]
+    for t in ths:
+        t.start()
+    for t in ths:
+        t.join()
+    out.emit_json(results)
+    for vid, r in results.items():
+        out.text(f"{vid}: " + (", ".join(f"{k}: {v}" for k, v in r.get("acks", {}).items()) or r.get("error", "")))
+    for vid, r in results.items():
+        if not r.get("ok"):
+            print(f"FAIL {vid}: {r.get('error') or r.get('acks')}", file=sys.stderr)
+    return EXIT_OK if all(r.get("ok") for r in results.values()) else EXIT_LINK
+
+
+def _transport_options(sp, fleet: bool) -> None:
+    if fleet:
+        sp.add_argument("--link", action="append", metavar="VEHICLE=URL",
+                        help="vehicle id and pymavlink connection string, e.g. uav1=udpout:127.0.0.1:14550, "
+                             "uav2=tcp:10.0.0.2:5760, uav3=/dev/ttyUSB0,57600 (repeat per vehicle)")
+        sp.add_argument("--sysid", action="append", metavar="VEHICLE=N",
+                        help="only talk to system N on that link (default: the first vehicle heartbeat)")
+    sp.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (32 bytes: 64 hex digits or raw)")
+    sp.add_argument("--heartbeat-timeout", type=float, default=5.0, metavar="S",
+                    help="wait this long for a vehicle heartbeat (default 5 s)")
+    sp.add_argument("--ack-timeout", type=float, default=1.5, metavar="S",
+                    help="mission protocol timeout for COUNT/requests/ACK (default 1.5 s)")
+    sp.add_argument("--item-timeout", type=float, default=0.25, metavar="S",
+                    help="per-item timeout when reading back (default 0.25 s)")
+    sp.add_argument("--retries", type=int, default=5, help="retries per protocol step (default 5)")
+
+
 def add_link_commands(add) -> None:
     """Register simulate, upload, download and start."""
     sp = add("simulate", "fly the missions in DIR with a fixed-wing autopilot model and check timing and "
@@ -61,3 +258,23 @@ def add_link_commands(add) -> None:
     sp.add_argument("--wind", type=float, nargs=2, metavar=("EAST", "NORTH"),
                     help="constant wind in m/s (default none) to show its effect")
     sp.add_argument("--no-plots", action="store_true", help="do not write flight.png")
+
+    sp = add("upload", "upload every vehicle's mission in DIR over its MAVLink link concurrently, read each back "
+                       "and compare item for item; exit 0 only if all are verified, else 4", cmd_upload)
+    sp.add_argument("dir", metavar="DIR")
+    _transport_options(sp, fleet=True)
+    sp.add_argument("--backend", choices=["pymavlink", "mavsdk"], default="pymavlink",
+                    help="mission protocol implementation (default: the project's pymavlink client)")
+    sp.add_argument("--attempts", type=int, default=1,
+                    help="whole-transfer attempts per vehicle when a transfer breaks off (default 1)")
+
+    sp = add("download", "download the mission of one vehicle into a .plan or .waypoints file", cmd_download)
+    sp.add_argument("--link", required=True, metavar="URL", help="pymavlink connection string")
+    sp.add_argument("--sysid", type=int, help="system id to talk to (default: the first vehicle heartbeat)")
+    sp.add_argument("--out", required=True, metavar="FILE", help="FILE.plan or FILE.waypoints")
+    _transport_options(sp, fleet=False)
+
+    sp = add("start", "start all missions together (ArduPilot: mode AUTO, then MAV_CMD_MISSION_START; others: "
+                      "MAV_CMD_MISSION_START) and report each acknowledgement", cmd_start)
+    sp.add_argument("dir", metavar="DIR", nargs="?", help="mission directory (only for the record)")
+    _transport_options(sp, fleet=True)

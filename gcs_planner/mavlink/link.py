@@ -1,0 +1,217 @@
+"""Real links (pymavlink connections), heartbeats, signing, and the fleet upload / start logic."""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink2
+
+from ..errors import LinkError
+from ..mission import MissionItem
+from .encode import compare_missions
+from .protocol import MissionClient, MissionTransferError, ProtocolConfig
+
+GCS_SYSID = 255
+GCS_COMPID = 190
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_AUTOPILOT_PX4 = 12
+ARDUPLANE_MODE_AUTO = 10
+
+
+def read_signing_key(path: str | Path) -> bytes:
+    """A 32-byte MAVLink 2 signing key from a file: 64 hex digits, or 32 raw bytes."""
+    data = Path(path).read_bytes()
+    text = data.strip()
+    try:
+        if len(text) == 64:
+            return bytes.fromhex(text.decode("ascii"))
+    except (UnicodeDecodeError, ValueError):
+        pass
+    if len(data) == 32:
+        return data
+    err = LinkError(f"{path}: a signing key must be 32 bytes (64 hex digits or 32 raw bytes), got {len(data)} bytes")
+    err.exit_code = 2
+    raise err
+
+
+class Link:
+    """One pymavlink connection with a receive function suitable for MissionClient."""
+
+    def __init__(self, url: str, signing_key: bytes | None = None, source_system: int = GCS_SYSID) -> None:
+        self.url = url
+        try:
+            self.conn = mavutil.mavlink_connection(url, source_system=source_system, source_component=GCS_COMPID,
+                                                   dialect="common", autoreconnect=False, force_connected=False)
+        except Exception as e:  # noqa: BLE001 - pymavlink raises many kinds
+            raise LinkError(f"{url}: cannot open link: {e}") from None
+        self.conn.mav.robust_parsing = True
+        if signing_key is not None:
+            self.conn.setup_signing(signing_key, sign_outgoing=True)
+        self.lock = threading.Lock()
+
+    def send(self, msg) -> None:
+        with self.lock:
+            self.conn.mav.send(msg)
+
+    def recv(self, timeout: float):
+        return self.conn.recv_match(blocking=True, timeout=max(timeout, 0.001))
+
+    def heartbeat(self, timeout_s: float, sysid: int | None = None):
+        """Wait for a vehicle heartbeat (not a GCS's); returns the message."""
+        end = time.monotonic() + timeout_s
+        hb = mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+        next_hb = 0.0
+        while time.monotonic() < end:
+            if time.monotonic() >= next_hb:
+                self.send(hb)  # lets udpin peers (and proxies) learn our address
+                next_hb = time.monotonic() + 0.25
+            m = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
+            if m is None or m.type == mavlink2.MAV_TYPE_GCS:
+                continue
+            if sysid is not None and m.get_srcSystem() != sysid:
+                continue
+            return m
+        sig = self.conn.mav.signing
+        if sig.secret_key is not None and sig.badsig_count:
+            raise LinkError(f"{self.url}: {sig.badsig_count} messages with a bad signature and no valid heartbeat "
+                            f"within {timeout_s:g} s: wrong --signing-key?")
+        raise LinkError(f"{self.url}: no vehicle heartbeat within {timeout_s:g} s")
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        except Exception:  # noqa: BLE001
+            pass
+
+
+@dataclass
+class VehicleResult:
+    vehicle_id: str
+    url: str
+    ok: bool = False
+    stage: str = "connect"
+    error: str = ""
+    sysid: int | None = None
+    items: int = 0
+    upload_s: float = 0.0
+    readback_s: float = 0.0
+    retries: int = 0
+    resent: int = 0
+    extra: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return {"vehicle": self.vehicle_id, "url": self.url, "verified": self.ok, "stage": self.stage,
+                "error": self.error, "sysid": self.sysid, "items": self.items, "upload_s": round(self.upload_s, 3),
+                "readback_s": round(self.readback_s, 3), "retries": self.retries, "resent_items": self.resent,
+                **self.extra}
+
+
+def home_item(home: tuple[float, float, float]) -> MissionItem:
+    return MissionItem(command=16, frame=0, x=home[0], y=home[1], z=home[2])
+
+
+def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tuple[float, float, float],
+                      cfg: ProtocolConfig, sysid: int | None, heartbeat_s: float, attempts: int,
+                      progress=None) -> VehicleResult:
+    """Upload one vehicle's mission, read it back and compare item for item.
+
+    ArduPilot keeps home at seq 0: the upload then starts with a home item and the read-back
+    ignores what the vehicle reports at seq 0.
+    """
+    res = VehicleResult(vid, link.url)
+    try:
+        hb = link.heartbeat(heartbeat_s, sysid)
+        res.sysid = hb.get_srcSystem()
+        res.extra["autopilot"] = int(hb.autopilot)
+        comp = hb.get_srcComponent()
+        ardupilot = int(hb.autopilot) == MAV_AUTOPILOT_ARDUPILOTMEGA
+        sent = ([home_item(home)] if ardupilot else []) + list(items)
+        res.items = len(sent)
+        last: Exception | None = None
+        for a in range(attempts):
+            client = MissionClient(link.send, link.recv, res.sysid, comp, cfg,
+                                   progress=(lambda k, n: progress(vid, "upload", k, n)) if progress else None)
+            try:
+                res.stage = "upload"
+                st = client.upload(sent)
+                res.upload_s += st.seconds
+                res.stage = "read-back"
+                got = client.download()
+                res.readback_s += client.stats.seconds
+                res.retries += client.stats.retries
+                res.resent += client.stats.resent_items
+                cmp_sent, cmp_got = (sent[1:], got[1:]) if ardupilot else (sent, got)
+                diff = compare_missions(cmp_sent, cmp_got)
+                if diff:
+                    raise MissionTransferError("read-back differs: " + "; ".join(diff[:3]))
+                res.ok = True
+                res.stage = "verified"
+                res.extra["transfer_attempts"] = a + 1
+                return res
+            except MissionTransferError as e:
+                last = e
+                res.retries += client.stats.retries
+                res.resent += client.stats.resent_items
+                if getattr(e, "code", None) not in (None,) and e.code != 0 and "read-back" not in str(e):
+                    break  # the vehicle refused with a result code: retrying will not change it
+        res.error = str(last)
+    except LinkError as e:
+        res.error = str(e)
+    return res
+
+
+def fleet_upload(jobs: list[tuple[str, str, list[MissionItem], tuple[float, float, float]]], cfg: ProtocolConfig,
+                 sysids: dict[str, int], signing_key: bytes | None, heartbeat_s: float = 5.0, attempts: int = 1,
+                 progress=None) -> list[VehicleResult]:
+    """Upload every vehicle's mission concurrently (one thread per link)."""
+    results: dict[str, VehicleResult] = {}
+
+    def run(vid, url, items, home):
+        try:
+            link = Link(url, signing_key)
+        except LinkError as e:
+            results[vid] = VehicleResult(vid, url, error=str(e))
+            return
+        try:
+            results[vid] = upload_and_verify(link, vid, items, home, cfg, sysids.get(vid), heartbeat_s, attempts,
+                                             progress)
+        finally:
+            link.close()
+
+    threads = [threading.Thread(target=run, args=j, daemon=True) for j in jobs]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    return [results[j[0]] for j in jobs]
+
+
+def start_mission(link: Link, sysid: int | None, heartbeat_s: float, barrier: threading.Barrier | None) -> dict:
+    """Switch to AUTO (ArduPilot) and send MAV_CMD_MISSION_START; report each COMMAND_ACK."""
+    hb = link.heartbeat(heartbeat_s, sysid)
+    ts, tc = hb.get_srcSystem(), hb.get_srcComponent()
+    acks = {}
+    if barrier is not None:
+        barrier.wait(timeout=heartbeat_s + 5)
+    cmds = []
+    if int(hb.autopilot) == MAV_AUTOPILOT_ARDUPILOTMEGA:
+        cmds.append(("DO_SET_MODE AUTO", mavlink2.MAV_CMD_DO_SET_MODE, [1, ARDUPLANE_MODE_AUTO, 0, 0, 0, 0, 0]))
+    cmds.append(("MISSION_START", mavlink2.MAV_CMD_MISSION_START, [0, 0, 0, 0, 0, 0, 0]))
+    for name, cmd, p in cmds:
+        result = None
+        for _ in range(3):
+            link.send(mavlink2.MAVLink_command_long_message(ts, tc, cmd, 0, *p))
+            end = time.monotonic() + 1.5
+            while time.monotonic() < end:
+                m = link.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.2)
+                if m is not None and m.get_srcSystem() == ts and int(m.command) == cmd:
+                    result = int(m.result)
+                    break
+            if result is not None:
+                break
+        acks[name] = "no ACK" if result is None else mavlink2.enums["MAV_RESULT"][result].name
+    return {"sysid": ts, "acks": acks, "ok": all(v == "MAV_RESULT_ACCEPTED" for v in acks.values())}

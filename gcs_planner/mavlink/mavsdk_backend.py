@@ -1,0 +1,84 @@
+"""Upload through MAVSDK's MissionRaw plugin (``--backend mavsdk``), with the same read-back rule."""
+
+from __future__ import annotations
+
+import time
+
+from ..errors import LinkError
+from ..mission import MissionItem
+from .encode import compare_missions, deg_to_int
+from .link import VehicleResult
+
+
+def mavsdk_url(url: str) -> str:
+    """pymavlink connection string -> MAVSDK connection URL."""
+    if "://" in url:
+        return url
+    kind, _, rest = url.partition(":")
+    if kind in ("udpout", "udpin", "tcpin"):
+        return f"{kind}://{rest}"
+    if kind == "udp":
+        return f"udpin://{rest}"
+    if kind == "tcp":
+        return f"tcpout://{rest}"
+    if url.startswith("/dev/") or url.upper().startswith("COM"):
+        dev, _, baud = url.partition(",")
+        return f"serial://{dev}:{baud or 57600}"
+    raise LinkError(f"{url}: cannot turn this connection string into a MAVSDK URL")
+
+
+def _to_mavsdk(items: list[MissionItem]):
+    from mavsdk.plugins.mission_raw import MissionItem as MItem
+
+    out = []
+    for k, it in enumerate(items):
+        glob = it.frame in (0, 3, 5, 6, 10, 11)
+        out.append(MItem(seq=k, frame=it.frame, command=it.command, current=1 if k == 0 else 0,
+                         autocontinue=int(it.autocontinue), param1=it.param1, param2=it.param2, param3=it.param3,
+                         param4=it.param4, x=deg_to_int(it.x) if glob else int(it.x),
+                         y=deg_to_int(it.y) if glob else int(it.y), z=it.z, mission_type=0))
+    return out
+
+
+def _from_mavsdk(m) -> MissionItem:
+    glob = m.frame in (0, 3, 5, 6, 10, 11)
+    return MissionItem(command=m.command, frame=m.frame, param1=m.param1, param2=m.param2, param3=m.param3,
+                       param4=m.param4, x=m.x / 1e7 if glob else float(m.x), y=m.y / 1e7 if glob else float(m.y),
+                       z=m.z, autocontinue=bool(m.autocontinue))
+
+
+def upload_mavsdk(vid: str, url: str, items: list[MissionItem], timeout_s: float = 10.0) -> VehicleResult:
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk.plugins.mission_raw import MissionRaw, MissionRawError
+
+    res = VehicleResult(vid, url)
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        result = sdk.add_any_connection(mavsdk_url(url))
+        if int(result) != 0:
+            raise LinkError(f"{url}: MAVSDK could not open the connection ({result})")
+        system = sdk.first_autopilot(timeout_s)
+        if system is None:
+            raise LinkError(f"{url}: no autopilot seen by MAVSDK within {timeout_s:g} s")
+        mr = MissionRaw(system)
+        res.items = len(items)
+        t0 = time.monotonic()
+        res.stage = "upload"
+        mr.upload_mission(_to_mavsdk(items))
+        res.upload_s = time.monotonic() - t0
+        res.stage = "read-back"
+        t1 = time.monotonic()
+        got = [_from_mavsdk(m) for m in mr.download_mission()]
+        res.readback_s = time.monotonic() - t1
+        diff = compare_missions(items, got)
+        if diff:
+            raise LinkError("read-back differs: " + "; ".join(diff[:3]))
+        res.ok = True
+        res.stage = "verified"
+    except MissionRawError as e:
+        res.error = f"MAVSDK: {e}"
+    except LinkError as e:
+        res.error = str(e)
+    finally:
+        sdk.destroy()
+    return res

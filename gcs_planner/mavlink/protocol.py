@@ -1,0 +1,205 @@
+"""MAVLink mission protocol, ground side (devguide "Mission Protocol"), on injected send/receive.
+
+``send(msg)`` transmits a pymavlink message; ``recv(timeout_s)`` returns the next received
+message or None when the timeout passes. No sockets in here, so every branch is unit-testable.
+Upload: MISSION_COUNT -> answer MISSION_REQUEST_INT and legacy MISSION_REQUEST with
+MISSION_ITEM_INT (re-requests are answered again) -> MISSION_ACK. Download: MISSION_REQUEST_LIST
+-> MISSION_COUNT -> MISSION_REQUEST_INT per item -> MISSION_ITEM_INT -> our MISSION_ACK.
+Only a fully accepted transfer is a success; messages of other systems or mission types are ignored.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from ..errors import LinkError
+from ..mission import MissionItem
+from .encode import item_to_msg, msg_to_item
+
+RESULT_NAMES = {k: v.name for k, v in mavlink2.enums["MAV_MISSION_RESULT"].items() if k < 100}
+
+
+def result_name(code: int) -> str:
+    return RESULT_NAMES.get(int(code), f"MAV_MISSION_RESULT {code}")
+
+
+class MissionTransferError(LinkError):
+    """A mission transfer failed; ``code`` is the MAV_MISSION_RESULT when the vehicle sent one."""
+
+    def __init__(self, message: str, code: int | None = None) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ProtocolConfig:
+    ack_timeout_s: float = 1.5  # waiting for a request / MISSION_COUNT / MISSION_ACK
+    item_timeout_s: float = 0.25  # waiting for one item on download
+    retries: int = 5
+    mission_type: int = 0
+
+
+@dataclass
+class TransferStats:
+    retries: int = 0
+    resent_items: int = 0
+    ignored: int = 0
+    seconds: float = 0.0
+    log: list[str] = field(default_factory=list)
+
+
+class MissionClient:
+    def __init__(self, send: Callable, recv: Callable, target_system: int, target_component: int = 1,
+                 config: ProtocolConfig | None = None, clock: Callable[[], float] = time.monotonic,
+                 progress: Callable[[int, int], None] | None = None) -> None:
+        self.send = send
+        self.recv = recv
+        self.ts = int(target_system)
+        self.tc = int(target_component)
+        self.cfg = config or ProtocolConfig()
+        self.clock = clock
+        self.progress = progress
+        self.stats = TransferStats()
+
+    # ------------------------------------------------------------------ helpers
+    def _mine(self, msg) -> bool:
+        if msg is None or msg.get_type() == "BAD_DATA":
+            return False
+        if msg.get_srcSystem() != self.ts:
+            return False
+        mt = getattr(msg, "mission_type", 0)
+        if msg.get_type() in ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK", "MISSION_COUNT",
+                              "MISSION_ITEM_INT", "MISSION_ITEM") and mt != self.cfg.mission_type:
+            self.stats.ignored += 1
+            return False
+        return True
+
+    def _wait(self, types: tuple[str, ...], timeout: float):
+        """Next message of ours of one of ``types`` within ``timeout`` (None on timeout)."""
+        end = self.clock() + timeout
+        while True:
+            left = end - self.clock()
+            if left <= 0:
+                return None
+            msg = self.recv(left)
+            if msg is None:
+                continue
+            if self._mine(msg) and msg.get_type() in types:
+                return msg
+
+    # ------------------------------------------------------------------ upload
+    def upload(self, items: list[MissionItem]) -> TransferStats:
+        t0 = self.clock()
+        n = len(items)
+        cfg = self.cfg
+        count = mavlink2.MAVLink_mission_count_message(self.ts, self.tc, n, cfg.mission_type)
+        self.send(count)
+        sent: set[int] = set()
+        last_sent: int | None = None
+        tries = 0
+        want = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
+        while True:
+            msg = self._wait(want, cfg.ack_timeout_s)
+            if msg is None:
+                tries += 1
+                self.stats.retries += 1
+                if tries > cfg.retries:
+                    what = "MISSION_COUNT" if last_sent is None else f"item {last_sent}"
+                    raise MissionTransferError(f"upload failed: no answer to {what} after {cfg.retries} retries "
+                                               f"({cfg.ack_timeout_s:g} s each)")
+                if last_sent is None:
+                    self.send(count)
+                else:
+                    self.send(item_to_msg(items[last_sent], last_sent, self.ts, self.tc,
+                                          mission_type=cfg.mission_type))
+                    self.stats.resent_items += 1
+                continue
+            if msg.get_type() == "MISSION_ACK":
+                code = int(msg.type)
+                if code != 0:
+                    raise MissionTransferError(f"upload rejected by the vehicle: {result_name(code)} ({code})",
+                                               code)
+                missing = sorted(set(range(n)) - sent)
+                if missing:
+                    raise MissionTransferError(f"vehicle acknowledged the upload before requesting items "
+                                               f"{missing[:5]}{'...' if len(missing) > 5 else ''}: not accepted")
+                self.stats.seconds = self.clock() - t0
+                return self.stats
+            seq = int(msg.seq)
+            if seq >= n or seq < 0:
+                raise MissionTransferError(f"upload failed: vehicle requested item {seq}, the mission has {n} items",
+                                           13)
+            if seq in sent:
+                self.stats.resent_items += 1
+            tries = 0
+            self.send(item_to_msg(items[seq], seq, self.ts, self.tc, mission_type=cfg.mission_type))
+            sent.add(seq)
+            last_sent = seq
+            if self.progress:
+                self.progress(len(sent), n)
+
+    # ------------------------------------------------------------------ download
+    def download(self) -> list[MissionItem]:
+        t0 = self.clock()
+        cfg = self.cfg
+        req_list = mavlink2.MAVLink_mission_request_list_message(self.ts, self.tc, cfg.mission_type)
+        self.send(req_list)
+        tries = 0
+        while True:
+            msg = self._wait(("MISSION_COUNT", "MISSION_ACK"), cfg.ack_timeout_s)
+            if msg is not None and msg.get_type() == "MISSION_ACK" and int(msg.type) != 0:
+                raise MissionTransferError(f"download refused: {result_name(msg.type)} ({int(msg.type)})",
+                                           int(msg.type))
+            if msg is not None and msg.get_type() == "MISSION_COUNT":
+                n = int(msg.count)
+                break
+            tries += 1
+            self.stats.retries += 1
+            if tries > cfg.retries:
+                raise MissionTransferError(f"download failed: no MISSION_COUNT after {cfg.retries} retries")
+            self.send(req_list)
+        items: list[MissionItem] = []
+        for seq in range(n):
+            req = mavlink2.MAVLink_mission_request_int_message(self.ts, self.tc, seq, cfg.mission_type)
+            self.send(req)
+            tries = 0
+            while True:
+                msg = self._wait(("MISSION_ITEM_INT", "MISSION_ACK", "MISSION_COUNT"), cfg.item_timeout_s)
+                if msg is not None and msg.get_type() == "MISSION_ACK" and int(msg.type) != 0:
+                    raise MissionTransferError(f"download aborted by the vehicle at item {seq}: "
+                                               f"{result_name(msg.type)} ({int(msg.type)})", int(msg.type))
+                if msg is not None and msg.get_type() == "MISSION_ITEM_INT":
+                    if int(msg.seq) == seq:
+                        items.append(msg_to_item(msg))
+                        break
+                    self.stats.ignored += 1
+                    self.stats.log.append(f"item {int(msg.seq)} received while waiting for {seq}")
+                    continue
+                if msg is not None:
+                    continue  # a repeated MISSION_COUNT: keep waiting for the item
+                tries += 1
+                self.stats.retries += 1
+                if tries > cfg.retries:
+                    raise MissionTransferError(f"download failed: no item {seq} after {cfg.retries} retries "
+                                               f"({cfg.item_timeout_s:g} s each)")
+                self.send(req)
+            if self.progress:
+                self.progress(seq + 1, n)
+        self.send(mavlink2.MAVLink_mission_ack_message(self.ts, self.tc, 0, cfg.mission_type))
+        self.stats.seconds = self.clock() - t0
+        return items
+
+    def clear_all(self) -> None:
+        msg = mavlink2.MAVLink_mission_clear_all_message(self.ts, self.tc, self.cfg.mission_type)
+        for _ in range(self.cfg.retries + 1):
+            self.send(msg)
+            ack = self._wait(("MISSION_ACK",), self.cfg.ack_timeout_s)
+            if ack is not None:
+                if int(ack.type) != 0:
+                    raise MissionTransferError(f"clear refused: {result_name(ack.type)}", int(ack.type))
+                return
+        raise MissionTransferError("no answer to MISSION_CLEAR_ALL")

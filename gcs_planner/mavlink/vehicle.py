@@ -1,0 +1,238 @@
+"""The project's own vehicle side of the mission protocol, and a UDP vehicle endpoint.
+
+Used where nothing real can stand in: scripted protocol faults (a real autopilot cannot be told
+to misbehave on cue), a receiver that insists on MAVLink 2 signatures, and simulated aircraft
+streaming GLOBAL_POSITION_INT for the closed-loop tests. ``faults`` names misbehaviours:
+
+upload:   ignore_count, ignore_first_count, no_request_1, wrong_seq_request, error_ack_on_count,
+          no_final_ack, error_final_ack, early_ack
+download: ignore_request_list, ignore_first_request_list, no_item_0, no_item_1, drop_item_1_once,
+          wrong_seq_item, error_ack_on_list
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink2
+
+from ..mission import MissionItem
+from .encode import item_to_msg, msg_to_item
+
+ITEM_TIMEOUT_S = 0.5
+ITEM_RETRIES = 10
+
+
+class MissionServer:
+    """Vehicle-side mission protocol state machine on an injected ``send``."""
+
+    def __init__(self, send: Callable, sysid: int, compid: int = 1, faults: set[str] | None = None,
+                 error_code: int = 6, clock: Callable[[], float] = time.monotonic,
+                 item_timeout_s: float = ITEM_TIMEOUT_S, item_retries: int = ITEM_RETRIES) -> None:
+        self.item_timeout_s = item_timeout_s
+        self.item_retries = item_retries
+        self.send = send
+        self.sysid = sysid
+        self.compid = compid
+        self.faults = set(faults or ())
+        self.error_code = error_code
+        self.clock = clock
+        self.mission: list[MissionItem] = []
+        self.incoming: list[MissionItem | None] | None = None
+        self.expect = 0
+        self.peer = (255, 190)
+        self.last_request = 0.0
+        self.request_tries = 0
+        self.counts_seen = 0
+        self.lists_seen = 0
+        self.dropped_item_1 = False
+        self.received_missions: list[list[MissionItem]] = []
+        self.current = 0
+        self.started = False
+        self.commands: list[int] = []
+
+    def _ack(self, code: int, mission_type: int = 0) -> None:
+        self.send(mavlink2.MAVLink_mission_ack_message(self.peer[0], self.peer[1], code, mission_type))
+
+    def _request(self, seq: int) -> None:
+        if "wrong_seq_request" in self.faults:
+            seq = len(self.incoming or []) + 3
+        self.send(mavlink2.MAVLink_mission_request_int_message(self.peer[0], self.peer[1], seq, 0))
+        self.last_request = self.clock()
+
+    def handle(self, msg) -> None:
+        t = msg.get_type()
+        if t == "BAD_DATA":
+            return
+        if getattr(msg, "target_system", self.sysid) not in (self.sysid, 0):
+            return
+        self.peer = (msg.get_srcSystem(), msg.get_srcComponent())
+        if t == "MISSION_COUNT":
+            self.counts_seen += 1
+            if "ignore_count" in self.faults or ("ignore_first_count" in self.faults and self.counts_seen == 1):
+                return
+            if "error_ack_on_count" in self.faults:
+                self._ack(self.error_code)
+                return
+            n = int(msg.count)
+            self.incoming = [None] * n
+            self.expect = 0
+            self.request_tries = 0
+            if n == 0:
+                self._finish_upload()
+            else:
+                self._request(0)
+        elif t in ("MISSION_ITEM_INT", "MISSION_ITEM") and self.incoming is None:
+            # the last item again after we finished: our ACK was lost, say it again
+            if self.received_missions and int(msg.seq) == len(self.mission) - 1 and "no_final_ack" not in self.faults:
+                self._ack(0)
+        elif t in ("MISSION_ITEM_INT", "MISSION_ITEM") and self.incoming is not None:
+            seq = int(msg.seq)
+            if seq != self.expect:
+                return  # a duplicate or stale item: the pending request will be repeated
+            self.incoming[seq] = msg_to_item(msg)
+            self.expect += 1
+            self.request_tries = 0
+            if "early_ack" in self.faults and seq == 0 and len(self.incoming) > 1:
+                self._ack(0)
+                self.incoming = None
+                return
+            if self.expect >= len(self.incoming):
+                self._finish_upload()
+            elif not ("no_request_1" in self.faults and self.expect == 1):
+                self._request(self.expect)
+            else:
+                self.last_request = float("inf")
+        elif t == "MISSION_REQUEST_LIST":
+            self.lists_seen += 1
+            if "ignore_request_list" in self.faults or ("ignore_first_request_list" in self.faults
+                                                         and self.lists_seen == 1):
+                return
+            if "error_ack_on_list" in self.faults:
+                self._ack(self.error_code)
+                return
+            self.send(mavlink2.MAVLink_mission_count_message(self.peer[0], self.peer[1], len(self.mission), 0))
+        elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            seq = int(msg.seq)
+            if seq >= len(self.mission):
+                self._ack(13)
+                return
+            if ("no_item_0" in self.faults and seq == 0) or ("no_item_1" in self.faults and seq == 1):
+                return
+            if "drop_item_1_once" in self.faults and seq == 1 and not self.dropped_item_1:
+                self.dropped_item_1 = True
+                return
+            out = seq + 1 if "wrong_seq_item" in self.faults and seq + 1 < len(self.mission) else seq
+            self.send(item_to_msg(self.mission[out], out, self.peer[0], self.peer[1]))
+        elif t == "MISSION_CLEAR_ALL":
+            self.mission = []
+            self._ack(0)
+        elif t == "COMMAND_LONG":
+            self.commands.append(int(msg.command))
+            ok = int(msg.command) in (mavlink2.MAV_CMD_MISSION_START, mavlink2.MAV_CMD_DO_SET_MODE)
+            if int(msg.command) == mavlink2.MAV_CMD_MISSION_START:
+                self.started = True
+            self.send(mavlink2.MAVLink_command_ack_message(int(msg.command), 0 if ok else 3, 0, 0,
+                                                           self.peer[0], self.peer[1]))
+
+    def _finish_upload(self) -> None:
+        items = list(self.incoming or [])
+        self.incoming = None
+        if "no_final_ack" in self.faults:
+            return
+        if "error_final_ack" in self.faults:
+            self._ack(self.error_code)
+            return
+        self.mission = items
+        self.received_missions.append(items)
+        self._ack(0)
+
+    def poll(self) -> None:
+        """Re-request a pending item after a timeout (the vehicle drives the upload)."""
+        if self.incoming is None or self.expect >= len(self.incoming):
+            return
+        if self.clock() - self.last_request > self.item_timeout_s:
+            self.request_tries += 1
+            if self.request_tries > self.item_retries:
+                self.incoming = None
+                return
+            self._request(self.expect)
+
+
+class VehicleEndpoint:
+    """A simulated vehicle on a UDP port: heartbeats, the mission protocol, optional telemetry.
+
+    ``position`` (optional) returns (lat_deg, lon_deg, alt_m, heading_deg) for GLOBAL_POSITION_INT.
+    ``signing_key`` makes the endpoint accept only messages signed with that key.
+    """
+
+    def __init__(self, url: str, sysid: int, faults: set[str] | None = None, signing_key: bytes | None = None,
+                 autopilot: int = mavlink2.MAV_AUTOPILOT_GENERIC, position: Callable | None = None,
+                 telemetry_hz: float = 10.0, error_code: int = 6, item_timeout_s: float = ITEM_TIMEOUT_S,
+                 item_retries: int = ITEM_RETRIES) -> None:
+        self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=1, dialect="common")
+        self.conn.mav.robust_parsing = True
+        self.rejected = 0
+        if signing_key is not None:
+            self.conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=self._unsigned)
+        self.server = MissionServer(self._send, sysid, faults=faults, error_code=error_code,
+                                    item_timeout_s=item_timeout_s, item_retries=item_retries)
+        self.autopilot = autopilot
+        self.position = position
+        self.telemetry_hz = telemetry_hz
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._lock = threading.Lock()
+        self.boot = time.monotonic()
+
+    def _unsigned(self, mav, msg_id) -> bool:
+        self.rejected += 1
+        return False
+
+    def _send(self, msg) -> None:
+        with self._lock:
+            try:
+                self.conn.mav.send(msg)
+            except OSError:
+                pass  # no peer address yet
+
+    def start(self) -> VehicleEndpoint:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2)
+        self.conn.close()
+
+    def __enter__(self) -> VehicleEndpoint:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def _run(self) -> None:
+        next_hb = 0.0
+        next_pos = 0.0
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_hb:
+                self._send(mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_FIXED_WING, self.autopilot, 0, 0, 4,
+                                                              3))
+                next_hb = now + 1.0
+            if self.position is not None and now >= next_pos and self.server.started:
+                lat, lon, alt, hdg = self.position()
+                self._send(mavlink2.MAVLink_global_position_int_message(
+                    int((now - self.boot) * 1000) & 0xFFFFFFFF, int(round(lat * 1e7)), int(round(lon * 1e7)),
+                    int(alt * 1000), int(alt * 1000), 0, 0, 0, int(hdg * 100) % 36000))
+                next_pos = now + 1.0 / self.telemetry_hz
+            try:
+                msg = self.conn.recv_match(blocking=True, timeout=0.02)
+            except OSError:
+                msg = None
+            if msg is not None:
+                self.server.handle(msg)
+            self.server.poll()

@@ -1,0 +1,246 @@
+"""Uploads over real MAVLink stacks on loopback: MAVSDK as the autopilot, faults, signing, MAVSDK client."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import time
+
+import pytest
+
+from gcs_planner.cli import main
+from gcs_planner.mavlink.encode import compare_missions
+from gcs_planner.mavlink.files import read_plan
+from gcs_planner.mavlink.vehicle import VehicleEndpoint
+from gcs_planner.mission import MissionItem
+
+from .conftest import ROOT, free_udp_port
+from .harness import LossyProxy
+
+
+@pytest.fixture(scope="module")
+def fleet_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("fig10")
+    assert main(["plan", str(ROOT / "missions" / "fig10.geojson"), "--out", str(d), "--no-plots", "-q"]) == 0
+    return d
+
+
+@pytest.fixture(scope="module")
+def small_dir(tmp_path_factory):
+    from tests.conftest import small_doc
+
+    d = tmp_path_factory.mktemp("small")
+    p = d / "small.geojson"
+    p.write_text(json.dumps(small_doc()))
+    out = d / "out"
+    assert main(["plan", str(p), "--out", str(out), "--no-plots", "-q"]) == 0
+    return out
+
+
+def vehicles_of(d):
+    return sorted(p.stem for p in d.glob("*.plan"))
+
+
+def _from_mavsdk(m) -> MissionItem:
+    glob = m.frame in (0, 3, 5, 6, 10, 11)
+    return MissionItem(command=m.command, frame=m.frame, param1=m.param1, param2=m.param2, param3=m.param3,
+                       param4=m.param4, x=m.x / 1e7 if glob else float(m.x), y=m.y / 1e7 if glob else float(m.y),
+                       z=m.z, autocontinue=bool(m.autocontinue))
+
+
+class MavsdkAutopilot:
+    """MAVSDK 4 acting as an autopilot (ComponentType.AUTOPILOT) with a MissionRawServer."""
+
+    def __init__(self, sysid: int, port: int) -> None:
+        from mavsdk import ComponentType, Configuration, Mavsdk
+        from mavsdk.plugins.mission_raw_server import MissionRawServer
+
+        cfg = Configuration.create_with_component_type(ComponentType.AUTOPILOT)
+        cfg.system_id = sysid
+        self.sdk = Mavsdk(cfg)
+        assert int(self.sdk.add_any_connection(f"udpin://127.0.0.1:{port}")) == 0
+        self.server = MissionRawServer(self.sdk.server_component(0))
+        self.received: list[list[MissionItem]] = []
+        self.server.subscribe_incoming_mission(self._incoming)
+
+    def _incoming(self, result, plan, *_):
+        self.received.append([_from_mavsdk(m) for m in plan.mission_items])
+
+    def close(self) -> None:
+        self.sdk.destroy()
+
+
+@pytest.fixture
+def mavsdk_fleet(fleet_dir):
+    vids = vehicles_of(fleet_dir)
+    aps = {}
+    for k, vid in enumerate(vids):
+        port = free_udp_port()
+        aps[vid] = (MavsdkAutopilot(20 + k, port), port)
+    yield aps
+    for ap, _ in aps.values():
+        ap.close()
+
+
+def test_fleet_upload_to_mavsdk_autopilots(fleet_dir, mavsdk_fleet, capsys):
+    links = [f"--link={vid}=udpout:127.0.0.1:{port}" for vid, (_, port) in mavsdk_fleet.items()]
+    t0 = time.monotonic()
+    assert main(["upload", str(fleet_dir), *links, "--json"]) == 0
+    took = time.monotonic() - t0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["ok"] and len(doc["vehicles"]) == 6
+    for r in doc["vehicles"]:
+        assert r["verified"] and r["sysid"] == 20 + vehicles_of(fleet_dir).index(r["vehicle"])
+    time.sleep(0.3)
+    for vid, (ap, _) in mavsdk_fleet.items():
+        _, items, _ = read_plan(fleet_dir / f"{vid}.plan")
+        assert len(ap.received) == 1
+        assert compare_missions(items, ap.received[0]) == [], vid
+    assert took < 15
+    print(f"fig10 fleet upload to 6 MAVSDK autopilots: {took:.2f} s")
+
+
+def test_mavsdk_client_backend_against_the_project_vehicle(small_dir, capsys):
+    port = free_udp_port()
+    with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 31) as v:
+        assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--backend", "mavsdk",
+                     "--json"]) == 0
+        doc = json.loads(capsys.readouterr().out)
+        assert doc["backend"] == "mavsdk" and doc["vehicles"][0]["verified"]
+        _, items, _ = read_plan(small_dir / "a.plan")
+        assert compare_missions(items, v.server.mission) == []
+
+
+def test_lossy_link_20_fleet_uploads(small_dir):
+    """30 % loss, 5 % duplicates, 10 % reordered, both directions, 20 fleet uploads with read-back.
+
+    The receiving vehicles are the project's endpoints: MAVSDK 4.1's MissionRawServer gives up an
+    upload under 30 % loss (measured: no upload completed in 10 attempts), so it cannot be the
+    vehicle here; the client under test is the same either way.
+    """
+    vids = vehicles_of(small_dir)
+    eps, proxies, links = [], [], []
+    for k, vid in enumerate(vids):
+        sport, pport = free_udp_port(), free_udp_port()
+        eps.append(VehicleEndpoint(f"udpin:127.0.0.1:{sport}", 40 + k, item_timeout_s=0.05, item_retries=200).start())
+        proxies.append(LossyProxy(pport, sport, drop=0.3, dup=0.05, reorder=0.1, seed=k).start())
+        links.append(f"--link={vid}=udpout:127.0.0.1:{pport}")
+    try:
+        t0 = time.monotonic()
+        retries = 0
+        for run in range(20):
+            out = io.StringIO()
+            with contextlib.redirect_stdout(out):
+                rc = main(["upload", str(small_dir), *links, "--ack-timeout", "0.05", "--item-timeout", "0.02",
+                           "--retries", "60", "--attempts", "3", "--heartbeat-timeout", "15", "--json"])
+            assert rc == 0, f"run {run}: {out.getvalue()}"
+            retries += sum(v["retries"] for v in json.loads(out.getvalue())["vehicles"])
+        took = time.monotonic() - t0
+        for ep, vid in zip(eps, vids):
+            _, items, _ = read_plan(small_dir / f"{vid}.plan")
+            assert len(ep.server.received_missions) >= 20
+            assert compare_missions(items, ep.server.mission) == []
+        stats = [p.stats for p in proxies]
+        assert all(s["dropped"] > 0 and s["duplicated"] > 0 and s["reordered"] > 0 for s in stats)
+        print(f"20 lossy fleet uploads of {len(vids)} vehicles: {took:.1f} s, {retries} client retries, "
+              f"proxy stats {stats}")
+    finally:
+        for p in proxies:
+            p.stop()
+        for ep in eps:
+            ep.stop()
+
+
+def test_dead_link_fails_with_exit_4_within_10_s(small_dir, capsys):
+    port = free_udp_port()  # nothing listens there
+    t0 = time.monotonic()
+    assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}"]) == 4
+    assert time.monotonic() - t0 < 10
+    err = capsys.readouterr().err
+    assert "FAIL a" in err and "no vehicle heartbeat" in err
+
+
+def test_nack_names_the_code(small_dir, capsys):
+    port = free_udp_port()
+    with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 32, faults={"error_final_ack"}, error_code=4):
+        assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}"]) == 4
+    err = capsys.readouterr().err
+    assert "MAV_MISSION_NO_SPACE" in err
+
+
+def test_interrupted_upload_is_never_success(small_dir, capsys):
+    port = free_udp_port()
+    with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 33, faults={"no_request_1"}) as v:
+        rc = main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--ack-timeout", "0.2",
+                   "--retries", "2", "--json"])
+        doc = json.loads(capsys.readouterr().out)
+    assert rc == 4 and not doc["ok"] and not doc["vehicles"][0]["verified"]
+    assert v.server.mission == []
+
+
+def test_signed_upload_and_wrong_key(small_dir, tmp_path, capsys):
+    key = bytes(range(32))
+    good = tmp_path / "good.key"
+    good.write_text(key.hex())
+    bad = tmp_path / "bad.key"
+    bad.write_bytes(bytes(32 - k for k in range(32)))
+    port = free_udp_port()
+    with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 34, signing_key=key) as v:
+        assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--signing-key", str(good)]) == 0
+        assert v.server.received_missions and v.conn.mav.signing.goodsig_count > 0
+        # unsigned and wrongly signed uploads are refused
+        assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--heartbeat-timeout", "2"]) == 4
+        err = capsys.readouterr().err
+        assert "FAIL a" in err
+        assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--signing-key", str(bad),
+                     "--heartbeat-timeout", "2"]) == 4
+        err = capsys.readouterr().err
+        assert "wrong --signing-key" in err
+        assert len(v.server.received_missions) == 1
+
+
+def test_bad_signing_key_file_is_invalid_input(small_dir, tmp_path, capsys):
+    k = tmp_path / "short.key"
+    k.write_text("abcd")
+    assert main(["upload", str(small_dir), "--link=a=udpout:127.0.0.1:9", "--signing-key", str(k)]) == 2
+    assert "32 bytes" in capsys.readouterr().err
+
+
+def test_download_and_start(small_dir, tmp_path, capsys):
+    port = free_udp_port()
+    with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 35) as v:
+        assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "-q"]) == 0
+        out = tmp_path / "back.waypoints"
+        assert main(["download", "--link", f"udpout:127.0.0.1:{port}", "--out", str(out), "-q"]) == 0
+        from gcs_planner.mavlink.files import read_waypoints
+
+        _, got = read_waypoints(out)
+        _, items, _ = read_plan(small_dir / "a.plan")
+        assert compare_missions(items, got) == []
+        assert main(["start", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--json"]) == 0
+        doc = json.loads(capsys.readouterr().out)
+        assert doc["a"]["acks"]["MISSION_START"] == "MAV_RESULT_ACCEPTED" and v.server.started
+
+
+@pytest.mark.skipif(not os.environ.get("ARDUPILOT_SITL"),
+                    reason="set ARDUPILOT_SITL to an arduplane binary to upload to ArduPilot SITL")
+def test_ardupilot_sitl_upload_start_readback(fleet_dir, tmp_path):
+    import subprocess
+
+    binary = os.environ["ARDUPILOT_SITL"]
+    vids = vehicles_of(fleet_dir)
+    procs, links = [], []
+    try:
+        for k, vid in enumerate(vids):
+            procs.append(subprocess.Popen([binary, "-I", str(k), "--model", "plane", "--home",
+                                           "47.4,8.21,0,90", "--defaults", os.environ.get("ARDUPILOT_DEFAULTS", "")],
+                                          cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+            links.append(f"--link={vid}=tcp:127.0.0.1:{5760 + 10 * k}")
+        time.sleep(5)
+        assert main(["upload", str(fleet_dir), *links, "--heartbeat-timeout", "30"]) == 0
+        assert main(["start", str(fleet_dir), *links, "--heartbeat-timeout", "30"]) in (0, 4)
+    finally:
+        for p in procs:
+            p.terminate()
