@@ -43,7 +43,8 @@ class VirtualLink:
         deadline = self.now + timeout
         while not self.to_client:
             # the server's next re-request, if one is due before the deadline
-            nxt = self.server.last_request + self.server.item_timeout_s + 1e-9 if self.server.incoming is not None else float("inf")
+            srv = self.server
+            nxt = srv.last_request + srv.item_timeout_s + 1e-9 if srv.incoming is not None else float("inf")
             if nxt <= deadline and nxt > self.now:
                 self.now = nxt
                 self.server.poll()
