@@ -172,7 +172,8 @@ class VehicleEndpoint:
     def __init__(self, url: str, sysid: int, faults: set[str] | None = None, signing_key: bytes | None = None,
                  autopilot: int = mavlink2.MAV_AUTOPILOT_GENERIC, position: Callable | None = None,
                  telemetry_hz: float = 10.0, error_code: int = 6, item_timeout_s: float = ITEM_TIMEOUT_S,
-                 item_retries: int = ITEM_RETRIES) -> None:
+                 item_retries: int = ITEM_RETRIES, time_fn: Callable[[], float] | None = None) -> None:
+        self.time_fn = time_fn
         self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=1, dialect="common")
         self.conn.mav.robust_parsing = True
         self.rejected = 0
@@ -225,8 +226,9 @@ class VehicleEndpoint:
                 next_hb = now + 1.0
             if self.position is not None and now >= next_pos and self.server.started:
                 lat, lon, alt, hdg = self.position()
+                t_ms = (self.time_fn() if self.time_fn else now - self.boot) * 1000
                 self._send(mavlink2.MAVLink_global_position_int_message(
-                    int((now - self.boot) * 1000) & 0xFFFFFFFF, int(round(lat * 1e7)), int(round(lon * 1e7)),
+                    int(t_ms) & 0xFFFFFFFF, int(round(lat * 1e7)), int(round(lon * 1e7)),
                     int(alt * 1000), int(alt * 1000), 0, 0, 0, int(hdg * 100) % 36000))
                 next_pos = now + 1.0 / self.telemetry_hz
             try:

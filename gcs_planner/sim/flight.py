@@ -40,18 +40,11 @@ def mission_legs(items: list[MissionItem]) -> tuple[list[tuple[float, float, flo
     return wps, leg_speed
 
 
-def simulate_missions(sc: Scenario, missions: dict[str, list[MissionItem]], assigned: dict[str, str],
-                      params: AutopilotParams | None = None, planned: dict | None = None,
-                      planned_paths: dict | None = None, arrival_tol_s: float = 1.0) -> FlightResult:
-    """Fly every vehicle's items together from t = 0 and measure the flight.
-
-    ``assigned``: vehicle -> target id; ``planned``: vehicle -> planned arrival time (s);
-    ``planned_paths``: vehicle -> (N, 2) local planned path for the cross-track figure.
-    """
-    params = params or AutopilotParams()
+def fleet_sim_for(sc: Scenario, missions: dict[str, list[MissionItem]], params: AutopilotParams
+                  ) -> tuple[FleetSim, list[str], list[np.ndarray], list[np.ndarray]]:
+    """A FleetSim of every vehicle's mission items (waypoints projected into the scenario's frame)."""
     vids = [v.id for v in sc.vehicles if v.id in missions]
     wps_xy, speeds, alts, headings, amax, accept = [], [], [], [], [], []
-    target_leg = {}
     for vid in vids:
         veh = sc.vehicle(vid)
         wps, sp = mission_legs(missions[vid])
@@ -66,10 +59,25 @@ def simulate_missions(sc: Scenario, missions: dict[str, list[MissionItem]], assi
         alts.append(sc.mission.home_alt_amsl_m + wps[0][2])
         headings.append(veh.angle_rad)
         amax.append(veh.type.max_lateral_accel_mps2)
-        tgt = sc.target(assigned[vid])
-        d = np.hypot(x - tgt.xy[0], y - tgt.xy[1])
-        target_leg[vid] = int(np.nonzero(d < 1.0)[0][-1]) if (d < 1.0).any() else len(wps) - 2
     sim = FleetSim(wps_xy, speeds, np.array(alts), np.array(headings), np.array(amax), params, accept)
+    return sim, vids, wps_xy, speeds
+
+
+def simulate_missions(sc: Scenario, missions: dict[str, list[MissionItem]], assigned: dict[str, str],
+                      params: AutopilotParams | None = None, planned: dict | None = None,
+                      planned_paths: dict | None = None, arrival_tol_s: float = 1.0) -> FlightResult:
+    """Fly every vehicle's items together from t = 0 and measure the flight.
+
+    ``assigned``: vehicle -> target id; ``planned``: vehicle -> planned arrival time (s);
+    ``planned_paths``: vehicle -> (N, 2) local planned path for the cross-track figure.
+    """
+    params = params or AutopilotParams()
+    sim, vids, wps_xy, speeds = fleet_sim_for(sc, missions, params)
+    target_leg = {}
+    for i, vid in enumerate(vids):
+        tgt = sc.target(assigned[vid])
+        d = np.hypot(wps_xy[i][:, 0] - tgt.xy[0], wps_xy[i][:, 1] - tgt.xy[1])
+        target_leg[vid] = int(np.nonzero(d < 1.0)[0][-1]) if (d < 1.0).any() else len(d) - 2
     n = len(vids)
     tgt_xy = np.array([sc.target(assigned[v]).xy for v in vids])
     # approach direction: the vehicle's last leg into the target waypoint
