@@ -38,7 +38,7 @@ def _scale_bar(ax, sc) -> None:
     x0, y0, x1, y1 = sc.area.bounds
     span = (x1 - x0) / 1000
     length = 1 if span < 8 else 2 if span < 20 else 5 if span < 60 else 10
-    bx, by = _km(x0) + 0.03 * span, _km(y0) + 0.04 * (y1 - y0) / 1000
+    bx, by = _km(x1) - 0.03 * span - length, _km(y0) + 0.04 * (y1 - y0) / 1000
     ax.plot([bx, bx + length], [by, by], color="k", lw=3)
     ax.text(bx + length / 2, by + 0.015 * (y1 - y0) / 1000, f"{length} km", ha="center", va="bottom", fontsize=8)
 
@@ -47,8 +47,8 @@ def plot_map(plan, path: str | Path, network: bool = False, flown: dict | None =
     """Map: area, obstacles, threats, every path (critical in red), starts, targets, scale bar."""
     sc = plan.scenario
     x0, y0, x1, y1 = sc.area.bounds
-    w = 11.0
-    h = max(4.0, min(11.0, w * (y1 - y0) / max(x1 - x0, 1.0) + 1.2))
+    w = 13.0
+    h = max(4.0, min(11.0, 10.0 * (y1 - y0) / max(x1 - x0, 1.0) + 1.2))
     fig, ax = plt.subplots(figsize=(w, h), dpi=110)
     _scene(ax, sc)
     if network:
@@ -73,15 +73,22 @@ def plot_map(plan, path: str | Path, network: bool = False, flown: dict | None =
                     xytext=(_km(tr.x[0]), _km(tr.y[0])),
                     arrowprops=dict(arrowstyle="-|>", color=col, lw=1.5), zorder=5)
         ax.plot(_km(tr.x[0]), _km(tr.y[0]), "o", color=col, ms=5, zorder=5)
-        ax.text(_km(tr.x[0]) - 0.25, _km(tr.y[0]) + 0.25, vp.vehicle_id, fontsize=8, color=col, ha="right",
-                zorder=6)
+        # the label sits behind the start point, opposite to the release heading
+        ax.text(_km(tr.x[0] - 700 * np.cos(ang)), _km(tr.y[0] - 700 * np.sin(ang)), vp.vehicle_id, fontsize=8,
+                color=col, ha="center", va="center", zorder=6,
+                bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.7))
     for t in sc.targets:
         ax.plot(_km(t.xy[0]), _km(t.xy[1]), marker="*", color="k", ms=12, zorder=6)
         for a in t.approach_angles_rad:
             ax.annotate("", xy=(_km(t.xy[0]), _km(t.xy[1])),
                         xytext=(_km(t.xy[0] - 1500 * np.cos(a)), _km(t.xy[1] - 1500 * np.sin(a))),
                         arrowprops=dict(arrowstyle="-|>", color="k", lw=1.2), zorder=6)
-        ax.text(_km(t.xy[0]) + 0.3, _km(t.xy[1]) + 0.3, t.id, fontsize=9, weight="bold", zorder=7)
+    labels: dict[tuple[float, float], list[str]] = {}
+    for t in sc.targets:  # targets sharing one point get one label
+        labels.setdefault((round(t.xy[0]), round(t.xy[1])), []).append(t.id)
+    for (tx, ty), ids in labels.items():
+        ax.text(_km(tx) + 0.3, _km(ty) + 0.3, " / ".join(ids), fontsize=9, weight="bold", zorder=7,
+                bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.7))
     _scale_bar(ax, sc)
     ax.set_aspect("equal")
     ax.set_xlim(_km(x0) - 0.5, _km(x1) + 0.5)
@@ -92,7 +99,7 @@ def plot_map(plan, path: str | Path, network: bool = False, flown: dict | None =
     ax.set_title(f"{sc.mission.name}: {kind}, mission time {plan.mission_time_s:.1f} s, "
                  f"min separation {plan.min_separation_m:.0f} m (safety {sc.mission.safety_distance_m:.0f} m)",
                  fontsize=10)
-    ax.legend(loc="upper right", fontsize=7, framealpha=0.85)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     fig.tight_layout()
     fig.savefig(path, metadata=META)
     plt.close(fig)
@@ -114,13 +121,14 @@ def plot_timeline(plan, path: str | Path) -> None:
         order = sorted(plan.vehicles, key=lambda v: v.arrival_time_s)
         for v in order:
             ax.axvline(v.arrival_time_s, color="0.5", ls=":", lw=1)
-        for a, b, d in zip(order[:-1], order[1:], sc.mission.delays_s):
-            y = 0.5
+        top = max(np.hypot(v.trajectory.x[0] - sc.target(v.target_id).xy[0],
+                           v.trajectory.y[0] - sc.target(v.target_id).xy[1]) for v in plan.vehicles) / 1000
+        for k, (a, b, d) in enumerate(zip(order[:-1], order[1:], sc.mission.delays_s)):
+            y = top * (0.12 + 0.08 * (k % 2))
             ax.annotate("", xy=(b.arrival_time_s, y), xytext=(a.arrival_time_s, y),
                         arrowprops=dict(arrowstyle="<->", color="k"))
-            ax.text(0.5 * (a.arrival_time_s + b.arrival_time_s), y + 0.3,
-                    f"{b.arrival_time_s - a.arrival_time_s:.1f} s\n(asked {d:g} s, {sc.mission.delay_mode})",
-                    ha="center", fontsize=8)
+            ax.text(0.5 * (a.arrival_time_s + b.arrival_time_s), y + top * 0.015,
+                    f"{b.arrival_time_s - a.arrival_time_s:.1f} s (asked {d:g})", ha="center", va="bottom", fontsize=8)
     else:
         ax.axvline(plan.mission_time_s, color="0.5", ls=":", lw=1)
     ax.set_xlabel("time since release [s]")
@@ -128,7 +136,8 @@ def plot_timeline(plan, path: str | Path) -> None:
     ax.set_xlim(0, None)
     ax.set_ylim(0, None)
     ax.grid(alpha=0.3)
-    ax.set_title(f"{sc.mission.name}: distance to target over time (mission time {plan.mission_time_s:.1f} s)",
+    kind = "" if plan.arrival == "simultaneous" else f", {sc.mission.delay_mode} delays"
+    ax.set_title(f"{sc.mission.name}: distance to target over time (mission time {plan.mission_time_s:.1f} s{kind})",
                  fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
