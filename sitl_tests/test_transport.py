@@ -13,6 +13,7 @@ import pytest
 from gcs_planner.cli import main
 from gcs_planner.mavlink.encode import compare_missions
 from gcs_planner.mavlink.files import read_plan
+from gcs_planner.mavlink.mavsdk_backend import from_mavsdk_item
 from gcs_planner.mavlink.vehicle import VehicleEndpoint
 from gcs_planner.mission import MissionItem
 
@@ -43,13 +44,6 @@ def vehicles_of(d):
     return sorted(p.stem for p in d.glob("*.plan"))
 
 
-def _from_mavsdk(m) -> MissionItem:
-    glob = m.frame in (0, 3, 5, 6, 10, 11)
-    return MissionItem(command=m.command, frame=m.frame, param1=m.param1, param2=m.param2, param3=m.param3,
-                       param4=m.param4, x=m.x / 1e7 if glob else float(m.x), y=m.y / 1e7 if glob else float(m.y),
-                       z=m.z, autocontinue=bool(m.autocontinue))
-
-
 class MavsdkAutopilot:
     """MAVSDK 4 acting as an autopilot (ComponentType.AUTOPILOT) with a MissionRawServer."""
 
@@ -66,7 +60,7 @@ class MavsdkAutopilot:
         self.server.subscribe_incoming_mission(self._incoming)
 
     def _incoming(self, result, plan, *_):
-        self.received.append([_from_mavsdk(m) for m in plan.mission_items])
+        self.received.append([from_mavsdk_item(m) for m in plan.mission_items])
 
     def close(self) -> None:
         self.sdk.destroy()

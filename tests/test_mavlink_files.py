@@ -16,6 +16,7 @@ from gcs_planner.export import export_plan
 from gcs_planner.geodesy import GEOD, eas_to_tas
 from gcs_planner.mavlink.encode import compare_missions, deg_to_int, pack_items, parse_items
 from gcs_planner.mavlink.files import read_plan, read_waypoints
+from gcs_planner.mavlink.mavsdk_backend import from_mavsdk_item
 from gcs_planner.mission import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_WAYPOINT, fleet_missions
 from gcs_planner.scenario import load_scenario
 
@@ -193,24 +194,15 @@ def test_mavsdk_importers_read_both_files(exported, mavsdk_ground):
     for name, (_, d, missions) in exported.items():
         for vm in missions:
             q = mr.import_qgroundcontrol_mission(str(d / f"{vm.vehicle_id}.plan"))
-            got = [_from_mavsdk(m) for m in q.mission_items]
+            got = [from_mavsdk_item(m) for m in q.mission_items]
             assert compare_missions(list(vm.items), got) == [], name
             plan_doc = json.loads((d / f"{vm.vehicle_id}.plan").read_text())
             assert len(q.geofence_items) > 0 or not plan_doc["geoFence"]["polygons"]
             w = mr.import_mission_planner_mission(str(d / f"{vm.vehicle_id}.waypoints"))
             assert len(w.mission_items) == len(vm.items) + 1
-            got_w = [_from_mavsdk(m) for m in w.mission_items[1:]]
+            got_w = [from_mavsdk_item(m) for m in w.mission_items[1:]]
             assert compare_missions(list(vm.items), got_w) == [], name
             assert w.mission_items[0].x == deg_to_int(vm.home[0])
-
-
-def _from_mavsdk(m):
-    from gcs_planner.mission import MissionItem
-
-    glob = m.frame in (0, 3, 5, 6, 10, 11)
-    return MissionItem(command=m.command, frame=m.frame, param1=m.param1, param2=m.param2, param3=m.param3,
-                       param4=m.param4, x=m.x / 1e7 if glob else m.x, y=m.y / 1e7 if glob else m.y, z=m.z,
-                       autocontinue=bool(m.autocontinue))
 
 
 @pytest.fixture(scope="module")

@@ -130,8 +130,6 @@ def test_random_paths_are_flyable(seed):
 def test_no_surviving_edge_touches_an_obstacle(small_net):
     sc, net = small_net
     # every edge's dense geometry, checked against the original obstacles and exact threat circles
-    g_all = edge_points(net, np.arange(net.n_edges), step_m=10.0)
-    assert len(g_all["x"]) > net.n_edges
     for e0 in range(0, net.n_edges, 4000):
         ids = np.arange(e0, min(e0 + 4000, net.n_edges))
         lines = [shapely.LineString(np.column_stack([g["x"], g["y"]]))

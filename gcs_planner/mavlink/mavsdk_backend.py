@@ -40,7 +40,8 @@ def _to_mavsdk(items: list[MissionItem]):
     return out
 
 
-def _from_mavsdk(m) -> MissionItem:
+def from_mavsdk_item(m) -> MissionItem:
+    """A MAVSDK MissionRaw(Server) MissionItem as the project's item (1e-7 degree integers to degrees)."""
     glob = m.frame in (0, 3, 5, 6, 10, 11)
     return MissionItem(command=m.command, frame=m.frame, param1=m.param1, param2=m.param2, param3=m.param3,
                        param4=m.param4, x=m.x / 1e7 if glob else float(m.x), y=m.y / 1e7 if glob else float(m.y),
@@ -68,7 +69,7 @@ def upload_mavsdk(vid: str, url: str, items: list[MissionItem], timeout_s: float
         res.upload_s = time.monotonic() - t0
         res.stage = "read-back"
         t1 = time.monotonic()
-        got = [_from_mavsdk(m) for m in mr.download_mission()]
+        got = [from_mavsdk_item(m) for m in mr.download_mission()]
         res.readback_s = time.monotonic() - t1
         diff = compare_missions(items, got)
         if diff:

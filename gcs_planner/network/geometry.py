@@ -11,47 +11,13 @@ DEFAULT_STEP_M = 10.0
 
 
 def edge_points(net: Network, edges: np.ndarray, step_m: float = DEFAULT_STEP_M) -> dict[str, np.ndarray]:
-    """Points along a sequence of edges (end of one edge = start of the next, not repeated).
-
-    Straight edges contribute their start point only (they are exact between samples);
-    transitions are sampled every <= ``step_m``. The final end point is included.
-    """
+    """Points along a chain of consecutive edges (see path_points)."""
     edges = np.asarray(edges, dtype=np.int64)
     if len(edges) == 0:
         return {k: np.zeros(0) for k in ("x", "y", "heading", "curvature", "s")}
-    curved = net.e_kappa[edges] != 0
-    ln = net.e_len[edges]
-    nseg = np.where(curved, np.maximum(2, np.ceil(ln / step_m)).astype(np.int64), 1)
-    owner = np.repeat(np.arange(len(edges)), nseg)
-    first = np.concatenate([[0], np.cumsum(nseg)[:-1]])
-    local = np.arange(len(owner)) - first[owner]
-    s_in = local / nseg[owner] * ln[owner]
-    e = edges[owner]
-    u = net.e_src[e]
-    x = net.vx[u] + s_in * np.cos(net.vangle[u])
-    y = net.vy[u] + s_in * np.sin(net.vangle[u])
-    hd = net.vangle[u].astype(float).copy()
-    k = np.zeros(len(owner))
-    c = net.e_kappa[e] != 0
-    if c.any():
-        ce = curved.nonzero()[0]  # curved edges of the sequence
-        cu = net.e_src[edges[ce]]
-        remap = np.full(len(edges), -1)
-        remap[ce] = np.arange(len(ce))
-        start = np.column_stack([net.vx[cu], net.vy[cu]])
-        wx, wy, wh, wk = cl.world_points_grouped(start, net.vangle[cu], net.e_dpsi[edges[ce]], net.e_kappa[edges[ce]],
-                                                 net.sigma, s_in[c], remap[owner[c]])
-        x[c], y[c], hd[c], k[c] = wx, wy, wh, wk
-    s0 = np.concatenate([[0.0], np.cumsum(ln)[:-1]])
-    s = s0[owner] + s_in
-    last = net.e_dst[edges[-1]]
-    x = np.append(x, net.vx[last])
-    y = np.append(y, net.vy[last])
-    hd = np.append(hd, net.vangle[last])
-    k = np.append(k, 0.0)
-    s = np.append(s, ln.sum())
-    hd = np.unwrap(hd)
-    return {"x": x, "y": y, "heading": hd, "curvature": k, "s": s}
+    if np.any(net.e_dst[edges[:-1]] != net.e_src[edges[1:]]):
+        raise ValueError("edges do not form a chain")
+    return path_points(net, np.concatenate([net.e_src[edges[:1]], net.e_dst[edges]]), step_m)
 
 
 def path_points(net: Network, vertices: np.ndarray, step_m: float = DEFAULT_STEP_M) -> dict[str, np.ndarray]:
