@@ -220,7 +220,8 @@ def test_download_and_start(small_dir, tmp_path, capsys):
 
 @pytest.mark.skipif(not os.environ.get("ARDUPILOT_SITL"),
                     reason="set ARDUPILOT_SITL to an arduplane binary to upload to ArduPilot SITL")
-def test_ardupilot_sitl_upload_start_readback(fleet_dir, tmp_path):
+def test_ardupilot_sitl_upload_start_readback(fleet_dir, tmp_path, capsys):
+    """One ArduPlane SITL per vehicle (-I k, TCP 5760 + 10k): upload with read-back, then start."""
     import subprocess
 
     binary = os.environ["ARDUPILOT_SITL"]
@@ -228,13 +229,20 @@ def test_ardupilot_sitl_upload_start_readback(fleet_dir, tmp_path):
     procs, links = [], []
     try:
         for k, vid in enumerate(vids):
-            procs.append(subprocess.Popen([binary, "-I", str(k), "--model", "plane", "--home",
-                                           "47.4,8.21,0,90", "--defaults", os.environ.get("ARDUPILOT_DEFAULTS", "")],
-                                          cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+            cmd = [binary, "-I", str(k), "--model", "plane", "--home", "47.4,8.21,0,90"]
+            if os.environ.get("ARDUPILOT_DEFAULTS"):
+                cmd += ["--defaults", os.environ["ARDUPILOT_DEFAULTS"]]
+            procs.append(subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
             links.append(f"--link={vid}=tcp:127.0.0.1:{5760 + 10 * k}")
         time.sleep(5)
-        assert main(["upload", str(fleet_dir), *links, "--heartbeat-timeout", "30"]) == 0
-        assert main(["start", str(fleet_dir), *links, "--heartbeat-timeout", "30"]) in (0, 4)
+        assert main(["upload", str(fleet_dir), *links, "--heartbeat-timeout", "30", "--json"]) == 0
+        doc = json.loads(capsys.readouterr().out)
+        assert all(v["verified"] and v["autopilot"] == 3 for v in doc["vehicles"])
+        main(["start", str(fleet_dir), *links, "--heartbeat-timeout", "30", "--json"])
+        acks = json.loads(capsys.readouterr().out)
+        # every vehicle answered both commands (an unarmed SITL may refuse AUTO: that is reported, not hidden)
+        assert all(set(r["acks"]) == {"DO_SET_MODE AUTO", "MISSION_START"} and "no ACK" not in r["acks"].values()
+                   for r in acks.values())
     finally:
         for p in procs:
             p.terminate()
