@@ -154,6 +154,14 @@ def _usage(msg: str) -> GcsPlannerError:
 
 
 # ----------------------------------------------------------------------------- parser
+def add_l1_options(sp: argparse.ArgumentParser) -> None:
+    """The autopilot's L1 settings: turn anticipation when planning, guidance when simulating."""
+    sp.add_argument("--l1-period", type=float, default=17.0, metavar="S",
+                    help="the autopilot's NAVL1_PERIOD (default 17, ArduPlane's)")
+    sp.add_argument("--l1-damping", type=float, default=0.75, metavar="D",
+                    help="the autopilot's NAVL1_DAMPING (default 0.75)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
     g = common.add_argument_group("output")
@@ -200,10 +208,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="max distance of the waypoint polyline from the planned curves (default 2 m)")
     sp.add_argument("--exit-distance", type=float, default=1000.0, metavar="M",
                     help="exit waypoint distance past the target along the approach heading (default 1000 m)")
-    sp.add_argument("--l1-period", type=float, default=17.0, metavar="S",
-                    help="the autopilot's NAVL1_PERIOD, for the turn anticipation of curve waypoints (default 17)")
-    sp.add_argument("--l1-damping", type=float, default=0.75, metavar="D",
-                    help="the autopilot's NAVL1_DAMPING (default 0.75)")
+    add_l1_options(sp)
     sp.add_argument("--fence", metavar="FILE.plan", help="add a QGC plan's geofence exclusions as obstacles/threats")
     sp.add_argument("--no-plots", action="store_true", help="do not write map.png and timeline.png")
     sp.add_argument("--network-in-map", action="store_true", help="draw the straight network edges faintly")

@@ -249,8 +249,9 @@ def add_link_commands(add) -> None:
     sp.add_argument("--format", choices=["plan", "waypoints"], default="plan", help="which files to fly")
     sp.add_argument("--arrival-tol", type=float, default=1.0, metavar="S",
                     help="allowed flown-minus-planned arrival error (default 1 s)")
-    sp.add_argument("--l1-period", type=float, default=17.0, metavar="S", help="NAVL1_PERIOD (default 17)")
-    sp.add_argument("--l1-damping", type=float, default=0.75, metavar="D", help="NAVL1_DAMPING (default 0.75)")
+    from .cli import add_l1_options
+
+    add_l1_options(sp)
     sp.add_argument("--wp-radius", type=float, default=90.0, metavar="M", help="WP_RADIUS (default 90)")
     sp.add_argument("--speed-tau", type=float, default=2.0, metavar="S",
                     help="time constant of the airspeed response (default 2 s)")
