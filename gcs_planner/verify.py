@@ -19,7 +19,7 @@ from .scenario import Scenario
 LOITER_LIKE = {17, 18, 19, 31, 93, 112, 177}  # LOITER_*, NAV_DELAY, CONDITION_DELAY, DO_JUMP
 
 
-def flight_of(items, home_alt: float, speed_as_true: bool):
+def flight_of(items: list, home_alt: float, speed_as_true: bool) -> tuple[list, np.ndarray, list[str]]:
     """(lon, lat) waypoints and the true speed in force on each leg (DO_CHANGE_SPEED as EAS)."""
     wps, speeds, speed = [], [], None
     bad = []

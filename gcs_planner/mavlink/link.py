@@ -57,10 +57,10 @@ class Link:
         with self.lock:
             self.conn.mav.send(msg)
 
-    def recv(self, timeout: float):
+    def recv(self, timeout: float) -> object | None:
         return self.conn.recv_match(blocking=True, timeout=max(timeout, 0.001))
 
-    def heartbeat(self, timeout_s: float, sysid: int | None = None):
+    def heartbeat(self, timeout_s: float, sysid: int | None = None) -> object:
         """Wait for a vehicle heartbeat (not a GCS's); returns the message."""
         end = time.monotonic() + timeout_s
         hb = mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
