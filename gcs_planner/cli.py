@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
 import time
 import traceback
@@ -249,5 +248,3 @@ def main(argv: list[str] | None = None) -> int:
         print("error: internal error (exit 1) — this is a bug in gcs-planner", file=sys.stderr)
         return EXIT_INTERNAL
 
-
-_ = (shutil, EXIT_INFEASIBLE)

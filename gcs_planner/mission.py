@@ -172,3 +172,16 @@ def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = D
 
 def fleet_missions(plan: FleetPlan, **kwargs) -> list[VehicleMission]:
     return [vehicle_mission(plan, vp, **kwargs) for vp in plan.vehicles]
+
+
+def mission_legs(items: list[MissionItem]) -> tuple[list[tuple[float, float, float, float]], list[float]]:
+    """NAV waypoints (lat, lon, alt, acceptance radius) and the commanded airspeed on every leg after each one."""
+    wps, leg_speed, speed = [], [], math.nan
+    for it in items:
+        if it.command == MAV_CMD_DO_CHANGE_SPEED and it.param2 > 0:
+            speed = it.param2
+        elif it.command == MAV_CMD_NAV_WAYPOINT:
+            if wps:
+                leg_speed.append(speed)
+            wps.append((it.x, it.y, it.z, it.param2))
+    return wps, leg_speed

@@ -7,6 +7,7 @@ raised at once as one :class:`~gcs_planner.errors.ScenarioError` whose lines nam
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import json
 import math
@@ -651,13 +652,12 @@ def _build(doc: Any, source: str) -> Scenario:
             c.add("", f"a sequential mission needs exactly one target, the scenario has {len(raw_tgt)}")
         if targets and len(targets) == 1:
             t0 = targets[0]
-            targets = [Target(id=t0.id, feature_index=t0.feature_index, lon_deg=t0.lon_deg, lat_deg=t0.lat_deg,
-                              approach_headings_deg=t0.approach_headings_deg, vehicles=n, xy=t0.xy,
-                              approach_angles_rad=t0.approach_angles_rad)]
-            explicit = [r[4] for r in raw_tgt][0]
-            if explicit not in (1, n) or (explicit == 1 and n > 1 and _explicit_vehicles(feats, t0.feature_index)):
+            targets = [dataclasses.replace(t0, vehicles=n)]  # the single target takes every vehicle
+            asked = raw_tgt[0][4]  # 1 unless given (as 'vehicles' or by a heading list)
+            given = "vehicles" in feats[t0.feature_index]["properties"] or asked != 1
+            if given and asked != n:
                 c.add(f"feature {t0.feature_index} (id {t0.id!r})",
-                      f"field 'properties.vehicles' = {explicit} but the sequential mission has {n} vehicles")
+                      f"field 'properties.vehicles' = {asked} but the sequential mission has {n} vehicles")
         if len(m["delays_s"]) != max(n - 1, 0):
             c.add("mission", f"field 'mission.delays_s' must list {max(n - 1, 0)} delays (vehicles - 1), "
                              f"got {len(m['delays_s'])}")
@@ -674,14 +674,8 @@ def _build(doc: Any, source: str) -> Scenario:
                     area_given=area_given)
 
 
-def _explicit_vehicles(feats: list, index: int) -> bool:
-    return "vehicles" in feats[index].get("properties", {})
-
-
 def with_overrides(sc: Scenario, *, lines: int | None = None, seed: int | None = None) -> Scenario:
     """A copy of the scenario with network settings replaced (CLI --lines / --seed)."""
-    import dataclasses
-
     mi = sc.mission
     mi = dataclasses.replace(mi, lines=mi.lines if lines is None else int(lines),
                              seed=mi.seed if seed is None else int(seed))

@@ -13,29 +13,23 @@ from .errors import MissionFormatError
 from .geodesy import GEOD, eas_to_tas
 from .mavlink.encode import compare_missions
 from .mavlink.files import read_plan, read_waypoints
-from .mission import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_WAYPOINT
+from .mission import mission_legs
 from .scenario import Scenario
 
 LOITER_LIKE = {17, 18, 19, 31, 93, 112, 177}  # LOITER_*, NAV_DELAY, CONDITION_DELAY, DO_JUMP
 
 
 def flight_of(items: list, home_alt: float, speed_as_true: bool) -> tuple[list, np.ndarray, list[str]]:
-    """(lon, lat) waypoints and the true speed in force on each leg (DO_CHANGE_SPEED as EAS)."""
-    wps, speeds, speed = [], [], None
-    bad = []
-    for k, it in enumerate(items):
-        if it.command == MAV_CMD_DO_CHANGE_SPEED:
-            speed = it.param2
-        elif it.command == MAV_CMD_NAV_WAYPOINT:
-            if wps:
-                v = speed if speed else float("nan")
-                if speed and not speed_as_true:
-                    v = eas_to_tas(speed, home_alt + it.z)
-                speeds.append(v)
-            wps.append((it.y, it.x))
-        elif it.command in LOITER_LIKE:
-            bad.append(f"item {k}: command {it.command} is not allowed in a loiter-free mission")
-    return wps, np.array(speeds), bad
+    """(lon, lat) waypoints, the true speed in force on each leg (DO_CHANGE_SPEED read as EAS at the leg's
+    end altitude) and the items a loiter-free mission must not have."""
+    wps, eas = mission_legs(items)
+    if speed_as_true:
+        speeds = np.array(eas)
+    else:
+        speeds = np.array([v if math.isnan(v) else eas_to_tas(v, home_alt + w[2]) for v, w in zip(eas, wps[1:])])
+    bad = [f"item {k}: command {it.command} is not allowed in a loiter-free mission"
+           for k, it in enumerate(items) if it.command in LOITER_LIKE]
+    return [(w[1], w[0]) for w in wps], speeds, bad
 
 
 def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -> dict:

@@ -66,26 +66,6 @@ class Network:
         return idx
 
 
-def forbidden_geometries(sc: Scenario) -> tuple[list[shapely.Geometry], shapely.Geometry]:
-    """Inflated obstacles, threat circles (circumscribed polygons) and the area's outside; free space."""
-    clr = sc.mission.clearance_m
-    geoms: list[shapely.Geometry] = []
-    for o in sc.obstacles:
-        for part in shapely.get_parts(o.polygon):
-            geoms.append(part.buffer(clr, quad_segs=8) if clr > 0 else part)
-    q = CIRCLE_SEGMENTS // 4
-    for t in sc.threats:
-        r = (t.radius_m + clr) / np.cos(np.pi / CIRCLE_SEGMENTS) + 0.01
-        geoms.append(shapely.Point(t.xy).buffer(r, quad_segs=q))
-    hull = sc.area.convex_hull
-    outside = hull.difference(sc.area)
-    if not outside.is_empty and outside.area > 1e-6 * sc.area.area:
-        geoms.extend(g for g in shapely.get_parts(outside) if g.area > 0)
-    free = sc.area.difference(shapely.union_all(geoms)) if geoms else sc.area
-    shapely.prepare(free)
-    return geoms, free
-
-
 def forbidden_parts(sc: Scenario) -> tuple[list[shapely.Geometry], list[tuple[float, float, float]]]:
     """Forbidden polygons (inflated obstacles, the area's outside) and exact circles (inflated threats)."""
     clr = sc.mission.clearance_m
@@ -98,6 +78,18 @@ def forbidden_parts(sc: Scenario) -> tuple[list[shapely.Geometry], list[tuple[fl
         polys.extend(g for g in shapely.get_parts(outside) if g.area > 0)
     circles = [(t.xy[0], t.xy[1], t.radius_m + clr) for t in sc.threats]
     return polys, circles
+
+
+def free_space(sc: Scenario, polys: list[shapely.Geometry], circles: list[tuple[float, float, float]]
+               ) -> shapely.Geometry:
+    """The area minus the forbidden polygons and polygons circumscribing the threat circles (prepared)."""
+    q = CIRCLE_SEGMENTS // 4
+    discs = [shapely.Point(cx, cy).buffer(R / np.cos(np.pi / CIRCLE_SEGMENTS) + 0.01, quad_segs=q)
+             for cx, cy, R in circles]
+    geoms = polys + discs
+    free = sc.area.difference(shapely.union_all(geoms)) if geoms else sc.area
+    shapely.prepare(free)
+    return free
 
 
 def _segment_distance(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -163,7 +155,7 @@ def build_lines(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, n_li
     area = sc.area
     p_r, a_r, l_r = random_lines(area, n_lines, rng)
     cap = max(8, n_lines // 10)
-    p_t, a_t, l_t = tangent_lines(sc, [], free, cap)
+    p_t, a_t, l_t = tangent_lines(sc, free, cap)
     p0 = [p_r, p_t]
     ang = [a_r, a_t]
     ln = [l_r, l_t]
@@ -192,7 +184,8 @@ def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *,
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     n_lines = sc.mission.lines if n_lines is None else n_lines
-    forbidden, free = forbidden_geometries(sc)
+    polys, circles = forbidden_parts(sc)
+    free = free_space(sc, polys, circles)
     lines = build_lines(sc, vtype, rng, n_lines, free)
     timings["lines"] = time.perf_counter() - t0
     if progress:
@@ -267,8 +260,7 @@ def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *,
     keep = np.ones(len(c_idx), bool)
     n_tri_hits = 0
     n_curves_tested = 0
-    polys, circles = forbidden_parts(sc)
-    if (polys or len(circles)) and len(c_idx):
+    if (polys or circles) and len(c_idx):
         crossing = P[c_from] + f_s[c_idx][:, None] * D[c_from]
         end = P[c_to] + c_sb[:, None] * D[c_to]
         hit = np.zeros(len(c_idx), bool)

@@ -10,7 +10,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
-from shapely.geometry import Point
 
 from ..scenario import Scenario
 
@@ -162,8 +161,7 @@ def tangent_segments(shapes: list) -> list[tuple[np.ndarray, np.ndarray, int, in
     return out
 
 
-def tangent_lines(sc: Scenario, forbidden: list[shapely.Geometry], free: shapely.Geometry, cap: int
-                  ) -> tuple[np.ndarray, ...]:
+def tangent_lines(sc: Scenario, free: shapely.Geometry, cap: int) -> tuple[np.ndarray, ...]:
     """Directed tangent lines between pairs of obstacles/threats (both directions), capped.
 
     Each tangent touches two obstacles (convex hulls inflated by clearance + margin) or threat
@@ -228,7 +226,3 @@ def approach_line(area: shapely.Geometry, xy: tuple[float, float], angle: float)
     smin, smax = _clip_through(area, p, np.array([angle]))
     d = np.array([np.cos(angle), np.sin(angle)])
     return p[0] + smin[0] * d, angle, float(smax[0] - smin[0]), float(-smin[0])
-
-
-def point_in(area: shapely.Geometry, xy: tuple[float, float]) -> bool:
-    return bool(area.contains(Point(xy)))

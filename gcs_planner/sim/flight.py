@@ -12,7 +12,7 @@ from shapely.geometry import LineString, Point
 
 from ..errors import GcsPlannerError, MissionFormatError
 from ..mavlink.files import read_mission_file
-from ..mission import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_WAYPOINT, MissionItem
+from ..mission import MissionItem, mission_legs
 from ..scenario import Scenario, load_scenario
 from ..trajectory import closest_approach, shared_target_exemption
 from .model import AutopilotParams, FleetSim
@@ -25,19 +25,6 @@ class FlightResult:
     doc: dict  # flight.json content
     tracks: dict  # vehicle id -> (t, x, y) flown until the end of the run
     ok: bool
-
-
-def mission_legs(items: list[MissionItem]) -> tuple[list[tuple[float, float, float, float]], list[float]]:
-    """NAV waypoints (lat, lon, alt, acceptance radius) and the commanded airspeed on every leg after each one."""
-    wps, leg_speed, speed = [], [], math.nan
-    for it in items:
-        if it.command == MAV_CMD_DO_CHANGE_SPEED and it.param2 > 0:
-            speed = it.param2
-        elif it.command == MAV_CMD_NAV_WAYPOINT:
-            if wps:
-                leg_speed.append(speed)
-            wps.append((it.x, it.y, it.z, it.param2))
-    return wps, leg_speed
 
 
 def fleet_sim_for(sc: Scenario, missions: dict[str, list[MissionItem]], params: AutopilotParams
