@@ -2,13 +2,17 @@
 
 Threshold algorithm: binary search over the sorted distinct costs for the smallest threshold
 under which a perfect matching exists (scipy's Hopcroft-Karp ``maximum_bipartite_matching``).
-Tie rule among all bottleneck-optimal assignments: the one needing the least total prolongation,
-i.e. maximising the sum of the assigned costs subject to every cost <= the bottleneck
-(``linear_sum_assignment``), because every vehicle must be prolonged up to the bottleneck.
+Tie rule among all bottleneck-optimal assignments: the one needing the least total prolongation
+(``linear_sum_assignment`` over the pairs with cost <= the bottleneck). Without further
+information every vehicle is prolonged up to the bottleneck, so that is the assignment with the
+largest total cost; a caller that knows how long each pair's prolonged path would really be passes
+``prolongation`` (a function of the bottleneck and the allowed-pair mask returning the matrix to
+minimise).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,10 +33,14 @@ def _matching(mask: np.ndarray) -> np.ndarray:
     return m
 
 
-def bottleneck_assignment(cost: np.ndarray, forbidden: set[tuple[int, int]] | None = None) -> Assignment | None:
+def bottleneck_assignment(cost: np.ndarray, forbidden: set[tuple[int, int]] | None = None,
+                          prolongation: Callable[[float, np.ndarray], np.ndarray] | None = None
+                          ) -> Assignment | None:
     """Optimal bottleneck assignment of every row to a distinct column (rows <= columns).
 
     ``inf`` marks impossible pairs, ``forbidden`` excludes further pairs. None if no assignment exists.
+    ``prolongation(tau, ok)`` gives the prolongation of every allowed pair (finite where ``ok``);
+    the default is ``tau - cost``.
     """
     c = np.array(cost, dtype=float)
     n, m = c.shape
@@ -60,9 +68,12 @@ def bottleneck_assignment(cost: np.ndarray, forbidden: set[tuple[int, int]] | No
             hi = mid
     tau = vals[lo]
     ok = c <= tau
-    big = 1e18
-    w = np.where(ok, c, -big)
-    rows, cols = linear_sum_assignment(w, maximize=True)
+    # disallowed pairs are infinite, which linear_sum_assignment treats as forbidden
+    if prolongation is None:
+        w = np.where(ok, tau - c, np.inf)
+    else:
+        w = np.where(ok, np.asarray(prolongation(float(tau), ok), dtype=float), np.inf)
+    rows, cols = linear_sum_assignment(w)
     if not ok[rows, cols].all():  # cannot happen: a perfect matching exists under tau
         match = _matching(ok)
         rows, cols = np.arange(n), match

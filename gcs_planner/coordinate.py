@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 
@@ -26,6 +28,7 @@ from .trajectory import Trajectory, closest_approach, make_trajectory, shared_ta
 # re-derived from its own length) stays inside the tolerance too
 SPEED_MARGIN = 0.002
 MAX_CANDIDATES = 500
+NO_PATH_PENALTY_S = 1e7  # tie-rule cost of a pair with no prolonged path in its speed window
 ASSIGNMENTS_PER_NETWORK = 3
 ORDERS_PER_ASSIGNMENT = 4
 CANDIDATES_BEFORE_REORDER = 150
@@ -151,6 +154,66 @@ def sequential_times(shortest_times: list[float], delays: tuple[float, ...],
     return order, times
 
 
+def _window(t_req: float, vtype: VehicleType) -> tuple[float, float, float]:
+    """Admissible through-lengths (lo, hi) and the goal length for arriving at ``t_req``."""
+    lo = t_req * vtype.min_speed_mps * (1 + SPEED_MARGIN)
+    hi = t_req * vtype.max_speed_mps * (1 - SPEED_MARGIN)
+    return lo, hi, t_req * vtype.speed_mps
+
+
+def closest_through_length(lp: np.ndarray, lo: float, hi: float, goal: float) -> float:
+    """The through-length in [lo, hi] closest to ``goal`` (nan if there is none)."""
+    d = np.abs(lp - goal)
+    d[(lp < lo) | (lp > hi)] = np.inf
+    k = int(np.argmin(d))
+    return float(lp[k]) if np.isfinite(d[k]) else float("nan")
+
+
+def _closest_row(fwd: np.ndarray, revs: list[np.ndarray], lo: float, hi: float, goal: float) -> list[float]:
+    """``closest_through_length`` of ``fwd + rev`` for every ``rev``, without temporary arrays."""
+    buf = np.empty_like(fwd)
+    out = []
+    for rev in revs:
+        np.add(fwd, rev, out=buf)
+        np.subtract(buf, goal, out=buf)
+        np.abs(buf, out=buf)
+        k = int(np.argmin(buf))
+        best = float(fwd[k] + rev[k])
+        if not np.isfinite(best):
+            best = float("nan")
+        elif not lo <= best <= hi:  # the closest is outside the speed window: look inside it
+            best = closest_through_length(fwd + rev, lo, hi, goal)
+        out.append(best)
+    return out
+
+
+def prolongation_matrix(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, int, str]],
+                        cost: np.ndarray, tau: float, ok: np.ndarray) -> np.ndarray:
+    """Prolongation time of every allowed pair when all arrive at ``tau`` (simultaneous missions).
+
+    For pair (vehicle i, replica j) it is (L* - shortest) / v0 with L* the length of the closest
+    prolonged path the network offers (the first candidate of the prolongation step, before the
+    safety check). A pair with no path in its speed window gets a large penalty, so it is used only
+    when nothing else is bottleneck-optimal (its vehicle then reports the missing path).
+    The vehicles' rows run on two threads (numpy releases the GIL on these array operations).
+    """
+    out = np.zeros(cost.shape)
+
+    def row(i: int) -> None:
+        veh = sc.vehicles[i]
+        trees = trees_of[veh.id]
+        fwd = trees.fwd_dist[trees.source_index(veh.id)]
+        js = np.nonzero(ok[i])[0]
+        revs = [trees.rev_dist[trees.sink_index(cols[j][2])] for j in js]
+        best = _closest_row(fwd, revs, *_window(tau, veh.type))
+        for j, b in zip(js, best):
+            out[i, j] = NO_PATH_PENALTY_S if np.isnan(b) else b / veh.type.speed_mps - cost[i, j]
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        list(pool.map(row, range(len(sc.vehicles))))
+    return out
+
+
 def _min_separation(sc: Scenario, plans: list[VehiclePlan]) -> tuple[float, tuple[str, str] | None]:
     dsafe = sc.mission.safety_distance_m
     samples = [p.trajectory.sample() for p in plans]
@@ -172,9 +235,7 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
     i = trees.source_index(vid)
     j = trees.sink_index(key)
     lp = trees.fwd_dist[i] + trees.rev_dist[j]
-    lo = t_req * vtype.min_speed_mps * (1 + SPEED_MARGIN)
-    hi = t_req * vtype.max_speed_mps * (1 - SPEED_MARGIN)
-    goal = t_req * vtype.speed_mps
+    lo, hi, goal = _window(t_req, vtype)
     cands = candidate_order(lp, goal, lo, hi)
     if len(cands) == 0:
         raise _Conflict(vid, f"{vid}: no network path of length {lo:.0f}..{hi:.0f} m to {key.split('#')[0]}", None)
@@ -278,10 +339,13 @@ def plan_mission(sc: Scenario, *, lines: int | None = None, seed: int | None = N
         t0 = time.perf_counter()
         cost = np.array([[trees_of[v.id].length(v.id, c[2]) / v.type.speed_mps for c in cols] for v in sc.vehicles])
         forbidden: set[tuple[int, int]] = set()
+        # simultaneous: the tie rule weighs each pair by its closest prolonged path (sequential
+        # missions have one target, so every assignment is the same)
+        tie = partial(prolongation_matrix, sc, trees_of, cols, cost) if sc.mission.arrival == "simultaneous" else None
         asg = None
         for a_k in range(ASSIGNMENTS_PER_NETWORK if fallback else 1):
             t0 = time.perf_counter()
-            asg = bottleneck_assignment(cost, forbidden)
+            asg = bottleneck_assignment(cost, forbidden, tie)
             timings["assign"] += time.perf_counter() - t0
             rec = {"attempt": len(attempts) + 1, "seed": seed_k, "lines": lines_k, "assignment": a_k + 1}
             if asg is None:

@@ -11,10 +11,13 @@ import pytest
 from gcs_planner.assign import bottleneck_assignment, cut_off
 from gcs_planner.cli import main
 from gcs_planner.coordinate import (
+    NO_PATH_PENALTY_S,
     _fit_vehicle,
     _Fixed,
     candidate_order,
+    closest_through_length,
     plan_mission,
+    prolongation_matrix,
     sequential_times,
 )
 from gcs_planner.network import build_network, path_points
@@ -66,6 +69,58 @@ def test_lbap_k_vehicles_per_target(seed):
     owner = np.repeat(np.arange(n_t), need)
     counts = np.bincount(owner[list(a.cols)], minlength=n_t)
     assert np.array_equal(counts, need)
+
+
+@pytest.mark.parametrize("seed", range(60))
+def test_lbap_tie_rule_with_real_prolongations(seed):
+    """A given prolongation matrix decides among the bottleneck-optimal assignments only."""
+    rng = np.random.default_rng(5000 + seed)
+    n = int(rng.integers(2, 7))
+    c = rng.integers(1, 12, (n, n)).astype(float)
+    extra = rng.random((n, n)) * 5
+    seen = {}
+
+    def prolong(tau, ok):
+        seen["tau"], seen["ok"] = tau, ok.copy()
+        return tau - c + extra
+
+    a = bottleneck_assignment(c, prolongation=prolong)
+    best = brute_bottleneck(c)
+    assert a.bottleneck == best and seen["tau"] == best
+    assert np.array_equal(seen["ok"], c <= best)
+    want = min(sum(best - c[i, p[i]] + extra[i, p[i]] for i in range(n))
+               for p in itertools.permutations(range(n)) if max(c[i, p[i]] for i in range(n)) <= best)
+    assert sum(best - c[i, a.cols[i]] + extra[i, a.cols[i]] for i in range(n)) == pytest.approx(want)
+
+
+def test_closest_through_length_respects_window():
+    lp = np.array([np.inf, 90.0, 101.0, 99.5, 130.0])
+    assert closest_through_length(lp, 95.0, 105.0, 100.0) == 99.5
+    assert closest_through_length(lp, 95.0, 105.0, 100.8) == 101.0
+    assert np.isnan(closest_through_length(lp, 102.0, 105.0, 103.0))
+
+
+def test_prolongation_matrix_uses_closest_network_path():
+    sc = load_scenario(ROOT / "missions" / "fig7.geojson")
+    vt = sc.vehicle_types()[0]
+    net = build_network(sc, vt, np.random.default_rng(sc.mission.seed), n_lines=120)
+    cols = [(t.id, 0, f"{t.id}#0") for t in sc.targets]
+    trees = shortest_path_trees(net, [v.id for v in sc.vehicles], [c[2] for c in cols])
+    trees_of = {v.id: trees for v in sc.vehicles}
+    v0 = vt.speed_mps
+    cost = np.array([[trees.length(v.id, c[2]) / v0 for c in cols] for v in sc.vehicles])
+    tau = float(np.sort(cost[np.isfinite(cost)])[-3])
+    ok = cost <= tau
+    P = prolongation_matrix(sc, trees_of, cols, cost, tau, ok)
+    for i in range(len(sc.vehicles)):
+        for j in np.nonzero(ok[i])[0]:
+            lp = trees.fwd_dist[i] + trees.rev_dist[trees.sink_index(cols[j][2])]
+            order = candidate_order(lp, tau * v0, tau * vt.min_speed_mps * 1.002, tau * vt.max_speed_mps * 0.998)
+            if len(order) == 0:
+                assert P[i, j] == NO_PATH_PENALTY_S
+                continue
+            assert P[i, j] == pytest.approx(lp[order[0]] / v0 - cost[i, j])
+            assert abs(P[i, j] - (tau - cost[i, j])) <= abs(lp[order[0]] - tau * v0) / v0 + 1e-9
 
 
 def test_cut_off_names_rows_and_columns():
