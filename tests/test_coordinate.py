@@ -12,6 +12,7 @@ from gcs_planner.assign import bottleneck_assignment, cut_off
 from gcs_planner.cli import main
 from gcs_planner.coordinate import (
     NO_PATH_PENALTY_S,
+    _closest_row,
     _fit_vehicle,
     _Fixed,
     candidate_order,
@@ -98,6 +99,19 @@ def test_closest_through_length_respects_window():
     assert closest_through_length(lp, 95.0, 105.0, 100.0) == 99.5
     assert closest_through_length(lp, 95.0, 105.0, 100.8) == 101.0
     assert np.isnan(closest_through_length(lp, 102.0, 105.0, 103.0))
+
+
+def test_closest_row_matches_masked_search():
+    rng = np.random.default_rng(7)
+    fwd = rng.random(500) * 100
+    fwd[::9] = np.inf
+    revs = [rng.random(500) * 100 for _ in range(6)]
+    revs.append(np.full(500, np.inf))  # a target nothing reaches
+    for lo, hi, goal in ((90.0, 110.0, 100.0), (100.0, 101.0, 95.0), (150.0, 160.0, 155.0), (199.0, 210.0, 150.0)):
+        got = _closest_row(fwd, revs, lo, hi, goal)
+        want = [closest_through_length(fwd + r, lo, hi, goal) for r in revs]
+        assert np.allclose(got, want, equal_nan=True)
+    assert np.isnan(got[-1])
 
 
 def test_prolongation_matrix_uses_closest_network_path():
@@ -279,7 +293,9 @@ def test_deviation_figures(plans):
         if plan.arrival == "sequential":
             assert max(abs(v.deviation_m) for v in plan.vehicles) <= 3.0, name
         else:
-            assert dev <= 0.005, name  # 0.5 %; the figures per mission are in docs/results.md
+            # the targets at default settings: 0.05 % with up to 4 vehicles, 0.5 % with 6
+            # (the paper: 0.1 % / 1.9 %); the figures per mission are in docs/results.md
+            assert dev <= (0.0005 if len(plan.vehicles) <= 4 else 0.005), name
 
 
 def _write(tmp_path, doc, name="s.geojson"):
