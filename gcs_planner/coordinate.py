@@ -162,11 +162,9 @@ def _window(t_req: float, vtype: VehicleType) -> tuple[float, float, float]:
 
 
 def closest_through_length(lp: np.ndarray, lo: float, hi: float, goal: float) -> float:
-    """The through-length in [lo, hi] closest to ``goal`` (nan if there is none)."""
-    d = np.abs(lp - goal)
-    d[(lp < lo) | (lp > hi)] = np.inf
-    k = int(np.argmin(d))
-    return float(lp[k]) if np.isfinite(d[k]) else float("nan")
+    """The through-length in [lo, hi] closest to ``goal`` (nan if there is none): the first candidate."""
+    first = candidate_order(lp, goal, lo, hi)[:1]
+    return float(lp[first[0]]) if len(first) else float("nan")
 
 
 def _closest_row(fwd: np.ndarray, revs: list[np.ndarray], lo: float, hi: float, goal: float) -> list[float]:
