@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ..mission import MissionItem
@@ -88,7 +89,59 @@ def items_equal(a: MissionItem, b: MissionItem, deg_tol: float = 1.0000001e-7, t
 
 
 def compare_missions(sent: list[MissionItem], got: list[MissionItem]) -> list[str]:
-    """Differences between two item lists ([] when equal)."""
+    """Differences between two item lists ([] when equal), e.g. a file and its re-read copy."""
     if len(sent) != len(got):
         return [f"{len(got)} items, {len(sent)} expected"]
     return [f"item {k} differs: {a} != {b}" for k, (a, b) in enumerate(zip(sent, got)) if not items_equal(a, b)]
+
+
+# ---------------------------------------------------------------------------- read-back from a vehicle
+# What an autopilot hands back is not what was sent byte for byte; compared here is what the
+# protocol carries and what the autopilot keeps (docs/mavlink.md, "What the autopilots hand back"):
+#  - every autopilot: params and z travel as float32; x/y of global frames as int32 1e-7 degrees;
+#    the *_INT frame numbers (5, 6, 11) are the same frames as 0, 3, 10;
+#    commands without a position (DO_*, CONDITION_*: id >= 100) have no frame to keep;
+#  - ArduPilot (measured on ArduPlane 4.7 SITL): DO items come back in frame 0, NaN params as 0,
+#    altitudes on a 1 cm grid (it stores centimetres), seq 0 is its home position (skipped by the caller);
+#  - PX4: waypoints sent in frame 3 come back in frame 6 (GLOBAL_RELATIVE_ALT_INT), covered above.
+ARDUPILOT, PX4, GENERIC = "ardupilot", "px4", "generic"
+_SAME_FRAME = {5: 0, 6: 3, 11: 10}
+NAV_COMMAND_LIMIT = 100  # MAV_CMD ids below this are NAV commands (with a position); DO/CONDITION above
+
+
+def _f32(v: float) -> float:
+    return float(np.float32(v))
+
+
+def wire_form(item: MissionItem, autopilot: str = GENERIC) -> tuple:
+    """The item as an autopilot stores it: equal wire forms mean the vehicle holds what was planned."""
+    nav = item.command < NAV_COMMAND_LIMIT
+    frame = _SAME_FRAME.get(item.frame, item.frame) if nav else None
+    params = []
+    for v in (item.param1, item.param2, item.param3, item.param4):
+        if math.isnan(v):
+            params.append(0.0 if autopilot == ARDUPILOT else "nan")
+        else:
+            params.append(_f32(v))
+    if nav and is_global(item):
+        x, y = deg_to_int(item.x), deg_to_int(item.y)
+    else:
+        x, y = _f32(item.x), _f32(item.y)
+    z = round(item.z * 100.0) if autopilot == ARDUPILOT else _f32(item.z)
+    return (item.command, frame, bool(item.autocontinue), *params, x, y, z)
+
+
+_FIELDS = ("command", "frame", "autocontinue", "param1", "param2", "param3", "param4", "x", "y", "z")
+
+
+def compare_readback(sent: list[MissionItem], got: list[MissionItem], autopilot: str = GENERIC) -> list[str]:
+    """Real differences between the items sent and the items a vehicle handed back ([] when it holds the plan)."""
+    if len(sent) != len(got):
+        return [f"the vehicle holds {len(got)} items, {len(sent)} were sent"]
+    out = []
+    for k, (a, b) in enumerate(zip(sent, got)):
+        wa, wb = wire_form(a, autopilot), wire_form(b, autopilot)
+        if wa != wb:
+            bad = ", ".join(f"{n} {u!r} != {v!r}" for n, u, v in zip(_FIELDS, wa, wb) if u != v)
+            out.append(f"item {k} (command {a.command}) differs: {bad} (sent != read back)")
+    return out

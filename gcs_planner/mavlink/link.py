@@ -12,7 +12,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from ..errors import LinkError
 from ..mission import MissionItem
-from .encode import compare_missions
+from .encode import ARDUPILOT, GENERIC, PX4, compare_readback
 from .protocol import MissionClient, MissionTransferError, ProtocolConfig
 
 GCS_SYSID = 255
@@ -20,6 +20,15 @@ GCS_COMPID = 190
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_PX4 = 12
 ARDUPLANE_MODE_AUTO = 10
+NOT_READY_STATES = {1: "MAV_STATE_BOOT", 2: "MAV_STATE_CALIBRATING"}  # HEARTBEAT.system_status while starting
+DEFAULT_READY_TIMEOUT_S = 30.0
+MAV_MISSION_NO_SPACE = 4
+STILL_STARTING_RETRY_S = 0.5
+
+
+def autopilot_family(hb) -> str:
+    """'ardupilot', 'px4' or 'generic' from a HEARTBEAT's autopilot field."""
+    return {MAV_AUTOPILOT_ARDUPILOTMEGA: ARDUPILOT, MAV_AUTOPILOT_PX4: PX4}.get(int(hb.autopilot), GENERIC)
 
 
 def read_signing_key(path: str | Path) -> bytes:
@@ -81,6 +90,23 @@ class Link:
                             f"within {timeout_s:g} s: wrong --signing-key?")
         raise LinkError(f"{self.url}: no vehicle heartbeat within {timeout_s:g} s")
 
+    def wait_ready(self, hb, timeout_s: float, sysid: int | None = None, progress=None) -> object:
+        """Heartbeats until the vehicle has finished booting (system_status not BOOT/CALIBRATING).
+
+        ArduPlane answers a mission upload while it is still starting with MAV_MISSION_NO_SPACE
+        ("Only 0 items are supported"); its heartbeat says MAV_STATE_CALIBRATING until it is ready.
+        """
+        end = time.monotonic() + timeout_s
+        while int(hb.system_status) in NOT_READY_STATES:
+            if progress:
+                progress(f"vehicle {hb.get_srcSystem()} is still starting ({NOT_READY_STATES[int(hb.system_status)]})")
+            left = end - time.monotonic()
+            if left <= 0:
+                raise LinkError(f"{self.url}: vehicle {hb.get_srcSystem()} is still starting "
+                                f"({NOT_READY_STATES[int(hb.system_status)]}) after {timeout_s:g} s")
+            hb = self.heartbeat(min(left, 5.0), hb.get_srcSystem() if sysid is None else sysid)
+        return hb
+
     def close(self) -> None:
         try:
             self.conn.close()
@@ -116,23 +142,30 @@ def home_item(home: tuple[float, float, float]) -> MissionItem:
 
 def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tuple[float, float, float],
                       cfg: ProtocolConfig, sysid: int | None, heartbeat_s: float, attempts: int,
-                      progress=None) -> VehicleResult:
+                      progress=None, ready_s: float = DEFAULT_READY_TIMEOUT_S) -> VehicleResult:
     """Upload one vehicle's mission, read it back and compare item for item.
 
-    ArduPilot keeps home at seq 0: the upload then starts with a home item and the read-back
-    ignores what the vehicle reports at seq 0.
+    Waits (at most ``ready_s``) for a vehicle that is still starting, and retries its "no space yet"
+    refusal within that time. ArduPilot keeps home at seq 0: the upload then starts with a home item
+    and the read-back ignores what the vehicle reports at seq 0. Success needs MAV_MISSION_ACCEPTED
+    *and* a read-back equal to what was sent (compared as the autopilot stores items).
     """
     res = VehicleResult(vid, link.url)
+    note = (lambda text: progress.note(vid, text)) if progress is not None and hasattr(progress, "note") else None
     try:
         hb = link.heartbeat(heartbeat_s, sysid)
+        t_ready = time.monotonic() + ready_s
+        hb = link.wait_ready(hb, ready_s, sysid, note)
         res.sysid = hb.get_srcSystem()
         res.extra["autopilot"] = int(hb.autopilot)
         comp = hb.get_srcComponent()
-        ardupilot = int(hb.autopilot) == MAV_AUTOPILOT_ARDUPILOTMEGA
+        family = autopilot_family(hb)
+        ardupilot = family == ARDUPILOT
         sent = ([home_item(home)] if ardupilot else []) + list(items)
         res.items = len(sent)
         last: Exception | None = None
-        for a in range(attempts):
+        a = 0
+        while a < attempts:
             client = MissionClient(link.send, link.recv, res.sysid, comp, cfg,
                                    progress=(lambda k, n: progress(vid, "upload", k, n)) if progress else None)
             try:
@@ -145,7 +178,7 @@ def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tupl
                 res.retries += client.stats.retries
                 res.resent += client.stats.resent_items
                 cmp_sent, cmp_got = (sent[1:], got[1:]) if ardupilot else (sent, got)
-                diff = compare_missions(cmp_sent, cmp_got)
+                diff = compare_readback(cmp_sent, cmp_got, family)
                 if diff:
                     raise MissionTransferError("read-back differs: " + "; ".join(diff[:3]))
                 res.ok = True
@@ -156,8 +189,17 @@ def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tupl
                 last = e
                 res.retries += client.stats.retries
                 res.resent += client.stats.resent_items
-                if getattr(e, "code", None) not in (None,) and e.code != 0 and "read-back" not in str(e):
+                if e.code == MAV_MISSION_NO_SPACE and time.monotonic() < t_ready and any(
+                        "Only 0 items" in t for t in e.statustext):
+                    if note:
+                        note("vehicle is still starting (its mission store is not up yet): waiting")
+                    time.sleep(STILL_STARTING_RETRY_S)
+                    last = MissionTransferError(f"{e} - the vehicle is still starting: no mission store after "
+                                                f"{ready_s:g} s", e.code)
+                    continue  # not an attempt: the vehicle was not ready
+                if e.code is not None and e.code != 0 and "read-back" not in str(e):
                     break  # the vehicle refused with a result code: retrying will not change it
+                a += 1
         res.error = str(last)
     except LinkError as e:
         res.error = str(e)
@@ -166,7 +208,7 @@ def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tupl
 
 def fleet_upload(jobs: list[tuple[str, str, list[MissionItem], tuple[float, float, float]]], cfg: ProtocolConfig,
                  sysids: dict[str, int], signing_key: bytes | None, heartbeat_s: float = 5.0, attempts: int = 1,
-                 progress=None) -> list[VehicleResult]:
+                 progress=None, ready_s: float = DEFAULT_READY_TIMEOUT_S) -> list[VehicleResult]:
     """Upload every vehicle's mission concurrently (one thread per link)."""
     results: dict[str, VehicleResult] = {}
 
@@ -178,7 +220,9 @@ def fleet_upload(jobs: list[tuple[str, str, list[MissionItem], tuple[float, floa
             return
         try:
             results[vid] = upload_and_verify(link, vid, items, home, cfg, sysids.get(vid), heartbeat_s, attempts,
-                                             progress)
+                                             progress, ready_s)
+        except Exception as e:  # noqa: BLE001 - a crashed worker is a failed vehicle, never a silent success
+            results[vid] = VehicleResult(vid, url, error=f"internal error: {type(e).__name__}: {e}")
         finally:
             link.close()
 
@@ -187,7 +231,7 @@ def fleet_upload(jobs: list[tuple[str, str, list[MissionItem], tuple[float, floa
         t.start()
     for t in threads:
         t.join()
-    return [results[j[0]] for j in jobs]
+    return [results.get(j[0]) or VehicleResult(j[0], j[1], error="no result (worker did not finish)") for j in jobs]
 
 
 def start_mission(link: Link, sysid: int | None, heartbeat_s: float, barrier: threading.Barrier | None) -> dict:

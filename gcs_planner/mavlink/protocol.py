@@ -6,6 +6,9 @@ Upload: MISSION_COUNT -> answer MISSION_REQUEST_INT and legacy MISSION_REQUEST w
 MISSION_ITEM_INT (re-requests are answered again) -> MISSION_ACK. Download: MISSION_REQUEST_LIST
 -> MISSION_COUNT -> MISSION_REQUEST_INT per item -> MISSION_ITEM_INT -> our MISSION_ACK.
 Only a fully accepted transfer is a success; messages of other systems or mission types are ignored.
+A MISSION_ACK with MAV_MISSION_INVALID_SEQUENCE during an upload is not final: ArduPilot sends it for
+a repeated or out-of-order item and keeps the transfer open, so the client keeps answering requests.
+STATUSTEXTs of the vehicle are kept (``stats.statustext``) so a refusal can say what the vehicle said.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from ..errors import LinkError
 from ..mission import MissionItem
 from .encode import item_to_msg, msg_to_item
 
+NOT_FINAL_ACKS = frozenset({13})  # MAV_MISSION_INVALID_SEQUENCE: the vehicle still waits for the item it asked for
 RESULT_NAMES = {k: v.name for k, v in mavlink2.enums["MAV_MISSION_RESULT"].items() if k < 100}
 
 
@@ -30,9 +34,10 @@ def result_name(code: int) -> str:
 class MissionTransferError(LinkError):
     """A mission transfer failed; ``code`` is the MAV_MISSION_RESULT when the vehicle sent one."""
 
-    def __init__(self, message: str, code: int | None = None) -> None:
+    def __init__(self, message: str, code: int | None = None, statustext: tuple[str, ...] = ()) -> None:
         super().__init__(message)
         self.code = code
+        self.statustext = statustext
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -48,8 +53,10 @@ class TransferStats:
     retries: int = 0
     resent_items: int = 0
     ignored: int = 0
+    nonfinal_acks: int = 0
     seconds: float = 0.0
     log: list[str] = field(default_factory=list)
+    statustext: list[str] = field(default_factory=list)
 
 
 class MissionClient:
@@ -70,6 +77,12 @@ class MissionClient:
         if msg is None or msg.get_type() == "BAD_DATA":
             return False
         if msg.get_srcSystem() != self.ts:
+            return False
+        if msg.get_type() == "STATUSTEXT":
+            text = str(msg.text).strip("\x00 ")
+            if not self.stats.statustext or self.stats.statustext[-1] != text:
+                self.stats.statustext.append(text)
+                del self.stats.statustext[:-8]
             return False
         mt = getattr(msg, "mission_type", 0)
         if msg.get_type() in ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK", "MISSION_COUNT",
@@ -120,9 +133,18 @@ class MissionClient:
                 continue
             if msg.get_type() == "MISSION_ACK":
                 code = int(msg.type)
+                if code in NOT_FINAL_ACKS:
+                    self.stats.nonfinal_acks += 1
+                    self.stats.log.append(f"non-final MISSION_ACK {result_name(code)} after item {last_sent}")
+                    continue
+                if code == 0 and n > 0 and not sent:
+                    self.stats.ignored += 1  # a stale or duplicated ACK of an earlier transfer
+                    continue
                 if code != 0:
-                    raise MissionTransferError(f"upload rejected by the vehicle: {result_name(code)} ({code})",
-                                               code)
+                    said = tuple(self.stats.statustext[-3:])
+                    hint = f" (vehicle said: {' / '.join(said)})" if said else ""
+                    raise MissionTransferError(f"upload rejected by the vehicle: {result_name(code)} ({code}){hint}",
+                                               code, said)
                 missing = sorted(set(range(n)) - sent)
                 if missing:
                     raise MissionTransferError(f"vehicle acknowledged the upload before requesting items "
