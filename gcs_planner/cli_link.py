@@ -202,9 +202,12 @@ def cmd_start(args, out) -> int:
             barrier.abort()
             return
         try:
-            results[vid] = start_mission(link, sysids.get(vid), args.heartbeat_timeout, barrier)
+            results[vid] = start_mission(link, sysids.get(vid), args.heartbeat_timeout, barrier, args.arm)
         except (LinkError, threading.BrokenBarrierError) as e:
-            results[vid] = {"ok": False, "error": str(e) or "another link failed before the start"}
+            results[vid] = {"ok": False, "error": str(e) or "not started: another vehicle failed before the start"}
+            barrier.abort()
+        except Exception as e:  # noqa: BLE001 - a crashed worker is a failed vehicle, never a silent success
+            results[vid] = {"ok": False, "error": f"internal error: {type(e).__name__}: {e}"}
             barrier.abort()
         finally:
             link.close()
@@ -214,6 +217,8 @@ def cmd_start(args, out) -> int:
         t.start()
     for t in ths:
         t.join()
+    for vid in links:
+        results.setdefault(vid, {"ok": False, "error": "no result (worker did not finish)"})
     out.emit_json(results)
     for vid, r in results.items():
         out.text(f"{vid}: " + (", ".join(f"{k}: {v}" for k, v in r.get("acks", {}).items()) or r.get("error", "")))
@@ -275,7 +280,11 @@ def add_link_commands(add) -> None:
     sp.add_argument("--out", required=True, metavar="FILE", help="FILE.plan or FILE.waypoints")
     _transport_options(sp, fleet=False)
 
-    sp = add("start", "start all missions together (ArduPilot: mode AUTO, then MAV_CMD_MISSION_START; others: "
-                      "MAV_CMD_MISSION_START) and report each acknowledgement", cmd_start)
+    sp = add("start", "start all missions together: every vehicle ready (and armed, with --arm) first, then all at "
+                      "once ArduPilot: mode AUTO and MAV_CMD_MISSION_START; others: MAV_CMD_MISSION_START. Reports "
+                      "each acknowledgement; if any vehicle fails before the start, none is started", cmd_start)
     sp.add_argument("dir", metavar="DIR", nargs="?", help="mission directory (only for the record)")
+    sp.add_argument("--arm", action="store_true",
+                    help="arm disarmed vehicles (retrying pre-arm refusals for up to 30 s); without it a disarmed "
+                         "vehicle is an error and nothing is started")
     _transport_options(sp, fleet=True)

@@ -108,9 +108,44 @@ STD_T0 = 288.15
 STD_LAPSE = 0.0065
 
 
-def density_ratio(alt_amsl_m: float | np.ndarray) -> float | np.ndarray:
-    """ISA troposphere density ratio rho/rho0 at an altitude above mean sea level."""
-    return (1.0 - 2.25577e-5 * np.asarray(alt_amsl_m, dtype=float)) ** 4.25588
+ISA_T0_K = 288.15
+ISA_LAPSE_K_PER_M = 0.0065
+
+
+def density_ratio(alt_amsl_m: float | np.ndarray, temp_c: float | np.ndarray | None = None) -> float | np.ndarray:
+    """Density ratio rho/rho0 at an altitude above mean sea level: ISA pressure, and the ISA temperature
+    unless ``temp_c`` (the air temperature at that altitude) is given: rho/rho0 = (p/p0)(T0/T)."""
+    h = np.asarray(alt_amsl_m, dtype=float)
+    if temp_c is None:
+        return (1.0 - 2.25577e-5 * h) ** 4.25588
+    return (1.0 - 2.25577e-5 * h) ** 5.25588 * ISA_T0_K / (np.asarray(temp_c, dtype=float) + 273.15)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Atmosphere:
+    """Air for EAS <-> TAS: ISA pressure; the temperature is ``home_temp_c`` at ``home_alt_amsl_m`` falling
+    6.5 K/km above it, or the ISA temperature when ``home_temp_c`` is None. ArduPilot computes its
+    EAS2TAS the same way from its barometer's pressure and temperature."""
+
+    home_alt_amsl_m: float = 0.0
+    home_temp_c: float | None = None
+
+    def temp_c(self, alt_amsl_m: float) -> float:
+        if self.home_temp_c is None:
+            return ISA_T0_K - ISA_LAPSE_K_PER_M * alt_amsl_m - 273.15
+        return self.home_temp_c - ISA_LAPSE_K_PER_M * (alt_amsl_m - self.home_alt_amsl_m)
+
+    def density_ratio(self, alt_amsl_m):
+        if self.home_temp_c is None:
+            return density_ratio(alt_amsl_m)
+        t = self.home_temp_c - ISA_LAPSE_K_PER_M * (np.asarray(alt_amsl_m, float) - self.home_alt_amsl_m)
+        return density_ratio(alt_amsl_m, t)
+
+    def tas_to_eas(self, tas: float, alt_amsl_m: float) -> float:
+        return float(tas * math.sqrt(float(self.density_ratio(alt_amsl_m))))
+
+    def eas_to_tas(self, eas: float, alt_amsl_m: float) -> float:
+        return float(eas / math.sqrt(float(self.density_ratio(alt_amsl_m))))
 
 
 def tas_to_eas(tas: float, alt_amsl_m: float) -> float:

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .coordinate import FleetPlan, VehiclePlan
-from .geodesy import GEOD, tas_to_eas
+from .geodesy import GEOD
 
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_DO_CHANGE_SPEED = 178
@@ -143,7 +143,7 @@ def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = D
     v_true = poly_len / t_arr
     alt = veh.altitude_m
     alt_amsl = sc.mission.home_alt_amsl_m + alt
-    v_cmd = v_true if speed_as_true else tas_to_eas(v_true, alt_amsl)
+    v_cmd = v_true if speed_as_true else sc.mission.atmosphere.tas_to_eas(v_true, alt_amsl)
     elon, elat, _ = GEOD.fwd(tgt.lon_deg, tgt.lat_deg, vp.approach_heading_deg, exit_m)
     items = [MissionItem(command=MAV_CMD_DO_CHANGE_SPEED, frame=MAV_FRAME_MISSION, param1=0.0, param2=v_cmd,
                          param3=-1.0)]

@@ -22,7 +22,7 @@ from shapely.geometry import Point, Polygon, box
 from shapely.validation import explain_validity
 
 from .errors import ScenarioError
-from .geodesy import LocalFrame, densify_lonlat
+from .geodesy import Atmosphere, LocalFrame, densify_lonlat
 
 ID_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 KINDS = ("vehicle", "target", "obstacle", "threat", "area")
@@ -45,6 +45,7 @@ MISSION_DEFAULTS: dict[str, Any] = {
     "safety_distance_m": 350.0,
     "altitude_m": 300.0,
     "home_alt_amsl_m": 0.0,
+    "air_temperature_c": None,
     "vehicle": VEHICLE_DEFAULTS,
     "network": NETWORK_DEFAULTS,
 }
@@ -136,6 +137,11 @@ class Mission:
     seed: int
     clearance_m: float
     max_turn_deg: float
+    air_temperature_c: float | None = None  # at home; None: ISA
+
+    @property
+    def atmosphere(self) -> Atmosphere:
+        return Atmosphere(home_alt_amsl_m=self.home_alt_amsl_m, home_temp_c=self.air_temperature_c)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -361,6 +367,9 @@ def _mission(c: _Collector, m: Any) -> dict | None:
                                       hi=10000)
     out["home_alt_amsl_m"] = _check_number(c, where, "mission.home_alt_amsl_m", m.get("home_alt_amsl_m", 0.0),
                                            lo=-500, hi=9000)
+    temp = m.get("air_temperature_c")
+    out["air_temperature_c"] = None if temp is None else _check_number(c, where, "mission.air_temperature_c", temp,
+                                                                       lo=-60, hi=60)
     veh = m.get("vehicle", {})
     if not isinstance(veh, dict):
         c.add(where, "field 'mission.vehicle' must be an object")
@@ -668,7 +677,7 @@ def _build(doc: Any, source: str) -> Scenario:
                       delay_mode=m["delay_mode"], safety_distance_m=m["safety_distance_m"],
                       altitude_m=m["altitude_m"], home_alt_amsl_m=m["home_alt_amsl_m"], vehicle=vtype,
                       lines=int(m["lines"]), seed=int(m["seed"]), clearance_m=m["clearance_m"],
-                      max_turn_deg=m["max_turn_deg"])
+                      max_turn_deg=m["max_turn_deg"], air_temperature_c=m["air_temperature_c"])
     return Scenario(source=source, mission=mission, frame=frame, vehicles=tuple(vehicles), targets=tuple(targets),
                     obstacles=tuple(obstacles), threats=tuple(threats), area=area, area_lonlat=area_ll,
                     area_given=area_given)

@@ -10,7 +10,7 @@ import numpy as np
 from shapely.geometry import LineString, Point
 
 from .errors import MissionFormatError
-from .geodesy import GEOD, eas_to_tas
+from .geodesy import GEOD, Atmosphere
 from .mavlink.encode import compare_missions
 from .mavlink.files import read_plan, read_waypoints
 from .mission import mission_legs
@@ -19,14 +19,16 @@ from .scenario import Scenario
 LOITER_LIKE = {17, 18, 19, 31, 93, 112, 177}  # LOITER_*, NAV_DELAY, CONDITION_DELAY, DO_JUMP
 
 
-def flight_of(items: list, home_alt: float, speed_as_true: bool) -> tuple[list, np.ndarray, list[str]]:
+def flight_of(items: list, home_alt: float | Atmosphere, speed_as_true: bool) -> tuple[list, np.ndarray, list[str]]:
     """(lon, lat) waypoints, the true speed in force on each leg (DO_CHANGE_SPEED read as EAS at the leg's
     end altitude) and the items a loiter-free mission must not have."""
     wps, eas = mission_legs(items)
+    air = home_alt if isinstance(home_alt, Atmosphere) else Atmosphere(home_alt_amsl_m=home_alt)
+    home_alt = air.home_alt_amsl_m
     if speed_as_true:
         speeds = np.array(eas)
     else:
-        speeds = np.array([v if math.isnan(v) else eas_to_tas(v, home_alt + w[2]) for v, w in zip(eas, wps[1:])])
+        speeds = np.array([v if math.isnan(v) else air.eas_to_tas(v, home_alt + w[2]) for v, w in zip(eas, wps[1:])])
     bad = [f"item {k}: command {it.command} is not allowed in a loiter-free mission"
            for k, it in enumerate(items) if it.command in LOITER_LIKE]
     return [(w[1], w[0]) for w in wps], speeds, bad
@@ -65,7 +67,7 @@ def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -
         diff = compare_missions(items, items_w)
         if diff:
             fail(f"{vid}: .plan and .waypoints differ: {diff[0]}")
-        wps, speeds, bad = flight_of(items, sc.mission.home_alt_amsl_m, speed_as_true)
+        wps, speeds, bad = flight_of(items, sc.mission.atmosphere, speed_as_true)
         for b in bad:
             fail(f"{vid}: {b}")
         if len(wps) < 3:

@@ -158,3 +158,29 @@ def test_other_mission_types_and_systems_are_ignored():
     c.upload(ITEMS)
     assert not compare_missions(ITEMS, link.server.mission)
     assert c.stats.ignored == 1  # the fence request; the other system's ACK is not even looked at
+
+
+# ---------------------------------------------------------------- ArduPilot's ways (issue 12)
+def test_invalid_sequence_ack_is_not_final():
+    """ArduPilot answers a repeated item with MISSION_ACK INVALID_SEQUENCE and keeps the transfer open."""
+    link, c = rig({"invalid_seq_ack", "repeat_request_1"})
+    st = c.upload(ITEMS)
+    assert not compare_missions(ITEMS, link.server.mission)
+    assert st.nonfinal_acks == 1 and "INVALID_SEQUENCE" in st.log[0]
+
+
+def test_stale_accept_before_any_request_is_ignored():
+    link, c = rig({"stale_ack_on_count"})
+    st = c.upload(ITEMS)
+    assert not compare_missions(ITEMS, link.server.mission) and st.ignored == 1
+
+
+def test_final_refusal_names_the_code_and_what_the_vehicle_said():
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    link, c = rig({"error_final_ack"}, error_code=4)
+    link._server_send(mavlink2.MAVLink_statustext_message(3, b"Only 0 items are supported"))
+    with pytest.raises(MissionTransferError) as e:
+        c.upload(ITEMS)
+    assert e.value.code == 4 and "MAV_MISSION_NO_SPACE (4)" in str(e.value)
+    assert "Only 0 items are supported" in str(e.value) and e.value.statustext == ("Only 0 items are supported",)

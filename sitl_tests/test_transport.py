@@ -213,8 +213,12 @@ def test_download_and_start(small_dir, tmp_path, capsys):
         _, got = read_waypoints(out)
         _, items, _ = read_plan(small_dir / "a.plan")
         assert compare_missions(items, got) == []
-        assert main(["start", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--json"]) == 0
+        assert main(["start", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--json"]) == 4
         doc = json.loads(capsys.readouterr().out)
+        assert "disarmed" in doc["a"]["error"] and not v.server.started
+        assert main(["start", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--arm", "--json"]) == 0
+        doc = json.loads(capsys.readouterr().out)
+        assert doc["a"]["acks"]["ARM"] == "MAV_RESULT_ACCEPTED" and v.server.armed
         assert doc["a"]["acks"]["MISSION_START"] == "MAV_RESULT_ACCEPTED" and v.server.started
 
 

@@ -234,28 +234,84 @@ def fleet_upload(jobs: list[tuple[str, str, list[MissionItem], tuple[float, floa
     return [results.get(j[0]) or VehicleResult(j[0], j[1], error="no result (worker did not finish)") for j in jobs]
 
 
-def start_mission(link: Link, sysid: int | None, heartbeat_s: float, barrier: threading.Barrier | None) -> dict:
-    """Switch to AUTO (ArduPilot) and send MAV_CMD_MISSION_START; report each COMMAND_ACK."""
-    hb = link.heartbeat(heartbeat_s, sysid)
-    ts, tc = hb.get_srcSystem(), hb.get_srcComponent()
-    acks = {}
-    if barrier is not None:
-        barrier.wait(timeout=heartbeat_s + 5)
-    cmds = []
-    if int(hb.autopilot) == MAV_AUTOPILOT_ARDUPILOTMEGA:
-        cmds.append(("DO_SET_MODE AUTO", mavlink2.MAV_CMD_DO_SET_MODE, [1, ARDUPLANE_MODE_AUTO, 0, 0, 0, 0, 0]))
-    cmds.append(("MISSION_START", mavlink2.MAV_CMD_MISSION_START, [0, 0, 0, 0, 0, 0, 0]))
-    for name, cmd, p in cmds:
-        result = None
-        for _ in range(3):
-            link.send(mavlink2.MAVLink_command_long_message(ts, tc, cmd, 0, *p))
-            end = time.monotonic() + 1.5
-            while time.monotonic() < end:
-                m = link.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.2)
-                if m is not None and m.get_srcSystem() == ts and int(m.command) == cmd:
-                    result = int(m.result)
-                    break
-            if result is not None:
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+
+
+def send_command(link: Link, ts: int, tc: int, cmd: int, params: list[float], tries: int = 3,
+                 timeout_s: float = 1.5) -> tuple[int | None, list[str]]:
+    """COMMAND_LONG until its COMMAND_ACK arrives; (MAV_RESULT or None, STATUSTEXTs seen meanwhile)."""
+    said: list[str] = []
+    for _ in range(tries):
+        link.send(mavlink2.MAVLink_command_long_message(ts, tc, cmd, 0, *params))
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            m = link.conn.recv_match(type=["COMMAND_ACK", "STATUSTEXT"], blocking=True, timeout=0.2)
+            if m is None or m.get_srcSystem() != ts:
+                continue
+            if m.get_type() == "STATUSTEXT":
+                said.append(str(m.text))
+            elif int(m.command) == cmd:
+                return int(m.result), said
+    return None, said
+
+
+def result_text(code: int | None) -> str:
+    if code is None:
+        return "no ACK"
+    e = mavlink2.enums["MAV_RESULT"].get(code)
+    return e.name if e is not None else f"MAV_RESULT {code}"
+
+
+class StartPrep:
+    """Phase one of a fleet start on one link: heartbeat, ready, armed (``arm``)."""
+
+    def __init__(self, link: Link, sysid: int | None, heartbeat_s: float, arm: bool, arm_timeout_s: float = 30.0,
+                 ready_s: float = DEFAULT_READY_TIMEOUT_S) -> None:
+        self.link = link
+        hb = link.heartbeat(heartbeat_s, sysid)
+        hb = link.wait_ready(hb, ready_s, sysid)
+        self.ts, self.tc = hb.get_srcSystem(), hb.get_srcComponent()
+        self.ardupilot = int(hb.autopilot) == MAV_AUTOPILOT_ARDUPILOTMEGA
+        self.acks: dict[str, str] = {}
+        self.said: list[str] = []
+        armed = bool(int(hb.base_mode) & MAV_MODE_FLAG_SAFETY_ARMED)
+        if armed:
+            return
+        if not arm:
+            raise LinkError(f"{link.url}: vehicle {self.ts} is disarmed; arm it, or pass --arm to let start arm it")
+        end = time.monotonic() + arm_timeout_s
+        while True:  # pre-arm checks pass a few seconds after the EKF is up: retry a refusal until the timeout
+            res, said = send_command(link, self.ts, self.tc, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,
+                                     [1, 0, 0, 0, 0, 0, 0])
+            self.said += said
+            self.acks["ARM"] = result_text(res)
+            if res == 0 or res is None or time.monotonic() > end:
                 break
-        acks[name] = "no ACK" if result is None else mavlink2.enums["MAV_RESULT"][result].name
-    return {"sysid": ts, "acks": acks, "ok": all(v == "MAV_RESULT_ACCEPTED" for v in acks.values())}
+            time.sleep(1.0)
+        if res != 0:
+            reason = next((t for t in reversed(self.said) if "rm" in t or "PreArm" in t), "")
+            raise LinkError(f"{link.url}: vehicle {self.ts} refused to arm: {self.acks['ARM']}"
+                            + (f" ({reason})" if reason else ""))
+
+    def go(self) -> dict:
+        """Phase two: AUTO (ArduPilot) and MAV_CMD_MISSION_START, each acknowledged."""
+        cmds = []
+        if self.ardupilot:
+            cmds.append(("DO_SET_MODE AUTO", mavlink2.MAV_CMD_DO_SET_MODE, [1, ARDUPLANE_MODE_AUTO, 0, 0, 0, 0, 0]))
+        cmds.append(("MISSION_START", mavlink2.MAV_CMD_MISSION_START, [0, 0, 0, 0, 0, 0, 0]))
+        for name, cmd, p in cmds:
+            res, said = send_command(self.link, self.ts, self.tc, cmd, p)
+            self.said += said
+            self.acks[name] = result_text(res)
+        return {"sysid": self.ts, "acks": self.acks, "ok": all(v == "MAV_RESULT_ACCEPTED" for v in self.acks.values()),
+                "statustext": self.said[-5:]}
+
+
+def start_mission(link: Link, sysid: int | None, heartbeat_s: float, barrier: threading.Barrier | None,
+                  arm: bool = False) -> dict:
+    """Ready (and with ``arm``, armed) on every link first; then, all together, AUTO (ArduPilot) and
+    MAV_CMD_MISSION_START; reports each COMMAND_ACK."""
+    prep = StartPrep(link, sysid, heartbeat_s, arm)
+    if barrier is not None:
+        barrier.wait(timeout=heartbeat_s + DEFAULT_READY_TIMEOUT_S + 35)
+    return prep.go()

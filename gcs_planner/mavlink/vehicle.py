@@ -5,7 +5,9 @@ to misbehave on cue), a receiver that insists on MAVLink 2 signatures, and simul
 streaming GLOBAL_POSITION_INT for the closed-loop tests. ``faults`` names misbehaviours:
 
 upload:   ignore_count, ignore_first_count, no_request_1, wrong_seq_request, error_ack_on_count,
-          no_final_ack, error_final_ack, early_ack
+          no_final_ack, error_final_ack, early_ack, stale_ack_on_count (an ACK 0 before the first request),
+          invalid_seq_ack (answer a repeated or out-of-order item with MISSION_ACK INVALID_SEQUENCE and keep
+          the transfer open, as ArduPilot does), repeat_request_1 (ask for item 1 twice)
 download: ignore_request_list, ignore_first_request_list, no_item_0, no_item_1, drop_item_1_once,
           wrong_seq_item, error_ack_on_list
 """
@@ -52,6 +54,7 @@ class MissionServer:
         self.received_missions: list[list[MissionItem]] = []
         self.current = 0
         self.started = False
+        self.armed = False
         self.commands: list[int] = []
 
     def _ack(self, code: int, mission_type: int = 0) -> None:
@@ -78,6 +81,8 @@ class MissionServer:
                 self._ack(self.error_code)
                 return
             n = int(msg.count)
+            if "stale_ack_on_count" in self.faults:
+                self._ack(0)
             self.incoming = [None] * n
             self.expect = 0
             self.request_tries = 0
@@ -92,6 +97,8 @@ class MissionServer:
         elif t in ("MISSION_ITEM_INT", "MISSION_ITEM") and self.incoming is not None:
             seq = int(msg.seq)
             if seq != self.expect:
+                if "invalid_seq_ack" in self.faults:
+                    self._ack(13)
                 return  # a duplicate or stale item: the pending request will be repeated
             self.incoming[seq] = msg_to_item(msg)
             self.expect += 1
@@ -104,6 +111,8 @@ class MissionServer:
                 self._finish_upload()
             elif not ("no_request_1" in self.faults and self.expect == 1):
                 self._request(self.expect)
+                if "repeat_request_1" in self.faults and self.expect == 1:
+                    self._request(1)
             else:
                 self.last_request = float("inf")
         elif t == "MISSION_REQUEST_LIST":
@@ -132,7 +141,10 @@ class MissionServer:
             self._ack(0)
         elif t == "COMMAND_LONG":
             self.commands.append(int(msg.command))
-            ok = int(msg.command) in (mavlink2.MAV_CMD_MISSION_START, mavlink2.MAV_CMD_DO_SET_MODE)
+            ok = int(msg.command) in (mavlink2.MAV_CMD_MISSION_START, mavlink2.MAV_CMD_DO_SET_MODE,
+                                      mavlink2.MAV_CMD_COMPONENT_ARM_DISARM)
+            if int(msg.command) == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
+                self.armed = bool(msg.param1)
             if int(msg.command) == mavlink2.MAV_CMD_MISSION_START:
                 self.started = True
             self.send(mavlink2.MAVLink_command_ack_message(int(msg.command), 0 if ok else 3, 0, 0,
@@ -165,6 +177,9 @@ class MissionServer:
 class VehicleEndpoint:
     """A simulated vehicle on a UDP port: heartbeats, the mission protocol, optional telemetry.
 
+    ``armed``: the vehicle starts armed (already flying, as the closed-loop aircraft are); otherwise
+    it arms on MAV_CMD_COMPONENT_ARM_DISARM.
+
     ``position`` (optional) returns (lat_deg, lon_deg, alt_m, heading_deg) for GLOBAL_POSITION_INT.
     ``signing_key`` makes the endpoint accept only messages signed with that key.
     """
@@ -172,7 +187,8 @@ class VehicleEndpoint:
     def __init__(self, url: str, sysid: int, faults: set[str] | None = None, signing_key: bytes | None = None,
                  autopilot: int = mavlink2.MAV_AUTOPILOT_GENERIC, position: Callable | None = None,
                  telemetry_hz: float = 10.0, error_code: int = 6, item_timeout_s: float = ITEM_TIMEOUT_S,
-                 item_retries: int = ITEM_RETRIES, time_fn: Callable[[], float] | None = None) -> None:
+                 item_retries: int = ITEM_RETRIES, time_fn: Callable[[], float] | None = None,
+                 armed: bool = False) -> None:
         self.time_fn = time_fn
         self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=1, dialect="common")
         self.conn.mav.robust_parsing = True
@@ -181,6 +197,7 @@ class VehicleEndpoint:
             self.conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=self._unsigned)
         self.server = MissionServer(self._send, sysid, faults=faults, error_code=error_code,
                                     item_timeout_s=item_timeout_s, item_retries=item_retries)
+        self.server.armed = armed
         self.autopilot = autopilot
         self.position = position
         self.telemetry_hz = telemetry_hz
@@ -221,8 +238,9 @@ class VehicleEndpoint:
         while not self._stop.is_set():
             now = time.monotonic()
             if now >= next_hb:
-                self._send(mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_FIXED_WING, self.autopilot, 0, 0, 4,
-                                                              3))
+                base_mode = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.server.armed else 0
+                self._send(mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_FIXED_WING, self.autopilot, base_mode,
+                                                              0, 4, 3))
                 next_hb = now + 1.0
             if self.position is not None and now >= next_pos and self.server.started:
                 lat, lon, alt, hdg = self.position()

@@ -46,7 +46,8 @@ def fleet_sim_for(sc: Scenario, missions: dict[str, list[MissionItem]], params: 
         alts.append(sc.mission.home_alt_amsl_m + wps[0][2])
         headings.append(veh.angle_rad)
         amax.append(veh.type.max_lateral_accel_mps2)
-    sim = FleetSim(wps_xy, speeds, np.array(alts), np.array(headings), np.array(amax), params, accept)
+    sim = FleetSim(wps_xy, speeds, np.array(alts), np.array(headings), np.array(amax), params, accept,
+                   sc.mission.atmosphere)
     return sim, vids, wps_xy, speeds
 
 

@@ -33,7 +33,7 @@ class LiveFleet:
         self.lock = threading.Lock()
         self.endpoints = {
             vid: VehicleEndpoint(f"udpin:127.0.0.1:{ports[vid]}", sysids[vid], position=self._pos_fn(vid),
-                                 telemetry_hz=telemetry_hz, time_fn=lambda: self.sim_t)
+                                 telemetry_hz=telemetry_hz, time_fn=lambda: self.sim_t, armed=True)
             for vid in ports}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geodesy import density_ratio
+from ..geodesy import Atmosphere
 
 G = 9.80665
 
@@ -31,6 +31,7 @@ class AutopilotParams:
     roll_time_constant_s: float = 0.5  # bank follows the demand with this lag (RLL2SRV_TCONST) ...
     max_roll_rate_dps: float = 45.0  # ... within this roll-rate limit (the planner's roll_rate_dps, the
     # comfort value its clothoids are built for, is far below what an autopilot uses to track a line)
+    roll_limit_deg: float | None = None  # ROLL_LIMIT_DEG; None: the vehicle type's lateral-acceleration limit
     dt_s: float = 0.05
     wind_mps: tuple[float, float] = (0.0, 0.0)  # constant wind (east, north)
 
@@ -40,7 +41,7 @@ class FleetSim:
 
     def __init__(self, waypoints: list[np.ndarray], speeds_eas: list[np.ndarray], alt_amsl: np.ndarray,
                  start_heading: np.ndarray, max_lat_accel: np.ndarray, params: AutopilotParams,
-                 accept_radius: list[np.ndarray] | None = None) -> None:
+                 accept_radius: list[np.ndarray] | None = None, atmosphere: Atmosphere | None = None) -> None:
         """``waypoints[i]``: (K_i, 2) local positions of vehicle i's NAV waypoints (the first is the start);
         ``speeds_eas[i][k]``: commanded equivalent airspeed in force on leg k (from waypoint k to k+1);
         ``accept_radius[i][k]``: NAV_WAYPOINT param2 (> 0 replaces the turn-scaled radius, as in ArduPlane)."""
@@ -54,13 +55,15 @@ class FleetSim:
         for i, (w, s) in enumerate(zip(waypoints, speeds_eas)):
             self.wp[i, : len(w)] = w
             self.spd[i, : len(s)] = s
-        self.tas_factor = 1.0 / np.sqrt(density_ratio(alt_amsl))
+        self.tas_factor = 1.0 / np.sqrt((atmosphere or Atmosphere()).density_ratio(alt_amsl))
         self.pos = self.wp[:, 0].copy()
         self.psi = np.asarray(start_heading, float).copy()
         self.bank = np.zeros(n)
         self.leg = np.ones(n, dtype=np.int64)  # flying towards waypoint `leg`
         self.v = self.spd[:, 0] * self.tas_factor  # released at the commanded speed
         self.max_bank = np.arctan(np.asarray(max_lat_accel, float) / G)
+        if params.roll_limit_deg is not None:
+            self.max_bank = np.full(n, math.radians(params.roll_limit_deg))
         self.roll_rate = np.radians(params.max_roll_rate_dps)
         self.t = 0.0
         self.done = self.leg >= self.count

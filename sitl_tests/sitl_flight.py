@@ -1,0 +1,217 @@
+"""Fly a planned mission directory in ArduPlane SITL, one instance per vehicle, and measure it.
+
+Each aircraft takes off from a home ``lead_m`` behind its release point on the release line (so it
+climbs straight along the release heading), flies a lead-in waypoint ``lead_in_m`` before the release
+point, then the plan's own items, uploaded with the project's client and read back. ``start --arm``
+logic arms all and switches all to AUTO together. GLOBAL_POSITION_INT is recorded at 10 Hz on a
+second port; all times are the vehicle's own ``time_boot_ms`` (simulated time, so ``speedup`` does
+not change them).
+
+Measured per vehicle: release-line and target-line crossing times, flown release->target time
+against the plan, cross-track distance to the planned path between the two crossings. The fleet's
+separation is measured on the tracks aligned at each vehicle's release crossing (the plan's t = 0;
+in SITL the aircraft reach their release points at different host times because they take off
+independently), each vehicle counting until it has crossed its target line.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import shapely
+
+from gcs_planner.geodesy import GEOD
+from gcs_planner.mavlink.files import read_plan
+from gcs_planner.mavlink.link import Link, fleet_upload, start_mission
+from gcs_planner.mavlink.protocol import ProtocolConfig
+from gcs_planner.mission import MissionItem
+from gcs_planner.scenario import load_scenario
+from gcs_planner.sim.flight import planned_paths_of
+from gcs_planner.sim.live import crossing_time
+
+from .ardupilot import ArduPlaneFleet
+
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+GLOBAL_POSITION_INT_ID = 33
+
+
+def flown_mission(items: list[MissionItem], release: tuple[float, float], heading_deg: float, alt_m: float,
+                  lead_in_m: float) -> list[MissionItem]:
+    """Take-off, the plan's speed, a lead-in waypoint on the release line, then the plan's items."""
+    lon, lat, _ = GEOD.fwd(release[0], release[1], heading_deg + 180.0, lead_in_m)
+    speed = next(it for it in items if it.command == 178)
+    return [MissionItem(command=MAV_CMD_NAV_TAKEOFF, frame=3, param1=10.0, z=alt_m, x=release[1], y=release[0]),
+            speed, MissionItem(command=16, frame=3, x=float(lat), y=float(lon), z=alt_m), *items]
+
+
+def fly_dir(d: Path, speedup: float = 10.0, lead_m: float = 2500.0, lead_in_m: float = 1200.0,
+            params: dict[str, float] | None = None, first_instance: int = 0, timeout_s: float = 300.0,
+            log=print) -> dict:
+    d = Path(d)
+    sc = load_scenario(d / "scenario.geojson")
+    summary = json.loads((d / "summary.json").read_text())
+    vids = [v.id for v in sc.vehicles]
+    homes, jobs = [], []
+    home_alt = sc.mission.home_alt_amsl_m
+    for v in sc.vehicles:
+        lon, lat, _ = GEOD.fwd(v.lon_deg, v.lat_deg, v.heading_deg + 180.0, lead_m)
+        homes.append((float(lat), float(lon), home_alt, v.heading_deg))
+        _, items, _ = read_plan(d / f"{v.id}.plan")
+        jobs.append((v, flown_mission(items, (v.lon_deg, v.lat_deg), v.heading_deg, v.altitude_m, lead_in_m),
+                     (float(lat), float(lon), home_alt)))
+    samples: dict[str, list] = {vid: [] for vid in vids}
+    airspeed: dict[str, list] = {vid: [] for vid in vids}
+    baro: dict[str, tuple[float, float]] = {}
+    stop = threading.Event()
+    with ArduPlaneFleet(homes, first=first_instance, sysid0=1, speedup=speedup, params=params) as fleet:
+        fleet.boot(gps=True, timeout_s=120)
+        t0 = time.monotonic()
+        up = fleet_upload([(v.id, p.url(1), items, home) for (v, items, home), p in zip(jobs, fleet.planes)],
+                          ProtocolConfig(), {}, None, heartbeat_s=10)
+        bad = [r for r in up if not r.ok]
+        if bad:
+            raise RuntimeError(f"upload failed: {[r.as_dict() for r in bad]}")
+        log(f"uploaded and read back {sum(r.items for r in up)} items in {time.monotonic() - t0:.1f} s")
+
+        def record(vid, plane):
+            link = Link(plane.url(2), source_system=254)
+            try:
+                hb = link.heartbeat(10)
+                link.send(_msg_interval(hb.get_srcSystem(), GLOBAL_POSITION_INT_ID, 10.0))
+                link.send(_msg_interval(hb.get_srcSystem(), 74, 5.0))  # VFR_HUD
+                while not stop.is_set():
+                    m = link.conn.recv_match(type=["GLOBAL_POSITION_INT", "VFR_HUD", "SCALED_PRESSURE"],
+                                             blocking=True, timeout=0.2)
+                    if m is None:
+                        continue
+                    if m.get_type() == "GLOBAL_POSITION_INT":
+                        samples[vid].append((m.time_boot_ms / 1000.0, m.lat / 1e7, m.lon / 1e7, m.relative_alt / 1e3))
+                    elif m.get_type() == "SCALED_PRESSURE":
+                        baro[vid] = (float(m.press_abs), m.temperature / 100.0)
+                    elif samples[vid]:
+                        airspeed[vid].append((samples[vid][-1][0], float(m.airspeed), float(m.groundspeed),
+                                              *baro.get(vid, (math.nan, math.nan))))
+            finally:
+                link.close()
+
+        recorders = [threading.Thread(target=record, args=(vid, p), daemon=True) for vid, p in zip(vids, fleet.planes)]
+        for t in recorders:
+            t.start()
+        barrier = threading.Barrier(len(vids))
+        starts: dict[str, dict] = {}
+
+        def go(vid, plane):
+            link = Link(plane.url(1))
+            try:
+                starts[vid] = start_mission(link, None, 10.0, barrier, arm=True)
+            except Exception as e:  # noqa: BLE001
+                starts[vid] = {"ok": False, "error": str(e)}
+                barrier.abort()
+            finally:
+                link.close()
+
+        th = [threading.Thread(target=go, args=(vid, p)) for vid, p in zip(vids, fleet.planes)]
+        for t in th:
+            t.start()
+        for t in th:
+            t.join()
+        if not all(s.get("ok") for s in starts.values()):
+            stop.set()
+            raise RuntimeError(f"start failed: {starts}")
+        log(f"started: {starts}")
+        # until every vehicle has crossed its target line (vehicle clock), or the host timeout
+        end = time.monotonic() + timeout_s
+        done = set()
+        while time.monotonic() < end and len(done) < len(vids):
+            time.sleep(0.5)
+            for vid in vids:
+                if vid not in done and _arrival(sc, summary, vid, list(samples[vid]))[1] is not None:
+                    done.add(vid)
+        time.sleep(1.0)
+        stop.set()
+        for t in recorders:
+            t.join(timeout=2)
+        wall = time.monotonic() - t0
+    res = measure(sc, summary, planned_paths_of(d, sc), samples, airspeed)
+    return res | {"wall_s": round(wall, 1), "speedup": speedup, "tracks": samples, "hud": airspeed}
+
+
+def _msg_interval(sysid: int, msg_id: int, hz: float):
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    return mavlink2.MAVLink_command_long_message(sysid, 1, MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / hz,
+                                                 0, 0, 0, 0, 0)
+
+
+def _arrival(sc, summary, vid, s):
+    v = sc.vehicle(vid)
+    info = summary["vehicles"][vid]
+    tgt = sc.target(info["target"])
+    tr = crossing_time([x[:3] for x in s], (v.lon_deg, v.lat_deg), v.heading_deg)
+    if tr is None:
+        return None, None
+    tt = crossing_time([x[:3] for x in s if x[0] > tr + 1.0], (tgt.lon_deg, tgt.lat_deg),
+                       info["approach_heading_deg"])
+    return tr, tt
+
+
+def measure(sc, summary, paths, samples, airspeed=None) -> dict:
+    """Timing, cross-track and aligned separation of recorded SITL tracks."""
+    out: dict = {"vehicles": {}, "fleet": {}}
+    tracks = {}
+    for vid, s in samples.items():
+        info = summary["vehicles"][vid]
+        tr, tt = _arrival(sc, summary, vid, s)
+        rec = {"target": info["target"], "planned_s": info["arrival_time_s"], "release_t": tr, "arrival_t": tt,
+               "flown_s": None, "error_s": None, "max_cross_track_m": None, "mean_cross_track_m": None}
+        if tr is not None and tt is not None:
+            rec["flown_s"] = round(tt - tr, 3)
+            rec["error_s"] = round(tt - tr - info["arrival_time_s"], 3)
+            a = np.array([x[:3] for x in s if tr <= x[0] <= tt])
+            x, y = sc.frame.to_xy(a[:, 2], a[:, 1])
+            if vid in paths:
+                line = shapely.LineString(paths[vid])
+                dist = shapely.distance(shapely.points(np.column_stack([x, y])), line)
+                rec["max_cross_track_m"] = round(float(dist.max()), 1)
+                rec["mean_cross_track_m"] = round(float(dist.mean()), 1)
+            tracks[vid] = (a[:, 0] - tr, np.column_stack([x, y]), tt - tr)
+            if airspeed and airspeed.get(vid):
+                h = np.array([r for r in airspeed[vid] if tr <= r[0] <= tt])
+                if len(h):
+                    rec["mean_airspeed_eas"] = round(float(h[:, 1].mean()), 3)
+                    rec["mean_groundspeed"] = round(float(h[:, 2].mean()), 3)
+        out["vehicles"][vid] = rec
+    errs = [abs(r["error_s"]) for r in out["vehicles"].values() if r["error_s"] is not None]
+    out["fleet"]["worst_abs_error_s"] = round(max(errs), 3) if len(errs) == len(samples) else None
+    out["fleet"]["min_separation_m"], out["fleet"]["min_separation_pair"] = _aligned_separation(tracks)
+    out["fleet"]["safety_distance_m"] = sc.mission.safety_distance_m
+    return out
+
+
+def _aligned_separation(tracks) -> tuple[float | None, list[str]]:
+    vids = list(tracks)
+    if len(vids) < 2 or len(vids) != len(tracks):
+        return None, []
+    t_end = max(tr[2] for tr in tracks.values())
+    grid = np.arange(0.0, t_end, 0.1)
+    pos = {}
+    for vid, (t, xy, arr) in tracks.items():
+        p = np.column_stack([np.interp(grid, t, xy[:, 0]), np.interp(grid, t, xy[:, 1])])
+        p[grid > arr] = np.nan  # a vehicle drops out of the check once it has arrived
+        pos[vid] = p
+    best, pair = math.inf, []
+    for i, a in enumerate(vids):
+        for b in vids[i + 1:]:
+            dd = np.hypot(*(pos[a] - pos[b]).T)
+            if np.all(np.isnan(dd)):
+                continue
+            m = float(np.nanmin(dd))
+            if m < best:
+                best, pair = m, [a, b]
+    return round(best, 1), pair
