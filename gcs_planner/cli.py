@@ -107,14 +107,25 @@ def cmd_plan(args, out: Output) -> int:
     from .scenario import with_overrides
 
     t0 = time.perf_counter()
-    sc = with_overrides(_load(args, out), lines=args.lines, seed=args.seed)
+    margin = args.tracking_margin
+    if margin is not None and not (0 <= margin <= 1000):
+        err = GcsPlannerError(f"--tracking-margin {margin:g}: must be in [0, 1000] m")
+        err.exit_code = 2
+        raise err
+    sc = _load(args, out)
+    if margin is None and args.timing_model == "arduplane" and sc.mission.tracking_margin_m == 0:
+        from .sim.timing import ARDUPLANE_TRACKING_MARGIN_M
+
+        margin = ARDUPLANE_TRACKING_MARGIN_M
+    sc = with_overrides(sc, lines=args.lines, seed=args.seed, tracking_margin_m=margin)
     plan = plan_mission(sc, fallback=not args.no_fallback, progress=out.progress)
     out.progress("planned; writing files")
     summary = export_plan(plan, args.out, firmware=args.firmware, speed_as_true=args.speed_as_true,
                           xtrack_tol_m=args.xtrack_tol, exit_m=args.exit_distance, l1_period_s=args.l1_period,
                           l1_damping=args.l1_damping, kml=args.kml,
                           plots=not args.no_plots, network_in_map=args.network_in_map,
-                          scenario_file=Path(args.scenario), fence_file=Path(args.fence) if args.fence else None)
+                          scenario_file=Path(args.scenario), fence_file=Path(args.fence) if args.fence else None,
+                          timing_model=args.timing_model, wp_radius_m=args.wp_radius)
     for w in summary.get("warnings", []):
         out.warn(w)
     summary["timings_s"]["command"] = round(time.perf_counter() - t0, 4)
@@ -208,6 +219,16 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--exit-distance", type=float, default=1000.0, metavar="M",
                     help="exit waypoint distance past the target along the approach heading (default 1000 m)")
     add_l1_options(sp)
+    sp.add_argument("--timing-model", choices=["geometric", "arduplane"], default="geometric",
+                    help="how flight time is predicted when setting each vehicle's speed: geometric (polyline "
+                         "length / airspeed, the default) or arduplane (fly the items in the fixed-wing model "
+                         "calibrated against ArduPlane SITL, which flies turns wide and slower, and scale each "
+                         "speed until it arrives on time; also a 10 m tracking margin)")
+    sp.add_argument("--wp-radius", type=float, default=90.0, metavar="M",
+                    help="the autopilot's WP_RADIUS for --timing-model arduplane (default 90, ArduPlane's)")
+    sp.add_argument("--tracking-margin", type=float, metavar="M",
+                    help="plan paths safety_distance + 2 M apart (default: the scenario's "
+                         "mission.tracking_margin_m)")
     sp.add_argument("--fence", metavar="FILE.plan", help="add a QGC plan's geofence exclusions as obstacles/threats")
     sp.add_argument("--no-plots", action="store_true", help="do not write map.png and timeline.png")
     sp.add_argument("--network-in-map", action="store_true", help="draw the straight network edges faintly")

@@ -238,6 +238,7 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
     if len(cands) == 0:
         raise _Conflict(vid, f"{vid}: no network path of length {lo:.0f}..{hi:.0f} m to {key.split('#')[0]}", None)
     dsafe = sc.mission.safety_distance_m
+    dreq = sc.mission.required_separation_m  # + the tracking margin of both aircraft
     worst = {}
     for n_tried, p in enumerate(cands[:budget]):
         verts = trees.path_via(vid, key, int(p))
@@ -249,7 +250,7 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
         for f in fixed:
             ex = shared_target_exemption(smp, f.samples, target_xy, f.target_xy, dsafe)
             d, _ = closest_approach(smp, f.samples, ex)
-            if d < dsafe:
+            if d < dreq:
                 worst[f.vid] = worst.get(f.vid, 0) + 1
                 ok = False
                 break
@@ -257,7 +258,7 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
             return int(p), verts, pts, v, n_tried + 1
     who = ", ".join(f"{k} ({n}x)" for k, n in sorted(worst.items(), key=lambda kv: -kv[1]))
     raise _Conflict(vid, f"{vid}: all {min(len(cands), budget)} closest candidate paths come closer than "
-                         f"{dsafe:.0f} m to {who}", None)
+                         f"{dreq:.0f} m to {who}", None)
 
 
 def _coordinate(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, int, str]], asg: Assignment,

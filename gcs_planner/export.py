@@ -60,6 +60,8 @@ def summary_dict(plan: FleetPlan, missions: list[VehicleMission], export_s: floa
         "min_separation_m": _round(plan.min_separation_m, 2),
         "min_separation_pair": list(plan.min_separation_pair) if plan.min_separation_pair else None,
         "safety_distance_m": sc.mission.safety_distance_m,
+        "tracking_margin_m": sc.mission.tracking_margin_m,
+        "required_separation_m": sc.mission.required_separation_m,
         "seed": plan.seed,
         "vehicles": vehicles,
         "network": net,
@@ -131,7 +133,7 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
                 xtrack_tol_m: float = 2.0, exit_m: float = 1000.0, l1_period_s: float = 17.0,
                 l1_damping: float = 0.75, kml: bool = False, plots: bool = True,
                 network_in_map: bool = False, scenario_file: Path | None = None,
-                fence_file: Path | None = None) -> dict:
+                fence_file: Path | None = None, timing_model: str = "geometric", wp_radius_m: float = 90.0) -> dict:
     """Write every file into ``out_dir``; nothing (new) is left there if anything fails.
 
     Files are generated in a temporary directory beside ``out_dir`` and moved in at the end.
@@ -151,6 +153,19 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
         raise err
     missions = fleet_missions(plan, xtrack_tol_m=xtrack_tol_m, exit_m=exit_m, speed_as_true=speed_as_true,
                               l1_period_s=l1_period_s, l1_damping=l1_damping)
+    timing = None
+    if timing_model == "arduplane":
+        import numpy as np
+
+        from .sim.timing import arduplane_params, compensate
+
+        paths = {vp.vehicle_id: np.column_stack([vp.trajectory.x, vp.trajectory.y]) for vp in plan.vehicles}
+        params = arduplane_params(l1_period_s, l1_damping, wp_radius_m)
+        missions, timing = compensate(plan.scenario, missions, {vp.vehicle_id: vp.target_id for vp in plan.vehicles},
+                                      params, paths)
+        timing = {"model": "arduplane", "l1_period_s": l1_period_s, "l1_damping": l1_damping,
+                  "wp_radius_m": wp_radius_m, "roll_time_constant_s": params.roll_time_constant_s,
+                  "roll_limit_deg": params.roll_limit_deg, "turn_speed_loss": params.turn_speed_loss, **timing}
     polys, circles = fence_lists(plan)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=parent))
     try:
@@ -176,6 +191,7 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
             plot_timeline(plan, tmp / "timeline.png")
         summary = summary_dict(plan, missions, time.perf_counter() - t0)
         summary["warnings"] = [w for vm in missions for w in vm.warnings]
+        summary["timing_model"] = timing or {"model": "geometric"}
         summary["export"] = {"firmware": firmware, "speed_as_true": speed_as_true, "xtrack_tol_m": xtrack_tol_m,
                              "exit_m": exit_m, "l1_period_s": l1_period_s, "l1_damping": l1_damping,
                              "curve_accept_radius_m": {vm.vehicle_id: next((it.param2 for it in vm.items

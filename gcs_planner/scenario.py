@@ -46,6 +46,7 @@ MISSION_DEFAULTS: dict[str, Any] = {
     "altitude_m": 300.0,
     "home_alt_amsl_m": 0.0,
     "air_temperature_c": None,
+    "tracking_margin_m": 0.0,
     "vehicle": VEHICLE_DEFAULTS,
     "network": NETWORK_DEFAULTS,
 }
@@ -138,6 +139,12 @@ class Mission:
     clearance_m: float
     max_turn_deg: float
     air_temperature_c: float | None = None  # at home; None: ISA
+    tracking_margin_m: float = 0.0  # how far an autopilot may fly off the planned track
+
+    @property
+    def required_separation_m(self) -> float:
+        """Planned separation: the safety distance plus both aircraft's tracking margins."""
+        return self.safety_distance_m + 2.0 * self.tracking_margin_m
 
     @property
     def atmosphere(self) -> Atmosphere:
@@ -367,6 +374,8 @@ def _mission(c: _Collector, m: Any) -> dict | None:
                                       hi=10000)
     out["home_alt_amsl_m"] = _check_number(c, where, "mission.home_alt_amsl_m", m.get("home_alt_amsl_m", 0.0),
                                            lo=-500, hi=9000)
+    out["tracking_margin_m"] = _check_number(c, where, "mission.tracking_margin_m", m.get("tracking_margin_m", 0.0),
+                                             lo=0, hi=1000)
     temp = m.get("air_temperature_c")
     out["air_temperature_c"] = None if temp is None else _check_number(c, where, "mission.air_temperature_c", temp,
                                                                        lo=-60, hi=60)
@@ -677,17 +686,21 @@ def _build(doc: Any, source: str) -> Scenario:
                       delay_mode=m["delay_mode"], safety_distance_m=m["safety_distance_m"],
                       altitude_m=m["altitude_m"], home_alt_amsl_m=m["home_alt_amsl_m"], vehicle=vtype,
                       lines=int(m["lines"]), seed=int(m["seed"]), clearance_m=m["clearance_m"],
-                      max_turn_deg=m["max_turn_deg"], air_temperature_c=m["air_temperature_c"])
+                      max_turn_deg=m["max_turn_deg"], air_temperature_c=m["air_temperature_c"],
+                      tracking_margin_m=m["tracking_margin_m"])
     return Scenario(source=source, mission=mission, frame=frame, vehicles=tuple(vehicles), targets=tuple(targets),
                     obstacles=tuple(obstacles), threats=tuple(threats), area=area, area_lonlat=area_ll,
                     area_given=area_given)
 
 
-def with_overrides(sc: Scenario, *, lines: int | None = None, seed: int | None = None) -> Scenario:
-    """A copy of the scenario with network settings replaced (CLI --lines / --seed)."""
+def with_overrides(sc: Scenario, *, lines: int | None = None, seed: int | None = None,
+                   tracking_margin_m: float | None = None) -> Scenario:
+    """A copy of the scenario with settings replaced (CLI --lines / --seed / --tracking-margin)."""
     mi = sc.mission
     mi = dataclasses.replace(mi, lines=mi.lines if lines is None else int(lines),
-                             seed=mi.seed if seed is None else int(seed))
+                             seed=mi.seed if seed is None else int(seed),
+                             tracking_margin_m=mi.tracking_margin_m if tracking_margin_m is None
+                             else float(tracking_margin_m))
     return dataclasses.replace(sc, mission=mi)
 
 

@@ -31,6 +31,7 @@ class AutopilotParams:
     roll_time_constant_s: float = 0.5  # bank follows the demand with this lag (RLL2SRV_TCONST) ...
     max_roll_rate_dps: float = 45.0  # ... within this roll-rate limit (the planner's roll_rate_dps, the
     # comfort value its clothoids are built for, is far below what an autopilot uses to track a line)
+    turn_speed_loss: float = 0.0  # airspeed lost in a turn: fraction per unit of (load factor - 1) (TECS/drag)
     roll_limit_deg: float | None = None  # ROLL_LIMIT_DEG; None: the vehicle type's lateral-acceleration limit
     dt_s: float = 0.05
     wind_mps: tuple[float, float] = (0.0, 0.0)  # constant wind (east, north)
@@ -92,6 +93,8 @@ class FleetSim:
         a = self.wp[ar, leg - 1]
         b = self.wp[ar, leg]
         v_cmd = self.spd[ar, leg - 1] * self.tas_factor
+        if p.turn_speed_loss:
+            v_cmd = v_cmd * (1.0 - p.turn_speed_loss * (1.0 / np.cos(self.bank) - 1.0))
         # airspeed: first-order lag
         self.v += (v_cmd - self.v) * (1.0 - math.exp(-dt / p.speed_time_constant_s))
         wind = np.asarray(p.wind_mps, float)
