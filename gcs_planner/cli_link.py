@@ -119,9 +119,15 @@ def cmd_upload(args, out) -> int:
         from .mavlink.mavsdk_backend import upload_mavsdk
 
         results: dict = {}
-        ths = [threading.Thread(target=lambda j=j: results.__setitem__(j[0], upload_mavsdk(j[0], j[1], j[2],
-                                                                                            args.heartbeat_timeout)))
-               for j in jobs]
+        def run(j):
+            try:
+                results[j[0]] = upload_mavsdk(j[0], j[1], j[2], args.heartbeat_timeout, j[3])
+            except Exception as e:  # noqa: BLE001 - a crashed worker is a failed vehicle, never a silent success
+                from .mavlink.link import VehicleResult
+
+                results[j[0]] = VehicleResult(j[0], j[1], error=f"internal error: {type(e).__name__}: {e}")
+
+        ths = [threading.Thread(target=run, args=(j,)) for j in jobs]
         for t in ths:
             t.start()
         for t in ths:

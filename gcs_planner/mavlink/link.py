@@ -154,8 +154,10 @@ def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tupl
     note = (lambda text: progress.note(vid, text)) if progress is not None and hasattr(progress, "note") else None
     try:
         hb = link.heartbeat(heartbeat_s, sysid)
-        t_ready = time.monotonic() + ready_s
+        t_hb = time.monotonic()
+        t_ready = t_hb + ready_s
         hb = link.wait_ready(hb, ready_s, sysid, note)
+        res.extra["ready_wait_s"] = round(time.monotonic() - t_hb, 2)
         res.sysid = hb.get_srcSystem()
         res.extra["autopilot"] = int(hb.autopilot)
         comp = hb.get_srcComponent()
@@ -194,6 +196,7 @@ def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tupl
                     if note:
                         note("vehicle is still starting (its mission store is not up yet): waiting")
                     time.sleep(STILL_STARTING_RETRY_S)
+                    res.extra["ready_wait_s"] = round(res.extra["ready_wait_s"] + STILL_STARTING_RETRY_S, 2)
                     last = MissionTransferError(f"{e} - the vehicle is still starting: no mission store after "
                                                 f"{ready_s:g} s", e.code)
                     continue  # not an attempt: the vehicle was not ready

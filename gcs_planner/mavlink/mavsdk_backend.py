@@ -6,8 +6,8 @@ import time
 
 from ..errors import LinkError
 from ..mission import MissionItem
-from .encode import compare_missions, deg_to_int
-from .link import VehicleResult
+from .encode import ARDUPILOT, GENERIC, PX4, compare_readback, deg_to_int
+from .link import VehicleResult, home_item
 
 
 def mavsdk_url(url: str) -> str:
@@ -48,8 +48,14 @@ def from_mavsdk_item(m) -> MissionItem:
                        z=m.z, autocontinue=bool(m.autocontinue))
 
 
-def upload_mavsdk(vid: str, url: str, items: list[MissionItem], timeout_s: float = 10.0) -> VehicleResult:
-    from mavsdk import ComponentType, Configuration, Mavsdk
+def upload_mavsdk(vid: str, url: str, items: list[MissionItem], timeout_s: float = 10.0,
+                  home: tuple[float, float, float] | None = None) -> VehicleResult:
+    """Upload with MAVSDK's MissionRaw, download again and compare as the autopilot stores items.
+
+    MissionRaw passes items through as they are: for ArduPilot the home item goes first (seq 0) and
+    the read-back skips it, as in the pymavlink client.
+    """
+    from mavsdk import Autopilot, ComponentType, Configuration, Mavsdk
     from mavsdk.plugins.mission_raw import MissionRaw, MissionRawError
 
     res = VehicleResult(vid, url)
@@ -62,16 +68,20 @@ def upload_mavsdk(vid: str, url: str, items: list[MissionItem], timeout_s: float
         if system is None:
             raise LinkError(f"{url}: no autopilot seen by MAVSDK within {timeout_s:g} s")
         mr = MissionRaw(system)
-        res.items = len(items)
+        family = {Autopilot.ARDUPILOT: ARDUPILOT, Autopilot.PX4: PX4}.get(system.autopilot_type(), GENERIC)
+        res.extra["autopilot"] = family
+        sent = ([home_item(home or (items[1].x, items[1].y, 0.0))] if family == ARDUPILOT else []) + list(items)
+        res.items = len(sent)
         t0 = time.monotonic()
         res.stage = "upload"
-        mr.upload_mission(_to_mavsdk(items))
+        mr.upload_mission(_to_mavsdk(sent))
         res.upload_s = time.monotonic() - t0
         res.stage = "read-back"
         t1 = time.monotonic()
         got = [from_mavsdk_item(m) for m in mr.download_mission()]
         res.readback_s = time.monotonic() - t1
-        diff = compare_missions(items, got)
+        skip = 1 if family == ARDUPILOT else 0
+        diff = compare_readback(sent[skip:], got[skip:], family)
         if diff:
             raise LinkError("read-back differs: " + "; ".join(diff[:3]))
         res.ok = True

@@ -1,0 +1,146 @@
+"""The CLI against real ArduPlane SITL instances (ArduPilot 4.7): readiness, refusals, fleet upload with
+read-back, download, the MAVSDK backend, signing, start (arm + AUTO), and flight fidelity.
+
+Skipped with a reason unless ARDUPILOT_SITL names the binary (.ci/run sets it). Instances 0-2 form the
+fleet, 5 is the freshly booting vehicle, 6-9 fly; each runs in its own temporary directory and is
+stopped by its PID when the module ends, whatever happened (instance 3 is the signing test's own).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink2
+
+from gcs_planner.cli import main
+from gcs_planner.mavlink.encode import ARDUPILOT, compare_readback
+from gcs_planner.mavlink.files import read_plan, read_waypoints
+
+from .ardupilot import ArduPlane, ArduPlaneFleet, requires_sitl
+from .conftest import ROOT
+
+pytestmark = requires_sitl
+
+HOMES = [(47.40, 8.20, 500.0, 90.0), (47.41, 8.20, 500.0, 90.0), (47.42, 8.20, 500.0, 90.0)]
+
+
+@pytest.fixture(scope="module")
+def plan_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("sitl4") / "out"
+    assert main(["plan", str(ROOT / "missions" / "sitl4.geojson"), "--out", str(d), "--no-plots", "-q",
+                 "--l1-period", "15", "--wp-radius", "50", "--timing-model", "arduplane"]) == 0
+    return d
+
+
+@pytest.fixture(scope="module")
+def fleet():
+    with ArduPlaneFleet(HOMES, first=0, sysid0=11) as f:
+        f.boot(gps=True, timeout_s=90)
+        yield f
+
+
+def links_for(fleet, vids, serial=1):
+    return [f"--link={v}={p.url(serial)}" for v, p in zip(vids, fleet.planes)]
+
+
+def run_json(capsys, argv):
+    rc = main([*argv, "--json"])
+    out = capsys.readouterr()
+    return rc, json.loads(out.out) if out.out.strip() else None, out.err
+
+
+def test_upload_to_a_vehicle_that_is_still_booting(plan_dir, capsys):
+    """The upload connects to SERIAL0 itself, so SITL boots only then: the client waits until the vehicle
+    can take a mission instead of failing with MAV_MISSION_NO_SPACE."""
+    p = ArduPlane(5, HOMES[0], sysid=25).start()
+    try:
+        t0 = time.monotonic()
+        rc, doc, err = run_json(capsys, ["upload", str(plan_dir), f"--link=p1={p.url(0)}"])
+        took = time.monotonic() - t0
+        assert rc == 0, err
+        v = doc["vehicles"][0]
+        assert v["verified"] and v["sysid"] == 25 and v["autopilot"] == 3
+        assert v["ready_wait_s"] > 0  # it did have to wait for the boot
+        print(f"upload to a booting ArduPlane: waited {v['ready_wait_s']:.1f} s for readiness, {took:.1f} s in all")
+    finally:
+        p.stop()
+
+
+def test_refusal_from_ardupilot_names_its_result_code(plan_dir, tmp_path, capsys, fleet):
+    """ArduPilot refuses NaN in a waypoint's param1 (hold time): exit 4, the MAV_MISSION_RESULT named."""
+    doc = json.loads((plan_dir / "p1.plan").read_text())
+    doc["mission"]["items"][2]["params"][0] = None
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "p1.plan").write_text(json.dumps(doc))
+    rc, out, err = run_json(capsys, ["upload", str(bad), f"--link=p1={fleet.planes[0].url(1)}"])
+    assert rc == 4
+    v = out["vehicles"][0]
+    assert not v["verified"] and v["stage"] == "upload"
+    assert "upload rejected by the vehicle: MAV_MISSION_INVALID_PARAM1 (6)" in v["error"], v["error"]
+    assert "FAIL p1" in err
+
+
+def test_fleet_upload_readback_and_download(plan_dir, fleet, tmp_path, capsys):
+    vids = ["p1", "p2", "p3"]
+    rc, doc, err = run_json(capsys, ["upload", str(plan_dir), *links_for(fleet, vids)])
+    assert rc == 0, err
+    assert [v["sysid"] for v in doc["vehicles"]] == [11, 12, 13]
+    assert all(v["verified"] and v["autopilot"] == 3 for v in doc["vehicles"])
+    for vid, p in zip(vids, fleet.planes):
+        out = tmp_path / f"{vid}.waypoints"
+        assert main(["download", "--link", p.url(2), "--out", str(out), "-q"]) == 0
+        _, got = read_waypoints(out)
+        _, items, _ = read_plan(plan_dir / f"{vid}.plan")
+        assert compare_readback(items, got, ARDUPILOT) == [], vid
+        # the vehicle's normalisations are real: the read-back is not byte-identical
+        assert any(a.frame != b.frame for a, b in zip(items, got) if a.command == 178)
+
+
+def test_mavsdk_backend_against_ardupilot(plan_dir, fleet, capsys):
+    vids = ["p2", "p3", "p4"]
+    rc, doc, err = run_json(capsys, ["upload", str(plan_dir), *links_for(fleet, vids), "--backend", "mavsdk"])
+    assert rc == 0, err
+    assert all(v["verified"] and v["autopilot"] == "ardupilot" for v in doc["vehicles"])
+
+
+def test_signed_upload_to_ardupilot(plan_dir, tmp_path, capsys):
+    """SETUP_SIGNING gives an instance of its own a key (ArduPilot keeps it in its eeprom); then a signed
+    upload verifies and an unsigned one fails."""
+    key = bytes(range(1, 33))
+    kf = tmp_path / "key"
+    kf.write_text(key.hex())
+    p = ArduPlane(3, HOMES[2], sysid=14).start().boot().wait_ready(60, gps=False)
+    conn = mavutil.mavlink_connection(p.url(2), source_system=255, source_component=190, dialect="common")
+    try:
+        conn.wait_heartbeat(timeout=10)
+        conn.mav.send(mavlink2.MAVLink_setup_signing_message(p.sysid, 1, key, int(time.time() * 1e5)))
+        time.sleep(1.0)
+        rc, doc, err = run_json(capsys, ["upload", str(plan_dir), f"--link=p3={p.url(1)}", "--signing-key", str(kf)])
+        assert rc == 0, err
+        assert doc["vehicles"][0]["verified"]
+        rc, doc, err = run_json(capsys, ["upload", str(plan_dir), f"--link=p3={p.url(1)}", "--heartbeat-timeout", "3"])
+        assert rc == 4 and not doc["vehicles"][0]["verified"]
+    finally:
+        conn.close()
+        p.stop()
+
+
+def test_start_arms_and_switches_every_vehicle_to_auto(plan_dir, fleet, capsys):
+    vids = ["p1", "p2", "p3"]
+    rc, doc, err = run_json(capsys, ["upload", str(plan_dir), *links_for(fleet, vids)])
+    assert rc == 0, err
+    rc, doc, err = run_json(capsys, ["start", str(plan_dir), *links_for(fleet, vids)])
+    assert rc == 4 and all("disarmed" in doc[v]["error"] for v in vids)  # nothing armed without --arm
+    rc, doc, err = run_json(capsys, ["start", str(plan_dir), *links_for(fleet, vids), "--arm"])
+    assert rc == 0, (doc, err)
+    for v in vids:
+        assert doc[v]["acks"] == {"ARM": "MAV_RESULT_ACCEPTED", "DO_SET_MODE AUTO": "MAV_RESULT_ACCEPTED",
+                                  "MISSION_START": "MAV_RESULT_ACCEPTED"}
+    time.sleep(1.5)
+    for p in fleet.planes:
+        hb = p.last_hb
+        assert int(hb.base_mode) & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED and int(hb.custom_mode) == 10
