@@ -36,7 +36,7 @@ def main() -> None:
     a = ap.parse_args()
     rows, flown, nets = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
-        for p in sorted((ROOT / "missions").glob("*.geojson"), key=lambda q: int(q.stem[3:])):
+        for p in sorted((ROOT / "missions").glob("fig*.geojson"), key=lambda q: int(q.stem[3:])):
             sc = load_scenario(p)
             times = []
             for _ in range(a.repeat):
@@ -105,7 +105,10 @@ gets both turn directions at both manoeuvre strengths.
 Clearance is measured to the original obstacles and threat circles (the planner keeps 25 m).
 The cross-track error is the largest distance of the flown track from the planned curve.
 """
-    Path(a.out).write_text(text)
+    from sections import kept_sections  # the sections other benchmarks own (bench/sections.py)
+
+    kept = kept_sections(Path(a.out))
+    Path(a.out).write_text(text + ("\n" + kept if kept else ""))
     print(text)
 
 

@@ -234,6 +234,48 @@ def cmd_start(args, out) -> int:
     return EXIT_OK if all(r.get("ok") for r in results.values()) else EXIT_LINK
 
 
+def cmd_practice(args, out) -> int:
+    """Simulated aircraft behind MAVLink endpoints, one per vehicle of a planned directory."""
+    import time
+
+    from .scenario import load_scenario
+    from .sim.live import LiveFleet
+
+    d = Path(args.dir)
+    scen = d / "scenario.geojson"
+    if not scen.exists():
+        raise _usage(f"{d}: no scenario.geojson (give a directory written by `gcs-planner plan`)")
+    sc = load_scenario(scen)
+    vids = [v.id for v in sc.vehicles]
+    ports = {v: args.port + k for k, v in enumerate(vids)}
+    sysids = {v: args.sysid + k for k, v in enumerate(vids)}
+    try:
+        fleet = LiveFleet(sc, ports, sysids, time_factor=args.time_factor, duration_s=args.duration or 3600.0)
+    except OSError as e:
+        from .errors import LinkError
+
+        raise LinkError(f"cannot open the practice vehicles' UDP ports {args.port}..{args.port + len(vids) - 1}: "
+                        f"{e}") from None
+    fleet.start()
+    links = " ".join(f"--link {v}=udpout:127.0.0.1:{p}" for v, p in ports.items())
+    out.emit_json({"vehicles": {v: {"url": f"udpout:127.0.0.1:{p}", "sysid": sysids[v]} for v, p in ports.items()},
+                   "time_factor": args.time_factor})
+    out.text(f"{len(vids)} simulated aircraft listening (system ids {args.sysid}..{args.sysid + len(vids) - 1}, "
+             f"time x{args.time_factor:g}); in another terminal:")
+    out.text(f"  gcs-planner upload {d} {links}")
+    out.text(f"  gcs-planner start {d} {links}")
+    out.text("They fly the missions they received once every one of them has been started. Ctrl-C stops them.")
+    t_end = time.monotonic() + args.duration if args.duration else float("inf")
+    try:
+        while time.monotonic() < t_end:
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        fleet.stop()
+    return EXIT_OK
+
+
 def _transport_options(sp, fleet: bool) -> None:
     if fleet:
         sp.add_argument("--link", action="append", metavar="VEHICLE=URL",
@@ -244,11 +286,12 @@ def _transport_options(sp, fleet: bool) -> None:
     sp.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (32 bytes: 64 hex digits or raw)")
     sp.add_argument("--heartbeat-timeout", type=float, default=5.0, metavar="S",
                     help="wait this long for a vehicle heartbeat (default 5 s)")
-    sp.add_argument("--ack-timeout", type=float, default=1.5, metavar="S",
-                    help="mission protocol timeout for COUNT/requests/ACK (default 1.5 s)")
+    sp.add_argument("--ack-timeout", type=float, default=0.5, metavar="S",
+                    help="mission protocol timeout for COUNT/requests/ACK (default 0.5 s)")
     sp.add_argument("--item-timeout", type=float, default=0.25, metavar="S",
                     help="per-item timeout when reading back (default 0.25 s)")
-    sp.add_argument("--retries", type=int, default=5, help="retries per protocol step (default 5)")
+    sp.add_argument("--retries", type=int, default=15,
+                    help="consecutive timeouts of one protocol step before it fails (default 15)")
 
 
 def add_link_commands(add) -> None:
@@ -277,8 +320,21 @@ def add_link_commands(add) -> None:
     _transport_options(sp, fleet=True)
     sp.add_argument("--backend", choices=["pymavlink", "mavsdk"], default="pymavlink",
                     help="mission protocol implementation (default: the project's pymavlink client)")
-    sp.add_argument("--attempts", type=int, default=1,
-                    help="whole-transfer attempts per vehicle when a transfer breaks off (default 1)")
+    sp.add_argument("--attempts", type=int, default=3,
+                    help="whole-transfer attempts per vehicle when a transfer breaks off or reads back wrong; a "
+                         "refusal with a result code is not retried (default 3)")
+
+    sp = add("practice", "start simulated aircraft behind MAVLink endpoints, one per vehicle of a planned DIR "
+                         "(UDP ports PORT, PORT+1, ... on 127.0.0.1), to try upload, download and start without "
+                         "hardware; they are airborne (armed) at their release points, accept missions, and once "
+                         "all are started fly what they received with the project's fixed-wing model, streaming "
+                         "GLOBAL_POSITION_INT", cmd_practice)
+    sp.add_argument("dir", metavar="DIR")
+    sp.add_argument("--port", type=int, default=14561, help="UDP port of the first vehicle (default 14561)")
+    sp.add_argument("--sysid", type=int, default=1, help="system id of the first vehicle (default 1)")
+    sp.add_argument("--time-factor", type=float, default=1.0, metavar="K",
+                    help="simulated seconds per real second (default 1: real time)")
+    sp.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: at Ctrl-C)")
 
     sp = add("download", "download the mission of one vehicle into a .plan or .waypoints file", cmd_download)
     sp.add_argument("--link", required=True, metavar="URL", help="pymavlink connection string")

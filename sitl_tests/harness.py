@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import heapq
 import random
 import socket
 import threading
+import time
 from collections import deque
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -118,3 +120,133 @@ class LossyProxy:
             if held is not None:
                 self._out(direction, held)
                 self._held[direction] = None
+
+
+def split_frames(buf: bytearray) -> list[bytes]:
+    """Complete MAVLink 1/2 frames at the start of ``buf`` (removed from it); garbage before a frame is dropped."""
+    out = []
+    while buf:
+        if buf[0] not in (0xFD, 0xFE):
+            nxt = [i for i in (buf.find(b"\xfd"), buf.find(b"\xfe")) if i >= 0]
+            if not nxt:
+                buf.clear()
+                break
+            del buf[:min(nxt)]
+            continue
+        if len(buf) < 3:
+            break
+        n = buf[1]
+        if buf[0] == 0xFD:
+            size = 12 + n + (13 if len(buf) > 2 and buf[2] & 0x01 else 0)
+        else:
+            size = 8 + n
+        if len(buf) < size:
+            break
+        out.append(bytes(buf[:size]))
+        del buf[:size]
+    return out
+
+
+class FrameFaultProxy:
+    """MAVLink-frame-level fault injector: UDP towards the client, TCP towards a vehicle (e.g. ArduPlane SITL).
+
+    Every frame, in each direction independently, is dropped with ``drop``; the others are delayed by
+    5-80 ms with ``delay`` (so they arrive after later frames: reordering) and sent twice with ``dup``.
+    The client connects with ``udpout:127.0.0.1:<listen_port>``.
+    """
+
+    def __init__(self, listen_port: int, tcp_port: int, drop=0.3, dup=0.05, delay=0.1, delay_ms=(5, 80),
+                 seed=0) -> None:
+        self.rng = random.Random(seed)
+        self.drop, self.dup, self.delay, self.delay_ms = drop, dup, delay, delay_ms
+        self.udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.udp.bind(("127.0.0.1", listen_port))
+        self.tcp = socket.create_connection(("127.0.0.1", tcp_port), timeout=5)
+        self.client = None
+        self.stats = {"frames": 0, "dropped": 0, "duplicated": 0, "delayed": 0}
+        self._stop = threading.Event()
+        self._queue: list = []
+        self._cv = threading.Condition()
+        self._seq = 0
+        self.threads = [threading.Thread(target=f, daemon=True) for f in (self._from_client, self._from_vehicle,
+                                                                          self._sender)]
+
+    def start(self) -> FrameFaultProxy:
+        for t in self.threads:
+            t.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        with self._cv:
+            self._cv.notify_all()
+        for s in (self.udp, self.tcp):
+            try:
+                s.close()
+            except OSError:
+                pass
+
+    def _emit(self, to_vehicle: bool, frame: bytes) -> None:
+        try:
+            if to_vehicle:
+                self.tcp.sendall(frame)
+            elif self.client is not None:
+                self.udp.sendto(frame, self.client)
+        except OSError:
+            pass
+
+    def _route(self, to_vehicle: bool, frame: bytes) -> None:
+        with self._cv:
+            self.stats["frames"] += 1
+            r = self.rng.random()
+            if r < self.drop:
+                self.stats["dropped"] += 1
+                return
+            copies = 2 if self.rng.random() < self.dup else 1
+            self.stats["duplicated"] += copies - 1
+            for _ in range(copies):
+                wait = 0.0
+                if self.rng.random() < self.delay:
+                    wait = self.rng.uniform(*self.delay_ms) / 1000.0
+                    self.stats["delayed"] += 1
+                self._seq += 1
+                heapq.heappush(self._queue, (time.monotonic() + wait, self._seq, to_vehicle, frame))
+            self._cv.notify()
+
+    def _sender(self) -> None:
+        while not self._stop.is_set():
+            with self._cv:
+                if not self._queue:
+                    self._cv.wait(0.1)
+                    continue
+                due = self._queue[0][0] - time.monotonic()
+                if due > 0:
+                    self._cv.wait(due)
+                    continue
+                _, _, to_vehicle, frame = heapq.heappop(self._queue)
+            self._emit(to_vehicle, frame)
+
+    def _from_client(self) -> None:
+        self.udp.settimeout(0.1)
+        while not self._stop.is_set():
+            try:
+                data, addr = self.udp.recvfrom(65535)
+            except (TimeoutError, OSError):
+                continue
+            self.client = addr
+            for f in split_frames(bytearray(data)):
+                self._route(True, f)
+
+    def _from_vehicle(self) -> None:
+        buf = bytearray()
+        self.tcp.settimeout(0.1)
+        while not self._stop.is_set():
+            try:
+                data = self.tcp.recv(65536)
+            except (TimeoutError, OSError):
+                continue
+            if not data:
+                return
+            buf += data
+            for f in split_frames(buf):
+                self._route(False, f)

@@ -144,3 +144,41 @@ def test_start_arms_and_switches_every_vehicle_to_auto(plan_dir, fleet, capsys):
     for p in fleet.planes:
         hb = p.last_hb
         assert int(hb.base_mode) & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED and int(hb.custom_mode) == 10
+
+
+def test_fleet_uploads_through_a_lossy_link_with_default_options(fleet, tmp_path, capsys):
+    """30 % of MAVLink frames dropped each way, 5 % duplicated, 10 % delayed 5-80 ms, between the CLI (UDP) and
+    three ArduPlanes (TCP): two fleet uploads with the default options, each vehicle read back equal through
+    a clean link afterwards. (bench/bench_lossy_link.py runs ten with ~100 items each: docs/results.md.)"""
+    from gcs_planner.mavlink.link import Link
+    from gcs_planner.mavlink.protocol import MissionClient
+
+    from .conftest import free_udp_port
+    from .harness import FrameFaultProxy
+
+    d = tmp_path / "small"
+    assert main(["plan", str(ROOT / "missions" / "sitl3seq.geojson"), "--out", str(d), "--no-plots", "-q"]) == 0
+    vids = ["s1", "s2", "s3"]
+    proxies, links = [], []
+    try:
+        for k, (vid, p) in enumerate(zip(vids, fleet.planes)):
+            port = free_udp_port()
+            proxies.append(FrameFaultProxy(port, p.port(1), drop=0.3, dup=0.05, delay=0.1, seed=100 + k).start())
+            links.append(f"--link={vid}=udpout:127.0.0.1:{port}")
+        for run in range(2):
+            rc, doc, err = run_json(capsys, ["upload", str(d), *links])
+            assert rc == 0, (run, err)
+            for vid, p in zip(vids, fleet.planes):
+                link = Link(p.url(2), source_system=253)
+                try:
+                    hb = link.heartbeat(5)
+                    got = MissionClient(link.send, link.recv, hb.get_srcSystem(), 1).download()
+                finally:
+                    link.close()
+                _, items, _ = read_plan(d / f"{vid}.plan")
+                assert compare_readback(items, got[1:], ARDUPILOT) == [], (run, vid)
+        assert all(s.stats["dropped"] > 100 and s.stats["duplicated"] > 0 and s.stats["delayed"] > 0
+                   for s in proxies)
+    finally:
+        for s in proxies:
+            s.stop()

@@ -2,7 +2,7 @@
 
 A small fake vehicle (gcs_planner.mavlink.vehicle.MissionServer) misbehaves on cue; nothing real
 can be told to. Messages cross as real MAVLink 2 bytes; time is virtual, so the time every case
-takes is exact: ack timeout T = 1.5 s, item timeout 0.25 s, 5 retries (the defaults).
+takes is exact: the default ack timeout T, item timeout TI and retries R.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def test_clean_upload_and_download_take_no_waiting():
 # ---------------------------------------------------------------- upload
 def test_upload_no_answer_to_count_fails_after_retries():
     link, c = rig({"ignore_count"})
-    with pytest.raises(MissionTransferError, match="no answer to MISSION_COUNT after 5 retries"):
+    with pytest.raises(MissionTransferError, match=f"no answer to MISSION_COUNT after {R} retries"):
         c.upload(ITEMS)
     assert link.now == pytest.approx((R + 1) * T)
     assert link.sent_by_client.count("MISSION_COUNT") == R + 1
@@ -105,7 +105,7 @@ def test_upload_ack_before_all_items_is_never_success():
 # ---------------------------------------------------------------- download
 def test_download_no_answer_to_request_list():
     link, c = rig({"ignore_request_list"}, mission=ITEMS)
-    with pytest.raises(MissionTransferError, match="no MISSION_COUNT after 5 retries"):
+    with pytest.raises(MissionTransferError, match=f"no MISSION_COUNT after {R} retries"):
         c.download()
     assert link.now == pytest.approx((R + 1) * T)
 
@@ -119,7 +119,7 @@ def test_download_first_request_list_ignored_recovers():
 @pytest.mark.parametrize("fault,seq", [("no_item_0", 0), ("no_item_1", 1)])
 def test_download_missing_item_fails_after_retries(fault, seq):
     link, c = rig({fault}, mission=ITEMS)
-    with pytest.raises(MissionTransferError, match=f"no item {seq} after 5 retries"):
+    with pytest.raises(MissionTransferError, match=f"no item {seq} after {R} retries"):
         c.download()
     assert link.now == pytest.approx((R + 1) * TI)
 
@@ -133,7 +133,7 @@ def test_download_item_1_dropped_once_recovers():
 
 def test_download_item_with_wrong_sequence_fails():
     link, c = rig({"wrong_seq_item"}, mission=ITEMS)
-    with pytest.raises(MissionTransferError, match="no item 0 after 5 retries"):
+    with pytest.raises(MissionTransferError, match=f"no item 0 after {R} retries"):
         c.download()
     assert link.now == pytest.approx((R + 1) * TI)
     assert c.stats.ignored == R + 1
@@ -184,3 +184,14 @@ def test_final_refusal_names_the_code_and_what_the_vehicle_said():
         c.upload(ITEMS)
     assert e.value.code == 4 and "MAV_MISSION_NO_SPACE (4)" in str(e.value)
     assert "Only 0 items are supported" in str(e.value) and e.value.statustext == ("Only 0 items are supported",)
+
+
+@pytest.mark.parametrize("fault", ["lose_final_ack", "no_final_ack"])
+def test_lost_final_ack_is_an_unknown_outcome_not_a_success(fault):
+    """Every item went across but no ACCEPTED came back: the client does not call that a success; it says the
+    outcome is unknown so that only a read-back can decide (stored: lose_final_ack; not stored: no_final_ack)."""
+    link, c = rig({fault})
+    with pytest.raises(MissionTransferError) as e:
+        c.upload(ITEMS)
+    assert e.value.outcome_unknown
+    assert (not compare_missions(ITEMS, link.server.mission)) == (fault == "lose_final_ack")

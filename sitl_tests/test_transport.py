@@ -5,7 +5,6 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import os
 import time
 
 import pytest
@@ -222,31 +221,46 @@ def test_download_and_start(small_dir, tmp_path, capsys):
         assert doc["a"]["acks"]["MISSION_START"] == "MAV_RESULT_ACCEPTED" and v.server.started
 
 
-@pytest.mark.skipif(not os.environ.get("ARDUPILOT_SITL"),
-                    reason="set ARDUPILOT_SITL to an arduplane binary to upload to ArduPilot SITL")
-def test_ardupilot_sitl_upload_start_readback(fleet_dir, tmp_path, capsys):
-    """One ArduPlane SITL per vehicle (-I k, TCP 5760 + 10k): upload with read-back, then start."""
-    import subprocess
-
-    binary = os.environ["ARDUPILOT_SITL"]
-    vids = vehicles_of(fleet_dir)
-    procs, links = [], []
-    try:
-        for k, vid in enumerate(vids):
-            cmd = [binary, "-I", str(k), "--model", "plane", "--home", "47.4,8.21,0,90"]
-            if os.environ.get("ARDUPILOT_DEFAULTS"):
-                cmd += ["--defaults", os.environ["ARDUPILOT_DEFAULTS"]]
-            procs.append(subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-            links.append(f"--link={vid}=tcp:127.0.0.1:{5760 + 10 * k}")
-        time.sleep(5)
-        assert main(["upload", str(fleet_dir), *links, "--heartbeat-timeout", "30", "--json"]) == 0
+def test_lost_final_ack_decided_by_read_back(small_dir, capsys):
+    """The vehicle stored the mission but its ACCEPTED was lost: the read-back proves it holds the plan."""
+    port = free_udp_port()
+    with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 36, faults={"lose_final_ack"}) as v:
+        assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--json"]) == 0
         doc = json.loads(capsys.readouterr().out)
-        assert all(v["verified"] and v["autopilot"] == 3 for v in doc["vehicles"])
-        main(["start", str(fleet_dir), *links, "--heartbeat-timeout", "30", "--json"])
-        acks = json.loads(capsys.readouterr().out)
-        # every vehicle answered both commands (an unarmed SITL may refuse AUTO: that is reported, not hidden)
-        assert all(set(r["acks"]) == {"DO_SET_MODE AUTO", "MISSION_START"} and "no ACK" not in r["acks"].values()
-                   for r in acks.values())
-    finally:
-        for p in procs:
-            p.terminate()
+        assert doc["vehicles"][0]["verified"] and doc["vehicles"][0]["final_ack_lost"] == 1
+        _, items, _ = read_plan(small_dir / "a.plan")
+        assert compare_missions(items, v.server.mission) == []
+
+
+def test_unacknowledged_and_not_stored_is_a_failure(small_dir, capsys):
+    port = free_udp_port()
+    with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 37, faults={"no_final_ack"}) as v:
+        rc = main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--ack-timeout", "0.1",
+                   "--retries", "3", "--json"])
+        doc = json.loads(capsys.readouterr().out)
+    assert rc == 4 and not doc["vehicles"][0]["verified"] and v.server.mission == []
+    assert doc["vehicles"][0]["final_ack_lost"] == 3  # all three attempts ended without a verdict
+
+
+def test_practice_vehicles_take_upload_download_and_start(small_dir, tmp_path, capsys):
+    import threading
+
+    port = free_udp_port()
+    th = threading.Thread(target=main, args=(["practice", str(small_dir), "--port", str(port), "--duration", "12",
+                                              "--time-factor", "20", "-q"],), daemon=True)
+    th.start()
+    time.sleep(1.0)
+    vids = vehicles_of(small_dir)
+    links = [f"--link={v}=udpout:127.0.0.1:{port + k}" for k, v in enumerate(vids)]
+    assert main(["upload", str(small_dir), *links, "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert [v["sysid"] for v in doc["vehicles"]] == [1 + k for k in range(len(vids))]
+    out = tmp_path / "back.plan"
+    assert main(["download", "--link", f"udpout:127.0.0.1:{port}", "--out", str(out), "-q"]) == 0
+    _, got, _ = read_plan(out)
+    _, items, _ = read_plan(small_dir / f"{vids[0]}.plan")
+    assert compare_missions(items, got) == []
+    assert main(["start", str(small_dir), *links, "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert all(r["acks"]["MISSION_START"] == "MAV_RESULT_ACCEPTED" for r in doc.values())
+    th.join(timeout=20)

@@ -172,8 +172,17 @@ def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tupl
                                    progress=(lambda k, n: progress(vid, "upload", k, n)) if progress else None)
             try:
                 res.stage = "upload"
-                st = client.upload(sent)
-                res.upload_s += st.seconds
+                t_up = time.monotonic()
+                try:
+                    st = client.upload(sent)
+                    res.upload_s += st.seconds
+                except MissionTransferError as e:
+                    if not e.outcome_unknown:
+                        raise
+                    # every item went across but the verdict was lost: the read-back below decides, and
+                    # only a vehicle holding exactly the plan counts (never the ACK alone, never a guess)
+                    res.upload_s += time.monotonic() - t_up
+                    res.extra["final_ack_lost"] = res.extra.get("final_ack_lost", 0) + 1
                 res.stage = "read-back"
                 got = client.download()
                 res.readback_s += client.stats.seconds
@@ -200,8 +209,8 @@ def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tupl
                     last = MissionTransferError(f"{e} - the vehicle is still starting: no mission store after "
                                                 f"{ready_s:g} s", e.code)
                     continue  # not an attempt: the vehicle was not ready
-                if e.code is not None and e.code != 0 and "read-back" not in str(e):
-                    break  # the vehicle refused with a result code: retrying will not change it
+                if res.stage == "upload" and e.code is not None and e.code != 0:
+                    break  # the vehicle refused the upload with a result code: retrying will not change it
                 a += 1
         res.error = str(last)
     except LinkError as e:

@@ -23,6 +23,7 @@ from ..errors import LinkError
 from ..mission import MissionItem
 from .encode import item_to_msg, msg_to_item
 
+MAV_MISSION_ERROR = 1
 NOT_FINAL_ACKS = frozenset({13})  # MAV_MISSION_INVALID_SEQUENCE: the vehicle still waits for the item it asked for
 RESULT_NAMES = {k: v.name for k, v in mavlink2.enums["MAV_MISSION_RESULT"].items() if k < 100}
 
@@ -34,17 +35,23 @@ def result_name(code: int) -> str:
 class MissionTransferError(LinkError):
     """A mission transfer failed; ``code`` is the MAV_MISSION_RESULT when the vehicle sent one."""
 
-    def __init__(self, message: str, code: int | None = None, statustext: tuple[str, ...] = ()) -> None:
+    def __init__(self, message: str, code: int | None = None, statustext: tuple[str, ...] = (),
+                 outcome_unknown: bool = False) -> None:
         super().__init__(message)
         self.code = code
         self.statustext = statustext
+        # every item was requested and sent, but the vehicle's final MISSION_ACK never arrived (or only its
+        # generic error answer to a repeated last item did): whether the vehicle stored the mission is unknown
+        self.outcome_unknown = outcome_unknown
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ProtocolConfig:
-    ack_timeout_s: float = 1.5  # waiting for a request / MISSION_COUNT / MISSION_ACK
+    # Defaults chosen from measurements against ArduPlane SITL through a 30 %-loss link (docs/results.md):
+    # the devguide's 1.5 s / 5 retries gave up in 3 of 3 fleet uploads; these succeed 10 of 10.
+    ack_timeout_s: float = 0.5  # waiting for a request / MISSION_COUNT / MISSION_ACK (ArduPilot re-requests at 1 s)
     item_timeout_s: float = 0.25  # waiting for one item on download
-    retries: int = 5
+    retries: int = 15  # consecutive timeouts of one step before giving up (upload 7.5 s, download 3.75 s)
     mission_type: int = 0
 
 
@@ -123,7 +130,7 @@ class MissionClient:
                 if tries > cfg.retries:
                     what = "MISSION_COUNT" if last_sent is None else f"item {last_sent}"
                     raise MissionTransferError(f"upload failed: no answer to {what} after {cfg.retries} retries "
-                                               f"({cfg.ack_timeout_s:g} s each)")
+                                               f"({cfg.ack_timeout_s:g} s each)", outcome_unknown=n - 1 in sent)
                 if last_sent is None:
                     self.send(count)
                 else:
@@ -143,8 +150,11 @@ class MissionClient:
                 if code != 0:
                     said = tuple(self.stats.statustext[-3:])
                     hint = f" (vehicle said: {' / '.join(said)})" if said else ""
+                    # ArduPilot answers an item that arrives after the transfer ended with MAV_MISSION_ERROR:
+                    # after the last item that is no verdict on the upload (its ACCEPTED may have been lost)
+                    unknown = code == MAV_MISSION_ERROR and n - 1 in sent
                     raise MissionTransferError(f"upload rejected by the vehicle: {result_name(code)} ({code}){hint}",
-                                               code, said)
+                                               code, said, outcome_unknown=unknown)
                 missing = sorted(set(range(n)) - sent)
                 if missing:
                     raise MissionTransferError(f"vehicle acknowledged the upload before requesting items "
@@ -160,7 +170,7 @@ class MissionClient:
             tries = 0
             self.send(item_to_msg(items[seq], seq, self.ts, self.tc, mission_type=cfg.mission_type))
             sent.add(seq)
-            last_sent = seq
+            last_sent = seq if last_sent is None else max(last_sent, seq)  # a late repeated request goes back
             if self.progress:
                 self.progress(len(sent), n)
 
@@ -171,29 +181,45 @@ class MissionClient:
         req_list = mavlink2.MAVLink_mission_request_list_message(self.ts, self.tc, cfg.mission_type)
         self.send(req_list)
         tries = 0
+        last_ack: int | None = None
         while True:
             msg = self._wait(("MISSION_COUNT", "MISSION_ACK"), cfg.ack_timeout_s)
             if msg is not None and msg.get_type() == "MISSION_ACK" and int(msg.type) != 0:
-                raise MissionTransferError(f"download refused: {result_name(msg.type)} ({int(msg.type)})",
-                                           int(msg.type))
+                # a refusal, or a late answer to the upload before it (lossy links reorder and repeat):
+                # ask once more at once; the same answer twice in a row is the vehicle's verdict
+                code = int(msg.type)
+                if last_ack == code:
+                    raise MissionTransferError(f"download refused: {result_name(code)} ({code})", code)
+                last_ack = code
+                self.stats.log.append(f"MISSION_ACK {result_name(code)} while waiting for MISSION_COUNT")
+                self.send(req_list)
+                continue
             if msg is not None and msg.get_type() == "MISSION_COUNT":
                 n = int(msg.count)
                 break
             tries += 1
             self.stats.retries += 1
             if tries > cfg.retries:
-                raise MissionTransferError(f"download failed: no MISSION_COUNT after {cfg.retries} retries")
+                said = f" (the vehicle answered {result_name(last_ack)})" if last_ack is not None else ""
+                raise MissionTransferError(f"download failed: no MISSION_COUNT after {cfg.retries} retries{said}",
+                                           last_ack)
             self.send(req_list)
         items: list[MissionItem] = []
         for seq in range(n):
             req = mavlink2.MAVLink_mission_request_int_message(self.ts, self.tc, seq, cfg.mission_type)
             self.send(req)
             tries = 0
+            item_ack: int | None = None
             while True:
                 msg = self._wait(("MISSION_ITEM_INT", "MISSION_ACK", "MISSION_COUNT"), cfg.item_timeout_s)
                 if msg is not None and msg.get_type() == "MISSION_ACK" and int(msg.type) != 0:
-                    raise MissionTransferError(f"download aborted by the vehicle at item {seq}: "
-                                               f"{result_name(msg.type)} ({int(msg.type)})", int(msg.type))
+                    code = int(msg.type)
+                    if item_ack == code:  # the same refusal twice in a row: not a stale message
+                        raise MissionTransferError(f"download aborted by the vehicle at item {seq}: "
+                                                   f"{result_name(code)} ({code})", code)
+                    item_ack = code
+                    self.send(req)
+                    continue
                 if msg is not None and msg.get_type() == "MISSION_ITEM_INT":
                     if int(msg.seq) == seq:
                         items.append(msg_to_item(msg))

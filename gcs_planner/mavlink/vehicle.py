@@ -7,7 +7,9 @@ streaming GLOBAL_POSITION_INT for the closed-loop tests. ``faults`` names misbeh
 upload:   ignore_count, ignore_first_count, no_request_1, wrong_seq_request, error_ack_on_count,
           no_final_ack, error_final_ack, early_ack, stale_ack_on_count (an ACK 0 before the first request),
           invalid_seq_ack (answer a repeated or out-of-order item with MISSION_ACK INVALID_SEQUENCE and keep
-          the transfer open, as ArduPilot does), repeat_request_1 (ask for item 1 twice)
+          the transfer open, as ArduPilot does), repeat_request_1 (ask for item 1 twice),
+          lose_final_ack (store the mission, but the final ACK is lost; a repeated last item is then
+          answered with MAV_MISSION_ERROR, as ArduPilot answers items after a transfer)
 download: ignore_request_list, ignore_first_request_list, no_item_0, no_item_1, drop_item_1_once,
           wrong_seq_item, error_ack_on_list
 """
@@ -91,8 +93,10 @@ class MissionServer:
             else:
                 self._request(0)
         elif t in ("MISSION_ITEM_INT", "MISSION_ITEM") and self.incoming is None:
+            if "lose_final_ack" in self.faults:
+                self._ack(1)
             # the last item again after we finished: our ACK was lost, say it again
-            if self.received_missions and int(msg.seq) == len(self.mission) - 1 and "no_final_ack" not in self.faults:
+            elif self.received_missions and int(msg.seq) == len(self.mission) - 1 and "no_final_ack" not in self.faults:
                 self._ack(0)
         elif t in ("MISSION_ITEM_INT", "MISSION_ITEM") and self.incoming is not None:
             seq = int(msg.seq)
@@ -160,7 +164,8 @@ class MissionServer:
             return
         self.mission = items
         self.received_missions.append(items)
-        self._ack(0)
+        if "lose_final_ack" not in self.faults:
+            self._ack(0)
 
     def poll(self) -> None:
         """Re-request a pending item after a timeout (the vehicle drives the upload)."""

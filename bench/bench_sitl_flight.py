@@ -1,0 +1,88 @@
+#!/usr/bin/env python3
+"""Fly the 25 m/s SITL scenarios in ArduPlane SITL and compare with the plan and with the project's model.
+
+    ARDUPILOT_SITL=/path/to/arduplane python3 bench/bench_sitl_flight.py [--speedup 10] [--write]
+
+For missions/sitl4.geojson (simultaneous, four aircraft) and missions/sitl3seq.geojson (sequential,
+three aircraft, 20 s apart): plan with ArduPlane SITL's NAVL1_PERIOD 15 and WP_RADIUS 50, once with the
+geometric timing model and once with ``--timing-model arduplane``; fly each plan with one ArduPlane
+instance per aircraft (sitl_tests/sitl_flight.py: take-off behind the release point, lead-in, then the
+plan's items; times on the vehicles' own clocks); and fly the same items in the project's calibrated
+model. Prints per vehicle flown - planned (SITL and model), cross-track, aligned separation;
+``--write`` puts the table into docs/results.md (section "sitl-flight").
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+SCENARIOS = ["sitl4", "sitl3seq"]
+
+
+def main() -> int:
+    from sections import replace_section
+
+    from gcs_planner.cli import main as cli
+    from gcs_planner.sim import simulate_dir
+    from gcs_planner.sim.timing import arduplane_params
+    from sitl_tests.ardupilot import sitl_binary
+    from sitl_tests.sitl_flight import fly_dir
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--speedup", type=float, default=10.0)
+    ap.add_argument("--write", action="store_true", help="write the table into docs/results.md")
+    a = ap.parse_args()
+    if sitl_binary() is None:
+        print("set ARDUPILOT_SITL to the arduplane SITL binary", file=sys.stderr)
+        return 2
+    rows, worst = [], {}
+    params = arduplane_params(15.0, 0.75, 50.0)
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in SCENARIOS:
+            for model in ("geometric", "arduplane"):
+                d = Path(tmp) / f"{name}-{model}"
+                assert cli(["plan", str(ROOT / "missions" / f"{name}.geojson"), "--out", str(d), "--no-plots", "-q",
+                            "--l1-period", "15", "--wp-radius", "50", "--timing-model", model]) == 0
+                summary = json.loads((d / "summary.json").read_text())
+                res = fly_dir(d, speedup=a.speedup, log=lambda *x: None)
+                sim, _ = simulate_dir(d, None, params)
+                for vid, v in res["vehicles"].items():
+                    m = sim.doc["vehicles"][vid]
+                    rows.append(f"| {name} | {model} | {vid} | {v['planned_s']:.2f} | {v['error_s']:+.2f} | "
+                                f"{m['error_s']:+.2f} | {v['flown_s'] - m['flown_arrival_s']:+.2f} | "
+                                f"{v['max_cross_track_m']:.1f} | {m['max_cross_track_m']:.1f} |")
+                    worst[(name, model)] = max(worst.get((name, model), 0.0), abs(v["error_s"]))
+                fl = res["fleet"]
+                rows.append(f"| {name} | {model} | fleet | | worst {worst[(name, model)]:.2f} | | | "
+                            f"sep {fl['min_separation_m']:.0f} m (safety {summary['safety_distance_m']:g}, "
+                            f"planned {summary['min_separation_m']:.0f}) | |")
+                print(rows[-1], flush=True)
+    table = "\n".join(["| scenario | timing model | vehicle | planned s | SITL flown − planned s | model flown − "
+                       "planned s | SITL − model s | SITL max cross-track m | model max cross-track m |",
+                       "| --- | --- | --- | --- | --- | --- | --- | --- | --- |", *rows])
+    print(table)
+    if a.write:
+        text = f"""## Flown in ArduPlane SITL (`bench/bench_sitl_flight.py`)
+
+ArduPlane 4.7-dev SITL (`plane.parm`: NAVL1_PERIOD 15, WP_RADIUS 50, ROLL_LIMIT_DEG 65, AIRSPEED
+10…30), one instance per aircraft at {a.speedup:g}× speed-up, times on the vehicles' own clocks; plans
+with `--l1-period 15 --wp-radius 50`; each aircraft takes off 2.5 km behind its release point and
+flies a lead-in to it. *Flown* is the time from crossing the release line to crossing the target
+line; *model* is the project's calibrated fixed-wing model (`--timing-model arduplane`'s) flying the
+same items; separation is measured with the tracks aligned at each release crossing.
+
+{table}
+"""
+        replace_section(ROOT / "docs" / "results.md", "sitl-flight", text)
+    return 0 if all(w <= 1.0 for (n, m), w in worst.items() if m == "arduplane") else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
