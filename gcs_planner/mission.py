@@ -27,6 +27,10 @@ NAN = float("nan")
 
 DEFAULT_XTRACK_TOL_M = 2.0
 MAX_TURN_PER_WAYPOINT_DEG = 10.0
+# the sampler aims below the limit: chords of a curve whose curvature changes along them (clothoids),
+# the exact target point and the lon/lat rounding can add a few hundredths of a degree, and a file
+# turning 10.03 deg at one waypoint fails `verify` (seen at 25 m/s)
+SAMPLING_TURN_DEG = 9.5
 DEFAULT_EXIT_M = 1000.0
 ACCEPT_RADIUS_M = 0.0  # p2 = 0 on straight-leg waypoints: the autopilot's own WP_RADIUS / turn scaling applies
 MIN_WAYPOINT_SPACING_M = 1.0
@@ -107,7 +111,7 @@ def sample_curve_points(traj_s: np.ndarray, traj_k: np.ndarray, tol_m: float) ->
             continue
         kmax = float(k[a:b + 1].max())
         span = float(traj_s[b] - traj_s[a])
-        h = min(math.sqrt(8.0 * tol_m / kmax), math.radians(MAX_TURN_PER_WAYPOINT_DEG) / kmax)
+        h = min(math.sqrt(8.0 * tol_m / kmax), math.radians(SAMPLING_TURN_DEG) / kmax)
         m = max(1, math.ceil(span / h))
         out.extend(np.linspace(traj_s[a], traj_s[b], m + 1)[1:].tolist())
     s = np.array(out)

@@ -99,9 +99,12 @@ class ArduPlane:
         log = open(self.workdir / "sitl.log", "wb")  # noqa: SIM115 - closed with the process
         self.proc = subprocess.Popen(self.cmd, cwd=self.workdir, stdout=log, stderr=subprocess.STDOUT,
                                      start_new_session=True)
-        if _listening(self.port(0)):
-            self.stop()
-            raise RuntimeError(f"port {self.port(0)} is taken (another SITL instance {self.instance} running?)")
+        free_by = time.monotonic() + 10.0  # a stopped instance's sockets can take a moment to go
+        while _listening(self.port(0)):
+            if time.monotonic() > free_by:
+                self.stop()
+                raise RuntimeError(f"port {self.port(0)} is taken (another SITL instance {self.instance} running?)")
+            time.sleep(0.2)
         end = time.monotonic() + wait_listen_s
         while not _listening(self.port(0)):
             if self.proc.poll() is not None:

@@ -13,7 +13,7 @@ from gcs_planner.cli import main
 from gcs_planner.coordinate import plan_mission
 from gcs_planner.errors import MissionFormatError
 from gcs_planner.export import export_plan
-from gcs_planner.geodesy import GEOD, eas_to_tas
+from gcs_planner.geodesy import GEOD
 from gcs_planner.mavlink.encode import compare_missions, deg_to_int, pack_items, parse_items
 from gcs_planner.mavlink.files import read_plan, read_waypoints
 from gcs_planner.mavlink.mavsdk_backend import from_mavsdk_item
@@ -109,7 +109,7 @@ def test_polyline_follows_the_curves(exported, name):
         assert abs(vm.polyline_length_m - vp.length_m) / vp.length_m <= 1e-3
         # the commanded speed makes the polyline take exactly the planned time
         alt = sc.mission.home_alt_amsl_m + vm.altitude_m
-        v_true = eas_to_tas(vm.items[0].param2, alt)
+        v_true = sc.mission.atmosphere.eas_to_tas(vm.items[0].param2, alt)
         assert vm.polyline_length_m / v_true == pytest.approx(vp.arrival_time_s, abs=1e-3)
         vt = sc.vehicle(vp.vehicle_id).type
         assert vt.min_speed_mps <= v_true <= vt.max_speed_mps
