@@ -47,11 +47,18 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--drop", type=float, default=0.3)
     ap.add_argument("--first-instance", type=int, default=0)
+    ap.add_argument("--write", action="store_true", help="put the printed lines into docs/results.md")
     ap.add_argument("--extra", default="", help="extra upload options in one string (default: none)")
     a = ap.parse_args()
     if sitl_binary() is None:
         print("set ARDUPILOT_SITL to the arduplane SITL binary", file=sys.stderr)
         return 2
+    lines: list[str] = []
+
+    def say(text: str = "") -> None:
+        print(text, flush=True)
+        lines.append(text)
+
     vids = ["p2", "p3", "p4"]
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp) / "out"
@@ -91,10 +98,10 @@ def main() -> int:
                                  "attempts": max(v.get("transfer_attempts", 0) for v in doc["vehicles"]),
                                  "errors": [v["error"] for v in doc["vehicles"] if v["error"]]})
                     r = rows[-1]
-                    print(f"run {r['run']:2d}: exit {rc}, {took:5.1f} s, read back equal through a clean link: "
+                    say(f"run {r['run']:2d}: exit {rc}, {took:5.1f} s, read back equal through a clean link: "
                           f"{r['equal']}, slowest upload {r['upload_s']:.1f} s + read-back {r['readback_s']:.1f} s, "
                           f"{r['retries']} protocol retries, max {r['attempts']} transfer attempt(s)"
-                          + (f"  {r['errors']}" if r["errors"] else ""), flush=True)
+                          + (f"  {r['errors']}" if r["errors"] else ""))
             finally:
                 stats = [p.stats for p in proxies]
                 for p in proxies:
@@ -102,15 +109,24 @@ def main() -> int:
         ok = sum(1 for r in rows if r["rc"] == 0 and r["equal"])
         secs = [r["s"] for r in rows]
         sizes = ", ".join(str(len(plans[v]) + 1) for v in vids)
-        print(f"\n{ok}/{len(rows)} fleet uploads of {len(vids)} ArduPlanes ({sizes} items) exit 0 and read back equal; "
+        say()
+        say(f"{ok}/{len(rows)} fleet uploads of {len(vids)} ArduPlanes ({sizes} items) exit 0 and read back equal; "
               f"{a.drop:.0%} frames dropped each way; "
               f"median {statistics.median(secs):.1f} s, max {max(secs):.1f} s per fleet upload")
-        print(f"proxy: {stats}")
+        say(f"proxy: {stats}")
         port = free_udp_port()
         t0 = time.monotonic()
         with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
             rc = cli(["upload", str(d), f"--link=p2=udpout:127.0.0.1:{port}"])
-        print(f"dead link: exit {rc} after {time.monotonic() - t0:.1f} s")
+        say(f"dead link: exit {rc} after {time.monotonic() - t0:.1f} s")
+    if a.write:
+        from sections import replace_section
+
+        head = (f"## Uploads through a lossy link to ArduPlane SITL (`bench/bench_lossy_link.py`)\n\n"
+                f"Default options{(' + ' + a.extra) if a.extra else ''}; three ArduPlane SITL instances behind "
+                f"MAVLink-frame fault proxies ({a.drop:.0%} of frames dropped each way, 5 % duplicated, 10 % "
+                "delayed 5–80 ms); after every fleet upload each vehicle is read back through a clean link.\n\n")
+        replace_section(ROOT / "docs" / "results.md", "lossy-link", head + "```\n" + "\n".join(lines) + "\n```\n")
     return 0 if ok == len(rows) else 1
 
 

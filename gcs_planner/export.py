@@ -206,8 +206,17 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
 
 
 def _move_in(tmp: Path, out_dir: Path) -> None:
+    """Replace ``out_dir`` by the finished ``tmp`` directory as a whole: no file of an earlier plan
+    survives a re-plan (a stale vehicle's mission, flight.json), and a failure leaves the old one."""
     if not out_dir.exists():
         os.replace(tmp, out_dir)
         return
-    for f in sorted(tmp.iterdir()):
-        os.replace(f, out_dir / f.name)
+    old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.old-", dir=out_dir.parent))
+    os.replace(out_dir, old / out_dir.name)
+    try:
+        os.replace(tmp, out_dir)
+    except OSError:
+        os.replace(old / out_dir.name, out_dir)
+        raise
+    finally:
+        shutil.rmtree(old, ignore_errors=True)

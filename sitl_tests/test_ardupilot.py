@@ -1,9 +1,10 @@
 """The CLI against real ArduPlane SITL instances (ArduPilot 4.7): readiness, refusals, fleet upload with
-read-back, download, the MAVSDK backend, signing, start (arm + AUTO), and flight fidelity.
+read-back, download, the MAVSDK backend, signing, start (arm + AUTO) and uploads through a lossy link.
+(Flight fidelity: test_ardupilot_flight.py.)
 
 Skipped with a reason unless ARDUPILOT_SITL names the binary (.ci/run sets it). Instances 0-2 form the
-fleet, 5 is the freshly booting vehicle, 6-9 fly; each runs in its own temporary directory and is
-stopped by its PID when the module ends, whatever happened (instance 3 is the signing test's own).
+fleet, 3-5 the signed fleet, 5 before that the freshly booting vehicle; each runs in its own temporary
+directory and is stopped by its PID when its test or the module ends, whatever happened.
 """
 
 from __future__ import annotations
@@ -107,26 +108,29 @@ def test_mavsdk_backend_against_ardupilot(plan_dir, fleet, capsys):
     assert all(v["verified"] and v["autopilot"] == "ardupilot" for v in doc["vehicles"])
 
 
-def test_signed_upload_to_ardupilot(plan_dir, tmp_path, capsys):
-    """SETUP_SIGNING gives an instance of its own a key (ArduPilot keeps it in its eeprom); then a signed
-    upload verifies and an unsigned one fails."""
+def test_signed_fleet_upload_to_ardupilot(plan_dir, tmp_path, capsys):
+    """SETUP_SIGNING gives three instances of their own a key (ArduPilot keeps it in its eeprom); then a
+    signed fleet upload verifies, and an unsigned one fails on every vehicle."""
     key = bytes(range(1, 33))
     kf = tmp_path / "key"
     kf.write_text(key.hex())
-    p = ArduPlane(3, HOMES[2], sysid=14).start().boot().wait_ready(60, gps=False)
-    conn = mavutil.mavlink_connection(p.url(2), source_system=255, source_component=190, dialect="common")
-    try:
-        conn.wait_heartbeat(timeout=10)
-        conn.mav.send(mavlink2.MAVLink_setup_signing_message(p.sysid, 1, key, int(time.time() * 1e5)))
-        time.sleep(1.0)
-        rc, doc, err = run_json(capsys, ["upload", str(plan_dir), f"--link=p3={p.url(1)}", "--signing-key", str(kf)])
+    vids = ["p1", "p2", "p3"]
+    with ArduPlaneFleet(HOMES, first=3, sysid0=14) as signed:
+        signed.boot(gps=False, timeout_s=60)
+        for p in signed.planes:
+            conn = mavutil.mavlink_connection(p.url(2), source_system=255, source_component=190, dialect="common")
+            try:
+                conn.wait_heartbeat(timeout=10)
+                conn.mav.send(mavlink2.MAVLink_setup_signing_message(p.sysid, 1, key, int(time.time() * 1e5)))
+                time.sleep(0.3)
+            finally:
+                conn.close()
+        rc, doc, err = run_json(capsys, ["upload", str(plan_dir), *links_for(signed, vids), "--signing-key", str(kf)])
         assert rc == 0, err
-        assert doc["vehicles"][0]["verified"]
-        rc, doc, err = run_json(capsys, ["upload", str(plan_dir), f"--link=p3={p.url(1)}", "--heartbeat-timeout", "3"])
-        assert rc == 4 and not doc["vehicles"][0]["verified"]
-    finally:
-        conn.close()
-        p.stop()
+        assert all(v["verified"] for v in doc["vehicles"])
+        rc, doc, err = run_json(capsys, ["upload", str(plan_dir), *links_for(signed, vids), "--heartbeat-timeout", "3",
+                                         "--retries", "3", "--attempts", "1"])
+        assert rc == 4 and not any(v["verified"] for v in doc["vehicles"])
 
 
 def test_start_arms_and_switches_every_vehicle_to_auto(plan_dir, fleet, capsys):

@@ -264,3 +264,35 @@ def test_practice_vehicles_take_upload_download_and_start(small_dir, tmp_path, c
     doc = json.loads(capsys.readouterr().out)
     assert all(r["acks"]["MISSION_START"] == "MAV_RESULT_ACCEPTED" for r in doc.values())
     th.join(timeout=20)
+
+
+def test_lossy_link_to_mavsdk_autopilots_with_default_options(fleet_dir):
+    """10 % of datagrams dropped each way (5 % duplicated, 10 % reordered) between the CLI and six MAVSDK
+    mission servers: a fleet upload with the *default* options verifies (with the old defaults of
+    1.5 s / 5 retries / 1 attempt the read-back gave up: 'no item 23 after 5 retries')."""
+    vids = vehicles_of(fleet_dir)
+    aps, proxies, links = [], [], []
+    try:
+        for k, vid in enumerate(vids):
+            sport, pport = free_udp_port(), free_udp_port()
+            aps.append(MavsdkAutopilot(60 + k, sport))
+            proxies.append(LossyProxy(pport, sport, drop=0.1, dup=0.05, reorder=0.1, seed=50 + k).start())
+            links.append(f"--link={vid}=udpout:127.0.0.1:{pport}")
+        out = io.StringIO()
+        t0 = time.monotonic()
+        with contextlib.redirect_stdout(out):
+            rc = main(["upload", str(fleet_dir), *links, "--json"])
+        assert rc == 0, out.getvalue()
+        doc = json.loads(out.getvalue())
+        print(f"10 % loss to 6 MAVSDK autopilots: {time.monotonic() - t0:.1f} s; upload/read-back s per vehicle "
+              f"{[(v['upload_s'], v['readback_s'], v['retries']) for v in doc['vehicles']]}")
+        time.sleep(0.3)
+        for ap, vid in zip(aps, vids):
+            _, items, _ = read_plan(fleet_dir / f"{vid}.plan")
+            assert ap.received and compare_missions(items, ap.received[-1]) == []
+        assert all(p.stats["dropped"] > 0 for p in proxies)
+    finally:
+        for p in proxies:
+            p.stop()
+        for ap in aps:
+            ap.close()
