@@ -38,8 +38,6 @@ def main() -> int:
     from gcs_planner.cli import main as cli
     from gcs_planner.mavlink.encode import ARDUPILOT, compare_readback
     from gcs_planner.mavlink.files import read_plan
-    from gcs_planner.mavlink.link import Link
-    from gcs_planner.mavlink.protocol import MissionClient
     from sitl_tests.ardupilot import ArduPlaneFleet, sitl_binary
     from sitl_tests.harness import FrameFaultProxy
 
@@ -84,13 +82,7 @@ def main() -> int:
                     doc = json.loads(out.getvalue())
                     clean = []
                     for vid, p in zip(vids, fleet.planes):
-                        link = Link(p.url(2), source_system=253)
-                        try:
-                            hb = link.heartbeat(5)
-                            got = MissionClient(link.send, link.recv, hb.get_srcSystem(), 1).download()
-                        finally:
-                            link.close()
-                        clean.append(compare_readback(plans[vid], got[1:], ARDUPILOT) == [])
+                        clean.append(compare_readback(plans[vid], p.mission(), ARDUPILOT) == [])
                     rows.append({"run": run + 1, "rc": rc, "s": took, "equal": all(clean),
                                  "retries": sum(v["retries"] for v in doc["vehicles"]),
                                  "upload_s": max(v["upload_s"] for v in doc["vehicles"]),

@@ -23,7 +23,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-SCENARIOS = ["sitl4", "sitl3seq"]
+# (scenario, timing model, air): "isa" plans for the standard atmosphere instead of the scenario's 29 deg C
+RUNS = [("sitl4", "geometric", "isa"), ("sitl4", "geometric", "scenario"), ("sitl4", "arduplane", "scenario"),
+        ("sitl3seq", "geometric", "scenario"), ("sitl3seq", "arduplane", "scenario")]
 
 
 def main() -> int:
@@ -45,25 +47,31 @@ def main() -> int:
     rows, worst = [], {}
     params = arduplane_params(15.0, 0.75, 50.0)
     with tempfile.TemporaryDirectory() as tmp:
-        for name in SCENARIOS:
-            for model in ("geometric", "arduplane"):
-                d = Path(tmp) / f"{name}-{model}"
-                assert cli(["plan", str(ROOT / "missions" / f"{name}.geojson"), "--out", str(d), "--no-plots", "-q",
-                            "--l1-period", "15", "--wp-radius", "50", "--timing-model", model]) == 0
-                summary = json.loads((d / "summary.json").read_text())
-                res = fly_dir(d, speedup=a.speedup, log=lambda *x: None)
-                sim, _ = simulate_dir(d, None, params)
-                for vid, v in res["vehicles"].items():
-                    m = sim.doc["vehicles"][vid]
-                    rows.append(f"| {name} | {model} | {vid} | {v['planned_s']:.2f} | {v['error_s']:+.2f} | "
-                                f"{m['error_s']:+.2f} | {v['flown_s'] - m['flown_arrival_s']:+.2f} | "
-                                f"{v['max_cross_track_m']:.1f} | {m['max_cross_track_m']:.1f} |")
-                    worst[(name, model)] = max(worst.get((name, model), 0.0), abs(v["error_s"]))
-                fl = res["fleet"]
-                rows.append(f"| {name} | {model} | fleet | | worst {worst[(name, model)]:.2f} | | | "
-                            f"sep {fl['min_separation_m']:.0f} m (safety {summary['safety_distance_m']:g}, "
-                            f"planned {summary['min_separation_m']:.0f}) | |")
-                print(rows[-1], flush=True)
+        for name, model, air in RUNS:
+            d = Path(tmp) / f"{name}-{model}-{air}"
+            src = ROOT / "missions" / f"{name}.geojson"
+            if air == "isa":
+                doc = json.loads(src.read_text())
+                doc["mission"].pop("air_temperature_c", None)
+                src = Path(tmp) / f"{name}-isa.geojson"
+                src.write_text(json.dumps(doc))
+            assert cli(["plan", str(src), "--out", str(d), "--no-plots", "-q",
+                        "--l1-period", "15", "--wp-radius", "50", "--timing-model", model]) == 0
+            summary = json.loads((d / "summary.json").read_text())
+            label = ", standard atmosphere" if air == "isa" else ""
+            res = fly_dir(d, speedup=a.speedup, log=lambda *x: None)
+            sim, _ = simulate_dir(d, None, params)
+            for vid, v in res["vehicles"].items():
+                m = sim.doc["vehicles"][vid]
+                rows.append(f"| {name} | {model}{label} | {vid} | {v['planned_s']:.2f} | {v['error_s']:+.2f} | "
+                            f"{m['error_s']:+.2f} | {v['flown_s'] - m['flown_arrival_s']:+.2f} | "
+                            f"{v['max_cross_track_m']:.1f} | {m['max_cross_track_m']:.1f} |")
+                worst[(name, model, air)] = max(worst.get((name, model, air), 0.0), abs(v["error_s"]))
+            fl = res["fleet"]
+            rows.append(f"| {name} | {model}{label} | fleet | | worst {worst[(name, model, air)]:.2f} | | | "
+                        f"sep {fl['min_separation_m']:.0f} m (safety {summary['safety_distance_m']:g}, "
+                        f"planned {summary['min_separation_m']:.0f}) | |")
+            print(rows[-1], flush=True)
     table = "\n".join(["| scenario | timing model | vehicle | planned s | SITL flown − planned s | model flown − "
                        "planned s | SITL − model s | SITL max cross-track m | model max cross-track m |",
                        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |", *rows])
@@ -76,12 +84,14 @@ ArduPlane 4.7-dev SITL (`plane.parm`: NAVL1_PERIOD 15, WP_RADIUS 50, ROLL_LIMIT_
 with `--l1-period 15 --wp-radius 50`; each aircraft takes off 2.5 km behind its release point and
 flies a lead-in to it. *Flown* is the time from crossing the release line to crossing the target
 line; *model* is the project's calibrated fixed-wing model (`--timing-model arduplane`'s) flying the
-same items; separation is measured with the tracks aligned at each release crossing.
+same items; separation is measured with the tracks aligned at each release crossing. The scenarios
+give `air_temperature_c` 29 (ArduPlane SITL's effective air, see [mavlink.md](mavlink.md)); the
+first rows plan the same mission for the standard atmosphere instead.
 
 {table}
 """
         replace_section(ROOT / "docs" / "results.md", "sitl-flight", text)
-    return 0 if all(w <= 1.0 for (n, m), w in worst.items() if m == "arduplane") else 1
+    return 0 if all(w <= 1.0 for (n, m, _), w in worst.items() if m == "arduplane") else 1
 
 
 if __name__ == "__main__":

@@ -86,7 +86,20 @@ def walk(pred: np.ndarray, v: int) -> np.ndarray:
 
 
 PARALLEL_MIN_WORK = 6_000_000  # vertices x trees above which the trees are computed in two processes
-_SHARED: dict = {}
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class _TreeJob:
+    """Everything one tree computation reads, and the arrays it writes: passed explicitly, never global,
+    so that threads planning different networks cannot see each other's graphs."""
+
+    graph: object
+    rgraph: object
+    src: tuple[int, ...]
+    dst: tuple[int, ...]
+    same_prev: np.ndarray
+    same_next: np.ndarray
+    out: dict  # "fwd"/"rev" -> (dist, pred, run) arrays (in shared memory when forked workers write them)
 
 
 def _runs(pred: np.ndarray, same_line: np.ndarray, forward: bool) -> np.ndarray:
@@ -99,13 +112,12 @@ def _runs(pred: np.ndarray, same_line: np.ndarray, forward: bool) -> np.ndarray:
     return np.minimum.accumulate(np.where(straight, len(pred), ar)[::-1])[::-1].astype(np.int32)
 
 
-def _tree_rows(which: str, rows: list[int]) -> None:
-    """Dijkstra from some sources, results written into the (shared) output arrays."""
-    sh = _SHARED
-    g = sh["graph"] if which == "fwd" else sh["rgraph"]
-    srcs = sh["src"] if which == "fwd" else sh["dst"]
-    dist, pred, run = sh[which]
-    same = sh["same_prev"] if which == "fwd" else sh["same_next"]
+def _tree_rows(job: _TreeJob, which: str, rows: list[int]) -> None:
+    """Dijkstra from some sources, results written into the job's output arrays."""
+    g = job.graph if which == "fwd" else job.rgraph
+    srcs = job.src if which == "fwd" else job.dst
+    dist, pred, run = job.out[which]
+    same = job.same_prev if which == "fwd" else job.same_next
     d, p = dijkstra(g, directed=True, indices=[srcs[r] for r in rows], return_predecessors=True)
     d, p = np.atleast_2d(d), np.atleast_2d(p)
     for k, r in enumerate(rows):
@@ -114,8 +126,17 @@ def _tree_rows(which: str, rows: list[int]) -> None:
         run[r] = _runs(p[k], same, which == "fwd")
 
 
-def _job(job: tuple[str, list[int]]) -> None:
-    _tree_rows(*job)
+_WORKER_JOB: _TreeJob | None = None  # set only inside a forked worker process, by _init_worker
+
+
+def _init_worker(job: _TreeJob) -> None:
+    global _WORKER_JOB  # noqa: PLW0603 - the worker process's own copy; the parent never writes it
+    _WORKER_JOB = job
+
+
+def _worker(task: tuple[str, list[int]]) -> None:
+    assert _WORKER_JOB is not None
+    _tree_rows(_WORKER_JOB, *task)
 
 
 def _shared_array(shape: tuple[int, int], dtype) -> np.ndarray:
@@ -137,22 +158,20 @@ def _all_trees(net: Network, src: list[int], dst: list[int], workers: int) -> tu
     out = {}
     for which, n in (("fwd", len(src)), ("rev", len(dst))):
         out[which] = (alloc((n, nv), np.float64), alloc((n, nv), np.int32), alloc((n, nv), np.int32))
-    _SHARED.update(graph=net.graph, rgraph=net.reversed_graph(), src=src, dst=dst, same_prev=same_prev,
-                   same_next=same_next, **out)
-    try:
-        jobs = [(which, list(range(k, len(src if which == "fwd" else dst), workers)))
-                for which in ("fwd", "rev") for k in range(workers)]
-        jobs = [j for j in jobs if j[1]]
-        if workers > 1:
-            import multiprocessing as mp
+    job = _TreeJob(graph=net.graph, rgraph=net.reversed_graph(), src=tuple(src), dst=tuple(dst),
+                   same_prev=same_prev, same_next=same_next, out=out)
+    tasks = [(which, list(range(k, len(src if which == "fwd" else dst), workers)))
+             for which in ("fwd", "rev") for k in range(workers)]
+    tasks = [t for t in tasks if t[1]]
+    if workers > 1:
+        import multiprocessing as mp
 
-            with mp.get_context("fork").Pool(workers) as pool:
-                pool.map(_job, jobs, chunksize=1)
-        else:
-            for j in jobs:
-                _job(j)
-    finally:
-        _SHARED.clear()
+        # fork: the children inherit the job (graphs, shared output arrays) without pickling it
+        with mp.get_context("fork").Pool(workers, initializer=_init_worker, initargs=(job,)) as pool:
+            pool.map(_worker, tasks, chunksize=1)
+    else:
+        for t in tasks:
+            _tree_rows(job, *t)
     return out["fwd"] + out["rev"]
 
 
@@ -162,14 +181,20 @@ def shortest_path_trees(net: Network, vehicle_ids: list[str], target_keys: list[
 
     Large problems (vertices x trees above PARALLEL_MIN_WORK) use both cores: the trees are
     split over forked processes that write into shared memory (scipy's Dijkstra holds the GIL).
+    Forking is only safe while no other thread runs (a child would inherit locks other threads
+    hold), so the processes are used only when this is the process's only thread; otherwise (a
+    caller planning in threads) the trees are computed serially. coordinate.py's own thread pool
+    runs after the trees, never beside a fork.
     """
     import os
+    import threading
 
     src = [net.release_vertex[v] for v in vehicle_ids]
     dst = [net.target_vertex[k] for k in target_keys]
     if workers is None:
         big = net.n_vertices * (len(src) + len(dst)) >= PARALLEL_MIN_WORK
-        workers = min(2, os.cpu_count() or 1) if big and hasattr(os, "fork") else 1
+        alone = threading.active_count() == 1
+        workers = min(2, os.cpu_count() or 1) if big and alone and hasattr(os, "fork") else 1
     fd, fp, fwd_run, rd, rp, rev_run = _all_trees(net, src, dst, workers)
     for a in (fd, fp, fwd_run, rd, rp, rev_run):
         a.setflags(write=False)

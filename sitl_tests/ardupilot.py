@@ -153,6 +153,18 @@ class ArduPlane:
         raise RuntimeError(f"SITL instance {self.instance} not ready after {timeout_s:g} s "
                            f"(last STATUSTEXT: {self.statustext[-3:]})")
 
+    def mission(self, serial: int = 2) -> list:
+        """The mission the vehicle holds, read through a clean link of its own (seq 0, home, dropped)."""
+        from gcs_planner.mavlink.link import Link
+        from gcs_planner.mavlink.protocol import MissionClient
+
+        link = Link(self.url(serial), source_system=253)
+        try:
+            hb = link.heartbeat(5)
+            return MissionClient(link.send, link.recv, hb.get_srcSystem(), 1).download()[1:]
+        finally:
+            link.close()
+
     def stop(self) -> None:
         self._stop.set()
         if self.monitor is not None:

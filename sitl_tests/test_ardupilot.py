@@ -154,9 +154,6 @@ def test_fleet_uploads_through_a_lossy_link_with_default_options(fleet, tmp_path
     """30 % of MAVLink frames dropped each way, 5 % duplicated, 10 % delayed 5-80 ms, between the CLI (UDP) and
     three ArduPlanes (TCP): two fleet uploads with the default options, each vehicle read back equal through
     a clean link afterwards. (bench/bench_lossy_link.py runs ten with ~100 items each: docs/results.md.)"""
-    from gcs_planner.mavlink.link import Link
-    from gcs_planner.mavlink.protocol import MissionClient
-
     from .conftest import free_udp_port
     from .harness import FrameFaultProxy
 
@@ -173,14 +170,8 @@ def test_fleet_uploads_through_a_lossy_link_with_default_options(fleet, tmp_path
             rc, doc, err = run_json(capsys, ["upload", str(d), *links])
             assert rc == 0, (run, err)
             for vid, p in zip(vids, fleet.planes):
-                link = Link(p.url(2), source_system=253)
-                try:
-                    hb = link.heartbeat(5)
-                    got = MissionClient(link.send, link.recv, hb.get_srcSystem(), 1).download()
-                finally:
-                    link.close()
                 _, items, _ = read_plan(d / f"{vid}.plan")
-                assert compare_readback(items, got[1:], ARDUPILOT) == [], (run, vid)
+                assert compare_readback(items, p.mission(), ARDUPILOT) == [], (run, vid)
         assert all(s.stats["dropped"] > 100 and s.stats["duplicated"] > 0 and s.stats["delayed"] > 0
                    for s in proxies)
     finally:

@@ -179,6 +179,33 @@ def test_parallel_trees_equal_serial(small_trees):
         assert np.array_equal(getattr(par, name), getattr(tr, name)), name
 
 
+def test_threads_planning_different_networks_get_their_own_trees(small_trees):
+    """Issue 16: the trees once went through a module dict, and two threads got each other's trees."""
+    import threading
+
+    sc, net_a, tr_a = small_trees
+    net_b = build_network(sc, sc.vehicles[0].type, np.random.default_rng(11))
+    tr_b = shortest_path_trees(net_b, ["a", "b"], ["t1#0", "t2#0"])
+    assert net_a.n_vertices != net_b.n_vertices
+    wrong, errors = [], []
+
+    def run(net, ref):
+        for _ in range(20):
+            try:
+                got = shortest_path_trees(net, ["a", "b"], ["t1#0", "t2#0"])
+                if not (np.array_equal(got.fwd_dist, ref.fwd_dist) and np.array_equal(got.rev_pred, ref.rev_pred)):
+                    wrong.append(1)
+            except Exception as e:  # noqa: BLE001 - an exception is a failure too
+                errors.append(e)
+
+    ths = [threading.Thread(target=run, args=a) for a in ((net_a, tr_a), (net_b, tr_b)) * 2]
+    for t in ths:
+        t.start()
+    for t in ths:
+        t.join()
+    assert not errors and not wrong, (len(wrong), errors[:1])
+
+
 def test_prolongation_picks_the_closest_viable_candidate(small_trees):
     sc, net, tr = small_trees
     vt = sc.vehicles[0].type
