@@ -46,6 +46,8 @@ def main() -> int:
     ap.add_argument("--drop", type=float, default=0.3)
     ap.add_argument("--first-instance", type=int, default=0)
     ap.add_argument("--write", action="store_true", help="put the printed lines into docs/results.md")
+    ap.add_argument("--section", default="lossy-link", help="section of docs/results.md to write (default "
+                                                             "lossy-link)")
     ap.add_argument("--extra", default="", help="extra upload options in one string (default: none)")
     a = ap.parse_args()
     if sitl_binary() is None:
@@ -118,7 +120,9 @@ def main() -> int:
                 f"Default options{(' + ' + a.extra) if a.extra else ''}; three ArduPlane SITL instances behind "
                 f"MAVLink-frame fault proxies ({a.drop:.0%} of frames dropped each way, 5 % duplicated, 10 % "
                 "delayed 5–80 ms); after every fleet upload each vehicle is read back through a clean link.\n\n")
-        replace_section(ROOT / "docs" / "results.md", "lossy-link", head + "```\n" + "\n".join(lines) + "\n```\n")
+        if a.section != "lossy-link":
+            head = head.replace("## Uploads", "### For comparison: uploads", 1)
+        replace_section(ROOT / "docs" / "results.md", a.section, head + "```\n" + "\n".join(lines) + "\n```\n")
     return 0 if ok == len(rows) else 1
 
 
