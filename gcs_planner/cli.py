@@ -256,16 +256,25 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.fn(args, out))
     except GcsPlannerError as e:
         print(f"error: {e}", file=sys.stderr)
-        if args.json and getattr(e, "attempts", None):
-            print(json.dumps({"error": str(e), "attempts": e.attempts}, indent=2))
-        return int(getattr(e, "exit_code", EXIT_INTERNAL))
+        code = int(getattr(e, "exit_code", EXIT_INTERNAL))
+        if args.json:
+            err = {"message": str(e), "exit_code": code, "kind": type(e).__name__}
+            if getattr(e, "problems", None):
+                err["problems"] = list(e.problems)
+            if getattr(e, "attempts", None):
+                err["attempts"] = e.attempts
+            print(json.dumps({"error": err}, indent=2, default=str))
+        return code
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
         return EXIT_OK
-    except Exception:  # noqa: BLE001 - last resort: report as an internal error
+    except Exception as e:  # noqa: BLE001 - last resort: report as an internal error
         traceback.print_exc()
         print("error: internal error (exit 1) — this is a bug in gcs-planner", file=sys.stderr)
+        if getattr(args, "json", False):
+            print(json.dumps({"error": {"message": f"internal error: {type(e).__name__}: {e}",
+                                        "exit_code": EXIT_INTERNAL, "kind": "InternalError"}}, indent=2))
         return EXIT_INTERNAL
 
