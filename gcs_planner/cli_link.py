@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from pathlib import Path
 
 from .errors import EXIT_INFEASIBLE, EXIT_OK
@@ -92,12 +93,16 @@ class _Progress:
         self.last: dict[str, float] = {}
 
     def __call__(self, vid: str, stage: str, k: int, n: int) -> None:
-        import time
-
         now = time.monotonic()
         if k == n or now - self.last.get(vid, 0.0) > 0.5:
             self.last[vid] = now
             self.out.progress(f"{vid}: {stage} {k}/{n}")
+
+    def note(self, vid: str, text: str) -> None:
+        now = time.monotonic()
+        if now - self.last.get(vid + "#note", 0.0) > 2.0:
+            self.last[vid + "#note"] = now
+            self.out.progress(f"{vid}: {text}")
 
 
 def cmd_upload(args, out) -> int:
@@ -136,7 +141,7 @@ def cmd_upload(args, out) -> int:
     else:
         cfg = ProtocolConfig(ack_timeout_s=args.ack_timeout, item_timeout_s=args.item_timeout, retries=args.retries)
         res = fleet_upload(jobs, cfg, _sysids(args), key, args.heartbeat_timeout, args.attempts,
-                           progress=_Progress(out))
+                           progress=_Progress(out), ready_s=args.ready_timeout)
     doc = {"backend": args.backend, "vehicles": [r.as_dict() for r in res], "ok": all(r.ok for r in res)}
     out.emit_json(doc)
     out.text(f"{'vehicle':<10} {'sysid':>5} {'items':>5} {'upload s':>9} {'read-back s':>11} {'retries':>7}  result")
@@ -208,7 +213,8 @@ def cmd_start(args, out) -> int:
             barrier.abort()
             return
         try:
-            results[vid] = start_mission(link, sysids.get(vid), args.heartbeat_timeout, barrier, args.arm)
+            results[vid] = start_mission(link, sysids.get(vid), args.heartbeat_timeout, barrier, args.arm,
+                                         args.ready_timeout)
         except (LinkError, threading.BrokenBarrierError) as e:
             results[vid] = {"ok": False, "error": str(e) or "not started: another vehicle failed before the start"}
             barrier.abort()
@@ -236,8 +242,6 @@ def cmd_start(args, out) -> int:
 
 def cmd_practice(args, out) -> int:
     """Simulated aircraft behind MAVLink endpoints, one per vehicle of a planned directory."""
-    import time
-
     from .scenario import load_scenario
     from .sim.live import LiveFleet
 
@@ -286,6 +290,9 @@ def _transport_options(sp, fleet: bool) -> None:
     sp.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (32 bytes: 64 hex digits or raw)")
     sp.add_argument("--heartbeat-timeout", type=float, default=5.0, metavar="S",
                     help="wait this long for a vehicle heartbeat (default 5 s)")
+    sp.add_argument("--ready-timeout", type=float, default=30.0, metavar="S",
+                    help="wait this long for a vehicle that is still booting (heartbeat MAV_STATE_BOOT/"
+                         "CALIBRATING, ArduPilot's 'Only 0 items are supported'; default 30 s)")
     sp.add_argument("--ack-timeout", type=float, default=0.5, metavar="S",
                     help="mission protocol timeout for COUNT/requests/ACK (default 0.5 s)")
     sp.add_argument("--item-timeout", type=float, default=0.25, metavar="S",

@@ -296,3 +296,23 @@ def test_lossy_link_to_mavsdk_autopilots_with_default_options(fleet_dir):
             p.stop()
         for ap in aps:
             ap.close()
+
+
+@pytest.mark.parametrize("status", [True, False])
+def test_booting_vehicle_is_waited_for(small_dir, capsys, status):
+    """For 1.5 s the vehicle refuses uploads with NO_SPACE / "Only 0 items are supported" (with its heartbeat
+    saying CALIBRATING, or - status False - not saying so): the upload waits and verifies."""
+    port = free_udp_port()
+    with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 38, booting_s=1.5, booting_status=status) as v:
+        assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--json"]) == 0
+        r = json.loads(capsys.readouterr().out)["vehicles"][0]
+        assert r["verified"] and r["ready_wait_s"] > 0 and v.server.counts_seen >= 1
+
+
+def test_vehicle_that_never_finishes_booting_is_named(small_dir, capsys):
+    port = free_udp_port()
+    with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 39, booting_s=60, booting_status=False):
+        rc = main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--ready-timeout", "2", "--json"])
+        r = json.loads(capsys.readouterr().out)["vehicles"][0]
+    assert rc == 4 and not r["verified"]
+    assert "MAV_MISSION_NO_SPACE" in r["error"] and "still starting" in r["error"], r["error"]

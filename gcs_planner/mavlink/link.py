@@ -24,6 +24,7 @@ NOT_READY_STATES = {1: "MAV_STATE_BOOT", 2: "MAV_STATE_CALIBRATING"}  # HEARTBEA
 DEFAULT_READY_TIMEOUT_S = 30.0
 MAV_MISSION_NO_SPACE = 4
 STILL_STARTING_RETRY_S = 0.5
+DEFAULT_ATTEMPTS = 3  # whole transfers per vehicle (measured need: docs/mavlink.md "Defaults, measured")
 
 
 def autopilot_family(hb) -> str:
@@ -200,15 +201,16 @@ def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tupl
                 last = e
                 res.retries += client.stats.retries
                 res.resent += client.stats.resent_items
-                if e.code == MAV_MISSION_NO_SPACE and time.monotonic() < t_ready and any(
-                        "Only 0 items" in t for t in e.statustext):
-                    if note:
-                        note("vehicle is still starting (its mission store is not up yet): waiting")
-                    time.sleep(STILL_STARTING_RETRY_S)
-                    res.extra["ready_wait_s"] = round(res.extra["ready_wait_s"] + STILL_STARTING_RETRY_S, 2)
+                if e.code == MAV_MISSION_NO_SPACE and any("Only 0 items" in t for t in e.statustext):
+                    if time.monotonic() < t_ready:
+                        if note:
+                            note("vehicle is still starting (its mission store is not up yet): waiting")
+                        time.sleep(STILL_STARTING_RETRY_S)
+                        res.extra["ready_wait_s"] = round(res.extra["ready_wait_s"] + STILL_STARTING_RETRY_S, 2)
+                        continue  # not an attempt: the vehicle was not ready
                     last = MissionTransferError(f"{e} - the vehicle is still starting: no mission store after "
                                                 f"{ready_s:g} s", e.code)
-                    continue  # not an attempt: the vehicle was not ready
+                    break
                 if res.stage == "upload" and e.code is not None and e.code != 0:
                     break  # the vehicle refused the upload with a result code: retrying will not change it
                 a += 1
@@ -219,7 +221,8 @@ def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tupl
 
 
 def fleet_upload(jobs: list[tuple[str, str, list[MissionItem], tuple[float, float, float]]], cfg: ProtocolConfig,
-                 sysids: dict[str, int], signing_key: bytes | None, heartbeat_s: float = 5.0, attempts: int = 1,
+                 sysids: dict[str, int], signing_key: bytes | None, heartbeat_s: float = 5.0,
+                 attempts: int = DEFAULT_ATTEMPTS,
                  progress=None, ready_s: float = DEFAULT_READY_TIMEOUT_S) -> list[VehicleResult]:
     """Upload every vehicle's mission concurrently (one thread per link)."""
     results: dict[str, VehicleResult] = {}
@@ -320,10 +323,10 @@ class StartPrep:
 
 
 def start_mission(link: Link, sysid: int | None, heartbeat_s: float, barrier: threading.Barrier | None,
-                  arm: bool = False) -> dict:
+                  arm: bool = False, ready_s: float = DEFAULT_READY_TIMEOUT_S) -> dict:
     """Ready (and with ``arm``, armed) on every link first; then, all together, AUTO (ArduPilot) and
     MAV_CMD_MISSION_START; reports each COMMAND_ACK."""
-    prep = StartPrep(link, sysid, heartbeat_s, arm)
+    prep = StartPrep(link, sysid, heartbeat_s, arm, ready_s=ready_s)
     if barrier is not None:
-        barrier.wait(timeout=heartbeat_s + DEFAULT_READY_TIMEOUT_S + 35)
+        barrier.wait(timeout=heartbeat_s + ready_s + 35)
     return prep.go()

@@ -10,6 +10,9 @@ upload:   ignore_count, ignore_first_count, no_request_1, wrong_seq_request, err
           the transfer open, as ArduPilot does), repeat_request_1 (ask for item 1 twice),
           lose_final_ack (store the mission, but the final ACK is lost; a repeated last item is then
           answered with MAV_MISSION_ERROR, as ArduPilot answers items after a transfer)
+booting:  ``booting_s`` > 0: for that long the heartbeat says MAV_STATE_CALIBRATING and a MISSION_COUNT is
+          refused with MAV_MISSION_NO_SPACE and STATUSTEXT "Only 0 items are supported" (ArduPlane SITL's
+          first second after its SERIAL0 connection); ``booting_status=False`` keeps the heartbeat ACTIVE
 download: ignore_request_list, ignore_first_request_list, no_item_0, no_item_1, drop_item_1_once,
           wrong_seq_item, error_ack_on_list
 """
@@ -35,7 +38,9 @@ class MissionServer:
 
     def __init__(self, send: Callable, sysid: int, compid: int = 1, faults: set[str] | None = None,
                  error_code: int = 6, clock: Callable[[], float] = time.monotonic,
-                 item_timeout_s: float = ITEM_TIMEOUT_S, item_retries: int = ITEM_RETRIES) -> None:
+                 item_timeout_s: float = ITEM_TIMEOUT_S, item_retries: int = ITEM_RETRIES,
+                 booting_s: float = 0.0) -> None:
+        self.booting_until = clock() + booting_s
         self.item_timeout_s = item_timeout_s
         self.item_retries = item_retries
         self.send = send
@@ -77,6 +82,10 @@ class MissionServer:
         self.peer = (msg.get_srcSystem(), msg.get_srcComponent())
         if t == "MISSION_COUNT":
             self.counts_seen += 1
+            if self.booting():
+                self.send(mavlink2.MAVLink_statustext_message(3, b"Only 0 items are supported"))
+                self._ack(4)
+                return
             if "ignore_count" in self.faults or ("ignore_first_count" in self.faults and self.counts_seen == 1):
                 return
             if "error_ack_on_count" in self.faults:
@@ -154,6 +163,9 @@ class MissionServer:
             self.send(mavlink2.MAVLink_command_ack_message(int(msg.command), 0 if ok else 3, 0, 0,
                                                            self.peer[0], self.peer[1]))
 
+    def booting(self) -> bool:
+        return self.clock() < self.booting_until
+
     def _finish_upload(self) -> None:
         items = list(self.incoming or [])
         self.incoming = None
@@ -193,7 +205,7 @@ class VehicleEndpoint:
                  autopilot: int = mavlink2.MAV_AUTOPILOT_GENERIC, position: Callable | None = None,
                  telemetry_hz: float = 10.0, error_code: int = 6, item_timeout_s: float = ITEM_TIMEOUT_S,
                  item_retries: int = ITEM_RETRIES, time_fn: Callable[[], float] | None = None,
-                 armed: bool = False) -> None:
+                 armed: bool = False, booting_s: float = 0.0, booting_status: bool = True) -> None:
         self.time_fn = time_fn
         self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=1, dialect="common")
         self.conn.mav.robust_parsing = True
@@ -201,8 +213,9 @@ class VehicleEndpoint:
         if signing_key is not None:
             self.conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=self._unsigned)
         self.server = MissionServer(self._send, sysid, faults=faults, error_code=error_code,
-                                    item_timeout_s=item_timeout_s, item_retries=item_retries)
+                                    item_timeout_s=item_timeout_s, item_retries=item_retries, booting_s=booting_s)
         self.server.armed = armed
+        self.booting_status = booting_status
         self.autopilot = autopilot
         self.position = position
         self.telemetry_hz = telemetry_hz
@@ -244,8 +257,9 @@ class VehicleEndpoint:
             now = time.monotonic()
             if now >= next_hb:
                 base_mode = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.server.armed else 0
+                status = 2 if self.booting_status and self.server.booting() else 4  # CALIBRATING / ACTIVE
                 self._send(mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_FIXED_WING, self.autopilot, base_mode,
-                                                              0, 4, 3))
+                                                              0, status, 3))
                 next_hb = now + 1.0
             if self.position is not None and now >= next_pos and self.server.started:
                 lat, lon, alt, hdg = self.position()
