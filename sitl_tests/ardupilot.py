@@ -96,21 +96,24 @@ class ArduPlane:
         return f"tcp:127.0.0.1:{self.port(serial)}"
 
     def start(self, wait_listen_s: float = 20.0) -> ArduPlane:
-        log = open(self.workdir / "sitl.log", "wb")  # noqa: SIM115 - closed with the process
-        self.proc = subprocess.Popen(self.cmd, cwd=self.workdir, stdout=log, stderr=subprocess.STDOUT,
-                                     start_new_session=True)
+        # before starting: is the port free? (checked after the start, it would see the new instance itself)
         free_by = time.monotonic() + 10.0  # a stopped instance's sockets can take a moment to go
         while _listening(self.port(0)):
             if time.monotonic() > free_by:
                 self.stop()
                 raise RuntimeError(f"port {self.port(0)} is taken (another SITL instance {self.instance} running?)")
             time.sleep(0.2)
+        log = open(self.workdir / "sitl.log", "wb")  # noqa: SIM115 - closed with the process
+        self.proc = subprocess.Popen(self.cmd, cwd=self.workdir, stdout=log, stderr=subprocess.STDOUT,
+                                     start_new_session=True)
         end = time.monotonic() + wait_listen_s
         while not _listening(self.port(0)):
             if self.proc.poll() is not None:
-                raise RuntimeError(f"SITL instance {self.instance} exited with {self.proc.returncode}: "
-                                   f"{(self.workdir / 'sitl.log').read_text(errors='replace')[-800:]}")
+                tail = (self.workdir / "sitl.log").read_text(errors="replace")[-800:]
+                self.stop()
+                raise RuntimeError(f"SITL instance {self.instance} exited with {self.proc.returncode}: {tail}")
             if time.monotonic() > end:
+                self.stop()
                 raise RuntimeError(f"SITL instance {self.instance} does not listen on {self.port(0)}")
             time.sleep(0.05)
         return self
