@@ -288,8 +288,9 @@ def _transport_options(sp, fleet: bool) -> None:
         sp.add_argument("--sysid", action="append", metavar="VEHICLE=N",
                         help="only talk to system N on that link (default: the first vehicle heartbeat)")
     sp.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (32 bytes: 64 hex digits or raw)")
-    sp.add_argument("--heartbeat-timeout", type=float, default=5.0, metavar="S",
-                    help="wait this long for a vehicle heartbeat (default 5 s)")
+    sp.add_argument("--heartbeat-timeout", type=float, default=8.0, metavar="S",
+                    help="wait this long for a vehicle heartbeat (default 8 s: at 30 %% loss all of 5 s of 1 Hz "
+                         "heartbeats were once lost; a dead link still fails within 10 s)")
     sp.add_argument("--ready-timeout", type=float, default=30.0, metavar="S",
                     help="wait this long for a vehicle that is still booting (heartbeat MAV_STATE_BOOT/"
                          "CALIBRATING, ArduPilot's 'Only 0 items are supported'; default 30 s)")

@@ -163,7 +163,7 @@ class FrameFaultProxy:
         self.udp.bind(("127.0.0.1", listen_port))
         self.tcp = socket.create_connection(("127.0.0.1", tcp_port), timeout=5)
         self.client = None
-        self.stats = {"frames": 0, "dropped": 0, "duplicated": 0, "delayed": 0}
+        self.stats = {"frames": 0, "from_vehicle": 0, "dropped": 0, "duplicated": 0, "delayed": 0}
         self._stop = threading.Event()
         self._queue: list = []
         self._cv = threading.Condition()
@@ -171,9 +171,13 @@ class FrameFaultProxy:
         self.threads = [threading.Thread(target=f, daemon=True) for f in (self._from_client, self._from_vehicle,
                                                                           self._sender)]
 
-    def start(self) -> FrameFaultProxy:
+    def start(self, wait_vehicle_s: float = 10.0) -> FrameFaultProxy:
+        """Start, and wait until the vehicle's side delivers frames (SITL accepts a new TCP client late)."""
         for t in self.threads:
             t.start()
+        end = time.monotonic() + wait_vehicle_s
+        while self.stats["from_vehicle"] == 0 and time.monotonic() < end:
+            time.sleep(0.05)
         return self
 
     def stop(self) -> None:
@@ -198,6 +202,7 @@ class FrameFaultProxy:
     def _route(self, to_vehicle: bool, frame: bytes) -> None:
         with self._cv:
             self.stats["frames"] += 1
+            self.stats["from_vehicle"] += 0 if to_vehicle else 1
             r = self.rng.random()
             if r < self.drop:
                 self.stats["dropped"] += 1

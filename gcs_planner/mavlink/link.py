@@ -221,7 +221,7 @@ def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tupl
 
 
 def fleet_upload(jobs: list[tuple[str, str, list[MissionItem], tuple[float, float, float]]], cfg: ProtocolConfig,
-                 sysids: dict[str, int], signing_key: bytes | None, heartbeat_s: float = 5.0,
+                 sysids: dict[str, int], signing_key: bytes | None, heartbeat_s: float = 8.0,
                  attempts: int = DEFAULT_ATTEMPTS,
                  progress=None, ready_s: float = DEFAULT_READY_TIMEOUT_S) -> list[VehicleResult]:
     """Upload every vehicle's mission concurrently (one thread per link)."""
