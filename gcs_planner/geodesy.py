@@ -130,7 +130,7 @@ class Atmosphere:
     home_alt_amsl_m: float = 0.0
     home_temp_c: float | None = None
 
-    def temp_c(self, alt_amsl_m: float) -> float:
+    def temp_c(self, alt_amsl_m):
         if self.home_temp_c is None:
             return ISA_T0_K - ISA_LAPSE_K_PER_M * alt_amsl_m - 273.15
         return self.home_temp_c - ISA_LAPSE_K_PER_M * (alt_amsl_m - self.home_alt_amsl_m)
@@ -138,8 +138,7 @@ class Atmosphere:
     def density_ratio(self, alt_amsl_m):
         if self.home_temp_c is None:
             return density_ratio(alt_amsl_m)
-        t = self.home_temp_c - ISA_LAPSE_K_PER_M * (np.asarray(alt_amsl_m, float) - self.home_alt_amsl_m)
-        return density_ratio(alt_amsl_m, t)
+        return density_ratio(alt_amsl_m, self.temp_c(np.asarray(alt_amsl_m, float)))
 
     def tas_to_eas(self, tas: float, alt_amsl_m: float) -> float:
         return float(tas * math.sqrt(float(self.density_ratio(alt_amsl_m))))

@@ -15,7 +15,6 @@ and the autopilot's NAVL1_PERIOD / NAVL1_DAMPING / WP_RADIUS as given on the com
 from __future__ import annotations
 
 import dataclasses
-import math
 
 from ..errors import GcsPlannerError
 from ..mission import MAV_CMD_DO_CHANGE_SPEED, VehicleMission
@@ -91,6 +90,4 @@ def compensate(sc: Scenario, missions: list[VehicleMission], assigned: dict[str,
                             f"outside the speed window {lo:.2f}..{hi:.2f} m/s")
         out.append(dataclasses.replace(new, warnings=tuple(warnings)))
     report["model_min_separation_m"] = res.doc["fleet"]["min_separation_m"]
-    if not all(math.isfinite(x["model_arrival_s"]) for x in report["vehicles"].values()):
-        raise GcsPlannerError("timing model: no arrival")
     return out, report
