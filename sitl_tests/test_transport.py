@@ -163,6 +163,26 @@ def test_nack_names_the_code(small_dir, capsys):
     assert "MAV_MISSION_NO_SPACE" in err
 
 
+def test_transfer_cancelled_by_the_vehicle_is_tried_again(small_dir, capsys):
+    """MAV_MISSION_OPERATION_CANCELLED ends a transfer, not the mission (ArduPilot sends it when no item
+    reached it for 8 s through a lossy link): the next attempt uploads and verifies."""
+    port = free_udp_port()
+    with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 40, faults={"cancel_first_upload"}) as v:
+        assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--json"]) == 0
+        r = json.loads(capsys.readouterr().out)["vehicles"][0]
+    assert r["verified"] and r["transfer_attempts"] == 2 and v.server.uploads_cancelled == 1
+    assert len(v.server.received_missions) == 1
+
+
+def test_transfer_cancelled_every_time_fails_after_the_attempts(small_dir, capsys):
+    port = free_udp_port()
+    with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 41, faults={"cancel_uploads"}) as v:
+        rc = main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--attempts", "2", "--json"])
+        r = json.loads(capsys.readouterr().out)["vehicles"][0]
+    assert rc == 4 and not r["verified"] and v.server.uploads_cancelled == 2
+    assert "MAV_MISSION_OPERATION_CANCELLED" in r["error"], r["error"]
+
+
 def test_interrupted_upload_is_never_success(small_dir, capsys):
     port = free_udp_port()
     with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 33, faults={"no_request_1"}) as v:

@@ -23,6 +23,9 @@ ARDUPLANE_MODE_AUTO = 10
 NOT_READY_STATES = {1: "MAV_STATE_BOOT", 2: "MAV_STATE_CALIBRATING"}  # HEARTBEAT.system_status while starting
 DEFAULT_READY_TIMEOUT_S = 30.0
 MAV_MISSION_NO_SPACE = 4
+# the vehicle gave up on this transfer, not on the mission (ArduPilot sends it when no item reached it for 8 s,
+# e.g. through a lossy radio): a new attempt starts the transfer again
+RETRYABLE_UPLOAD_CODES = frozenset({15})  # MAV_MISSION_OPERATION_CANCELLED
 STILL_STARTING_RETRY_S = 0.5
 DEFAULT_ATTEMPTS = 3  # whole transfers per vehicle (measured need: docs/mavlink.md "Defaults, measured")
 
@@ -211,7 +214,8 @@ def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tupl
                     last = MissionTransferError(f"{e} - the vehicle is still starting: no mission store after "
                                                 f"{ready_s:g} s", e.code)
                     break
-                if res.stage == "upload" and e.code is not None and e.code != 0:
+                if res.stage == "upload" and e.code is not None and e.code != 0 \
+                        and e.code not in RETRYABLE_UPLOAD_CODES:
                     break  # the vehicle refused the upload with a result code: retrying will not change it
                 a += 1
         res.error = str(last)

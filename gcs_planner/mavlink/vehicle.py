@@ -9,7 +9,9 @@ upload:   ignore_count, ignore_first_count, no_request_1, wrong_seq_request, err
           invalid_seq_ack (answer a repeated or out-of-order item with MISSION_ACK INVALID_SEQUENCE and keep
           the transfer open, as ArduPilot does), repeat_request_1 (ask for item 1 twice),
           lose_final_ack (store the mission, but the final ACK is lost; a repeated last item is then
-          answered with MAV_MISSION_ERROR, as ArduPilot answers items after a transfer)
+          answered with MAV_MISSION_ERROR, as ArduPilot answers items after a transfer),
+          cancel_first_upload / cancel_uploads (after item 1 of the first / of every upload, end the
+          transfer with MAV_MISSION_OPERATION_CANCELLED, as ArduPilot does when no item reached it for 8 s)
 booting:  ``booting_s`` > 0: for that long the heartbeat says MAV_STATE_CALIBRATING and a MISSION_COUNT is
           refused with MAV_MISSION_NO_SPACE and STATUSTEXT "Only 0 items are supported" (ArduPlane SITL's
           first second after its SERIAL0 connection); ``booting_status=False`` keeps the heartbeat ACTIVE
@@ -58,6 +60,7 @@ class MissionServer:
         self.counts_seen = 0
         self.lists_seen = 0
         self.dropped_item_1 = False
+        self.uploads_cancelled = 0
         self.received_missions: list[list[MissionItem]] = []
         self.current = 0
         self.started = False
@@ -116,6 +119,12 @@ class MissionServer:
             self.incoming[seq] = msg_to_item(msg)
             self.expect += 1
             self.request_tries = 0
+            if seq == 1 and ("cancel_uploads" in self.faults
+                             or ("cancel_first_upload" in self.faults and self.uploads_cancelled == 0)):
+                self.uploads_cancelled += 1
+                self.incoming = None
+                self._ack(15)
+                return
             if "early_ack" in self.faults and seq == 0 and len(self.incoming) > 1:
                 self._ack(0)
                 self.incoming = None
