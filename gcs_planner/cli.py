@@ -117,7 +117,10 @@ def cmd_plan(args, out: Output) -> int:
         from .sim.timing import ARDUPLANE_TRACKING_MARGIN_M
 
         margin = ARDUPLANE_TRACKING_MARGIN_M
-    sc = with_overrides(sc, lines=args.lines, seed=args.seed, tracking_margin_m=margin)
+    wind = wind_arg(args.wind)
+    sc = with_overrides(sc, lines=args.lines, seed=args.seed, tracking_margin_m=margin, wind=wind)
+    if not sc.mission.wind.calm:
+        out.progress(f"planning in the {sc.mission.wind.describe()}")
     plan = plan_mission(sc, fallback=not args.no_fallback, progress=out.progress)
     out.progress("planned; writing files")
     summary = export_plan(plan, args.out, firmware=args.firmware, speed_as_true=args.speed_as_true,
@@ -125,7 +128,8 @@ def cmd_plan(args, out: Output) -> int:
                           l1_damping=args.l1_damping, kml=args.kml,
                           plots=not args.no_plots, network_in_map=args.network_in_map,
                           scenario_file=Path(args.scenario), fence_file=Path(args.fence) if args.fence else None,
-                          timing_model=args.timing_model, wp_radius_m=args.wp_radius)
+                          timing_model=args.timing_model, wp_radius_m=args.wp_radius,
+                          wind_override=wind is not None)
     for w in summary.get("warnings", []):
         out.warn(w)
     summary["timings_s"]["command"] = round(time.perf_counter() - t0, 4)
@@ -145,7 +149,9 @@ def cmd_verify(args, out: Output) -> int:
         raise _usage(f"{d} is not a directory")
     if not scen.exists():
         raise _usage(f"no scenario: give --scenario (no {scen})")
-    sc = load_scenario(scen)
+    from .scenario import with_overrides
+
+    sc = with_overrides(load_scenario(scen), wind=wind_arg(args.wind))
     res = verify_dir(sc, d)
     out.emit_json(res)
     for vid, r in res["vehicles"].items():
@@ -161,6 +167,27 @@ def _usage(msg: str) -> GcsPlannerError:
     e = GcsPlannerError(msg)
     e.exit_code = EXIT_INVALID_INPUT
     return e
+
+
+def wind_arg(values):
+    """``--wind FROM_DEG SPEED`` as a Wind (None when not given); exit 2 on a value out of range."""
+    if values is None:
+        return None
+    from .wind import Wind
+
+    d, s = values
+    if not (0.0 <= d < 360.0):
+        raise _usage(f"--wind {d:g} {s:g}: FROM_DEG (the true direction the wind blows from) must be in [0, 360)")
+    if not (0.0 <= s <= 100.0):
+        raise _usage(f"--wind {d:g} {s:g}: SPEED must be in [0, 100] m/s")
+    return Wind(float(d), float(s))
+
+
+def add_wind_option(sp: argparse.ArgumentParser, what: str) -> None:
+    sp.add_argument("--wind", type=float, nargs=2, metavar=("FROM_DEG", "SPEED"),
+                    help=f"{what}: a constant wind blowing FROM_DEG (true direction it comes from, as in METAR and "
+                         "ArduPilot's SIM_WIND_DIR) at SPEED m/s; '--wind 0 0' is still air (default: the "
+                         "scenario's mission.wind)")
 
 
 # ----------------------------------------------------------------------------- parser
@@ -226,6 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "speed until it arrives on time; also a 10 m tracking margin)")
     sp.add_argument("--wp-radius", type=float, default=90.0, metavar="M",
                     help="the autopilot's WP_RADIUS for --timing-model arduplane (default 90, ArduPlane's)")
+    add_wind_option(sp, "plan for")
     sp.add_argument("--tracking-margin", type=float, metavar="M",
                     help="plan paths safety_distance + 2 M apart (default: the scenario's "
                          "mission.tracking_margin_m)")
@@ -238,6 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add("verify", "re-read the mission files in DIR and check them against the scenario and plan", cmd_verify)
     sp.add_argument("dir", metavar="DIR")
     sp.add_argument("--scenario", help="scenario file (default: DIR/scenario.geojson written by plan)")
+    add_wind_option(sp, "time the files in")
 
     from .cli_link import add_link_commands
 

@@ -11,13 +11,13 @@ from .errors import EXIT_INFEASIBLE, EXIT_OK
 
 
 def cmd_simulate(args, out) -> int:
+    from .cli import wind_arg
     from .sim import AutopilotParams, simulate_dir
 
     params = AutopilotParams(l1_period_s=args.l1_period, l1_damping=args.l1_damping, wp_radius_m=args.wp_radius,
-                             speed_time_constant_s=args.speed_tau, dt_s=args.dt,
-                             wind_mps=(args.wind[0], args.wind[1]) if args.wind else (0.0, 0.0))
+                             speed_time_constant_s=args.speed_tau, dt_s=args.dt)
     d = Path(args.dir)
-    res, sc = simulate_dir(d, args.scenario, params, args.arrival_tol, args.format)
+    res, sc = simulate_dir(d, args.scenario, params, args.arrival_tol, args.format, wind=wind_arg(args.wind))
     (d / "flight.json").write_text(json.dumps(res.doc, indent=2, allow_nan=False) + "\n")
     if not args.no_plots:
         from .plot import plot_flight
@@ -318,8 +318,9 @@ def add_link_commands(add) -> None:
     sp.add_argument("--speed-tau", type=float, default=2.0, metavar="S",
                     help="time constant of the airspeed response (default 2 s)")
     sp.add_argument("--dt", type=float, default=0.05, metavar="S", help="integration step (default 0.05 s)")
-    sp.add_argument("--wind", type=float, nargs=2, metavar=("EAST", "NORTH"),
-                    help="constant wind in m/s (default none) to show its effect")
+    from .cli import add_wind_option
+
+    add_wind_option(sp, "fly in")
     sp.add_argument("--no-plots", action="store_true", help="do not write flight.png")
 
     sp = add("upload", "upload every vehicle's mission in DIR over its MAVLink link concurrently, read each back "

@@ -9,6 +9,7 @@ the safety distance to vehicles already fixed. Attempts fall back automatically 
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -23,6 +24,7 @@ from .network import Network, build_network, path_points
 from .scenario import Scenario, VehicleType
 from .search import Trees, shortest_path_trees
 from .trajectory import Trajectory, closest_approach, make_trajectory, shared_target_exemption
+from .wind import PathTiming, segment_headings
 
 # speed window kept slightly inside [vmin, vmax] so that the exported polyline (whose speed is
 # re-derived from its own length) stays inside the tolerance too
@@ -46,6 +48,7 @@ class VehiclePlan:
     via_vertex: int
     vertices: np.ndarray
     critical: bool
+    equivalent_length_m: float | None = None  # in wind: nominal airspeed x flight time at it (None: still air)
 
     @property
     def length_m(self) -> float:
@@ -61,8 +64,10 @@ class VehiclePlan:
 
     @property
     def deviation_m(self) -> float:
-        """Length deviation from the goal before speed adaptation."""
-        return self.length_m - self.goal_length_m
+        """Length deviation from the goal before speed adaptation (in wind: of the still-air-equivalent length,
+        the nominal airspeed times the flight time at it)."""
+        eq = self.length_m if self.equivalent_length_m is None else self.equivalent_length_m
+        return eq - self.goal_length_m
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -154,11 +159,32 @@ def sequential_times(shortest_times: list[float], delays: tuple[float, ...],
     return order, times
 
 
-def _window(t_req: float, vtype: VehicleType) -> tuple[float, float, float]:
-    """Admissible through-lengths (lo, hi) and the goal length for arriving at ``t_req``."""
-    lo = t_req * vtype.min_speed_mps * (1 + SPEED_MARGIN)
-    hi = t_req * vtype.max_speed_mps * (1 - SPEED_MARGIN)
-    return lo, hi, t_req * vtype.speed_mps
+def _window(t_req: float, vtype: VehicleType, wind_mps: float = 0.0) -> tuple[float, float, float]:
+    """Admissible through-lengths (lo, hi) and the goal length for arriving at ``t_req``.
+
+    In wind the lengths are still-air-equivalent (nominal airspeed x flight time at it) and the
+    window is the widest such a length can be for an airspeed inside the speed window (a path
+    flown straight into the wind stretches most): every path that can make it is inside; the
+    airspeed solve of each candidate then decides.
+    """
+    if wind_mps == 0.0:
+        lo = t_req * vtype.min_speed_mps * (1 + SPEED_MARGIN)
+        hi = t_req * vtype.max_speed_mps * (1 - SPEED_MARGIN)
+        return lo, hi, t_req * vtype.speed_mps
+    v0, s = vtype.speed_mps, wind_mps
+    lo = t_req * v0 * (vtype.min_speed_mps * (1 + SPEED_MARGIN) - s) / (v0 - s)
+    hi = t_req * v0 * (vtype.max_speed_mps * (1 - SPEED_MARGIN) - s) / (v0 - s)
+    return lo, hi, t_req * v0
+
+
+def airspeed_window(vtype: VehicleType) -> tuple[float, float]:
+    """True airspeeds a plan may use: the speed window kept SPEED_MARGIN inside."""
+    return vtype.min_speed_mps * (1 + SPEED_MARGIN), vtype.max_speed_mps * (1 - SPEED_MARGIN)
+
+
+def path_timing(pts: dict, wind_xy: np.ndarray) -> PathTiming:
+    """Flight time of a dense path (path_points) as a function of the true airspeed, in a wind."""
+    return PathTiming(np.diff(pts["s"]), segment_headings(pts["heading"]), w=wind_xy)
 
 
 def closest_through_length(lp: np.ndarray, lo: float, hi: float, goal: float) -> float:
@@ -203,7 +229,7 @@ def prolongation_matrix(sc: Scenario, trees_of: dict[str, Trees], cols: list[tup
         fwd = trees.fwd_dist[trees.source_index(veh.id)]
         js = np.nonzero(ok[i])[0]
         revs = [trees.rev_dist[trees.sink_index(cols[j][2])] for j in js]
-        best = _closest_row(fwd, revs, *_window(tau, veh.type))
+        best = _closest_row(fwd, revs, *_window(tau, veh.type, sc.mission.wind.speed_mps))
         for j, b in zip(js, best):
             out[i, j] = NO_PATH_PENALTY_S if np.isnan(b) else b / veh.type.speed_mps - cost[i, j]
 
@@ -233,18 +259,32 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
     i = trees.source_index(vid)
     j = trees.sink_index(key)
     lp = trees.fwd_dist[i] + trees.rev_dist[j]
-    lo, hi, goal = _window(t_req, vtype)
+    wind = sc.mission.wind
+    w_xy = trees.net.wind_xy
+    lo, hi, goal = _window(t_req, vtype, wind.speed_mps)
     cands = candidate_order(lp, goal, lo, hi)
     if len(cands) == 0:
-        raise _Conflict(vid, f"{vid}: no network path of length {lo:.0f}..{hi:.0f} m to {key.split('#')[0]}", None)
+        if w_xy is None:
+            raise _Conflict(vid, f"{vid}: no network path of length {lo:.0f}..{hi:.0f} m to {key.split('#')[0]}",
+                            None)
+        raise _Conflict(vid, _wind_miss(vid, key, t_req, vtype, wind, trees, lp, goal), None)
     dsafe = sc.mission.safety_distance_m
     dreq = sc.mission.required_separation_m  # + the tracking margin of both aircraft
+    va_lo, va_hi = airspeed_window(vtype)
     worst = {}
+    out_of_window = 0
     for n_tried, p in enumerate(cands[:budget]):
         verts = trees.path_via(vid, key, int(p))
         pts = path_points(trees.net, verts)
-        v = pts["s"][-1] / t_req
-        traj = make_trajectory(pts, v)
+        if w_xy is None:
+            v = pts["s"][-1] / t_req
+            traj = make_trajectory(pts, v)
+        else:
+            v = path_timing(pts, w_xy).airspeed_for(t_req, va_lo, va_hi)
+            if not np.isfinite(v):
+                out_of_window += 1
+                continue
+            traj = make_trajectory(pts, v, w_xy)
         smp = traj.sample()
         ok = True
         for f in fixed:
@@ -256,9 +296,36 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
                 break
         if ok:
             return int(p), verts, pts, v, n_tried + 1
+    if not worst:  # in wind: no candidate's airspeed fell inside the window
+        raise _Conflict(vid, _wind_miss(vid, key, t_req, vtype, wind, trees, lp, goal), None)
     who = ", ".join(f"{k} ({n}x)" for k, n in sorted(worst.items(), key=lambda kv: -kv[1]))
-    raise _Conflict(vid, f"{vid}: all {min(len(cands), budget)} closest candidate paths come closer than "
-                         f"{dreq:.0f} m to {who}", None)
+    extra = f" ({out_of_window} more need an airspeed outside the window in the wind)" if out_of_window else ""
+    raise _Conflict(vid, f"{vid}: all {min(len(cands), budget) - out_of_window} closest candidate paths come closer "
+                         f"than {dreq:.0f} m to {who}{extra}", None)
+
+
+def _wind_miss(vid: str, key: str, t_req: float, vtype: VehicleType, wind, trees: Trees, lp: np.ndarray,
+               goal: float) -> str:
+    """Why no path works in the wind, and the speed tolerance that would make the closest one work."""
+    va_lo, va_hi = airspeed_window(vtype)
+    tname = key.split("#")[0]
+    head = (f"{vid}: no network path to {tname} arrives at {t_req:.1f} s with a true airspeed in "
+            f"{va_lo:.3f}..{va_hi:.3f} m/s in the {wind.describe()}")
+    finite = np.nonzero(np.isfinite(lp))[0]
+    if len(finite) == 0:
+        return head + f" ({tname} is not reachable)"
+    p = int(finite[np.argmin(np.abs(lp[finite] - goal))])
+    pts = path_points(trees.net, trees.path_via(vid, key, p))
+    need = path_timing(pts, trees.net.wind_xy).airspeed_needed(t_req, wind.speed_mps * 1.0001 + 1e-3,
+                                                                       10.0 * vtype.speed_mps)
+    if not np.isfinite(need):
+        return head
+    # the window v0 (1 -/+ tol)(1 +/- SPEED_MARGIN) must reach the needed airspeed
+    ratio = need / vtype.speed_mps
+    tol = ratio / (1 - SPEED_MARGIN) - 1.0 if ratio >= 1.0 else 1.0 - ratio / (1 + SPEED_MARGIN)
+    tol = math.ceil(tol * 1e4 + 1e-9) / 1e4
+    return (head + f": the closest path needs {need:.3f} m/s (mission.vehicle.speed_tolerance >= {tol:.4f} "
+            "would allow it; so would a weaker wind or more network lines)")
 
 
 def _coordinate(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, int, str]], asg: Assignment,
@@ -298,13 +365,15 @@ def _coordinate(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, 
             raise
         stats["candidates_tried"][vid] = tried
         stats["order"] = [vids[o] for o in order]
-        traj = make_trajectory(pts, v)
+        w_xy = trees.net.wind_xy
+        traj = make_trajectory(pts, v) if w_xy is None else make_trajectory(pts, v, w_xy)
+        eq = None if w_xy is None else veh.type.speed_mps * path_timing(pts, w_xy).time(veh.type.speed_mps)
         fixed.append(_Fixed(vid, traj.sample(), txy))
         plans[i] = VehiclePlan(vehicle_id=vid, target_id=tid, approach_index=k,
                                approach_heading_deg=tgt.approach_headings_deg[k], trajectory=traj,
                                shortest_length_m=shortest_t[i] * veh.type.speed_mps,
                                goal_length_m=t_req[i] * veh.type.speed_mps, via_vertex=p, vertices=verts,
-                               critical=(i == crit))
+                               critical=(i == crit), equivalent_length_m=eq)
     return [plans[i] for i in range(len(vids))], T, stats
 
 

@@ -40,6 +40,13 @@ def summary_dict(plan: FleetPlan, missions: list[VehicleMission], export_s: floa
             "commanded_true_speed_mps": _round(vm.commanded_true_speed_mps, 5),
             "mission_items": len(vm.items),
         }
+        gmin, gmax = vp.trajectory.ground_speed_range()
+        vehicles[vp.vehicle_id].update({
+            "airspeed_mps": _round(vp.speed_mps, 5),  # true airspeed of the plan (speed_mps, by its name)
+            "ground_speed_mps": [_round(gmin, 3), _round(gmax, 3)],
+        })
+        if not sc.mission.wind.calm:
+            vehicles[vp.vehicle_id]["equivalent_length_m"] = _round(vp.deviation_m + vp.goal_length_m, 3)
     nets = plan.networks
     net = {
         "lines": int(sum(n.stats["lines"] for n in nets)),
@@ -62,6 +69,7 @@ def summary_dict(plan: FleetPlan, missions: list[VehicleMission], export_s: floa
         "safety_distance_m": sc.mission.safety_distance_m,
         "tracking_margin_m": sc.mission.tracking_margin_m,
         "required_separation_m": sc.mission.required_separation_m,
+        "wind": sc.mission.wind.as_dict(),
         "seed": plan.seed,
         "vehicles": vehicles,
         "network": net,
@@ -96,7 +104,9 @@ def paths_geojson(plan: FleetPlan) -> dict:
         feats.append({"type": "Feature", "geometry": {"type": "LineString", "coordinates": coords},
                       "properties": {"vehicle": vp.vehicle_id, "target": vp.target_id,
                                      "length_m": _round(vp.length_m, 3), "speed_mps": _round(vp.speed_mps, 5),
-                                     "arrival_time_s": _round(vp.arrival_time_s, 4), "critical": vp.critical}})
+                                     "arrival_time_s": _round(vp.arrival_time_s, 4), "critical": vp.critical,
+                                     # planned time over every coordinate (in the scenario's wind)
+                                     "times_s": [round(float(t), 3) for t in tr.t]}})
     return {"type": "FeatureCollection", "features": feats}
 
 
@@ -110,8 +120,8 @@ def fleet_kml(plan: FleetPlan) -> str:
         alt = sc.vehicle(vp.vehicle_id).altitude_m
         coords = " ".join(f"{a:.8f},{b:.8f},{alt:.1f}" for a, b in zip(lon, lat))
         parts += ["<Placemark>", f"<name>{escape(vp.vehicle_id)} -&gt; {escape(vp.target_id)}</name>",
-                  f"<description>length {vp.length_m:.1f} m, speed {vp.speed_mps:.3f} m/s, arrival "
-                  f"{vp.arrival_time_s:.2f} s</description>",
+                  f"<description>length {vp.length_m:.1f} m, true airspeed {vp.speed_mps:.3f} m/s, arrival "
+                  f"{vp.arrival_time_s:.2f} s ({escape(sc.mission.wind.describe())})</description>",
                   "<LineString><altitudeMode>relativeToGround</altitudeMode>",
                   f"<coordinates>{coords}</coordinates></LineString>", "</Placemark>"]
     parts += ["</Document>", "</kml>"]
@@ -133,8 +143,12 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
                 xtrack_tol_m: float = 2.0, exit_m: float = 1000.0, l1_period_s: float = 17.0,
                 l1_damping: float = 0.75, kml: bool = False, plots: bool = True,
                 network_in_map: bool = False, scenario_file: Path | None = None,
-                fence_file: Path | None = None, timing_model: str = "geometric", wp_radius_m: float = 90.0) -> dict:
+                fence_file: Path | None = None, timing_model: str = "geometric", wp_radius_m: float = 90.0,
+                wind_override: bool = False) -> dict:
     """Write every file into ``out_dir``; nothing (new) is left there if anything fails.
+
+    ``wind_override``: the plan's wind came from the command line; the copy of the scenario in
+    ``out_dir`` records it as mission.wind, so that verify and simulate fly the same air.
 
     Files are generated in a temporary directory beside ``out_dir`` and moved in at the end.
     Returns the summary dict.
@@ -174,10 +188,15 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
                        firmware=firmware, fence_polygons=polys, fence_circles=circles)
             write_waypoints(tmp / f"{vm.vehicle_id}.waypoints", list(vm.items), vm.home)
         if scenario_file is not None:
-            if fence_file is not None:
-                from .fence import scenario_with_fence
+            if fence_file is not None or wind_override:
+                if fence_file is not None:
+                    from .fence import scenario_with_fence
 
-                doc = scenario_with_fence(scenario_file, fence_file)
+                    doc = scenario_with_fence(scenario_file, fence_file)
+                else:
+                    doc = json.loads(Path(scenario_file).read_text())
+                if wind_override:
+                    doc.setdefault("mission", {})["wind"] = plan.scenario.mission.wind.as_dict()
                 (tmp / "scenario.geojson").write_text(json.dumps(doc, indent=1) + "\n")
             else:
                 shutil.copyfile(scenario_file, tmp / "scenario.geojson")

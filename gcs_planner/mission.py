@@ -17,6 +17,7 @@ import numpy as np
 
 from .coordinate import FleetPlan, VehiclePlan
 from .geodesy import GEOD
+from .wind import PathTiming
 
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_DO_CHANGE_SPEED = 178
@@ -91,12 +92,19 @@ class VehicleMission:
     warnings: tuple[str, ...] = ()
 
 
-def sample_curve_points(traj_s: np.ndarray, traj_k: np.ndarray, tol_m: float) -> np.ndarray:
+END_CHORD_TURN_DEG = 1.0  # a curve right at the release point or the target: heading change of its end chord
+
+
+def sample_curve_points(traj_s: np.ndarray, traj_k: np.ndarray, tol_m: float,
+                        traj_h: np.ndarray | None = None) -> np.ndarray:
     """Arc lengths of the waypoints along a dense trajectory.
 
     Every dense point where a straight piece meets a curve is kept; each curved run between two
     such points is split evenly with a step h satisfying kmax*h^2/8 <= tol (chord error) and
-    kmax*h <= 10 deg.
+    kmax*h <= 10 deg. When a curve begins right at the release point (or ends right at the
+    target) the first (last) chord would leave (arrive) off the release (approach) heading; with
+    the headings ``traj_h`` given, an extra waypoint where the heading has turned
+    END_CHORD_TURN_DEG keeps that chord within about half of it.
     """
     k = np.abs(traj_k)
     n = len(traj_s)
@@ -121,7 +129,25 @@ def sample_curve_points(traj_s: np.ndarray, traj_k: np.ndarray, tol_m: float) ->
     # the dropped near-duplicate before the end point must not leave a tiny last leg either
     if len(s) > 2 and s[-1] - s[-2] <= MIN_WAYPOINT_SPACING_M:
         s = np.delete(s, -2)
+    if traj_h is not None and len(s) > 2:
+        s = _end_chords(s, np.asarray(traj_s, float), np.asarray(traj_h, float))
     return s
+
+
+def _end_chords(s: np.ndarray, ts: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Add a waypoint where the heading has turned END_CHORD_TURN_DEG when the first chord (from the
+    release point) or the last (into the target) spans more than twice that turn."""
+    lim = math.radians(END_CHORD_TURN_DEG)
+    extra = []
+    if abs(np.interp(s[1], ts, h) - h[0]) > 2 * lim:
+        k0 = int(np.argmax(np.abs(h - h[0]) > lim))
+        extra.append(float(np.interp(lim, np.abs(h[: k0 + 1] - h[0]), ts[: k0 + 1])))
+    if abs(np.interp(s[-2], ts, h) - h[-1]) > 2 * lim:
+        rh = np.abs(h[::-1] - h[-1])
+        k1 = int(np.argmax(rh > lim))
+        extra.append(float(np.interp(lim, rh[: k1 + 1], ts[::-1][: k1 + 1])))
+    extra = [e for e in extra if np.min(np.abs(s - e)) > MIN_WAYPOINT_SPACING_M]
+    return np.sort(np.concatenate([s, extra])) if extra else s
 
 
 def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = DEFAULT_XTRACK_TOL_M,
@@ -132,7 +158,7 @@ def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = D
     veh = sc.vehicle(vp.vehicle_id)
     tgt = sc.target(vp.target_id)
     tr = vp.trajectory
-    s = sample_curve_points(tr.s, tr.curvature, xtrack_tol_m)
+    s = sample_curve_points(tr.s, tr.curvature, xtrack_tol_m, tr.heading)
     px = np.interp(s, tr.s, tr.x)
     py = np.interp(s, tr.s, tr.y)
     lon, lat = sc.frame.to_lonlat(px, py)
@@ -141,10 +167,15 @@ def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = D
     # exact release point and target
     lon[0], lat[0] = veh.lon_deg, veh.lat_deg
     lon[-1], lat[-1] = tgt.lon_deg, tgt.lat_deg
-    _, _, seg = GEOD.inv(lon[:-1], lat[:-1], lon[1:], lat[1:])
+    az, _, seg = GEOD.inv(lon[:-1], lat[:-1], lon[1:], lat[1:])
     poly_len = float(np.sum(seg))
     t_arr = vp.arrival_time_s
-    v_true = poly_len / t_arr
+    wind = sc.mission.wind
+    if wind.calm:
+        v_true = poly_len / t_arr
+    else:  # the one true airspeed that flies the waypoint legs (their geodesic courses) in t_arr in the wind
+        v_true = PathTiming(np.asarray(seg), np.asarray(az), wind=wind).airspeed_needed(
+            t_arr, wind.speed_mps * 1.0001 + 1e-3, 10.0 * veh.type.speed_mps)
     alt = veh.altitude_m
     alt_amsl = sc.mission.home_alt_amsl_m + alt
     v_cmd = v_true if speed_as_true else sc.mission.atmosphere.tas_to_eas(v_true, alt_amsl)

@@ -23,6 +23,7 @@ from shapely.validation import explain_validity
 
 from .errors import ScenarioError
 from .geodesy import Atmosphere, LocalFrame, densify_lonlat
+from .wind import CALM, Wind
 
 ID_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 KINDS = ("vehicle", "target", "obstacle", "threat", "area")
@@ -47,6 +48,7 @@ MISSION_DEFAULTS: dict[str, Any] = {
     "home_alt_amsl_m": 0.0,
     "air_temperature_c": None,
     "tracking_margin_m": 0.0,
+    "wind": None,
     "vehicle": VEHICLE_DEFAULTS,
     "network": NETWORK_DEFAULTS,
 }
@@ -140,6 +142,7 @@ class Mission:
     max_turn_deg: float
     air_temperature_c: float | None = None  # at home; None: ISA
     tracking_margin_m: float = 0.0  # how far an autopilot may fly off the planned track
+    wind: Wind = CALM  # constant wind over the area (meteorological: the direction it blows from)
 
     @property
     def required_separation_m(self) -> float:
@@ -379,6 +382,7 @@ def _mission(c: _Collector, m: Any) -> dict | None:
     temp = m.get("air_temperature_c")
     out["air_temperature_c"] = None if temp is None else _check_number(c, where, "mission.air_temperature_c", temp,
                                                                        lo=-60, hi=60)
+    out["wind"] = _wind(c, where, m.get("wind"))
     veh = m.get("vehicle", {})
     if not isinstance(veh, dict):
         c.add(where, "field 'mission.vehicle' must be an object")
@@ -415,6 +419,41 @@ def _mission(c: _Collector, m: Any) -> dict | None:
     out["seed"] = _check_number(c, where, "mission.network.seed", nd["seed"], lo=0, hi=2**63 - 1, integer=True)
     out["clearance_m"] = _check_number(c, where, "mission.network.clearance_m", nd["clearance_m"], lo=0, hi=1000)
     out["max_turn_deg"] = _check_number(c, where, "mission.network.max_turn_deg", nd["max_turn_deg"], lo=1, hi=170)
+    return out
+
+
+WIND_KEYS = {"from_deg", "speed_mps"}
+
+
+def _wind(c: _Collector, where: str, w: Any) -> Wind:
+    """mission.wind = {"from_deg": D, "speed_mps": S}; absent or null: still air."""
+    if w is None:
+        return CALM
+    if not isinstance(w, dict):
+        c.add(where, 'field \'mission.wind\' must be an object {"from_deg": D, "speed_mps": S} (D: the true '
+                     'direction the wind blows from)')
+        return CALM
+    _unknown_keys(c, "mission.wind", w, WIND_KEYS)
+    missing = [k for k in sorted(WIND_KEYS) if k not in w]
+    if missing:
+        c.add(where, f"field 'mission.wind' needs {' and '.join(repr(k) for k in missing)}")
+        return CALM
+    d = _check_number(c, where, "mission.wind.from_deg", w["from_deg"], lo=0, hi=360, hi_open=True)
+    sp = _check_number(c, where, "mission.wind.speed_mps", w["speed_mps"], lo=0, hi=100)
+    if d is None or sp is None:
+        return CALM
+    return Wind(d, sp)
+
+
+def wind_problems(sc_vehicles, wind: Wind, field: str = "field 'mission.wind.speed_mps'") -> list[tuple[str, str]]:
+    """A wind at or above a vehicle's minimum airspeed leaves courses it cannot hold: one problem per vehicle."""
+    out = []
+    for v in sc_vehicles:
+        if wind.speed_mps >= v.type.min_speed_mps:
+            out.append((f"feature {v.feature_index} (id {v.id!r})",
+                        f"{field} = {wind.speed_mps:g} m/s is not below this vehicle's minimum airspeed "
+                        f"{v.type.min_speed_mps:.2f} m/s: it could not hold every course (it would be blown "
+                        "backwards flying into the wind)"))
     return out
 
 
@@ -600,6 +639,8 @@ def _build(doc: Any, source: str) -> Scenario:
         vehicles.append(Vehicle(id=fid, feature_index=i, lon_deg=lon, lat_deg=lat, heading_deg=hdg,
                                 altitude_m=ov.get("altitude_m", m["altitude_m"]), type=t, xy=(float(x), float(y)),
                                 angle_rad=ang))
+    for where_v, text in wind_problems(vehicles, m["wind"]):
+        c.add(where_v, text)
     targets = []
     for i, fid, (lon, lat), hs, n, is_list, where in raw_tgt:
         if m["arrival"] == "simultaneous" and n > 1:
@@ -687,20 +728,27 @@ def _build(doc: Any, source: str) -> Scenario:
                       altitude_m=m["altitude_m"], home_alt_amsl_m=m["home_alt_amsl_m"], vehicle=vtype,
                       lines=int(m["lines"]), seed=int(m["seed"]), clearance_m=m["clearance_m"],
                       max_turn_deg=m["max_turn_deg"], air_temperature_c=m["air_temperature_c"],
-                      tracking_margin_m=m["tracking_margin_m"])
+                      tracking_margin_m=m["tracking_margin_m"], wind=m["wind"])
     return Scenario(source=source, mission=mission, frame=frame, vehicles=tuple(vehicles), targets=tuple(targets),
                     obstacles=tuple(obstacles), threats=tuple(threats), area=area, area_lonlat=area_ll,
                     area_given=area_given)
 
 
 def with_overrides(sc: Scenario, *, lines: int | None = None, seed: int | None = None,
-                   tracking_margin_m: float | None = None) -> Scenario:
-    """A copy of the scenario with settings replaced (CLI --lines / --seed / --tracking-margin)."""
+                   tracking_margin_m: float | None = None, wind: Wind | None = None) -> Scenario:
+    """A copy of the scenario with settings replaced (CLI --lines / --seed / --tracking-margin / --wind).
+
+    A wind override is checked like the file's (ScenarioError naming the vehicle it is too strong for)."""
     mi = sc.mission
+    if wind is not None:
+        bad = wind_problems(sc.vehicles, wind, "the --wind speed")
+        if bad:
+            raise ScenarioError([f"{w}: {t}" for w, t in bad], sc.source)
     mi = dataclasses.replace(mi, lines=mi.lines if lines is None else int(lines),
                              seed=mi.seed if seed is None else int(seed),
                              tracking_margin_m=mi.tracking_margin_m if tracking_margin_m is None
-                             else float(tracking_margin_m))
+                             else float(tracking_margin_m),
+                             wind=mi.wind if wind is None else wind)
     return dataclasses.replace(sc, mission=mi)
 
 
@@ -717,4 +765,5 @@ def summary(sc: Scenario) -> dict[str, Any]:
         "area_km": [round((x1 - x0) / 1000, 2), round((y1 - y0) / 1000, 2)],
         "area_km2": round(sc.area.area / 1e6, 2),
         "frame_origin_deg": [round(sc.frame.lon0_deg, 6), round(sc.frame.lat0_deg, 6)],
+        "wind": sc.mission.wind.as_dict(),
     }

@@ -15,6 +15,7 @@ from .mavlink.encode import compare_missions
 from .mavlink.files import read_plan, read_waypoints
 from .mission import mission_legs
 from .scenario import Scenario
+from .wind import ground_speed_true
 
 LOITER_LIKE = {17, 18, 19, 31, 93, 112, 177}  # LOITER_*, NAV_DELAY, CONDITION_DELAY, DO_JUMP
 
@@ -49,6 +50,8 @@ def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -
     fr = sc.frame
     clr_geoms = [o.polygon for o in sc.obstacles]
     speed_as_true = bool(summary and summary.get("export", {}).get("speed_as_true"))
+    wind = sc.mission.wind
+    res["figures"]["wind"] = wind.as_dict()
     arrivals = {}
     tracks = {}
     for veh in sc.vehicles:
@@ -91,9 +94,11 @@ def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -
         h_arr = (az_back + 180) % 360
         herr0 = abs((h0 - veh.heading_deg + 180) % 360 - 180)
         herr = min(abs((h_arr - h + 180) % 360 - 180) for h in tgt.approach_headings_deg)
-        _, _, seg = GEOD.inv(ll[:ti, 0], ll[:ti, 1], ll[1:ti + 1, 0], ll[1:ti + 1, 1])
+        az, _, seg = GEOD.inv(ll[:ti, 0], ll[:ti, 1], ll[1:ti + 1, 0], ll[1:ti + 1, 1])
         v = speeds[:ti]
-        t_arr = float(np.sum(seg / v))
+        # ground speed on every leg's course in the scenario's wind (= the airspeed in still air)
+        gs = v if wind.calm else ground_speed_true(v, np.asarray(az), wind)
+        t_arr = float(np.sum(seg / gs))
         arrivals[vid] = t_arr
         vt = veh.type
         rec.update(target=tgt.id, release_miss_m=round(d0, 3), target_miss_m=round(dt, 3),
@@ -119,14 +124,14 @@ def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -
         turn = np.abs((np.diff(hd) + np.pi) % (2 * np.pi) - np.pi)
         sl = np.hypot(d[:, 0], d[:, 1])
         if len(turn):
-            acc = turn / ((sl[:-1] + sl[1:]) / 2) * v[1:] ** 2
+            acc = turn / ((sl[:-1] + sl[1:]) / 2) * gs[1:] ** 2
             rec.update(max_turn_deg=round(math.degrees(float(turn.max())), 3),
                        max_lateral_accel=round(float(acc.max()), 3))
             if acc.max() > vt.max_lateral_accel_mps2 * 1.05:
                 fail(f"{vid}: a turn needs {acc.max():.2f} m/s^2 (limit {vt.max_lateral_accel_mps2:g})")
             if math.degrees(turn.max()) > 10.0 + 1e-6:
                 fail(f"{vid}: one waypoint turns {math.degrees(turn.max()):.1f} deg (max 10)")
-        cum_t = np.concatenate([[0.0], np.cumsum(seg / v)])
+        cum_t = np.concatenate([[0.0], np.cumsum(seg / gs)])
         tracks[vid] = (cum_t, xy, np.asarray(tgt.xy))
         line = LineString(xy)
         clear = [float(line.distance(g)) for g in clr_geoms]

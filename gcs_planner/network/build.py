@@ -11,6 +11,7 @@ import scipy.sparse as sp
 import shapely
 
 from ..scenario import Scenario, VehicleType
+from ..wind import Wind, ground_speed, local_wind_vector
 from . import clothoid as cl
 from .lines import APPROACH, RANDOM, RELEASE, TANGENT, LineSet, approach_line, random_lines, release_line, tangent_lines
 
@@ -42,6 +43,9 @@ class Network:
     release_vertex: dict[str, int]
     target_vertex: dict[str, int]  # key "target_id#k" (k-th approach heading)
     stats: dict = field(default_factory=dict)
+    wind: Wind | None = None  # None: still air, graph weights are lengths
+    wind_xy: np.ndarray | None = None  # the wind in the local frame (m/s) when there is wind
+    design_speed_mps: float = 0.0  # the speed the curves are built for (curvature = a / v^2)
 
     @property
     def n_vertices(self) -> int:
@@ -177,10 +181,41 @@ def build_lines(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, n_li
                    kind=np.concatenate(kind), owner=tuple(owner), special_s=np.concatenate(special))
 
 
+def design_speed(vtype: VehicleType, wind: Wind) -> float:
+    """The speed a vehicle type's curves are built for.
+
+    Still air: the nominal speed (the seed paper's rule, unchanged). In wind: the highest ground
+    speed the vehicle can reach, its maximum airspeed plus the wind speed, so that every curve
+    keeps Vg^2 * kappa within the lateral-acceleration limit on any course.
+    """
+    return vtype.speed_mps if wind.calm else vtype.max_speed_mps + wind.speed_mps
+
+
+def edge_times(src_angle: np.ndarray, dpsi: np.ndarray, kappa: np.ndarray, length: np.ndarray, sigma: float,
+               va: float, w: np.ndarray) -> np.ndarray:
+    """Flight time of every edge at true airspeed ``va`` in the wind ``w`` (local frame).
+
+    Straight edges (dpsi 0) fly one course; transitions are integrated over their heading
+    (Gauss-Legendre nodes on each clothoid and on the arc)."""
+    out = length / ground_speed(va, src_angle, w)
+    tr = np.nonzero(dpsi != 0)[0]
+    if len(tr):
+        head, wts = cl.heading_quadrature(dpsi[tr], kappa[tr], sigma)
+        out[tr] = (wts / ground_speed(va, src_angle[tr, None] + head, w)).sum(1)
+    return out
+
+
 def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *, n_lines: int | None = None,
                   progress: Callable[[str], None] | None = None) -> Network:
-    """Build the flight network of one vehicle type."""
+    """Build the flight network of one vehicle type.
+
+    In still air the graph's edge weights are lengths. In wind (``sc.mission.wind``) they are flight
+    times at the type's nominal airspeed times that airspeed ("still-air-equivalent metres"), so
+    the shortest-path trees run on time while every caller keeps working in metres of nominal flight.
+    """
     t_all = time.perf_counter()
+    wind = sc.mission.wind
+    v_design = design_speed(vtype, wind)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     n_lines = sc.mission.lines if n_lines is None else n_lines
@@ -219,9 +254,9 @@ def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *,
 
     # ---------------------------------------------------------------- transitions (candidates)
     t0 = time.perf_counter()
-    sigma = cl.sharpness_from_roll_rate(vtype.speed_mps, vtype.roll_rate_dps)
+    sigma = cl.sharpness_from_roll_rate(v_design, vtype.roll_rate_dps)
     max_turn = np.radians(sc.mission.max_turn_deg)
-    kappas = np.array([a / vtype.speed_mps**2 for a in vtype.maneuver_lateral_accels_mps2])
+    kappas = np.array([a / v_design**2 for a in vtype.maneuver_lateral_accels_mps2])
     # both directions: (from, to, s_from_at_crossing, s_to_at_crossing, signed turn)
     f_line = np.concatenate([ii, jj])
     t_line = np.concatenate([jj, ii])
@@ -352,28 +387,35 @@ def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *,
     elen = np.concatenate([st_len, c_len])[o]
     edpsi = np.concatenate([np.zeros(len(st_src)), c_turn])[o]
     ekap = np.concatenate([np.zeros(len(st_src)), c_kap])[o]
-    # parallel edges deduplicated by minimum length (COO -> CSR would sum them)
+    w_xy = None
+    if wind.calm:
+        weight = elen
+    else:
+        w_xy = local_wind_vector(wind, sc.frame)
+        weight = vtype.speed_mps * edge_times(vang[src], edpsi, ekap, elen, sigma, vtype.speed_mps, w_xy)
+    # parallel edges deduplicated by minimum weight (COO -> CSR would sum them)
     dup = np.nonzero(key[1:] == key[:-1])[0]
     if len(dup):
         first = np.ones(len(src), bool)
         first[dup + 1] = False
         starts = np.nonzero(first)[0]
-        best = np.minimum.reduceat(elen, starts)
-        # keep the attributes of the shortest edge of each group
+        best = np.minimum.reduceat(weight, starts)
+        # keep the attributes of the shortest (in wind: fastest) edge of each group
         grp = np.cumsum(first) - 1
-        is_best = elen == best[grp]
+        is_best = weight == best[grp]
         pick = np.zeros(len(src), bool)
         pick[starts] = True
         sel = np.nonzero(is_best)[0]
         _, fi = np.unique(grp[sel], return_index=True)
         pick[:] = False
         pick[sel[fi]] = True
-        src, dst, elen, edpsi, ekap = src[pick], dst[pick], elen[pick], edpsi[pick], ekap[pick]
+        src, dst, elen, edpsi, ekap, weight = (src[pick], dst[pick], elen[pick], edpsi[pick], ekap[pick],
+                                               weight[pick])
     indptr = np.zeros(nv + 1, np.int64)
     np.add.at(indptr, src + 1, 1)
     indptr = np.cumsum(indptr)
     # zero-length edges (coincident vertices) must stay edges: floor at 1 nm
-    graph = sp.csr_array((np.maximum(elen, 1e-9), dst.astype(np.int32), indptr), shape=(nv, nv))
+    graph = sp.csr_array((np.maximum(weight, 1e-9), dst.astype(np.int32), indptr), shape=(nv, nv))
     rel = {}
     tgt = {}
     for k, li in enumerate(sp_lines):
@@ -402,4 +444,5 @@ def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *,
     return Network(vtype=vtype, sigma=float(sigma), lines=lines, vx=vx, vy=vy, vangle=vang, vline=v_line, vs=v_s,
                    graph=graph, e_src=src, e_dst=dst, e_len=elen, e_dpsi=edpsi, e_kappa=ekap, e_key=key,
                    release_vertex=rel,
-                   target_vertex=tgt, stats=stats)
+                   target_vertex=tgt, stats=stats, wind=None if wind.calm else wind, wind_xy=w_xy,
+                   design_speed_mps=float(v_design))

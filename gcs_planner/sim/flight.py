@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass
@@ -13,8 +14,9 @@ from shapely.geometry import LineString, Point
 from ..errors import GcsPlannerError, MissionFormatError
 from ..mavlink.files import read_mission_file
 from ..mission import MissionItem, mission_legs
-from ..scenario import Scenario, load_scenario
+from ..scenario import Scenario, load_scenario, with_overrides
 from ..trajectory import closest_approach, shared_target_exemption
+from ..wind import Wind, local_wind_vector, wind_from_local
 from .model import AutopilotParams, FleetSim
 
 RECORD_DT_S = 0.25
@@ -46,7 +48,13 @@ def fleet_sim_for(sc: Scenario, missions: dict[str, list[MissionItem]], params: 
         alts.append(sc.mission.home_alt_amsl_m + wps[0][2])
         headings.append(veh.angle_rad)
         amax.append(veh.type.max_lateral_accel_mps2)
-    sim = FleetSim(wps_xy, speeds, np.array(alts), np.array(headings), np.array(amax), params, accept,
+    headings = np.array(headings)
+    w = np.asarray(params.wind_mps, float)
+    if w.any():  # released crabbing into the wind, so that the ground course is the release heading
+        tas = np.array([s[0] for s in speeds]) / np.sqrt(sc.mission.atmosphere.density_ratio(np.array(alts)))
+        cross = -w[0] * np.sin(headings) + w[1] * np.cos(headings)
+        headings = headings - np.arcsin(np.clip(cross / tas, -1.0, 1.0))
+    sim = FleetSim(wps_xy, speeds, np.array(alts), headings, np.array(amax), params, accept,
                    sc.mission.atmosphere)
     return sim, vids, wps_xy, speeds
 
@@ -158,7 +166,9 @@ def simulate_missions(sc: Scenario, missions: dict[str, list[MissionItem]], assi
            "settings": {"dt_s": params.dt_s, "l1_period_s": params.l1_period_s, "l1_damping": params.l1_damping,
                         "wp_radius_m": params.wp_radius_m, "speed_time_constant_s": params.speed_time_constant_s,
                         "max_roll_rate_dps": params.max_roll_rate_dps,
-                        "wind_mps": list(params.wind_mps), "arrival_tolerance_s": arrival_tol_s}}
+                        "wind": wind_from_local(params.wind_mps, sc.frame).as_dict(),
+                        "wind_local_mps": [round(float(x), 4) for x in params.wind_mps],
+                        "arrival_tolerance_s": arrival_tol_s}}
     tracks = {vid: (t_rec, p_rec[:, i, 0], p_rec[:, i, 1]) for i, vid in enumerate(vids)}
     return FlightResult(doc=doc, tracks=tracks, ok=not failures)
 
@@ -176,14 +186,23 @@ def planned_paths_of(d: Path, sc: Scenario) -> dict:
 
 
 def simulate_dir(out_dir: str | Path, scenario: str | Path | None = None, params: AutopilotParams | None = None,
-                 arrival_tol_s: float = 1.0, fmt: str = "plan") -> tuple[FlightResult, Scenario]:
+                 arrival_tol_s: float = 1.0, fmt: str = "plan", wind: Wind | None = None
+                 ) -> tuple[FlightResult, Scenario]:
+    """Fly DIR's files in the scenario's wind, or in ``wind`` when given.
+
+    A library caller may instead pass ``params`` with a non-zero ``wind_mps`` (a local-frame vector);
+    it is kept when ``wind`` is None."""
     d = Path(out_dir)
     scen = Path(scenario) if scenario else d / "scenario.geojson"
     if not scen.exists():
         err = GcsPlannerError(f"no scenario: give --scenario (no {scen})")
         err.exit_code = 2
         raise err
-    sc = load_scenario(scen)
+    sc = with_overrides(load_scenario(scen), wind=wind)
+    params = params or AutopilotParams()
+    if wind is not None or not any(params.wind_mps):
+        params = dataclasses.replace(params, wind_mps=tuple(float(x) for x in local_wind_vector(sc.mission.wind,
+                                                                                                sc.frame)))
     summary = json.loads((d / "summary.json").read_text()) if (d / "summary.json").exists() else {}
     missions, assigned, planned = {}, {}, {}
     for v in sc.vehicles:
