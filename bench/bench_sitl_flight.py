@@ -8,7 +8,8 @@ three aircraft, 20 s apart): plan with ArduPlane SITL's NAVL1_PERIOD 15 and WP_R
 geometric timing model and once with ``--timing-model arduplane``; fly each plan with one ArduPlane
 instance per aircraft (sitl_tests/sitl_flight.py: take-off behind the release point, lead-in, then the
 plan's items; times on the vehicles' own clocks); and fly the same items in the project's calibrated
-model. Prints per vehicle flown - planned (SITL and model), cross-track, aligned separation;
+model; then in SITL's wind (SIM_WIND_DIR 250, SIM_WIND_SPD 5): a still-air plan, and plans made with
+``--wind 250 5``. Prints per vehicle flown - planned (SITL and model), cross-track, aligned separation;
 ``--write`` puts the table into docs/results.md (section "sitl-flight").
 """
 

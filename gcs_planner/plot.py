@@ -43,6 +43,23 @@ def _scale_bar(ax, sc) -> None:
     ax.text(bx + length / 2, by + 0.015 * (y1 - y0) / 1000, f"{length} km", ha="center", va="bottom", fontsize=8)
 
 
+def _wind_arrow(ax, sc) -> None:
+    """An arrow beside the map (under the legend) pointing where the air goes, labelled with where it comes from."""
+    wind = sc.mission.wind
+    if wind.calm:
+        return
+    from .wind import local_wind_vector
+
+    w = local_wind_vector(wind, sc.frame) / wind.speed_mps
+    cx, cy = 1.09, 0.2
+    ax.annotate("", xy=(cx + 0.04 * w[0], cy + 0.06 * w[1]), xytext=(cx - 0.04 * w[0], cy - 0.06 * w[1]),
+                xycoords="axes fraction", annotation_clip=False,
+                arrowprops=dict(arrowstyle="-|>", color="tab:blue", lw=2.5), zorder=8)
+    ax.text(cx, cy - 0.09, f"wind from {wind.from_deg:g}°\n{wind.speed_mps:g} m/s", transform=ax.transAxes,
+            ha="center", va="top", fontsize=8, color="tab:blue", zorder=8,
+            bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="none", alpha=0.8))
+
+
 def plot_map(plan, path: str | Path, network: bool = False, flown: dict | None = None) -> None:
     """Map: area, obstacles, threats, every path (critical in red), starts, targets, scale bar."""
     sc = plan.scenario
@@ -90,6 +107,7 @@ def plot_map(plan, path: str | Path, network: bool = False, flown: dict | None =
         ax.text(_km(tx) + 0.3, _km(ty) + 0.3, " / ".join(ids), fontsize=9, weight="bold", zorder=7,
                 bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.7))
     _scale_bar(ax, sc)
+    _wind_arrow(ax, sc)
     ax.set_aspect("equal")
     ax.set_xlim(_km(x0) - 0.5, _km(x1) + 0.5)
     ax.set_ylim(_km(y0) - 0.5, _km(y1) + 0.5)
@@ -137,6 +155,8 @@ def plot_timeline(plan, path: str | Path) -> None:
     ax.set_ylim(0, None)
     ax.grid(alpha=0.3)
     kind = "" if plan.arrival == "simultaneous" else f", {sc.mission.delay_mode} delays"
+    if not sc.mission.wind.calm:
+        kind += f", {sc.mission.wind.describe()}"
     ax.set_title(f"{sc.mission.name}: distance to target over time (mission time {plan.mission_time_s:.1f} s{kind})",
                  fontsize=10)
     ax.legend(fontsize=8)

@@ -156,8 +156,10 @@ def _arrival(sc, summary, vid, s):
     tr = crossing_time([x[:3] for x in s], (v.lon_deg, v.lat_deg), v.heading_deg)
     if tr is None:
         return None, None
+    # within 250 m of the target: the 25 m/s aircraft fly <= 10 m off track, and a path may pass the
+    # target's line farther out before it gets there
     tt = crossing_time([x[:3] for x in s if x[0] > tr + 1.0], (tgt.lon_deg, tgt.lat_deg),
-                       info["approach_heading_deg"])
+                       info["approach_heading_deg"], max_lateral_m=250.0)
     return tr, tt
 
 
@@ -189,12 +191,16 @@ def measure(sc, summary, paths, samples, airspeed=None) -> dict:
         out["vehicles"][vid] = rec
     errs = [abs(r["error_s"]) for r in out["vehicles"].values() if r["error_s"] is not None]
     out["fleet"]["worst_abs_error_s"] = round(max(errs), 3) if len(errs) == len(samples) else None
-    out["fleet"]["min_separation_m"], out["fleet"]["min_separation_pair"] = _aligned_separation(tracks)
+    targets = {vid: np.asarray(sc.target(summary["vehicles"][vid]["target"]).xy) for vid in tracks}
+    out["fleet"]["min_separation_m"], out["fleet"]["min_separation_pair"] = _aligned_separation(
+        tracks, targets, sc.mission.safety_distance_m)
     out["fleet"]["safety_distance_m"] = sc.mission.safety_distance_m
     return out
 
 
-def _aligned_separation(tracks) -> tuple[float | None, list[str]]:
+def _aligned_separation(tracks, targets: dict | None = None, dsafe: float = 0.0) -> tuple[float | None, list[str]]:
+    """Closest approach of the tracks aligned at their release crossings; two vehicles converging on one
+    target point are exempt while both are within ``dsafe`` of it (the planner's rule)."""
     vids = list(tracks)
     if len(vids) < 2 or len(vids) != len(tracks):
         return None, []
@@ -209,6 +215,10 @@ def _aligned_separation(tracks) -> tuple[float | None, list[str]]:
     for i, a in enumerate(vids):
         for b in vids[i + 1:]:
             dd = np.hypot(*(pos[a] - pos[b]).T)
+            if targets and np.hypot(*(np.subtract(targets[a], targets[b]))) < 1.0:
+                near_a = np.hypot(*(pos[a] - targets[a]).T) < dsafe
+                near_b = np.hypot(*(pos[b] - targets[b]).T) < dsafe
+                dd = np.where(near_a & near_b, np.nan, dd)
             if np.all(np.isnan(dd)):
                 continue
             m = float(np.nanmin(dd))

@@ -86,15 +86,16 @@ class LiveFleet:
 
 
 def crossing_time(samples: list[tuple[float, float, float]], target_lonlat: tuple[float, float],
-                  heading_deg: float) -> float | None:
+                  heading_deg: float, max_lateral_m: float = 1000.0) -> float | None:
     """Time (s) the telemetry track (t, lat, lon) crosses the line through the target perpendicular to
-    ``heading_deg``, interpolated between samples; None if it never does (near the target)."""
+    ``heading_deg``, interpolated between samples; None if it never does within ``max_lateral_m`` of the
+    target."""
     prev = None
     for t, lat, lon in samples:
         az, _, d = GEOD.inv(target_lonlat[0], target_lonlat[1], lon, lat)
         along = d * math.cos(math.radians(az - heading_deg))
         lateral = abs(d * math.sin(math.radians(az - heading_deg)))
-        if prev is not None and prev[1] < 0 <= along and lateral < 1000:
+        if prev is not None and prev[1] < 0 <= along and lateral < max_lateral_m:
             f = -prev[1] / (along - prev[1])
             return prev[0] + f * (t - prev[0])
         prev = (t, along)
