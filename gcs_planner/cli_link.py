@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -280,7 +281,7 @@ def cmd_practice(args, out) -> int:
     return EXIT_OK
 
 
-def _transport_options(sp, fleet: bool) -> None:
+def _transport_options(sp, fleet: bool, protocol: bool = True) -> None:
     if fleet:
         sp.add_argument("--link", action="append", metavar="VEHICLE=URL",
                         help="vehicle id and pymavlink connection string, e.g. uav1=udpout:127.0.0.1:14550, "
@@ -291,6 +292,8 @@ def _transport_options(sp, fleet: bool) -> None:
     sp.add_argument("--heartbeat-timeout", type=float, default=8.0, metavar="S",
                     help="wait this long for a vehicle heartbeat (default 8 s: at 30 %% loss all of 5 s of 1 Hz "
                          "heartbeats were once lost; a dead link still fails within 10 s)")
+    if not protocol:
+        return
     sp.add_argument("--ready-timeout", type=float, default=30.0, metavar="S",
                     help="wait this long for a vehicle that is still booting (heartbeat MAV_STATE_BOOT/"
                          "CALIBRATING, ArduPilot's 'Only 0 items are supported'; default 30 s)")
@@ -322,6 +325,8 @@ def add_link_commands(add) -> None:
 
     add_wind_option(sp, "fly in")
     sp.add_argument("--no-plots", action="store_true", help="do not write flight.png")
+
+    add_fly_command(add)
 
     sp = add("upload", "upload every vehicle's mission in DIR over its MAVLink link concurrently, read each back "
                        "and compare item for item; exit 0 only if all are verified, else 4", cmd_upload)
@@ -359,3 +364,169 @@ def add_link_commands(add) -> None:
                     help="arm disarmed vehicles (retrying pre-arm refusals for up to 30 s); without it a disarmed "
                          "vehicle is an error and nothing is started")
     _transport_options(sp, fleet=True)
+
+
+# ----------------------------------------------------------------------------- fly
+def _fly_row(st, start: float | None, frame) -> str:
+    to_go = (st.track.length_m - st.s) / 1000.0 if st.release_t is not None else None
+    if st.release_t is None and st.xy is not None:
+        import numpy as np
+
+        to_go = (float(np.hypot(*(st.track.release_xy - st.xy))) + st.track.length_m) / 1000.0
+    err = "" if st.predicted_error_s is None else f"{st.predicted_error_s:+7.2f}"
+    if st.arrival_t is not None and start is not None:
+        err = f"{st.arrival_t - start - st.track.required_s:+7.2f}*"
+    cmd = f"{st.cmd_eas:6.2f}" if st.cmd_eas is not None else "  plan"
+    auth = {"slowest": " (at min)", "fastest": " (at max)"}.get(st.authority or "", "")
+    wind = st.wind.describe(frame) if st.wind is not None else ""
+    return (f"{st.vid:<10} {st.status:<10} {'' if to_go is None else f'{to_go:7.2f}':>7} {err:>9} {cmd:>7}{auth:<9} "
+            f"{wind:<18} {st.error[:40]}")
+
+
+def cmd_fly(args, out) -> int:
+    import os
+    import threading
+
+    from .errors import EXIT_INFEASIBLE, EXIT_LINK
+    from .fly import load_tracks, planned_wind_xy
+    from .mavlink.follow import FleetClock, VehicleFollow, follower_threads, predicted_min_separation
+    from .mavlink.link import read_signing_key
+    from .scenario import load_scenario
+
+    d = Path(args.dir)
+    for name in ("scenario.geojson", "summary.json", "paths.geojson"):
+        if not (d / name).exists():
+            raise _usage(f"{d}: no {name} (give a directory written by `gcs-planner plan`)")
+    links = _links(args)
+    if not links:
+        raise _usage("give at least one --link VEHICLE=URL")
+    if args.tolerance <= 0 or args.time_factor <= 0:
+        raise _usage("--tolerance and --time-factor must be > 0")
+    sc = load_scenario(d / "scenario.geojson")
+    summary = json.loads((d / "summary.json").read_text())
+    tracks = load_tracks(d, sc, summary)
+    unknown = [v for v in links if v not in tracks]
+    if unknown:
+        raise _usage(f"--link names vehicles the plan does not have: {', '.join(unknown)} "
+                     f"(the plan has {', '.join(tracks)})")
+    key = read_signing_key(args.signing_key) if args.signing_key else None
+    clock = FleetClock(args.time_factor, args.start_time)
+    states = {vid: VehicleFollow(vid=vid, url=url, track=tracks[vid]) for vid, url in links.items()}
+    stop = threading.Event()
+    threads = follower_threads(states, clock, sc, sysids=_sysids(args), signing_key=key,
+                               heartbeat_s=args.heartbeat_timeout, restore=args.restore, stop=stop,
+                               planned_wind_xy=planned_wind_xy(sc))
+    for t in threads:
+        t.start()
+    mission_s = max(tr.required_s for tr in tracks.values())
+    timeout = args.timeout if args.timeout else 2.0 * mission_s + 600.0  # fleet seconds
+    t_begin = clock.now()
+    interrupted = False
+    live = sys.stdout.isatty() and not args.quiet and not args.json
+    next_print = 0.0
+    warned: set = set()
+    min_pred = (math.inf, None)
+    try:
+        while True:
+            time.sleep(0.05)
+            now = clock.now()
+            done = all(st.status in ("arrived", "failed") or (st.status == "lost" and st.link_lost)
+                       for st in states.values())
+            if done or now - t_begin > timeout:
+                break
+            sep, pair = predicted_min_separation(states, sc.mission.safety_distance_m)
+            if sep < min_pred[0]:
+                min_pred = (sep, pair)
+            if pair and sep < sc.mission.safety_distance_m and pair not in warned:
+                warned.add(pair)
+                out.warn(f"predicted: {pair[0]} and {pair[1]} {sep:.0f} m apart within 20 s "
+                         f"(safety {sc.mission.safety_distance_m:g} m)")
+            if time.monotonic() >= next_print and (live or args.verbose):
+                next_print = time.monotonic() + 1.0
+                start = clock.start
+                head = "clock not started (waiting for the first release)" if start is None else \
+                    f"mission clock {now - start:7.1f} s ({clock.started_by})"
+                lines = [head, f"{'vehicle':<10} {'state':<10} {'to go km':>7} {'err s':>9} {'cmd EAS':>7}"
+                               f"{'':<9} {'wind from/m/s':<18} note"]
+                lines += [_fly_row(st, start, sc.frame) for st in states.values()]
+                if pair:
+                    lines.append(f"closest predicted pair: {pair[0]}-{pair[1]} {sep:.0f} m")
+                text = "\n".join(lines)
+                if live:
+                    print("\x1b[H\x1b[J" + text, flush=True)
+                else:
+                    print(text, file=sys.stderr, flush=True)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        stop.set()
+        for t in threads:
+            t.join(timeout=3)
+    start = clock.start
+    vehicles = {}
+    missed, lost = [], []
+    for vid, st in states.items():
+        rec = {"target": st.track.target_id, "sysid": st.sysid, "status": st.status, "error": st.error or None,
+               "required_arrival_s": st.track.required_s,
+               "release_crossing_s": None if st.release_t is None or start is None else round(st.release_t - start, 3),
+               "measured_arrival_s": None, "arrival_error_s": None,
+               "commands": [{k: (round(v - start, 3) if k == "t_s" and start is not None else v)
+                             for k, v in c.items() if k != "host_t"} for c in st.commands],
+               "refusals": st.refusals, "link_lost": st.link_lost, "telemetry_samples": st.samples,
+               "window_eas_mps": [round(x, 3) for x in st.window_eas] if st.window_eas else None,
+               "wind_estimate": st.wind.describe(sc.frame) if st.wind else None}
+        if st.arrival_t is not None and start is not None:
+            rec["measured_arrival_s"] = round(st.arrival_t - start, 3)
+            rec["arrival_error_s"] = round(st.arrival_t - start - st.track.required_s, 3)
+            if abs(rec["arrival_error_s"]) > args.tolerance:
+                missed.append(f"{vid} {rec['arrival_error_s']:+.2f} s")
+        elif st.status in ("lost", "failed"):
+            lost.append(f"{vid}: {st.error or st.status}")
+        else:
+            missed.append(f"{vid} did not arrive")
+        vehicles[vid] = rec
+    doc = {"dir": str(d), "tolerance_s": args.tolerance, "time_factor": args.time_factor,
+           "clock": {"started_by": clock.started_by or None,
+                     "start_unix_s": None if start is None else round(clock.to_unix(start), 3)},
+           "interrupted": interrupted, "vehicles": vehicles,
+           "predicted_min_separation_m": None if not math.isfinite(min_pred[0]) else round(min_pred[0], 1),
+           "ok": not missed and not lost and not interrupted}
+    tmp = d / ".fly.json.tmp"
+    tmp.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    os.replace(tmp, d / "fly.json")
+    out.emit_json(doc)
+    out.text(f"{'vehicle':<10} {'required s':>10} {'arrived s':>10} {'error s':>8} {'commands':>8}  state")
+    for vid, r in vehicles.items():
+        arr = f"{r['measured_arrival_s']:>10.2f}" if r["measured_arrival_s"] is not None else f"{'-':>10}"
+        err = f"{r['arrival_error_s']:>+8.2f}" if r["arrival_error_s"] is not None else f"{'-':>8}"
+        out.text(f"{vid:<10} {r['required_arrival_s']:>10.2f} {arr} {err} {len(r['commands']):>8}  {r['status']}")
+    out.text(f"wrote {d / 'fly.json'}")
+    if interrupted:
+        print("interrupted: stopped commanding (the vehicles keep their last commanded airspeed)", file=sys.stderr)
+        return 130
+    for m in lost:
+        print(f"FAIL link: {m}", file=sys.stderr)
+    for m in missed:
+        print(f"FAIL {m} (tolerance {args.tolerance:g} s)", file=sys.stderr)
+    if lost:
+        return EXIT_LINK
+    return EXIT_INFEASIBLE if missed else EXIT_OK
+
+
+def add_fly_command(add) -> None:
+    sp = add("fly", "follow a fleet flying its missions and command each aircraft's airspeed so that it arrives "
+                    "at its planned time (time-on-target control); writes DIR/fly.json", cmd_fly)
+    sp.add_argument("dir", metavar="DIR", help="the plan directory the vehicles are flying")
+    _transport_options(sp, fleet=True, protocol=False)
+    sp.add_argument("--start-time", type=float, metavar="UNIX_S",
+                    help="the mission clock's start (host clock, Unix seconds); default: when the first vehicle "
+                         "crosses its release line")
+    sp.add_argument("--tolerance", type=float, default=1.0, metavar="S",
+                    help="allowed arrival error for exit 0 (default 1 s)")
+    sp.add_argument("--restore", action="store_true",
+                    help="once a vehicle has passed its target, command its planned airspeed again")
+    sp.add_argument("--timeout", type=float, metavar="S",
+                    help="give up after this long (default: twice the mission time + 600 s)")
+    sp.add_argument("--time-factor", type=float, default=1.0, metavar="K",
+                    help="the vehicles' clock runs K times the host clock (simulators faster than real time; "
+                         "1 for aircraft and SITL at speed-up 1)")

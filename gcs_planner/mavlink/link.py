@@ -54,11 +54,12 @@ def read_signing_key(path: str | Path) -> bytes:
 class Link:
     """One pymavlink connection with a receive function suitable for MissionClient."""
 
-    def __init__(self, url: str, signing_key: bytes | None = None, source_system: int = GCS_SYSID) -> None:
+    def __init__(self, url: str, signing_key: bytes | None = None, source_system: int = GCS_SYSID,
+                 dialect: str = "common") -> None:
         self.url = url
         try:
             self.conn = mavutil.mavlink_connection(url, source_system=source_system, source_component=GCS_COMPID,
-                                                   dialect="common", autoreconnect=False, force_connected=False)
+                                                   dialect=dialect, autoreconnect=False, force_connected=False)
         except Exception as e:  # noqa: BLE001 - pymavlink raises many kinds
             raise LinkError(f"{url}: cannot open link: {e}") from None
         self.conn.mav.robust_parsing = True

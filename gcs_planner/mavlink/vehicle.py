@@ -17,10 +17,14 @@ booting:  ``booting_s`` > 0: for that long the heartbeat says MAV_STATE_CALIBRAT
           first second after its SERIAL0 connection); ``booting_status=False`` keeps the heartbeat ACTIVE
 download: ignore_request_list, ignore_first_request_list, no_item_0, no_item_1, drop_item_1_once,
           wrong_seq_item, error_ack_on_list
+commands: refuse_speed (MAV_CMD_DO_CHANGE_SPEED answered MAV_RESULT_FAILED); otherwise DO_CHANGE_SPEED is
+          accepted once the mission runs, for an airspeed inside AIRSPEED_MIN..AIRSPEED_MAX when those
+          are in ``params`` (as ArduPlane does), and handed to ``on_speed``
 """
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -66,6 +70,9 @@ class MissionServer:
         self.started = False
         self.armed = False
         self.commands: list[int] = []
+        self.params: dict[str, float] = {}  # answered to PARAM_REQUEST_READ by name
+        self.on_speed: Callable[[float], None] | None = None
+        self.speeds: list[tuple[float, int]] = []  # every DO_CHANGE_SPEED airspeed and the result sent
 
     def _ack(self, code: int, mission_type: int = 0) -> None:
         self.send(mavlink2.MAVLink_mission_ack_message(self.peer[0], self.peer[1], code, mission_type))
@@ -161,6 +168,25 @@ class MissionServer:
         elif t == "MISSION_CLEAR_ALL":
             self.mission = []
             self._ack(0)
+        elif t == "PARAM_REQUEST_READ":
+            name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+            name = name.rstrip("\x00")
+            if name in self.params:
+                names = sorted(self.params)
+                self.send(mavlink2.MAVLink_param_value_message(name.encode(), float(self.params[name]), 9,
+                                                               len(names), names.index(name)))
+        elif t == "COMMAND_LONG" and int(msg.command) == mavlink2.MAV_CMD_DO_CHANGE_SPEED:
+            self.commands.append(int(msg.command))
+            eas = float(msg.param2)
+            lo, hi = self.params.get("AIRSPEED_MIN", 0.0), self.params.get("AIRSPEED_MAX", float("inf"))
+            ok = (self.started and "refuse_speed" not in self.faults and int(msg.param1) == 0
+                  and lo <= eas <= hi)
+            result = 0 if ok else 4  # MAV_RESULT_FAILED, as ArduPlane outside AUTO or its airspeed range
+            self.speeds.append((eas, result))
+            if ok and self.on_speed is not None:
+                self.on_speed(eas)
+            self.send(mavlink2.MAVLink_command_ack_message(int(msg.command), result, 0, 0,
+                                                           self.peer[0], self.peer[1]))
         elif t == "COMMAND_LONG":
             self.commands.append(int(msg.command))
             ok = int(msg.command) in (mavlink2.MAV_CMD_MISSION_START, mavlink2.MAV_CMD_DO_SET_MODE,
@@ -206,7 +232,9 @@ class VehicleEndpoint:
     ``armed``: the vehicle starts armed (already flying, as the closed-loop aircraft are); otherwise
     it arms on MAV_CMD_COMPONENT_ARM_DISARM.
 
-    ``position`` (optional) returns (lat_deg, lon_deg, alt_m, heading_deg) for GLOBAL_POSITION_INT.
+    ``position`` (optional) returns (lat_deg, lon_deg, alt_m, heading_deg) for GLOBAL_POSITION_INT, or
+    (lat, lon, alt, heading, v_north, v_east, airspeed_eas): then GLOBAL_POSITION_INT carries the ground
+    velocity and VFR_HUD the airspeed.
     ``signing_key`` makes the endpoint accept only messages signed with that key.
     """
 
@@ -271,11 +299,17 @@ class VehicleEndpoint:
                                                               0, status, 3))
                 next_hb = now + 1.0
             if self.position is not None and now >= next_pos and self.server.started:
-                lat, lon, alt, hdg = self.position()
+                p = self.position()
+                lat, lon, alt, hdg = p[:4]
+                vn, ve = (p[4], p[5]) if len(p) > 4 else (0.0, 0.0)
                 t_ms = (self.time_fn() if self.time_fn else now - self.boot) * 1000
                 self._send(mavlink2.MAVLink_global_position_int_message(
                     int(t_ms) & 0xFFFFFFFF, int(round(lat * 1e7)), int(round(lon * 1e7)),
-                    int(alt * 1000), int(alt * 1000), 0, 0, 0, int(hdg * 100) % 36000))
+                    int(alt * 1000), int(alt * 1000), int(round(vn * 100)), int(round(ve * 100)), 0,
+                    int(round(hdg * 100)) % 36000))
+                if len(p) > 6:
+                    self._send(mavlink2.MAVLink_vfr_hud_message(float(p[6]), float(math.hypot(vn, ve)),
+                                                                int(round(hdg)) % 360, 50, float(alt), 0.0))
                 next_pos = now + 1.0 / self.telemetry_hz
             try:
                 msg = self.conn.recv_match(blocking=True, timeout=0.02)

@@ -22,7 +22,11 @@ from .model import AutopilotParams
 
 class LiveFleet:
     def __init__(self, sc: Scenario, ports: dict[str, int], sysids: dict[str, int], time_factor: float = 40.0,
-                 params: AutopilotParams | None = None, telemetry_hz: float = 50.0, duration_s: float = 600.0) -> None:
+                 params: AutopilotParams | None = None, telemetry_hz: float = 50.0, duration_s: float = 600.0,
+                 airspeed_limits: tuple[float, float] | None = None, faults: dict[str, set] | None = None) -> None:
+        """``params.wind_mps`` is the wind the aircraft really fly in (local frame); ``airspeed_limits``
+        (EAS) are the vehicles' AIRSPEED_MIN/MAX, answered to parameter reads and enforced on
+        DO_CHANGE_SPEED commands, which set the airspeed of the rest of the mission."""
         self.sc = sc
         self.factor = time_factor
         self.params = params or AutopilotParams()
@@ -30,11 +34,17 @@ class LiveFleet:
         self.sim = None
         self.vids: list[str] = []
         self.sim_t = 0.0
+        self.t0_unix: float | None = None
         self.lock = threading.Lock()
         self.endpoints = {
             vid: VehicleEndpoint(f"udpin:127.0.0.1:{ports[vid]}", sysids[vid], position=self._pos_fn(vid),
-                                 telemetry_hz=telemetry_hz, time_fn=lambda: self.sim_t, armed=True)
+                                 telemetry_hz=telemetry_hz, time_fn=lambda: self.sim_t, armed=True,
+                                 faults=(faults or {}).get(vid))
             for vid in ports}
+        for vid, ep in self.endpoints.items():
+            ep.server.on_speed = self._speed_fn(vid)
+            if airspeed_limits is not None:
+                ep.server.params.update(AIRSPEED_MIN=float(airspeed_limits[0]), AIRSPEED_MAX=float(airspeed_limits[1]))
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -47,10 +57,24 @@ class LiveFleet:
                 i = self.vids.index(vid)
                 x, y = self.sim.pos[i]
                 psi = self.sim.psi[i]
+                tas = float(self.sim.v[i])
+                eas = tas / float(self.sim.tas_factor[i])
+            w = self.params.wind_mps
+            ve, vn = tas * math.cos(psi) + w[0], tas * math.sin(psi) + w[1]
             lon, lat = self.sc.frame.to_lonlat(x, y)
             hdg = float(self.sc.frame.angle_to_heading(x, y, psi))
-            return float(lat), float(lon), self.sc.vehicle(vid).altitude_m, hdg
+            return float(lat), float(lon), self.sc.vehicle(vid).altitude_m, hdg, vn, ve, eas
         return pos
+
+    def _speed_fn(self, vid: str):
+        def on_speed(eas: float) -> None:
+            with self.lock:
+                if self.sim is None:
+                    return
+                i = self.vids.index(vid)
+                leg = int(self.sim.leg[i])
+                self.sim.spd[i, max(leg - 1, 0):] = eas  # the rest of the mission flies the commanded airspeed
+        return on_speed
 
     def start(self) -> LiveFleet:
         for ep in self.endpoints.values():
@@ -75,6 +99,7 @@ class LiveFleet:
         with self.lock:
             self.sim, self.vids, _, _ = fleet_sim_for(self.sc, missions, self.params)
         t0 = time.monotonic()
+        self.t0_unix = time.time()  # host clock at simulated time 0
         dt = self.params.dt_s
         while not self._stop.is_set() and self.sim_t < self.duration:
             target = (time.monotonic() - t0) * self.factor

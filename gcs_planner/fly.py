@@ -1,0 +1,243 @@
+"""Live time-on-target control: follow a fleet flying its missions and command airspeeds so that each
+aircraft arrives when the plan says (``gcs-planner fly``).
+
+The pieces, each testable on recorded telemetry:
+
+- :class:`PlannedTrack`: one vehicle's planned path (from DIR/paths.geojson) in the planning frame, its
+  release line, target line, required arrival offset and speed window.
+- :class:`Progress`: where along the planned path the vehicle is, by projecting its position onto the
+  path inside a window around the last projection (monotone; a path passing near itself or a vehicle
+  off track cannot make it jump).
+- :func:`remaining_timing`: the rest of the flight (to the release point first, if not released yet)
+  as a :class:`~gcs_planner.wind.PathTiming`, the flight time as a function of the true airspeed.
+- :class:`WindEstimate`: ArduPilot's WIND message when present, else ground velocity minus air
+  velocity (true airspeed along the heading), smoothed; the plan's wind until either exists.
+- :class:`SpeedCommander`: the command rule: inside the window, at most one command every
+  ``min_interval_s``, only when it changes by ``deadband_mps`` or more.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .scenario import Scenario
+from .wind import PathTiming, Wind, local_wind_vector, wind_from_local
+
+COMMAND_INTERVAL_S = 2.0
+DEADBAND_MPS = 0.2
+WIND_TIME_CONSTANT_S = 8.0
+ARRIVAL_LATERAL_M = 300.0  # a target-line crossing counts only this close to the target ...
+ARRIVAL_PROGRESS_M = 150.0  # ... and within this much of the end of the planned path
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PlannedTrack:
+    vid: str
+    xy: np.ndarray  # (N, 2) planned path, release point to target, planning frame
+    s: np.ndarray  # (N,) arc length
+    course: np.ndarray  # (N-1,) local course angle of every segment
+    release_angle: float
+    target_angle: float  # approach course at the target (local)
+    required_s: float  # planned arrival, seconds after the fleet clock starts
+    planned_eas: float  # the plan's DO_CHANGE_SPEED
+    vmin_tas: float
+    vmax_tas: float
+    alt_amsl_m: float
+    target_id: str
+
+    @property
+    def length_m(self) -> float:
+        return float(self.s[-1])
+
+    @property
+    def release_xy(self) -> np.ndarray:
+        return self.xy[0]
+
+    @property
+    def target_xy(self) -> np.ndarray:
+        return self.xy[-1]
+
+
+def load_tracks(d: Path, sc: Scenario, summary: dict) -> dict[str, PlannedTrack]:
+    """Every vehicle's planned track from a plan directory (paths.geojson + summary.json)."""
+    doc = json.loads((Path(d) / "paths.geojson").read_text())
+    out = {}
+    for f in doc["features"]:
+        vid = f["properties"]["vehicle"]
+        c = np.asarray(f["geometry"]["coordinates"], float)
+        x, y = sc.frame.to_xy(c[:, 0], c[:, 1])
+        xy = np.column_stack([x, y])
+        keep = np.concatenate([[True], np.hypot(*np.diff(xy, axis=0).T) > 1e-6])
+        xy = xy[keep]
+        seg = np.diff(xy, axis=0)
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))])
+        course = np.arctan2(seg[:, 1], seg[:, 0])
+        info = summary["vehicles"][vid]
+        veh = sc.vehicle(vid)
+        tgt = sc.target(info["target"])
+        out[vid] = PlannedTrack(
+            vid=vid, xy=xy, s=s, course=course, release_angle=veh.angle_rad,
+            target_angle=float(sc.frame.heading_to_angle(tgt.lon_deg, tgt.lat_deg, info["approach_heading_deg"])),
+            required_s=float(info["arrival_time_s"]), planned_eas=float(info["commanded_speed_mps"]),
+            vmin_tas=veh.type.min_speed_mps, vmax_tas=veh.type.max_speed_mps,
+            alt_amsl_m=sc.mission.home_alt_amsl_m + veh.altitude_m, target_id=tgt.id)
+    return out
+
+
+def line_coords(p: np.ndarray, origin: np.ndarray, angle: float) -> tuple[float, float]:
+    """(along, lateral) of point p relative to a line through ``origin`` with course ``angle``."""
+    d = np.asarray(p, float) - origin
+    c, s = math.cos(angle), math.sin(angle)
+    return float(d[0] * c + d[1] * s), float(-d[0] * s + d[1] * c)
+
+
+class Progress:
+    """Monotone position along a planned path from noisy, possibly off-track positions."""
+
+    def __init__(self, track: PlannedTrack, back_m: float = 30.0, ahead_min_m: float = 300.0) -> None:
+        self.tr = track
+        self.s = 0.0
+        self.t: float | None = None
+        self.back = back_m
+        self.ahead_min = ahead_min_m
+        self.offset_m = 0.0  # distance of the last position from the path
+
+    def update(self, xy, t: float, max_speed_mps: float) -> float:
+        tr = self.tr
+        ahead = self.ahead_min if self.t is None else max(self.ahead_min, 2.0 * max_speed_mps * max(t - self.t, 0.0))
+        lo, hi = self.s - self.back, self.s + ahead
+        k0 = max(int(np.searchsorted(tr.s, lo, "right")) - 1, 0)
+        k1 = min(int(np.searchsorted(tr.s, hi, "left")), len(tr.s) - 1)
+        a = tr.xy[k0:k1]
+        b = tr.xy[k0 + 1:k1 + 1]
+        if len(a) == 0:
+            self.t = t
+            return self.s
+        ab = b - a
+        l2 = np.maximum((ab * ab).sum(1), 1e-12)
+        q = np.asarray(xy, float)
+        u = np.clip(((q - a) * ab).sum(1) / l2, 0.0, 1.0)
+        foot = a + ab * u[:, None]
+        dist = np.hypot(*(q - foot).T)
+        k = int(np.argmin(dist))
+        s_new = float(tr.s[k0 + k] + u[k] * math.sqrt(l2[k]))
+        self.offset_m = float(dist[k])
+        self.s = min(max(self.s, s_new), tr.length_m)
+        self.t = t
+        return self.s
+
+
+def remaining_timing(tr: PlannedTrack, s: float, xy, released: bool, w: np.ndarray) -> PathTiming:
+    """The rest of the flight from position ``xy`` (progress ``s``) to the target, as a PathTiming.
+
+    Not yet released: the straight leg to the release point, then the whole planned path."""
+    ds, course = [], []
+    if not released:
+        d = tr.release_xy - np.asarray(xy, float)
+        dist = float(np.hypot(*d))
+        if dist > 1e-6:
+            ds.append(dist)
+            course.append(math.atan2(d[1], d[0]))
+        s = 0.0
+    k = min(max(int(np.searchsorted(tr.s, s, "right")) - 1, 0), len(tr.course) - 1)
+    first = float(tr.s[k + 1] - s)
+    if first > 0:
+        ds.append(first)
+        course.append(float(tr.course[k]))
+    if k + 1 < len(tr.course):
+        ds.extend(np.diff(tr.s[k + 1:]).tolist())
+        course.extend(tr.course[k + 1:].tolist())
+    if not ds:
+        ds, course = [0.0], [tr.target_angle]
+    return PathTiming(np.asarray(ds), np.asarray(course), w=np.asarray(w, float))
+
+
+def needed_airspeed(timing: PathTiming, t_left: float, lo: float, hi: float) -> tuple[float, str | None]:
+    """The true airspeed in [lo, hi] that flies ``timing`` in ``t_left``; clamped to the window with the
+    side named ("slowest": even lo arrives early; "fastest": even hi arrives late)."""
+    if t_left <= 0:
+        return hi, "fastest"
+    va = timing.airspeed_for(t_left, lo, hi)
+    if math.isfinite(va):
+        return va, None
+    return (lo, "slowest") if timing.time(lo) < t_left else (hi, "fastest")
+
+
+class WindEstimate:
+    """The wind as the controller believes it: WIND message > velocity estimate > the plan's wind."""
+
+    def __init__(self, planned_xy: np.ndarray, tau_s: float = WIND_TIME_CONSTANT_S) -> None:
+        self.w = np.asarray(planned_xy, float).copy()
+        self.source = "plan"
+        self.tau = tau_s
+        self.t: float | None = None
+
+    def from_wind_message(self, w_xy: np.ndarray) -> None:
+        self.w = np.asarray(w_xy, float)
+        self.source = "autopilot"
+
+    def from_velocity(self, vg_xy: np.ndarray, tas: float, heading_angle: float, t: float) -> None:
+        if self.source == "autopilot":
+            return
+        est = np.asarray(vg_xy, float) - tas * np.array([math.cos(heading_angle), math.sin(heading_angle)])
+        if self.source != "estimate" or self.t is None:
+            self.w = est
+        else:
+            a = 1.0 - math.exp(-max(t - self.t, 0.0) / self.tau)
+            self.w = self.w + a * (est - self.w)
+        self.source = "estimate"
+        self.t = t
+
+    def describe(self, frame) -> str:
+        w = wind_from_local(self.w, frame)
+        return f"{w.from_deg:03.0f}/{w.speed_mps:.1f} ({self.source})"
+
+
+@dataclass
+class SpeedCommander:
+    """The command rule (times are fleet-clock seconds, speeds equivalent airspeed)."""
+
+    lo_eas: float
+    hi_eas: float
+    min_interval_s: float = COMMAND_INTERVAL_S
+    deadband_mps: float = DEADBAND_MPS
+    last_eas: float | None = None
+    last_t: float = -math.inf
+    sent: list = field(default_factory=list)
+
+    def clamp(self, eas: float) -> float:
+        return min(max(eas, self.lo_eas), self.hi_eas)
+
+    def decide(self, t: float, eas: float, force: bool = False) -> float | None:
+        """The EAS to command now, or None (too soon, or too small a change)."""
+        eas = self.clamp(eas)
+        if t - self.last_t < self.min_interval_s:
+            return None
+        if not force and self.last_eas is not None and abs(eas - self.last_eas) < self.deadband_mps:
+            return None
+        self.last_eas, self.last_t = eas, t
+        return eas
+
+    def narrow(self, lo_eas: float | None, hi_eas: float | None) -> None:
+        """Narrow the window to the autopilot's own limits (AIRSPEED_MIN / AIRSPEED_MAX)."""
+        if lo_eas is not None and lo_eas > self.lo_eas:
+            self.lo_eas = lo_eas
+        if hi_eas is not None and hi_eas < self.hi_eas:
+            self.hi_eas = hi_eas
+        if self.lo_eas > self.hi_eas:
+            raise ValueError(f"the plan's airspeed window and the autopilot's AIRSPEED_MIN/MAX do not overlap "
+                             f"({self.lo_eas:.2f} > {self.hi_eas:.2f} m/s)")
+
+
+def planned_wind_xy(sc: Scenario) -> np.ndarray:
+    return local_wind_vector(sc.mission.wind, sc.frame)
+
+
+def wind_xy_from_message(direction_deg: float, speed: float, frame) -> np.ndarray:
+    """ArduPilot's WIND message (direction the wind comes from, speed) as a local vector."""
+    return local_wind_vector(Wind(float(direction_deg) % 360.0, max(float(speed), 0.0)), frame)

@@ -1,0 +1,338 @@
+"""The MAVLink side of ``gcs-planner fly``: one thread per vehicle reads its telemetry, tracks its
+progress along the plan and commands its airspeed (logic in :mod:`gcs_planner.fly`).
+
+Never uploads, arms or changes modes: it sends heartbeats, asks for telemetry streams
+(SET_MESSAGE_INTERVAL), reads AIRSPEED_MIN / AIRSPEED_MAX, and sends MAV_CMD_DO_CHANGE_SPEED.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from ..errors import LinkError
+from ..fly import (
+    ARRIVAL_LATERAL_M,
+    ARRIVAL_PROGRESS_M,
+    PlannedTrack,
+    Progress,
+    SpeedCommander,
+    WindEstimate,
+    line_coords,
+    needed_airspeed,
+    remaining_timing,
+    wind_xy_from_message,
+)
+from .link import Link, result_text
+
+MAV_CMD_DO_CHANGE_SPEED = 178
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+STREAMS_HZ = {33: 10.0, 74: 4.0, 168: 1.0}  # GLOBAL_POSITION_INT, VFR_HUD, WIND
+AIRSPEED_PARAMS = {"AIRSPEED_MIN": "lo", "AIRSPEED_MAX": "hi", "ARSPD_FBW_MIN": "lo", "ARSPD_FBW_MAX": "hi"}
+ACK_TIMEOUT_S = 1.5  # host seconds
+RELEASE_LATERAL_M = 500.0
+
+
+class FleetClock:
+    """Fleet time in seconds: host monotonic time x ``time_factor`` (1 for real aircraft and SITL at
+    speed-up 1). ``start`` is the fleet-clock time at which the mission clock starts."""
+
+    def __init__(self, time_factor: float = 1.0, start_unix: float | None = None) -> None:
+        self.factor = float(time_factor)
+        self.m0 = time.monotonic()
+        self.u0 = time.time()
+        self.lock = threading.Lock()
+        self.start: float | None = None
+        self.started_by = ""
+        if start_unix is not None:
+            self.start = (float(start_unix) - self.u0) * self.factor
+            self.started_by = "--start-time"
+
+    def now(self) -> float:
+        return (time.monotonic() - self.m0) * self.factor
+
+    def to_unix(self, t: float) -> float:
+        return self.u0 + t / self.factor
+
+    def try_start(self, t: float, by: str) -> None:
+        with self.lock:
+            if self.start is None:
+                self.start, self.started_by = t, by
+
+
+@dataclass
+class VehicleFollow:
+    """Everything the controller knows about one vehicle (read by the display, written by its thread)."""
+
+    vid: str
+    url: str
+    track: PlannedTrack
+    status: str = "connecting"  # connecting, waiting, released, arrived, lost, failed
+    error: str = ""
+    sysid: int | None = None
+    xy: np.ndarray | None = None
+    t: float | None = None  # fleet-clock time of the last position
+    s: float = 0.0
+    gs: float = 0.0
+    eas: float | None = None  # the vehicle's airspeed (VFR_HUD)
+    release_t: float | None = None
+    arrival_t: float | None = None
+    predicted_error_s: float | None = None
+    authority: str | None = None  # "slowest" / "fastest" when the window is not enough
+    cmd_eas: float | None = None
+    commands: list = field(default_factory=list)
+    refusals: int = 0
+    link_lost: int = 0
+    samples: int = 0
+    window_eas: tuple[float, float] | None = None
+    wind: WindEstimate | None = None
+
+
+class VehicleFollower(threading.Thread):
+    def __init__(self, st: VehicleFollow, clock: FleetClock, sc, atmosphere, *, sysid: int | None,
+                 signing_key: bytes | None, heartbeat_s: float, restore: bool, stop: threading.Event,
+                 planned_wind_xy: np.ndarray) -> None:
+        super().__init__(daemon=True, name=f"fly-{st.vid}")
+        self.st = st
+        self.clock = clock
+        self.sc = sc
+        self.air = atmosphere
+        self.want_sysid = sysid
+        self.key = signing_key
+        self.hb_s = heartbeat_s
+        self.restore = restore
+        self.stop_ev = stop
+        self.prog = Progress(st.track)
+        st.wind = WindEstimate(planned_wind_xy)
+        tr = st.track
+        self.cmdr = SpeedCommander(lo_eas=atmosphere.tas_to_eas(tr.vmin_tas, tr.alt_amsl_m),
+                                   hi_eas=atmosphere.tas_to_eas(tr.vmax_tas, tr.alt_amsl_m))
+        st.window_eas = (self.cmdr.lo_eas, self.cmdr.hi_eas)
+        self.offset: float | None = None  # fleet clock - vehicle clock (best = smallest seen)
+        self.prev_rel: tuple[float, float] | None = None
+        self.prev_tgt: tuple[float, float] | None = None
+        self.tas: float | None = None
+        self.heading: float | None = None
+        self.pending: dict | None = None
+        self.force_next = False
+        self.restored = False
+
+    # ---------------------------------------------------------------- plumbing
+    def _send_cmd(self, cmd: int, params: list[float]) -> None:
+        self.link.send(mav.MAVLink_command_long_message(self.ts, self.tc, cmd, 0, *params))
+
+    def run(self) -> None:
+        st = self.st
+        try:
+            self.link = Link(st.url, self.key, dialect="ardupilotmega")
+        except LinkError as e:
+            st.status, st.error = "failed", str(e)
+            return
+        try:
+            try:
+                hb = self.link.heartbeat(self.hb_s, self.want_sysid)
+            except LinkError as e:
+                st.status, st.error = "failed", str(e)
+                return
+            self.ts, self.tc = hb.get_srcSystem(), hb.get_srcComponent()
+            st.sysid = self.ts
+            st.status = "waiting"
+            self._loop()
+        except Exception as e:  # noqa: BLE001 - a crashed follower is a failed vehicle, never silence
+            st.status, st.error = "failed", f"internal error: {type(e).__name__}: {e}"
+        finally:
+            self.link.close()
+
+    def _loop(self) -> None:
+        st = self.st
+        for mid, hz in STREAMS_HZ.items():
+            self._send_cmd(MAV_CMD_SET_MESSAGE_INTERVAL, [mid, 1e6 / hz, 0, 0, 0, 0, 0])
+        for name in AIRSPEED_PARAMS:
+            self.link.send(mav.MAVLink_param_request_read_message(self.ts, self.tc, name.encode(), -1))
+        gcs_hb = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+        next_hb = 0.0
+        last_rx = time.monotonic()
+        while not self.stop_ev.is_set():
+            now = time.monotonic()
+            if now >= next_hb:
+                self.link.send(gcs_hb)
+                next_hb = now + 1.0
+            m = self.link.recv(0.05)
+            if m is not None and m.get_srcSystem() == self.ts:
+                last_rx = time.monotonic()
+                if st.status == "lost":
+                    st.status = "released" if st.release_t is not None else "waiting"
+                self._handle(m)
+            if time.monotonic() - last_rx > self.hb_s and st.status not in ("lost", "arrived"):
+                st.status = "lost"
+                st.link_lost += 1
+                st.error = f"no message for {self.hb_s:g} s"
+            if self.pending and time.monotonic() - self.pending["host_t"] > ACK_TIMEOUT_S:
+                self.pending["result"] = "no ACK"
+                self.pending = None
+                self.cmdr.last_eas = None  # send it again at the next chance
+
+    # ---------------------------------------------------------------- messages
+    def _handle(self, m) -> None:
+        t = m.get_type()
+        st = self.st
+        if t == "GLOBAL_POSITION_INT":
+            self._position(m)
+        elif t == "VFR_HUD":
+            st.eas = float(m.airspeed)
+            self.tas = self.air.eas_to_tas(float(m.airspeed), self.st.track.alt_amsl_m) if m.airspeed > 0 else None
+        elif t == "WIND":
+            st.wind.from_wind_message(wind_xy_from_message(m.direction, m.speed, self.sc.frame))
+        elif t == "COMMAND_ACK" and int(m.command) == MAV_CMD_DO_CHANGE_SPEED and self.pending is not None:
+            code = int(m.result)
+            self.pending["result"] = result_text(code)
+            self.pending["result_code"] = code
+            if code != 0:
+                st.refusals += 1
+                st.error = f"DO_CHANGE_SPEED {self.pending['eas_mps']:.2f} m/s refused: {result_text(code)} ({code})"
+                self.cmdr.last_eas = None
+            else:
+                st.cmd_eas = self.pending["eas_mps"]
+            self.pending = None
+        elif t == "PARAM_VALUE":
+            name = m.param_id.rstrip("\x00") if isinstance(m.param_id, str) else m.param_id.decode().rstrip("\x00")
+            side = AIRSPEED_PARAMS.get(name)
+            if side and m.param_value > 0:
+                try:
+                    self.cmdr.narrow(float(m.param_value) if side == "lo" else None,
+                                     float(m.param_value) if side == "hi" else None)
+                    st.window_eas = (self.cmdr.lo_eas, self.cmdr.hi_eas)
+                except ValueError as e:
+                    st.status, st.error = "failed", str(e)  # nothing will be commanded to this vehicle
+
+    def _time(self, boot_ms: int) -> float:
+        """A telemetry timestamp on the fleet clock (vehicle clock + the smallest offset seen)."""
+        tv = boot_ms / 1000.0
+        off = self.clock.now() - tv
+        if self.offset is None or off < self.offset:
+            self.offset = off
+        return tv + self.offset
+
+    def _position(self, m) -> None:
+        st = self.st
+        tr = st.track
+        t = self._time(int(m.time_boot_ms))
+        lat, lon = m.lat / 1e7, m.lon / 1e7
+        x, y = self.sc.frame.to_xy(lon, lat)
+        xy = np.array([float(x), float(y)])
+        vg = np.array([m.vy / 100.0, m.vx / 100.0])  # east, north
+        st.gs = float(np.hypot(*vg))
+        st.samples += 1
+        if self.tas is not None and m.hdg != 65535:
+            ang = float(self.sc.frame.heading_to_angle(lon, lat, m.hdg / 100.0))
+            st.wind.from_velocity(vg, self.tas, ang, t)
+        # release crossing: the line through the release point across the release heading
+        if st.release_t is None:
+            rel = line_coords(xy, tr.release_xy, tr.release_angle)
+            if self.prev_rel is not None and self.prev_rel[1] < 0 <= rel[0] and abs(rel[1]) < RELEASE_LATERAL_M:
+                f = -self.prev_rel[1] / (rel[0] - self.prev_rel[1])
+                st.release_t = self.prev_rel[0] + f * (t - self.prev_rel[0])
+                st.status = "released"
+                self.clock.try_start(st.release_t, f"release of {st.vid}")
+                self.force_next = True  # the mission's own DO_CHANGE_SPEED has just run: command again
+            self.prev_rel = (t, rel[0])
+        if st.release_t is not None:
+            self.prog.update(xy, t, tr.vmax_tas + float(np.hypot(*st.wind.w)) + 5.0)
+            st.s = self.prog.s
+        st.xy, st.t = xy, t
+        # arrival: the target line, near the end of the path
+        if st.release_t is not None and st.arrival_t is None and st.s >= tr.length_m - ARRIVAL_PROGRESS_M:
+            tg = line_coords(xy, tr.target_xy, tr.target_angle)
+            if self.prev_tgt is not None and self.prev_tgt[1] < 0 <= tg[0] and abs(tg[1]) < ARRIVAL_LATERAL_M:
+                f = -self.prev_tgt[1] / (tg[0] - self.prev_tgt[1])
+                st.arrival_t = self.prev_tgt[0] + f * (t - self.prev_tgt[0])
+                st.status = "arrived"
+                if self.restore and not self.restored:
+                    self.restored = True
+                    self._command(t, tr.planned_eas, note="restore")
+            self.prev_tgt = (t, tg[0])
+        if st.arrival_t is None:
+            self._control(t, xy)
+
+    # ---------------------------------------------------------------- control
+    def _control(self, t: float, xy: np.ndarray) -> None:
+        st = self.st
+        tr = st.track
+        start = self.clock.start
+        if start is None or st.status == "failed":
+            return
+        t_req = start + tr.required_s
+        released = st.release_t is not None
+        timing = remaining_timing(tr, st.s, xy, released, st.wind.w)
+        cur_eas = st.cmd_eas if st.cmd_eas is not None else tr.planned_eas
+        cur_tas = self.air.eas_to_tas(cur_eas, tr.alt_amsl_m)
+        st.predicted_error_s = t + timing.time(cur_tas) - t_req
+        lo = self.air.eas_to_tas(self.cmdr.lo_eas, tr.alt_amsl_m)
+        hi = self.air.eas_to_tas(self.cmdr.hi_eas, tr.alt_amsl_m)
+        va, side = needed_airspeed(timing, t_req - t, lo, hi)
+        st.authority = side
+        if self.pending is not None:
+            return
+        eas = self.air.tas_to_eas(va, tr.alt_amsl_m)
+        cmd = self.cmdr.decide(t, eas, force=self.force_next)
+        if cmd is not None:
+            self.force_next = False
+            self._command(t, cmd)
+
+    def _command(self, t: float, eas: float, note: str = "") -> None:
+        tas = self.air.eas_to_tas(eas, self.st.track.alt_amsl_m)
+        rec = {"t_s": t, "eas_mps": round(eas, 3), "tas_mps": round(tas, 3), "result": "sent",
+               "host_t": time.monotonic()}
+        if note:
+            rec["note"] = note
+        self.st.commands.append(rec)
+        self.pending = rec
+        self._send_cmd(MAV_CMD_DO_CHANGE_SPEED, [0.0, float(eas), -1.0, 0.0, 0.0, 0.0, 0.0])
+
+
+def follower_threads(states: dict[str, VehicleFollow], clock: FleetClock, sc, *, sysids: dict[str, int],
+                     signing_key: bytes | None, heartbeat_s: float, restore: bool, stop: threading.Event,
+                     planned_wind_xy) -> list[VehicleFollower]:
+    return [VehicleFollower(st, clock, sc, sc.mission.atmosphere, sysid=sysids.get(vid), signing_key=signing_key,
+                            heartbeat_s=heartbeat_s, restore=restore, stop=stop, planned_wind_xy=planned_wind_xy)
+            for vid, st in states.items()]
+
+
+def predicted_min_separation(states: dict[str, VehicleFollow], dsafe: float, horizon_s: float = 20.0,
+                             dt: float = 1.0) -> tuple[float, tuple[str, str] | None]:
+    """Closest approach of every pair over the next ``horizon_s``, each vehicle moving along its remaining
+    planned path at its current ground speed (vehicles sharing a target point exempt near it)."""
+    fut = {}
+    for vid, st in states.items():
+        if st.xy is None or st.status in ("arrived", "failed"):
+            continue
+        tr = st.track
+        taus = np.arange(0.0, horizon_s + 1e-9, dt)
+        if st.release_t is None:
+            d = tr.release_xy - st.xy
+            dist = float(np.hypot(*d))
+            u = d / max(dist, 1e-9)
+            along = np.minimum(taus * st.gs, dist)
+            p = st.xy + along[:, None] * u
+        else:
+            s = np.minimum(st.s + taus * st.gs, tr.length_m)
+            p = np.column_stack([np.interp(s, tr.s, tr.xy[:, 0]), np.interp(s, tr.s, tr.xy[:, 1])])
+        fut[vid] = p
+    best, pair = math.inf, None
+    ids = list(fut)
+    for i, a in enumerate(ids):
+        for b in ids[i + 1:]:
+            d = np.hypot(*(fut[a] - fut[b]).T)
+            ta, tb = states[a].track.target_xy, states[b].track.target_xy
+            if np.hypot(*(ta - tb)) < 1.0:
+                near = (np.hypot(*(fut[a] - ta).T) < dsafe) & (np.hypot(*(fut[b] - tb).T) < dsafe)
+                d = np.where(near, np.inf, d)
+            m = float(d.min())
+            if m < best:
+                best, pair = m, (a, b)
+    return best, pair

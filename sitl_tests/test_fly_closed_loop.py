@@ -1,0 +1,119 @@
+"""`gcs-planner fly` in the project's closed loop: simulated aircraft behind MAVLink endpoints fly in a
+wind the plan does not know, released seconds early or late; the controller commands their airspeeds.
+
+The aircraft are the project's fixed-wing model (nothing real can be told to fly 20x faster than real
+time); the controller talks to them over real MAVLink bytes on UDP, with the vehicles' telemetry
+timestamps on the simulated clock (--time-factor 20).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from gcs_planner.cli import main
+from gcs_planner.geodesy import GEOD
+from gcs_planner.mavlink.files import read_plan, write_plan, write_waypoints
+from gcs_planner.mission import MissionItem
+from gcs_planner.scenario import load_scenario
+from gcs_planner.sim import AutopilotParams
+from gcs_planner.sim.live import LiveFleet, crossing_time
+from gcs_planner.wind import Wind, local_wind_vector
+
+from .conftest import ROOT, free_udp_port
+
+FACTOR = 20.0
+LEAD_S = 30.0  # nominal flight time from the start of the lead-in to the release point
+
+
+def _with_lead_in(plan_dir, out_dir, stagger_s: dict[str, float]):
+    """A copy of the plan directory whose missions start on a lead-in LEAD_S + stagger before the release point."""
+    shutil.copytree(plan_dir, out_dir)
+    sc = load_scenario(out_dir / "scenario.geojson")
+    for v in sc.vehicles:
+        home, items, _ = read_plan(out_dir / f"{v.id}.plan")
+        dist = (LEAD_S + stagger_s[v.id]) * v.type.speed_mps
+        lon, lat, _ = GEOD.fwd(v.lon_deg, v.lat_deg, v.heading_deg + 180.0, dist)
+        lead = MissionItem(command=16, frame=3, param2=50.0, x=float(lat), y=float(lon), z=v.altitude_m)
+        items = [lead] + list(items)
+        write_plan(out_dir / f"{v.id}.plan", items, home, cruise_speed=v.type.speed_mps)
+        write_waypoints(out_dir / f"{v.id}.waypoints", items, home)
+    return sc
+
+
+def _fly(d, sc, wind: Wind, use_fly: bool, faults=None, extra=(), drop=None):
+    """Upload, start, and either run `fly` or just record; returns (fly exit code or None, arrivals, fly.json)."""
+    vids = [v.id for v in sc.vehicles]
+    ports = {v: free_udp_port() for v in vids}
+    params = AutopilotParams(wind_mps=tuple(local_wind_vector(wind, sc.frame)))
+    fleet = LiveFleet(sc, ports, {v: 70 + k for k, v in enumerate(vids)}, time_factor=FACTOR, params=params,
+                      telemetry_hz=100.0, duration_s=900.0, airspeed_limits=(60.0, 140.0), faults=faults).start()
+    summary = json.loads((d / "summary.json").read_text())
+    links = [f"--link={v}=udpout:127.0.0.1:{ports[v]}" for v in vids]
+    rc, doc = None, None
+    try:
+        assert main(["upload", str(d), *links, "-q"]) == 0
+        assert main(["start", str(d), *links, "-q"]) == 0
+        while fleet.t0_unix is None:
+            time.sleep(0.01)
+        start_unix = fleet.t0_unix + LEAD_S / FACTOR
+        if drop:
+            threading.Timer(drop[1], lambda: fleet.endpoints[drop[0]].stop()).start()
+        if use_fly:
+            rc = main(["fly", str(d), *links, "--time-factor", str(FACTOR), "--start-time", f"{start_unix:.6f}",
+                       "--heartbeat-timeout", "2", "-q", *extra])
+            doc = json.loads((d / "fly.json").read_text())
+        else:
+            end = summary["mission_time_s"] + LEAD_S + 20
+            while fleet.sim_t < end:
+                time.sleep(0.05)
+    finally:
+        fleet.stop()
+    return rc, doc
+
+
+def _model_arrivals(d, sc, wind, stagger):
+    """Without fly: the same missions in the same wind, flown by the model, timed like fly times them."""
+    from gcs_planner.mavlink.files import read_mission_file
+    from gcs_planner.sim.flight import simulate_missions
+
+    summary = json.loads((d / "summary.json").read_text())
+    missions = {v.id: read_mission_file(d / f"{v.id}.plan")[1] for v in sc.vehicles}
+    params = AutopilotParams(wind_mps=tuple(local_wind_vector(wind, sc.frame)))
+    res = simulate_missions(sc, missions, {v: summary["vehicles"][v]["target"] for v in missions}, params)
+    # flown arrival counts from the lead-in start; the mission clock starts LEAD_S after it
+    return {v: res.doc["vehicles"][v]["flown_arrival_s"] - LEAD_S - summary["vehicles"][v]["arrival_time_s"]
+            for v in missions}
+
+
+CASES = {
+    "fig6": (Wind(0.0, 8.0), {"uav1": -5.0, "uav2": -3.0, "uav3": 5.0, "uav4": 2.0}),
+    "fig11": (Wind(180.0, 8.0), {"uav1": 5.0, "uav2": -4.0, "uav3": 2.0}),
+}
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_fly_brings_every_arrival_within_half_a_second(name, tmp_path):
+    wind, stagger = CASES[name]
+    plan = tmp_path / "plan"
+    assert main(["plan", str(ROOT / "missions" / f"{name}.geojson"), "--out", str(plan), "--no-plots", "-q"]) == 0
+    d = tmp_path / "flown"
+    sc = _with_lead_in(plan, d, stagger)
+    without = _model_arrivals(d, sc, wind, stagger)
+    assert max(abs(e) for e in without.values()) > 3.0, without  # the wind and the staggered releases show
+    rc, doc = _fly(d, sc, wind, use_fly=True)
+    errs = {v: r["arrival_error_s"] for v, r in doc["vehicles"].items()}
+    print(f"{name}: without fly {without}, with fly {errs}")
+    assert rc == 0, doc
+    assert all(e is not None and abs(e) <= 0.5 for e in errs.values()), errs
+    for v, r in doc["vehicles"].items():
+        assert r["commands"] and all(c["result"] == "MAV_RESULT_ACCEPTED" for c in r["commands"]), r
+        lo, hi = r["window_eas_mps"]
+        assert all(lo - 1e-6 <= c["eas_mps"] <= hi + 1e-6 for c in r["commands"])
+        ts = [c["t_s"] for c in r["commands"]]
+        assert all(b - a >= 2.0 - 1e-6 for a, b in zip(ts[:-1], ts[1:]))  # at most one command every 2 s
