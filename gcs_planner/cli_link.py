@@ -485,11 +485,23 @@ def cmd_fly(args, out) -> int:
         else:
             missed.append(f"{vid} did not arrive")
         vehicles[vid] = rec
+    import numpy as np
+
+    from .fly import measured_separation
+
+    sep, sep_pair, sep_t = measured_separation(
+        {v: np.array(st.flown) for v, st in states.items() if st.flown},
+        {v: st.arrival_t for v, st in states.items()}, {v: st.track.target_xy for v in states},
+        sc.mission.safety_distance_m)
     doc = {"dir": str(d), "tolerance_s": args.tolerance, "time_factor": args.time_factor,
            "clock": {"started_by": clock.started_by or None,
                      "start_unix_s": None if start is None else round(clock.to_unix(start), 3)},
            "interrupted": interrupted, "vehicles": vehicles,
            "predicted_min_separation_m": None if not math.isfinite(min_pred[0]) else round(min_pred[0], 1),
+           "measured_min_separation_m": None if sep is None else round(sep, 1),
+           "measured_min_separation_pair": list(sep_pair) if sep_pair else None,
+           "measured_min_separation_at_s": None if sep_t is None or start is None else round(sep_t - start, 2),
+           "safety_distance_m": sc.mission.safety_distance_m,
            "ok": not missed and not lost and not interrupted}
     tmp = d / ".fly.json.tmp"
     tmp.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")

@@ -33,6 +33,7 @@ DEADBAND_MPS = 0.2
 WIND_TIME_CONSTANT_S = 8.0
 ARRIVAL_LATERAL_M = 300.0  # a target-line crossing counts only this close to the target ...
 ARRIVAL_PROGRESS_M = 150.0  # ... and within this much of the end of the planned path
+SCHEDULE_HORIZON_S = 30.0  # get back onto the planned schedule within this long (or by the arrival)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -49,6 +50,7 @@ class PlannedTrack:
     vmax_tas: float
     alt_amsl_m: float
     target_id: str
+    times: np.ndarray | None = None  # (N,) planned time over every point, from the release (paths.geojson)
 
     @property
     def length_m(self) -> float:
@@ -74,6 +76,8 @@ def load_tracks(d: Path, sc: Scenario, summary: dict) -> dict[str, PlannedTrack]
         xy = np.column_stack([x, y])
         keep = np.concatenate([[True], np.hypot(*np.diff(xy, axis=0).T) > 1e-6])
         xy = xy[keep]
+        times = f["properties"].get("times_s")
+        times = np.asarray(times, float)[keep] if times is not None and len(times) == len(keep) else None
         seg = np.diff(xy, axis=0)
         s = np.concatenate([[0.0], np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))])
         course = np.arctan2(seg[:, 1], seg[:, 0])
@@ -85,8 +89,17 @@ def load_tracks(d: Path, sc: Scenario, summary: dict) -> dict[str, PlannedTrack]
             target_angle=float(sc.frame.heading_to_angle(tgt.lon_deg, tgt.lat_deg, info["approach_heading_deg"])),
             required_s=float(info["arrival_time_s"]), planned_eas=float(info["commanded_speed_mps"]),
             vmin_tas=veh.type.min_speed_mps, vmax_tas=veh.type.max_speed_mps,
-            alt_amsl_m=sc.mission.home_alt_amsl_m + veh.altitude_m, target_id=tgt.id)
+            alt_amsl_m=sc.mission.home_alt_amsl_m + veh.altitude_m, target_id=tgt.id,
+            times=times if times is not None else s / s[-1] * float(info["arrival_time_s"]))
     return out
+
+
+def schedule_goal(tr: PlannedTrack, t_mission: float, horizon_s: float = SCHEDULE_HORIZON_S) -> tuple[float, float]:
+    """Where the plan wants the vehicle ``horizon_s`` from now (arc length) and in how many seconds: the
+    controller aims at being back on the planned schedule by then, which keeps the planned separation,
+    and at the target at its required time at the end."""
+    tau = min(t_mission + horizon_s, tr.required_s)
+    return float(np.interp(tau, tr.times, tr.s)), tau - t_mission
 
 
 def line_coords(p: np.ndarray, origin: np.ndarray, angle: float) -> tuple[float, float]:
@@ -132,10 +145,12 @@ class Progress:
         return self.s
 
 
-def remaining_timing(tr: PlannedTrack, s: float, xy, released: bool, w: np.ndarray) -> PathTiming:
-    """The rest of the flight from position ``xy`` (progress ``s``) to the target, as a PathTiming.
+def remaining_timing(tr: PlannedTrack, s: float, xy, released: bool, w: np.ndarray,
+                     s_end: float | None = None) -> PathTiming:
+    """The rest of the flight from position ``xy`` (progress ``s``) to the target (or to arc length
+    ``s_end``), as a PathTiming.
 
-    Not yet released: the straight leg to the release point, then the whole planned path."""
+    Not yet released: the straight leg to the release point, then the planned path."""
     ds, course = [], []
     if not released:
         d = tr.release_xy - np.asarray(xy, float)
@@ -144,14 +159,14 @@ def remaining_timing(tr: PlannedTrack, s: float, xy, released: bool, w: np.ndarr
             ds.append(dist)
             course.append(math.atan2(d[1], d[0]))
         s = 0.0
+    end = tr.length_m if s_end is None else min(max(float(s_end), s), tr.length_m)
     k = min(max(int(np.searchsorted(tr.s, s, "right")) - 1, 0), len(tr.course) - 1)
-    first = float(tr.s[k + 1] - s)
-    if first > 0:
-        ds.append(first)
-        course.append(float(tr.course[k]))
-    if k + 1 < len(tr.course):
-        ds.extend(np.diff(tr.s[k + 1:]).tolist())
-        course.extend(tr.course[k + 1:].tolist())
+    while k < len(tr.course) and tr.s[k] < end:
+        a, b = max(s, float(tr.s[k])), min(end, float(tr.s[k + 1]))
+        if b > a:
+            ds.append(b - a)
+            course.append(float(tr.course[k]))
+        k += 1
     if not ds:
         ds, course = [0.0], [tr.target_angle]
     return PathTiming(np.asarray(ds), np.asarray(course), w=np.asarray(w, float))
@@ -166,6 +181,27 @@ def needed_airspeed(timing: PathTiming, t_left: float, lo: float, hi: float) -> 
     if math.isfinite(va):
         return va, None
     return (lo, "slowest") if timing.time(lo) < t_left else (hi, "fastest")
+
+
+def blended_airspeed(tr: PlannedTrack, t_mission: float, s: float, xy, released: bool, w: np.ndarray,
+                     timing: PathTiming, t_left: float, lo: float, hi: float) -> float:
+    """The airspeed to command: arrival first, schedule second.
+
+    ``va_arr`` flies the rest of the path in exactly the time left (one constant airspeed). ``va_sched``
+    gets the vehicle back onto the planned schedule within SCHEDULE_HORIZON_S, which restores the
+    planned spacing between aircraft sooner. Deviating from ``va_arr`` now costs authority later, so
+    the schedule may move the command away from ``va_arr`` by at most half of the spare authority
+    (the distance from ``va_arr`` to the nearer end of the window): with no spare authority the
+    controller flies for the arrival alone.
+    """
+    va_arr, _ = needed_airspeed(timing, t_left, lo, hi)
+    s_goal, dt_goal = schedule_goal(tr, t_mission)
+    if released and s_goal <= s:
+        va_sched = lo  # ahead of where the plan will be even after the horizon
+    else:
+        va_sched, _ = needed_airspeed(remaining_timing(tr, s, xy, released, w, s_goal), dt_goal, lo, hi)
+    spare = 0.5 * min(va_arr - lo, hi - va_arr)
+    return float(min(max(va_sched, va_arr - spare), va_arr + spare))
 
 
 class WindEstimate:
@@ -241,3 +277,35 @@ def planned_wind_xy(sc: Scenario) -> np.ndarray:
 def wind_xy_from_message(direction_deg: float, speed: float, frame) -> np.ndarray:
     """ArduPilot's WIND message (direction the wind comes from, speed) as a local vector."""
     return local_wind_vector(Wind(float(direction_deg) % 360.0, max(float(speed), 0.0)), frame)
+
+
+def measured_separation(tracks: dict[str, np.ndarray], arrivals: dict[str, float | None],
+                        targets: dict[str, np.ndarray], dsafe: float, dt: float = 0.25
+                        ) -> tuple[float | None, tuple[str, str] | None, float | None]:
+    """Closest approach of the flown tracks ``(K, 3)`` arrays of (t, x, y) on one clock, each vehicle until
+    it arrives; vehicles converging on one target point are exempt while both are within ``dsafe`` of it.
+    Returns (distance, pair, time)."""
+    ids = [v for v, a in tracks.items() if len(a) > 1]
+    if len(ids) < 2:
+        return None, None, None
+    t0 = max(float(tracks[v][0, 0]) for v in ids)
+    t1 = max(float(tracks[v][-1, 0]) for v in ids)
+    grid = np.arange(t0, t1 + 1e-9, dt)
+    pos, alive = {}, {}
+    for v in ids:
+        a = tracks[v]
+        pos[v] = np.column_stack([np.interp(grid, a[:, 0], a[:, 1]), np.interp(grid, a[:, 0], a[:, 2])])
+        end = arrivals.get(v)
+        alive[v] = (grid <= (a[-1, 0] if end is None else end)) & (grid >= a[0, 0])
+    best, pair, when = math.inf, None, None
+    for i, a in enumerate(ids):
+        for b in ids[i + 1:]:
+            d = np.hypot(*(pos[a] - pos[b]).T)
+            ok = alive[a] & alive[b]
+            if np.hypot(*(targets[a] - targets[b])) < 1.0:
+                ok &= ~((np.hypot(*(pos[a] - targets[a]).T) < dsafe) & (np.hypot(*(pos[b] - targets[b]).T) < dsafe))
+            if ok.any():
+                k = int(np.argmin(np.where(ok, d, np.inf)))
+                if d[k] < best:
+                    best, pair, when = float(d[k]), (a, b), float(grid[k])
+    return (None, None, None) if pair is None else (best, pair, when)

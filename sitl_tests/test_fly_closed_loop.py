@@ -13,7 +13,6 @@ import shutil
 import threading
 import time
 
-import numpy as np
 import pytest
 
 from gcs_planner.cli import main
@@ -22,7 +21,7 @@ from gcs_planner.mavlink.files import read_plan, write_plan, write_waypoints
 from gcs_planner.mission import MissionItem
 from gcs_planner.scenario import load_scenario
 from gcs_planner.sim import AutopilotParams
-from gcs_planner.sim.live import LiveFleet, crossing_time
+from gcs_planner.sim.live import LiveFleet
 from gcs_planner.wind import Wind, local_wind_vector
 
 from .conftest import ROOT, free_udp_port
@@ -92,7 +91,7 @@ def _model_arrivals(d, sc, wind, stagger):
 
 
 CASES = {
-    "fig6": (Wind(0.0, 8.0), {"uav1": -5.0, "uav2": -3.0, "uav3": 5.0, "uav4": 2.0}),
+    "fig6": (Wind(0.0, 8.0), {"uav1": 5.0, "uav2": -3.0, "uav3": -3.0, "uav4": 4.0}),
     "fig11": (Wind(180.0, 8.0), {"uav1": 5.0, "uav2": -4.0, "uav3": 2.0}),
 }
 
@@ -111,9 +110,70 @@ def test_fly_brings_every_arrival_within_half_a_second(name, tmp_path):
     print(f"{name}: without fly {without}, with fly {errs}")
     assert rc == 0, doc
     assert all(e is not None and abs(e) <= 0.5 for e in errs.values()), errs
-    for v, r in doc["vehicles"].items():
+    assert doc["measured_min_separation_m"] >= doc["safety_distance_m"], doc["measured_min_separation_m"]
+    for r in doc["vehicles"].values():
         assert r["commands"] and all(c["result"] == "MAV_RESULT_ACCEPTED" for c in r["commands"]), r
         lo, hi = r["window_eas_mps"]
         assert all(lo - 1e-6 <= c["eas_mps"] <= hi + 1e-6 for c in r["commands"])
         ts = [c["t_s"] for c in r["commands"]]
         assert all(b - a >= 2.0 - 1e-6 for a, b in zip(ts[:-1], ts[1:]))  # at most one command every 2 s
+
+
+@pytest.fixture(scope="module")
+def fig6_flown_dir(tmp_path_factory):
+    plan = tmp_path_factory.mktemp("fly6") / "plan"
+    assert main(["plan", str(ROOT / "missions" / "fig6.geojson"), "--out", str(plan), "--no-plots", "-q"]) == 0
+    return plan
+
+
+def test_refused_speed_commands_are_reported_with_their_code(fig6_flown_dir, tmp_path):
+    """uav2 refuses DO_CHANGE_SPEED (MAV_RESULT_FAILED, as ArduPlane outside AUTO): fly says so, keeps the
+    others on time, and exits 3 naming uav2's miss."""
+    wind, stagger = CASES["fig6"]
+    d = tmp_path / "flown"
+    sc = _with_lead_in(fig6_flown_dir, d, stagger)
+    rc, doc = _fly(d, sc, wind, use_fly=True, faults={"uav2": {"refuse_speed"}})
+    r2 = doc["vehicles"]["uav2"]
+    assert rc == 3 and r2["refusals"] >= 1 and "MAV_RESULT_FAILED (4)" in r2["error"], r2
+    assert all(c["result"] == "MAV_RESULT_FAILED" for c in r2["commands"])
+    assert abs(r2["arrival_error_s"]) > 1.0
+    for v in ("uav1", "uav3", "uav4"):
+        assert abs(doc["vehicles"][v]["arrival_error_s"]) <= 0.5, doc["vehicles"][v]
+
+
+def test_a_link_dropping_mid_flight_is_reported_and_the_others_go_on(fig6_flown_dir, tmp_path):
+    wind, stagger = CASES["fig6"]
+    d = tmp_path / "flown"
+    sc = _with_lead_in(fig6_flown_dir, d, stagger)
+    rc, doc = _fly(d, sc, wind, use_fly=True, drop=("uav3", 6.0))  # ~120 s of mission time
+    r3 = doc["vehicles"]["uav3"]
+    assert rc == 4 and r3["status"] == "lost" and r3["link_lost"] >= 1 and r3["measured_arrival_s"] is None, r3
+    for v in ("uav1", "uav2", "uav4"):
+        assert abs(doc["vehicles"][v]["arrival_error_s"]) <= 0.5, doc["vehicles"][v]
+
+
+def test_ctrl_c_stops_commanding_and_writes_fly_json(fig6_flown_dir, tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    sc = load_scenario(fig6_flown_dir / "scenario.geojson")
+    vids = [v.id for v in sc.vehicles]
+    ports = {v: free_udp_port() for v in vids}
+    fleet = LiveFleet(sc, ports, {v: 90 + k for k, v in enumerate(vids)}, time_factor=FACTOR).start()
+    try:
+        links = [f"--link={v}=udpout:127.0.0.1:{ports[v]}" for v in vids]
+        p = subprocess.Popen([sys.executable, "-m", "gcs_planner", "fly", str(fig6_flown_dir), *links, "-q"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(3.0)  # connected, waiting for a release that never comes (nothing was started)
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=20)
+    finally:
+        fleet.stop()
+    assert p.returncode == 130, (out, err)
+    doc = json.loads((fig6_flown_dir / "fly.json").read_text())
+    assert doc["interrupted"] and not doc["ok"]
+    assert all(r["status"] == "waiting" and r["commands"] == [] for r in doc["vehicles"].values()), doc
+    assert "stopped commanding" in err
+    assert not any(n.startswith(".fly") for n in os.listdir(fig6_flown_dir))

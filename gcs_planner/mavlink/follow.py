@@ -23,6 +23,7 @@ from ..fly import (
     Progress,
     SpeedCommander,
     WindEstimate,
+    blended_airspeed,
     line_coords,
     needed_airspeed,
     remaining_timing,
@@ -89,6 +90,7 @@ class VehicleFollow:
     refusals: int = 0
     link_lost: int = 0
     samples: int = 0
+    flown: list = field(default_factory=list)  # (t, x, y) every 0.25 s of fleet time
     window_eas: tuple[float, float] | None = None
     wind: WindEstimate | None = None
 
@@ -245,6 +247,8 @@ class VehicleFollower(threading.Thread):
             self.prog.update(xy, t, tr.vmax_tas + float(np.hypot(*st.wind.w)) + 5.0)
             st.s = self.prog.s
         st.xy, st.t = xy, t
+        if not st.flown or t - st.flown[-1][0] >= 0.25:
+            st.flown.append((t, float(xy[0]), float(xy[1])))
         # arrival: the target line, near the end of the path
         if st.release_t is not None and st.arrival_t is None and st.s >= tr.length_m - ARRIVAL_PROGRESS_M:
             tg = line_coords(xy, tr.target_xy, tr.target_angle)
@@ -274,8 +278,9 @@ class VehicleFollower(threading.Thread):
         st.predicted_error_s = t + timing.time(cur_tas) - t_req
         lo = self.air.eas_to_tas(self.cmdr.lo_eas, tr.alt_amsl_m)
         hi = self.air.eas_to_tas(self.cmdr.hi_eas, tr.alt_amsl_m)
-        va, side = needed_airspeed(timing, t_req - t, lo, hi)
-        st.authority = side
+        va = blended_airspeed(tr, t - start, st.s, xy, released, st.wind.w, timing, t_req - t, lo, hi)
+        # the window is short of what the arrival itself needs
+        st.authority = needed_airspeed(timing, t_req - t, lo, hi)[1]
         if self.pending is not None:
             return
         eas = self.air.tas_to_eas(va, tr.alt_amsl_m)

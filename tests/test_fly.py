@@ -1,0 +1,126 @@
+"""The pieces of the time-on-target controller on synthetic and recorded telemetry (no links)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gcs_planner.fly import (
+    PlannedTrack,
+    Progress,
+    SpeedCommander,
+    WindEstimate,
+    measured_separation,
+    needed_airspeed,
+    remaining_timing,
+)
+from gcs_planner.wind import ground_speed
+
+
+def _track(xy, required_s=100.0) -> PlannedTrack:
+    xy = np.asarray(xy, float)
+    seg = np.diff(xy, axis=0)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*seg.T))])
+    return PlannedTrack(vid="a", xy=xy, s=s, course=np.arctan2(seg[:, 1], seg[:, 0]), release_angle=0.0,
+                        target_angle=float(np.arctan2(*seg[-1][::-1])), required_s=required_s, planned_eas=25.0,
+                        vmin_tas=22.5, vmax_tas=27.5, alt_amsl_m=0.0, target_id="t")
+
+
+def _hairpin() -> PlannedTrack:
+    """Out 2 km east, a 60 m-wide turn, back west 60 m north of the outbound leg."""
+    out = np.column_stack([np.linspace(0, 2000, 201), np.zeros(201)])
+    ang = np.linspace(-math.pi / 2, math.pi / 2, 31)
+    turn = np.column_stack([2000 + 30 * np.cos(ang), 30 + 30 * np.sin(ang)])
+    back = np.column_stack([np.linspace(2000, 0, 201), np.full(201, 60.0)])
+    return _track(np.vstack([out, turn[1:], back[1:]]))
+
+
+def test_progress_is_monotone_and_does_not_jump_to_a_nearby_leg():
+    tr = _hairpin()
+    p = Progress(tr)
+    rng = np.random.default_rng(3)
+    s_seen = []
+    t = 0.0
+    # fly the outbound leg 25 m off track (north: closer to the return leg than ... almost) with GPS noise
+    for x in np.arange(0.0, 1900.0, 25.0):
+        t += 1.0
+        q = np.array([x, 28.0]) + rng.normal(0, 3.0, 2)
+        s_seen.append(p.update(q, t, 30.0))
+    assert np.all(np.diff(s_seen) >= 0)
+    assert s_seen[-1] == pytest.approx(1875.0, abs=10.0)  # still on the outbound leg, not on the way back
+    # a position that goes backwards (noise) does not move progress back
+    assert p.update(np.array([1700.0, 0.0]), t + 1.0, 30.0) == s_seen[-1]
+    # after the turn, on the return leg
+    for x in np.arange(1990.0, 1000.0, -25.0):
+        t += 1.0
+        s = p.update(np.array([x, 60.0]), t, 30.0)
+    assert s == pytest.approx(tr.length_m - 1025.0, abs=10.0)
+
+
+def test_remaining_time_in_wind_and_before_release():
+    tr = _track([[0, 0], [10_000, 0]])
+    w = np.array([-5.0, 0.0])  # headwind on an eastbound path
+    timing = remaining_timing(tr, 4000.0, np.array([4000.0, 5.0]), True, w)
+    assert timing.time(25.0) == pytest.approx(6000.0 / 20.0)
+    va, side = needed_airspeed(timing, 6000.0 / 21.0, 22.5, 27.5)
+    assert side is None and va == pytest.approx(26.0)
+    # not released yet: the straight leg to the release point (1 km behind it) first
+    pre = remaining_timing(tr, 0.0, np.array([-1000.0, 0.0]), False, w)
+    assert pre.time(25.0) == pytest.approx(11_000.0 / 20.0)
+
+
+def test_needed_airspeed_names_the_side_when_the_window_is_not_enough():
+    tr = _track([[0, 0], [10_000, 0]])
+    timing = remaining_timing(tr, 0.0, np.zeros(2), True, np.zeros(2))
+    assert needed_airspeed(timing, 1000.0, 22.5, 27.5) == (22.5, "slowest")  # would need 10 m/s
+    assert needed_airspeed(timing, 300.0, 22.5, 27.5) == (27.5, "fastest")
+    assert needed_airspeed(timing, -1.0, 22.5, 27.5) == (27.5, "fastest")
+
+
+def test_speed_commander_interval_deadband_window_and_force():
+    c = SpeedCommander(lo_eas=22.0, hi_eas=28.0)
+    assert c.decide(0.0, 25.0) == 25.0
+    assert c.decide(1.0, 26.0) is None  # too soon
+    assert c.decide(2.5, 25.1) is None  # too small a change
+    assert c.decide(2.5, 25.1, force=True) == 25.1  # forced (after the mission's own speed item ran)
+    assert c.decide(5.0, 40.0) == 28.0  # never outside the window
+    assert c.decide(7.5, 1.0) == 22.0
+    c.narrow(23.0, 30.0)  # the autopilot's AIRSPEED_MIN/MAX narrow it; a wider max does not widen it
+    assert (c.lo_eas, c.hi_eas) == (23.0, 28.0)
+    with pytest.raises(ValueError, match="do not overlap"):
+        c.narrow(29.0, None)
+
+
+def test_wind_estimate_from_velocities_and_the_autopilot_message():
+    true_w = np.array([3.0, -4.0])
+    est = WindEstimate(np.zeros(2))
+    rng = np.random.default_rng(1)
+    for k in range(200):
+        hdg = 0.3 * k
+        tas = 25.0
+        vg = tas * np.array([math.cos(hdg), math.sin(hdg)]) + true_w + rng.normal(0, 0.3, 2)
+        est.from_velocity(vg, tas, hdg, 0.5 * k)
+    assert est.source == "estimate" and est.w == pytest.approx(true_w, abs=0.3)
+    est.from_wind_message(np.array([1.0, 1.0]))
+    est.from_velocity(np.array([25.0, 0.0]), 25.0, 0.0, 200.0)  # ignored once the autopilot reports its wind
+    assert est.source == "autopilot" and list(est.w) == [1.0, 1.0]
+
+
+def test_ground_speed_used_by_the_predictor_matches_the_wind_triangle():
+    # a recorded crosswind leg: 25 m/s true airspeed, 6 m/s from the side -> sqrt(25^2 - 6^2) over the ground
+    assert ground_speed(25.0, 0.0, np.array([0.0, 6.0])) == pytest.approx(math.sqrt(25.0**2 - 36.0))
+
+
+def test_measured_separation_exempts_a_shared_target_only_near_it():
+    t = np.arange(0.0, 60.0, 0.5)
+    a = np.column_stack([t, 1000.0 - 20.0 * t, np.zeros_like(t)])  # towards the target at (0, 0) from the east
+    b = np.column_stack([t, np.zeros_like(t), 1000.0 - 20.0 * t])  # from the north
+    tgt = {"a": np.zeros(2), "b": np.zeros(2)}
+    d, pair, when = measured_separation({"a": a, "b": b}, {"a": 50.0, "b": 50.0}, tgt, dsafe=200.0)
+    # closest outside the shared target's 200 m circle: both 200 m out
+    assert pair == ("a", "b") and d == pytest.approx(200.0 * math.sqrt(2), rel=1e-3) and when == pytest.approx(40.0)
+    tgt2 = {"a": np.zeros(2), "b": np.array([5.0, 0.0])}  # different target points: no exemption
+    d2, _, _ = measured_separation({"a": a, "b": b}, {"a": 50.0, "b": 50.0}, tgt2, dsafe=200.0)
+    assert d2 < 5.0
