@@ -52,7 +52,10 @@ def flown_mission(items: list[MissionItem], release: tuple[float, float], headin
 
 def fly_dir(d: Path, speedup: float = 10.0, lead_m: float = 2500.0, lead_in_m: float = 1200.0,
             params: dict[str, float] | None = None, first_instance: int = 0, timeout_s: float = 300.0,
-            log=print) -> dict:
+            log=print, during=None) -> dict:
+    """Fly a plan directory in ArduPlane SITL (see the module docstring). ``during(fleet)``, when given,
+    runs in a thread once every vehicle is started (e.g. `gcs-planner fly` on the vehicles' SERIAL1) and
+    is joined before the fleet is stopped."""
     d = Path(d)
     sc = load_scenario(d / "scenario.geojson")
     summary = json.loads((d / "summary.json").read_text())
@@ -125,6 +128,10 @@ def fly_dir(d: Path, speedup: float = 10.0, lead_m: float = 2500.0, lead_in_m: f
             stop.set()
             raise RuntimeError(f"start failed: {starts}")
         log(f"started: {starts}")
+        side = None
+        if during is not None:
+            side = threading.Thread(target=during, args=(fleet,), daemon=True)
+            side.start()
         # until every vehicle has crossed its target line (vehicle clock), or the host timeout
         end = time.monotonic() + timeout_s
         done = set()
@@ -134,6 +141,8 @@ def fly_dir(d: Path, speedup: float = 10.0, lead_m: float = 2500.0, lead_in_m: f
                 if vid not in done and _arrival(sc, summary, vid, list(samples[vid]))[1] is not None:
                     done.add(vid)
         time.sleep(1.0)
+        if side is not None:
+            side.join(timeout=max(end - time.monotonic(), 0.0) + 30.0)
         stop.set()
         for t in recorders:
             t.join(timeout=2)

@@ -105,14 +105,23 @@ def test_fly_brings_every_arrival_within_half_a_second(name, tmp_path):
     sc = _with_lead_in(plan, d, stagger)
     without = _model_arrivals(d, sc, wind, stagger)
     assert max(abs(e) for e in without.values()) > 3.0, without  # the wind and the staggered releases show
-    rc, doc = _fly(d, sc, wind, use_fly=True)
+    restore = name == "fig11"
+    rc, doc = _fly(d, sc, wind, use_fly=True, extra=("--restore",) if restore else ())
     errs = {v: r["arrival_error_s"] for v, r in doc["vehicles"].items()}
-    print(f"{name}: without fly {without}, with fly {errs}")
+    print(f"{name}: without fly {without}, with fly {errs}, measured separation {doc['measured_min_separation_m']}")
     assert rc == 0, doc
     assert all(e is not None and abs(e) <= 0.5 for e in errs.values()), errs
     assert doc["measured_min_separation_m"] >= doc["safety_distance_m"], doc["measured_min_separation_m"]
-    for r in doc["vehicles"].values():
-        assert r["commands"] and all(c["result"] == "MAV_RESULT_ACCEPTED" for c in r["commands"]), r
+    summary = json.loads((d / "summary.json").read_text())
+    for vid, r in doc["vehicles"].items():
+        cmds = [c for c in r["commands"] if c.get("note") != "restore"]
+        assert cmds and all(c["result"] == "MAV_RESULT_ACCEPTED" for c in cmds), r
+        back = [c for c in r["commands"] if c.get("note") == "restore"]
+        # --restore: one command of the planned airspeed after the arrival, none without it
+        assert len(back) == (1 if restore else 0), r["commands"]
+        if back:
+            assert back[0]["eas_mps"] == pytest.approx(summary["vehicles"][vid]["commanded_speed_mps"], abs=1e-3)
+            assert back[0]["t_s"] >= r["measured_arrival_s"]
         lo, hi = r["window_eas_mps"]
         assert all(lo - 1e-6 <= c["eas_mps"] <= hi + 1e-6 for c in r["commands"])
         ts = [c["t_s"] for c in r["commands"]]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -16,7 +17,10 @@ from gcs_planner.fly import (
     needed_airspeed,
     remaining_timing,
 )
-from gcs_planner.wind import ground_speed
+from gcs_planner.geodesy import LocalFrame
+from gcs_planner.wind import Wind, ground_speed, local_wind_vector
+
+from .conftest import ROOT
 
 
 def _track(xy, required_s=100.0) -> PlannedTrack:
@@ -124,3 +128,43 @@ def test_measured_separation_exempts_a_shared_target_only_near_it():
     tgt2 = {"a": np.zeros(2), "b": np.array([5.0, 0.0])}  # different target points: no exemption
     d2, _, _ = measured_separation({"a": a, "b": b}, {"a": 50.0, "b": 50.0}, tgt2, dsafe=200.0)
     assert d2 < 5.0
+
+
+# ---------------------------------------------------------------- on recorded ArduPlane SITL telemetry
+def _recorded():
+    rec = json.loads((ROOT / "tests" / "data" / "sitl4_p2_wind_track.json").read_text())
+    c = np.asarray(rec["path"]["geometry"]["coordinates"], float)
+    frame = LocalFrame.around(c)
+    x, y = frame.to_xy(c[:, 0], c[:, 1])
+    tr = _track(np.column_stack([x, y]), rec["summary_vehicle"]["arrival_time_s"])
+    smp = np.asarray(rec["samples"], float)
+    sx, sy = frame.to_xy(smp[:, 2], smp[:, 1])
+    return rec, tr, smp[:, 0], np.column_stack([sx, sy])
+
+
+def test_progress_and_arrival_prediction_on_a_recorded_sitl_flight():
+    """p2 of sitl4 flown by ArduPlane SITL in a 5 m/s wind (10 Hz GLOBAL_POSITION_INT): progress follows the
+    track without a jump, stays within the autopilot's tracking error of the path, and the remaining-time
+    prediction at the planned airspeed in the true wind, made half way, is within 1 s of what was flown."""
+    rec, tr, t, xy = _recorded()
+    t_rel, t_arr = rec["measured"]["release_t"], rec["measured"]["arrival_t"]
+    p = Progress(tr)
+    s_hist = []
+    for ti, q in zip(t, xy):
+        if t_rel <= ti <= t_arr:
+            s_hist.append(p.update(q, ti, 35.0))
+            assert p.offset_m < 15.0, (ti, p.offset_m)
+    s_hist = np.array(s_hist)
+    assert np.all(np.diff(s_hist) >= 0) and np.max(np.diff(s_hist)) < 10.0  # 10 Hz at < 35 m/s: no jump
+    assert s_hist[-1] == pytest.approx(tr.length_m, abs=30.0)
+    k = int(np.searchsorted(t, t_rel + 0.5 * (t_arr - t_rel)))
+    p2 = Progress(tr)
+    for ti, q in zip(t[: k + 1], xy[: k + 1]):
+        if ti >= t_rel:
+            p2.update(q, ti, 35.0)
+    # the true wind in this frame (250 deg / 5 m/s, SITL's) and the plan's true airspeed
+    frame = LocalFrame.around(np.asarray(rec["path"]["geometry"]["coordinates"], float))
+    w = local_wind_vector(Wind(250.0, 5.0), frame)
+    left = remaining_timing(tr, p2.s, xy[k], True, w).time(rec["summary_vehicle"]["airspeed_mps"])
+    print(f"predicted at half way {t[k] + left:.2f} s, flown {t_arr:.2f} s")
+    assert t[k] + left == pytest.approx(t_arr, abs=1.0), (t[k] + left, t_arr)
