@@ -430,8 +430,8 @@ def cmd_fly(args, out) -> int:
         while True:
             time.sleep(0.05)
             now = clock.now()
-            done = all(st.status in ("arrived", "failed") or (st.status == "lost" and st.link_lost)
-                       for st in states.values())
+            done = all((st.status == "arrived" and not st.restore_pending) or st.status == "failed"
+                       or (st.status == "lost" and st.link_lost) for st in states.values())
             if done or now - t_begin > timeout:
                 break
             sep, pair = predicted_min_separation(states, sc.mission.safety_distance_m)

@@ -90,6 +90,7 @@ class VehicleFollow:
     refusals: int = 0
     link_lost: int = 0
     samples: int = 0
+    restore_pending: bool = False  # --restore: the planned airspeed is still to be commanded after the arrival
     flown: list = field(default_factory=list)  # (t, x, y) every 0.25 s of fleet time
     window_eas: tuple[float, float] | None = None
     wind: WindEstimate | None = None
@@ -122,7 +123,6 @@ class VehicleFollower(threading.Thread):
         self.heading: float | None = None
         self.pending: dict | None = None
         self.force_next = False
-        self.restored = False
 
     # ---------------------------------------------------------------- plumbing
     def _send_cmd(self, cmd: int, params: list[float]) -> None:
@@ -256,12 +256,14 @@ class VehicleFollower(threading.Thread):
                 f = -self.prev_tgt[1] / (tg[0] - self.prev_tgt[1])
                 st.arrival_t = self.prev_tgt[0] + f * (t - self.prev_tgt[0])
                 st.status = "arrived"
-                if self.restore and not self.restored:
-                    self.restored = True
-                    self._command(t, tr.planned_eas, note="restore")
+                st.restore_pending = self.restore
             self.prev_tgt = (t, tg[0])
         if st.arrival_t is None:
             self._control(t, xy)
+        elif st.restore_pending and self.pending is None and t - self.cmdr.last_t >= self.cmdr.min_interval_s:
+            st.restore_pending = False  # once, and no sooner than the command interval allows
+            self.cmdr.last_t = t
+            self._command(t, tr.planned_eas, note="restore")
 
     # ---------------------------------------------------------------- control
     def _control(self, t: float, xy: np.ndarray) -> None:
