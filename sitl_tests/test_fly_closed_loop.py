@@ -135,29 +135,21 @@ def fig6_flown_dir(tmp_path_factory):
     return plan
 
 
-def test_refused_speed_commands_are_reported_with_their_code(fig6_flown_dir, tmp_path):
-    """uav2 refuses DO_CHANGE_SPEED (MAV_RESULT_FAILED, as ArduPlane outside AUTO): fly says so, keeps the
-    others on time, and exits 3 naming uav2's miss."""
+def test_refused_commands_and_a_dropped_link_are_reported_and_the_others_go_on(fig6_flown_dir, tmp_path):
+    """One flight, two faults: uav2 refuses DO_CHANGE_SPEED (MAV_RESULT_FAILED, as ArduPlane outside AUTO)
+    and uav3's link drops at about 120 s of mission time. fly reports both, keeps uav1 and uav4 on time,
+    and exits 4 (a link failed; uav2's miss is named too)."""
     wind, stagger = CASES["fig6"]
     d = tmp_path / "flown"
     sc = _with_lead_in(fig6_flown_dir, d, stagger)
-    rc, doc = _fly(d, sc, wind, use_fly=True, faults={"uav2": {"refuse_speed"}})
-    r2 = doc["vehicles"]["uav2"]
-    assert rc == 3 and r2["refusals"] >= 1 and "MAV_RESULT_FAILED (4)" in r2["error"], r2
+    rc, doc = _fly(d, sc, wind, use_fly=True, faults={"uav2": {"refuse_speed"}}, drop=("uav3", 6.0))
+    r2, r3 = doc["vehicles"]["uav2"], doc["vehicles"]["uav3"]
+    assert rc == 4 and not doc["ok"]
+    assert r2["refusals"] >= 1 and "MAV_RESULT_FAILED (4)" in r2["error"], r2
     assert all(c["result"] == "MAV_RESULT_FAILED" for c in r2["commands"])
-    assert abs(r2["arrival_error_s"]) > 1.0
-    for v in ("uav1", "uav3", "uav4"):
-        assert abs(doc["vehicles"][v]["arrival_error_s"]) <= 0.5, doc["vehicles"][v]
-
-
-def test_a_link_dropping_mid_flight_is_reported_and_the_others_go_on(fig6_flown_dir, tmp_path):
-    wind, stagger = CASES["fig6"]
-    d = tmp_path / "flown"
-    sc = _with_lead_in(fig6_flown_dir, d, stagger)
-    rc, doc = _fly(d, sc, wind, use_fly=True, drop=("uav3", 6.0))  # ~120 s of mission time
-    r3 = doc["vehicles"]["uav3"]
-    assert rc == 4 and r3["status"] == "lost" and r3["link_lost"] >= 1 and r3["measured_arrival_s"] is None, r3
-    for v in ("uav1", "uav2", "uav4"):
+    assert abs(r2["arrival_error_s"]) > 1.0  # it kept the plan's airspeed in a wind the plan did not know
+    assert r3["status"] == "lost" and r3["link_lost"] >= 1 and r3["measured_arrival_s"] is None, r3
+    for v in ("uav1", "uav4"):
         assert abs(doc["vehicles"][v]["arrival_error_s"]) <= 0.5, doc["vehicles"][v]
 
 

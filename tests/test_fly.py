@@ -168,3 +168,25 @@ def test_progress_and_arrival_prediction_on_a_recorded_sitl_flight():
     left = remaining_timing(tr, p2.s, xy[k], True, w).time(rec["summary_vehicle"]["airspeed_mps"])
     print(f"predicted at half way {t[k] + left:.2f} s, flown {t_arr:.2f} s")
     assert t[k] + left == pytest.approx(t_arr, abs=1.0), (t[k] + left, t_arr)
+
+
+def test_live_table_rows_for_every_state():
+    """The live table (terminal or -v) renders waiting, released, arrived and lost vehicles."""
+    from gcs_planner.cli_link import _fly_row
+    from gcs_planner.mavlink.follow import VehicleFollow
+
+    rec, tr, t, xy = _recorded()
+    frame = LocalFrame.around(np.asarray(rec["path"]["geometry"]["coordinates"], float))
+    st = VehicleFollow(vid="p2", url="udpout:127.0.0.1:1", track=tr, wind=WindEstimate(np.array([4.7, 1.7])))
+    assert "connecting" in _fly_row(st, None, frame)
+    st.status, st.xy = "waiting", xy[0]
+    row = _fly_row(st, None, frame)
+    assert "waiting" in row and "plan" in row and "(plan)" in row
+    st.status, st.release_t, st.s = "released", 10.0, 500.0
+    st.predicted_error_s, st.cmd_eas, st.authority = 1.234, 24.5, "fastest"
+    row = _fly_row(st, 0.0, frame)
+    assert "+1.23" in row and "24.50" in row and "at max" in row
+    st.status, st.arrival_t = "arrived", 10.0 + tr.required_s + 0.07
+    assert "+0.07*" in _fly_row(st, 10.0, frame)
+    st.status, st.error = "lost", "no message for 8 s"
+    assert "no message for 8 s" in _fly_row(st, 10.0, frame)
