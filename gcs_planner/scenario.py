@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 import shapely
-from shapely.geometry import Point, Polygon, box
+from shapely.geometry import LineString, Point, Polygon, box
 from shapely.validation import explain_validity
 
 from .errors import ScenarioError
@@ -326,12 +326,8 @@ def parse_scenario(text: str | bytes | dict, source: str = "<scenario>") -> Scen
             doc = json.loads(text, parse_constant=_reject_constant)
         except (ValueError, RecursionError) as e:
             raise ScenarioError(f"not valid JSON: {e}", source) from None
-    try:
-        return _build(doc, source)
-    except ScenarioError:
-        raise
-    except (TypeError, KeyError, AttributeError, IndexError, ValueError, shapely.errors.GEOSException) as e:
-        raise ScenarioError(f"malformed scenario ({type(e).__name__}: {e})", source) from None
+    # only the validation itself raises ScenarioError: anything else is a bug (exit 1, with the traceback)
+    return _build(doc, source)
 
 
 def _reject_constant(name: str) -> float:
@@ -765,5 +761,69 @@ def summary(sc: Scenario) -> dict[str, Any]:
         "area_km": [round((x1 - x0) / 1000, 2), round((y1 - y0) / 1000, 2)],
         "area_km2": round(sc.area.area / 1e6, 2),
         "frame_origin_deg": [round(sc.frame.lon0_deg, 6), round(sc.frame.lat0_deg, 6)],
+        "centre_lat_lon_deg": [round(float(c), 6) for c in _centre_lat_lon(sc)],
         "wind": sc.mission.wind.as_dict(),
+        "vehicle_list": [{"id": v.id, "lat_lon_deg": [round(v.lat_deg, 6), round(v.lon_deg, 6)],
+                          "heading_deg": v.heading_deg, "speed_mps": v.type.speed_mps} for v in sc.vehicles],
+        "target_list": [{"id": t.id, "lat_lon_deg": [round(t.lat_deg, 6), round(t.lon_deg, 6)],
+                         "approach_headings_deg": list(t.approach_headings_deg), "vehicles": t.vehicles}
+                        for t in sc.targets],
+        "warnings": warnings(sc),
     }
+
+
+def _centre_lat_lon(sc: Scenario) -> tuple[float, float]:
+    c = sc.area.centroid
+    lon, lat = sc.frame.to_lonlat(c.x, c.y)
+    return float(lat), float(lon)
+
+
+def plural(n: int, word: str) -> str:
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def warnings(sc: Scenario) -> list[str]:
+    """Plausible mistakes that a valid file can still hold (``validate`` prints them; ``--strict`` fails)."""
+    out = []
+    heads = [v.heading_deg for v in sc.vehicles] + [h for t in sc.targets for h in t.approach_headings_deg]
+    if len(heads) >= 2 and max(heads) <= 2 * math.pi + 1e-9 and any(h != int(h) for h in heads):
+        out.append(f"every heading is at most {max(heads):.2f}: were they given in radians? headings are degrees "
+                   "(true, clockwise from north)")
+    for t in sc.targets:
+        hs = t.approach_headings_deg
+        for i in range(len(hs)):
+            for j in range(i + 1, len(hs)):
+                d = abs((hs[i] - hs[j] + 180.0) % 360.0 - 180.0)
+                if d < 10.0:
+                    out.append(f"target {t.id!r}: approach headings {hs[i]:g} and {hs[j]:g} deg are only {d:.1f} deg "
+                               "apart: the two aircraft converge side by side on the last leg")
+    x0, y0, x1, y1 = sc.area.bounds
+    short = min(x1 - x0, y1 - y0)
+    for vt in sc.vehicle_types():
+        radius = 1.0 / vt.max_curvature
+        if 4.0 * radius > short:
+            out.append(f"the minimum turn radius {radius:.0f} m (speed {vt.speed_mps:g} m/s, lateral acceleration "
+                       f"{vt.max_lateral_accel_mps2:g} m/s^2) is large against the area's {short / 1000:.1f} km side: "
+                       "a 180-degree turn needs about 2 radii, few network turns will fit")
+    # (what, where, vehicle type, direction of the straight leg it needs: ahead of a release, behind a target)
+    points = [(f"release point of {v.id!r}", v.xy, v.type, v.angle_rad) for v in sc.vehicles] + \
+        [(f"target {t.id!r}", t.xy, next(iter(sc.vehicle_types())), a + math.pi)
+         for t in sc.targets for a in t.approach_angles_rad]
+    seen = set()
+    for what, xy, vt, back in points:
+        p = Point(xy)
+        radius = 1.0 / vt.max_curvature
+        for o in sc.obstacles:
+            name = f"obstacle {o.id!r}" if o.id else f"obstacle feature {o.feature_index}"
+            polys = list(getattr(o.polygon, "geoms", [o.polygon]))
+            if any(Polygon(pg.exterior).contains(p) for pg in polys) and (what, name) not in seen:
+                seen.add((what, name))
+                out.append(f"{what} lies in a hole of {name}: it can only be reached through the hole's own gaps")
+                continue
+            # the straight approach (or departure) leg of one turn radius must be clear
+            leg = LineString([xy, (xy[0] + radius * math.cos(back), xy[1] + radius * math.sin(back))])
+            if leg.intersects(o.polygon) and (what, name) not in seen:
+                seen.add((what, name))
+                out.append(f"{what} is closer than one turn radius ({radius:.0f} m) to {name} along its "
+                           "heading: the straight leg it needs runs into the obstacle")
+    return out
