@@ -179,7 +179,8 @@ def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = D
     alt = veh.altitude_m
     alt_amsl = sc.mission.home_alt_amsl_m + alt
     v_cmd = v_true if speed_as_true else sc.mission.atmosphere.tas_to_eas(v_true, alt_amsl)
-    elon, elat, _ = GEOD.fwd(tgt.lon_deg, tgt.lat_deg, vp.approach_heading_deg, exit_m)
+    exit_used, exit_note = fit_exit_leg(sc, tgt, vp.approach_heading_deg, exit_m)
+    elon, elat, _ = GEOD.fwd(tgt.lon_deg, tgt.lat_deg, vp.approach_heading_deg, exit_used)
     items = [MissionItem(command=MAV_CMD_DO_CHANGE_SPEED, frame=MAV_FRAME_MISSION, param1=0.0, param2=v_cmd,
                          param3=-1.0)]
     k_at = np.abs(np.interp(s, tr.s, tr.curvature))
@@ -194,7 +195,7 @@ def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = D
     items.append(MissionItem(command=MAV_CMD_NAV_WAYPOINT, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT, param1=0.0,
                              param2=ACCEPT_RADIUS_M, param3=0.0, param4=NAN, x=float(elat), y=float(elon),
                              z=float(alt)))
-    warnings = []
+    warnings = [f"{vp.vehicle_id}: {exit_note}"] if exit_note else []
     if not AIRSPEED_WARN_RANGE[0] <= v_cmd <= AIRSPEED_WARN_RANGE[1]:
         warnings.append(f"{vp.vehicle_id}: commanded airspeed {v_cmd:.1f} m/s is outside the usual autopilot "
                         f"airspeed window {AIRSPEED_WARN_RANGE[0]:g}..{AIRSPEED_WARN_RANGE[1]:g} m/s "
@@ -203,6 +204,43 @@ def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = D
                           items=tuple(items), planned_speed_mps=vp.speed_mps, commanded_true_speed_mps=v_true,
                           commanded_speed_mps=v_cmd, polyline_length_m=poly_len, planned_length_m=vp.length_m,
                           arrival_time_s=t_arr, altitude_m=alt, target_index=target_index, warnings=tuple(warnings))
+
+
+EXIT_FRACTIONS = (1.0, 0.75, 0.5, 0.35, 0.25, 0.15, 0.1)
+
+
+def exit_leg_clear(sc, tgt, heading_deg: float, dist_m: float) -> str | None:
+    """What the straight exit leg past the target runs into (None when it stays inside the area, clear of
+    obstacles and threats)."""
+    from shapely.geometry import LineString, Point
+
+    elon, elat, _ = GEOD.fwd(tgt.lon_deg, tgt.lat_deg, heading_deg, dist_m)
+    ex, ey = sc.frame.to_xy(elon, elat)
+    leg = LineString([tgt.xy, (float(ex), float(ey))])
+    if not sc.area.buffer(1.0).contains(leg):
+        return "leaves the operating area"
+    for o in sc.obstacles:
+        if leg.intersects(o.polygon):
+            return f"crosses obstacle {o.id!r}" if o.id else f"crosses obstacle feature {o.feature_index}"
+    for t in sc.threats:
+        if leg.distance(Point(t.xy)) < t.radius_m:
+            return f"enters threat {t.id!r}" if t.id else f"enters threat feature {t.feature_index}"
+    return None
+
+
+def fit_exit_leg(sc, tgt, heading_deg: float, exit_m: float) -> tuple[float, str | None]:
+    """The exit distance to use: ``exit_m``, or the longest of a few shorter ones whose leg is clear.
+
+    Returns (distance, note for the operator or None)."""
+    first = exit_leg_clear(sc, tgt, heading_deg, exit_m)
+    if first is None:
+        return exit_m, None
+    for f in EXIT_FRACTIONS[1:]:
+        if exit_leg_clear(sc, tgt, heading_deg, exit_m * f) is None:
+            return exit_m * f, (f"the exit leg of {exit_m:g} m past {tgt.id} {first}: shortened to "
+                                f"{exit_m * f:.0f} m")
+    short = exit_m * EXIT_FRACTIONS[-1]
+    return short, f"the exit leg past {tgt.id} {first} even at {short:.0f} m: fly it with care (see --exit-distance)"
 
 
 def fleet_missions(plan: FleetPlan, **kwargs) -> list[VehicleMission]:

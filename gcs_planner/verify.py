@@ -50,6 +50,7 @@ def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -
     fr = sc.frame
     clr_geoms = [o.polygon for o in sc.obstacles]
     speed_as_true = bool(summary and summary.get("export", {}).get("speed_as_true"))
+    xtrack_tol = float((summary or {}).get("export", {}).get("xtrack_tol_m", 2.0))
     wind = sc.mission.wind
     res["figures"]["wind"] = wind.as_dict()
     arrivals = {}
@@ -137,8 +138,22 @@ def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -
         clear = [float(line.distance(g)) for g in clr_geoms]
         clear += [float(line.distance(Point(t.xy)) - t.radius_m) for t in sc.threats]
         rec["clearance_m"] = round(min(clear), 2) if clear else None
+        # the scenario's clearance, less what the waypoint polyline may cut inside a curve
+        need = sc.mission.clearance_m - xtrack_tol - 0.5
         if clear and min(clear) <= 0:
             fail(f"{vid}: path touches an obstacle or threat ({min(clear):.1f} m)")
+        elif clear and min(clear) < need:
+            fail(f"{vid}: path passes {min(clear):.1f} m from an obstacle or threat; the scenario asks for "
+                 f"{sc.mission.clearance_m:g} m (network.clearance_m, less the {xtrack_tol:g} m cross-track "
+                 "tolerance)")
+        # the exit leg past the target (to the last waypoint)
+        if len(ll) > ti + 1:
+            exit_leg = LineString(fr.points_xy(ll[ti:]))
+            if not sc.area.buffer(1.0).contains(exit_leg):
+                fail(f"{vid}: the exit leg past {tgt.id} leaves the operating area")
+            if any(exit_leg.intersects(g) for g in clr_geoms) or \
+                    any(exit_leg.distance(Point(t.xy)) < t.radius_m for t in sc.threats):
+                fail(f"{vid}: the exit leg past {tgt.id} enters an obstacle or threat")
         if not sc.area.buffer(1.0).contains(line):
             fail(f"{vid}: path leaves the operating area")
     if arrivals:

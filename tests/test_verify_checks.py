@@ -1,0 +1,71 @@
+"""verify looks at the exit leg and at the clearance the scenario asks for; plan shortens an exit leg that
+would run into an obstacle, a threat or out of the area."""
+
+from __future__ import annotations
+
+import json
+
+from gcs_planner.cli import main
+from gcs_planner.mavlink.files import read_plan, write_plan, write_waypoints
+
+from .conftest import small_doc
+
+
+def _plan(tmp_path, doc, name="out", quiet=True):
+    src = tmp_path / f"{name}.geojson"
+    src.write_text(json.dumps(doc))
+    d = tmp_path / name
+    rc = main(["plan", str(src), "--out", str(d), "--no-plots", *(["-q"] if quiet else [])])
+    return rc, d
+
+
+def _blocked_exit(doc):
+    # t2 (8.47, 47.37) is approached heading east (90): a wall 500 m east of it across the exit leg
+    wall = [[8.4765, 47.365], [8.478, 47.365], [8.478, 47.375], [8.4765, 47.375], [8.4765, 47.365]]
+    doc["features"].append({"type": "Feature", "properties": {"kind": "obstacle", "id": "wall"},
+                            "geometry": {"type": "Polygon", "coordinates": [wall]}})
+    return doc
+
+
+def test_an_exit_leg_into_an_obstacle_is_shortened_and_said(tmp_path, capsys):
+    rc, d = _plan(tmp_path, _blocked_exit(small_doc()), quiet=False)
+    assert rc == 0
+    err = capsys.readouterr().err
+    assert "the exit leg of 1000 m past t2 crosses obstacle 'wall': shortened to" in err, err
+    assert main(["verify", str(d), "-q"]) == 0
+
+
+def test_verify_fails_an_exit_leg_into_an_obstacle(tmp_path, capsys):
+    """The same scenario planned with the obstacle added afterwards: the files' exit leg crosses it."""
+    rc, d = _plan(tmp_path, small_doc())
+    assert rc == 0
+    (d / "scenario.geojson").write_text(json.dumps(_blocked_exit(small_doc())))
+    assert main(["verify", str(d), "-q"]) == 3
+    err = capsys.readouterr().err
+    assert "the exit leg past t2 enters an obstacle or threat" in err, err
+
+
+def test_verify_fails_an_exit_leg_out_of_the_area(tmp_path, capsys):
+    rc, d = _plan(tmp_path, small_doc())
+    assert rc == 0
+    summary = json.loads((d / "summary.json").read_text())
+    vid = next(v for v, r in summary["vehicles"].items() if r["target"] == "t2")
+    home, items, _ = read_plan(d / f"{vid}.plan")
+    last = items[-1]
+    items[-1] = type(last)(**{**{f: getattr(last, f) for f in last.__dataclass_fields__}, "y": 8.6})  # far east
+    write_plan(d / f"{vid}.plan", items, home, cruise_speed=50.0)
+    write_waypoints(d / f"{vid}.waypoints", items, home)
+    assert main(["verify", str(d), "-q"]) == 3
+    assert f"{vid}: the exit leg past t2 leaves the operating area" in capsys.readouterr().err
+
+
+def test_verify_checks_the_clearance_the_scenario_asks_for(tmp_path, capsys):
+    rc, d = _plan(tmp_path, small_doc())
+    assert rc == 0
+    assert main(["verify", str(d), "-q"]) == 0
+    doc = json.loads((d / "scenario.geojson").read_text())
+    doc["mission"]["network"]["clearance_m"] = 900  # more than any path keeps from the hill or the threat
+    (d / "scenario.geojson").write_text(json.dumps(doc))
+    assert main(["verify", str(d), "-q"]) == 3
+    err = capsys.readouterr().err
+    assert "the scenario asks for 900 m (network.clearance_m" in err, err
