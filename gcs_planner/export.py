@@ -217,6 +217,21 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
                                                                             if it.param2 > 0 and it.command == 16), 0.0)
                                                        for vm in missions}}
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+        # the same checks as `verify`, on the files themselves, before anything is moved in
+        from .verify import verify_dir
+
+        t_check = time.perf_counter()
+        check = verify_dir(plan.scenario, tmp)
+        if check["failures"]:
+            from .errors import InfeasibleError
+
+            n = len(check["failures"])
+            raise InfeasibleError(f"the planned files fail {n} of verify's checks, so nothing was written: "
+                                  + "; ".join(check["failures"][:5]) + (" ..." if n > 5 else "")
+                                  + ". This is a bug in gcs-planner: please report it with the scenario")
+        summary["checked_before_write"] = {"by": "verify", "failures": 0,
+                                           "seconds": round(time.perf_counter() - t_check, 4)}
+        (tmp / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
         _move_in(tmp, out_dir)
     finally:
         if tmp.exists():

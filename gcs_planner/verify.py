@@ -51,6 +51,12 @@ def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -
     clr_geoms = [o.polygon for o in sc.obstacles]
     speed_as_true = bool(summary and summary.get("export", {}).get("speed_as_true"))
     xtrack_tol = float((summary or {}).get("export", {}).get("xtrack_tol_m", 2.0))
+    tm = (summary or {}).get("timing_model") or {}
+    geo_factor = {vid: r["geometric_commanded_speed_mps"] / r["commanded_speed_mps"]
+                  for vid, r in (tm.get("vehicles") or {}).items()
+                  if r.get("commanded_speed_mps") and r.get("geometric_commanded_speed_mps")}
+    if geo_factor:
+        res["figures"]["timing_model"] = tm.get("model")
     wind = sc.mission.wind
     res["figures"]["wind"] = wind.as_dict()
     arrivals = {}
@@ -97,8 +103,11 @@ def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -
         herr = min(abs((h_arr - h + 180) % 360 - 180) for h in tgt.approach_headings_deg)
         az, _, seg = GEOD.inv(ll[:ti, 0], ll[:ti, 1], ll[1:ti + 1, 0], ll[1:ti + 1, 1])
         v = speeds[:ti]
+        # a timing model scaled the commanded speed so that the autopilot's corners take the planned time:
+        # the geometric timing of the files is that of the geometric speed it started from
+        vg = v * geo_factor.get(vid, 1.0)
         # ground speed on every leg's course in the scenario's wind (= the airspeed in still air)
-        gs = v if wind.calm else ground_speed_true(v, np.asarray(az), wind)
+        gs = vg if wind.calm else ground_speed_true(vg, np.asarray(az), wind)
         t_arr = float(np.sum(seg / gs))
         arrivals[vid] = t_arr
         vt = veh.type

@@ -69,3 +69,46 @@ def test_verify_checks_the_clearance_the_scenario_asks_for(tmp_path, capsys):
     assert main(["verify", str(d), "-q"]) == 3
     err = capsys.readouterr().err
     assert "the scenario asks for 900 m (network.clearance_m" in err, err
+
+
+def test_plan_never_writes_files_that_fail_verify(tmp_path, capsys, monkeypatch):
+    """plan runs verify's checks on the finished files before it moves them in: a failure is exit 3 and
+    leaves the previous output exactly as it was."""
+    import gcs_planner.verify as verify
+
+    rc, d = _plan(tmp_path, small_doc())
+    assert rc == 0
+    before = {p.name: p.read_bytes() for p in d.iterdir()}
+    assert json.loads((d / "summary.json").read_text())["checked_before_write"]["failures"] == 0
+    real = verify.verify_dir
+
+    def failing(sc, out_dir, **kw):
+        res = real(sc, out_dir, **kw)
+        res["failures"].append("a: one waypoint turns 10.0 deg (max 10)")
+        return res
+
+    monkeypatch.setattr(verify, "verify_dir", failing)
+    src = tmp_path / "out.geojson"
+    assert main(["plan", str(src), "--out", str(d), "--no-plots", "--seed", "7", "--json"]) == 3
+    err = json.loads(capsys.readouterr().out)["error"]["message"]
+    assert "fail 1 of verify's checks, so nothing was written: a: one waypoint turns 10.0 deg" in err
+    assert {p.name: p.read_bytes() for p in d.iterdir()} == before
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out")]
+
+
+def test_plans_over_seeds_and_speeds_pass_verify(tmp_path):
+    """25, 50 and 100 m/s (turn radius 250 m ... 1 km) at five seeds each: every plan is written (its own
+    pre-write check passed) and re-verifies from the files."""
+    import copy
+
+    base = small_doc()
+    for speed in (25, 50, 100):
+        for seed in range(1, 6):
+            doc = copy.deepcopy(base)
+            a = speed / 10.0  # turn radius v^2 / a = 10 v: 250 m at 25 m/s, 1 km at 100 m/s
+            doc["mission"]["vehicle"].update(speed_mps=speed, max_lateral_accel_mps2=a,
+                                             maneuver_lateral_accels_mps2=[a, a / 2])
+            doc["mission"]["network"]["seed"] = seed
+            rc, d = _plan(tmp_path, doc, name=f"v{speed}s{seed}")
+            assert rc == 0, (speed, seed)
+            assert main(["verify", str(d), "-q"]) == 0, (speed, seed)
