@@ -174,7 +174,9 @@ def cmd_verify(args, out: Output) -> int:
     out.text("figures: " + json.dumps(res["figures"]))
     for f in res["failures"]:
         print(f"FAIL {f}", file=sys.stderr)
-    out.text(f"{len(res['failures'])} failures")
+    from .scenario import plural
+
+    out.text(plural(len(res["failures"]), "failure"))
     return EXIT_OK if not res["failures"] else EXIT_INFEASIBLE
 
 

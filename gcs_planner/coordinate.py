@@ -478,7 +478,8 @@ def plan_mission(sc: Scenario, *, lines: int | None = None, seed: int | None = N
               "or moving the release points or targets")
     if last_cut[0] or last_cut[1]:
         advice = "cut off from the network: " + _cut_reason(last_cut) + "; " + advice
-    raise InfeasibleError(f"no feasible coordinated plan after {len(attempts)} attempts: {reasons}. "
+    n_att = f"{len(attempts)} attempt" + ("" if len(attempts) == 1 else "s")
+    raise InfeasibleError(f"no feasible coordinated plan after {n_att}: {reasons}. "
                           f"What to change: {advice}", attempts)
 
 
