@@ -229,8 +229,8 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
             raise InfeasibleError(f"the planned files fail {n} of verify's checks, so nothing was written: "
                                   + "; ".join(check["failures"][:5]) + (" ..." if n > 5 else "")
                                   + ". This is a bug in gcs-planner: please report it with the scenario")
-        summary["checked_before_write"] = {"by": "verify", "failures": 0,
-                                           "seconds": round(time.perf_counter() - t_check, 4)}
+        summary["checked_before_write"] = {"by": "verify", "failures": 0}
+        summary["timings_s"]["verify"] = round(time.perf_counter() - t_check, 4)  # timings stay in timings_s
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
         _move_in(tmp, out_dir)
     finally:
