@@ -11,27 +11,57 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import shapely  # noqa: E402
 
-COLORS = ["#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#7f7f7f"]
-CRITICAL = "#d62728"
+COLORS = ["#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#7f7f7f",
+          "#d62728"]
 META = {"Software": "gcs-planner"}
+
+
+def vehicle_color(sc, vid: str) -> str:
+    """One colour per vehicle, the same in every picture (by the vehicle's place in the scenario)."""
+    ids = [v.id for v in sc.vehicles]
+    return COLORS[(ids.index(vid) if vid in ids else 0) % len(COLORS)]
+
+
+def _save(fig, path) -> None:
+    fig.savefig(path, metadata=META)
+    plt.close(fig)
 
 
 def _km(a):
     return np.asarray(a) / 1000.0
 
 
+def _polygon_path(poly):
+    """A matplotlib path of a polygon with its holes (drawn as holes, not filled)."""
+    from matplotlib.path import Path as MPath
+
+    verts, codes = [], []
+    for ring in [poly.exterior, *poly.interiors]:
+        c = _km(np.asarray(ring.coords))
+        verts.extend(c.tolist())
+        codes.extend([MPath.MOVETO] + [MPath.LINETO] * (len(c) - 2) + [MPath.CLOSEPOLY])
+    return MPath(verts, codes)
+
+
 def _scene(ax, sc) -> None:
+    """Area, obstacles (holes left open) and threats, each named."""
+    from matplotlib.patches import PathPatch
+
     ex = np.asarray(sc.area.exterior.coords)
     ax.plot(_km(ex[:, 0]), _km(ex[:, 1]), color="0.4", lw=1.0)
+    label = dict(fontsize=7, ha="center", va="center", zorder=2, color="0.15",
+                 bbox=dict(boxstyle="round,pad=0.1", fc="white", ec="none", alpha=0.6))
     for o in sc.obstacles:
         for part in shapely.get_parts(o.polygon):
-            c = np.asarray(part.exterior.coords)
-            ax.fill(_km(c[:, 0]), _km(c[:, 1]), color="0.55", alpha=0.8, lw=0)
+            ax.add_patch(PathPatch(_polygon_path(part), facecolor="0.55", alpha=0.8, lw=0, zorder=1))
+        p = o.polygon.representative_point()
+        ax.text(_km(p.x), _km(p.y), o.id or f"obstacle feature {o.feature_index}", **label)
     for t in sc.threats:
         a = np.linspace(0, 2 * np.pi, 120)
         ax.fill(_km(t.xy[0] + t.radius_m * np.cos(a)), _km(t.xy[1] + t.radius_m * np.sin(a)), color="#f4a3a3",
                 alpha=0.6, lw=0)
         ax.plot(_km(t.xy[0] + t.radius_m * np.cos(a)), _km(t.xy[1] + t.radius_m * np.sin(a)), color="#c44", lw=0.6)
+        ax.text(_km(t.xy[0]), _km(t.xy[1]), t.id or f"threat feature {t.feature_index}", **label)
 
 
 def _scale_bar(ax, sc) -> None:
@@ -76,9 +106,9 @@ def plot_map(plan, path: str | Path, network: bool = False, flown: dict | None =
             from matplotlib.collections import LineCollection
 
             ax.add_collection(LineCollection(segs / 1000.0, colors="0.85", linewidths=0.3, zorder=0))
-    for k, vp in enumerate(plan.vehicles):
+    for vp in plan.vehicles:
         tr = vp.trajectory
-        col = CRITICAL if vp.critical else COLORS[k % len(COLORS)]
+        col = vehicle_color(sc, vp.vehicle_id)
         lw = 2.4 if vp.critical else 1.5
         ax.plot(_km(tr.x), _km(tr.y), color=col, lw=lw, label=f"{vp.vehicle_id} -> {vp.target_id}"
                 + (" (critical)" if vp.critical else ""), zorder=3)
@@ -119,21 +149,20 @@ def plot_map(plan, path: str | Path, network: bool = False, flown: dict | None =
                  fontsize=10)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     fig.tight_layout()
-    fig.savefig(path, metadata=META)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_timeline(plan, path: str | Path) -> None:
     """Distance to the target over time for every vehicle (the paper's second figure)."""
     sc = plan.scenario
     fig, ax = plt.subplots(figsize=(9, 4.8), dpi=110)
-    for k, vp in enumerate(plan.vehicles):
+    for vp in plan.vehicles:
         tr = vp.trajectory
         t = np.linspace(0, vp.arrival_time_s, 400)
         pos = tr.position_at(t)
         tx, ty = sc.target(vp.target_id).xy
         d = np.hypot(pos[:, 0] - tx, pos[:, 1] - ty)
-        col = CRITICAL if vp.critical else COLORS[k % len(COLORS)]
+        col = vehicle_color(sc, vp.vehicle_id)
         ax.plot(t, d / 1000, color=col, lw=2.2 if vp.critical else 1.4, label=f"{vp.vehicle_id} -> {vp.target_id}")
     if plan.arrival == "sequential":
         order = sorted(plan.vehicles, key=lambda v: v.arrival_time_s)
@@ -161,8 +190,7 @@ def plot_timeline(plan, path: str | Path) -> None:
                  fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, metadata=META)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_flight(sc, planned_paths: dict, flight_doc: dict, tracks: dict, path: str | Path) -> None:
@@ -170,8 +198,8 @@ def plot_flight(sc, planned_paths: dict, flight_doc: dict, tracks: dict, path: s
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(14, 5.8), dpi=100, gridspec_kw={"width_ratios": [2.6, 1]})
     _scene(ax, sc)
     vids = list(flight_doc["vehicles"])
-    for k, vid in enumerate(vids):
-        col = COLORS[k % len(COLORS)]
+    for vid in vids:
+        col = vehicle_color(sc, vid)
         if vid in planned_paths:
             pp = planned_paths[vid]
             ax.plot(_km(pp[:, 0]), _km(pp[:, 1]), color=col, lw=1.6, label=f"{vid} planned")
@@ -194,7 +222,7 @@ def plot_flight(sc, planned_paths: dict, flight_doc: dict, tracks: dict, path: s
     ax.set_title(f"{sc.mission.name}: flown vs planned — {extra}, min separation {fl['min_separation_m']:.0f} m",
                  fontsize=10)
     errs = [flight_doc["vehicles"][v]["error_s"] or 0.0 for v in vids]
-    bx.barh(vids, errs, color=[COLORS[k % len(COLORS)] for k in range(len(vids))])
+    bx.barh(vids, errs, color=[vehicle_color(sc, v) for v in vids])
     tol = flight_doc["settings"]["arrival_tolerance_s"]
     for s in (-tol, tol):
         bx.axvline(s, color="r", ls=":", lw=1)
@@ -204,5 +232,4 @@ def plot_flight(sc, planned_paths: dict, flight_doc: dict, tracks: dict, path: s
     bx.set_title(f"timing error (tolerance ±{tol:g} s)", fontsize=10)
     bx.invert_yaxis()
     fig.tight_layout()
-    fig.savefig(path, metadata=META)
-    plt.close(fig)
+    _save(fig, path)

@@ -38,3 +38,49 @@ def test_no_plots_option(tmp_path):
     out = tmp_path / "np"
     assert main(["plan", str(MISSIONS[0]), "--out", str(out), "-q", "--no-plots"]) == 0
     assert not (out / "map.png").exists() and not (out / "timeline.png").exists()
+
+
+def test_pictures_draw_holes_name_obstacles_and_keep_each_vehicle_colour(tmp_path, monkeypatch):
+    """Captured figures: an obstacle with a hole is a path with two rings (the hole stays open), obstacles
+    and threats carry their names, and a vehicle has the same colour on the map, the timeline and the
+    flight picture (the critical one too: it is drawn thicker, not recoloured)."""
+    import json
+
+    from matplotlib.colors import to_hex
+    from matplotlib.patches import PathPatch
+
+    import gcs_planner.plot as plot
+    from gcs_planner import load_scenario
+
+    from .conftest import small_doc
+
+    doc = small_doc()
+    outer = [[8.42, 47.36], [8.445, 47.36], [8.445, 47.38], [8.42, 47.38], [8.42, 47.36]]
+    inner = [[8.428, 47.365], [8.437, 47.365], [8.437, 47.375], [8.428, 47.375], [8.428, 47.365]]
+    doc["features"].append({"type": "Feature", "properties": {"kind": "obstacle", "id": "ring"},
+                            "geometry": {"type": "Polygon", "coordinates": [outer, inner]}})
+    src = tmp_path / "s.geojson"
+    src.write_text(json.dumps(doc))
+    figs = {}
+
+    def keep(fig, path):
+        figs[str(path).rsplit("/", 1)[-1]] = fig
+
+    monkeypatch.setattr(plot, "_save", keep)
+    out = tmp_path / "o"
+    assert main(["plan", str(src), "--out", str(out), "-q"]) == 0
+    assert main(["simulate", str(out), "-q"]) == 0
+    mp, tl, fl = figs["map.png"].axes[0], figs["timeline.png"].axes[0], figs["flight.png"].axes[0]
+    rings = [p for p in mp.patches if isinstance(p, PathPatch)]
+    assert sorted(int((p.get_path().codes == 1).sum()) for p in rings) == [1, 2]  # MOVETO per ring: the hole
+    names = {t.get_text() for t in mp.texts}
+    assert {"hill", "ring", "sam"} <= names
+
+    def colour(ax, vid, suffix):
+        line = next(ln for ln in ax.get_lines() if ln.get_label().startswith(vid + suffix))
+        return to_hex(line.get_color())
+
+    sc = load_scenario(src)
+    for vid in ("a", "b"):
+        c = colour(mp, vid, " ->")
+        assert c == colour(tl, vid, " ->") == colour(fl, vid, " planned") == plot.vehicle_color(sc, vid)
