@@ -10,6 +10,7 @@ the safety distance to vehicles already fixed. Attempts fall back automatically 
 from __future__ import annotations
 
 import math
+import re
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -103,11 +104,16 @@ class _Fixed:
 
 
 class _Conflict(Exception):
-    def __init__(self, vid: str, reason: str, pair: tuple[int, int] | None) -> None:
+    """Why one vehicle found no path: ``kind`` ("window", "separation") and the advice that would help."""
+
+    def __init__(self, vid: str, reason: str, pair: tuple[int, int] | None, kind: str = "window",
+                 advice: str = "") -> None:
         super().__init__(reason)
         self.vid = vid
         self.reason = reason
         self.pair = pair
+        self.kind = kind
+        self.advice = advice
 
 
 def attempt_schedule(seed: int, lines: int) -> list[tuple[int, int]]:
@@ -266,12 +272,14 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
     if len(cands) == 0:
         if w_xy is None:
             raise _Conflict(vid, f"{vid}: no network path of length {lo:.0f}..{hi:.0f} m to {key.split('#')[0]}",
-                            None)
-        raise _Conflict(vid, _wind_miss(vid, key, t_req, vtype, wind, trees, lp, goal), None)
+                            None, "window", _window_advice(lp, lo, hi, goal, vtype))
+        raise _Conflict(vid, _wind_miss(vid, key, t_req, vtype, wind, trees, lp, goal), None, "window",
+                        "the speed_tolerance named above, a weaker wind or more network lines")
     dsafe = sc.mission.safety_distance_m
     dreq = sc.mission.required_separation_m  # + the tracking margin of both aircraft
     va_lo, va_hi = airspeed_window(vtype)
     worst = {}
+    best_sep = 0.0  # the largest distance a rejected candidate kept from the vehicle it came too close to
     out_of_window = 0
     for n_tried, p in enumerate(cands[:budget]):
         verts = trees.path_via(vid, key, int(p))
@@ -292,16 +300,37 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
             d, _ = closest_approach(smp, f.samples, ex)
             if d < dreq:
                 worst[f.vid] = worst.get(f.vid, 0) + 1
+                best_sep = max(best_sep, d)
                 ok = False
                 break
         if ok:
             return int(p), verts, pts, v, n_tried + 1
     if not worst:  # in wind: no candidate's airspeed fell inside the window
-        raise _Conflict(vid, _wind_miss(vid, key, t_req, vtype, wind, trees, lp, goal), None)
+        raise _Conflict(vid, _wind_miss(vid, key, t_req, vtype, wind, trees, lp, goal), None, "window",
+                        "the speed_tolerance named above, a weaker wind or more network lines")
     who = ", ".join(f"{k} ({n}x)" for k, n in sorted(worst.items(), key=lambda kv: -kv[1]))
     extra = f" ({out_of_window} more need an airspeed outside the window in the wind)" if out_of_window else ""
+    margin = dreq - dsafe
+    allowed = best_sep - margin
+    advice = (f"a safety_distance_m of at most {max(allowed, 0.0):.0f} m would let the best of them pass"
+              + (f" (with the tracking margins of {margin / 2:g} m)" if margin > 0 else "")
+              + "; or more network lines, or moving the release points or targets apart")
     raise _Conflict(vid, f"{vid}: all {min(len(cands), budget) - out_of_window} closest candidate paths come closer "
-                         f"than {dreq:.0f} m to {who}{extra}", None)
+                         f"than {dreq:.0f} m to {who}, the best keeps {best_sep:.0f} m{extra}", None, "separation",
+                    advice)
+
+
+def _window_advice(lp: np.ndarray, lo: float, hi: float, goal: float, vtype: VehicleType) -> str:
+    """Still air: the speed tolerance the closest path length would need."""
+    finite = lp[np.isfinite(lp)]
+    if len(finite) == 0:
+        return "the target is not reachable in this network: more lines, or moving it"
+    near = float(finite[np.argmin(np.abs(finite - goal))])
+    ratio = near / goal  # the window v0 (1 -/+ tol)(1 +/- SPEED_MARGIN) must reach this length
+    need = ratio / (1 - SPEED_MARGIN) - 1.0 if ratio >= 1.0 else 1.0 - ratio / (1 + SPEED_MARGIN)
+    tol = math.ceil(need * 1e4 + 1e-9) / 1e4
+    return (f"the closest path ({near:.0f} m) needs mission.vehicle.speed_tolerance >= {tol:.4f} "
+            f"(now {vtype.speed_tolerance:g}), or more network lines")
 
 
 def _wind_miss(vid: str, key: str, t_req: float, vtype: VehicleType, wind, trees: Trees, lp: np.ndarray,
@@ -437,6 +466,7 @@ def plan_mission(sc: Scenario, *, lines: int | None = None, seed: int | None = N
                     break
                 except _Conflict as c:
                     conflict = c
+                    rec["cause"] = {"kind": c.kind, "vehicle": c.vid, "reason": c.reason, "advice": c.advice}
                     failed = getattr(c, "vehicle_index", None)
                     if progress:
                         progress(f"attempt {rec['attempt']}: {c.reason}")
@@ -472,15 +502,32 @@ def plan_mission(sc: Scenario, *, lines: int | None = None, seed: int | None = N
                              vehicles=tuple(plans), min_separation_m=float(dmin), min_separation_pair=pair,
                              networks=tuple(nets.values()), attempts=tuple(attempts),
                              timings_s={k: round(v, 4) for k, v in timings.items()}, lines=lines_k, seed=seed_k)
-    reasons = "; ".join(f"attempt {r['attempt']} (seed {r['seed']}, {r['lines']} lines): {r['reason']}"
-                        for r in attempts)
-    advice = ("try a smaller safety_distance_m, more network lines (--lines), a larger speed_tolerance, "
-              "or moving the release points or targets")
-    if last_cut[0] or last_cut[1]:
-        advice = "cut off from the network: " + _cut_reason(last_cut) + "; " + advice
+    raise InfeasibleError(infeasible_message(attempts, last_cut), attempts)
+
+
+def infeasible_message(attempts: list[dict], last_cut: tuple[list[str], list[str]]) -> str:
+    """The attempts grouped by cause: one line per distinct cause with its count and its advice."""
+    groups: dict[tuple, dict] = {}
+    for r in attempts:
+        cause = r.get("cause") or {"kind": "assignment", "vehicle": "", "reason": r["reason"], "advice": ""}
+        # the same vehicle failing the same way (the numbers differ between networks)
+        key = (cause["kind"], cause["vehicle"], re.sub(r"[\d.]+", "#", cause["reason"]))
+        g = groups.setdefault(key, {"n": 0, "cause": cause, "attempts": []})
+        g["n"] += 1
+        g["attempts"].append(r["attempt"])
+    seeds = sorted({r["seed"] for r in attempts})
+    lines = sorted({r["lines"] for r in attempts})
     n_att = f"{len(attempts)} attempt" + ("" if len(attempts) == 1 else "s")
-    raise InfeasibleError(f"no feasible coordinated plan after {n_att}: {reasons}. "
-                          f"What to change: {advice}", attempts)
+    out = [f"no feasible coordinated plan after {n_att} (seeds {', '.join(map(str, seeds))}; "
+           f"{', '.join(map(str, lines))} lines). Causes:"]
+    for g in sorted(groups.values(), key=lambda g: -g["n"]):
+        c = g["cause"]
+        where = "attempt" + ("" if g["n"] == 1 else "s") + " " + ", ".join(map(str, g["attempts"]))
+        out.append(f"  - {c['reason']} ({where})" + (f" -> {c['advice']}" if c["advice"] else ""))
+    if last_cut[0] or last_cut[1]:
+        out.append("  - cut off from the network: " + _cut_reason(last_cut)
+                   + " -> move them away from obstacles and threats, or more network lines")
+    return "\n".join(out)
 
 
 def _cut_reason(cut: tuple[list[str], list[str]]) -> str:
