@@ -31,6 +31,7 @@ from .wind import PathTiming, segment_headings
 # re-derived from its own length) stays inside the tolerance too
 SPEED_MARGIN = 0.002
 MAX_CANDIDATES = 500
+POLYLINE_XTRACK_M = 2.0  # the exported waypoints' default cross-track tolerance (mission.DEFAULT_XTRACK_TOL_M)
 NO_PATH_PENALTY_S = 1e7  # tie-rule cost of a pair with no prolonged path in its speed window
 ASSIGNMENTS_PER_NETWORK = 3
 ORDERS_PER_ASSIGNMENT = 4
@@ -276,7 +277,9 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
         raise _Conflict(vid, _wind_miss(vid, key, t_req, vtype, wind, trees, lp, goal), None, "window",
                         "the speed_tolerance named above, a weaker wind or more network lines")
     dsafe = sc.mission.safety_distance_m
-    dreq = sc.mission.required_separation_m  # + the tracking margin of both aircraft
+    # + the tracking margin of both aircraft, + the waypoint polylines' cross-track tolerance of both: the files
+    # (and every verifier) fly the chords, not the curves
+    dreq = sc.mission.required_separation_m + 2.0 * POLYLINE_XTRACK_M
     va_lo, va_hi = airspeed_window(vtype)
     worst = {}
     best_sep = 0.0  # the largest distance a rejected candidate kept from the vehicle it came too close to
@@ -313,7 +316,8 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
     margin = dreq - dsafe
     allowed = best_sep - margin
     advice = (f"a safety_distance_m of at most {max(allowed, 0.0):.0f} m would let the best of them pass"
-              + (f" (with the tracking margins of {margin / 2:g} m)" if margin > 0 else "")
+              + (f" (paths are planned {margin:g} m further apart: the tracking margins and the waypoints' "
+                 "cross-track tolerance of both aircraft)" if margin > 0 else "")
               + "; or more network lines, or moving the release points or targets apart")
     raise _Conflict(vid, f"{vid}: all {min(len(cands), budget) - out_of_window} closest candidate paths come closer "
                          f"than {dreq:.0f} m to {who}, the best keeps {best_sep:.0f} m{extra}", None, "separation",

@@ -39,8 +39,10 @@ def test_separation_causes_name_the_pair_and_the_distance_the_geometry_allows(tm
     rc, _ = _plan(tmp_path, lambda m: m.update(safety_distance_m=3000), "--no-fallback")
     assert rc == 3
     err = capsys.readouterr().err
-    m = re.search(r"  - (p\d): all \d+ closest candidate paths come closer than 3000 m to (p\d)[^,]*, the best keeps "
+    m = re.search(r"  - (p\d): all \d+ closest candidate paths come closer than 3004 m to (p\d)[^,]*, the best keeps "
                   r"(\d+) m \(attempt 1\) -> a safety_distance_m of at most (\d+) m would let the best of them pass",
                   err)
     assert m, err
-    assert m.group(1) != m.group(2) and m.group(3) == m.group(4) and 0 < int(m.group(3)) < 3000
+    # paths are planned 4 m further apart than the safety distance (both polylines' 2 m cross-track tolerance)
+    assert m.group(1) != m.group(2) and abs(int(m.group(4)) - (int(m.group(3)) - 4)) <= 1 and 0 < int(m.group(3)) < 3000
+    assert "planned 4 m further apart" in err
