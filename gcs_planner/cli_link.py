@@ -368,11 +368,12 @@ def add_link_commands(add) -> None:
 
 # ----------------------------------------------------------------------------- fly
 def _fly_row(st, start: float | None, frame) -> str:
-    to_go = (st.track.length_m - st.s) / 1000.0 if st.release_t is not None else None
-    if st.release_t is None and st.xy is not None:
-        import numpy as np
-
-        to_go = (float(np.hypot(*(st.track.release_xy - st.xy))) + st.track.length_m) / 1000.0
+    if st.release_t is not None:
+        to_go = (st.track.length_m - st.s) / 1000.0
+    elif st.xy is not None:  # still on the way to the release point
+        to_go = (math.dist(st.track.release_xy, st.xy) + st.track.length_m) / 1000.0
+    else:
+        to_go = None
     err = "" if st.predicted_error_s is None else f"{st.predicted_error_s:+7.2f}"
     if st.arrival_t is not None and start is not None:
         err = f"{st.arrival_t - start - st.track.required_s:+7.2f}*"
@@ -388,10 +389,11 @@ def cmd_fly(args, out) -> int:
     import threading
 
     from .errors import EXIT_INFEASIBLE, EXIT_LINK
-    from .fly import load_tracks, planned_wind_xy
+    from .fly import load_tracks
     from .mavlink.follow import FleetClock, VehicleFollow, follower_threads, predicted_min_separation
     from .mavlink.link import read_signing_key
     from .scenario import load_scenario
+    from .wind import local_wind_vector
 
     d = Path(args.dir)
     for name in ("scenario.geojson", "summary.json", "paths.geojson"):
@@ -415,7 +417,7 @@ def cmd_fly(args, out) -> int:
     stop = threading.Event()
     threads = follower_threads(states, clock, sc, sysids=_sysids(args), signing_key=key,
                                heartbeat_s=args.heartbeat_timeout, restore=args.restore, stop=stop,
-                               planned_wind_xy=planned_wind_xy(sc))
+                               planned_wind_xy=local_wind_vector(sc.mission.wind, sc.frame))
     for t in threads:
         t.start()
     mission_s = max(tr.required_s for tr in tracks.values())

@@ -324,15 +324,20 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
                     advice)
 
 
+def _tolerance_needed(ratio: float) -> float:
+    """The speed_tolerance (rounded up to 1e-4) whose window v0 (1 -/+ tol)(1 +/- SPEED_MARGIN) reaches
+    ``ratio`` x nominal (an airspeed, or a still-air path length over the goal length)."""
+    need = ratio / (1 - SPEED_MARGIN) - 1.0 if ratio >= 1.0 else 1.0 - ratio / (1 + SPEED_MARGIN)
+    return math.ceil(need * 1e4 + 1e-9) / 1e4
+
+
 def _window_advice(lp: np.ndarray, lo: float, hi: float, goal: float, vtype: VehicleType) -> str:
     """Still air: the speed tolerance the closest path length would need."""
     finite = lp[np.isfinite(lp)]
     if len(finite) == 0:
         return "the target is not reachable in this network: more lines, or moving it"
     near = float(finite[np.argmin(np.abs(finite - goal))])
-    ratio = near / goal  # the window v0 (1 -/+ tol)(1 +/- SPEED_MARGIN) must reach this length
-    need = ratio / (1 - SPEED_MARGIN) - 1.0 if ratio >= 1.0 else 1.0 - ratio / (1 + SPEED_MARGIN)
-    tol = math.ceil(need * 1e4 + 1e-9) / 1e4
+    tol = _tolerance_needed(near / goal)
     return (f"the closest path ({near:.0f} m) needs mission.vehicle.speed_tolerance >= {tol:.4f} "
             f"(now {vtype.speed_tolerance:g}), or more network lines")
 
@@ -349,14 +354,11 @@ def _wind_miss(vid: str, key: str, t_req: float, vtype: VehicleType, wind, trees
         return head + f" ({tname} is not reachable)"
     p = int(finite[np.argmin(np.abs(lp[finite] - goal))])
     pts = path_points(trees.net, trees.path_via(vid, key, p))
-    need = path_timing(pts, trees.net.wind_xy).airspeed_needed(t_req, wind.speed_mps * 1.0001 + 1e-3,
+    need = path_timing(pts, trees.net.wind_xy).airspeed_for(t_req, wind.speed_mps * 1.0001 + 1e-3,
                                                                        10.0 * vtype.speed_mps)
     if not np.isfinite(need):
         return head
-    # the window v0 (1 -/+ tol)(1 +/- SPEED_MARGIN) must reach the needed airspeed
-    ratio = need / vtype.speed_mps
-    tol = ratio / (1 - SPEED_MARGIN) - 1.0 if ratio >= 1.0 else 1.0 - ratio / (1 + SPEED_MARGIN)
-    tol = math.ceil(tol * 1e4 + 1e-9) / 1e4
+    tol = _tolerance_needed(need / vtype.speed_mps)
     return (head + f": the closest path needs {need:.3f} m/s (mission.vehicle.speed_tolerance >= {tol:.4f} "
             "would allow it; so would a weaker wind or more network lines)")
 

@@ -46,7 +46,7 @@ def summary_dict(plan: FleetPlan, missions: list[VehicleMission], export_s: floa
             "ground_speed_mps": [_round(gmin, 3), _round(gmax, 3)],
         })
         if not sc.mission.wind.calm:
-            vehicles[vp.vehicle_id]["equivalent_length_m"] = _round(vp.deviation_m + vp.goal_length_m, 3)
+            vehicles[vp.vehicle_id]["equivalent_length_m"] = _round(vp.equivalent_length_m, 3)
     nets = plan.networks
     net = {
         "lines": int(sum(n.stats["lines"] for n in nets)),

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .scenario import Scenario
+from .trajectory import shared_target_exemption
 from .wind import PathTiming, Wind, local_wind_vector, wind_from_local
 
 COMMAND_INTERVAL_S = 2.0
@@ -270,10 +271,6 @@ class SpeedCommander:
                              f"({self.lo_eas:.2f} > {self.hi_eas:.2f} m/s)")
 
 
-def planned_wind_xy(sc: Scenario) -> np.ndarray:
-    return local_wind_vector(sc.mission.wind, sc.frame)
-
-
 def wind_xy_from_message(direction_deg: float, speed: float, frame) -> np.ndarray:
     """ArduPilot's WIND message (direction the wind comes from, speed) as a local vector."""
     return local_wind_vector(Wind(float(direction_deg) % 360.0, max(float(speed), 0.0)), frame)
@@ -302,8 +299,9 @@ def measured_separation(tracks: dict[str, np.ndarray], arrivals: dict[str, float
         for b in ids[i + 1:]:
             d = np.hypot(*(pos[a] - pos[b]).T)
             ok = alive[a] & alive[b]
-            if np.hypot(*(targets[a] - targets[b])) < 1.0:
-                ok &= ~((np.hypot(*(pos[a] - targets[a]).T) < dsafe) & (np.hypot(*(pos[b] - targets[b]).T) < dsafe))
+            ex = shared_target_exemption(pos[a], pos[b], targets[a], targets[b], dsafe)
+            if ex is not None:
+                ok &= ~ex
             if ok.any():
                 k = int(np.argmin(np.where(ok, d, np.inf)))
                 if d[k] < best:

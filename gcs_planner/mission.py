@@ -174,7 +174,7 @@ def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = D
     if wind.calm:
         v_true = poly_len / t_arr
     else:  # the one true airspeed that flies the waypoint legs (their geodesic courses) in t_arr in the wind
-        v_true = PathTiming(np.asarray(seg), np.asarray(az), wind=wind).airspeed_needed(
+        v_true = PathTiming(np.asarray(seg), np.asarray(az), wind=wind).airspeed_for(
             t_arr, wind.speed_mps * 1.0001 + 1e-3, 10.0 * veh.type.speed_mps)
     alt = veh.altitude_m
     alt_amsl = sc.mission.home_alt_amsl_m + alt
@@ -209,14 +209,11 @@ def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = D
 EXIT_FRACTIONS = (1.0, 0.75, 0.5, 0.35, 0.25, 0.15, 0.1)
 
 
-def exit_leg_clear(sc, tgt, heading_deg: float, dist_m: float) -> str | None:
-    """What the straight exit leg past the target runs into (None when it stays inside the area, clear of
-    obstacles and threats)."""
-    from shapely.geometry import LineString, Point
+def leg_conflict(sc, leg) -> str | None:
+    """What a flown line (local frame) runs into: None when it stays inside the area, clear of obstacles
+    and threats; else "leaves the operating area", "crosses obstacle ...", "enters threat ..."."""
+    from shapely.geometry import Point
 
-    elon, elat, _ = GEOD.fwd(tgt.lon_deg, tgt.lat_deg, heading_deg, dist_m)
-    ex, ey = sc.frame.to_xy(elon, elat)
-    leg = LineString([tgt.xy, (float(ex), float(ey))])
     if not sc.area.buffer(1.0).contains(leg):
         return "leaves the operating area"
     for o in sc.obstacles:
@@ -226,6 +223,15 @@ def exit_leg_clear(sc, tgt, heading_deg: float, dist_m: float) -> str | None:
         if leg.distance(Point(t.xy)) < t.radius_m:
             return f"enters threat {t.id!r}" if t.id else f"enters threat feature {t.feature_index}"
     return None
+
+
+def exit_leg_clear(sc, tgt, heading_deg: float, dist_m: float) -> str | None:
+    """What the straight exit leg past the target runs into (see leg_conflict)."""
+    from shapely.geometry import LineString
+
+    elon, elat, _ = GEOD.fwd(tgt.lon_deg, tgt.lat_deg, heading_deg, dist_m)
+    ex, ey = sc.frame.to_xy(elon, elat)
+    return leg_conflict(sc, LineString([tgt.xy, (float(ex), float(ey))]))
 
 
 def fit_exit_leg(sc, tgt, heading_deg: float, exit_m: float) -> tuple[float, str | None]:

@@ -13,7 +13,7 @@ from .errors import MissionFormatError
 from .geodesy import GEOD, Atmosphere
 from .mavlink.encode import compare_missions
 from .mavlink.files import read_plan, read_waypoints
-from .mission import mission_legs
+from .mission import leg_conflict, mission_legs
 from .scenario import Scenario
 from .wind import ground_speed_true
 
@@ -157,12 +157,11 @@ def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -
                  "tolerance)")
         # the exit leg past the target (to the last waypoint)
         if len(ll) > ti + 1:
-            exit_leg = LineString(fr.points_xy(ll[ti:]))
-            if not sc.area.buffer(1.0).contains(exit_leg):
+            problem = leg_conflict(sc, LineString(fr.points_xy(ll[ti:])))
+            if problem == "leaves the operating area":
                 fail(f"{vid}: the exit leg past {tgt.id} leaves the operating area")
-            if any(exit_leg.intersects(g) for g in clr_geoms) or \
-                    any(exit_leg.distance(Point(t.xy)) < t.radius_m for t in sc.threats):
-                fail(f"{vid}: the exit leg past {tgt.id} enters an obstacle or threat")
+            elif problem is not None:
+                fail(f"{vid}: the exit leg past {tgt.id} enters an obstacle or threat ({problem})")
         if not sc.area.buffer(1.0).contains(line):
             fail(f"{vid}: path leaves the operating area")
     if arrivals:

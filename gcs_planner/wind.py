@@ -71,13 +71,9 @@ def ground_speed(va, course_rad, w: np.ndarray) -> np.ndarray:
 
 
 def ground_speed_true(va, course_deg, wind: Wind) -> np.ndarray:
-    """Ground speed along true courses (deg from north), e.g. geodesic azimuths of exported legs."""
-    e, n = wind.true_vector()
-    c = np.radians(np.asarray(course_deg, float))
-    te, tn = np.sin(c), np.cos(c)
-    along = e * te + n * tn
-    cross = -e * tn + n * te
-    return along + np.sqrt(np.maximum(np.asarray(va, float) ** 2 - cross**2, 0.0))
+    """Ground speed along true courses (deg from north), e.g. geodesic azimuths of exported legs: the same
+    triangle in an east/north frame (course angle 90 deg - true course)."""
+    return ground_speed(va, np.pi / 2 - np.radians(np.asarray(course_deg, float)), np.asarray(wind.true_vector()))
 
 
 def segment_headings(heading: np.ndarray) -> np.ndarray:
@@ -105,18 +101,13 @@ class PathTiming:
         return float(np.sum(self.ds / self.ground_speeds(va)))
 
     def airspeed_for(self, t_req: float, lo: float, hi: float) -> float:
-        """The true airspeed in [lo, hi] that flies the path in ``t_req``; nan when none does."""
+        """The true airspeed in [lo, hi] that flies the path in ``t_req``; nan when none does (a wide
+        [lo, hi] asks what the path needs whatever the speed window)."""
         t_lo, t_hi = self.time(lo), self.time(hi)  # slowest airspeed -> longest time
         if not t_hi <= t_req <= t_lo:
             return float("nan")
         if t_lo == t_hi:
             return float(lo)
-        return float(brentq(lambda v: self.time(v) - t_req, lo, hi, xtol=1e-9, rtol=1e-12))
-
-    def airspeed_needed(self, t_req: float, lo: float, hi: float) -> float:
-        """The airspeed in (lo, hi) the path needs for ``t_req`` whatever the speed window (nan if none)."""
-        if not self.time(hi) <= t_req <= self.time(lo):
-            return float("nan")
         return float(brentq(lambda v: self.time(v) - t_req, lo, hi, xtol=1e-9, rtol=1e-12))
 
 

@@ -33,6 +33,7 @@ from gcs_planner.mission import MissionItem
 from gcs_planner.scenario import load_scenario
 from gcs_planner.sim.flight import planned_paths_of
 from gcs_planner.sim.live import crossing_time
+from gcs_planner.trajectory import shared_target_exemption
 
 from .ardupilot import ArduPlaneFleet
 
@@ -224,10 +225,9 @@ def _aligned_separation(tracks, targets: dict | None = None, dsafe: float = 0.0)
     for i, a in enumerate(vids):
         for b in vids[i + 1:]:
             dd = np.hypot(*(pos[a] - pos[b]).T)
-            if targets and np.hypot(*(np.subtract(targets[a], targets[b]))) < 1.0:
-                near_a = np.hypot(*(pos[a] - targets[a]).T) < dsafe
-                near_b = np.hypot(*(pos[b] - targets[b]).T) < dsafe
-                dd = np.where(near_a & near_b, np.nan, dd)
+            ex = shared_target_exemption(pos[a], pos[b], targets[a], targets[b], dsafe) if targets else None
+            if ex is not None:
+                dd = np.where(ex, np.nan, dd)
             if np.all(np.isnan(dd)):
                 continue
             m = float(np.nanmin(dd))

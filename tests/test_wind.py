@@ -72,7 +72,7 @@ def test_airspeed_solve_is_exact_and_honours_the_window():
     va = pt.airspeed_for(t_nom * 1.03, 22.5, 27.5)
     assert pt.time(va) == pytest.approx(t_nom * 1.03, rel=1e-10) and va < 25.0
     assert math.isnan(pt.airspeed_for(t_nom * 1.5, 22.5, 27.5))  # would need to fly slower than 22.5
-    assert pt.airspeed_needed(t_nom * 1.5, 6.71, 250.0) < 22.5
+    assert pt.airspeed_for(t_nom * 1.5, 6.71, 250.0) < 22.5
 
 
 # ---------------------------------------------------------------- the network in wind

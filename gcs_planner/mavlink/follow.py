@@ -29,6 +29,7 @@ from ..fly import (
     remaining_timing,
     wind_xy_from_message,
 )
+from ..trajectory import shared_target_exemption
 from .link import Link, result_text
 
 MAV_CMD_DO_CHANGE_SPEED = 178
@@ -335,10 +336,9 @@ def predicted_min_separation(states: dict[str, VehicleFollow], dsafe: float, hor
     for i, a in enumerate(ids):
         for b in ids[i + 1:]:
             d = np.hypot(*(fut[a] - fut[b]).T)
-            ta, tb = states[a].track.target_xy, states[b].track.target_xy
-            if np.hypot(*(ta - tb)) < 1.0:
-                near = (np.hypot(*(fut[a] - ta).T) < dsafe) & (np.hypot(*(fut[b] - tb).T) < dsafe)
-                d = np.where(near, np.inf, d)
+            ex = shared_target_exemption(fut[a], fut[b], states[a].track.target_xy, states[b].track.target_xy, dsafe)
+            if ex is not None:
+                d = np.where(ex, np.inf, d)
             m = float(d.min())
             if m < best:
                 best, pair = m, (a, b)

@@ -29,6 +29,14 @@ class FlightResult:
     ok: bool
 
 
+def in_scenario_wind(params: AutopilotParams, sc: Scenario, force: bool = False) -> AutopilotParams:
+    """The params flying the scenario's wind, unless they already carry a wind of their own (a caller's
+    local-frame vector) and ``force`` is not set."""
+    if any(params.wind_mps) and not force:
+        return params
+    return dataclasses.replace(params, wind_mps=tuple(float(x) for x in local_wind_vector(sc.mission.wind, sc.frame)))
+
+
 def fleet_sim_for(sc: Scenario, missions: dict[str, list[MissionItem]], params: AutopilotParams
                   ) -> tuple[FleetSim, list[str], list[np.ndarray], list[np.ndarray]]:
     """A FleetSim of every vehicle's mission items (waypoints projected into the scenario's frame)."""
@@ -199,10 +207,7 @@ def simulate_dir(out_dir: str | Path, scenario: str | Path | None = None, params
         err.exit_code = 2
         raise err
     sc = with_overrides(load_scenario(scen), wind=wind)
-    params = params or AutopilotParams()
-    if wind is not None or not any(params.wind_mps):
-        params = dataclasses.replace(params, wind_mps=tuple(float(x) for x in local_wind_vector(sc.mission.wind,
-                                                                                                sc.frame)))
+    params = in_scenario_wind(params or AutopilotParams(), sc, force=wind is not None)
     summary = json.loads((d / "summary.json").read_text()) if (d / "summary.json").exists() else {}
     missions, assigned, planned = {}, {}, {}
     for v in sc.vehicles:

@@ -19,8 +19,7 @@ import dataclasses
 from ..errors import GcsPlannerError
 from ..mission import MAV_CMD_DO_CHANGE_SPEED, VehicleMission
 from ..scenario import Scenario
-from ..wind import local_wind_vector
-from .flight import simulate_missions
+from .flight import in_scenario_wind, simulate_missions
 from .model import AutopilotParams
 
 TIMING_MODELS = ("geometric", "arduplane")
@@ -53,9 +52,7 @@ def compensate(sc: Scenario, missions: list[VehicleMission], assigned: dict[str,
     Returns the new missions and a report: per vehicle the geometric and the compensated speeds,
     the model's arrival before and after, and the model's largest cross-track distance.
     """
-    if not any(params.wind_mps):  # the model flies in the scenario's wind
-        params = dataclasses.replace(params, wind_mps=tuple(float(x) for x in local_wind_vector(sc.mission.wind,
-                                                                                                sc.frame)))
+    params = in_scenario_wind(params, sc)  # the model flies in the scenario's wind
     planned = {vm.vehicle_id: vm.arrival_time_s for vm in missions}
     current = {vm.vehicle_id: vm for vm in missions}
     first: dict | None = None
