@@ -237,9 +237,8 @@ class VehicleFollower(threading.Thread):
         # release crossing: the line through the release point across the release heading
         if st.release_t is None:
             rel = line_coords(xy, tr.release_xy, tr.release_angle)
-            if self.prev_rel is not None and self.prev_rel[1] < 0 <= rel[0] and abs(rel[1]) < RELEASE_LATERAL_M:
-                f = -self.prev_rel[1] / (rel[0] - self.prev_rel[1])
-                st.release_t = self.prev_rel[0] + f * (t - self.prev_rel[0])
+            st.release_t = _crossing(self.prev_rel, t, rel, RELEASE_LATERAL_M)
+            if st.release_t is not None:
                 st.status = "released"
                 self.clock.try_start(st.release_t, f"release of {st.vid}")
                 self.force_next = True  # the mission's own DO_CHANGE_SPEED has just run: command again
@@ -253,9 +252,8 @@ class VehicleFollower(threading.Thread):
         # arrival: the target line, near the end of the path
         if st.release_t is not None and st.arrival_t is None and st.s >= tr.length_m - ARRIVAL_PROGRESS_M:
             tg = line_coords(xy, tr.target_xy, tr.target_angle)
-            if self.prev_tgt is not None and self.prev_tgt[1] < 0 <= tg[0] and abs(tg[1]) < ARRIVAL_LATERAL_M:
-                f = -self.prev_tgt[1] / (tg[0] - self.prev_tgt[1])
-                st.arrival_t = self.prev_tgt[0] + f * (t - self.prev_tgt[0])
+            st.arrival_t = _crossing(self.prev_tgt, t, tg, ARRIVAL_LATERAL_M)
+            if st.arrival_t is not None:
                 st.status = "arrived"
                 st.restore_pending = self.restore
             self.prev_tgt = (t, tg[0])
@@ -301,6 +299,16 @@ class VehicleFollower(threading.Thread):
         self.st.commands.append(rec)
         self.pending = rec
         self._send_cmd(MAV_CMD_DO_CHANGE_SPEED, [0.0, float(eas), -1.0, 0.0, 0.0, 0.0, 0.0])
+
+
+def _crossing(prev: tuple[float, float] | None, t: float, now: tuple[float, float], max_lateral_m: float
+              ) -> float | None:
+    """The time a track crossed a line between the previous fix ``prev`` (t, along) and this one (along,
+    lateral), interpolated; None if it did not cross (forwards, within ``max_lateral_m``)."""
+    if prev is None or not prev[1] < 0 <= now[0] or abs(now[1]) >= max_lateral_m:
+        return None
+    f = -prev[1] / (now[0] - prev[1])
+    return prev[0] + f * (t - prev[0])
 
 
 def follower_threads(states: dict[str, VehicleFollow], clock: FleetClock, sc, *, sysids: dict[str, int],
