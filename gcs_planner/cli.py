@@ -166,8 +166,13 @@ def cmd_verify(args, out: Output) -> int:
         raise _usage(f"no scenario: give --scenario (no {scen})")
     from .scenario import with_overrides
 
+    from .manifest import checked_dir
+
+    check = checked_dir(d, "verify", warn=out.warn)
     sc = with_overrides(load_scenario(scen), wind=wind_arg(args.wind))
     res = verify_dir(sc, d)
+    res["figures"]["manifest"] = ("none" if check.manifest is None else
+                                  {"files": len(check.manifest["files"]), "changed": list(check.changed)})
     out.emit_json(res)
     for vid, r in res["vehicles"].items():
         out.text(f"{vid}: " + ", ".join(f"{k}={v}" for k, v in r.items()))

@@ -18,6 +18,10 @@ def cmd_simulate(args, out) -> int:
     params = AutopilotParams(l1_period_s=args.l1_period, l1_damping=args.l1_damping, wp_radius_m=args.wp_radius,
                              speed_time_constant_s=args.speed_tau, dt_s=args.dt)
     d = Path(args.dir)
+    if d.is_dir():
+        from .manifest import checked_dir
+
+        checked_dir(d, "simulate", warn=out.warn)
     res, sc = simulate_dir(d, args.scenario, params, args.arrival_tol, args.format, wind=wind_arg(args.wind))
     (d / "flight.json").write_text(json.dumps(res.doc, indent=2, allow_nan=False) + "\n")
     if not args.no_plots:
@@ -73,14 +77,23 @@ def _usage(msg: str):
     return e
 
 
-def _fleet_jobs(d: Path, links: dict[str, str]):
+def _fleet_jobs(d: Path, links: dict[str, str], out=None, allow_changed: bool = False):
+    from .manifest import checked_dir
     from .mavlink.files import read_mission_file
 
-    jobs = []
-    for vid, url in links.items():
+    if not d.is_dir():
+        raise _usage(f"{d} is not a directory")
+    files = {}
+    for vid in links:
         f = d / f"{vid}.plan"
         if not f.exists():
             f = d / f"{vid}.waypoints"
+        files[vid] = f
+    checked_dir(d, "upload", vehicles=list(links), warn=out.warn if out is not None else None,
+                refuse_changed=() if allow_changed else tuple(f.name for f in files.values()))
+    jobs = []
+    for vid, url in links.items():
+        f = files[vid]
         if not f.exists():
             raise _usage(f"no mission file for vehicle {vid!r} in {d} (expected {vid}.plan or {vid}.waypoints)")
         home, items = read_mission_file(f)
@@ -115,7 +128,7 @@ def cmd_upload(args, out) -> int:
     links = _links(args)
     if not links:
         raise _usage("give at least one --link VEHICLE=URL")
-    jobs = _fleet_jobs(d, links)
+    jobs = _fleet_jobs(d, links, out, args.allow_changed)
     key = read_signing_key(args.signing_key) if args.signing_key else None
     if args.backend == "mavsdk":
         if key is not None:
@@ -337,6 +350,9 @@ def add_link_commands(add) -> None:
     sp.add_argument("--attempts", type=int, default=3,
                     help="whole-transfer attempts per vehicle when a transfer breaks off or reads back wrong; a "
                          "refusal with a result code is not retried (default 3)")
+    sp.add_argument("--allow-changed", action="store_true",
+                    help="upload mission files edited since `plan` wrote them (manifest.json's SHA-256 differs); "
+                         "without it such files are refused, since nothing verified them")
 
     sp = add("practice", "start simulated aircraft behind MAVLink endpoints, one per vehicle of a planned DIR "
                          "(UDP ports PORT, PORT+1, ... on 127.0.0.1), to try upload, download and start without "
@@ -404,6 +420,9 @@ def cmd_fly(args, out) -> int:
         raise _usage("give at least one --link VEHICLE=URL")
     if args.tolerance <= 0 or args.time_factor <= 0:
         raise _usage("--tolerance and --time-factor must be > 0")
+    from .manifest import checked_dir
+
+    checked_dir(d, "fly", vehicles=list(links), warn=out.warn)
     sc = load_scenario(d / "scenario.geojson")
     summary = json.loads((d / "summary.json").read_text())
     tracks = load_tracks(d, sc, summary)

@@ -216,7 +216,7 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
                              "curve_accept_radius_m": {vm.vehicle_id: next((it.param2 for it in vm.items
                                                                             if it.param2 > 0 and it.command == 16), 0.0)
                                                        for vm in missions}}
-        (tmp / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+        _write_summary(tmp, summary)
         # the same checks as `verify`, on the files themselves, before anything is moved in
         from .verify import verify_dir
 
@@ -230,13 +230,24 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
                                   + "; ".join(check["failures"][:5]) + (" ..." if n > 5 else "")
                                   + ". This is a bug in gcs-planner: please report it with the scenario")
         summary["checked_before_write"] = {"by": "verify", "failures": 0}
-        summary["timings_s"]["verify"] = round(time.perf_counter() - t_check, 4)  # timings stay in timings_s
-        (tmp / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+        summary["timings_s"]["verify"] = round(time.perf_counter() - t_check, 4)
+        _write_summary(tmp, summary)
+        from .manifest import write_manifest
+
+        write_manifest(tmp, [vm.vehicle_id for vm in missions])
         _move_in(tmp, out_dir)
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
     return summary
+
+
+def _write_summary(d: Path, summary: dict) -> None:
+    """summary.json holds the plan's figures only, so the same input gives byte-identical files;
+    how long each phase took goes to timings.json (left out of the manifest)."""
+    figures = {k: v for k, v in summary.items() if k != "timings_s"}
+    (d / "summary.json").write_text(json.dumps(figures, indent=2, allow_nan=False) + "\n")
+    (d / "timings.json").write_text(json.dumps({"timings_s": summary.get("timings_s", {})}, indent=2) + "\n")
 
 
 def _move_in(tmp: Path, out_dir: Path) -> None:

@@ -17,6 +17,7 @@ import pytest
 
 from gcs_planner.cli import main
 from gcs_planner.geodesy import GEOD
+from gcs_planner.manifest import write_manifest
 from gcs_planner.mavlink.files import read_plan, write_plan, write_waypoints
 from gcs_planner.mission import MissionItem
 from gcs_planner.scenario import load_scenario
@@ -42,6 +43,7 @@ def _with_lead_in(plan_dir, out_dir, stagger_s: dict[str, float]):
         items = [lead] + list(items)
         write_plan(out_dir / f"{v.id}.plan", items, home, cruise_speed=v.type.speed_mps)
         write_waypoints(out_dir / f"{v.id}.waypoints", items, home)
+    write_manifest(out_dir, [v.id for v in sc.vehicles])  # a new set of files: the plan plus lead-ins
     return sc
 
 

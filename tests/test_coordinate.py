@@ -337,23 +337,20 @@ def test_plan_cli_writes_summary_and_is_deterministic(tmp_path, capsys):
     assert main(["plan", str(scen), "--out", str(tmp_path / "a"), "--no-plots"]) == 0
     assert main(["plan", str(scen), "--out", str(tmp_path / "b"), "--no-plots", "--quiet"]) == 0
     s = json.loads((tmp_path / "a" / "summary.json").read_text())
-    for k in ("mission_time_s", "arrival", "vehicles", "min_separation_m", "network", "attempts", "timings_s"):
+    for k in ("mission_time_s", "arrival", "vehicles", "min_separation_m", "network", "attempts"):
         assert k in s
-    assert set(s["timings_s"]) >= {"network", "search", "assign", "coordinate", "export", "total"}
+    assert "timings_s" not in s  # timings are kept apart, so that summary.json is byte-identical
+    t = json.loads((tmp_path / "a" / "timings.json").read_text())["timings_s"]
+    assert set(t) >= {"network", "search", "assign", "coordinate", "export", "verify", "total"}
     assert set(s["network"]) >= {"lines", "vertices", "edges"}
     for v in s["vehicles"].values():
         assert set(v) >= {"target", "length_m", "speed_mps", "arrival_time_s"}
     files_a = sorted(f.name for f in (tmp_path / "a").iterdir())
     assert files_a == sorted(f.name for f in (tmp_path / "b").iterdir())
+    assert "manifest.json" in files_a and "timings.json" in files_a
     for f in files_a:
-        ta = (tmp_path / "a" / f).read_bytes()
-        tb = (tmp_path / "b" / f).read_bytes()
-        if f == "summary.json":
-            ja, jb = json.loads(ta), json.loads(tb)
-            ja.pop("timings_s"), jb.pop("timings_s")
-            assert ja == jb
-        else:
-            assert ta == tb, f
+        if f != "timings.json":
+            assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
     out = capsys.readouterr().out
     assert "mission time" in out
 

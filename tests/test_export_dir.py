@@ -25,10 +25,76 @@ def test_replan_leaves_no_stale_files(tmp_path):
 def test_failed_plan_keeps_the_old_directory(tmp_path):
     out = tmp_path / "out"
     assert main(["plan", str(ROOT / "missions" / "sitl3seq.geojson"), "--out", str(out), "--no-plots", "-q"]) == 0
-    before = sorted(f.name for f in out.iterdir())
+    before = {f.name: f.read_bytes() for f in out.iterdir()}
     doc = small_doc()
     doc["mission"]["safety_distance_m"] = 50000  # infeasible
     p = tmp_path / "bad.geojson"
     p.write_text(json.dumps(doc))
     assert main(["plan", str(p), "--out", str(out), "--no-plots", "-q", "--no-fallback"]) == 3
-    assert sorted(f.name for f in out.iterdir()) == before
+    assert {f.name: f.read_bytes() for f in out.iterdir()} == before  # every file, byte for byte
+
+
+def _planned(tmp_path):
+    out = tmp_path / "out"
+    assert main(["plan", str(ROOT / "missions" / "sitl3seq.geojson"), "--out", str(out), "--no-plots", "-q"]) == 0
+    return out
+
+
+def test_manifest_lists_every_file_with_its_digest(tmp_path):
+    import hashlib
+
+    out = _planned(tmp_path)
+    m = json.loads((out / "manifest.json").read_text())
+    names = {f.name for f in out.iterdir()} - {"manifest.json", "timings.json"}
+    assert set(m["files"]) == names
+    for name, rec in m["files"].items():
+        data = (out / name).read_bytes()
+        assert rec == {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+    assert m["vehicles"] == {v: [f"{v}.plan", f"{v}.waypoints"] for v in ("s1", "s2", "s3")}
+
+
+def test_commands_refuse_a_mission_file_the_plan_did_not_write(tmp_path, capsys):
+    out = _planned(tmp_path)
+    (out / "s9.plan").write_bytes((out / "s1.plan").read_bytes())  # a stale vehicle copied in
+    link = ["--link", "s1=udpout:127.0.0.1:9", "--heartbeat-timeout", "0.5"]
+    for argv in (["verify", str(out)], ["simulate", str(out), "--no-plots"], ["upload", str(out), *link]):
+        capsys.readouterr()
+        assert main(argv + ["-q"]) == 2, argv
+        err = capsys.readouterr().err
+        assert "s9.plan" in err and "not in manifest.json" in err, (argv, err)
+    (out / "s9.plan").unlink()
+    # uploading a vehicle the plan does not have is refused before any link is opened
+    assert main(["upload", str(out), "--link", "s9=udpout:127.0.0.1:9", "-q"]) == 2
+    assert "s9 is not in this plan" in capsys.readouterr().err
+
+
+def test_missing_mission_file_is_named(tmp_path, capsys):
+    out = _planned(tmp_path)
+    (out / "s2.waypoints").unlink()
+    assert main(["verify", str(out), "-q"]) == 2
+    assert "listed in manifest.json but missing: s2.waypoints" in capsys.readouterr().err
+
+
+def test_an_edited_mission_is_refused_by_upload_and_reported_by_verify(tmp_path, capsys):
+    out = _planned(tmp_path)
+    (out / "s1.plan").write_text((out / "s1.plan").read_text().replace('"cruiseSpeed"', '"cruiseSpeed" ', 1))
+    assert main(["upload", str(out), "--link", "s1=udpout:127.0.0.1:9", "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "changed since `plan` wrote it" in err and "s1.plan" in err and "--allow-changed" in err
+    # another vehicle's file is not what s2's upload sends: it gets as far as the (dead) link
+    assert main(["upload", str(out), "--link", "s2=udpout:127.0.0.1:9", "--heartbeat-timeout", "0.5", "-q"]) == 4
+    assert main(["upload", str(out), "--link", "s1=udpout:127.0.0.1:9", "--heartbeat-timeout", "0.5",
+                 "--allow-changed", "-q"]) == 4
+    capsys.readouterr()
+    assert main(["verify", str(out), "--json"]) == 0  # the edit is harmless; verify checks what is there
+    cap = capsys.readouterr()
+    assert json.loads(cap.out)["figures"]["manifest"]["changed"] == ["s1.plan"]
+    assert "changed since `plan` wrote them: s1.plan" in cap.err
+
+
+def test_directory_without_manifest_is_used_with_a_warning(tmp_path, capsys):
+    out = _planned(tmp_path)
+    (out / "manifest.json").unlink()
+    capsys.readouterr()
+    assert main(["verify", str(out)]) == 0
+    assert "no manifest.json" in capsys.readouterr().err

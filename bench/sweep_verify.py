@@ -1,0 +1,105 @@
+#!/usr/bin/env python3
+"""Plan every bundled mission at many seeds (and the small test layout at 25, 50 and 100 m/s) and check
+each written directory with `gcs-planner verify` and, when given, an external verifier.
+
+    python3 bench/sweep_verify.py [--seeds 1-20] [--external-verifier PATH/verify_plan.py]
+
+The external verifier is run as ``python3 PATH SCENARIO DIR``; exit 0 counts as a pass. Prints one
+row per mission with passes, refusals (plan exit 3: no coordinated plan, nothing written) and
+failures, and lists every failure with the verifier's first lines. Exit 1 if any written plan fails.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+
+def _seeds(text: str) -> list[int]:
+    lo, _, hi = text.partition("-")
+    return list(range(int(lo), int(hi or lo) + 1))
+
+
+def _speed_docs() -> dict[str, dict]:
+    """The test layout (tests/conftest.small_doc) at 25, 50 and 100 m/s, turn radius 10 v."""
+    sys.path.insert(0, str(ROOT))
+    from tests.conftest import small_doc
+
+    out = {}
+    for v in (25, 50, 100):
+        doc = copy.deepcopy(small_doc())
+        a = v / 10.0
+        doc["mission"]["vehicle"].update(speed_mps=v, max_lateral_accel_mps2=a, maneuver_lateral_accels_mps2=[a, a / 2])
+        out[f"small@{v}"] = doc
+    return out
+
+
+def main() -> int:
+    from gcs_planner.cli import main as cli
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", default="1-20", help="seed range, e.g. 1-20 (default)")
+    ap.add_argument("--external-verifier", metavar="PATH", help="a second verifier: python3 PATH SCENARIO DIR")
+    ap.add_argument("--missions", nargs="*", help="mission names (default: all of missions/ and small@25/50/100)")
+    a = ap.parse_args()
+    seeds = _seeds(a.seeds)
+    scenarios: dict[str, dict] = {p.stem: json.loads(p.read_text()) for p in sorted((ROOT / "missions").glob("*.geojson"))}
+    scenarios |= _speed_docs()
+    if a.missions:
+        scenarios = {k: v for k, v in scenarios.items() if k in a.missions}
+    rows, failures = [], []
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, doc in scenarios.items():
+            counts = {"planned": 0, "refused": 0, "ours": 0, "external": 0}
+            for seed in seeds:
+                d = copy.deepcopy(doc)
+                d.setdefault("mission", {}).setdefault("network", {})["seed"] = seed
+                scen = Path(tmp) / f"{name}-{seed}.geojson"
+                scen.write_text(json.dumps(d))
+                out = Path(tmp) / f"{name}-{seed}"
+                rc = cli(["plan", str(scen), "--out", str(out), "--no-plots", "-q"])
+                if rc == 3:
+                    counts["refused"] += 1
+                    continue
+                if rc != 0:
+                    failures.append(f"{name} seed {seed}: plan exit {rc}")
+                    continue
+                counts["planned"] += 1
+                if cli(["verify", str(out), "-q"]) == 0:
+                    counts["ours"] += 1
+                else:
+                    failures.append(f"{name} seed {seed}: gcs-planner verify failed")
+                if a.external_verifier:
+                    r = subprocess.run([sys.executable, a.external_verifier, str(out / "scenario.geojson"), str(out)],
+                                       capture_output=True, text=True)
+                    if r.returncode == 0:
+                        counts["external"] += 1
+                    else:
+                        head = " | ".join((r.stdout + r.stderr).strip().splitlines()[-3:])
+                        failures.append(f"{name} seed {seed}: external verifier exit {r.returncode}: {head}")
+            rows.append((name, counts))
+            print(f"{name}: {counts}", file=sys.stderr, flush=True)
+    print(f"\n{len(seeds)} seeds ({a.seeds}) per mission, {time.perf_counter() - t0:.0f} s\n")
+    ext = " | external verifier" if a.external_verifier else ""
+    print(f"| mission | planned | refused (exit 3) | gcs-planner verify{ext} |")
+    print("| --- | --- | --- | --- |" + (" --- |" if ext else ""))
+    for name, c in rows:
+        print(f"| {name} | {c['planned']} | {c['refused']} | {c['ours']}/{c['planned']}"
+              + (f" | {c['external']}/{c['planned']}" if ext else "") + " |")
+    for f in failures:
+        print("FAIL " + f)
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
