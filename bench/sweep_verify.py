@@ -2,7 +2,7 @@
 """Plan every bundled mission at many seeds (and the small test layout at 25, 50 and 100 m/s) and check
 each written directory with `gcs-planner verify` and, when given, an external verifier.
 
-    python3 bench/sweep_verify.py [--seeds 1-20] [--external-verifier PATH/verify_plan.py]
+    python3 bench/sweep_verify.py [--seeds 1-20] [--external-verifier PATH/verify_plan.py] [--write]
 
 The external verifier is run as ``python3 PATH SCENARIO DIR``; exit 0 counts as a pass. Prints one
 row per mission with passes, refusals (plan exit 3: no coordinated plan, nothing written) and
@@ -50,6 +50,7 @@ def main() -> int:
     ap.add_argument("--seeds", default="1-20", help="seed range, e.g. 1-20 (default)")
     ap.add_argument("--external-verifier", metavar="PATH", help="a second verifier: python3 PATH SCENARIO DIR")
     ap.add_argument("--missions", nargs="*", help="mission names (default: all of missions/ and small@25/50/100)")
+    ap.add_argument("--write", action="store_true", help="write the table into docs/results.md")
     a = ap.parse_args()
     seeds = _seeds(a.seeds)
     scenarios: dict[str, dict] = {p.stem: json.loads(p.read_text()) for p in sorted((ROOT / "missions").glob("*.geojson"))}
@@ -89,15 +90,28 @@ def main() -> int:
                         failures.append(f"{name} seed {seed}: external verifier exit {r.returncode}: {head}")
             rows.append((name, counts))
             print(f"{name}: {counts}", file=sys.stderr, flush=True)
-    print(f"\n{len(seeds)} seeds ({a.seeds}) per mission, {time.perf_counter() - t0:.0f} s\n")
     ext = " | external verifier" if a.external_verifier else ""
-    print(f"| mission | planned | refused (exit 3) | gcs-planner verify{ext} |")
-    print("| --- | --- | --- | --- |" + (" --- |" if ext else ""))
+    lines = [f"Every plan `plan` wrote at seeds {a.seeds}, checked by `gcs-planner verify`"
+             + (" and by an external verifier" if ext else "") + f" ({time.perf_counter() - t0:.0f} s; "
+             "`python3 bench/sweep_verify.py`; small@V: the test layout at V m/s, turn radius 10 V).", "",
+             f"| mission | planned | refused (exit 3) | gcs-planner verify{ext} |",
+             "| --- | --- | --- | --- |" + (" --- |" if ext else "")]
     for name, c in rows:
-        print(f"| {name} | {c['planned']} | {c['refused']} | {c['ours']}/{c['planned']}"
-              + (f" | {c['external']}/{c['planned']}" if ext else "") + " |")
+        lines.append(f"| {name} | {c['planned']} | {c['refused']} | {c['ours']}/{c['planned']}"
+                     + (f" | {c['external']}/{c['planned']}" if ext else "") + " |")
+    firsts = {}
+    for f in failures:
+        firsts.setdefault(f.split(" seed ")[0], f)
+    if firsts:
+        lines += ["", "First failure of each mission:", ""] + [f"- {f}" for f in firsts.values()]
+    text = "\n".join(lines)
+    print("\n" + text)
     for f in failures:
         print("FAIL " + f)
+    if a.write:
+        from sections import replace_section
+
+        replace_section(ROOT / "docs" / "results.md", "verify-sweep", "## Verification sweep\n\n" + text)
     return 1 if failures else 0
 
 

@@ -335,7 +335,8 @@ def _reject_constant(name: str) -> float:
 
 
 def _mission(c: _Collector, m: Any) -> dict | None:
-    where = "mission"
+    """The top-level 'mission' object, every field checked, defaults from MISSION_DEFAULTS."""
+    where, d = "mission", MISSION_DEFAULTS
     if m is None:
         m = {}
     if not isinstance(m, dict):
@@ -343,56 +344,59 @@ def _mission(c: _Collector, m: Any) -> dict | None:
         return None
     _unknown_keys(c, where, m, MISSION_DEFAULTS)
     out: dict[str, Any] = {}
-    name = m.get("name", "")
+    name = m.get("name", d["name"])
     if not isinstance(name, str):
         c.add(where, "field 'mission.name' must be a string")
-    out["name"] = name if isinstance(name, str) else ""
-    arrival = m.get("arrival", "simultaneous")
-    if arrival not in ("simultaneous", "sequential"):
-        c.add(where, f"field 'mission.arrival' must be 'simultaneous' or 'sequential', got {arrival!r}")
-    out["arrival"] = arrival
-    dm = m.get("delay_mode", "tight")
-    if dm not in ("tight", "loose"):
-        c.add(where, f"field 'mission.delay_mode' must be 'tight' or 'loose', got {dm!r}")
-    out["delay_mode"] = dm
-    delays = m.get("delays_s", [])
+    out["name"] = name if isinstance(name, str) else d["name"]
+    out["arrival"] = m.get("arrival", d["arrival"])
+    if out["arrival"] not in ("simultaneous", "sequential"):
+        c.add(where, f"field 'mission.arrival' must be 'simultaneous' or 'sequential', got {out['arrival']!r}")
+    out["delay_mode"] = m.get("delay_mode", d["delay_mode"])
+    if out["delay_mode"] not in ("tight", "loose"):
+        c.add(where, f"field 'mission.delay_mode' must be 'tight' or 'loose', got {out['delay_mode']!r}")
+    out["delays_s"] = _delays(c, where, m.get("delays_s", d["delays_s"]), out["arrival"])
+    for key, lo, hi, lo_open in (("safety_distance_m", 0, None, False), ("altitude_m", 0, 10000, True),
+                                 ("home_alt_amsl_m", -500, 9000, False), ("tracking_margin_m", 0, 1000, False)):
+        out[key] = _check_number(c, where, f"mission.{key}", m.get(key, d[key]), lo=lo, hi=hi, lo_open=lo_open)
+    temp = m.get("air_temperature_c", d["air_temperature_c"])
+    out["air_temperature_c"] = None if temp is None else _check_number(c, where, "mission.air_temperature_c", temp,
+                                                                       lo=-60, hi=60)
+    out["wind"] = _wind(c, where, m.get("wind", d["wind"]))
+    out |= _vehicle_settings(c, m.get("vehicle", {}))
+    out |= _network_settings(c, m.get("network", {}))
+    return out
+
+
+def _delays(c: _Collector, where: str, delays: Any, arrival: str) -> tuple[float, ...]:
     ds: list[float] = []
     if not isinstance(delays, list):
         c.add(where, "field 'mission.delays_s' must be a list of numbers")
     else:
-        for k, d in enumerate(delays):
-            v = _check_number(c, where, f"mission.delays_s[{k}]", d, lo=0)
+        for k, x in enumerate(delays):
+            v = _check_number(c, where, f"mission.delays_s[{k}]", x, lo=0)
             if v is not None:
                 ds.append(v)
     if arrival == "simultaneous" and delays:
         c.add(where, "field 'mission.delays_s' is only allowed with arrival 'sequential'")
-    out["delays_s"] = tuple(ds)
-    out["safety_distance_m"] = _check_number(c, where, "mission.safety_distance_m",
-                                             m.get("safety_distance_m", 350.0), lo=0)
-    out["altitude_m"] = _check_number(c, where, "mission.altitude_m", m.get("altitude_m", 300.0), lo=0, lo_open=True,
-                                      hi=10000)
-    out["home_alt_amsl_m"] = _check_number(c, where, "mission.home_alt_amsl_m", m.get("home_alt_amsl_m", 0.0),
-                                           lo=-500, hi=9000)
-    out["tracking_margin_m"] = _check_number(c, where, "mission.tracking_margin_m", m.get("tracking_margin_m", 0.0),
-                                             lo=0, hi=1000)
-    temp = m.get("air_temperature_c")
-    out["air_temperature_c"] = None if temp is None else _check_number(c, where, "mission.air_temperature_c", temp,
-                                                                       lo=-60, hi=60)
-    out["wind"] = _wind(c, where, m.get("wind"))
-    veh = m.get("vehicle", {})
+    return tuple(ds)
+
+
+def _vehicle_settings(c: _Collector, veh: Any) -> dict[str, Any]:
+    """mission.vehicle: the fleet's vehicle type (VEHICLE_DEFAULTS for what is not given)."""
+    where = "mission"
     if not isinstance(veh, dict):
         c.add(where, "field 'mission.vehicle' must be an object")
         veh = {}
     _unknown_keys(c, "mission.vehicle", veh, VEHICLE_DEFAULTS)
-    vd = dict(VEHICLE_DEFAULTS)
-    vd.update(veh)
-    out["speed_mps"] = _check_number(c, where, "mission.vehicle.speed_mps", vd["speed_mps"], lo=1, hi=400)
-    out["speed_tolerance"] = _check_number(c, where, "mission.vehicle.speed_tolerance", vd["speed_tolerance"], lo=0,
-                                           hi=1, lo_open=True, hi_open=True)
-    out["max_lateral_accel_mps2"] = _check_number(c, where, "mission.vehicle.max_lateral_accel_mps2",
-                                                  vd["max_lateral_accel_mps2"], lo=0, lo_open=True, hi=100)
-    out["roll_rate_dps"] = _check_number(c, where, "mission.vehicle.roll_rate_dps", vd["roll_rate_dps"], lo=0,
-                                         lo_open=True, hi=360)
+    vd = VEHICLE_DEFAULTS | veh
+    out: dict[str, Any] = {
+        "speed_mps": _check_number(c, where, "mission.vehicle.speed_mps", vd["speed_mps"], lo=1, hi=400),
+        "speed_tolerance": _check_number(c, where, "mission.vehicle.speed_tolerance", vd["speed_tolerance"], lo=0,
+                                         hi=1, lo_open=True, hi_open=True),
+        "max_lateral_accel_mps2": _check_number(c, where, "mission.vehicle.max_lateral_accel_mps2",
+                                                vd["max_lateral_accel_mps2"], lo=0, lo_open=True, hi=100),
+        "roll_rate_dps": _check_number(c, where, "mission.vehicle.roll_rate_dps", vd["roll_rate_dps"], lo=0,
+                                       lo_open=True, hi=360)}
     man = vd["maneuver_lateral_accels_mps2"]
     mv: list[float] = []
     if not isinstance(man, list) or not man:
@@ -404,18 +408,22 @@ def _mission(c: _Collector, m: Any) -> dict | None:
             if v is not None:
                 mv.append(v)
     out["maneuver"] = tuple(mv)
-    net = m.get("network", {})
+    return out
+
+
+def _network_settings(c: _Collector, net: Any) -> dict[str, Any]:
+    """mission.network (NETWORK_DEFAULTS for what is not given)."""
+    where = "mission"
     if not isinstance(net, dict):
         c.add(where, "field 'mission.network' must be an object")
         net = {}
     _unknown_keys(c, "mission.network", net, NETWORK_DEFAULTS)
-    nd = dict(NETWORK_DEFAULTS)
-    nd.update(net)
-    out["lines"] = _check_number(c, where, "mission.network.lines", nd["lines"], lo=0, hi=20000, integer=True)
-    out["seed"] = _check_number(c, where, "mission.network.seed", nd["seed"], lo=0, hi=2**63 - 1, integer=True)
-    out["clearance_m"] = _check_number(c, where, "mission.network.clearance_m", nd["clearance_m"], lo=0, hi=1000)
-    out["max_turn_deg"] = _check_number(c, where, "mission.network.max_turn_deg", nd["max_turn_deg"], lo=1, hi=170)
-    return out
+    nd = NETWORK_DEFAULTS | net
+    return {
+        "lines": _check_number(c, where, "mission.network.lines", nd["lines"], lo=0, hi=20000, integer=True),
+        "seed": _check_number(c, where, "mission.network.seed", nd["seed"], lo=0, hi=2**63 - 1, integer=True),
+        "clearance_m": _check_number(c, where, "mission.network.clearance_m", nd["clearance_m"], lo=0, hi=1000),
+        "max_turn_deg": _check_number(c, where, "mission.network.max_turn_deg", nd["max_turn_deg"], lo=1, hi=170)}
 
 
 WIND_KEYS = {"from_deg", "speed_mps"}
@@ -453,235 +461,322 @@ def wind_problems(sc_vehicles, wind: Wind, field: str = "field 'mission.wind.spe
     return out
 
 
-def _build(doc: Any, source: str) -> Scenario:
-    c = _Collector()
-    if not isinstance(doc, dict) or doc.get("type") != "FeatureCollection":
-        raise ScenarioError("top level must be a GeoJSON object with \"type\": \"FeatureCollection\"", source)
-    feats = doc.get("features")
-    if not isinstance(feats, list):
-        raise ScenarioError("field 'features' must be a list", source)
-    m = _mission(c, doc.get("mission"))
+# --------------------------------------------------------------------------- features, as parsed
+@dataclass(frozen=True, slots=True)
+class _RawVehicle:
+    index: int
+    id: str
+    where: str
+    lonlat: tuple[float, float]
+    heading_deg: float
+    overrides: dict  # speed_mps / max_lateral_accel_mps2 / altitude_m given on the feature
 
-    raw_veh, raw_tgt, raw_obs, raw_thr, raw_area = [], [], [], [], []
+
+@dataclass(frozen=True, slots=True)
+class _RawTarget:
+    index: int
+    id: str
+    where: str
+    lonlat: tuple[float, float]
+    headings_deg: tuple[float, ...]
+    vehicles: int        # as given ('vehicles' or the heading list's length), 1 when neither
+    heading_list: bool   # approach_heading_deg was a list
+    vehicles_given: bool  # 'vehicles' or a heading list said how many
+
+
+@dataclass(frozen=True, slots=True)
+class _RawThreat:
+    index: int
+    id: str | None
+    where: str
+    lonlat: tuple[float, float]
+    radius_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class _RawPolygon:  # an obstacle or the area
+    index: int
+    id: str | None
+    where: str
+    rings: list  # per polygon: [exterior, holes...] as (n, 2) lon/lat arrays
+
+
+@dataclass
+class _Features:
+    vehicle: list[_RawVehicle] = field(default_factory=list)
+    target: list[_RawTarget] = field(default_factory=list)
+    threat: list[_RawThreat] = field(default_factory=list)
+    obstacle: list[_RawPolygon] = field(default_factory=list)
+    area: list[_RawPolygon] = field(default_factory=list)
+    claimed: set[str] = field(default_factory=set)  # kinds some feature had, valid or not
+    unknown_kind: bool = False                       # a feature whose kind was missing or wrong
+
+    def lonlat_points(self) -> np.ndarray:
+        pts = [np.array([r.lonlat for r in recs]).reshape(-1, 2) for recs in (self.vehicle, self.target, self.threat)]
+        for p in self.obstacle + self.area:
+            pts += [r for poly in p.rings for r in poly]
+        return np.vstack(pts)
+
+
+PROPS = {"vehicle": VEHICLE_PROPS, "target": TARGET_PROPS, "obstacle": OBSTACLE_PROPS, "threat": THREAT_PROPS,
+         "area": AREA_PROPS}
+
+
+def _feature_head(c: _Collector, i: int, f: Any, ids: dict[str, int], out: _Features):
+    """The checks every feature gets: (kind, id, properties, geometry, where), or None when it is unusable."""
+    where = f"feature {i}"
+    if not isinstance(f, dict) or f.get("type") != "Feature":
+        c.add(where, "must be a GeoJSON Feature object")
+        return None
+    props, geom = f.get("properties"), f.get("geometry")
+    if not isinstance(props, dict):
+        c.add(where, "field 'properties' must be an object")
+        return None
+    fid = props.get("id")
+    if isinstance(fid, str):
+        where = f"feature {i} (id {fid!r})"
+    if not isinstance(geom, dict):
+        c.add(where, "field 'geometry' must be a geometry object")
+        return None
+    kind = props.get("kind")
+    if kind not in KINDS:
+        sugg = difflib.get_close_matches(str(kind), KINDS, n=1)
+        hint = f" (did you mean '{sugg[0]}'?)" if sugg else ""
+        c.add(where, f"field 'properties.kind' must be one of {', '.join(KINDS)}, got {kind!r}{hint}")
+        out.unknown_kind = True
+        return None
+    out.claimed.add(kind)
+    _unknown_keys(c, where, props, PROPS[kind])
+    if kind in ("vehicle", "target"):
+        if fid is None:
+            c.add(where, "field 'properties.id' is missing")
+            return None
+        if not isinstance(fid, str) or not ID_RE.match(fid):
+            c.add(where, f"field 'properties.id' = {fid!r} is not a safe id (1-64 of A-Z a-z 0-9 _ -)")
+            return None
+    if isinstance(fid, str):
+        if fid in ids:
+            c.add(where, f"field 'properties.id' = {fid!r} duplicates the id of feature {ids[fid]}")
+            return None
+        ids[fid] = i
+    return kind, fid, props, geom, where
+
+
+def _point(c: _Collector, where: str, kind: str, geom: dict) -> tuple[float, float] | None:
+    if geom.get("type") != "Point":
+        c.add(where, f"field 'geometry.type' must be Point for a {kind}, got {geom.get('type')!r}")
+        return None
+    return _position(c, where, geom.get("coordinates"))
+
+
+def _parse_vehicle(c: _Collector, i: int, fid: str, where: str, props: dict, pos) -> _RawVehicle | None:
+    if "heading_deg" not in props:
+        c.add(where, "field 'properties.heading_deg' is missing")
+        hdg = None
+    else:
+        hdg = _check_number(c, where, "properties.heading_deg", props["heading_deg"], lo=0, hi=360, hi_open=True)
+    ov = {}
+    for key, lo, hi in (("speed_mps", 1, 400), ("max_lateral_accel_mps2", 0, 100), ("altitude_m", 0, 10000)):
+        if key in props:
+            ov[key] = _check_number(c, where, f"properties.{key}", props[key], lo=lo, hi=hi, lo_open=True)
+    if hdg is None or None in ov.values():
+        return None
+    return _RawVehicle(i, fid, where, pos, hdg, ov)
+
+
+def _approach_headings(c: _Collector, where: str, h: Any) -> list[float] | None:
+    """approach_heading_deg: one number or a non-empty list of them."""
+    if h is None:
+        c.add(where, "field 'properties.approach_heading_deg' is missing")
+        return None
+    if not isinstance(h, list):
+        v = _check_number(c, where, "properties.approach_heading_deg", h, lo=0, hi=360, hi_open=True)
+        return None if v is None else [v]
+    ok = bool(h)
+    if not h:
+        c.add(where, "field 'properties.approach_heading_deg' must not be an empty list")
+    hs = []
+    for k, x in enumerate(h):
+        v = _check_number(c, where, f"properties.approach_heading_deg[{k}]", x, lo=0, hi=360, hi_open=True)
+        ok = ok and v is not None
+        if v is not None:
+            hs.append(v)
+    return hs if ok else None
+
+
+def _parse_target(c: _Collector, i: int, fid: str, where: str, props: dict, pos) -> _RawTarget | None:
+    h = props.get("approach_heading_deg")
+    hs = _approach_headings(c, where, h)
+    is_list = isinstance(h, list)
+    n = props.get("vehicles")
+    if n is None:
+        n = len(hs or ()) if is_list else 1
+    else:
+        nv = _check_number(c, where, "properties.vehicles", n, lo=1, hi=1000, integer=True)
+        if nv is None:
+            return None
+        n = int(nv)
+        if is_list and hs is not None and len(hs) != n:
+            c.add(where, f"field 'properties.vehicles' = {n} but 'approach_heading_deg' lists {len(hs)} headings")
+            return None
+    if hs is None:
+        return None
+    return _RawTarget(i, fid, where, pos, tuple(hs), n, is_list, "vehicles" in props or n != 1)
+
+
+def _parse_threat(c: _Collector, i: int, fid, where: str, props: dict, pos) -> _RawThreat | None:
+    if "radius_m" not in props:
+        c.add(where, "field 'properties.radius_m' is missing")
+        return None
+    r = _check_number(c, where, "properties.radius_m", props["radius_m"], lo=0, lo_open=True, hi=1e6)
+    return None if r is None else _RawThreat(i, fid, where, pos, r)
+
+
+def _features(c: _Collector, feats: list) -> _Features:
+    """Every feature parsed into its record (or problems in ``c``); nothing projected yet."""
+    out = _Features()
     ids: dict[str, int] = {}
     for i, f in enumerate(feats):
-        where = f"feature {i}"
-        if not isinstance(f, dict) or f.get("type") != "Feature":
-            c.add(where, "must be a GeoJSON Feature object")
+        head = _feature_head(c, i, f, ids, out)
+        if head is None:
             continue
-        props = f.get("properties")
-        geom = f.get("geometry")
-        if not isinstance(props, dict):
-            c.add(where, "field 'properties' must be an object")
-            continue
-        fid = props.get("id")
-        if fid is not None:
-            where = f"feature {i} (id {fid!r})" if isinstance(fid, str) else where
-        if not isinstance(geom, dict):
-            c.add(where, "field 'geometry' must be a geometry object")
-            continue
-        kind = props.get("kind")
-        if kind not in KINDS:
-            sugg = difflib.get_close_matches(str(kind), KINDS, n=1)
-            hint = f" (did you mean '{sugg[0]}'?)" if sugg else ""
-            c.add(where, f"field 'properties.kind' must be one of {', '.join(KINDS)}, got {kind!r}{hint}")
-            continue
-        allowed = {"vehicle": VEHICLE_PROPS, "target": TARGET_PROPS, "obstacle": OBSTACLE_PROPS,
-                   "threat": THREAT_PROPS, "area": AREA_PROPS}[kind]
-        _unknown_keys(c, where, props, allowed)
-        if kind in ("vehicle", "target"):
-            if fid is None:
-                c.add(where, "field 'properties.id' is missing")
-                continue
-            if not isinstance(fid, str) or not ID_RE.match(fid):
-                c.add(where, f"field 'properties.id' = {fid!r} is not a safe id (1-64 of A-Z a-z 0-9 _ -)")
-                continue
-        if fid is not None and isinstance(fid, str):
-            if fid in ids:
-                c.add(where, f"field 'properties.id' = {fid!r} duplicates the id of feature {ids[fid]}")
-                continue
-            ids[fid] = i
+        kind, fid, props, geom, where = head
+        if kind in ("threat", "obstacle", "area") and not isinstance(fid, str):
+            fid = None  # an optional id that is not a string names nothing
         if kind in ("vehicle", "target", "threat"):
-            if geom.get("type") != "Point":
-                c.add(where, f"field 'geometry.type' must be Point for a {kind}, got {geom.get('type')!r}")
-                continue
-            pos = _position(c, where, geom.get("coordinates"))
+            pos = _point(c, where, kind, geom)
             if pos is None:
                 continue
-        if kind == "vehicle":
-            hdg = _check_number(c, where, "properties.heading_deg", props.get("heading_deg"), lo=0, hi=360,
-                                hi_open=True) if "heading_deg" in props else c.add(
-                where, "field 'properties.heading_deg' is missing")
-            ov = {}
-            for key, lo, hi in (("speed_mps", 1, 400), ("max_lateral_accel_mps2", 0, 100), ("altitude_m", 0, 10000)):
-                if key in props:
-                    ov[key] = _check_number(c, where, f"properties.{key}", props[key], lo=lo, hi=hi, lo_open=True)
-            if hdg is not None and None not in ov.values():
-                raw_veh.append((i, fid, pos, hdg, ov, where))
-        elif kind == "target":
-            h = props.get("approach_heading_deg")
-            hs: list[float] = []
-            ok = True
-            if h is None:
-                c.add(where, "field 'properties.approach_heading_deg' is missing")
-                ok = False
-            elif isinstance(h, list):
-                if not h:
-                    c.add(where, "field 'properties.approach_heading_deg' must not be an empty list")
-                    ok = False
-                for k, x in enumerate(h):
-                    v = _check_number(c, where, f"properties.approach_heading_deg[{k}]", x, lo=0, hi=360, hi_open=True)
-                    ok = ok and v is not None
-                    if v is not None:
-                        hs.append(v)
-            else:
-                v = _check_number(c, where, "properties.approach_heading_deg", h, lo=0, hi=360, hi_open=True)
-                ok = v is not None
-                if ok:
-                    hs = [v]
-            n = props.get("vehicles")
-            if n is not None:
-                nv = _check_number(c, where, "properties.vehicles", n, lo=1, hi=1000, integer=True)
-                if nv is None:
-                    ok = False
-                else:
-                    n = int(nv)
-                    if isinstance(h, list) and ok and len(hs) != n:
-                        c.add(where, f"field 'properties.vehicles' = {n} but 'approach_heading_deg' lists "
-                                     f"{len(hs)} headings")
-                        ok = False
-            else:
-                n = len(hs) if isinstance(h, list) else 1
-            if ok:
-                raw_tgt.append((i, fid, pos, hs, n, isinstance(h, list), where))
-        elif kind == "threat":
-            r = _check_number(c, where, "properties.radius_m", props.get("radius_m"), lo=0, lo_open=True, hi=1e6) \
-                if "radius_m" in props else c.add(where, "field 'properties.radius_m' is missing")
-            if r is not None:
-                raw_thr.append((i, fid, pos, r, where))
-        elif kind == "obstacle":
-            rings = _polygon_rings(c, where, geom, allow_multi=True)
-            if rings is not None:
-                raw_obs.append((i, fid, rings, where))
-        elif kind == "area":
-            rings = _polygon_rings(c, where, geom, allow_multi=False)
-            if rings is not None:
-                if len(raw_area) >= 1:
-                    c.add(where, "only one 'area' feature is allowed")
-                else:
-                    raw_area.append((i, rings, where))
+            parse = {"vehicle": _parse_vehicle, "target": _parse_target, "threat": _parse_threat}[kind]
+            rec = parse(c, i, fid, where, props, pos)
+        else:
+            rings = _polygon_rings(c, where, geom, allow_multi=kind == "obstacle")
+            rec = None if rings is None else _RawPolygon(i, fid, where, rings)
+            if rec is not None and kind == "area" and out.area:
+                c.add(where, "only one 'area' feature is allowed")
+                rec = None
+        if rec is not None:
+            getattr(out, kind).append(rec)
+    for kind in ("vehicle", "target"):
+        if not getattr(out, kind) and kind not in out.claimed and not out.unknown_kind:
+            c.add("", f"the scenario has no {kind} features")
+    return out
 
-    if not raw_veh and not any("kind" in p and "vehicle" in p for p in c.problems):
-        c.add("", "the scenario has no vehicle features")
-    if not raw_tgt and not any("target" in p for p in c.problems):
-        c.add("", "the scenario has no target features")
-    if m is None or c.problems:
-        raise ScenarioError(c.problems, source)
 
-    # ---- the local frame, from every position in the file
-    allpts = [np.array([p[2] for p in raw_veh]).reshape(-1, 2), np.array([p[2] for p in raw_tgt]).reshape(-1, 2),
-              np.array([p[2] for p in raw_thr]).reshape(-1, 2)]
-    for _, _, rings, _ in raw_obs:
-        allpts += [r for poly in rings for r in poly]
-    for _, rings, _ in raw_area:
-        allpts += [r for poly in rings for r in poly]
-    frame = LocalFrame.around(np.vstack(allpts))
+# --------------------------------------------------------------------------- projection
+def _vehicle_type(m: dict) -> VehicleType:
+    return VehicleType(speed_mps=m["speed_mps"], speed_tolerance=m["speed_tolerance"],
+                       max_lateral_accel_mps2=m["max_lateral_accel_mps2"], maneuver_lateral_accels_mps2=m["maneuver"],
+                       roll_rate_dps=m["roll_rate_dps"])
 
-    vtype = VehicleType(speed_mps=m["speed_mps"], speed_tolerance=m["speed_tolerance"],
-                        max_lateral_accel_mps2=m["max_lateral_accel_mps2"],
-                        maneuver_lateral_accels_mps2=m["maneuver"], roll_rate_dps=m["roll_rate_dps"])
-    if any(a > vtype.max_lateral_accel_mps2 * (1 + 1e-12) for a in vtype.maneuver_lateral_accels_mps2):
-        c.add("mission", "field 'mission.vehicle.maneuver_lateral_accels_mps2' has a value above "
-                         f"max_lateral_accel_mps2 = {vtype.max_lateral_accel_mps2:g}")
 
-    def to_poly(rings: list[np.ndarray]) -> Polygon:
-        loc = [frame.points_xy(densify_lonlat(r)) for r in rings]
-        return Polygon(loc[0], loc[1:])
+def _to_polygon(frame: LocalFrame, rings: list[np.ndarray]) -> Polygon:
+    loc = [frame.points_xy(densify_lonlat(r)) for r in rings]
+    return Polygon(loc[0], loc[1:])
 
-    obstacles = []
-    for i, fid, rings, where in raw_obs:
-        polys = [to_poly(r) for r in rings]
+
+def _obstacles(c: _Collector, frame: LocalFrame, raw: list[_RawPolygon]) -> list[Obstacle]:
+    out = []
+    for r in raw:
+        polys = [_to_polygon(frame, p) for p in r.rings]
         bad = [explain_validity(p) for p in polys if not p.is_valid]
         if bad:
-            c.add(where, f"field 'geometry' is not a valid polygon ({bad[0]})")
+            c.add(r.where, f"field 'geometry' is not a valid polygon ({bad[0]})")
             continue
         if any(p.area <= 0 for p in polys):
-            c.add(where, "field 'geometry' has zero area")
+            c.add(r.where, "field 'geometry' has zero area")
             continue
         geom = polys[0] if len(polys) == 1 else shapely.MultiPolygon(polys)
         if not geom.is_valid:
-            c.add(where, f"field 'geometry' is not a valid multipolygon ({explain_validity(geom)})")
+            c.add(r.where, f"field 'geometry' is not a valid multipolygon ({explain_validity(geom)})")
             continue
-        obstacles.append(Obstacle(feature_index=i, id=fid if isinstance(fid, str) else None,
-                                  rings_lonlat=tuple(tuple(r for r in poly) for poly in rings), polygon=geom))
-    threats = []
-    for i, fid, (lon, lat), r, _where in raw_thr:
-        x, y = frame.to_xy(lon, lat)
-        threats.append(Threat(feature_index=i, id=fid if isinstance(fid, str) else None, lon_deg=lon, lat_deg=lat,
-                              radius_m=r, xy=(float(x), float(y))))
+        out.append(Obstacle(feature_index=r.index, id=r.id, polygon=geom,
+                            rings_lonlat=tuple(tuple(ring for ring in poly) for poly in r.rings)))
+    return out
 
-    vehicles = []
-    for i, fid, (lon, lat), hdg, ov, _where in raw_veh:
-        t = vtype
+
+def _threats(frame: LocalFrame, raw: list[_RawThreat]) -> list[Threat]:
+    out = []
+    for r in raw:
+        x, y = frame.to_xy(*r.lonlat)
+        out.append(Threat(feature_index=r.index, id=r.id, lon_deg=r.lonlat[0], lat_deg=r.lonlat[1],
+                          radius_m=r.radius_m, xy=(float(x), float(y))))
+    return out
+
+
+def _vehicles(frame: LocalFrame, vtype: VehicleType, altitude_m: float, raw: list[_RawVehicle]) -> list[Vehicle]:
+    out = []
+    for r in raw:
+        t, ov = vtype, r.overrides
         if "speed_mps" in ov or "max_lateral_accel_mps2" in ov:
-            sp = ov.get("speed_mps", vtype.speed_mps)
             am = ov.get("max_lateral_accel_mps2", vtype.max_lateral_accel_mps2)
-            man = tuple(min(a, am) for a in vtype.maneuver_lateral_accels_mps2)
-            man = tuple(dict.fromkeys(man))
-            t = VehicleType(speed_mps=sp, speed_tolerance=vtype.speed_tolerance, max_lateral_accel_mps2=am,
-                            maneuver_lateral_accels_mps2=man, roll_rate_dps=vtype.roll_rate_dps)
+            man = tuple(dict.fromkeys(min(a, am) for a in vtype.maneuver_lateral_accels_mps2))
+            t = dataclasses.replace(vtype, speed_mps=ov.get("speed_mps", vtype.speed_mps), max_lateral_accel_mps2=am,
+                                    maneuver_lateral_accels_mps2=man)
+        lon, lat = r.lonlat
         x, y = frame.to_xy(lon, lat)
-        ang = float(frame.heading_to_angle(lon, lat, hdg))
-        vehicles.append(Vehicle(id=fid, feature_index=i, lon_deg=lon, lat_deg=lat, heading_deg=hdg,
-                                altitude_m=ov.get("altitude_m", m["altitude_m"]), type=t, xy=(float(x), float(y)),
-                                angle_rad=ang))
-    for where_v, text in wind_problems(vehicles, m["wind"]):
-        c.add(where_v, text)
-    targets = []
-    for i, fid, (lon, lat), hs, n, is_list, where in raw_tgt:
-        if m["arrival"] == "simultaneous" and n > 1:
-            if not is_list:
-                c.add(where, f"field 'properties.approach_heading_deg' must list {n} distinct headings: in a "
-                             "simultaneous mission vehicles arriving together on one heading would collide")
-                continue
-            if len({round(h % 360, 6) for h in hs}) != len(hs):
-                c.add(where, "field 'properties.approach_heading_deg' must list distinct headings in a "
-                             "simultaneous mission")
-                continue
-        if m["arrival"] == "sequential" and len(hs) > 1 and len({round(h, 6) for h in hs}) > 1:
-            c.add(where, "field 'properties.approach_heading_deg' must be one heading in a sequential mission "
-                         "(all vehicles arrive one after another on it)")
+        out.append(Vehicle(id=r.id, feature_index=r.index, lon_deg=lon, lat_deg=lat, heading_deg=r.heading_deg,
+                           altitude_m=ov.get("altitude_m", altitude_m), type=t, xy=(float(x), float(y)),
+                           angle_rad=float(frame.heading_to_angle(lon, lat, r.heading_deg))))
+    return out
+
+
+def _approaches_allowed(c: _Collector, arrival: str, r: _RawTarget) -> bool:
+    """Simultaneous: n > 1 vehicles need n distinct headings; sequential: one heading for all."""
+    hs = r.headings_deg
+    if arrival == "simultaneous" and r.vehicles > 1:
+        if not r.heading_list:
+            c.add(r.where, f"field 'properties.approach_heading_deg' must list {r.vehicles} distinct headings: in a "
+                           "simultaneous mission vehicles arriving together on one heading would collide")
+            return False
+        if len({round(h % 360, 6) for h in hs}) != len(hs):
+            c.add(r.where, "field 'properties.approach_heading_deg' must list distinct headings in a "
+                           "simultaneous mission")
+            return False
+    if arrival == "sequential" and len(hs) > 1 and len({round(h, 6) for h in hs}) > 1:
+        c.add(r.where, "field 'properties.approach_heading_deg' must be one heading in a sequential mission "
+                       "(all vehicles arrive one after another on it)")
+        return False
+    return True
+
+
+def _targets(c: _Collector, frame: LocalFrame, arrival: str, raw: list[_RawTarget]) -> list[Target]:
+    out = []
+    for r in raw:
+        if not _approaches_allowed(c, arrival, r):
             continue
-        if m["arrival"] == "sequential":
-            hs = hs[:1]
+        hs = r.headings_deg[:1] if arrival == "sequential" else r.headings_deg
+        lon, lat = r.lonlat
         x, y = frame.to_xy(lon, lat)
-        angs = tuple(float(a) for a in np.atleast_1d(frame.heading_to_angle(np.full(len(hs), lon),
-                                                                            np.full(len(hs), lat), np.array(hs))))
-        targets.append(Target(id=fid, feature_index=i, lon_deg=lon, lat_deg=lat, approach_headings_deg=tuple(hs),
-                              vehicles=n, xy=(float(x), float(y)), approach_angles_rad=angs))
+        angs = np.atleast_1d(frame.heading_to_angle(np.full(len(hs), lon), np.full(len(hs), lat), np.array(hs)))
+        out.append(Target(id=r.id, feature_index=r.index, lon_deg=lon, lat_deg=lat, approach_headings_deg=hs,
+                          vehicles=r.vehicles, xy=(float(x), float(y)),
+                          approach_angles_rad=tuple(float(a) for a in angs)))
+    return out
 
-    # ---- area
-    if raw_area:
-        i, rings, where = raw_area[0]
-        area = to_poly(rings[0])
+
+def _area(c: _Collector, frame: LocalFrame, raw: list[_RawPolygon], vehicles, targets, threats, obstacles):
+    """(area polygon, its lon/lat exterior, whether the file gave it); else the features' bounds + 5 km."""
+    if raw:
+        area = _to_polygon(frame, raw[0].rings[0])
         if not area.is_valid:
-            c.add(where, f"field 'geometry' is not a valid polygon ({explain_validity(area)})")
-        area_ll = np.asarray(rings[0][0])
-        area_given = True
-    else:
-        geoms = [Point(v.xy) for v in vehicles] + [Point(t.xy) for t in targets] + \
-                [Point(t.xy).buffer(t.radius_m) for t in threats] + [o.polygon for o in obstacles]
-        x0, y0, x1, y1 = shapely.GeometryCollection(geoms).bounds
-        g = DEFAULT_AREA_MARGIN_M
-        area = box(x0 - g, y0 - g, x1 + g, y1 + g)
-        ex = np.asarray(area.exterior.coords)
-        lon, lat = frame.to_lonlat(ex[:, 0], ex[:, 1])
-        area_ll = np.column_stack([lon, lat])
-        area_given = False
-        if np.any(np.abs(lat) > MAX_ABS_LAT):
-            c.add("", f"the default area (features grown by 5 km) reaches beyond {MAX_ABS_LAT:g} deg latitude")
+            c.add(raw[0].where, f"field 'geometry' is not a valid polygon ({explain_validity(area)})")
+        return area, np.asarray(raw[0].rings[0][0]), True
+    geoms = [Point(v.xy) for v in vehicles] + [Point(t.xy) for t in targets] + \
+            [Point(t.xy).buffer(t.radius_m) for t in threats] + [o.polygon for o in obstacles]
+    x0, y0, x1, y1 = shapely.GeometryCollection(geoms).bounds
+    g = DEFAULT_AREA_MARGIN_M
+    area = box(x0 - g, y0 - g, x1 + g, y1 + g)
+    ex = np.asarray(area.exterior.coords)
+    lon, lat = frame.to_lonlat(ex[:, 0], ex[:, 1])
+    if np.any(np.abs(lat) > MAX_ABS_LAT):
+        c.add("", f"the default area (features grown by 5 km) reaches beyond {MAX_ABS_LAT:g} deg latitude")
+    return area, np.column_stack([lon, lat]), False
 
-    # ---- placement rules
+
+# --------------------------------------------------------------------------- rules over the whole file
+def _placement(c: _Collector, area, obstacles, threats, vehicles, targets) -> None:
+    """Release points and targets inside the area, outside every obstacle and threat."""
     def place(where: str, what: str, xy: tuple[float, float]) -> None:
         p = Point(xy)
         if area.is_valid and not area.contains(p):
@@ -698,24 +793,57 @@ def _build(doc: Any, source: str) -> Scenario:
     for t in targets:
         place(f"feature {t.feature_index} (id {t.id!r})", "target", t.xy)
 
+
+def _fleet_rules(c: _Collector, m: dict, vehicles: list[Vehicle], targets: list[Target],
+                 raw_targets: list[_RawTarget]) -> list[Target]:
+    """How many vehicles the targets take, the sequential mission's single target and delays; returns the
+    targets (a sequential mission's one target takes every vehicle)."""
     n = len(vehicles)
     need = sum(t.vehicles for t in targets)
     if m["arrival"] == "simultaneous" and need != n and targets:
         c.add("", f"targets need {need} vehicles in all (sum of 'vehicles'), the scenario has {n} vehicles")
-    if m["arrival"] == "sequential":
-        if len(raw_tgt) != 1:
-            c.add("", f"a sequential mission needs exactly one target, the scenario has {len(raw_tgt)}")
-        if targets and len(targets) == 1:
-            t0 = targets[0]
-            targets = [dataclasses.replace(t0, vehicles=n)]  # the single target takes every vehicle
-            asked = raw_tgt[0][4]  # 1 unless given (as 'vehicles' or by a heading list)
-            given = "vehicles" in feats[t0.feature_index]["properties"] or asked != 1
-            if given and asked != n:
-                c.add(f"feature {t0.feature_index} (id {t0.id!r})",
-                      f"field 'properties.vehicles' = {asked} but the sequential mission has {n} vehicles")
-        if len(m["delays_s"]) != max(n - 1, 0):
-            c.add("mission", f"field 'mission.delays_s' must list {max(n - 1, 0)} delays (vehicles - 1), "
-                             f"got {len(m['delays_s'])}")
+    if m["arrival"] != "sequential":
+        return targets
+    if len(raw_targets) != 1:
+        c.add("", f"a sequential mission needs exactly one target, the scenario has {len(raw_targets)}")
+    if len(targets) == 1:
+        raw = next(r for r in raw_targets if r.index == targets[0].feature_index)
+        if raw.vehicles_given and raw.vehicles != n:
+            c.add(raw.where, f"field 'properties.vehicles' = {raw.vehicles} but the sequential mission has {n} vehicles")
+        targets = [dataclasses.replace(targets[0], vehicles=n)]
+    if len(m["delays_s"]) != max(n - 1, 0):
+        c.add("mission", f"field 'mission.delays_s' must list {max(n - 1, 0)} delays (vehicles - 1), "
+                         f"got {len(m['delays_s'])}")
+    return targets
+
+
+def _build(doc: Any, source: str) -> Scenario:
+    """Parse, then project, then check placement and the fleet; every problem of a stage at once."""
+    c = _Collector()
+    if not isinstance(doc, dict) or doc.get("type") != "FeatureCollection":
+        raise ScenarioError("top level must be a GeoJSON object with \"type\": \"FeatureCollection\"", source)
+    feats = doc.get("features")
+    if not isinstance(feats, list):
+        raise ScenarioError("field 'features' must be a list", source)
+    m = _mission(c, doc.get("mission"))
+    raw = _features(c, feats)
+    if m is None or c.problems:
+        raise ScenarioError(c.problems, source)
+
+    frame = LocalFrame.around(raw.lonlat_points())
+    vtype = _vehicle_type(m)
+    if any(a > vtype.max_lateral_accel_mps2 * (1 + 1e-12) for a in vtype.maneuver_lateral_accels_mps2):
+        c.add("mission", "field 'mission.vehicle.maneuver_lateral_accels_mps2' has a value above "
+                         f"max_lateral_accel_mps2 = {vtype.max_lateral_accel_mps2:g}")
+    obstacles = _obstacles(c, frame, raw.obstacle)
+    threats = _threats(frame, raw.threat)
+    vehicles = _vehicles(frame, vtype, m["altitude_m"], raw.vehicle)
+    for where_v, text in wind_problems(vehicles, m["wind"]):
+        c.add(where_v, text)
+    targets = _targets(c, frame, m["arrival"], raw.target)
+    area, area_ll, area_given = _area(c, frame, raw.area, vehicles, targets, threats, obstacles)
+    _placement(c, area, obstacles, threats, vehicles, targets)
+    targets = _fleet_rules(c, m, vehicles, targets, raw.target)
     if c.problems:
         raise ScenarioError(c.problems, source)
 
