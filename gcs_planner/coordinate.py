@@ -9,6 +9,7 @@ the safety distance to vehicles already fixed. Attempts fall back automatically 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import time
@@ -36,6 +37,7 @@ NO_PATH_PENALTY_S = 1e7  # tie-rule cost of a pair with no prolonged path in its
 ASSIGNMENTS_PER_NETWORK = 3
 ORDERS_PER_ASSIGNMENT = 4
 CANDIDATES_BEFORE_REORDER = 150
+WIND_ADVICE = "the speed_tolerance named above, a weaker wind or more network lines"
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -104,17 +106,70 @@ class _Fixed:
     target_xy: np.ndarray
 
 
-class _Conflict(Exception):
-    """Why one vehicle found no path: ``kind`` ("window", "separation") and the advice that would help."""
+@dataclass(frozen=True, slots=True)
+class Conflict:
+    """Why one vehicle found no path: ``kind`` ("window", "separation") and the advice that would help;
+    ``vehicle_index``/``pair`` (vehicle, column) once known, for reordering and forbidding the pair."""
 
-    def __init__(self, vid: str, reason: str, pair: tuple[int, int] | None, kind: str = "window",
-                 advice: str = "") -> None:
-        super().__init__(reason)
-        self.vid = vid
-        self.reason = reason
-        self.pair = pair
-        self.kind = kind
-        self.advice = advice
+    vid: str
+    reason: str
+    kind: str = "window"
+    advice: str = ""
+    vehicle_index: int | None = None
+    pair: tuple[int, int] | None = None
+
+    def as_cause(self) -> dict:
+        return {"kind": self.kind, "vehicle": self.vid, "reason": self.reason, "advice": self.advice}
+
+
+@dataclass(frozen=True, slots=True)
+class Fit:
+    """The closest safe prolongation of one vehicle: through vertex ``via``, flown at ``airspeed``."""
+
+    via: int
+    vertices: np.ndarray
+    points: dict
+    airspeed: float
+    tried: int  # candidates looked at
+
+
+@dataclass(frozen=True, slots=True)
+class Coordinated:
+    """Every vehicle of one assignment fixed: plans in vehicle order, mission time, statistics."""
+
+    plans: list
+    mission_time_s: float
+    stats: dict
+
+
+@dataclass
+class Attempt:
+    """One network x assignment tried; ``status`` "ok", "conflict" or "no assignment". ``as_dict`` is
+    what summary.json and the error object show."""
+
+    attempt: int
+    seed: int
+    lines: int
+    assignment: int
+    status: str = ""
+    reason: str = ""
+    assigned: dict | None = None
+    cause: dict | None = None
+    reorders: list = field(default_factory=list)
+    stats: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        d = {"attempt": self.attempt, "seed": self.seed, "lines": self.lines, "assignment": self.assignment}
+        if self.assigned is not None:
+            d["assigned"] = self.assigned
+        if self.cause is not None:
+            d["cause"] = self.cause
+        if self.reorders:
+            d["reorders"] = list(self.reorders)
+        d["result"] = self.status
+        if self.status != "ok":
+            d["reason"] = self.reason
+        return d | self.stats
 
 
 def attempt_schedule(seed: int, lines: int) -> list[tuple[int, int]]:
@@ -260,9 +315,8 @@ def _min_separation(sc: Scenario, plans: list[VehiclePlan]) -> tuple[float, tupl
 
 
 def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, vtype: VehicleType,
-                 fixed: list[_Fixed], target_xy: np.ndarray, budget: int = MAX_CANDIDATES
-                 ) -> tuple[int, np.ndarray, dict, float, int]:
-    """Find the closest safe prolongation of vehicle ``vid`` arriving at ``t_req``."""
+                 fixed: list[_Fixed], target_xy: np.ndarray, budget: int = MAX_CANDIDATES) -> Fit | Conflict:
+    """The closest safe prolongation of vehicle ``vid`` arriving at ``t_req``, or why there is none."""
     i = trees.source_index(vid)
     j = trees.sink_index(key)
     lp = trees.fwd_dist[i] + trees.rev_dist[j]
@@ -272,10 +326,9 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
     cands = candidate_order(lp, goal, lo, hi)
     if len(cands) == 0:
         if w_xy is None:
-            raise _Conflict(vid, f"{vid}: no network path of length {lo:.0f}..{hi:.0f} m to {key.split('#')[0]}",
-                            None, "window", _window_advice(lp, lo, hi, goal, vtype))
-        raise _Conflict(vid, _wind_miss(vid, key, t_req, vtype, wind, trees, lp, goal), None, "window",
-                        "the speed_tolerance named above, a weaker wind or more network lines")
+            return Conflict(vid, f"{vid}: no network path of length {lo:.0f}..{hi:.0f} m to {key.split('#')[0]}",
+                            "window", _window_advice(lp, lo, hi, goal, vtype))
+        return Conflict(vid, _wind_miss(vid, key, t_req, vtype, wind, trees, lp, goal), "window", WIND_ADVICE)
     dsafe = sc.mission.safety_distance_m
     # + the tracking margin of both aircraft, + the waypoint polylines' cross-track tolerance of both: the files
     # (and every verifier) fly the chords, not the curves
@@ -307,10 +360,9 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
                 ok = False
                 break
         if ok:
-            return int(p), verts, pts, v, n_tried + 1
+            return Fit(int(p), verts, pts, v, n_tried + 1)
     if not worst:  # in wind: no candidate's airspeed fell inside the window
-        raise _Conflict(vid, _wind_miss(vid, key, t_req, vtype, wind, trees, lp, goal), None, "window",
-                        "the speed_tolerance named above, a weaker wind or more network lines")
+        return Conflict(vid, _wind_miss(vid, key, t_req, vtype, wind, trees, lp, goal), "window", WIND_ADVICE)
     who = ", ".join(f"{k} ({n}x)" for k, n in sorted(worst.items(), key=lambda kv: -kv[1]))
     extra = f" ({out_of_window} more need an airspeed outside the window in the wind)" if out_of_window else ""
     margin = dreq - dsafe
@@ -319,9 +371,8 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
               + (f" (paths are planned {margin:g} m further apart: the tracking margins and the waypoints' "
                  "cross-track tolerance of both aircraft)" if margin > 0 else "")
               + "; or more network lines, or moving the release points or targets apart")
-    raise _Conflict(vid, f"{vid}: all {min(len(cands), budget) - out_of_window} closest candidate paths come closer "
-                         f"than {dreq:.0f} m to {who}, the best keeps {best_sep:.0f} m{extra}", None, "separation",
-                    advice)
+    return Conflict(vid, f"{vid}: all {min(len(cands), budget) - out_of_window} closest candidate paths come closer "
+                         f"than {dreq:.0f} m to {who}, the best keeps {best_sep:.0f} m{extra}", "separation", advice)
 
 
 def _tolerance_needed(ratio: float) -> float:
@@ -365,7 +416,7 @@ def _wind_miss(vid: str, key: str, t_req: float, vtype: VehicleType, wind, trees
 
 def _coordinate(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, int, str]], asg: Assignment,
                 cost: np.ndarray, promote: tuple[int, ...] = (), budget: int = MAX_CANDIDATES
-                ) -> tuple[list[VehiclePlan], float, dict]:
+                ) -> Coordinated | Conflict:
     """Fix every vehicle of one assignment; ``promote`` lists vehicles to fix right after the first."""
     vids = [v.id for v in sc.vehicles]
     shortest_t = [float(cost[i, asg.cols[i]]) for i in range(len(vids))]
@@ -392,13 +443,11 @@ def _coordinate(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, 
         tgt = sc.target(tid)
         txy = np.asarray(tgt.xy)
         trees = trees_of[vid]
-        try:
-            p, verts, pts, v, tried = _fit_vehicle(sc, trees, vid, key, t_req[i], veh.type, fixed, txy, budget)
-        except _Conflict as c:
-            c.pair = (i, asg.cols[i])
-            c.vehicle_index = i
-            raise
-        stats["candidates_tried"][vid] = tried
+        fit = _fit_vehicle(sc, trees, vid, key, t_req[i], veh.type, fixed, txy, budget)
+        if isinstance(fit, Conflict):
+            return dataclasses.replace(fit, vehicle_index=i, pair=(i, asg.cols[i]))
+        p, verts, pts, v = fit.via, fit.vertices, fit.points, fit.airspeed
+        stats["candidates_tried"][vid] = fit.tried
         stats["order"] = [vids[o] for o in order]
         w_xy = trees.net.wind_xy
         traj = make_trajectory(pts, v) if w_xy is None else make_trajectory(pts, v, w_xy)
@@ -409,7 +458,46 @@ def _coordinate(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, 
                                shortest_length_m=shortest_t[i] * veh.type.speed_mps,
                                goal_length_m=t_req[i] * veh.type.speed_mps, via_vertex=p, vertices=verts,
                                critical=(i == crit), equivalent_length_m=eq)
-    return [plans[i] for i in range(len(vids))], T, stats
+    return Coordinated([plans[i] for i in range(len(vids))], T, stats)
+
+
+def _trees_for(sc: Scenario, cols: list, rng, lines: int, progress, timings: dict) -> tuple[dict, dict]:
+    """One network per vehicle type and the 2n trees over it: (networks by type, trees by vehicle id)."""
+    t0 = time.perf_counter()
+    nets = {vt: build_network(sc, vt, rng, n_lines=lines, progress=progress) for vt in sc.vehicle_types()}
+    timings["network"] += time.perf_counter() - t0
+    t0 = time.perf_counter()
+    keys = sorted({c[2] for c in cols})
+    trees_by_type = {vt: shortest_path_trees(net, [v.id for v in sc.vehicles if v.type == vt], keys)
+                     for vt, net in nets.items()}
+    timings["search"] += time.perf_counter() - t0
+    return nets, {v.id: trees_by_type[v.type] for v in sc.vehicles}
+
+
+def _try_orders(sc: Scenario, trees_of: dict, cols: list, asg: Assignment, cost: np.ndarray, rec: Attempt,
+                progress) -> Coordinated | Conflict:
+    """Coordinate one assignment; when a vehicle finds no room, fix it earlier (before the ones it ran
+    into) and try again; reordered tries look at the closest candidates only, the last gets the full budget."""
+    vids = [v.id for v in sc.vehicles]
+    promote: tuple[int, ...] = ()
+    full = False
+    for o_k in range(ORDERS_PER_ASSIGNMENT):
+        budget = MAX_CANDIDATES if full or o_k == ORDERS_PER_ASSIGNMENT - 1 else CANDIDATES_BEFORE_REORDER
+        res = _coordinate(sc, trees_of, cols, asg, cost, promote, budget)
+        if isinstance(res, Coordinated):
+            return res
+        rec.cause = res.as_cause()
+        if progress:
+            progress(f"attempt {rec.attempt}: {res.reason}")
+        failed = res.vehicle_index
+        if failed not in promote:
+            promote = (failed,) + promote
+            rec.reorders.append(vids[failed])
+        elif budget < MAX_CANDIDATES:
+            full = True  # same order again, looking further down the candidate list
+        else:
+            break
+    return res
 
 
 def plan_mission(sc: Scenario, *, lines: int | None = None, seed: int | None = None, fallback: bool = True,
@@ -421,94 +509,49 @@ def plan_mission(sc: Scenario, *, lines: int | None = None, seed: int | None = N
     schedule = attempt_schedule(seed0, n_lines) if fallback else [(seed0, n_lines)]
     cols = replica_columns(sc)
     vids = [v.id for v in sc.vehicles]
-    attempts: list[dict] = []
+    attempts: list[Attempt] = []
     last_cut: tuple[list[str], list[str]] = ([], [])
     timings = {"network": 0.0, "search": 0.0, "assign": 0.0, "coordinate": 0.0}
     for a_no, (seed_k, lines_k) in enumerate(schedule):
         if progress and a_no:
             progress(f"attempt {a_no + 1}: seed {seed_k}, {lines_k} lines")
-        rng = np.random.default_rng(seed_k)
-        t0 = time.perf_counter()
-        nets = {}
-        for vt in sc.vehicle_types():
-            nets[vt] = build_network(sc, vt, rng, n_lines=lines_k, progress=progress)
-        timings["network"] += time.perf_counter() - t0
-        t0 = time.perf_counter()
-        keys = sorted({c[2] for c in cols})
-        trees_by_type = {vt: shortest_path_trees(net, [v.id for v in sc.vehicles if v.type == vt], keys)
-                         for vt, net in nets.items()}
-        trees_of = {v.id: trees_by_type[v.type] for v in sc.vehicles}
-        timings["search"] += time.perf_counter() - t0
-        t0 = time.perf_counter()
+        nets, trees_of = _trees_for(sc, cols, np.random.default_rng(seed_k), lines_k, progress, timings)
         cost = np.array([[trees_of[v.id].length(v.id, c[2]) / v.type.speed_mps for c in cols] for v in sc.vehicles])
         forbidden: set[tuple[int, int]] = set()
         # simultaneous: the tie rule weighs each pair by its closest prolonged path (sequential
         # missions have one target, so every assignment is the same)
         tie = partial(prolongation_matrix, sc, trees_of, cols, cost) if sc.mission.arrival == "simultaneous" else None
-        asg = None
         for a_k in range(ASSIGNMENTS_PER_NETWORK if fallback else 1):
             t0 = time.perf_counter()
             asg = bottleneck_assignment(cost, forbidden, tie)
             timings["assign"] += time.perf_counter() - t0
-            rec = {"attempt": len(attempts) + 1, "seed": seed_k, "lines": lines_k, "assignment": a_k + 1}
+            rec = Attempt(len(attempts) + 1, seed_k, lines_k, a_k + 1)
+            attempts.append(rec)
             if asg is None:
                 rows, ccols = cut_off(cost)
                 last_cut = ([vids[r] for r in rows], sorted({cols[c][0] for c in ccols}))
-                rec["result"] = "no assignment"
-                rec["reason"] = _cut_reason(last_cut) if a_k == 0 else "no further assignment"
-                attempts.append(rec)
+                rec.status = "no assignment"
+                rec.reason = _cut_reason(last_cut) if a_k == 0 else "no further assignment"
                 break
-            rec["assigned"] = {vids[i]: cols[c][2] for i, c in enumerate(asg.cols)}
+            rec.assigned = {vids[i]: cols[c][2] for i, c in enumerate(asg.cols)}
             t0 = time.perf_counter()
-            promote: tuple[int, ...] = ()
-            result = None
-            conflict = None
-            full = False
-            for o_k in range(ORDERS_PER_ASSIGNMENT):
-                # reordered tries look at the closest candidates only; the last try gets the full budget
-                budget = MAX_CANDIDATES if full or o_k == ORDERS_PER_ASSIGNMENT - 1 else CANDIDATES_BEFORE_REORDER
-                try:
-                    result = _coordinate(sc, trees_of, cols, asg, cost, promote, budget)
-                    break
-                except _Conflict as c:
-                    conflict = c
-                    rec["cause"] = {"kind": c.kind, "vehicle": c.vid, "reason": c.reason, "advice": c.advice}
-                    failed = getattr(c, "vehicle_index", None)
-                    if progress:
-                        progress(f"attempt {rec['attempt']}: {c.reason}")
-                    if failed is None:
-                        break
-                    if failed not in promote:
-                        # fix the vehicle that found no room earlier, before the ones it ran into
-                        promote = (failed,) + promote
-                        rec.setdefault("reorders", []).append(vids[failed])
-                    elif budget < MAX_CANDIDATES:
-                        full = True  # same order again, looking further down the candidate list
-                    else:
-                        break
+            res = _try_orders(sc, trees_of, cols, asg, cost, rec, progress)
             timings["coordinate"] += time.perf_counter() - t0
-            if result is None:
-                rec["result"] = "conflict"
-                rec["reason"] = conflict.reason if conflict else "no plan"
-                attempts.append(rec)
-                if conflict is None or conflict.pair is None:
-                    break
-                forbidden.add(conflict.pair)
-                # for sequential missions every column is the same target: a new network is needed
+            if isinstance(res, Conflict):
+                rec.status, rec.reason = "conflict", res.reason
+                forbidden.add(res.pair)
                 if sc.mission.arrival == "sequential":
-                    break
+                    break  # every column is the same target: a new network is needed
                 continue
-            plans, T, stats = result
-            rec["result"] = "ok"
-            rec.update(stats)
-            attempts.append(rec)
-            dmin, pair = _min_separation(sc, plans)
+            rec.status, rec.stats = "ok", res.stats
+            dmin, pair = _min_separation(sc, res.plans)
             timings["total_planning"] = time.perf_counter() - t_start
-            return FleetPlan(scenario=sc, arrival=sc.mission.arrival, mission_time_s=float(T),
-                             vehicles=tuple(plans), min_separation_m=float(dmin), min_separation_pair=pair,
-                             networks=tuple(nets.values()), attempts=tuple(attempts),
+            return FleetPlan(scenario=sc, arrival=sc.mission.arrival, mission_time_s=float(res.mission_time_s),
+                             vehicles=tuple(res.plans), min_separation_m=float(dmin), min_separation_pair=pair,
+                             networks=tuple(nets.values()), attempts=tuple(r.as_dict() for r in attempts),
                              timings_s={k: round(v, 4) for k, v in timings.items()}, lines=lines_k, seed=seed_k)
-    raise InfeasibleError(infeasible_message(attempts, last_cut), attempts)
+    dicts = [r.as_dict() for r in attempts]
+    raise InfeasibleError(infeasible_message(dicts, last_cut), dicts)
 
 
 def infeasible_message(attempts: list[dict], last_cut: tuple[list[str], list[str]]) -> str:

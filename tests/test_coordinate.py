@@ -13,6 +13,7 @@ from gcs_planner.cli import main
 from gcs_planner.coordinate import (
     NO_PATH_PENALTY_S,
     _closest_row,
+    Conflict,
     _fit_vehicle,
     _Fixed,
     candidate_order,
@@ -179,6 +180,12 @@ def test_parallel_trees_equal_serial(small_trees):
         assert np.array_equal(getattr(par, name), getattr(tr, name)), name
 
 
+def _fit_tuple(*args, **kw):
+    fit = _fit_vehicle(*args, **kw)
+    assert not isinstance(fit, Conflict), fit
+    return fit.via, fit.vertices, fit.points, fit.airspeed, fit.tried
+
+
 def test_threads_planning_different_networks_get_their_own_trees(small_trees):
     """Issue 16: the trees once went through a module dict, and two threads got each other's trees."""
     import threading
@@ -211,7 +218,7 @@ def test_prolongation_picks_the_closest_viable_candidate(small_trees):
     vt = sc.vehicles[0].type
     L0 = tr.length("a", "t1#0")
     t_req = L0 * 1.03 / vt.speed_mps  # ask for 3 % more time than the shortest path needs
-    p, verts, pts, v, tried = _fit_vehicle(sc, tr, "a", "t1#0", t_req, vt, [], np.array(sc.target("t1").xy))
+    p, verts, pts, v, tried = _fit_tuple(sc, tr, "a", "t1#0", t_req, vt, [], np.array(sc.target("t1").xy))
     lp = tr.fwd_dist[0] + tr.rev_dist[tr.sink_index("t1#0")]
     goal = t_req * vt.speed_mps
     lo, hi = t_req * vt.min_speed_mps * 1.002, t_req * vt.max_speed_mps * 0.998
@@ -243,7 +250,7 @@ def test_safety_check_in_the_planner_rejects_a_crafted_conflict(small_trees):
     vt = sc.vehicles[0].type
     L0 = tr.length("a", "t1#0")
     t_req = L0 / vt.speed_mps
-    p, verts, pts, v, _ = _fit_vehicle(sc, tr, "a", "t1#0", t_req, vt, [], np.array(sc.target("t1").xy))
+    p, verts, pts, v, _ = _fit_tuple(sc, tr, "a", "t1#0", t_req, vt, [], np.array(sc.target("t1").xy))
     from gcs_planner.trajectory import make_trajectory
 
     # a fixed vehicle that sits on the chosen path exactly when our vehicle passes there, late in the flight
@@ -251,7 +258,7 @@ def test_safety_check_in_the_planner_rejects_a_crafted_conflict(small_trees):
     k = len(ghost)
     window = (np.arange(k) > 0.6 * k) & (np.arange(k) < 0.7 * k)
     ghost[~window] = 1e7
-    p2, _, pts2, v2, tried = _fit_vehicle(sc, tr, "a", "t1#0", t_req, vt,
+    p2, _, pts2, v2, tried = _fit_tuple(sc, tr, "a", "t1#0", t_req, vt,
                                           [_Fixed("ghost", ghost, np.array([1e9, 1e9]))],
                                           np.array(sc.target("t1").xy))
     assert p2 != p and tried > 1
