@@ -53,7 +53,8 @@ def main() -> int:
     ap.add_argument("--write", action="store_true", help="write the table into docs/results.md")
     a = ap.parse_args()
     seeds = _seeds(a.seeds)
-    scenarios: dict[str, dict] = {p.stem: json.loads(p.read_text()) for p in sorted((ROOT / "missions").glob("*.geojson"))}
+    scenarios: dict[str, dict] = {p.stem: json.loads(p.read_text())
+                                  for p in sorted((ROOT / "missions").glob("*.geojson"))}
     scenarios |= _speed_docs()
     if a.missions:
         scenarios = {k: v for k, v in scenarios.items() if k in a.missions}

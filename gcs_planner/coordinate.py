@@ -21,6 +21,7 @@ from functools import partial
 import numpy as np
 
 from .assign import Assignment, bottleneck_assignment, cut_off
+from .checks import min_separation
 from .errors import InfeasibleError
 from .network import Network, build_network, path_points
 from .scenario import Scenario, VehicleType
@@ -301,17 +302,8 @@ def prolongation_matrix(sc: Scenario, trees_of: dict[str, Trees], cols: list[tup
 
 
 def _min_separation(sc: Scenario, plans: list[VehiclePlan]) -> tuple[float, tuple[str, str] | None]:
-    dsafe = sc.mission.safety_distance_m
-    samples = [p.trajectory.sample() for p in plans]
-    tx = [np.asarray(sc.target(p.target_id).xy) for p in plans]
-    best, pair = float("inf"), None
-    for a in range(len(plans)):
-        for b in range(a + 1, len(plans)):
-            ex = shared_target_exemption(samples[a], samples[b], tx[a], tx[b], dsafe)
-            d, _ = closest_approach(samples[a], samples[b], ex)
-            if d < best:
-                best, pair = d, (plans[a].vehicle_id, plans[b].vehicle_id)
-    return best, pair
+    return min_separation({p.vehicle_id: (p.trajectory.sample(), np.asarray(sc.target(p.target_id).xy)) for p in plans},
+                          sc.mission.safety_distance_m)
 
 
 def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, vtype: VehicleType,

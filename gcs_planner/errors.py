@@ -1,4 +1,21 @@
-"""One error tree for the whole package; every message names what is wrong and where."""
+"""One error tree for the whole package; every message names what is wrong and where.
+
+The class decides the exit code (``exit_code``); nothing sets it on an instance. A link failure says
+whether trying the whole transfer again can help (``retryable``).
+
+    GcsPlannerError (1: a bug if it reaches the user)
+    ├── InvalidInputError (2)
+    │   ├── UsageError          the command line: a bad option value, a missing or wrong directory
+    │   ├── ScenarioError       the scenario file (every problem listed)
+    │   ├── MissionFormatError  a .plan / .waypoints file
+    │   ├── KeyFileError        a signing key file
+    │   └── ManifestError       a planned directory that does not match its manifest.json (manifest.py)
+    ├── InfeasibleError (3)     no coordinated plan, or the timing model cannot make one fly on time
+    ├── VerificationError (3)   exported files fail their checks
+    └── LinkError (4)           a MAVLink link or vehicle
+        └── MissionTransferError    a mission transfer (mavlink/protocol.py); .code, .retryable
+            └── ReadbackMismatch    the vehicle holds something else than what was sent
+"""
 
 from __future__ import annotations
 
@@ -15,10 +32,22 @@ class GcsPlannerError(Exception):
     exit_code = EXIT_INTERNAL
 
 
-class ScenarioError(GcsPlannerError):
-    """The scenario file is invalid. ``problems`` lists every problem found in the file."""
+class InvalidInputError(GcsPlannerError):
+    """Something the user gave is wrong (exit 2); the message names it."""
 
     exit_code = EXIT_INVALID_INPUT
+
+
+class UsageError(InvalidInputError):
+    """A command-line value or a directory given on the command line is wrong."""
+
+
+class KeyFileError(InvalidInputError):
+    """A MAVLink signing key file is not 32 bytes (or 64 hex digits)."""
+
+
+class ScenarioError(InvalidInputError):
+    """The scenario file is invalid. ``problems`` lists every problem found in the file."""
 
     def __init__(self, problems: list[str] | str, source: str | None = None) -> None:
         self.problems = [problems] if isinstance(problems, str) else list(problems)
@@ -41,10 +70,8 @@ class InfeasibleError(GcsPlannerError):
         self.attempts = attempts or []
 
 
-class MissionFormatError(GcsPlannerError):
+class MissionFormatError(InvalidInputError):
     """A mission file (.plan / .waypoints) cannot be read; names the line or item."""
-
-    exit_code = EXIT_INVALID_INPUT
 
 
 class VerificationError(GcsPlannerError):
@@ -54,6 +81,7 @@ class VerificationError(GcsPlannerError):
 
 
 class LinkError(GcsPlannerError):
-    """A MAVLink link or mission transfer failed."""
+    """A MAVLink link or mission transfer failed; ``retryable``: another whole attempt may succeed."""
 
     exit_code = EXIT_LINK
+    retryable = True

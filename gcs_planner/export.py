@@ -160,11 +160,9 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
     parent = out_dir.parent if str(out_dir.parent) else Path(".")
     parent.mkdir(parents=True, exist_ok=True)
     if out_dir.exists() and not out_dir.is_dir():
-        from .errors import GcsPlannerError
+        from .errors import UsageError
 
-        err = GcsPlannerError(f"--out {out_dir} exists and is not a directory")
-        err.exit_code = 2
-        raise err
+        raise UsageError(f"--out {out_dir} exists and is not a directory")
     missions = fleet_missions(plan, xtrack_tol_m=xtrack_tol_m, exit_m=exit_m, speed_as_true=speed_as_true,
                               l1_period_s=l1_period_s, l1_damping=l1_damping)
     timing = None

@@ -19,7 +19,7 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import EXIT_INVALID_INPUT, GcsPlannerError
+from .errors import InvalidInputError
 
 MANIFEST = "manifest.json"
 FORMAT = "gcs-planner manifest"
@@ -29,10 +29,8 @@ USED = ("scenario.geojson", "summary.json", "paths.geojson")
 UNLISTED = (MANIFEST, "timings.json")  # timings differ from run to run; the manifest must not
 
 
-class ManifestError(GcsPlannerError):
+class ManifestError(InvalidInputError):
     """A planned directory's files do not match its manifest; the message names every file."""
-
-    exit_code = EXIT_INVALID_INPUT
 
 
 def _digest(path: Path) -> str:

@@ -809,7 +809,8 @@ def _fleet_rules(c: _Collector, m: dict, vehicles: list[Vehicle], targets: list[
     if len(targets) == 1:
         raw = next(r for r in raw_targets if r.index == targets[0].feature_index)
         if raw.vehicles_given and raw.vehicles != n:
-            c.add(raw.where, f"field 'properties.vehicles' = {raw.vehicles} but the sequential mission has {n} vehicles")
+            c.add(raw.where,
+                  f"field 'properties.vehicles' = {raw.vehicles} but the sequential mission has {n} vehicles")
         targets = [dataclasses.replace(targets[0], vehicles=n)]
     if len(m["delays_s"]) != max(n - 1, 0):
         c.add("mission", f"field 'mission.delays_s' must list {max(n - 1, 0)} delays (vehicles - 1), "

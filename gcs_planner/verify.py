@@ -7,8 +7,9 @@ import math
 from pathlib import Path
 
 import numpy as np
-from shapely.geometry import LineString, Point
+from shapely.geometry import LineString
 
+from .checks import arrival_checks, clearance_m, min_separation, nearest_target, separation_failure
 from .errors import MissionFormatError
 from .geodesy import GEOD, Atmosphere
 from .mavlink.encode import compare_missions
@@ -48,7 +49,6 @@ def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -
         except ValueError:
             fail("summary.json is not valid JSON")
     fr = sc.frame
-    clr_geoms = [o.polygon for o in sc.obstacles]
     speed_as_true = bool(summary and summary.get("export", {}).get("speed_as_true"))
     xtrack_tol = float((summary or {}).get("export", {}).get("xtrack_tol_m", 2.0))
     tm = (summary or {}).get("timing_model") or {}
@@ -88,9 +88,7 @@ def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -
         info = (summary or {}).get("vehicles", {}).get(vid, {})
         tid = info.get("target")
         if tid is None:
-            d = [min(GEOD.inv(ll[k, 0], ll[k, 1], t.lon_deg, t.lat_deg)[2] for t in sc.targets) for k in range(len(ll))]
-            ti = int(np.argmin(d))
-            tgt = min(sc.targets, key=lambda t: GEOD.inv(ll[ti, 0], ll[ti, 1], t.lon_deg, t.lat_deg)[2])
+            ti, tgt = nearest_target(sc, fr.points_xy(ll))
         else:
             tgt = sc.target(tid)
             ti = len(ll) - 2
@@ -144,15 +142,14 @@ def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -
         cum_t = np.concatenate([[0.0], np.cumsum(seg / gs)])
         tracks[vid] = (cum_t, xy, np.asarray(tgt.xy))
         line = LineString(xy)
-        clear = [float(line.distance(g)) for g in clr_geoms]
-        clear += [float(line.distance(Point(t.xy)) - t.radius_m) for t in sc.threats]
-        rec["clearance_m"] = round(min(clear), 2) if clear else None
+        clear = clearance_m(sc, line)
+        rec["clearance_m"] = None if clear is None else round(clear, 2)
         # the scenario's clearance, less what the waypoint polyline may cut inside a curve
         need = sc.mission.clearance_m - xtrack_tol - 0.5
-        if clear and min(clear) <= 0:
-            fail(f"{vid}: path touches an obstacle or threat ({min(clear):.1f} m)")
-        elif clear and min(clear) < need:
-            fail(f"{vid}: path passes {min(clear):.1f} m from an obstacle or threat; the scenario asks for "
+        if clear is not None and clear <= 0:
+            fail(f"{vid}: path touches an obstacle or threat ({clear:.1f} m)")
+        elif clear is not None and clear < need:
+            fail(f"{vid}: path passes {clear:.1f} m from an obstacle or threat; the scenario asks for "
                  f"{sc.mission.clearance_m:g} m (network.clearance_m, less the {xtrack_tol:g} m cross-track "
                  "tolerance)")
         # the exit leg past the target (to the last waypoint)
@@ -164,29 +161,15 @@ def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -
                 fail(f"{vid}: the exit leg past {tgt.id} enters an obstacle or threat ({problem})")
         if not sc.area.buffer(1.0).contains(line):
             fail(f"{vid}: path leaves the operating area")
-    if arrivals:
-        if sc.mission.arrival == "simultaneous":
-            spread = max(arrivals.values()) - min(arrivals.values())
-            res["figures"]["arrival_spread_s"] = round(spread, 4)
-            if spread > 2 * time_tol_s:
-                fail(f"arrivals spread over {spread:.3f} s")
-        else:
-            order = sorted(arrivals, key=arrivals.get)
-            gaps = [arrivals[b] - arrivals[a] for a, b in zip(order[:-1], order[1:])]
-            res["figures"]["gaps_s"] = [round(g, 4) for g in gaps]
-            for k, (g, want) in enumerate(zip(gaps, sc.mission.delays_s)):
-                if sc.mission.delay_mode == "tight" and abs(g - want) > 2 * time_tol_s:
-                    fail(f"gap {k + 1} is {g:.3f} s, tight delay {want:g} s asked")
-                if sc.mission.delay_mode == "loose" and g < want - 2 * time_tol_s:
-                    fail(f"gap {k + 1} is {g:.3f} s, at least {want:g} s asked")
+    figs, fails = arrival_checks(sc, arrivals, 2 * time_tol_s, spread_tol_s=2 * time_tol_s, decimals=3)
+    res["figures"].update(figs)
+    res["failures"].extend(fails)
     _separation(sc, tracks, res)
     return res
 
 
 def _separation(sc: Scenario, tracks: dict, res: dict) -> None:
     """Time-synchronous separation of the polyline flights (each vehicle until it arrives)."""
-    from .trajectory import closest_approach, shared_target_exemption
-
     if len(tracks) < 2:
         return
     dt = 0.25
@@ -194,15 +177,9 @@ def _separation(sc: Scenario, tracks: dict, res: dict) -> None:
     for vid, (ct, pts, txy) in tracks.items():
         t = np.arange(0.0, ct[-1] + 1e-9, dt)
         smp[vid] = (np.column_stack([np.interp(t, ct, pts[:, 0]), np.interp(t, ct, pts[:, 1])]), txy)
-    ids = list(smp)
-    dmin, worst = float("inf"), None
     dsafe = sc.mission.safety_distance_m
-    for a in range(len(ids)):
-        for b in range(a + 1, len(ids)):
-            (pa, ta), (pb, tb) = smp[ids[a]], smp[ids[b]]
-            d, _ = closest_approach(pa, pb, shared_target_exemption(pa, pb, ta, tb, dsafe))
-            if d < dmin:
-                dmin, worst = d, (ids[a], ids[b])
+    dmin, worst = min_separation(smp, dsafe)
     res["figures"]["min_separation_m"] = round(dmin, 2)
-    if dmin < dsafe:
-        res["failures"].append(f"{worst[0]} and {worst[1]} come {dmin:.0f} m apart (safety {dsafe:.0f} m)")
+    problem = separation_failure(dmin, worst, dsafe)
+    if problem:
+        res["failures"].append(problem)

@@ -12,8 +12,8 @@ from gcs_planner.assign import bottleneck_assignment, cut_off
 from gcs_planner.cli import main
 from gcs_planner.coordinate import (
     NO_PATH_PENALTY_S,
-    _closest_row,
     Conflict,
+    _closest_row,
     _fit_vehicle,
     _Fixed,
     candidate_order,

@@ -10,10 +10,10 @@ from pathlib import Path
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from ..errors import LinkError
+from ..errors import KeyFileError, LinkError
 from ..mission import MissionItem
 from .encode import ARDUPILOT, GENERIC, PX4, compare_readback
-from .protocol import MissionClient, MissionTransferError, ProtocolConfig
+from .protocol import MissionClient, MissionTransferError, ProtocolConfig, ReadbackMismatch
 
 GCS_SYSID = 255
 GCS_COMPID = 190
@@ -25,7 +25,6 @@ DEFAULT_READY_TIMEOUT_S = 30.0
 MAV_MISSION_NO_SPACE = 4
 # the vehicle gave up on this transfer, not on the mission (ArduPilot sends it when no item reached it for 8 s,
 # e.g. through a lossy radio): a new attempt starts the transfer again
-RETRYABLE_UPLOAD_CODES = frozenset({15})  # MAV_MISSION_OPERATION_CANCELLED
 STILL_STARTING_RETRY_S = 0.5
 DEFAULT_ATTEMPTS = 3  # whole transfers per vehicle (measured need: docs/mavlink.md "Defaults, measured")
 
@@ -46,9 +45,8 @@ def read_signing_key(path: str | Path) -> bytes:
         pass
     if len(data) == 32:
         return data
-    err = LinkError(f"{path}: a signing key must be 32 bytes (64 hex digits or 32 raw bytes), got {len(data)} bytes")
-    err.exit_code = 2
-    raise err
+    raise KeyFileError(f"{path}: a signing key must be 32 bytes (64 hex digits or 32 raw bytes), got {len(data)} "
+                       "bytes")
 
 
 class Link:
@@ -196,7 +194,7 @@ def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tupl
                 cmp_sent, cmp_got = (sent[1:], got[1:]) if ardupilot else (sent, got)
                 diff = compare_readback(cmp_sent, cmp_got, family)
                 if diff:
-                    raise MissionTransferError("read-back differs: " + "; ".join(diff[:3]))
+                    raise ReadbackMismatch("read-back differs: " + "; ".join(diff[:3]))
                 res.ok = True
                 res.stage = "verified"
                 res.extra["transfer_attempts"] = a + 1
@@ -215,8 +213,7 @@ def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tupl
                     last = MissionTransferError(f"{e} - the vehicle is still starting: no mission store after "
                                                 f"{ready_s:g} s", e.code)
                     break
-                if res.stage == "upload" and e.code is not None and e.code != 0 \
-                        and e.code not in RETRYABLE_UPLOAD_CODES:
+                if not e.retryable:
                     break  # the vehicle refused the upload with a result code: retrying will not change it
                 a += 1
         res.error = str(last)

@@ -8,6 +8,7 @@ from ..errors import LinkError
 from ..mission import MissionItem
 from .encode import ARDUPILOT, GENERIC, PX4, compare_readback, deg_to_int
 from .link import VehicleResult, home_item
+from .protocol import ReadbackMismatch
 
 
 def mavsdk_url(url: str) -> str:
@@ -83,7 +84,7 @@ def upload_mavsdk(vid: str, url: str, items: list[MissionItem], timeout_s: float
         skip = 1 if family == ARDUPILOT else 0
         diff = compare_readback(sent[skip:], got[skip:], family)
         if diff:
-            raise LinkError("read-back differs: " + "; ".join(diff[:3]))
+            raise ReadbackMismatch("read-back differs: " + "; ".join(diff[:3]))
         res.ok = True
         res.stage = "verified"
     except MissionRawError as e:

@@ -25,6 +25,7 @@ from .encode import item_to_msg, msg_to_item
 
 MAV_MISSION_ERROR = 1
 NOT_FINAL_ACKS = frozenset({13})  # MAV_MISSION_INVALID_SEQUENCE: the vehicle still waits for the item it asked for
+RETRYABLE_UPLOAD_CODES = frozenset({15})  # MAV_MISSION_OPERATION_CANCELLED (ArduPilot's transfer timeout)
 RESULT_NAMES = {k: v.name for k, v in mavlink2.enums["MAV_MISSION_RESULT"].items() if k < 100}
 
 
@@ -33,16 +34,23 @@ def result_name(code: int) -> str:
 
 
 class MissionTransferError(LinkError):
-    """A mission transfer failed; ``code`` is the MAV_MISSION_RESULT when the vehicle sent one."""
+    """A mission transfer failed; ``code`` is the MAV_MISSION_RESULT when the vehicle sent one (never
+    made up). An upload the vehicle refused with a result code is not retryable, unless the code says
+    the transfer was only cancelled (RETRYABLE_UPLOAD_CODES)."""
 
     def __init__(self, message: str, code: int | None = None, statustext: tuple[str, ...] = (),
-                 outcome_unknown: bool = False) -> None:
+                 outcome_unknown: bool = False, refused: bool = False) -> None:
         super().__init__(message)
         self.code = code
         self.statustext = statustext
+        self.retryable = not (refused and code not in RETRYABLE_UPLOAD_CODES)
         # every item was requested and sent, but the vehicle's final MISSION_ACK never arrived (or only its
         # generic error answer to a repeated last item did): whether the vehicle stored the mission is unknown
         self.outcome_unknown = outcome_unknown
+
+
+class ReadbackMismatch(MissionTransferError):
+    """The mission read back from the vehicle differs from the one sent (another attempt may fix it)."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -154,7 +162,7 @@ class MissionClient:
                     # after the last item that is no verdict on the upload (its ACCEPTED may have been lost)
                     unknown = code == MAV_MISSION_ERROR and n - 1 in sent
                     raise MissionTransferError(f"upload rejected by the vehicle: {result_name(code)} ({code}){hint}",
-                                               code, said, outcome_unknown=unknown)
+                                               code, said, outcome_unknown=unknown, refused=True)
                 missing = sorted(set(range(n)) - sent)
                 if missing:
                     raise MissionTransferError(f"vehicle acknowledged the upload before requesting items "
@@ -163,8 +171,7 @@ class MissionClient:
                 return self.stats
             seq = int(msg.seq)
             if seq >= n or seq < 0:
-                raise MissionTransferError(f"upload failed: vehicle requested item {seq}, the mission has {n} items",
-                                           13)
+                raise MissionTransferError(f"upload failed: vehicle requested item {seq}, the mission has {n} items")
             if seq in sent:
                 self.stats.resent_items += 1
             tries = 0

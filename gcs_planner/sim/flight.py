@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 from shapely.geometry import LineString, Point
 
-from ..errors import GcsPlannerError, MissionFormatError
+from ..checks import arrival_checks, clearance_m, min_separation, nearest_target, separation_failure
+from ..errors import MissionFormatError, UsageError
 from ..mavlink.files import read_mission_file
 from ..mission import MissionItem, mission_legs
 from ..scenario import Scenario, load_scenario, with_overrides
-from ..trajectory import closest_approach, shared_target_exemption
 from ..wind import Wind, local_wind_vector, wind_from_local
 from .model import AutopilotParams, FleetSim
 
@@ -112,17 +112,13 @@ def simulate_missions(sc: Scenario, missions: dict[str, list[MissionItem]], assi
             break
     t_rec = np.array(t_rec)
     p_rec = np.array(p_rec)  # (T, n, 2)
-    obstacles = [o.polygon for o in sc.obstacles]
     dsafe = sc.mission.safety_distance_m
     per = {}
     failures = []
     for i, vid in enumerate(vids):
         alive = t_rec <= (arrival[i] if not np.isnan(arrival[i]) else t_rec[-1])
         track = LineString(p_rec[alive, i]) if alive.sum() > 1 else None
-        clear = []
-        if track is not None:
-            clear += [float(track.distance(g)) for g in obstacles]
-            clear += [float(track.distance(Point(t.xy)) - t.radius_m) for t in sc.threats]
+        clear = None if track is None else clearance_m(sc, track)
         xt = None
         if planned_paths and vid in planned_paths and track is not None:
             ref = LineString(planned_paths[vid])
@@ -131,7 +127,7 @@ def simulate_missions(sc: Scenario, missions: dict[str, list[MissionItem]], assi
         rec = {"target": assigned[vid], "flown_arrival_s": flown_t,
                "planned_arrival_s": None, "error_s": None,
                "max_cross_track_m": None if xt is None else round(xt, 2),
-               "min_clearance_m": round(min(clear), 1) if clear else None}
+               "min_clearance_m": None if clear is None else round(clear, 1)}
         if planned and vid in planned:
             rec["planned_arrival_s"] = round(float(planned[vid]), 3)
             if rec["flown_arrival_s"] is not None:
@@ -141,35 +137,22 @@ def simulate_missions(sc: Scenario, missions: dict[str, list[MissionItem]], assi
                                     f"{arrival_tol_s:g} s)")
         if rec["flown_arrival_s"] is None:
             failures.append(f"{vid}: never crossed the line through {assigned[vid]}")
-        if clear and min(clear) <= 0.0:
-            failures.append(f"{vid}: flies into an obstacle or threat ({min(clear):.1f} m)")
+        if clear is not None and clear <= 0.0:
+            failures.append(f"{vid}: flies into an obstacle or threat ({clear:.1f} m)")
         per[vid] = rec
     # separation, time-synchronous, each vehicle until it arrives
-    dmin, pair = float("inf"), None
-    for a in range(n):
-        for b in range(a + 1, n):
-            ka = int(np.searchsorted(t_rec, arrival[a] if not np.isnan(arrival[a]) else t_rec[-1], "right"))
-            kb = int(np.searchsorted(t_rec, arrival[b] if not np.isnan(arrival[b]) else t_rec[-1], "right"))
-            pa, pb = p_rec[:ka, a], p_rec[:kb, b]
-            d, _ = closest_approach(pa, pb, shared_target_exemption(pa, pb, tgt_xy[a], tgt_xy[b], dsafe))
-            if d < dmin:
-                dmin, pair = d, (vids[a], vids[b])
+    until = {vids[i]: int(np.searchsorted(t_rec, arrival[i] if not np.isnan(arrival[i]) else t_rec[-1], "right"))
+             for i in range(n)}
+    dmin, pair = min_separation({v: (p_rec[:until[v], i], tgt_xy[i]) for i, v in enumerate(vids)}, dsafe)
     fleet: dict = {"min_separation_m": round(dmin, 2) if np.isfinite(dmin) else None,
                    "min_separation_pair": list(pair) if pair else None, "safety_distance_m": dsafe}
-    if np.isfinite(dmin) and dmin < dsafe:
-        failures.append(f"{pair[0]} and {pair[1]} come {dmin:.0f} m apart (safety {dsafe:g} m)")
+    problem = separation_failure(dmin, pair, dsafe)
+    if problem:
+        failures.append(problem)
     arr = {v: per[v]["flown_arrival_s"] for v in vids if per[v]["flown_arrival_s"] is not None}
-    if arr and sc.mission.arrival == "simultaneous":
-        fleet["arrival_spread_s"] = round(max(arr.values()) - min(arr.values()), 3)
-    elif arr:
-        order = sorted(arr, key=arr.get)
-        gaps = [round(arr[b] - arr[a], 3) for a, b in zip(order[:-1], order[1:])]
-        fleet.update(order=order, gaps_s=gaps, delays_s=list(sc.mission.delays_s), delay_mode=sc.mission.delay_mode)
-        for k2, (g, want) in enumerate(zip(gaps, sc.mission.delays_s)):
-            if sc.mission.delay_mode == "tight" and abs(g - want) > arrival_tol_s:
-                failures.append(f"gap {k2 + 1} is {g:.2f} s, tight delay {want:g} s asked")
-            if sc.mission.delay_mode == "loose" and g < want - arrival_tol_s:
-                failures.append(f"gap {k2 + 1} is {g:.2f} s, at least {want:g} s asked")
+    figs, fails = arrival_checks(sc, arr, arrival_tol_s, decimals=2)
+    fleet.update(figs)
+    failures.extend(fails)
     doc = {"vehicles": per, "fleet": fleet, "failures": failures,
            "settings": {"dt_s": params.dt_s, "l1_period_s": params.l1_period_s, "l1_damping": params.l1_damping,
                         "wp_radius_m": params.wp_radius_m, "speed_time_constant_s": params.speed_time_constant_s,
@@ -203,9 +186,7 @@ def simulate_dir(out_dir: str | Path, scenario: str | Path | None = None, params
     d = Path(out_dir)
     scen = Path(scenario) if scenario else d / "scenario.geojson"
     if not scen.exists():
-        err = GcsPlannerError(f"no scenario: give --scenario (no {scen})")
-        err.exit_code = 2
-        raise err
+        raise UsageError(f"no scenario: give --scenario (no {scen})")
     sc = with_overrides(load_scenario(scen), wind=wind)
     params = in_scenario_wind(params or AutopilotParams(), sc, force=wind is not None)
     summary = json.loads((d / "summary.json").read_text()) if (d / "summary.json").exists() else {}
@@ -220,11 +201,9 @@ def simulate_dir(out_dir: str | Path, scenario: str | Path | None = None, params
         if info:
             assigned[v.id] = info["target"]
             planned[v.id] = info["arrival_time_s"]
-        else:  # no summary: the target is the scenario target nearest to the last-but-one waypoint
+        else:  # no summary: the scenario target some waypoint comes closest to
             wps, _ = mission_legs(items)
-            lat, lon = wps[-2][0], wps[-2][1]
-            x, y = sc.frame.to_xy(lon, lat)
-            assigned[v.id] = min(sc.targets, key=lambda t: math.hypot(t.xy[0] - x, t.xy[1] - y)).id
+            assigned[v.id] = nearest_target(sc, sc.frame.points_xy(np.array([(w[1], w[0]) for w in wps])))[1].id
     paths = planned_paths_of(d, sc)
     res = simulate_missions(sc, missions, assigned, params, planned or None, paths or None, arrival_tol_s)
     return res, sc

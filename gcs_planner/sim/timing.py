@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from ..errors import GcsPlannerError
+from ..errors import InfeasibleError
 from ..mission import MAV_CMD_DO_CHANGE_SPEED, VehicleMission
 from ..scenario import Scenario
 from .flight import in_scenario_wind, simulate_missions
@@ -64,7 +64,7 @@ def compensate(sc: Scenario, missions: list[VehicleMission], assigned: dict[str,
             first = {v: per[v]["flown_arrival_s"] for v in per}
         missing = [v for v in per if per[v]["flown_arrival_s"] is None]
         if missing:
-            raise GcsPlannerError(f"timing model: {', '.join(missing)} never reach their targets in the "
+            raise InfeasibleError(f"timing model: {', '.join(missing)} never reach their targets in the "
                                   "autopilot model; plan with --timing-model geometric and check the missions")
         worst = max(abs(per[v]["flown_arrival_s"] - planned[v]) for v in per)
         if worst <= TOLERANCE_S:

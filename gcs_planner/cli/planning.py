@@ -1,69 +1,21 @@
-"""Command-line interface: ``gcs-planner <command> ...`` (also ``python -m gcs_planner``)."""
+"""The planning commands: validate, network, plan, verify."""
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
-import traceback
 from pathlib import Path
 
-from . import __version__
-from .errors import EXIT_INFEASIBLE, EXIT_INTERNAL, EXIT_INVALID_INPUT, EXIT_OK, GcsPlannerError
-
-EXIT_CODES_HELP = """exit codes:
-  0  ok
-  1  internal error (a bug: please report it with the traceback)
-  2  invalid input (scenario, mission file or command line)
-  3  infeasible mission, or a check failed (verify, simulate)
-  4  link or transport failure (upload, download, start)
-"""
-
-
-class Output:
-    """Where messages go: human text on stdout, progress on a TTY's stderr, JSON on request."""
-
-    def __init__(self, args: argparse.Namespace) -> None:
-        self.quiet = getattr(args, "quiet", False)
-        self.verbose = getattr(args, "verbose", False)
-        self.json = getattr(args, "json", False)
-        self.tty = sys.stderr.isatty()
-        self._t0 = time.perf_counter()
-
-    def progress(self, msg: str) -> None:
-        if self.verbose or (self.tty and not self.quiet and not self.json):
-            print(f"[{time.perf_counter() - self._t0:6.2f} s] {msg}", file=sys.stderr, flush=True)
-
-    def text(self, msg: str = "") -> None:
-        if not self.quiet and not self.json:
-            print(msg)
-
-    def emit_json(self, obj) -> None:
-        if self.json:
-            print(json.dumps(obj, indent=2, allow_nan=False))
-
-    def warn(self, msg: str) -> None:
-        if not self.quiet:
-            print(f"warning: {msg}", file=sys.stderr)
+from ..errors import EXIT_INFEASIBLE, EXIT_OK, UsageError
+from .common import Output, add_l1_options, add_wind_option, load_scenario_of, wind_arg
 
 
 # ----------------------------------------------------------------------------- commands
-def _load(args, out: Output):
-    from .scenario import load_scenario, parse_scenario
-
-    if getattr(args, "fence", None):
-        from .fence import scenario_with_fence
-
-        doc = scenario_with_fence(Path(args.scenario), Path(args.fence))
-        return parse_scenario(doc, source=str(args.scenario))
-    return load_scenario(args.scenario)
-
-
 def cmd_validate(args, out: Output) -> int:
-    from .scenario import plural, summary
+    from ..scenario import plural, summary
 
-    sc = _load(args, out)
+    sc = load_scenario_of(args)
     s = summary(sc)
     out.emit_json(s)
     lat, lon = s["centre_lat_lon_deg"]
@@ -82,17 +34,17 @@ def cmd_validate(args, out: Output) -> int:
     for w in s["warnings"]:
         out.warn(w)
     if s["warnings"] and args.strict:
-        raise _usage(f"{plural(len(s['warnings']), 'warning')} and --strict")
+        raise UsageError(f"{plural(len(s['warnings']), 'warning')} and --strict")
     return EXIT_OK
 
 
 def cmd_network(args, out: Output) -> int:
     import numpy as np
 
-    from .network import build_network
-    from .scenario import with_overrides
+    from ..network import build_network
+    from ..scenario import with_overrides
 
-    sc = with_overrides(_load(args, out), lines=args.lines, seed=args.seed)
+    sc = with_overrides(load_scenario_of(args), lines=args.lines, seed=args.seed)
     rng = np.random.default_rng(sc.mission.seed)
     stats = []
     for vt in sc.vehicle_types():
@@ -117,19 +69,17 @@ def _print_plan_table(out: Output, plan, summary: dict) -> None:
 
 
 def cmd_plan(args, out: Output) -> int:
-    from .coordinate import plan_mission
-    from .export import export_plan
-    from .scenario import with_overrides
+    from ..coordinate import plan_mission
+    from ..export import export_plan
+    from ..scenario import with_overrides
 
     t0 = time.perf_counter()
     margin = args.tracking_margin
     if margin is not None and not (0 <= margin <= 1000):
-        err = GcsPlannerError(f"--tracking-margin {margin:g}: must be in [0, 1000] m")
-        err.exit_code = 2
-        raise err
-    sc = _load(args, out)
+        raise UsageError(f"--tracking-margin {margin:g}: must be in [0, 1000] m")
+    sc = load_scenario_of(args)
     if margin is None and args.timing_model == "arduplane" and sc.mission.tracking_margin_m == 0:
-        from .sim.timing import ARDUPLANE_TRACKING_MARGIN_M
+        from ..sim.timing import ARDUPLANE_TRACKING_MARGIN_M
 
         margin = ARDUPLANE_TRACKING_MARGIN_M
     wind = wind_arg(args.wind)
@@ -155,18 +105,17 @@ def cmd_plan(args, out: Output) -> int:
 
 
 def cmd_verify(args, out: Output) -> int:
-    from .scenario import load_scenario
-    from .verify import verify_dir
+    from ..scenario import load_scenario
+    from ..verify import verify_dir
 
     d = Path(args.dir)
     scen = Path(args.scenario) if args.scenario else d / "scenario.geojson"
     if not d.is_dir():
-        raise _usage(f"{d} is not a directory")
+        raise UsageError(f"{d} is not a directory")
     if not scen.exists():
-        raise _usage(f"no scenario: give --scenario (no {scen})")
-    from .scenario import with_overrides
-
-    from .manifest import checked_dir
+        raise UsageError(f"no scenario: give --scenario (no {scen})")
+    from ..manifest import checked_dir
+    from ..scenario import with_overrides
 
     check = checked_dir(d, "verify", warn=out.warn)
     sc = with_overrides(load_scenario(scen), wind=wind_arg(args.wind))
@@ -179,69 +128,14 @@ def cmd_verify(args, out: Output) -> int:
     out.text("figures: " + json.dumps(res["figures"]))
     for f in res["failures"]:
         print(f"FAIL {f}", file=sys.stderr)
-    from .scenario import plural
+    from ..scenario import plural
 
     out.text(plural(len(res["failures"]), "failure"))
     return EXIT_OK if not res["failures"] else EXIT_INFEASIBLE
 
 
-def _usage(msg: str) -> GcsPlannerError:
-    e = GcsPlannerError(msg)
-    e.exit_code = EXIT_INVALID_INPUT
-    return e
-
-
-def wind_arg(values):
-    """``--wind FROM_DEG SPEED`` as a Wind (None when not given); exit 2 on a value out of range."""
-    if values is None:
-        return None
-    from .wind import Wind
-
-    d, s = values
-    if not (0.0 <= d < 360.0):
-        raise _usage(f"--wind {d:g} {s:g}: FROM_DEG (the true direction the wind blows from) must be in [0, 360)")
-    if not (0.0 <= s <= 100.0):
-        raise _usage(f"--wind {d:g} {s:g}: SPEED must be in [0, 100] m/s")
-    return Wind(float(d), float(s))
-
-
-def add_wind_option(sp: argparse.ArgumentParser, what: str) -> None:
-    sp.add_argument("--wind", type=float, nargs=2, metavar=("FROM_DEG", "SPEED"),
-                    help=f"{what}: a constant wind blowing FROM_DEG (true direction it comes from, as in METAR and "
-                         "ArduPilot's SIM_WIND_DIR) at SPEED m/s; '--wind 0 0' is still air (default: the "
-                         "scenario's mission.wind)")
-
-
-# ----------------------------------------------------------------------------- parser
-def add_l1_options(sp: argparse.ArgumentParser) -> None:
-    """The autopilot's L1 settings: turn anticipation when planning, guidance when simulating."""
-    sp.add_argument("--l1-period", type=float, default=17.0, metavar="S",
-                    help="the autopilot's NAVL1_PERIOD (default 17, ArduPlane's)")
-    sp.add_argument("--l1-damping", type=float, default=0.75, metavar="D",
-                    help="the autopilot's NAVL1_DAMPING (default 0.75)")
-
-
-def build_parser() -> argparse.ArgumentParser:
-    common = argparse.ArgumentParser(add_help=False)
-    g = common.add_argument_group("output")
-    g.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
-    g.add_argument("-v", "--verbose", action="store_true", help="print progress even when stderr is not a terminal")
-    g.add_argument("--json", action="store_true", help="print a machine-readable JSON result on stdout")
-
-    p = argparse.ArgumentParser(
-        prog="gcs-planner",
-        description="Plan coordinated fixed-wing UAV missions (simultaneous or sequential arrival) on a "
-                    "Mikado flight network and export them as MAVLink missions (.plan / .waypoints).",
-        epilog=EXIT_CODES_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--version", action="version", version=f"gcs-planner {__version__}")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND")
-
-    def add(name, help_, fn):
-        sp = sub.add_parser(name, parents=[common], help=help_, description=help_, epilog=EXIT_CODES_HELP,
-                            formatter_class=argparse.RawDescriptionHelpFormatter)
-        sp.set_defaults(fn=fn)
-        return sp
-
+def add_planning_commands(add) -> None:
+    """validate, network, plan, verify."""
     sp = add("validate", "check a scenario file and print a short summary", cmd_validate)
     sp.add_argument("scenario", help="scenario GeoJSON file (see docs/scenario-format.md)")
     sp.add_argument("--fence", metavar="FILE.plan", help="add a QGC plan's geofence exclusions as obstacles/threats")
@@ -293,43 +187,3 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("dir", metavar="DIR")
     sp.add_argument("--scenario", help="scenario file (default: DIR/scenario.geojson written by plan)")
     add_wind_option(sp, "time the files in")
-
-    from .cli_link import add_link_commands
-
-    add_link_commands(add)
-    return p
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "fn", None):
-        parser.print_help()
-        return EXIT_INVALID_INPUT
-    out = Output(args)
-    try:
-        return int(args.fn(args, out))
-    except GcsPlannerError as e:
-        print(f"error: {e}", file=sys.stderr)
-        code = int(getattr(e, "exit_code", EXIT_INTERNAL))
-        if args.json:
-            err = {"message": str(e), "exit_code": code, "kind": type(e).__name__}
-            if getattr(e, "problems", None):
-                err["problems"] = list(e.problems)
-            if getattr(e, "attempts", None):
-                err["attempts"] = e.attempts
-            print(json.dumps({"error": err}, indent=2, default=str))
-        return code
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:
-        return EXIT_OK
-    except Exception as e:  # noqa: BLE001 - last resort: report as an internal error
-        traceback.print_exc()
-        print("error: internal error (exit 1) — this is a bug in gcs-planner", file=sys.stderr)
-        if getattr(args, "json", False):
-            print(json.dumps({"error": {"message": f"internal error: {type(e).__name__}: {e}",
-                                        "exit_code": EXIT_INTERNAL, "kind": "InternalError"}}, indent=2))
-        return EXIT_INTERNAL
-

@@ -1,4 +1,4 @@
-"""CLI commands of the MAVLink transport and the simulation (registered by cli.build_parser)."""
+"""The commands that fly missions or talk to vehicles: simulate, upload, download, start, practice, fly."""
 
 from __future__ import annotations
 
@@ -8,25 +8,25 @@ import sys
 import time
 from pathlib import Path
 
-from .errors import EXIT_INFEASIBLE, EXIT_OK
+from ..errors import EXIT_INFEASIBLE, EXIT_OK, UsageError
+from .common import add_l1_options, add_wind_option, wind_arg
 
 
 def cmd_simulate(args, out) -> int:
-    from .cli import wind_arg
-    from .sim import AutopilotParams, simulate_dir
+    from ..sim import AutopilotParams, simulate_dir
 
     params = AutopilotParams(l1_period_s=args.l1_period, l1_damping=args.l1_damping, wp_radius_m=args.wp_radius,
                              speed_time_constant_s=args.speed_tau, dt_s=args.dt)
     d = Path(args.dir)
     if d.is_dir():
-        from .manifest import checked_dir
+        from ..manifest import checked_dir
 
         checked_dir(d, "simulate", warn=out.warn)
     res, sc = simulate_dir(d, args.scenario, params, args.arrival_tol, args.format, wind=wind_arg(args.wind))
     (d / "flight.json").write_text(json.dumps(res.doc, indent=2, allow_nan=False) + "\n")
     if not args.no_plots:
-        from .plot import plot_flight
-        from .sim.flight import planned_paths_of
+        from ..plot import plot_flight
+        from ..sim.flight import planned_paths_of
 
         plot_flight(sc, planned_paths_of(d, sc), res.doc, res.tracks, d / "flight.png")
     out.emit_json(res.doc)
@@ -54,7 +54,7 @@ def _links(args) -> dict[str, str]:
     for spec in args.link or []:
         vid, sep, url = spec.partition("=")
         if not sep or not vid or not url:
-            raise _usage(f"--link {spec!r}: use VEHICLE=URL, e.g. uav1=udpout:127.0.0.1:14550")
+            raise UsageError(f"--link {spec!r}: use VEHICLE=URL, e.g. uav1=udpout:127.0.0.1:14550")
         links[vid] = url
     return links
 
@@ -64,25 +64,17 @@ def _sysids(args) -> dict[str, int]:
     for spec in args.sysid or []:
         vid, sep, num = spec.partition("=")
         if not sep or not num.isdigit():
-            raise _usage(f"--sysid {spec!r}: use VEHICLE=N")
+            raise UsageError(f"--sysid {spec!r}: use VEHICLE=N")
         out[vid] = int(num)
     return out
 
 
-def _usage(msg: str):
-    from .errors import GcsPlannerError
-
-    e = GcsPlannerError(msg)
-    e.exit_code = 2
-    return e
-
-
 def _fleet_jobs(d: Path, links: dict[str, str], out=None, allow_changed: bool = False):
-    from .manifest import checked_dir
-    from .mavlink.files import read_mission_file
+    from ..manifest import checked_dir
+    from ..mavlink.files import read_mission_file
 
     if not d.is_dir():
-        raise _usage(f"{d} is not a directory")
+        raise UsageError(f"{d} is not a directory")
     files = {}
     for vid in links:
         f = d / f"{vid}.plan"
@@ -95,7 +87,7 @@ def _fleet_jobs(d: Path, links: dict[str, str], out=None, allow_changed: bool = 
     for vid, url in links.items():
         f = files[vid]
         if not f.exists():
-            raise _usage(f"no mission file for vehicle {vid!r} in {d} (expected {vid}.plan or {vid}.waypoints)")
+            raise UsageError(f"no mission file for vehicle {vid!r} in {d} (expected {vid}.plan or {vid}.waypoints)")
         home, items = read_mission_file(f)
         jobs.append((vid, url, items, home or (items[1].x, items[1].y, 0.0)))
     return jobs
@@ -120,29 +112,29 @@ class _Progress:
 
 
 def cmd_upload(args, out) -> int:
-    from .errors import EXIT_LINK
-    from .mavlink.link import fleet_upload, read_signing_key
-    from .mavlink.protocol import ProtocolConfig
+    from ..errors import EXIT_LINK
+    from ..mavlink.link import fleet_upload, read_signing_key
+    from ..mavlink.protocol import ProtocolConfig
 
     d = Path(args.dir)
     links = _links(args)
     if not links:
-        raise _usage("give at least one --link VEHICLE=URL")
+        raise UsageError("give at least one --link VEHICLE=URL")
     jobs = _fleet_jobs(d, links, out, args.allow_changed)
     key = read_signing_key(args.signing_key) if args.signing_key else None
     if args.backend == "mavsdk":
         if key is not None:
-            raise _usage("--signing-key is supported by the pymavlink backend only")
+            raise UsageError("--signing-key is supported by the pymavlink backend only")
         import threading
 
-        from .mavlink.mavsdk_backend import upload_mavsdk
+        from ..mavlink.mavsdk_backend import upload_mavsdk
 
         results: dict = {}
         def run(j):
             try:
                 results[j[0]] = upload_mavsdk(j[0], j[1], j[2], args.heartbeat_timeout, j[3])
             except Exception as e:  # noqa: BLE001 - a crashed worker is a failed vehicle, never a silent success
-                from .mavlink.link import VehicleResult
+                from ..mavlink.link import VehicleResult
 
                 results[j[0]] = VehicleResult(j[0], j[1], error=f"internal error: {type(e).__name__}: {e}")
 
@@ -169,13 +161,13 @@ def cmd_upload(args, out) -> int:
 
 
 def cmd_download(args, out) -> int:
-    from .mavlink.files import write_plan, write_waypoints
-    from .mavlink.link import MAV_AUTOPILOT_ARDUPILOTMEGA, Link, read_signing_key
-    from .mavlink.protocol import MissionClient, ProtocolConfig
+    from ..mavlink.files import write_plan, write_waypoints
+    from ..mavlink.link import MAV_AUTOPILOT_ARDUPILOTMEGA, Link, read_signing_key
+    from ..mavlink.protocol import MissionClient, ProtocolConfig
 
     dest = Path(args.out)
     if dest.suffix not in (".plan", ".waypoints"):
-        raise _usage(f"--out {dest}: the file must end in .plan or .waypoints")
+        raise UsageError(f"--out {dest}: the file must end in .plan or .waypoints")
     key = read_signing_key(args.signing_key) if args.signing_key else None
     link = Link(args.link, key)
     try:
@@ -208,12 +200,12 @@ def cmd_download(args, out) -> int:
 def cmd_start(args, out) -> int:
     import threading
 
-    from .errors import EXIT_LINK, LinkError
-    from .mavlink.link import Link, read_signing_key, start_mission
+    from ..errors import EXIT_LINK, LinkError
+    from ..mavlink.link import Link, read_signing_key, start_mission
 
     links = _links(args)
     if not links:
-        raise _usage("give at least one --link VEHICLE=URL")
+        raise UsageError("give at least one --link VEHICLE=URL")
     key = read_signing_key(args.signing_key) if args.signing_key else None
     sysids = _sysids(args)
     barrier = threading.Barrier(len(links))
@@ -256,13 +248,13 @@ def cmd_start(args, out) -> int:
 
 def cmd_practice(args, out) -> int:
     """Simulated aircraft behind MAVLink endpoints, one per vehicle of a planned directory."""
-    from .scenario import load_scenario
-    from .sim.live import LiveFleet
+    from ..scenario import load_scenario
+    from ..sim.live import LiveFleet
 
     d = Path(args.dir)
     scen = d / "scenario.geojson"
     if not scen.exists():
-        raise _usage(f"{d}: no scenario.geojson (give a directory written by `gcs-planner plan`)")
+        raise UsageError(f"{d}: no scenario.geojson (give a directory written by `gcs-planner plan`)")
     sc = load_scenario(scen)
     vids = [v.id for v in sc.vehicles]
     ports = {v: args.port + k for k, v in enumerate(vids)}
@@ -270,7 +262,7 @@ def cmd_practice(args, out) -> int:
     try:
         fleet = LiveFleet(sc, ports, sysids, time_factor=args.time_factor, duration_s=args.duration or 3600.0)
     except OSError as e:
-        from .errors import LinkError
+        from ..errors import LinkError
 
         raise LinkError(f"cannot open the practice vehicles' UDP ports {args.port}..{args.port + len(vids) - 1}: "
                         f"{e}") from None
@@ -318,7 +310,7 @@ def _transport_options(sp, fleet: bool, protocol: bool = True) -> None:
                     help="consecutive timeouts of one protocol step before it fails (default 15)")
 
 
-def add_link_commands(add) -> None:
+def add_fleet_commands(add) -> None:
     """Register simulate, upload, download and start."""
     sp = add("simulate", "fly the missions in DIR with a fixed-wing autopilot model and check timing and "
                          "separation; writes DIR/flight.json and DIR/flight.png", cmd_simulate)
@@ -327,14 +319,12 @@ def add_link_commands(add) -> None:
     sp.add_argument("--format", choices=["plan", "waypoints"], default="plan", help="which files to fly")
     sp.add_argument("--arrival-tol", type=float, default=1.0, metavar="S",
                     help="allowed flown-minus-planned arrival error (default 1 s)")
-    from .cli import add_l1_options
 
     add_l1_options(sp)
     sp.add_argument("--wp-radius", type=float, default=90.0, metavar="M", help="WP_RADIUS (default 90)")
     sp.add_argument("--speed-tau", type=float, default=2.0, metavar="S",
                     help="time constant of the airspeed response (default 2 s)")
     sp.add_argument("--dt", type=float, default=0.05, metavar="S", help="integration step (default 0.05 s)")
-    from .cli import add_wind_option
 
     add_wind_option(sp, "fly in")
     sp.add_argument("--no-plots", action="store_true", help="do not write flight.png")
@@ -404,23 +394,23 @@ def cmd_fly(args, out) -> int:
     import os
     import threading
 
-    from .errors import EXIT_INFEASIBLE, EXIT_LINK
-    from .fly import load_tracks
-    from .mavlink.follow import FleetClock, VehicleFollow, follower_threads, predicted_min_separation
-    from .mavlink.link import read_signing_key
-    from .scenario import load_scenario
-    from .wind import local_wind_vector
+    from ..errors import EXIT_INFEASIBLE, EXIT_LINK
+    from ..fly import load_tracks
+    from ..mavlink.follow import FleetClock, VehicleFollow, follower_threads, predicted_min_separation
+    from ..mavlink.link import read_signing_key
+    from ..scenario import load_scenario
+    from ..wind import local_wind_vector
 
     d = Path(args.dir)
     for name in ("scenario.geojson", "summary.json", "paths.geojson"):
         if not (d / name).exists():
-            raise _usage(f"{d}: no {name} (give a directory written by `gcs-planner plan`)")
+            raise UsageError(f"{d}: no {name} (give a directory written by `gcs-planner plan`)")
     links = _links(args)
     if not links:
-        raise _usage("give at least one --link VEHICLE=URL")
+        raise UsageError("give at least one --link VEHICLE=URL")
     if args.tolerance <= 0 or args.time_factor <= 0:
-        raise _usage("--tolerance and --time-factor must be > 0")
-    from .manifest import checked_dir
+        raise UsageError("--tolerance and --time-factor must be > 0")
+    from ..manifest import checked_dir
 
     checked_dir(d, "fly", vehicles=list(links), warn=out.warn)
     sc = load_scenario(d / "scenario.geojson")
@@ -428,7 +418,7 @@ def cmd_fly(args, out) -> int:
     tracks = load_tracks(d, sc, summary)
     unknown = [v for v in links if v not in tracks]
     if unknown:
-        raise _usage(f"--link names vehicles the plan does not have: {', '.join(unknown)} "
+        raise UsageError(f"--link names vehicles the plan does not have: {', '.join(unknown)} "
                      f"(the plan has {', '.join(tracks)})")
     key = read_signing_key(args.signing_key) if args.signing_key else None
     clock = FleetClock(args.time_factor, args.start_time)
@@ -508,7 +498,7 @@ def cmd_fly(args, out) -> int:
         vehicles[vid] = rec
     import numpy as np
 
-    from .fly import measured_separation
+    from ..fly import measured_separation
 
     sep, sep_pair, sep_t = measured_separation(
         {v: np.array(st.flown) for v, st in states.items() if st.flown},

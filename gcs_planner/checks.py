@@ -1,0 +1,75 @@
+"""The checks a flight is judged by, as pure functions: `verify` applies them to the exported files,
+`simulate` to the flown tracks, `plan` (through verify, before it writes) and the planner's own
+separation figure to the planned trajectories. One definition each, so the verdicts cannot drift.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from shapely.geometry import LineString, Point
+
+from .scenario import Scenario, Target
+from .trajectory import closest_approach, shared_target_exemption
+
+
+def clearance_m(sc: Scenario, line: LineString) -> float | None:
+    """Distance of a path from the nearest obstacle or threat circle (≤ 0: it touches or enters one);
+    None when the scenario has neither."""
+    clear = [float(line.distance(o.polygon)) for o in sc.obstacles]
+    clear += [float(line.distance(Point(t.xy)) - t.radius_m) for t in sc.threats]
+    return min(clear) if clear else None
+
+
+def nearest_target(sc: Scenario, xy: np.ndarray) -> tuple[int, Target]:
+    """The point of ``xy`` (N, 2, local frame) closest to any scenario target, and that target: how a
+    mission file without a summary tells which target it flies to."""
+    txy = np.array([t.xy for t in sc.targets])
+    d = np.hypot(xy[:, None, 0] - txy[None, :, 0], xy[:, None, 1] - txy[None, :, 1])
+    k, j = np.unravel_index(int(np.argmin(d)), d.shape)
+    return int(k), sc.targets[int(j)]
+
+
+def min_separation(tracks: dict[str, tuple[np.ndarray, np.ndarray]], dsafe: float
+                   ) -> tuple[float, tuple[str, str] | None]:
+    """Closest approach over every pair of time-synchronous tracks: vehicle -> ((K, 2) positions sampled
+    on one clock from t = 0 at one step, each until it arrives; its target point). Vehicles converging
+    on one target point are exempt while both are inside its safety radius. (inf, None) for < 2 tracks."""
+    ids = list(tracks)
+    best, pair = float("inf"), None
+    for a in range(len(ids)):
+        for b in range(a + 1, len(ids)):
+            (pa, ta), (pb, tb) = tracks[ids[a]], tracks[ids[b]]
+            d, _ = closest_approach(pa, pb, shared_target_exemption(pa, pb, ta, tb, dsafe))
+            if d < best:
+                best, pair = d, (ids[a], ids[b])
+    return best, pair
+
+
+def separation_failure(dmin: float, pair: tuple[str, str] | None, dsafe: float) -> str | None:
+    if pair is None or not np.isfinite(dmin) or dmin >= dsafe:
+        return None
+    return f"{pair[0]} and {pair[1]} come {dmin:.0f} m apart (safety {dsafe:g} m)"
+
+
+def arrival_checks(sc: Scenario, arrivals: dict[str, float], tol_s: float, *, spread_tol_s: float | None = None,
+                   decimals: int = 3) -> tuple[dict, list[str]]:
+    """The fleet's arrival figures and failures: the spread of a simultaneous mission (a failure above
+    ``spread_tol_s`` when given), the gaps of a sequential one against its delays (tight: within
+    ``tol_s`` of the delay; loose: at least the delay less ``tol_s``)."""
+    if not arrivals:
+        return {}, []
+    if sc.mission.arrival == "simultaneous":
+        spread = max(arrivals.values()) - min(arrivals.values())
+        fails = [f"arrivals spread over {spread:.{decimals}f} s"] if spread_tol_s is not None and \
+            spread > spread_tol_s else []
+        return {"arrival_spread_s": round(spread, decimals + 1)}, fails
+    order = sorted(arrivals, key=arrivals.get)
+    gaps = [arrivals[b] - arrivals[a] for a, b in zip(order[:-1], order[1:])]
+    fails = []
+    for k, (g, want) in enumerate(zip(gaps, sc.mission.delays_s)):
+        if sc.mission.delay_mode == "tight" and abs(g - want) > tol_s:
+            fails.append(f"gap {k + 1} is {g:.{decimals}f} s, tight delay {want:g} s asked")
+        if sc.mission.delay_mode == "loose" and g < want - tol_s:
+            fails.append(f"gap {k + 1} is {g:.{decimals}f} s, at least {want:g} s asked")
+    return {"order": order, "gaps_s": [round(g, decimals + 1) for g in gaps], "delays_s": list(sc.mission.delays_s),
+            "delay_mode": sc.mission.delay_mode}, fails
