@@ -74,9 +74,9 @@ def bottleneck_assignment(cost: np.ndarray, forbidden: set[tuple[int, int]] | No
     else:
         w = np.where(ok, np.asarray(prolongation(float(tau), ok), dtype=float), np.inf)
     rows, cols = linear_sum_assignment(w)
-    if not ok[rows, cols].all():  # cannot happen: a perfect matching exists under tau
-        match = _matching(ok)
-        rows, cols = np.arange(n), match
+    if not ok[rows, cols].all():  # a perfect matching exists under tau, so the optimum uses allowed pairs only
+        raise AssertionError(f"bottleneck assignment: the least-prolongation matching at threshold {tau:g} uses a "
+                             "forbidden pair; this is a bug")
     out = np.empty(n, dtype=np.int64)
     out[rows] = cols
     return Assignment(tuple(int(x) for x in out), float(tau), float(c[np.arange(n), out].sum()))

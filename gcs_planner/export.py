@@ -167,17 +167,7 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
                               l1_period_s=l1_period_s, l1_damping=l1_damping)
     timing = None
     if timing_model == "arduplane":
-        import numpy as np
-
-        from .sim.timing import arduplane_params, compensate
-
-        paths = {vp.vehicle_id: np.column_stack([vp.trajectory.x, vp.trajectory.y]) for vp in plan.vehicles}
-        params = arduplane_params(l1_period_s, l1_damping, wp_radius_m)
-        missions, timing = compensate(plan.scenario, missions, {vp.vehicle_id: vp.target_id for vp in plan.vehicles},
-                                      params, paths)
-        timing = {"model": "arduplane", "l1_period_s": l1_period_s, "l1_damping": l1_damping,
-                  "wp_radius_m": wp_radius_m, "roll_time_constant_s": params.roll_time_constant_s,
-                  "roll_limit_deg": params.roll_limit_deg, "turn_speed_loss": params.turn_speed_loss, **timing}
+        missions, timing = _arduplane_timed(plan, missions, l1_period_s, l1_damping, wp_radius_m)
     polys, circles = fence_lists(plan)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=parent))
     try:
@@ -186,18 +176,7 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
                        firmware=firmware, fence_polygons=polys, fence_circles=circles)
             write_waypoints(tmp / f"{vm.vehicle_id}.waypoints", list(vm.items), vm.home)
         if scenario_file is not None:
-            if fence_file is not None or wind_override:
-                if fence_file is not None:
-                    from .fence import scenario_with_fence
-
-                    doc = scenario_with_fence(scenario_file, fence_file)
-                else:
-                    doc = json.loads(Path(scenario_file).read_text())
-                if wind_override:
-                    doc.setdefault("mission", {})["wind"] = plan.scenario.mission.wind.as_dict()
-                (tmp / "scenario.geojson").write_text(json.dumps(doc, indent=1) + "\n")
-            else:
-                shutil.copyfile(scenario_file, tmp / "scenario.geojson")
+            _write_scenario_copy(plan, tmp / "scenario.geojson", scenario_file, fence_file, wind_override)
         (tmp / "paths.geojson").write_text(json.dumps(paths_geojson(plan), allow_nan=False) + "\n")
         if kml:
             (tmp / "fleet.kml").write_text(fleet_kml(plan))
@@ -238,6 +217,39 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
     return summary
+
+
+def _arduplane_timed(plan: FleetPlan, missions: list[VehicleMission], l1_period_s: float, l1_damping: float,
+                     wp_radius_m: float) -> tuple[list[VehicleMission], dict]:
+    """`--timing-model arduplane`: speeds scaled until the ArduPlane model arrives on time."""
+    import numpy as np
+
+    from .sim.timing import arduplane_params, compensate
+
+    paths = {vp.vehicle_id: np.column_stack([vp.trajectory.x, vp.trajectory.y]) for vp in plan.vehicles}
+    params = arduplane_params(l1_period_s, l1_damping, wp_radius_m)
+    missions, timing = compensate(plan.scenario, missions, {vp.vehicle_id: vp.target_id for vp in plan.vehicles},
+                                  params, paths)
+    return missions, {"model": "arduplane", "l1_period_s": l1_period_s, "l1_damping": l1_damping,
+                      "wp_radius_m": wp_radius_m, "roll_time_constant_s": params.roll_time_constant_s,
+                      "roll_limit_deg": params.roll_limit_deg, "turn_speed_loss": params.turn_speed_loss, **timing}
+
+
+def _write_scenario_copy(plan: FleetPlan, dest: Path, scenario_file: Path, fence_file: Path | None,
+                         wind_override: bool) -> None:
+    """DIR/scenario.geojson: the input as planned (the fence merged, a command-line wind recorded)."""
+    if fence_file is None and not wind_override:
+        shutil.copyfile(scenario_file, dest)
+        return
+    if fence_file is not None:
+        from .fence import scenario_with_fence
+
+        doc = scenario_with_fence(scenario_file, fence_file)
+    else:
+        doc = json.loads(Path(scenario_file).read_text())
+    if wind_override:
+        doc.setdefault("mission", {})["wind"] = plan.scenario.mission.wind.as_dict()
+    dest.write_text(json.dumps(doc, indent=1) + "\n")
 
 
 def _write_summary(d: Path, summary: dict) -> None:

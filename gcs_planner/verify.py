@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +37,29 @@ def flight_of(items: list, home_alt: float | Atmosphere, speed_as_true: bool) ->
     return [(w[1], w[0]) for w in wps], speeds, bad
 
 
+@dataclass(frozen=True)
+class _Context:
+    """What the summary says about how the files were made."""
+
+    summary: dict | None
+    speed_as_true: bool
+    xtrack_tol_m: float
+    geo_factor: dict  # vehicle -> geometric / commanded speed of a timing-model plan
+
+    @staticmethod
+    def of(summary: dict | None) -> _Context:
+        s = summary or {}
+        tm = s.get("timing_model") or {}
+        geo = {vid: r["geometric_commanded_speed_mps"] / r["commanded_speed_mps"]
+               for vid, r in (tm.get("vehicles") or {}).items()
+               if r.get("commanded_speed_mps") and r.get("geometric_commanded_speed_mps")}
+        return _Context(summary, bool(s.get("export", {}).get("speed_as_true")),
+                        float(s.get("export", {}).get("xtrack_tol_m", 2.0)), geo)
+
+    def info(self, vid: str) -> dict:
+        return (self.summary or {}).get("vehicles", {}).get(vid, {})
+
+
 def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -> dict:
     """Check every vehicle's files; returns {"vehicles": {...}, "failures": [...], "figures": {...}}."""
     out_dir = Path(out_dir)
@@ -48,124 +72,143 @@ def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -
             summary = json.loads(sp.read_text())
         except ValueError:
             fail("summary.json is not valid JSON")
-    fr = sc.frame
-    speed_as_true = bool(summary and summary.get("export", {}).get("speed_as_true"))
-    xtrack_tol = float((summary or {}).get("export", {}).get("xtrack_tol_m", 2.0))
-    tm = (summary or {}).get("timing_model") or {}
-    geo_factor = {vid: r["geometric_commanded_speed_mps"] / r["commanded_speed_mps"]
-                  for vid, r in (tm.get("vehicles") or {}).items()
-                  if r.get("commanded_speed_mps") and r.get("geometric_commanded_speed_mps")}
-    if geo_factor:
-        res["figures"]["timing_model"] = tm.get("model")
-    wind = sc.mission.wind
-    res["figures"]["wind"] = wind.as_dict()
-    arrivals = {}
-    tracks = {}
+    ctx = _Context.of(summary)
+    if ctx.geo_factor:
+        res["figures"]["timing_model"] = ((summary or {}).get("timing_model") or {}).get("model")
+    res["figures"]["wind"] = sc.mission.wind.as_dict()
+    arrivals, tracks = {}, {}
     for veh in sc.vehicles:
-        vid = veh.id
         rec: dict = {}
-        res["vehicles"][vid] = rec
-        try:
-            home, items, _ = read_plan(out_dir / f"{vid}.plan")
-            home_w, items_w = read_waypoints(out_dir / f"{vid}.waypoints")
-        except MissionFormatError as e:
-            fail(str(e))
+        res["vehicles"][veh.id] = rec
+        items = _read_files(out_dir, veh.id, fail)
+        if items is None:
             continue
-        except FileNotFoundError as e:
-            fail(f"{vid}: missing file {e.filename}")
-            continue
-        diff = compare_missions(items, items_w)
-        if diff:
-            fail(f"{vid}: .plan and .waypoints differ: {diff[0]}")
-        wps, speeds, bad = flight_of(items, sc.mission.atmosphere, speed_as_true)
-        for b in bad:
-            fail(f"{vid}: {b}")
-        if len(wps) < 3:
-            fail(f"{vid}: fewer than three waypoints")
-            continue
-        ll = np.array(wps)
-        # target: the waypoint on the assigned target (last but one: the last is the exit waypoint)
-        info = (summary or {}).get("vehicles", {}).get(vid, {})
-        tid = info.get("target")
-        if tid is None:
-            ti, tgt = nearest_target(sc, fr.points_xy(ll))
-        else:
-            tgt = sc.target(tid)
-            ti = len(ll) - 2
-        _, _, dt = GEOD.inv(ll[ti, 0], ll[ti, 1], tgt.lon_deg, tgt.lat_deg)
-        _, _, d0 = GEOD.inv(ll[0, 0], ll[0, 1], veh.lon_deg, veh.lat_deg)
-        h0, _, _ = GEOD.inv(ll[0, 0], ll[0, 1], ll[1, 0], ll[1, 1])
-        _, az_back, _ = GEOD.inv(ll[ti - 1, 0], ll[ti - 1, 1], ll[ti, 0], ll[ti, 1])
-        h_arr = (az_back + 180) % 360
-        herr0 = abs((h0 - veh.heading_deg + 180) % 360 - 180)
-        herr = min(abs((h_arr - h + 180) % 360 - 180) for h in tgt.approach_headings_deg)
-        az, _, seg = GEOD.inv(ll[:ti, 0], ll[:ti, 1], ll[1:ti + 1, 0], ll[1:ti + 1, 1])
-        v = speeds[:ti]
-        # a timing model scaled the commanded speed so that the autopilot's corners take the planned time:
-        # the geometric timing of the files is that of the geometric speed it started from
-        vg = v * geo_factor.get(vid, 1.0)
-        # ground speed on every leg's course in the scenario's wind (= the airspeed in still air)
-        gs = vg if wind.calm else ground_speed_true(vg, np.asarray(az), wind)
-        t_arr = float(np.sum(seg / gs))
-        arrivals[vid] = t_arr
-        vt = veh.type
-        rec.update(target=tgt.id, release_miss_m=round(d0, 3), target_miss_m=round(dt, 3),
-                   release_heading_err_deg=round(herr0, 3), approach_heading_err_deg=round(herr, 3),
-                   polyline_length_m=round(float(seg.sum()), 3), arrival_s=round(t_arr, 4),
-                   speed_min=round(float(v.min()), 4), speed_max=round(float(v.max()), 4))
-        if d0 > 1.0:
-            fail(f"{vid}: first waypoint is {d0:.1f} m from the release point")
-        if dt > 1.0:
-            fail(f"{vid}: target waypoint is {dt:.1f} m from target {tgt.id}")
-        if herr0 > 1.0:
-            fail(f"{vid}: leaves {herr0:.2f} deg off its release heading")
-        if herr > 1.0:
-            fail(f"{vid}: arrives at {tgt.id} {herr:.2f} deg off its approach heading")
-        if not np.all(np.isfinite(v)) or v.min() < vt.min_speed_mps - 1e-6 or v.max() > vt.max_speed_mps + 1e-6:
-            fail(f"{vid}: speed {v.min():.3f}..{v.max():.3f} m/s outside {vt.min_speed_mps:.2f}.."
-                 f"{vt.max_speed_mps:.2f}")
-        if info and abs(t_arr - info["arrival_time_s"]) > time_tol_s:
-            fail(f"{vid}: files give arrival {t_arr:.3f} s, the plan {info['arrival_time_s']:.3f} s")
-        xy = fr.points_xy(ll[: ti + 1])
-        d = np.diff(xy, axis=0)
-        hd = np.arctan2(d[:, 1], d[:, 0])
-        turn = np.abs((np.diff(hd) + np.pi) % (2 * np.pi) - np.pi)
-        sl = np.hypot(d[:, 0], d[:, 1])
-        if len(turn):
-            acc = turn / ((sl[:-1] + sl[1:]) / 2) * gs[1:] ** 2
-            rec.update(max_turn_deg=round(math.degrees(float(turn.max())), 3),
-                       max_lateral_accel=round(float(acc.max()), 3))
-            if acc.max() > vt.max_lateral_accel_mps2 * 1.05:
-                fail(f"{vid}: a turn needs {acc.max():.2f} m/s^2 (limit {vt.max_lateral_accel_mps2:g})")
-            if math.degrees(turn.max()) > 10.0 + 1e-6:
-                fail(f"{vid}: one waypoint turns {math.degrees(turn.max()):.1f} deg (max 10)")
-        cum_t = np.concatenate([[0.0], np.cumsum(seg / gs)])
-        tracks[vid] = (cum_t, xy, np.asarray(tgt.xy))
-        line = LineString(xy)
-        clear = clearance_m(sc, line)
-        rec["clearance_m"] = None if clear is None else round(clear, 2)
-        # the scenario's clearance, less what the waypoint polyline may cut inside a curve
-        need = sc.mission.clearance_m - xtrack_tol - 0.5
-        if clear is not None and clear <= 0:
-            fail(f"{vid}: path touches an obstacle or threat ({clear:.1f} m)")
-        elif clear is not None and clear < need:
-            fail(f"{vid}: path passes {clear:.1f} m from an obstacle or threat; the scenario asks for "
-                 f"{sc.mission.clearance_m:g} m (network.clearance_m, less the {xtrack_tol:g} m cross-track "
-                 "tolerance)")
-        # the exit leg past the target (to the last waypoint)
-        if len(ll) > ti + 1:
-            problem = leg_conflict(sc, LineString(fr.points_xy(ll[ti:])))
-            if problem == "leaves the operating area":
-                fail(f"{vid}: the exit leg past {tgt.id} leaves the operating area")
-            elif problem is not None:
-                fail(f"{vid}: the exit leg past {tgt.id} enters an obstacle or threat ({problem})")
-        if not sc.area.buffer(1.0).contains(line):
-            fail(f"{vid}: path leaves the operating area")
+        got = _check_vehicle(sc, veh, items, ctx, rec, fail, time_tol_s)
+        if got is not None:
+            arrivals[veh.id], tracks[veh.id] = got
     figs, fails = arrival_checks(sc, arrivals, 2 * time_tol_s, spread_tol_s=2 * time_tol_s, decimals=3)
     res["figures"].update(figs)
     res["failures"].extend(fails)
     _separation(sc, tracks, res)
     return res
+
+
+def _read_files(out_dir: Path, vid: str, fail) -> list | None:
+    """The vehicle's items from its .plan, which its .waypoints must match."""
+    try:
+        _, items, _ = read_plan(out_dir / f"{vid}.plan")
+        _, items_w = read_waypoints(out_dir / f"{vid}.waypoints")
+    except MissionFormatError as e:
+        fail(str(e))
+        return None
+    except FileNotFoundError as e:
+        fail(f"{vid}: missing file {e.filename}")
+        return None
+    diff = compare_missions(items, items_w)
+    if diff:
+        fail(f"{vid}: .plan and .waypoints differ: {diff[0]}")
+    return items
+
+
+def _check_vehicle(sc: Scenario, veh, items: list, ctx: _Context, rec: dict, fail, time_tol_s: float):
+    """Every check of one vehicle's flight; returns (arrival time, track for the separation check) or None."""
+    vid = veh.id
+    wps, speeds, bad = flight_of(items, sc.mission.atmosphere, ctx.speed_as_true)
+    for b in bad:
+        fail(f"{vid}: {b}")
+    if len(wps) < 3:
+        fail(f"{vid}: fewer than three waypoints")
+        return None
+    ll = np.array(wps)
+    fr = sc.frame
+    # target: the waypoint on the assigned target (last but one: the last is the exit waypoint)
+    info = ctx.info(vid)
+    if info.get("target") is None:
+        ti, tgt = nearest_target(sc, fr.points_xy(ll))
+    else:
+        tgt, ti = sc.target(info["target"]), len(ll) - 2
+    az, _, seg = GEOD.inv(ll[:ti, 0], ll[:ti, 1], ll[1:ti + 1, 0], ll[1:ti + 1, 1])
+    v = speeds[:ti]
+    # a timing model scaled the commanded speed so that the autopilot's corners take the planned time:
+    # the geometric timing of the files is that of the geometric speed it started from
+    vg = v * ctx.geo_factor.get(vid, 1.0)
+    # ground speed on every leg's course in the scenario's wind (= the airspeed in still air)
+    wind = sc.mission.wind
+    gs = vg if wind.calm else ground_speed_true(vg, np.asarray(az), wind)
+    t_arr = float(np.sum(seg / gs))
+    _check_ends(veh, tgt, ll, ti, rec, fail)
+    rec.update(polyline_length_m=round(float(seg.sum()), 3), arrival_s=round(t_arr, 4),
+               speed_min=round(float(v.min()), 4), speed_max=round(float(v.max()), 4))
+    vt = veh.type
+    if not np.all(np.isfinite(v)) or v.min() < vt.min_speed_mps - 1e-6 or v.max() > vt.max_speed_mps + 1e-6:
+        fail(f"{vid}: speed {v.min():.3f}..{v.max():.3f} m/s outside {vt.min_speed_mps:.2f}.."
+             f"{vt.max_speed_mps:.2f}")
+    if info and abs(t_arr - info["arrival_time_s"]) > time_tol_s:
+        fail(f"{vid}: files give arrival {t_arr:.3f} s, the plan {info['arrival_time_s']:.3f} s")
+    xy = fr.points_xy(ll[: ti + 1])
+    _check_turns(vid, vt, xy, gs, rec, fail)
+    _check_clearance(sc, vid, LineString(xy), ctx.xtrack_tol_m, rec, fail)
+    if len(ll) > ti + 1:  # the exit leg past the target (to the last waypoint)
+        problem = leg_conflict(sc, LineString(fr.points_xy(ll[ti:])))
+        if problem == "leaves the operating area":
+            fail(f"{vid}: the exit leg past {tgt.id} leaves the operating area")
+        elif problem is not None:
+            fail(f"{vid}: the exit leg past {tgt.id} enters an obstacle or threat ({problem})")
+    return t_arr, (np.concatenate([[0.0], np.cumsum(seg / gs)]), xy, np.asarray(tgt.xy))
+
+
+def _check_ends(veh, tgt, ll: np.ndarray, ti: int, rec: dict, fail) -> None:
+    """Release point and heading, target point and approach heading (1 m, 1 deg)."""
+    vid = veh.id
+    _, _, dt = GEOD.inv(ll[ti, 0], ll[ti, 1], tgt.lon_deg, tgt.lat_deg)
+    _, _, d0 = GEOD.inv(ll[0, 0], ll[0, 1], veh.lon_deg, veh.lat_deg)
+    h0, _, _ = GEOD.inv(ll[0, 0], ll[0, 1], ll[1, 0], ll[1, 1])
+    _, az_back, _ = GEOD.inv(ll[ti - 1, 0], ll[ti - 1, 1], ll[ti, 0], ll[ti, 1])
+    h_arr = (az_back + 180) % 360
+    herr0 = abs((h0 - veh.heading_deg + 180) % 360 - 180)
+    herr = min(abs((h_arr - h + 180) % 360 - 180) for h in tgt.approach_headings_deg)
+    rec.update(target=tgt.id, release_miss_m=round(d0, 3), target_miss_m=round(dt, 3),
+               release_heading_err_deg=round(herr0, 3), approach_heading_err_deg=round(herr, 3))
+    if d0 > 1.0:
+        fail(f"{vid}: first waypoint is {d0:.1f} m from the release point")
+    if dt > 1.0:
+        fail(f"{vid}: target waypoint is {dt:.1f} m from target {tgt.id}")
+    if herr0 > 1.0:
+        fail(f"{vid}: leaves {herr0:.2f} deg off its release heading")
+    if herr > 1.0:
+        fail(f"{vid}: arrives at {tgt.id} {herr:.2f} deg off its approach heading")
+
+
+def _check_turns(vid: str, vt, xy: np.ndarray, gs: np.ndarray, rec: dict, fail) -> None:
+    """At most 10 deg per waypoint, and the lateral acceleration at the ground speed within the limit."""
+    d = np.diff(xy, axis=0)
+    hd = np.arctan2(d[:, 1], d[:, 0])
+    turn = np.abs((np.diff(hd) + np.pi) % (2 * np.pi) - np.pi)
+    sl = np.hypot(d[:, 0], d[:, 1])
+    if not len(turn):
+        return
+    acc = turn / ((sl[:-1] + sl[1:]) / 2) * gs[1:] ** 2
+    rec.update(max_turn_deg=round(math.degrees(float(turn.max())), 3), max_lateral_accel=round(float(acc.max()), 3))
+    if acc.max() > vt.max_lateral_accel_mps2 * 1.05:
+        fail(f"{vid}: a turn needs {acc.max():.2f} m/s^2 (limit {vt.max_lateral_accel_mps2:g})")
+    if math.degrees(turn.max()) > 10.0 + 1e-6:
+        fail(f"{vid}: one waypoint turns {math.degrees(turn.max()):.1f} deg (max 10)")
+
+
+def _check_clearance(sc: Scenario, vid: str, line: LineString, xtrack_tol: float, rec: dict, fail) -> None:
+    """Clear of obstacles and threats by the scenario's clearance, less what the waypoint polyline may
+    cut inside a curve; inside the area."""
+    clear = clearance_m(sc, line)
+    rec["clearance_m"] = None if clear is None else round(clear, 2)
+    need = sc.mission.clearance_m - xtrack_tol - 0.5
+    if clear is not None and clear <= 0:
+        fail(f"{vid}: path touches an obstacle or threat ({clear:.1f} m)")
+    elif clear is not None and clear < need:
+        fail(f"{vid}: path passes {clear:.1f} m from an obstacle or threat; the scenario asks for "
+             f"{sc.mission.clearance_m:g} m (network.clearance_m, less the {xtrack_tol:g} m cross-track "
+             "tolerance)")
+    if not sc.area.buffer(1.0).contains(line):
+        fail(f"{vid}: path leaves the operating area")
 
 
 def _separation(sc: Scenario, tracks: dict, res: dict) -> None:

@@ -108,7 +108,13 @@ def test_python_api_example_runs(workdir):
 def test_help_lists_exit_codes():
     r = subprocess.run([sys.executable, "-m", "gcs_planner", "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "exit codes" in r.stdout and "4  link" in r.stdout
-    for cmd in ("validate", "network", "plan", "verify", "simulate", "upload", "download", "start"):
-        assert cmd in r.stdout
+    # the command list: one entry per command, "    NAME  what it does"
+    listed = re.findall(r"^    ([a-z]+)  +\S", r.stdout, re.M)
+    every = ["validate", "network", "plan", "verify", "simulate", "fly", "upload", "practice", "download", "start"]
+    assert sorted(listed) == sorted(every)
+    for cmd in every:
         r2 = subprocess.run([sys.executable, "-m", "gcs_planner", cmd, "--help"], capture_output=True, text=True)
         assert r2.returncode == 0 and "exit codes" in r2.stdout
+        assert r2.stdout.startswith(f"usage: gcs-planner {cmd} ")  # the command's own help, not the top one
+        documented = (ROOT / "docs" / "cli.md").read_text()
+        assert re.search(rf"^## `{cmd}\b", documented, re.M), f"docs/cli.md has no section for {cmd}"

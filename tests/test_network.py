@@ -127,19 +127,28 @@ def test_random_paths_are_flyable(seed):
             assert np.hypot(x1 - x0, y1 - y0) < 1e-6
 
 
-def test_no_surviving_edge_touches_an_obstacle(small_net):
+def test_no_surviving_edge_comes_closer_than_the_clearance(small_net):
     sc, net = small_net
-    # every edge's dense geometry, checked against the original obstacles and exact threat circles
+    clr = sc.mission.clearance_m
+    assert clr >= 20  # the fixture asks for a clearance this test can see
+    # every edge's dense geometry, checked against the original obstacles and exact threat circles: at least
+    # network.clearance_m away (less 0.5 m: the inflated polygons' rounded corners are 16-gons, the curves
+    # are sampled every 10 m)
+    closest = np.inf
     for e0 in range(0, net.n_edges, 4000):
         ids = np.arange(e0, min(e0 + 4000, net.n_edges))
         lines = [shapely.LineString(np.column_stack([g["x"], g["y"]]))
                  for g in (edge_points(net, [e], step_m=10.0) for e in ids)]
         arr = np.array(lines, dtype=object)
         for o in sc.obstacles:
-            assert not shapely.intersects(arr, o.polygon).any()
+            d = shapely.distance(arr, o.polygon)
+            closest = min(closest, float(d.min()))
+            assert (d >= clr - 0.5).all(), f"an edge passes {d.min():.1f} m from an obstacle (clearance {clr:g} m)"
         for t in sc.threats:
-            assert (shapely.distance(arr, shapely.Point(t.xy)) > t.radius_m).all()
+            d = shapely.distance(arr, shapely.Point(t.xy)) - t.radius_m
+            assert (d >= clr - 0.5).all(), f"an edge passes {d.min():.1f} m from a threat (clearance {clr:g} m)"
         assert shapely.covered_by(arr, sc.area.buffer(1e-6)).all()
+    assert closest < clr + 50  # edges do run along the obstacles, so the clearance is what keeps them off
 
 
 def test_release_and_approach_lines_present_and_connected(fig6_net):
@@ -218,3 +227,39 @@ def test_seed_determinism():
     a = build_network(sc, sc.vehicles[0].type, np.random.default_rng(9))
     b = build_network(sc, sc.vehicles[0].type, np.random.default_rng(9))
     assert np.array_equal(a.vx, b.vx) and np.array_equal(a.e_len, b.e_len)
+
+
+def test_curve_bulging_between_its_test_chords_into_a_polygon_is_caught():
+    """The obstacle filter tests 80 m chords of each curve; the curve bulges up to ~0.8 m beyond them.
+    A polygon the true curve enters by 0.3 m while the chords pass 0.5 m clear must reject the curve
+    (circles always had the chord margin, polygons did not)."""
+    from types import SimpleNamespace
+
+    from gcs_planner.network.build import CURVE_TEST_STEP_M, _curves_hit, _Transitions
+
+    kappa, turn = 1.0 / 1000.0, np.pi / 2
+    lines = SimpleNamespace(p0=np.zeros((1, 2)), direction=np.array([[1.0, 0.0]]), angle=np.zeros(1))
+    tr = _Transitions(*(np.array([v]) for v in (0, 0, 0.0, 0.0, turn, kappa, 0.0)))
+    ltot = cl.transition_params(np.array([turn]), kappa, SIGMA)[3][0]
+    nseg = max(2, int(np.ceil(ltot / CURVE_TEST_STEP_M)))
+
+    def pts(s):
+        x, y, _, _ = cl.world_points_grouped(np.zeros((1, 2)), np.zeros(1), np.array([turn]), np.array([kappa]),
+                                             SIGMA, s, np.zeros(len(s), np.int64))
+        return np.column_stack([x, y])
+
+    chords = shapely.LineString(pts(np.linspace(0.0, ltot, nseg + 1)))
+    dense = pts(np.linspace(0.0, ltot, 20001))
+    gap = shapely.distance(shapely.points(dense), chords)
+    k = int(np.argmax(gap))
+    bulge = gap[k]
+    assert bulge > 0.6  # the case exists: the curve leaves its chords by more than the 0.3 + 0.5 m used below
+    p = dense[k]
+    q = np.array(shapely.get_coordinates(shapely.shortest_line(shapely.Point(p), chords)))[1]
+    n = (p - q) / np.linalg.norm(p - q)  # outward, from the chords to the curve
+    t = np.array([-n[1], n[0]])
+    inner = p - 0.3 * n  # the square's inner edge: 0.3 m inside the curve, bulge - 0.3 m from the chords
+    sq = shapely.Polygon([inner - 5 * t, inner + 5 * t, inner + 5 * t + 5 * n, inner - 5 * t + 5 * n])
+    assert shapely.intersects(sq, shapely.LineString(dense)) and not shapely.intersects(sq, chords)
+    bad, tested = _curves_hit(lines, tr, SIGMA, [], shapely.STRtree([sq]))
+    assert tested == 1 and bad[0]

@@ -22,13 +22,35 @@ def _check_png(path, min_w=600, min_h=300):
 
 
 @pytest.mark.parametrize("path", MISSIONS, ids=[p.stem for p in MISSIONS])
-def test_plan_and_simulate_pictures(path, tmp_path):
+def test_plan_and_simulate_pictures(path, tmp_path, monkeypatch):
+    import json
+
+    import gcs_planner.plot as plot
+
+    figs = {}
+    save = plot._save
+
+    def keep(fig, p):  # look at what was drawn, then write it as usual
+        figs[p.name] = [(ln.get_label(), np.asarray(ln.get_xdata(), float), np.asarray(ln.get_ydata(), float))
+                        for ax in fig.axes for ln in ax.get_lines()]
+        save(fig, p)
+
+    monkeypatch.setattr(plot, "_save", keep)
     out = tmp_path / path.stem
     assert main(["plan", str(path), "--out", str(out), "-q", "--kml"]) == 0
     _check_png(out / "map.png")
     _check_png(out / "timeline.png")
     assert main(["simulate", str(out), "-q"]) == 0
     _check_png(out / "flight.png")
+    summary = json.loads((out / "summary.json").read_text())
+    for vid, v in summary["vehicles"].items():
+        # every vehicle's path on the map (as long as its planned length, in km) and its distance-to-target
+        # curve on the timeline ending at its arrival time, and its planned path on the flight picture
+        _, x, y = next(ln for ln in figs["map.png"] if ln[0].startswith(f"{vid} -> {v['target']}"))
+        assert np.sum(np.hypot(np.diff(x), np.diff(y))) == pytest.approx(v["length_m"] / 1000, rel=0.01)
+        _, t, _ = next(ln for ln in figs["timeline.png"] if ln[0] == f"{vid} -> {v['target']}")
+        assert t[-1] == pytest.approx(v["arrival_time_s"], abs=0.5)
+        assert any(ln[0] == f"{vid} planned" and len(ln[1]) > 10 for ln in figs["flight.png"])
     kml = (out / "fleet.kml").read_text()
     assert kml.count("<LineString>") == len(list(out.glob("*.plan")))
     assert 'xmlns="http://www.opengis.net/kml/2.2"' in kml

@@ -171,8 +171,25 @@ def test_malformed_exit_2_names_field(tmp_path, capsys, name, mutate, expect):
         assert expect in err, err
 
 
-def test_at_least_30_cases():
-    assert len(CASES) >= 30
+def _mission_fields():
+    from gcs_planner.scenario import MISSION_DEFAULTS, NETWORK_DEFAULTS, VEHICLE_DEFAULTS
+
+    return ([("mission", k) for k in MISSION_DEFAULTS if k not in ("vehicle", "network")]
+            + [("mission", "vehicle", k) for k in VEHICLE_DEFAULTS] + [("mission", "network", k) for k in NETWORK_DEFAULTS])
+
+
+@pytest.mark.parametrize("path", _mission_fields(), ids=lambda p: ".".join(p))
+def test_every_mission_field_is_validated(path):
+    """Each setting the format defines (the defaults are the list) rejects a wrong value and names itself;
+    a new setting without validation fails here."""
+    doc = copy.deepcopy(small_doc())
+    node = doc
+    for k in path[:-1]:
+        node = node.setdefault(k, {})
+    node[path[-1]] = {"not": "a valid value"}
+    with pytest.raises(ScenarioError) as e:
+        parse_scenario(doc)
+    assert ".".join(path) in str(e.value), str(e.value)
 
 
 def test_not_json(tmp_path, capsys):

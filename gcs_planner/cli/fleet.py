@@ -391,35 +391,14 @@ def _fly_row(st, start: float | None, frame) -> str:
 
 
 def cmd_fly(args, out) -> int:
-    import os
     import threading
 
     from ..errors import EXIT_INFEASIBLE, EXIT_LINK
-    from ..fly import load_tracks
-    from ..mavlink.follow import FleetClock, VehicleFollow, follower_threads, predicted_min_separation
+    from ..mavlink.follow import FleetClock, VehicleFollow, follower_threads
     from ..mavlink.link import read_signing_key
-    from ..scenario import load_scenario
     from ..wind import local_wind_vector
 
-    d = Path(args.dir)
-    for name in ("scenario.geojson", "summary.json", "paths.geojson"):
-        if not (d / name).exists():
-            raise UsageError(f"{d}: no {name} (give a directory written by `gcs-planner plan`)")
-    links = _links(args)
-    if not links:
-        raise UsageError("give at least one --link VEHICLE=URL")
-    if args.tolerance <= 0 or args.time_factor <= 0:
-        raise UsageError("--tolerance and --time-factor must be > 0")
-    from ..manifest import checked_dir
-
-    checked_dir(d, "fly", vehicles=list(links), warn=out.warn)
-    sc = load_scenario(d / "scenario.geojson")
-    summary = json.loads((d / "summary.json").read_text())
-    tracks = load_tracks(d, sc, summary)
-    unknown = [v for v in links if v not in tracks]
-    if unknown:
-        raise UsageError(f"--link names vehicles the plan does not have: {', '.join(unknown)} "
-                     f"(the plan has {', '.join(tracks)})")
+    d, sc, tracks, links = _fly_inputs(args, out)
     key = read_signing_key(args.signing_key) if args.signing_key else None
     clock = FleetClock(args.time_factor, args.start_time)
     states = {vid: VehicleFollow(vid=vid, url=url, track=tracks[vid]) for vid, url in links.items()}
@@ -431,95 +410,20 @@ def cmd_fly(args, out) -> int:
         t.start()
     mission_s = max(tr.required_s for tr in tracks.values())
     timeout = args.timeout if args.timeout else 2.0 * mission_s + 600.0  # fleet seconds
-    t_begin = clock.now()
-    interrupted = False
-    live = sys.stdout.isatty() and not args.quiet and not args.json
-    next_print = 0.0
-    warned: set = set()
-    min_pred = (math.inf, None)
+    interrupted, min_pred = False, [math.inf, None]  # kept up to date by _fly_watch, also on Ctrl-C
     try:
-        while True:
-            time.sleep(0.05)
-            now = clock.now()
-            done = all((st.status == "arrived" and not st.restore_pending) or st.status == "failed"
-                       or (st.status == "lost" and st.link_lost) for st in states.values())
-            if done or now - t_begin > timeout:
-                break
-            sep, pair = predicted_min_separation(states, sc.mission.safety_distance_m)
-            if sep < min_pred[0]:
-                min_pred = (sep, pair)
-            if pair and sep < sc.mission.safety_distance_m and pair not in warned:
-                warned.add(pair)
-                out.warn(f"predicted: {pair[0]} and {pair[1]} {sep:.0f} m apart within 20 s "
-                         f"(safety {sc.mission.safety_distance_m:g} m)")
-            if time.monotonic() >= next_print and (live or args.verbose):
-                next_print = time.monotonic() + 1.0
-                start = clock.start
-                head = "clock not started (waiting for the first release)" if start is None else \
-                    f"mission clock {now - start:7.1f} s ({clock.started_by})"
-                lines = [head, f"{'vehicle':<10} {'state':<10} {'to go km':>7} {'err s':>9} {'cmd EAS':>7}"
-                               f"{'':<9} {'wind from/m/s':<18} note"]
-                lines += [_fly_row(st, start, sc.frame) for st in states.values()]
-                if pair:
-                    lines.append(f"closest predicted pair: {pair[0]}-{pair[1]} {sep:.0f} m")
-                text = "\n".join(lines)
-                if live:
-                    print("\x1b[H\x1b[J" + text, flush=True)
-                else:
-                    print(text, file=sys.stderr, flush=True)
+        _fly_watch(args, out, sc, states, clock, timeout, min_pred)
     except KeyboardInterrupt:
         interrupted = True
     finally:
         stop.set()
         for t in threads:
             t.join(timeout=3)
-    start = clock.start
-    vehicles = {}
-    missed, lost = [], []
-    for vid, st in states.items():
-        rec = {"target": st.track.target_id, "sysid": st.sysid, "status": st.status, "error": st.error or None,
-               "required_arrival_s": st.track.required_s,
-               "release_crossing_s": None if st.release_t is None or start is None else round(st.release_t - start, 3),
-               "measured_arrival_s": None, "arrival_error_s": None,
-               "commands": [{k: (round(v - start, 3) if k == "t_s" and start is not None else v)
-                             for k, v in c.items() if k != "host_t"} for c in st.commands],
-               "refusals": st.refusals, "link_lost": st.link_lost, "telemetry_samples": st.samples,
-               "window_eas_mps": [round(x, 3) for x in st.window_eas] if st.window_eas else None,
-               "wind_estimate": st.wind.describe(sc.frame) if st.wind else None}
-        if st.arrival_t is not None and start is not None:
-            rec["measured_arrival_s"] = round(st.arrival_t - start, 3)
-            rec["arrival_error_s"] = round(st.arrival_t - start - st.track.required_s, 3)
-            if abs(rec["arrival_error_s"]) > args.tolerance:
-                missed.append(f"{vid} {rec['arrival_error_s']:+.2f} s")
-        elif st.status in ("lost", "failed"):
-            lost.append(f"{vid}: {st.error or st.status}")
-        else:
-            missed.append(f"{vid} did not arrive")
-        vehicles[vid] = rec
-    import numpy as np
-
-    from ..fly import measured_separation
-
-    sep, sep_pair, sep_t = measured_separation(
-        {v: np.array(st.flown) for v, st in states.items() if st.flown},
-        {v: st.arrival_t for v, st in states.items()}, {v: st.track.target_xy for v in states},
-        sc.mission.safety_distance_m)
-    doc = {"dir": str(d), "tolerance_s": args.tolerance, "time_factor": args.time_factor,
-           "clock": {"started_by": clock.started_by or None,
-                     "start_unix_s": None if start is None else round(clock.to_unix(start), 3)},
-           "interrupted": interrupted, "vehicles": vehicles,
-           "predicted_min_separation_m": None if not math.isfinite(min_pred[0]) else round(min_pred[0], 1),
-           "measured_min_separation_m": None if sep is None else round(sep, 1),
-           "measured_min_separation_pair": list(sep_pair) if sep_pair else None,
-           "measured_min_separation_at_s": None if sep_t is None or start is None else round(sep_t - start, 2),
-           "safety_distance_m": sc.mission.safety_distance_m,
-           "ok": not missed and not lost and not interrupted}
-    tmp = d / ".fly.json.tmp"
-    tmp.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
-    os.replace(tmp, d / "fly.json")
+    doc, missed, lost = _fly_report(args, d, sc, states, clock, interrupted, min_pred)
+    _write_atomic(d / "fly.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
     out.emit_json(doc)
     out.text(f"{'vehicle':<10} {'required s':>10} {'arrived s':>10} {'error s':>8} {'commands':>8}  state")
-    for vid, r in vehicles.items():
+    for vid, r in doc["vehicles"].items():
         arr = f"{r['measured_arrival_s']:>10.2f}" if r["measured_arrival_s"] is not None else f"{'-':>10}"
         err = f"{r['arrival_error_s']:>+8.2f}" if r["arrival_error_s"] is not None else f"{'-':>8}"
         out.text(f"{vid:<10} {r['required_arrival_s']:>10.2f} {arr} {err} {len(r['commands']):>8}  {r['status']}")
@@ -534,6 +438,135 @@ def cmd_fly(args, out) -> int:
     if lost:
         return EXIT_LINK
     return EXIT_INFEASIBLE if missed else EXIT_OK
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    import os
+
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _fly_inputs(args, out):
+    """The plan directory, its scenario and tracks, and the links, every argument checked."""
+    from ..fly import load_tracks
+    from ..manifest import checked_dir
+    from ..scenario import load_scenario
+
+    d = Path(args.dir)
+    for name in ("scenario.geojson", "summary.json", "paths.geojson"):
+        if not (d / name).exists():
+            raise UsageError(f"{d}: no {name} (give a directory written by `gcs-planner plan`)")
+    links = _links(args)
+    if not links:
+        raise UsageError("give at least one --link VEHICLE=URL")
+    if args.tolerance <= 0 or args.time_factor <= 0:
+        raise UsageError("--tolerance and --time-factor must be > 0")
+    checked_dir(d, "fly", vehicles=list(links), warn=out.warn)
+    sc = load_scenario(d / "scenario.geojson")
+    tracks = load_tracks(d, sc, json.loads((d / "summary.json").read_text()))
+    unknown = [v for v in links if v not in tracks]
+    if unknown:
+        raise UsageError(f"--link names vehicles the plan does not have: {', '.join(unknown)} "
+                         f"(the plan has {', '.join(tracks)})")
+    return d, sc, tracks, links
+
+
+def _fly_watch(args, out, sc, states: dict, clock, timeout: float, min_pred: list) -> None:
+    """Watch the followers until every vehicle arrived or is gone (or the timeout): warn about predicted
+    conflicts, show the live table; ``min_pred`` gets the closest predicted separation and its pair."""
+    from ..mavlink.follow import predicted_min_separation
+
+    dsafe = sc.mission.safety_distance_m
+    t_begin = clock.now()
+    live = sys.stdout.isatty() and not args.quiet and not args.json
+    next_print = 0.0
+    warned: set = set()
+    while True:
+        time.sleep(0.05)
+        now = clock.now()
+        done = all((st.status == "arrived" and not st.restore_pending) or st.status == "failed"
+                   or (st.status == "lost" and st.link_lost) for st in states.values())
+        if done or now - t_begin > timeout:
+            return
+        sep, pair = predicted_min_separation(states, dsafe)
+        if sep < min_pred[0]:
+            min_pred[:] = [sep, pair]
+        if pair and sep < dsafe and pair not in warned:
+            warned.add(pair)
+            out.warn(f"predicted: {pair[0]} and {pair[1]} {sep:.0f} m apart within 20 s (safety {dsafe:g} m)")
+        if time.monotonic() >= next_print and (live or args.verbose):
+            next_print = time.monotonic() + 1.0
+            text = _fly_table(sc, states, clock, now, sep, pair)
+            if live:
+                print("\x1b[H\x1b[J" + text, flush=True)
+            else:
+                print(text, file=sys.stderr, flush=True)
+
+
+def _fly_table(sc, states: dict, clock, now: float, sep: float, pair) -> str:
+    start = clock.start
+    head = "clock not started (waiting for the first release)" if start is None else \
+        f"mission clock {now - start:7.1f} s ({clock.started_by})"
+    lines = [head, f"{'vehicle':<10} {'state':<10} {'to go km':>7} {'err s':>9} {'cmd EAS':>7}"
+                   f"{'':<9} {'wind from/m/s':<18} note"]
+    lines += [_fly_row(st, start, sc.frame) for st in states.values()]
+    if pair:
+        lines.append(f"closest predicted pair: {pair[0]}-{pair[1]} {sep:.0f} m")
+    return "\n".join(lines)
+
+
+def _fly_vehicle_record(st, start: float | None, sc) -> dict:
+    def rel(t):
+        return None if t is None or start is None else round(t - start, 3)
+
+    rec = {"target": st.track.target_id, "sysid": st.sysid, "status": st.status, "error": st.error or None,
+           "required_arrival_s": st.track.required_s, "release_crossing_s": rel(st.release_t),
+           "measured_arrival_s": None, "arrival_error_s": None,
+           "commands": [{k: (round(v - start, 3) if k == "t_s" and start is not None else v)
+                         for k, v in c.items() if k != "host_t"} for c in st.commands],
+           "refusals": st.refusals, "link_lost": st.link_lost, "telemetry_samples": st.samples,
+           "window_eas_mps": [round(x, 3) for x in st.window_eas] if st.window_eas else None,
+           "wind_estimate": st.wind.describe(sc.frame) if st.wind else None}
+    if st.arrival_t is not None and start is not None:
+        rec["measured_arrival_s"] = rel(st.arrival_t)
+        rec["arrival_error_s"] = round(st.arrival_t - start - st.track.required_s, 3)
+    return rec
+
+
+def _fly_report(args, d: Path, sc, states: dict, clock, interrupted: bool, min_pred: list):
+    """fly.json's content, and the vehicles that missed their time or lost their link."""
+    import numpy as np
+
+    from ..fly import measured_separation
+
+    start = clock.start
+    vehicles, missed, lost = {}, [], []
+    for vid, st in states.items():
+        rec = vehicles[vid] = _fly_vehicle_record(st, start, sc)
+        if rec["arrival_error_s"] is not None:
+            if abs(rec["arrival_error_s"]) > args.tolerance:
+                missed.append(f"{vid} {rec['arrival_error_s']:+.2f} s")
+        elif st.status in ("lost", "failed"):
+            lost.append(f"{vid}: {st.error or st.status}")
+        else:
+            missed.append(f"{vid} did not arrive")
+    sep, sep_pair, sep_t = measured_separation(
+        {v: np.array(st.flown) for v, st in states.items() if st.flown},
+        {v: st.arrival_t for v, st in states.items()}, {v: st.track.target_xy for v in states},
+        sc.mission.safety_distance_m)
+    doc = {"dir": str(d), "tolerance_s": args.tolerance, "time_factor": args.time_factor,
+           "clock": {"started_by": clock.started_by or None,
+                     "start_unix_s": None if start is None else round(clock.to_unix(start), 3)},
+           "interrupted": interrupted, "vehicles": vehicles,
+           "predicted_min_separation_m": None if not math.isfinite(min_pred[0]) else round(min_pred[0], 1),
+           "measured_min_separation_m": None if sep is None else round(sep, 1),
+           "measured_min_separation_pair": list(sep_pair) if sep_pair else None,
+           "measured_min_separation_at_s": None if sep_t is None or start is None else round(sep_t - start, 2),
+           "safety_distance_m": sc.mission.safety_distance_m,
+           "ok": not missed and not lost and not interrupted}
+    return doc, missed, lost
 
 
 def add_fly_command(add) -> None:

@@ -18,8 +18,29 @@ def deg_to_int(v: float) -> int:
     return int(round(v * 1e7))
 
 
+# MAV_FRAMEs whose x/y are latitude/longitude (1e-7 degree integers in MISSION_ITEM_INT): GLOBAL,
+# GLOBAL_RELATIVE_ALT, GLOBAL_INT, GLOBAL_RELATIVE_ALT_INT, GLOBAL_TERRAIN_ALT(_INT)
+GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
+
+
+def frame_is_global(frame: int) -> bool:
+    return int(frame) in GLOBAL_FRAMES
+
+
 def is_global(item: MissionItem) -> bool:
-    return item.frame in (0, 3, 5, 6, 10, 11)
+    return frame_is_global(item.frame)
+
+
+def xy_to_int(frame: int, x: float, y: float) -> tuple[int, int]:
+    """An item's x/y as MISSION_ITEM_INT integers: degrees x 1e7 in a global frame, else rounded."""
+    if frame_is_global(frame):
+        return deg_to_int(x), deg_to_int(y)
+    return int(round(x)), int(round(y))
+
+
+def xy_from_int(frame: int, x: int, y: int) -> tuple[float, float]:
+    scale = 1e-7 if frame_is_global(frame) else 1.0
+    return x * scale, y * scale
 
 
 def make_mav(src_system: int = 255, src_component: int = 190) -> mavlink2.MAVLink:
@@ -30,10 +51,7 @@ def make_mav(src_system: int = 255, src_component: int = 190) -> mavlink2.MAVLin
 
 def item_to_msg(item: MissionItem, seq: int, target_system: int = 1, target_component: int = 1,
                 current: int = 0, mission_type: int = MAV_MISSION_TYPE_MISSION):
-    if is_global(item):
-        x, y = deg_to_int(item.x), deg_to_int(item.y)
-    else:
-        x, y = int(round(item.x)), int(round(item.y))
+    x, y = xy_to_int(item.frame, item.x, item.y)
     return mavlink2.MAVLink_mission_item_int_message(
         target_system, target_component, seq, item.frame, item.command, current, int(item.autocontinue),
         item.param1, item.param2, item.param3, item.param4, x, y, item.z, mission_type)
@@ -43,9 +61,7 @@ def msg_to_item(msg) -> MissionItem:
     """MISSION_ITEM_INT (or legacy MISSION_ITEM) -> MissionItem."""
     frame = int(msg.frame)
     if msg.get_type() == "MISSION_ITEM_INT":
-        glob = frame in (0, 3, 5, 6, 10, 11)
-        x = msg.x / 1e7 if glob else float(msg.x)
-        y = msg.y / 1e7 if glob else float(msg.y)
+        x, y = xy_from_int(frame, msg.x, msg.y)
     else:
         x, y = float(msg.x), float(msg.y)
     return MissionItem(command=int(msg.command), frame=frame, param1=float(msg.param1), param2=float(msg.param2),

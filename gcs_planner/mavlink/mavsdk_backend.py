@@ -6,7 +6,7 @@ import time
 
 from ..errors import LinkError
 from ..mission import MissionItem
-from .encode import ARDUPILOT, GENERIC, PX4, compare_readback, deg_to_int
+from .encode import ARDUPILOT, GENERIC, PX4, compare_readback, xy_from_int, xy_to_int
 from .link import VehicleResult, home_item
 from .protocol import ReadbackMismatch
 
@@ -33,20 +33,18 @@ def _to_mavsdk(items: list[MissionItem]):
 
     out = []
     for k, it in enumerate(items):
-        glob = it.frame in (0, 3, 5, 6, 10, 11)
+        x, y = xy_to_int(it.frame, it.x, it.y)  # rounded, never truncated
         out.append(MItem(seq=k, frame=it.frame, command=it.command, current=1 if k == 0 else 0,
                          autocontinue=int(it.autocontinue), param1=it.param1, param2=it.param2, param3=it.param3,
-                         param4=it.param4, x=deg_to_int(it.x) if glob else int(it.x),
-                         y=deg_to_int(it.y) if glob else int(it.y), z=it.z, mission_type=0))
+                         param4=it.param4, x=x, y=y, z=it.z, mission_type=0))
     return out
 
 
 def from_mavsdk_item(m) -> MissionItem:
     """A MAVSDK MissionRaw(Server) MissionItem as the project's item (1e-7 degree integers to degrees)."""
-    glob = m.frame in (0, 3, 5, 6, 10, 11)
+    x, y = xy_from_int(m.frame, m.x, m.y)
     return MissionItem(command=m.command, frame=m.frame, param1=m.param1, param2=m.param2, param3=m.param3,
-                       param4=m.param4, x=m.x / 1e7 if glob else float(m.x), y=m.y / 1e7 if glob else float(m.y),
-                       z=m.z, autocontinue=bool(m.autocontinue))
+                       param4=m.param4, x=x, y=y, z=m.z, autocontinue=bool(m.autocontinue))
 
 
 def upload_mavsdk(vid: str, url: str, items: list[MissionItem], timeout_s: float = 10.0,

@@ -90,113 +90,125 @@ class MissionServer:
         if getattr(msg, "target_system", self.sysid) not in (self.sysid, 0):
             return
         self.peer = (msg.get_srcSystem(), msg.get_srcComponent())
-        if t == "MISSION_COUNT":
-            self.counts_seen += 1
-            if self.booting():
-                self.send(mavlink2.MAVLink_statustext_message(3, b"Only 0 items are supported"))
-                self._ack(4)
-                return
-            if "ignore_count" in self.faults or ("ignore_first_count" in self.faults and self.counts_seen == 1):
-                return
-            if "error_ack_on_count" in self.faults:
-                self._ack(self.error_code)
-                return
-            n = int(msg.count)
-            if "stale_ack_on_count" in self.faults:
-                self._ack(0)
-            self.incoming = [None] * n
-            self.expect = 0
-            self.request_tries = 0
-            if n == 0:
-                self._finish_upload()
-            else:
-                self._request(0)
-        elif t in ("MISSION_ITEM_INT", "MISSION_ITEM") and self.incoming is None:
+        on = {"MISSION_COUNT": self._on_count, "MISSION_ITEM_INT": self._on_item, "MISSION_ITEM": self._on_item,
+              "MISSION_REQUEST_LIST": self._on_request_list, "MISSION_REQUEST_INT": self._on_request,
+              "MISSION_REQUEST": self._on_request, "MISSION_CLEAR_ALL": self._on_clear,
+              "PARAM_REQUEST_READ": self._on_param_request, "COMMAND_LONG": self._on_command}.get(t)
+        if on is not None:
+            on(msg)
+
+    def _on_count(self, msg) -> None:
+        self.counts_seen += 1
+        if self.booting():
+            self.send(mavlink2.MAVLink_statustext_message(3, b"Only 0 items are supported"))
+            self._ack(4)
+            return
+        if "ignore_count" in self.faults or ("ignore_first_count" in self.faults and self.counts_seen == 1):
+            return
+        if "error_ack_on_count" in self.faults:
+            self._ack(self.error_code)
+            return
+        n = int(msg.count)
+        if "stale_ack_on_count" in self.faults:
+            self._ack(0)
+        self.incoming = [None] * n
+        self.expect = 0
+        self.request_tries = 0
+        if n == 0:
+            self._finish_upload()
+        else:
+            self._request(0)
+
+    def _on_item(self, msg) -> None:
+        if self.incoming is None:
             if "lose_final_ack" in self.faults:
                 self._ack(1)
             # the last item again after we finished: our ACK was lost, say it again
             elif self.received_missions and int(msg.seq) == len(self.mission) - 1 and "no_final_ack" not in self.faults:
                 self._ack(0)
-        elif t in ("MISSION_ITEM_INT", "MISSION_ITEM") and self.incoming is not None:
-            seq = int(msg.seq)
-            if seq != self.expect:
-                if "invalid_seq_ack" in self.faults:
-                    self._ack(13)
-                return  # a duplicate or stale item: the pending request will be repeated
-            self.incoming[seq] = msg_to_item(msg)
-            self.expect += 1
-            self.request_tries = 0
-            if seq == 1 and ("cancel_uploads" in self.faults
-                             or ("cancel_first_upload" in self.faults and self.uploads_cancelled == 0)):
-                self.uploads_cancelled += 1
-                self.incoming = None
-                self._ack(15)
-                return
-            if "early_ack" in self.faults and seq == 0 and len(self.incoming) > 1:
-                self._ack(0)
-                self.incoming = None
-                return
-            if self.expect >= len(self.incoming):
-                self._finish_upload()
-            elif not ("no_request_1" in self.faults and self.expect == 1):
-                self._request(self.expect)
-                if "repeat_request_1" in self.faults and self.expect == 1:
-                    self._request(1)
-            else:
-                self.last_request = float("inf")
-        elif t == "MISSION_REQUEST_LIST":
-            self.lists_seen += 1
-            if "ignore_request_list" in self.faults or ("ignore_first_request_list" in self.faults
-                                                         and self.lists_seen == 1):
-                return
-            if "error_ack_on_list" in self.faults:
-                self._ack(self.error_code)
-                return
-            self.send(mavlink2.MAVLink_mission_count_message(self.peer[0], self.peer[1], len(self.mission), 0))
-        elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-            seq = int(msg.seq)
-            if seq >= len(self.mission):
+            return
+        seq = int(msg.seq)
+        if seq != self.expect:
+            if "invalid_seq_ack" in self.faults:
                 self._ack(13)
-                return
-            if ("no_item_0" in self.faults and seq == 0) or ("no_item_1" in self.faults and seq == 1):
-                return
-            if "drop_item_1_once" in self.faults and seq == 1 and not self.dropped_item_1:
-                self.dropped_item_1 = True
-                return
-            out = seq + 1 if "wrong_seq_item" in self.faults and seq + 1 < len(self.mission) else seq
-            self.send(item_to_msg(self.mission[out], out, self.peer[0], self.peer[1]))
-        elif t == "MISSION_CLEAR_ALL":
-            self.mission = []
+            return  # a duplicate or stale item: the pending request will be repeated
+        self.incoming[seq] = msg_to_item(msg)
+        self.expect += 1
+        self.request_tries = 0
+        if seq == 1 and ("cancel_uploads" in self.faults
+                         or ("cancel_first_upload" in self.faults and self.uploads_cancelled == 0)):
+            self.uploads_cancelled += 1
+            self.incoming = None
+            self._ack(15)
+            return
+        if "early_ack" in self.faults and seq == 0 and len(self.incoming) > 1:
             self._ack(0)
-        elif t == "PARAM_REQUEST_READ":
-            name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
-            name = name.rstrip("\x00")
-            if name in self.params:
-                names = sorted(self.params)
-                self.send(mavlink2.MAVLink_param_value_message(name.encode(), float(self.params[name]), 9,
-                                                               len(names), names.index(name)))
-        elif t == "COMMAND_LONG" and int(msg.command) == mavlink2.MAV_CMD_DO_CHANGE_SPEED:
-            self.commands.append(int(msg.command))
+            self.incoming = None
+            return
+        if self.expect >= len(self.incoming):
+            self._finish_upload()
+        elif not ("no_request_1" in self.faults and self.expect == 1):
+            self._request(self.expect)
+            if "repeat_request_1" in self.faults and self.expect == 1:
+                self._request(1)
+        else:
+            self.last_request = float("inf")
+
+    def _on_request_list(self, msg) -> None:
+        self.lists_seen += 1
+        if "ignore_request_list" in self.faults or ("ignore_first_request_list" in self.faults
+                                                     and self.lists_seen == 1):
+            return
+        if "error_ack_on_list" in self.faults:
+            self._ack(self.error_code)
+            return
+        self.send(mavlink2.MAVLink_mission_count_message(self.peer[0], self.peer[1], len(self.mission), 0))
+
+    def _on_request(self, msg) -> None:
+        seq = int(msg.seq)
+        if seq >= len(self.mission):
+            self._ack(13)
+            return
+        if ("no_item_0" in self.faults and seq == 0) or ("no_item_1" in self.faults and seq == 1):
+            return
+        if "drop_item_1_once" in self.faults and seq == 1 and not self.dropped_item_1:
+            self.dropped_item_1 = True
+            return
+        out = seq + 1 if "wrong_seq_item" in self.faults and seq + 1 < len(self.mission) else seq
+        self.send(item_to_msg(self.mission[out], out, self.peer[0], self.peer[1]))
+
+    def _on_clear(self, msg) -> None:
+        self.mission = []
+        self._ack(0)
+
+    def _on_param_request(self, msg) -> None:
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+        name = name.rstrip("\x00")
+        if name in self.params:
+            names = sorted(self.params)
+            self.send(mavlink2.MAVLink_param_value_message(name.encode(), float(self.params[name]), 9,
+                                                           len(names), names.index(name)))
+
+    def _on_command(self, msg) -> None:
+        cmd = int(msg.command)
+        self.commands.append(cmd)
+        if cmd == mavlink2.MAV_CMD_DO_CHANGE_SPEED:
             eas = float(msg.param2)
             lo, hi = self.params.get("AIRSPEED_MIN", 0.0), self.params.get("AIRSPEED_MAX", float("inf"))
-            ok = (self.started and "refuse_speed" not in self.faults and int(msg.param1) == 0
-                  and lo <= eas <= hi)
+            ok = self.started and "refuse_speed" not in self.faults and int(msg.param1) == 0 and lo <= eas <= hi
             result = 0 if ok else 4  # MAV_RESULT_FAILED, as ArduPlane outside AUTO or its airspeed range
             self.speeds.append((eas, result))
             if ok and self.on_speed is not None:
                 self.on_speed(eas)
-            self.send(mavlink2.MAVLink_command_ack_message(int(msg.command), result, 0, 0,
-                                                           self.peer[0], self.peer[1]))
-        elif t == "COMMAND_LONG":
-            self.commands.append(int(msg.command))
-            ok = int(msg.command) in (mavlink2.MAV_CMD_MISSION_START, mavlink2.MAV_CMD_DO_SET_MODE,
-                                      mavlink2.MAV_CMD_COMPONENT_ARM_DISARM)
-            if int(msg.command) == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
+        else:
+            ok = cmd in (mavlink2.MAV_CMD_MISSION_START, mavlink2.MAV_CMD_DO_SET_MODE,
+                         mavlink2.MAV_CMD_COMPONENT_ARM_DISARM)
+            if cmd == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
                 self.armed = bool(msg.param1)
-            if int(msg.command) == mavlink2.MAV_CMD_MISSION_START:
+            if cmd == mavlink2.MAV_CMD_MISSION_START:
                 self.started = True
-            self.send(mavlink2.MAVLink_command_ack_message(int(msg.command), 0 if ok else 3, 0, 0,
-                                                           self.peer[0], self.peer[1]))
+            result = 0 if ok else 3
+        self.send(mavlink2.MAVLink_command_ack_message(cmd, result, 0, 0, self.peer[0], self.peer[1]))
 
     def booting(self) -> bool:
         return self.clock() < self.booting_until

@@ -205,40 +205,31 @@ def edge_times(src_angle: np.ndarray, dpsi: np.ndarray, kappa: np.ndarray, lengt
     return out
 
 
-def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *, n_lines: int | None = None,
-                  progress: Callable[[str], None] | None = None) -> Network:
-    """Build the flight network of one vehicle type.
+@dataclass(frozen=True, slots=True)
+class _Transitions:
+    """Candidate (or kept) transitions: from line, to line, start s on the from line, end s on the to
+    line, signed turn, manoeuvre curvature, and the crossing's s on the from line."""
 
-    In still air the graph's edge weights are lengths. In wind (``sc.mission.wind``) they are flight
-    times at the type's nominal airspeed times that airspeed ("still-air-equivalent metres"), so
-    the shortest-path trees run on time while every caller keeps working in metres of nominal flight.
-    """
-    t_all = time.perf_counter()
-    wind = sc.mission.wind
-    v_design = design_speed(vtype, wind)
-    timings: dict[str, float] = {}
-    t0 = time.perf_counter()
-    n_lines = sc.mission.lines if n_lines is None else n_lines
-    polys, circles = forbidden_parts(sc)
-    free = free_space(sc, polys, circles)
-    lines = build_lines(sc, vtype, rng, n_lines, free)
-    timings["lines"] = time.perf_counter() - t0
-    if progress:
-        progress(f"network: {len(lines)} lines")
+    f_line: np.ndarray
+    t_line: np.ndarray
+    s_a: np.ndarray
+    s_b: np.ndarray
+    turn: np.ndarray
+    kappa: np.ndarray
+    s_cross: np.ndarray
 
-    # ---------------------------------------------------------------- free pieces of the lines
-    t0 = time.perf_counter()
-    P, A, Ln = lines.p0, lines.angle, lines.length
-    D = lines.direction
-    iv_line, iv_s0, iv_s1 = _free_intervals(P, D, Ln, free)
-    scale = float(Ln.max() + 1e4) if len(Ln) else 1.0
-    iv = _Intervals(iv_line, iv_s0, iv_s1, scale)
-    timings["free_intervals"] = time.perf_counter() - t0
+    def __len__(self) -> int:
+        return len(self.f_line)
 
-    # ---------------------------------------------------------------- crossings
-    t0 = time.perf_counter()
-    n = len(lines)
-    ii, jj = np.triu_indices(n, k=1)
+    def subset(self, keep: np.ndarray) -> _Transitions:
+        return _Transitions(*(a[keep] for a in (self.f_line, self.t_line, self.s_a, self.s_b, self.turn,
+                                                self.kappa, self.s_cross)))
+
+
+def _crossings(lines: LineSet) -> tuple[np.ndarray, ...]:
+    """Every pair of lines crossing at more than MIN_TURN_RAD: (i, j, s on i, s on j, signed turn i -> j)."""
+    P, A, Ln, D = lines.p0, lines.angle, lines.length, lines.direction
+    ii, jj = np.triu_indices(len(lines), k=1)
     cross = D[ii, 0] * D[jj, 1] - D[ii, 1] * D[jj, 0]
     ok = np.abs(cross) > np.sin(MIN_TURN_RAD)
     ii, jj, cross = ii[ok], jj[ok], cross[ok]
@@ -247,202 +238,249 @@ def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *,
     tj = (w[:, 0] * D[ii, 1] - w[:, 1] * D[ii, 0]) / cross
     ok = (ti >= 0) & (ti <= Ln[ii]) & (tj >= 0) & (tj <= Ln[jj])
     ii, jj, ti, tj = ii[ok], jj[ok], ti[ok], tj[ok]
-    # turn from line i onto line j (signed, CCW positive)
-    dpsi = np.mod(A[jj] - A[ii] + np.pi, 2 * np.pi) - np.pi
-    n_cross = len(ii)
-    timings["crossings"] = time.perf_counter() - t0
+    return ii, jj, ti, tj, np.mod(A[jj] - A[ii] + np.pi, 2 * np.pi) - np.pi
 
-    # ---------------------------------------------------------------- transitions (candidates)
-    t0 = time.perf_counter()
-    sigma = cl.sharpness_from_roll_rate(v_design, vtype.roll_rate_dps)
-    max_turn = np.radians(sc.mission.max_turn_deg)
-    kappas = np.array([a / v_design**2 for a in vtype.maneuver_lateral_accels_mps2])
-    # both directions: (from, to, s_from_at_crossing, s_to_at_crossing, signed turn)
-    f_line = np.concatenate([ii, jj])
-    t_line = np.concatenate([jj, ii])
-    f_s = np.concatenate([ti, tj])
-    t_s = np.concatenate([tj, ti])
+
+def _candidate_transitions(lines: LineSet, crossings: tuple, iv: _Intervals, kappas: np.ndarray, sigma: float,
+                           max_turn: float) -> _Transitions:
+    """Transitions of every strength in both directions at every crossing whose ends lie on the lines, in
+    free space, in the same free piece as the crossing."""
+    ii, jj, ti, tj, dpsi = crossings
+    f_line, t_line = np.concatenate([ii, jj]), np.concatenate([jj, ii])
+    f_s, t_s = np.concatenate([ti, tj]), np.concatenate([tj, ti])
     turn = np.concatenate([dpsi, -dpsi])
     allowed = np.abs(turn) <= max_turn
     f_line, t_line, f_s, t_s, turn = f_line[allowed], t_line[allowed], f_s[allowed], t_s[allowed], turn[allowed]
-    cand = []
+    parts = []
     for kap in kappas:
         dist = cl.tangent_distance(turn, kap, sigma)
-        s_a = f_s - dist
-        s_b = t_s + dist
-        good = (s_a >= 0) & (s_b <= Ln[t_line])
-        # both ends in free space and in the same free piece as the crossing on each line
+        s_a, s_b = f_s - dist, t_s + dist
+        good = (s_a >= 0) & (s_b <= lines.length[t_line])
         ia = iv.which(f_line[good], s_a[good])
         ic_a = iv.which(f_line[good], f_s[good])
         ib = iv.which(t_line[good], s_b[good])
         ic_b = iv.which(t_line[good], t_s[good])
-        g2 = (ia >= 0) & (ia == ic_a) & (ib >= 0) & (ib == ic_b)
-        idx = np.nonzero(good)[0][g2]
-        cand.append((idx, np.full(len(idx), kap), s_a[idx], s_b[idx], dist[idx]))
-    c_idx = np.concatenate([c[0] for c in cand])
-    c_kap = np.concatenate([c[1] for c in cand])
-    c_sa = np.concatenate([c[2] for c in cand])
-    c_sb = np.concatenate([c[3] for c in cand])
-    c_from, c_to, c_turn = f_line[c_idx], t_line[c_idx], turn[c_idx]
-    n_candidates = len(c_idx)
-    timings["transitions"] = time.perf_counter() - t0
+        idx = np.nonzero(good)[0][(ia >= 0) & (ia == ic_a) & (ib >= 0) & (ib == ic_b)]
+        parts.append((idx, np.full(len(idx), kap), s_a[idx], s_b[idx]))
+    idx = np.concatenate([p[0] for p in parts])
+    return _Transitions(f_line[idx], t_line[idx], np.concatenate([p[2] for p in parts]),
+                        np.concatenate([p[3] for p in parts]), turn[idx], np.concatenate([p[1] for p in parts]),
+                        f_s[idx])
 
-    # ---------------------------------------------------------------- obstacle test of the curves
-    # A transition lies inside the triangle (start, crossing, end). Cheap conservative tests first
-    # (bounding boxes, a clearance field), exact shapely tests only for what remains.
-    t0 = time.perf_counter()
-    start = P[c_from] + c_sa[:, None] * D[c_from]
-    keep = np.ones(len(c_idx), bool)
-    n_tri_hits = 0
-    n_curves_tested = 0
-    if (polys or circles) and len(c_idx):
-        crossing = P[c_from] + f_s[c_idx][:, None] * D[c_from]
-        end = P[c_to] + c_sb[:, None] * D[c_to]
-        hit = np.zeros(len(c_idx), bool)
-        # bounding circle of each triangle around its centroid
-        g = (start + crossing + end) / 3.0
-        r = np.sqrt(np.maximum.reduce([((start - g) ** 2).sum(1), ((crossing - g) ** 2).sum(1),
-                                       ((end - g) ** 2).sum(1)]))
-        for cx, cy, R in circles:  # threat circles: exact triangle test in numpy
-            near = np.nonzero(np.hypot(g[:, 0] - cx, g[:, 1] - cy) <= r + R)[0]
-            hit[near] |= _triangle_hits_circle(start[near], crossing[near], end[near], np.array([cx, cy]), R)
-        if polys:
-            tree = shapely.STRtree(polys)
-            fb = shapely.bounds(np.array(polys, dtype=object))
-            tmin = np.minimum(np.minimum(start, crossing), end)
-            tmax = np.maximum(np.maximum(start, crossing), end)
-            box_hit = np.zeros(len(c_idx), bool)
-            for bx0, by0, bx1, by1 in fb:
-                box_hit |= (tmin[:, 0] <= bx1) & (tmax[:, 0] >= bx0) & (tmin[:, 1] <= by1) & (tmax[:, 1] >= by0)
-            suspect = np.nonzero(box_hit & ~hit)[0]
-            if len(suspect):
-                tri = np.stack([start[suspect], crossing[suspect], end[suspect], start[suspect]], axis=1)
-                pairs = tree.query(shapely.polygons(tri), predicate="intersects")
-                hit[suspect[pairs[0]]] = True
-        hit_t = np.nonzero(hit)[0]
-        n_tri_hits = len(hit_t)
-        if len(hit_t):
-            _, _, _, ltot = cl.transition_params(c_turn[hit_t], c_kap[hit_t], sigma)
-            nseg = np.maximum(2, np.ceil(ltot / CURVE_TEST_STEP_M).astype(np.int64))
-            owner = np.repeat(np.arange(len(hit_t)), nseg + 1)
-            first = np.concatenate([[0], np.cumsum(nseg + 1)[:-1]])
-            frac = (np.arange(len(owner)) - first[owner]) / nseg[owner]
-            s_smp = frac * ltot[owner]
-            wx, wy, _, _ = cl.world_points_grouped(start[hit_t], A[c_from[hit_t]], c_turn[hit_t], c_kap[hit_t],
-                                                   sigma, s_smp, owner)
-            pts = np.column_stack([wx, wy])
-            bad = np.zeros(len(hit_t), bool)
-            # segments between consecutive samples of one curve
-            seg_ok = np.ones(len(owner), bool)
-            seg_ok[np.cumsum(nseg + 1) - 1] = False
-            i0 = np.nonzero(seg_ok)[0]
-            for cx, cy, R in circles:
-                d = _segment_distance(pts[i0], pts[i0 + 1], np.array([cx, cy]))
-                np.logical_or.at(bad, owner[i0], d <= R + CHORD_MARGIN_M)
-            if polys:
-                cu = np.nonzero(~bad)[0]
-                n_curves_tested = len(cu)
-                if len(cu):
-                    sel = ~bad[owner]
-                    compact = np.cumsum(~bad) - 1  # linestrings() needs indices 0..n-1
-                    curves = shapely.linestrings(pts[sel], indices=compact[owner[sel]])
-                    bad_local = np.unique(tree.query(curves, predicate="intersects")[0])
-                    bad[cu[bad_local]] = True
-            keep[hit_t[bad]] = False
-    c_from, c_to, c_sa, c_sb, c_turn, c_kap = (x[keep] for x in (c_from, c_to, c_sa, c_sb, c_turn, c_kap))
-    c_len = cl.transition_params(c_turn, c_kap, sigma)[3]
-    timings["obstacle_filter"] = time.perf_counter() - t0
 
-    # ---------------------------------------------------------------- vertices and edges
-    t0 = time.perf_counter()
-    nt = len(c_from)
-    sp_lines = np.nonzero(~np.isnan(lines.special_s))[0]
-    v_line = np.concatenate([c_from, c_to, sp_lines]).astype(np.int64)
-    v_s = np.concatenate([c_sa, c_sb, lines.special_s[sp_lines]])
-    order = np.argsort(v_line * scale + v_s, kind="stable")  # number vertices along lines
+def _triangle_suspects(lines: LineSet, tr: _Transitions, polys, circles, tree) -> np.ndarray:
+    """Transitions whose triangle (start, crossing, end), which holds the curve, touches an obstacle or
+    threat: cheap bounding tests first, exact triangle tests for what remains."""
+    P, D = lines.p0, lines.direction
+    start = P[tr.f_line] + tr.s_a[:, None] * D[tr.f_line]
+    crossing = P[tr.f_line] + tr.s_cross[:, None] * D[tr.f_line]
+    end = P[tr.t_line] + tr.s_b[:, None] * D[tr.t_line]
+    hit = np.zeros(len(tr), bool)
+    g = (start + crossing + end) / 3.0  # bounding circle of each triangle around its centroid
+    r = np.sqrt(np.maximum.reduce([((start - g) ** 2).sum(1), ((crossing - g) ** 2).sum(1), ((end - g) ** 2).sum(1)]))
+    for cx, cy, R in circles:  # threat circles: exact triangle test in numpy
+        near = np.nonzero(np.hypot(g[:, 0] - cx, g[:, 1] - cy) <= r + R)[0]
+        hit[near] |= _triangle_hits_circle(start[near], crossing[near], end[near], np.array([cx, cy]), R)
+    if polys:
+        tmin = np.minimum(np.minimum(start, crossing), end)
+        tmax = np.maximum(np.maximum(start, crossing), end)
+        box_hit = np.zeros(len(tr), bool)
+        for bx0, by0, bx1, by1 in shapely.bounds(np.array(polys, dtype=object)):
+            box_hit |= (tmin[:, 0] <= bx1) & (tmax[:, 0] >= bx0) & (tmin[:, 1] <= by1) & (tmax[:, 1] >= by0)
+        suspect = np.nonzero(box_hit & ~hit)[0]
+        if len(suspect):
+            tri = np.stack([start[suspect], crossing[suspect], end[suspect], start[suspect]], axis=1)
+            pairs = tree.query(shapely.polygons(tri), predicate="intersects")
+            hit[suspect[pairs[0]]] = True
+    return np.nonzero(hit)[0]
+
+
+def _curves_hit(lines: LineSet, tr: _Transitions, sigma: float, circles, tree) -> tuple[np.ndarray, int]:
+    """Which of the transitions ``tr`` really touch an obstacle or threat: each curve sampled every
+    CURVE_TEST_STEP_M and its chords tested, CHORD_MARGIN_M wider for the bulge between samples.
+    Returns (hit mask, curves tested against polygons)."""
+    _, _, _, ltot = cl.transition_params(tr.turn, tr.kappa, sigma)
+    nseg = np.maximum(2, np.ceil(ltot / CURVE_TEST_STEP_M).astype(np.int64))
+    owner = np.repeat(np.arange(len(tr)), nseg + 1)
+    first = np.concatenate([[0], np.cumsum(nseg + 1)[:-1]])
+    s_smp = (np.arange(len(owner)) - first[owner]) / nseg[owner] * ltot[owner]
+    start = lines.p0[tr.f_line] + tr.s_a[:, None] * lines.direction[tr.f_line]
+    wx, wy, _, _ = cl.world_points_grouped(start, lines.angle[tr.f_line], tr.turn, tr.kappa, sigma, s_smp, owner)
+    pts = np.column_stack([wx, wy])
+    bad = np.zeros(len(tr), bool)
+    seg_ok = np.ones(len(owner), bool)  # segments between consecutive samples of one curve
+    seg_ok[np.cumsum(nseg + 1) - 1] = False
+    i0 = np.nonzero(seg_ok)[0]
+    for cx, cy, R in circles:
+        d = _segment_distance(pts[i0], pts[i0 + 1], np.array([cx, cy]))
+        np.logical_or.at(bad, owner[i0], d <= R + CHORD_MARGIN_M)
+    n_tested = 0
+    if tree is not None:
+        cu = np.nonzero(~bad)[0]
+        n_tested = len(cu)
+        if len(cu):
+            sel = ~bad[owner]
+            compact = np.cumsum(~bad) - 1  # linestrings() needs indices 0..n-1
+            curves = shapely.linestrings(pts[sel], indices=compact[owner[sel]])
+            near = tree.query(curves, predicate="dwithin", distance=CHORD_MARGIN_M)[0]
+            bad[cu[np.unique(near)]] = True
+    return bad, n_tested
+
+
+def _feasible(lines: LineSet, tr: _Transitions, sigma: float, polys, circles) -> tuple[_Transitions, dict]:
+    """The transitions that keep clear of every obstacle and threat, and the filter's counts."""
+    counts = {"triangles_hitting_obstacles": 0, "curves_sampled": 0}
+    if not (polys or circles) or not len(tr):
+        return tr, counts
+    tree = shapely.STRtree(polys) if polys else None
+    hit_t = _triangle_suspects(lines, tr, polys, circles, tree)
+    counts["triangles_hitting_obstacles"] = len(hit_t)
+    keep = np.ones(len(tr), bool)
+    if len(hit_t):
+        bad, counts["curves_sampled"] = _curves_hit(lines, tr.subset(hit_t), sigma, circles, tree)
+        keep[hit_t[bad]] = False
+    return tr.subset(keep), counts
+
+
+@dataclass(frozen=True, slots=True)
+class _Vertices:
+    line: np.ndarray
+    s: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    angle: np.ndarray
+    special: np.ndarray   # vertex of every release/approach line's special point (in sp_lines order)
+    tr_src: np.ndarray    # start and end vertex of every kept transition (in t_order)
+    tr_dst: np.ndarray
+    t_order: np.ndarray   # transitions in the order of their start vertices
+
+
+def _vertices(lines: LineSet, tr: _Transitions, sp_lines: np.ndarray, scale: float) -> _Vertices:
+    """Transition ends and special points as vertices, numbered along their lines."""
+    nt = len(tr)
+    v_line = np.concatenate([tr.f_line, tr.t_line, sp_lines]).astype(np.int64)
+    v_s = np.concatenate([tr.s_a, tr.s_b, lines.special_s[sp_lines]])
+    order = np.argsort(v_line * scale + v_s, kind="stable")
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
     v_line, v_s = v_line[order], v_s[order]
-    vx = P[v_line, 0] + v_s * D[v_line, 0]
-    vy = P[v_line, 1] + v_s * D[v_line, 1]
-    vang = A[v_line]
-    special_vertex = rank[2 * nt:]
-    # transitions in the order of their start vertices (no sort needed: read off the vertex order)
-    t_ord = order[order < nt]
-    tr_src, tr_dst = rank[t_ord], rank[nt + t_ord]
-    c_turn, c_kap, c_len = c_turn[t_ord], c_kap[t_ord], c_len[t_ord]
-    # straight edges between consecutive vertices of one line inside one free piece
-    vpiece = iv.which(v_line, v_s)
-    same = (v_line[1:] == v_line[:-1]) & (vpiece[1:] == vpiece[:-1]) & (vpiece[1:] >= 0)
-    st_src = np.nonzero(same)[0]
-    st_dst = st_src + 1
-    st_len = v_s[st_dst] - v_s[st_src]
-    nv = len(vx)
-    # CSR order (src, then dst): both runs are sorted by src, a stable merge keeps that cheap
-    src = np.concatenate([st_src, tr_src])
-    dst = np.concatenate([st_dst, tr_dst])
-    key = src.astype(np.int64) * nv + dst
-    o = np.argsort(key, kind="stable")
-    src, dst, key = src[o], dst[o], key[o]
-    elen = np.concatenate([st_len, c_len])[o]
-    edpsi = np.concatenate([np.zeros(len(st_src)), c_turn])[o]
-    ekap = np.concatenate([np.zeros(len(st_src)), c_kap])[o]
-    w_xy = None
-    if wind.calm:
-        weight = elen
-    else:
-        w_xy = local_wind_vector(wind, sc.frame)
-        weight = vtype.speed_mps * edge_times(vang[src], edpsi, ekap, elen, sigma, vtype.speed_mps, w_xy)
-    # parallel edges deduplicated by minimum weight (COO -> CSR would sum them)
+    P, D = lines.p0, lines.direction
+    t_ord = order[order < nt]  # read off the vertex order: no sort needed
+    return _Vertices(v_line, v_s, P[v_line, 0] + v_s * D[v_line, 0], P[v_line, 1] + v_s * D[v_line, 1],
+                     lines.angle[v_line], rank[2 * nt:], rank[t_ord], rank[nt + t_ord], t_ord)
+
+
+def _fastest_of_parallel(key: np.ndarray, weight: np.ndarray) -> np.ndarray | None:
+    """Parallel edges (same key, sorted) reduced to the one of least weight (COO -> CSR would sum them):
+    a mask of the edges to keep, None when there are no parallel edges."""
     dup = np.nonzero(key[1:] == key[:-1])[0]
-    if len(dup):
-        first = np.ones(len(src), bool)
-        first[dup + 1] = False
-        starts = np.nonzero(first)[0]
-        best = np.minimum.reduceat(weight, starts)
-        # keep the attributes of the shortest (in wind: fastest) edge of each group
-        grp = np.cumsum(first) - 1
-        is_best = weight == best[grp]
-        pick = np.zeros(len(src), bool)
-        pick[starts] = True
-        sel = np.nonzero(is_best)[0]
-        _, fi = np.unique(grp[sel], return_index=True)
-        pick[:] = False
-        pick[sel[fi]] = True
-        src, dst, elen, edpsi, ekap, weight = (src[pick], dst[pick], elen[pick], edpsi[pick], ekap[pick],
-                                               weight[pick])
-    indptr = np.zeros(nv + 1, np.int64)
-    np.add.at(indptr, src + 1, 1)
-    indptr = np.cumsum(indptr)
-    # zero-length edges (coincident vertices) must stay edges: floor at 1 nm
-    graph = sp.csr_array((np.maximum(weight, 1e-9), dst.astype(np.int32), indptr), shape=(nv, nv))
-    rel = {}
-    tgt = {}
-    for k, li in enumerate(sp_lines):
-        if lines.kind[li] == RELEASE:
-            rel[lines.owner[li]] = int(special_vertex[k])
-        else:
-            tgt[lines.owner[li]] = int(special_vertex[k])
-    timings["graph"] = time.perf_counter() - t0
-    timings["total"] = time.perf_counter() - t_all
+    if not len(dup):
+        return None
+    first = np.ones(len(key), bool)
+    first[dup + 1] = False
+    starts = np.nonzero(first)[0]
+    grp = np.cumsum(first) - 1
+    sel = np.nonzero(weight == np.minimum.reduceat(weight, starts)[grp])[0]
+    _, fi = np.unique(grp[sel], return_index=True)
+    pick = np.zeros(len(key), bool)
+    pick[sel[fi]] = True
+    return pick
+
+
+def _edges(vtx: _Vertices, tr: _Transitions, c_len: np.ndarray, iv: _Intervals, weight_of) -> dict:
+    """Straight edges between consecutive vertices of one free piece and the transitions, in CSR order
+    (src, then dst), parallel edges reduced to the fastest; ``weight_of(src, dpsi, kappa, length)``."""
+    vpiece = iv.which(vtx.line, vtx.s)
+    same = (vtx.line[1:] == vtx.line[:-1]) & (vpiece[1:] == vpiece[:-1]) & (vpiece[1:] >= 0)
+    st_src = np.nonzero(same)[0]
+    nv = len(vtx.x)
+    src = np.concatenate([st_src, vtx.tr_src])
+    dst = np.concatenate([st_src + 1, vtx.tr_dst])
     key = src.astype(np.int64) * nv + dst
-    for a in (vx, vy, vang, v_line, v_s, src, dst, elen, edpsi, ekap, key):
+    o = np.argsort(key, kind="stable")  # both runs are sorted by src: a stable merge keeps that cheap
+    zeros = np.zeros(len(st_src))
+    e = {"src": src[o], "dst": dst[o], "len": np.concatenate([vtx.s[st_src + 1] - vtx.s[st_src], c_len])[o],
+         "dpsi": np.concatenate([zeros, tr.turn[vtx.t_order]])[o],
+         "kappa": np.concatenate([zeros, tr.kappa[vtx.t_order]])[o]}
+    e["weight"] = weight_of(e["src"], e["dpsi"], e["kappa"], e["len"])
+    pick = _fastest_of_parallel(key[o], e["weight"])
+    if pick is not None:
+        e = {k: v[pick] for k, v in e.items()}
+    e["key"] = e["src"].astype(np.int64) * nv + e["dst"]
+    return e
+
+
+def _csr(e: dict, nv: int) -> sp.csr_array:
+    indptr = np.zeros(nv + 1, np.int64)
+    np.add.at(indptr, e["src"] + 1, 1)
+    # zero-length edges (coincident vertices) must stay edges: floor at 1 nm
+    return sp.csr_array((np.maximum(e["weight"], 1e-9), e["dst"].astype(np.int32), np.cumsum(indptr)),
+                        shape=(nv, nv))
+
+
+def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *, n_lines: int | None = None,
+                  progress: Callable[[str], None] | None = None) -> Network:
+    """Build the flight network of one vehicle type.
+
+    In still air the graph's edge weights are lengths. In wind (``sc.mission.wind``) they are flight
+    times at the type's nominal airspeed times that airspeed ("still-air-equivalent metres"), so
+    the shortest-path trees run on time while every caller keeps working in metres of nominal flight.
+    Phases: lines, free pieces, crossings, candidate transitions, obstacle filter, vertices + graph.
+    """
+    t_all = time.perf_counter()
+    wind = sc.mission.wind
+    v_design = design_speed(vtype, wind)
+    timings: dict[str, float] = {}
+
+    def lap(name: str, t0: float) -> float:
+        now = time.perf_counter()
+        timings[name] = now - t0
+        return now
+
+    t0 = time.perf_counter()
+    polys, circles = forbidden_parts(sc)
+    free = free_space(sc, polys, circles)
+    lines = build_lines(sc, vtype, rng, sc.mission.lines if n_lines is None else n_lines, free)
+    t0 = lap("lines", t0)
+    if progress:
+        progress(f"network: {len(lines)} lines")
+    scale = float(lines.length.max() + 1e4) if len(lines) else 1.0
+    iv = _Intervals(*_free_intervals(lines.p0, lines.direction, lines.length, free), scale)
+    t0 = lap("free_intervals", t0)
+    crossings = _crossings(lines)
+    t0 = lap("crossings", t0)
+    sigma = cl.sharpness_from_roll_rate(v_design, vtype.roll_rate_dps)
+    kappas = np.array([a / v_design**2 for a in vtype.maneuver_lateral_accels_mps2])
+    cand = _candidate_transitions(lines, crossings, iv, kappas, sigma, np.radians(sc.mission.max_turn_deg))
+    t0 = lap("transitions", t0)
+    tr, counts = _feasible(lines, cand, sigma, polys, circles)
+    c_len = cl.transition_params(tr.turn, tr.kappa, sigma)[3]
+    t0 = lap("obstacle_filter", t0)
+    sp_lines = np.nonzero(~np.isnan(lines.special_s))[0]
+    vtx = _vertices(lines, tr, sp_lines, scale)
+    w_xy = None if wind.calm else local_wind_vector(wind, sc.frame)
+
+    def weight_of(src, dpsi, kappa, length):
+        if w_xy is None:
+            return length
+        return vtype.speed_mps * edge_times(vtx.angle[src], dpsi, kappa, length, sigma, vtype.speed_mps, w_xy)
+
+    e = _edges(vtx, tr, c_len[vtx.t_order], iv, weight_of)
+    graph = _csr(e, len(vtx.x))
+    ends = {RELEASE: {}, APPROACH: {}}
+    for k, li in enumerate(sp_lines):
+        ends[RELEASE if lines.kind[li] == RELEASE else APPROACH][lines.owner[li]] = int(vtx.special[k])
+    lap("graph", t0)
+    timings["total"] = time.perf_counter() - t_all
+    for a in (vtx.x, vtx.y, vtx.angle, vtx.line, vtx.s, *e.values()):
         a.setflags(write=False)
-    stats = {
-        "lines": len(lines),
-        "line_kinds": lines.counts(),
-        "crossings": int(n_cross),
-        "transition_candidates": int(n_candidates),
-        "triangles_hitting_obstacles": int(n_tri_hits),
-        "curves_sampled": int(n_curves_tested),
-        "transitions": int(nt),
-        "vertices": int(nv),
-        "edges": int(len(src)),
-        "straight_edges": int(np.count_nonzero(ekap == 0)),
-        "timings_s": {k: round(v, 4) for k, v in timings.items()},
-    }
-    return Network(vtype=vtype, sigma=float(sigma), lines=lines, vx=vx, vy=vy, vangle=vang, vline=v_line, vs=v_s,
-                   graph=graph, e_src=src, e_dst=dst, e_len=elen, e_dpsi=edpsi, e_kappa=ekap, e_key=key,
-                   release_vertex=rel,
-                   target_vertex=tgt, stats=stats, wind=None if wind.calm else wind, wind_xy=w_xy,
+    stats = {"lines": len(lines), "line_kinds": lines.counts(), "crossings": int(len(crossings[0])),
+             "transition_candidates": int(len(cand)), **{k: int(v) for k, v in counts.items()},
+             "transitions": int(len(tr)), "vertices": int(len(vtx.x)), "edges": int(len(e["src"])),
+             "straight_edges": int(np.count_nonzero(e["kappa"] == 0)),
+             "timings_s": {k: round(v, 4) for k, v in timings.items()}}
+    return Network(vtype=vtype, sigma=float(sigma), lines=lines, vx=vtx.x, vy=vtx.y, vangle=vtx.angle,
+                   vline=vtx.line, vs=vtx.s, graph=graph, e_src=e["src"], e_dst=e["dst"], e_len=e["len"],
+                   e_dpsi=e["dpsi"], e_kappa=e["kappa"], e_key=e["key"], release_vertex=ends[RELEASE],
+                   target_vertex=ends[APPROACH], stats=stats, wind=None if wind.calm else wind, wind_xy=w_xy,
                    design_speed_mps=float(v_design))

@@ -67,25 +67,18 @@ def fleet_sim_for(sc: Scenario, missions: dict[str, list[MissionItem]], params: 
     return sim, vids, wps_xy, speeds
 
 
-def simulate_missions(sc: Scenario, missions: dict[str, list[MissionItem]], assigned: dict[str, str],
-                      params: AutopilotParams | None = None, planned: dict | None = None,
-                      planned_paths: dict | None = None, arrival_tol_s: float = 1.0) -> FlightResult:
-    """Fly every vehicle's items together from t = 0 and measure the flight.
-
-    ``assigned``: vehicle -> target id; ``planned``: vehicle -> planned arrival time (s);
-    ``planned_paths``: vehicle -> (N, 2) local planned path for the cross-track figure.
-    """
-    params = params or AutopilotParams()
-    sim, vids, wps_xy, speeds = fleet_sim_for(sc, missions, params)
-    target_leg = {}
-    for i, vid in enumerate(vids):
-        tgt = sc.target(assigned[vid])
-        d = np.hypot(wps_xy[i][:, 0] - tgt.xy[0], wps_xy[i][:, 1] - tgt.xy[1])
-        target_leg[vid] = int(np.nonzero(d < 1.0)[0][-1]) if (d < 1.0).any() else len(d) - 2
-    n = len(vids)
-    tgt_xy = np.array([sc.target(assigned[v]).xy for v in vids])
+def _fly_until_arrived(sim: FleetSim, wps_xy: list, speeds: list, tgt_xy: np.ndarray, params: AutopilotParams):
+    """Step the fleet until every vehicle has crossed the line through its target (perpendicular to its
+    last leg into it, within 1 km of it, on that leg or later) and 5 s more. Returns the crossing times
+    (nan: never) and the positions recorded every RECORD_DT_S."""
+    n = len(wps_xy)
+    target_leg = []
+    for i in range(n):
+        d = np.hypot(wps_xy[i][:, 0] - tgt_xy[i, 0], wps_xy[i][:, 1] - tgt_xy[i, 1])
+        target_leg.append(int(np.nonzero(d < 1.0)[0][-1]) if (d < 1.0).any() else len(d) - 2)
+    target_leg = np.array(target_leg)
     # approach direction: the vehicle's last leg into the target waypoint
-    app = np.array([wps_xy[i][target_leg[v]] - wps_xy[i][target_leg[v] - 1] for i, v in enumerate(vids)])
+    app = np.array([wps_xy[i][target_leg[i]] - wps_xy[i][target_leg[i] - 1] for i in range(n)])
     app /= np.hypot(app[:, 0], app[:, 1])[:, None]
     arrival = np.full(n, np.nan)
     prev_along = ((sim.pos - tgt_xy) * app).sum(1)
@@ -99,8 +92,7 @@ def simulate_missions(sc: Scenario, missions: dict[str, list[MissionItem]], assi
         k += 1
         along = ((sim.pos - tgt_xy) * app).sum(1)
         lateral = np.abs((sim.pos - tgt_xy)[:, 0] * app[:, 1] - (sim.pos - tgt_xy)[:, 1] * app[:, 0])
-        near_end = sim.leg >= np.array([target_leg[v] for v in vids])
-        cross = np.isnan(arrival) & (prev_along < 0) & (along >= 0) & near_end & (lateral < 1000.0)
+        cross = np.isnan(arrival) & (prev_along < 0) & (along >= 0) & (sim.leg >= target_leg) & (lateral < 1000.0)
         if cross.any():
             frac = -prev_along[cross] / (along[cross] - prev_along[cross])
             arrival[cross] = sim.t - params.dt_s + frac * params.dt_s
@@ -110,37 +102,54 @@ def simulate_missions(sc: Scenario, missions: dict[str, list[MissionItem]], assi
             p_rec.append(sim.pos.copy())
         if np.all(~np.isnan(arrival)) and sim.t > np.nanmax(arrival) + 5.0:
             break
-    t_rec = np.array(t_rec)
-    p_rec = np.array(p_rec)  # (T, n, 2)
-    dsafe = sc.mission.safety_distance_m
-    per = {}
-    failures = []
+    return arrival, np.array(t_rec), np.array(p_rec)  # p_rec: (T, n, 2)
+
+
+def _vehicle_figures(sc: Scenario, vid: str, target: str, arrival: float, t_rec: np.ndarray, pos: np.ndarray,
+                     planned: dict | None, planned_paths: dict | None, arrival_tol_s: float, failures: list) -> dict:
+    """One vehicle's flown arrival against the plan, cross-track error and clearance (until it arrives)."""
+    alive = t_rec <= (arrival if not np.isnan(arrival) else t_rec[-1])
+    track = LineString(pos[alive]) if alive.sum() > 1 else None
+    clear = None if track is None else clearance_m(sc, track)
+    xt = None
+    if planned_paths and vid in planned_paths and track is not None:
+        ref = LineString(planned_paths[vid])
+        xt = float(max(ref.distance(Point(q)) for q in pos[alive][::4]))
+    rec = {"target": target, "flown_arrival_s": None if np.isnan(arrival) else round(float(arrival), 3),
+           "planned_arrival_s": None, "error_s": None, "max_cross_track_m": None if xt is None else round(xt, 2),
+           "min_clearance_m": None if clear is None else round(clear, 1)}
+    if planned and vid in planned:
+        rec["planned_arrival_s"] = round(float(planned[vid]), 3)
+        if rec["flown_arrival_s"] is not None:
+            rec["error_s"] = round(rec["flown_arrival_s"] - rec["planned_arrival_s"], 3)
+            if abs(rec["error_s"]) > arrival_tol_s:
+                failures.append(f"{vid}: arrives {rec['error_s']:+.2f} s off the plan (tolerance "
+                                f"{arrival_tol_s:g} s)")
+    if rec["flown_arrival_s"] is None:
+        failures.append(f"{vid}: never crossed the line through {target}")
+    if clear is not None and clear <= 0.0:
+        failures.append(f"{vid}: flies into an obstacle or threat ({clear:.1f} m)")
+    return rec
+
+
+def simulate_missions(sc: Scenario, missions: dict[str, list[MissionItem]], assigned: dict[str, str],
+                      params: AutopilotParams | None = None, planned: dict | None = None,
+                      planned_paths: dict | None = None, arrival_tol_s: float = 1.0) -> FlightResult:
+    """Fly every vehicle's items together from t = 0 and measure the flight.
+
+    ``assigned``: vehicle -> target id; ``planned``: vehicle -> planned arrival time (s);
+    ``planned_paths``: vehicle -> (N, 2) local planned path for the cross-track figure.
+    """
+    params = params or AutopilotParams()
+    sim, vids, wps_xy, speeds = fleet_sim_for(sc, missions, params)
+    tgt_xy = np.array([sc.target(assigned[v]).xy for v in vids])
+    arrival, t_rec, p_rec = _fly_until_arrived(sim, wps_xy, speeds, tgt_xy, params)
+    per, failures = {}, []
     for i, vid in enumerate(vids):
-        alive = t_rec <= (arrival[i] if not np.isnan(arrival[i]) else t_rec[-1])
-        track = LineString(p_rec[alive, i]) if alive.sum() > 1 else None
-        clear = None if track is None else clearance_m(sc, track)
-        xt = None
-        if planned_paths and vid in planned_paths and track is not None:
-            ref = LineString(planned_paths[vid])
-            xt = float(max(ref.distance(Point(q)) for q in p_rec[alive, i][::4]))
-        flown_t = None if np.isnan(arrival[i]) else round(float(arrival[i]), 3)
-        rec = {"target": assigned[vid], "flown_arrival_s": flown_t,
-               "planned_arrival_s": None, "error_s": None,
-               "max_cross_track_m": None if xt is None else round(xt, 2),
-               "min_clearance_m": None if clear is None else round(clear, 1)}
-        if planned and vid in planned:
-            rec["planned_arrival_s"] = round(float(planned[vid]), 3)
-            if rec["flown_arrival_s"] is not None:
-                rec["error_s"] = round(rec["flown_arrival_s"] - rec["planned_arrival_s"], 3)
-                if abs(rec["error_s"]) > arrival_tol_s:
-                    failures.append(f"{vid}: arrives {rec['error_s']:+.2f} s off the plan (tolerance "
-                                    f"{arrival_tol_s:g} s)")
-        if rec["flown_arrival_s"] is None:
-            failures.append(f"{vid}: never crossed the line through {assigned[vid]}")
-        if clear is not None and clear <= 0.0:
-            failures.append(f"{vid}: flies into an obstacle or threat ({clear:.1f} m)")
-        per[vid] = rec
-    # separation, time-synchronous, each vehicle until it arrives
+        per[vid] = _vehicle_figures(sc, vid, assigned[vid], arrival[i], t_rec, p_rec[:, i], planned, planned_paths,
+                                    arrival_tol_s, failures)
+    dsafe = sc.mission.safety_distance_m
+    n = len(vids)
     until = {vids[i]: int(np.searchsorted(t_rec, arrival[i] if not np.isnan(arrival[i]) else t_rec[-1], "right"))
              for i in range(n)}
     dmin, pair = min_separation({v: (p_rec[:until[v], i], tgt_xy[i]) for i, v in enumerate(vids)}, dsafe)
