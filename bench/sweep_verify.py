@@ -82,8 +82,16 @@ def main() -> int:
                 else:
                     failures.append(f"{name} seed {seed}: gcs-planner verify failed")
                 if a.external_verifier:
-                    r = subprocess.run([sys.executable, a.external_verifier, str(out / "scenario.geojson"), str(out)],
-                                       capture_output=True, text=True)
+                    ext_dir, extra = out, []
+                    if d["mission"].get("air_temperature_c") is not None:
+                        # the external verifier turns EAS into TAS in the standard atmosphere; a scenario
+                        # with its own air temperature is checked on the same plan written as true airspeed
+                        ext_dir, extra = Path(tmp) / f"{name}-{seed}-tas", ["--speed-as", "true"]
+                        assert cli(["plan", str(scen), "--out", str(ext_dir), "--no-plots", "-q",
+                                    "--speed-as-true"]) == 0
+                        counts["as_tas"] = True
+                    r = subprocess.run([sys.executable, a.external_verifier, str(ext_dir / "scenario.geojson"),
+                                        str(ext_dir), *extra], capture_output=True, text=True)
                     if r.returncode == 0:
                         counts["external"] += 1
                     else:
@@ -94,12 +102,15 @@ def main() -> int:
     ext = " | external verifier" if a.external_verifier else ""
     lines = [f"Every plan `plan` wrote at seeds {a.seeds}, checked by `gcs-planner verify`"
              + (" and by an external verifier" if ext else "") + f" ({time.perf_counter() - t0:.0f} s; "
-             "`python3 bench/sweep_verify.py`; small@V: the test layout at V m/s, turn radius 10 V).", "",
+             "`python3 bench/sweep_verify.py`; small@V: the test layout at V m/s, turn radius 10 V; (TAS): the "
+             "scenario sets its own air temperature, which the external verifier does not read, so it checks the "
+             "same plan written with `--speed-as-true`).", "",
              f"| mission | planned | refused (exit 3) | gcs-planner verify{ext} |",
              "| --- | --- | --- | --- |" + (" --- |" if ext else "")]
     for name, c in rows:
         lines.append(f"| {name} | {c['planned']} | {c['refused']} | {c['ours']}/{c['planned']}"
-                     + (f" | {c['external']}/{c['planned']}" if ext else "") + " |")
+                     + (f" | {c['external']}/{c['planned']}" + (" (TAS)" if c.get("as_tas") else "")
+                        if ext else "") + " |")
     firsts = {}
     for f in failures:
         firsts.setdefault(f.split(" seed ")[0], f)
