@@ -208,6 +208,12 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
                                   + ". This is a bug in gcs-planner: please report it with the scenario")
         summary["checked_before_write"] = {"by": "verify", "failures": 0}
         summary["timings_s"]["verify"] = round(time.perf_counter() - t_check, 4)
+        if plots and (tmp / "scenario.geojson").exists():
+            from .page import write_page
+
+            t_page = time.perf_counter()
+            write_page(tmp, "mission.html")
+            summary["timings_s"]["page"] = round(time.perf_counter() - t_page, 4)
         _write_summary(tmp, summary)
         from .manifest import write_manifest
 

@@ -11,15 +11,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import shapely  # noqa: E402
 
-COLORS = ["#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#7f7f7f",
-          "#d62728"]
+from .colors import COLORS, vehicle_color  # noqa: E402, F401 - the palette lives beside the mission page's
+
 META = {"Software": "gcs-planner"}
-
-
-def vehicle_color(sc, vid: str) -> str:
-    """One colour per vehicle, the same in every picture (by the vehicle's place in the scenario)."""
-    ids = [v.id for v in sc.vehicles]
-    return COLORS[(ids.index(vid) if vid in ids else 0) % len(COLORS)]
 
 
 def _save(fig, path) -> None:

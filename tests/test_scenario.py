@@ -175,7 +175,8 @@ def _mission_fields():
     from gcs_planner.scenario import MISSION_DEFAULTS, NETWORK_DEFAULTS, VEHICLE_DEFAULTS
 
     return ([("mission", k) for k in MISSION_DEFAULTS if k not in ("vehicle", "network")]
-            + [("mission", "vehicle", k) for k in VEHICLE_DEFAULTS] + [("mission", "network", k) for k in NETWORK_DEFAULTS])
+            + [("mission", "vehicle", k) for k in VEHICLE_DEFAULTS]
+            + [("mission", "network", k) for k in NETWORK_DEFAULTS])
 
 
 @pytest.mark.parametrize("path", _mission_fields(), ids=lambda p: ".".join(p))

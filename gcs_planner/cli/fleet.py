@@ -29,6 +29,8 @@ def cmd_simulate(args, out) -> int:
         from ..sim.flight import planned_paths_of
 
         plot_flight(sc, planned_paths_of(d, sc), res.doc, res.tracks, d / "flight.png")
+        _flown_page(d, sc, res.tracks, {v: r["error_s"] for v, r in res.doc["vehicles"].items()}, "flight.html",
+                    "simulated")
     out.emit_json(res.doc)
     out.text(f"{'vehicle':<10} {'target':<10} {'planned s':>10} {'flown s':>10} {'error s':>8} {'xtrack m':>9} "
              f"{'clearance m':>12}")
@@ -313,7 +315,7 @@ def _transport_options(sp, fleet: bool, protocol: bool = True) -> None:
 def add_fleet_commands(add) -> None:
     """Register simulate, upload, download and start."""
     sp = add("simulate", "fly the missions in DIR with a fixed-wing autopilot model and check timing and "
-                         "separation; writes DIR/flight.json and DIR/flight.png", cmd_simulate)
+                         "separation; writes DIR/flight.json, DIR/flight.png and DIR/flight.html", cmd_simulate)
     sp.add_argument("dir", metavar="DIR")
     sp.add_argument("--scenario", help="scenario file (default: DIR/scenario.geojson written by plan)")
     sp.add_argument("--format", choices=["plan", "waypoints"], default="plan", help="which files to fly")
@@ -327,7 +329,7 @@ def add_fleet_commands(add) -> None:
     sp.add_argument("--dt", type=float, default=0.05, metavar="S", help="integration step (default 0.05 s)")
 
     add_wind_option(sp, "fly in")
-    sp.add_argument("--no-plots", action="store_true", help="do not write flight.png")
+    sp.add_argument("--no-plots", action="store_true", help="do not write flight.png and flight.html")
 
     add_fly_command(add)
 
@@ -421,6 +423,12 @@ def cmd_fly(args, out) -> int:
             t.join(timeout=3)
     doc, missed, lost = _fly_report(args, d, sc, states, clock, interrupted, min_pred)
     _write_atomic(d / "fly.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    if clock.start is not None:
+        import numpy as np
+
+        flown = {v: (np.array(st.flown)[:, 0] - clock.start, np.array(st.flown)[:, 1], np.array(st.flown)[:, 2])
+                 for v, st in states.items() if len(st.flown) > 1}
+        _flown_page(d, sc, flown, {v: r["arrival_error_s"] for v, r in doc["vehicles"].items()}, "fly.html", "flown")
     out.emit_json(doc)
     out.text(f"{'vehicle':<10} {'required s':>10} {'arrived s':>10} {'error s':>8} {'commands':>8}  state")
     for vid, r in doc["vehicles"].items():
@@ -438,6 +446,15 @@ def cmd_fly(args, out) -> int:
     if lost:
         return EXIT_LINK
     return EXIT_INFEASIBLE if missed else EXIT_OK
+
+
+def _flown_page(d: Path, sc, tracks: dict, errors: dict, name: str, label: str) -> None:
+    """DIR/flight.html or DIR/fly.html: the mission page with what was flown beside the plan."""
+    if not all((d / f).exists() for f in ("scenario.geojson", "summary.json", "paths.geojson")):
+        return
+    from ..page import flown_tracks, page_data, render
+
+    _write_atomic(d / name, render(page_data(d, flown_tracks(sc, tracks, errors), label)))
 
 
 def _write_atomic(path: Path, text: str) -> None:
@@ -571,7 +588,7 @@ def _fly_report(args, d: Path, sc, states: dict, clock, interrupted: bool, min_p
 
 def add_fly_command(add) -> None:
     sp = add("fly", "follow a fleet flying its missions and command each aircraft's airspeed so that it arrives "
-                    "at its planned time (time-on-target control); writes DIR/fly.json", cmd_fly)
+                    "at its planned time (time-on-target control); writes DIR/fly.json and DIR/fly.html", cmd_fly)
     sp.add_argument("dir", metavar="DIR", help="the plan directory the vehicles are flying")
     _transport_options(sp, fleet=True, protocol=False)
     sp.add_argument("--start-time", type=float, metavar="UNIX_S",

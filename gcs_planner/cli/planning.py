@@ -178,7 +178,7 @@ def add_planning_commands(add) -> None:
                     help="plan paths safety_distance + 2 M apart (default: the scenario's "
                          "mission.tracking_margin_m)")
     sp.add_argument("--fence", metavar="FILE.plan", help="add a QGC plan's geofence exclusions as obstacles/threats")
-    sp.add_argument("--no-plots", action="store_true", help="do not write map.png and timeline.png")
+    sp.add_argument("--no-plots", action="store_true", help="do not write map.png, timeline.png and mission.html")
     sp.add_argument("--network-in-map", action="store_true", help="draw the straight network edges faintly")
     sp.add_argument("--kml", action="store_true", help="also write fleet.kml (KML 2.2)")
     sp.add_argument("--no-fallback", action="store_true", help="try only the first network and assignment")

@@ -1,0 +1,68 @@
+"""Large bench layouts (not bundled missions): N fixed-wing aircraft released on the edges of an
+80 km x 16 km area, N/2 targets inside its eastern half with two approach headings each from
+different sides, a few obstacles and threats between. ``python3 bench/scenarios.py`` writes
+bench/fleet12.geojson and bench/fleet24.geojson."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+LON0, LAT0 = 8.0, 47.0
+DLON, DLAT = 1.054, 0.1437  # 80 km x 16 km at 47 deg N
+
+
+def _pt(fx: float, fy: float) -> list[float]:
+    return [round(LON0 + fx * DLON, 6), round(LAT0 + fy * DLAT, 6)]
+
+
+def _feature(kind: str, geom: dict, **props) -> dict:
+    return {"type": "Feature", "geometry": geom, "properties": {"kind": kind, **props}}
+
+
+def fleet_doc(n: int, lines: int = 1000) -> dict:
+    feats = [_feature("area", {"type": "Polygon", "coordinates": [[_pt(0, 0), _pt(1, 0), _pt(1, 1), _pt(0, 1),
+                                                                    _pt(0, 0)]]}, id="area")]
+    # releases: a third on the west edge heading east, the rest on the north and south edges heading in
+    west = n // 3
+    for k in range(n):
+        if k < west:
+            fx, fy, hdg = 0.01, 0.1 + 0.8 * k / max(west - 1, 1), 90
+        else:
+            j = k - west
+            north = j % 2 == 0
+            fx = 0.05 + 0.4 * (j // 2) / max((n - west) // 2 - 1, 1)
+            fy, hdg = (0.98, 150) if north else (0.02, 30)
+        feats.append(_feature("vehicle", {"type": "Point", "coordinates": _pt(fx, fy)}, id=f"u{k + 1}",
+                              heading_deg=hdg))
+    sides = [[90, 0], [90, 180], [0, 180], [45, 135], [135, 45], [180, 90]]  # >= 90 deg apart
+    m = n // 2
+    for k in range(m):
+        fx = 0.6 + 0.35 * (k % 4) / 3
+        fy = 0.2 + 0.6 * ((k // 4) % 3) / 2 if m > 4 else 0.25 + 0.5 * (k % 2)
+        feats.append(_feature("target", {"type": "Point", "coordinates": _pt(fx, fy + 0.03 * (k // 12))},
+                              id=f"t{k + 1}", approach_heading_deg=sides[k % len(sides)]))
+    for k, (fx, fy) in enumerate([(0.25, 0.5), (0.42, 0.3), (0.42, 0.72)]):
+        s = 0.012
+        ring = [_pt(fx - s, fy - 3 * s), _pt(fx + s, fy - 3 * s), _pt(fx + s, fy + 3 * s), _pt(fx - s, fy + 3 * s),
+                _pt(fx - s, fy - 3 * s)]
+        feats.append(_feature("obstacle", {"type": "Polygon", "coordinates": [ring]}, id=f"block{k + 1}"))
+    feats.append(_feature("threat", {"type": "Point", "coordinates": _pt(0.33, 0.12)}, id="sam1", radius_m=1200))
+    feats.append(_feature("threat", {"type": "Point", "coordinates": _pt(0.52, 0.88)}, id="sam2", radius_m=1200))
+    return {"type": "FeatureCollection", "features": feats,
+            "mission": {"name": f"bench-fleet{n}: {n} aircraft, {m} targets, 80 x 16 km", "altitude_m": 300,
+                        "safety_distance_m": 250,
+                        "vehicle": {"speed_mps": 100, "speed_tolerance": 0.05, "max_lateral_accel_mps2": 10,
+                                    "maneuver_lateral_accels_mps2": [10, 5]},
+                        "network": {"lines": lines, "seed": 1}}}
+
+
+def main() -> None:
+    here = Path(__file__).resolve().parent
+    for n in (12, 24):
+        (here / f"fleet{n}.geojson").write_text(json.dumps(fleet_doc(n), indent=1) + "\n")
+        print(f"wrote bench/fleet{n}.geojson")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,161 @@
+"""The mission page: one self-contained HTML file (no network, no CDN) showing the fleet on a map in
+geographic coordinates and in time, built from a plan directory's files.
+
+`plan` writes ``DIR/mission.html``; `simulate` writes ``DIR/flight.html`` and `fly` ``DIR/fly.html``
+(the same page with what was flown beside the plan). The page's data is one JSON object embedded in
+the file; the drawing code is ``page_template.html`` next to this module.
+
+Map projection (documented so that a test can check marker positions independently): SVG user
+coordinates ``x = (lon - lon0) * cos(lat0)``, ``y = -(lat - lat0)`` in degrees, ``(lon0, lat0)`` the
+centre of the area's bounds; the page exposes ``gcsPage.view`` with ``lon0``, ``lat0``, ``coslat``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .colors import vehicle_color
+from .scenario import Scenario, load_scenario
+from .trajectory import closest_approach, shared_target_exemption
+
+TEMPLATE = Path(__file__).with_name("page_template.html")
+MAX_CHART_POINTS = 300
+SEPARATION_DT_S = 0.5
+
+
+def _r(v: float, n: int = 6) -> float:
+    return round(float(v), n)
+
+
+def _ring(coords) -> list[list[float]]:
+    return [[_r(a), _r(b)] for a, b in np.asarray(coords)[:, :2]]
+
+
+def _circle_lonlat(sc: Scenario, xy, radius: float, n: int = 72) -> list[list[float]]:
+    a = np.linspace(0.0, 2 * math.pi, n + 1)
+    lon, lat = sc.frame.to_lonlat(xy[0] + radius * np.cos(a), xy[1] + radius * np.sin(a))
+    return [[_r(x), _r(y)] for x, y in zip(lon, lat)]
+
+
+def _geometry(sc: Scenario) -> dict:
+    """Area, obstacles (every polygon with its holes), threat circles, targets, release points."""
+    return {
+        "area": _ring(sc.area_lonlat),
+        "obstacles": [{"name": o.id or f"obstacle {o.feature_index}",
+                       "polygons": [[_ring(r) for r in poly] for poly in o.rings_lonlat]} for o in sc.obstacles],
+        "threats": [{"name": t.id or f"threat {t.feature_index}", "radius_m": t.radius_m,
+                     "centre": [_r(t.lon_deg), _r(t.lat_deg)], "ring": _circle_lonlat(sc, t.xy, t.radius_m)}
+                    for t in sc.threats],
+        "targets": [{"id": t.id, "lonlat": [_r(t.lon_deg), _r(t.lat_deg)],
+                     "approach_deg": list(t.approach_headings_deg)} for t in sc.targets],
+    }
+
+
+def _separation_low(sc: Scenario, paths: dict, targets: dict, T: float) -> dict | None:
+    """The fleet's minimum separation over the planned paths and when it happens (each until it arrives;
+    vehicles converging on one target exempt inside its safety radius, as in `verify`)."""
+    if len(paths) < 2:
+        return None
+    grid = np.arange(0.0, T + 1e-9, SEPARATION_DT_S)
+    pos = {}
+    for vid, (t, lon, lat) in paths.items():
+        x, y = sc.frame.to_xy(np.asarray(lon), np.asarray(lat))
+        g = grid[grid <= t[-1] + 1e-9]
+        pos[vid] = np.column_stack([np.interp(g, t, x), np.interp(g, t, y)])
+    dsafe = sc.mission.safety_distance_m
+    best = (math.inf, None, 0)
+    ids = list(pos)
+    for i, a in enumerate(ids):
+        for b in ids[i + 1:]:
+            ex = shared_target_exemption(pos[a], pos[b], targets[a], targets[b], dsafe)
+            d, k = closest_approach(pos[a], pos[b], ex)
+            if d < best[0]:
+                best = (d, (a, b), k)
+    if best[1] is None or not math.isfinite(best[0]):
+        return None
+    return {"m": round(best[0], 1), "pair": list(best[1]), "t_s": round(float(grid[max(best[2], 0)]), 2)}
+
+
+def page_data(d: Path, flown: dict | None = None, flown_label: str = "") -> dict:
+    """Everything the page shows, from DIR's scenario.geojson, summary.json and paths.geojson.
+
+    ``flown``: vehicle -> {"t": [...], "lon": [...], "lat": [...], "arrival_error_s": x or None}."""
+    d = Path(d)
+    sc = load_scenario(d / "scenario.geojson")
+    summary = json.loads((d / "summary.json").read_text())
+    feats = {f["properties"]["vehicle"]: f for f in json.loads((d / "paths.geojson").read_text())["features"]}
+    seq = summary.get("sequence") or {}
+    order = seq.get("order") or []
+    vehicles, paths, targets_xy = [], {}, {}
+    T = float(summary["mission_time_s"])
+    for v in sc.vehicles:
+        f = feats.get(v.id)
+        info = summary["vehicles"].get(v.id)
+        if f is None or info is None:
+            continue
+        c = np.asarray(f["geometry"]["coordinates"], float)
+        t = np.asarray(f["properties"]["times_s"], float)
+        paths[v.id] = (t, c[:, 0], c[:, 1])
+        tgt = sc.target(info["target"])
+        targets_xy[v.id] = np.asarray(tgt.xy)
+        # distance to the target over time, for the small chart
+        x, y = sc.frame.to_xy(c[:, 0], c[:, 1])
+        dist = np.hypot(x - tgt.xy[0], y - tgt.xy[1])
+        step = max(1, len(t) // MAX_CHART_POINTS)
+        keep = np.unique(np.r_[np.arange(0, len(t), step), len(t) - 1])
+        vehicles.append({
+            "id": v.id, "color": vehicle_color(sc, v.id), "target": info["target"],
+            "release": [_r(v.lon_deg), _r(v.lat_deg)], "heading_deg": v.heading_deg,
+            "airspeed_true_mps": info.get("airspeed_mps", info["speed_mps"]),
+            "commanded_eas_mps": info.get("commanded_speed_mps"), "length_m": info["length_m"],
+            "arrival_s": info["arrival_time_s"], "critical": bool(info.get("critical")),
+            "slot": (order.index(v.id) + 1) if v.id in order else None,
+            "t": [round(float(a), 3) for a in t], "lon": [_r(a) for a in c[:, 0]], "lat": [_r(a) for a in c[:, 1]],
+            "chart": {"t": [round(float(a), 2) for a in t[keep]],
+                      "km": [round(float(a) / 1000, 3) for a in dist[keep]]},
+        })
+    lons, lats = np.asarray(sc.area_lonlat)[:, 0], np.asarray(sc.area_lonlat)[:, 1]
+    lon0, lat0 = (float(lons.min()) + float(lons.max())) / 2, (float(lats.min()) + float(lats.max())) / 2
+    wind = sc.mission.wind
+    return {
+        "name": sc.mission.name, "arrival": sc.mission.arrival, "mission_time_s": T,
+        "safety_distance_m": sc.mission.safety_distance_m,
+        "delays_s": list(sc.mission.delays_s), "delay_mode": sc.mission.delay_mode,
+        "wind": None if wind.calm else wind.as_dict(),
+        "view": {"lon0": _r(lon0, 7), "lat0": _r(lat0, 7), "coslat": _r(math.cos(math.radians(lat0)), 9)},
+        **_geometry(sc), "vehicles": vehicles,
+        "fleet_min_separation": _separation_low(sc, paths, targets_xy, T),
+        "flown": flown or {}, "flown_label": flown_label,
+    }
+
+
+def render(data: dict) -> str:
+    """The HTML page with ``data`` embedded (``</`` escaped so that no string can close the script)."""
+    blob = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+    title = (data.get("name") or "mission").replace("&", "&amp;").replace("<", "&lt;")
+    return TEMPLATE.read_text().replace("__TITLE__", title).replace("__DATA__", blob)
+
+
+def write_page(d: Path, name: str = "mission.html", flown: dict | None = None, flown_label: str = "") -> Path:
+    out = Path(d) / name
+    out.write_text(render(page_data(d, flown, flown_label)))
+    return out
+
+
+def flown_tracks(sc: Scenario, tracks: dict, errors: dict, dt_s: float = 1.0) -> dict:
+    """Flown tracks for the page: vehicle -> (t, x, y) local, sampled every ``dt_s``; ``errors``: vehicle
+    -> arrival error in s (or None)."""
+    out = {}
+    for vid, (t, x, y) in tracks.items():
+        t, x, y = np.asarray(t, float), np.asarray(x, float), np.asarray(y, float)
+        if len(t) < 2:
+            continue
+        g = np.arange(float(t[0]), float(t[-1]) + 1e-9, dt_s)
+        lon, lat = sc.frame.to_lonlat(np.interp(g, t, x), np.interp(g, t, y))
+        out[vid] = {"t": [round(float(a), 2) for a in g], "lon": [_r(a) for a in lon], "lat": [_r(a) for a in lat],
+                    "arrival_error_s": errors.get(vid)}
+    return out
