@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import re
+import socket
+import struct
 import threading
 import time
 from dataclasses import dataclass, field
@@ -10,7 +13,7 @@ from pathlib import Path
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from ..errors import KeyFileError, LinkError
+from ..errors import KeyFileError, LinkError, UsageError
 from ..mission import MissionItem
 from .encode import ARDUPILOT, GENERIC, PX4, compare_readback
 from .protocol import MissionClient, MissionTransferError, ProtocolConfig, ReadbackMismatch
@@ -49,17 +52,43 @@ def read_signing_key(path: str | Path) -> bytes:
                        "bytes")
 
 
+LOCAL_PORT_RE = re.compile(r"^(udpout:[^?]+)\?local_port=(\d{1,5})$")
+
+
+def split_local_port(url: str) -> tuple[str, int | None]:
+    """``udpout:HOST:PORT?local_port=N`` -> ("udpout:HOST:PORT", N); any other URL unchanged."""
+    m = LOCAL_PORT_RE.match(url)
+    if m is None:
+        if "?local_port=" in url:
+            raise UsageError(f"{url}: ?local_port=N is for udpout:HOST:PORT links, with N in 1..65535")
+        return url, None
+    n = int(m.group(2))
+    if not 0 < n < 65536:
+        raise UsageError(f"{url}: local_port must be in 1..65535")
+    return m.group(1), n
+
+
 class Link:
     """One pymavlink connection with a receive function suitable for MissionClient."""
 
     def __init__(self, url: str, signing_key: bytes | None = None, source_system: int = GCS_SYSID,
                  dialect: str = "common") -> None:
         self.url = url
+        base, local_port = split_local_port(url)
         try:
-            self.conn = mavutil.mavlink_connection(url, source_system=source_system, source_component=GCS_COMPID,
+            self.conn = mavutil.mavlink_connection(base, source_system=source_system, source_component=GCS_COMPID,
                                                    dialect=dialect, autoreconnect=False, force_connected=False)
         except Exception as e:  # noqa: BLE001 - pymavlink raises many kinds
             raise LinkError(f"{url}: cannot open link: {e}") from None
+        if local_port is not None:
+            # send from a fixed port: PX4 answers only the first address that talked to it, so every command
+            # (upload, start, fly) must come from the same one
+            try:
+                self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                self.conn.port.bind(("0.0.0.0", local_port))
+            except OSError as e:
+                self.conn.close()
+                raise LinkError(f"{url}: cannot send from local port {local_port}: {e}") from None
         self.conn.mav.robust_parsing = True
         if signing_key is not None:
             self.conn.setup_signing(signing_key, sign_outgoing=True)
@@ -166,6 +195,12 @@ def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tupl
         comp = hb.get_srcComponent()
         family = autopilot_family(hb)
         ardupilot = family == ARDUPILOT
+        if family == PX4:
+            problem = px4_preflight(link, res.sysid, comp, items)
+            if problem:
+                res.stage = "preflight"
+                res.error = problem
+                return res
         sent = ([home_item(home)] if ardupilot else []) + list(items)
         res.items = len(sent)
         last: Exception | None = None
@@ -251,6 +286,55 @@ def fleet_upload(jobs: list[tuple[str, str, list[MissionItem], tuple[float, floa
     return [results.get(j[0]) or VehicleResult(j[0], j[1], error="no result (worker did not finish)") for j in jobs]
 
 
+_INT_PARAM_TYPES = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}  # MAV_PARAM_TYPE -> struct format
+
+
+def param_value(m, bytewise: bool) -> float:
+    """A PARAM_VALUE's value. PX4 sends integer parameters byte-wise (the integer's bytes in the float
+    field: MIS_TKO_LAND_REQ = 2 arrives as 2.8e-45); ArduPilot casts them to float."""
+    fmt = _INT_PARAM_TYPES.get(int(m.param_type))
+    if not bytewise or fmt is None:
+        return float(m.param_value)
+    raw = struct.pack("<f", m.param_value)
+    return float(struct.unpack(fmt, raw[:struct.calcsize(fmt)])[0])
+
+
+def read_param(link: Link, ts: int, tc: int, name: str, tries: int = 3, timeout_s: float = 1.0,
+               bytewise: bool = False) -> float | None:
+    """One parameter by name (PARAM_REQUEST_READ until its PARAM_VALUE); None when it never comes.
+    ``bytewise``: the autopilot encodes integer parameters byte-wise (PX4)."""
+    for _ in range(tries):
+        link.send(mavlink2.MAVLink_param_request_read_message(ts, tc, name.encode(), -1))
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            m = link.recv(end - time.monotonic())
+            if m is None or m.get_type() != "PARAM_VALUE" or m.get_srcSystem() != ts:
+                continue
+            got = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
+            if got.rstrip("\x00") == name:
+                return param_value(m, bytewise)
+    return None
+
+
+MAV_CMD_NAV_LAND = 21
+
+
+def px4_preflight(link: Link, ts: int, tc: int, items: list[MissionItem]) -> str | None:
+    """What PX4 would refuse at MISSION_START, found before the upload: a fixed-wing mission without a
+    landing while MIS_TKO_LAND_REQ asks for one (1: takeoff, 2: landing, 3: both, 4: both or neither)."""
+    if any(it.command == MAV_CMD_NAV_LAND for it in items):
+        return None
+    req = read_param(link, ts, tc, "MIS_TKO_LAND_REQ", bytewise=True)
+    if req is None:
+        return ("PX4 did not answer a read of MIS_TKO_LAND_REQ; with a landing requirement it refuses to start "
+                "missions like these, which end in an exit leg without a landing")
+    if int(round(req)) in (2, 3):
+        return (f"PX4's MIS_TKO_LAND_REQ is {int(req)}: it refuses to start a mission without a landing, and "
+                "gcs-planner missions end in an exit leg. Set MIS_TKO_LAND_REQ to 0 on the vehicle (QGroundControl "
+                "parameters, or `param set MIS_TKO_LAND_REQ 0` in the PX4 shell), then upload again")
+    return None
+
+
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 
 
@@ -291,6 +375,11 @@ class StartPrep:
         self.ardupilot = int(hb.autopilot) == MAV_AUTOPILOT_ARDUPILOTMEGA
         self.acks: dict[str, str] = {}
         self.said: list[str] = []
+        if autopilot_family(hb) == PX4:  # its landing requirement, before anything is armed
+            req = read_param(link, self.ts, self.tc, "MIS_TKO_LAND_REQ", bytewise=True)
+            if req is not None and int(round(req)) in (2, 3):
+                raise LinkError(f"{link.url}: PX4's MIS_TKO_LAND_REQ is {int(req)}: it refuses to start a mission "
+                                "without a landing; set it to 0 on the vehicle first")
         armed = bool(int(hb.base_mode) & MAV_MODE_FLAG_SAFETY_ARMED)
         if armed:
             return

@@ -13,6 +13,8 @@ from .protocol import ReadbackMismatch
 
 def mavsdk_url(url: str) -> str:
     """pymavlink connection string -> MAVSDK connection URL."""
+    if "?local_port=" in url:
+        raise LinkError(f"{url}: ?local_port= is supported by the pymavlink backend only")
     if "://" in url:
         return url
     kind, _, rest = url.partition(":")

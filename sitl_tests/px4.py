@@ -1,0 +1,159 @@
+"""PX4 SITL instances (the SIH fixed-wing model, airframe 10041) for tests: each in its own temporary
+working directory, waited for ("Ready for takeoff!"), stopped by PID.
+
+The binary comes from ``PX4_SITL`` (``bin/px4``; its ``etc/`` is ``../etc`` from it); ``.ci/run`` sets
+it when ../shared/px4 exists. PX4's startup script runs its modules as ``px4-<module>`` commands that
+are links to the one binary; a copied tree may hold them as plain files, so a directory of real
+symbolic links is made for the session. Instance N has system id N + 1 and its ground-station link on
+UDP 127.0.0.1:18570 + N. PX4 answers only the first address that talks to it, so every test talks to
+an instance from one fixed local port (``udpout:...?local_port=P``). A stale ``px4-sock-N`` in the
+system temporary directory (left by a killed instance) is removed before N starts.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import struct
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+
+PX4_ENV = "PX4_SITL"
+SKIP_REASON = (f"PX4 SITL not configured: set {PX4_ENV} to a PX4 SITL binary (bin/px4 with etc/ beside bin/). "
+               ".ci/run does this when ../shared/px4 exists.")
+READY_TEXT = "Ready for takeoff!"
+
+
+def px4_binary() -> str | None:
+    b = os.environ.get(PX4_ENV)
+    return b if b and Path(b).is_file() else None
+
+
+requires_px4 = pytest.mark.skipif(px4_binary() is None, reason=SKIP_REASON)
+
+
+def _link_dir(binary: Path) -> Path:
+    """A directory of px4 and px4-<module> as symbolic links to the binary (px4-alias.sh copied)."""
+    d = Path(tempfile.mkdtemp(prefix="gcs-px4-bin-"))
+    for f in binary.parent.iterdir():
+        if f.name == "px4" or (f.name.startswith("px4-") and not f.name.endswith(".sh")):
+            (d / f.name).symlink_to(binary)
+        elif f.name.endswith(".sh"):
+            shutil.copy(f, d / f.name)
+    return d
+
+
+class PX4:
+    def __init__(self, instance: int, bin_dir: Path, etc_dir: Path) -> None:
+        self.instance = instance
+        self.sysid = instance + 1
+        self.bin_dir, self.etc_dir = bin_dir, etc_dir
+        self.workdir = Path(tempfile.mkdtemp(prefix=f"gcs-px4-{instance}-"))
+        self.proc: subprocess.Popen | None = None
+
+    @property
+    def port(self) -> int:
+        return 18570 + self.instance
+
+    def url(self, local_port: int) -> str:
+        return f"udpout:127.0.0.1:{self.port}?local_port={local_port}"
+
+    def start(self) -> PX4:
+        sock = Path(tempfile.gettempdir()) / f"px4-sock-{self.instance}"
+        if sock.exists():
+            sock.unlink()
+        env = dict(os.environ, PX4_SIM_MODEL="sihsim_airplane", PX4_SIMULATOR="sihsim")
+        self.log = open(self.workdir / "px4.log", "wb")  # noqa: SIM115 - closed in stop()
+        self.proc = subprocess.Popen([str(self.bin_dir / "px4"), "-i", str(self.instance), "-d", str(self.etc_dir)],
+                                     cwd=self.workdir, env=env, stdin=subprocess.DEVNULL, stdout=self.log,
+                                     stderr=subprocess.STDOUT, start_new_session=True)
+        return self
+
+    def output(self) -> str:
+        try:
+            return (self.workdir / "px4.log").read_text(errors="replace")
+        except OSError:
+            return ""
+
+    def wait_ready(self, timeout_s: float = 60.0) -> PX4:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if READY_TEXT in self.output():
+                return self
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"PX4 instance {self.instance} exited:\n{self.output()[-2000:]}")
+            time.sleep(0.2)
+        raise TimeoutError(f"PX4 instance {self.instance} not ready in {timeout_s} s:\n{self.output()[-2000:]}")
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+        if getattr(self, "log", None):
+            self.log.close()
+        shutil.rmtree(self.workdir, ignore_errors=True)
+        sock = Path(tempfile.gettempdir()) / f"px4-sock-{self.instance}"
+        if sock.exists():
+            sock.unlink()
+
+
+class PX4Fleet:
+    def __init__(self, n: int, first: int = 0) -> None:
+        binary = Path(px4_binary()).resolve()
+        self.bin_dir = _link_dir(binary)
+        etc = binary.parent.parent / "etc"
+        self.vehicles = [PX4(first + k, self.bin_dir, etc) for k in range(n)]
+
+    def __enter__(self) -> PX4Fleet:
+        try:
+            for v in self.vehicles:
+                v.start()
+            for v in self.vehicles:
+                v.wait_ready()
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def stop(self) -> None:
+        for v in self.vehicles:
+            v.stop()
+        shutil.rmtree(self.bin_dir, ignore_errors=True)
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def set_int_param(url: str, sysid: int, name: str, value: int, timeout_s: float = 10.0) -> int:
+    """PARAM_SET of an INT32 parameter the way PX4 encodes integers (byte-wise in the float field);
+    returns the value PX4 confirms."""
+    from pymavlink.dialects.v20 import common as mav
+
+    from gcs_planner.mavlink.link import Link, param_value
+
+    link = Link(url)
+    try:
+        link.heartbeat(timeout_s, sysid)
+        raw = struct.unpack("<f", struct.pack("<i", value))[0]
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            link.send(mav.MAVLink_param_set_message(sysid, 1, name.encode(), raw, mav.MAV_PARAM_TYPE_INT32))
+            t1 = time.monotonic() + 1.0
+            while time.monotonic() < t1:
+                m = link.recv(0.2)
+                if m is not None and m.get_type() == "PARAM_VALUE":
+                    pid = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
+                    if pid.rstrip("\x00") == name:
+                        return int(param_value(m, True))
+        raise TimeoutError(f"PX4 {sysid}: no PARAM_VALUE for {name}")
+    finally:
+        link.close()
