@@ -135,3 +135,35 @@ def test_sequential_page_shows_slots(tmp_path, browser):
     for k, vid in enumerate(order, 1):
         cells = browser.eval(f"[...document.getElementById('row-{vid}').cells].map(c => c.textContent)")
         assert cells[3] == str(k)
+
+
+def test_holes_names_colours_and_wind(tmp_path, browser):
+    """An obstacle with a hole is one even-odd path of two rings (the hole stays open), obstacles and threats
+    carry their names, each vehicle has its PNG colour, and a plan in wind shows the wind arrow."""
+    from gcs_planner import load_scenario
+    from gcs_planner.plot import vehicle_color
+
+    from .conftest import small_doc
+
+    doc = small_doc()
+    outer = [[8.42, 47.36], [8.445, 47.36], [8.445, 47.38], [8.42, 47.38], [8.42, 47.36]]
+    inner = [[8.428, 47.365], [8.437, 47.365], [8.437, 47.375], [8.428, 47.375], [8.428, 47.365]]
+    doc["features"].append({"type": "Feature", "properties": {"kind": "obstacle", "id": "ring"},
+                            "geometry": {"type": "Polygon", "coordinates": [outer, inner]}})
+    doc["mission"]["wind"] = {"from_deg": 250, "speed_mps": 6}
+    src = tmp_path / "s.geojson"
+    src.write_text(json.dumps(doc))
+    d = tmp_path / "o"
+    assert main(["plan", str(src), "--out", str(d), "-q"]) == 0
+    browser.open(d / "mission.html")
+    assert browser.problems() == []
+    rings = browser.eval("[...document.querySelectorAll('path.obstacle')].map(p => "
+                         "[p.getAttribute('d').split('M').length - 1, p.getAttribute('fill-rule')])")
+    assert sorted(rings) == [[1, "evenodd"], [2, "evenodd"]]
+    names = browser.eval("[...document.querySelectorAll('#names text')].map(t => t.textContent)")
+    assert {"hill", "ring", "sam"} <= set(names)
+    sc = load_scenario(src)
+    for v in sc.vehicles:
+        got = browser.eval(f"document.getElementById('path-{v.id}').getAttribute('stroke')")
+        assert got == vehicle_color(sc, v.id)
+    assert browser.eval("document.getElementById('windlabel').textContent") == "wind 250° 6.0 m/s"
