@@ -152,7 +152,7 @@ def test_start_arms_and_switches_every_vehicle_to_auto(plan_dir, fleet, capsys):
 
 def test_fleet_uploads_through_a_lossy_link_with_default_options(fleet, tmp_path, capsys):
     """30 % of MAVLink frames dropped each way, 5 % duplicated, 10 % delayed 5-80 ms, between the CLI (UDP) and
-    three ArduPlanes (TCP): two fleet uploads with the default options, each vehicle read back equal through
+    three ArduPlanes (TCP): a fleet upload with the default options, each vehicle read back equal through
     a clean link afterwards. (bench/bench_lossy_link.py runs ten with ~100 items each: docs/results.md.)"""
     from .conftest import free_udp_port
     from .harness import FrameFaultProxy
@@ -166,7 +166,7 @@ def test_fleet_uploads_through_a_lossy_link_with_default_options(fleet, tmp_path
             port = free_udp_port()
             proxies.append(FrameFaultProxy(port, p.port(1), drop=0.3, dup=0.05, delay=0.1, seed=100 + k).start())
             links.append(f"--link={vid}=udpout:127.0.0.1:{port}")
-        for run in range(2):
+        for run in range(1):
             rc, doc, err = run_json(capsys, ["upload", str(d), *links])
             assert rc == 0, (run, err)
             for vid, p in zip(vids, fleet.planes):

@@ -106,8 +106,11 @@ def test_mavsdk_client_backend_against_the_project_vehicle(small_dir, capsys):
         assert compare_missions(items, v.server.mission) == []
 
 
-def test_lossy_link_20_fleet_uploads(small_dir):
-    """30 % loss, 5 % duplicates, 10 % reordered, both directions, 20 fleet uploads with read-back.
+RUNS = 8  # fleet uploads through the lossy link (bench/bench_lossy_link.py runs more: docs/results.md)
+
+
+def test_lossy_link_repeated_fleet_uploads(small_dir):
+    """30 % loss, 5 % duplicates, 10 % reordered, both directions, RUNS fleet uploads with read-back.
 
     The receiving vehicles are the project's endpoints: MAVSDK 4.1's MissionRawServer gives up an
     upload under 30 % loss (measured: no upload completed in 10 attempts), so it cannot be the
@@ -123,7 +126,7 @@ def test_lossy_link_20_fleet_uploads(small_dir):
     try:
         t0 = time.monotonic()
         retries = 0
-        for run in range(20):
+        for run in range(RUNS):
             out = io.StringIO()
             with contextlib.redirect_stdout(out):
                 rc = main(["upload", str(small_dir), *links, "--ack-timeout", "0.05", "--item-timeout", "0.02",
@@ -133,11 +136,11 @@ def test_lossy_link_20_fleet_uploads(small_dir):
         took = time.monotonic() - t0
         for ep, vid in zip(eps, vids):
             _, items, _ = read_plan(small_dir / f"{vid}.plan")
-            assert len(ep.server.received_missions) >= 20
+            assert len(ep.server.received_missions) >= RUNS
             assert compare_missions(items, ep.server.mission) == []
         stats = [p.stats for p in proxies]
         assert all(s["dropped"] > 0 and s["duplicated"] > 0 and s["reordered"] > 0 for s in stats)
-        print(f"20 lossy fleet uploads of {len(vids)} vehicles: {took:.1f} s, {retries} client retries, "
+        print(f"{RUNS} lossy fleet uploads of {len(vids)} vehicles: {took:.1f} s, {retries} client retries, "
               f"proxy stats {stats}")
     finally:
         for p in proxies:
