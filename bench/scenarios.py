@@ -47,7 +47,7 @@ def fleet_doc(n: int, lines: int = 1000) -> dict:
         ring = [_pt(fx - s, fy - 3 * s), _pt(fx + s, fy - 3 * s), _pt(fx + s, fy + 3 * s), _pt(fx - s, fy + 3 * s),
                 _pt(fx - s, fy - 3 * s)]
         feats.append(_feature("obstacle", {"type": "Polygon", "coordinates": [ring]}, id=f"block{k + 1}"))
-    feats.append(_feature("threat", {"type": "Point", "coordinates": _pt(0.33, 0.12)}, id="sam1", radius_m=1200))
+    feats.append(_feature("threat", {"type": "Point", "coordinates": _pt(0.33, 0.62)}, id="sam1", radius_m=1200))
     feats.append(_feature("threat", {"type": "Point", "coordinates": _pt(0.52, 0.88)}, id="sam2", radius_m=1200))
     return {"type": "FeatureCollection", "features": feats,
             "mission": {"name": f"bench-fleet{n}: {n} aircraft, {m} targets, 80 x 16 km", "altitude_m": 300,

@@ -1,0 +1,122 @@
+#!/usr/bin/env python3
+"""How planning cost grows with the fleet and the network: bench/scenarios.fleet_doc layouts with 4, 8,
+12 and 24 aircraft at 300, 600 and 1000 lines, each planned once (no export) in a fresh process, with
+the bare cost of its 2n Dijkstra trees measured on the same network in the same process.
+
+    python3 bench/bench_scale.py [--write]   (--write: docs/benchmarks.md section "scale" and
+                                              docs/scale.png)
+
+Columns: vertices, edges, attempts (fallbacks), network / trees / rest seconds, plan total, the bare
+Dijkstra time of the final network's 2n trees, compute / bare-Dijkstra ratio (search + assign +
+coordinate over bare trees), peak RSS.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+
+def child(n: int, lines: int) -> None:
+    from scenarios import fleet_doc
+    from scipy.sparse.csgraph import dijkstra
+
+    from gcs_planner.coordinate import plan_mission
+    from gcs_planner.scenario import parse_scenario
+
+    sc = parse_scenario(fleet_doc(n, lines))
+    t0 = time.perf_counter()
+    try:
+        plan = plan_mission(sc)
+        ok = True
+    except Exception as e:  # noqa: BLE001 - an infeasible layout is a row too
+        print(json.dumps({"n": n, "lines": lines, "ok": False, "error": str(e)[:200],
+                          "s": time.perf_counter() - t0}))
+        return
+    total = time.perf_counter() - t0
+    net = plan.networks[0]
+    src = list(net.release_vertex.values()) + [net.target_vertex[f"{v.target_id}#{v.approach_index}"]
+                                              for v in plan.vehicles]
+    t1 = time.perf_counter()
+    dijkstra(net.graph, directed=True, indices=src[: len(sc.vehicles)])
+    dijkstra(net.reversed_graph(), directed=True, indices=src[len(sc.vehicles):])
+    bare = time.perf_counter() - t1
+    ts = plan.timings_s
+    print(json.dumps({"n": n, "lines": lines, "ok": ok, "vertices": net.n_vertices, "edges": net.n_edges,
+                      "attempts": len(plan.attempts), "network_s": ts["network"], "search_s": ts["search"],
+                      "rest_s": ts["assign"] + ts["coordinate"], "total_s": total, "bare_dijkstra_s": bare,
+                      "ratio": (ts["search"] + ts["assign"] + ts["coordinate"]) / bare,
+                      "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+                      + resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--write", action="store_true")
+    ap.add_argument("--child", nargs=2, type=int, help=argparse.SUPPRESS)
+    a = ap.parse_args()
+    if a.child:
+        child(*a.child)
+        return 0
+    rows = []
+    for lines in (300, 600, 1000):
+        for n in (4, 8, 12, 24):
+            out = subprocess.run([sys.executable, __file__, "--child", str(n), str(lines)], capture_output=True,
+                                 text=True, check=True).stdout
+            r = json.loads(out.strip().splitlines()[-1])
+            rows.append(r)
+            print(r, file=sys.stderr, flush=True)
+    head = ("| aircraft | lines | vertices | edges | attempts | network s | trees s | rest s | plan s | "
+            "bare 2n Dijkstra s | compute / Dijkstra | peak RSS MB |")
+    lines_out = ["## Scale: cost against fleet size and network size", "",
+                 "`python3 bench/bench_scale.py` on this machine (2 cores), one fresh process per row, "
+                 "planning only (no export); layouts from `bench/scenarios.py` (aircraft on the edges of an "
+                 "80 x 16 km area, half as many targets inside with two approach headings each). *trees* is "
+                 "the planner's search phase (2n trees per network tried), *bare* the 2n scipy Dijkstra "
+                 "calls alone on the final network.", "", head, "|" + " --- |" * 12]
+    for r in rows:
+        if not r["ok"]:
+            lines_out.append(f"| {r['n']} | {r['lines']} | infeasible after {r['s']:.1f} s | | | | | | | | | |")
+            continue
+        lines_out.append(f"| {r['n']} | {r['lines']} | {r['vertices']:,} | {r['edges']:,} | {r['attempts']} | "
+                         f"{r['network_s']:.2f} | {r['search_s']:.2f} | {r['rest_s']:.2f} | {r['total_s']:.2f} | "
+                         f"{r['bare_dijkstra_s']:.2f} | {r['ratio']:.2f} | {r['rss_mb']:.0f} |")
+    text = "\n".join(lines_out)
+    print(text)
+    if a.write:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        from sections import replace_section
+
+        fig, ax = plt.subplots(1, 2, figsize=(10, 3.8), dpi=100)
+        for lines in (300, 600, 1000):
+            rs = [r for r in rows if r["lines"] == lines and r["ok"]]
+            ax[0].plot([r["n"] for r in rs], [r["total_s"] for r in rs], "o-", label=f"{lines} lines")
+        for n in (4, 8, 12, 24):
+            rs = [r for r in rows if r["n"] == n and r["ok"]]
+            ax[1].plot([r["lines"] for r in rs], [r["total_s"] for r in rs], "o-", label=f"{n} aircraft")
+        ax[0].set(xlabel="aircraft", ylabel="plan s", title="against fleet size")
+        ax[1].set(xlabel="network lines", ylabel="plan s", title="against network size")
+        for x in ax:
+            x.grid(alpha=0.3)
+            x.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(ROOT / "docs" / "scale.png")
+        replace_section(ROOT / "docs" / "benchmarks.md", "scale", text + "\n\n![planning time against fleet "
+                        "and network size](scale.png)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
