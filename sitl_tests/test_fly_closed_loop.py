@@ -69,6 +69,10 @@ def _fly(d, sc, wind: Wind, use_fly: bool, faults=None, extra=(), drop=None):
             rc = main(["fly", str(d), *links, "--time-factor", str(FACTOR), "--start-time", f"{start_unix:.6f}",
                        "--heartbeat-timeout", "2", "-q", *extra])
             doc = json.loads((d / "fly.json").read_text())
+            # the mission page with the flown tracks beside the plan, one per vehicle that flew
+            page = (d / "fly.html").read_text()
+            data = json.loads(page.split('<script type="application/json" id="data">', 1)[1].split("</script>")[0])
+            assert set(data["flown"]) <= set(doc["vehicles"]) and data["flown"] and data["flown_label"] == "flown"
         else:
             end = summary["mission_time_s"] + LEAD_S + 20
             while fleet.sim_t < end:
