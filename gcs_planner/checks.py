@@ -34,15 +34,22 @@ def min_separation(tracks: dict[str, tuple[np.ndarray, np.ndarray]], dsafe: floa
     """Closest approach over every pair of time-synchronous tracks: vehicle -> ((K, 2) positions sampled
     on one clock from t = 0 at one step, each until it arrives; its target point). Vehicles converging
     on one target point are exempt while both are inside its safety radius. (inf, None) for < 2 tracks."""
+    best, pair, _ = min_separation_at(tracks, dsafe)
+    return best, pair
+
+
+def min_separation_at(tracks: dict[str, tuple[np.ndarray, np.ndarray]], dsafe: float
+                      ) -> tuple[float, tuple[str, str] | None, int]:
+    """``min_separation`` and the sample step at which it happens (-1 for < 2 tracks)."""
     ids = list(tracks)
-    best, pair = float("inf"), None
+    best, pair, when = float("inf"), None, -1
     for a in range(len(ids)):
         for b in range(a + 1, len(ids)):
             (pa, ta), (pb, tb) = tracks[ids[a]], tracks[ids[b]]
-            d, _ = closest_approach(pa, pb, shared_target_exemption(pa, pb, ta, tb, dsafe))
+            d, k = closest_approach(pa, pb, shared_target_exemption(pa, pb, ta, tb, dsafe))
             if d < best:
-                best, pair = d, (ids[a], ids[b])
-    return best, pair
+                best, pair, when = d, (ids[a], ids[b]), k
+    return best, pair, when
 
 
 def separation_failure(dmin: float, pair: tuple[str, str] | None, dsafe: float) -> str | None:

@@ -212,7 +212,7 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
             from .page import write_page
 
             t_page = time.perf_counter()
-            write_page(tmp, "mission.html")
+            write_page(tmp, "mission.html", sc=plan.scenario)
             summary["timings_s"]["page"] = round(time.perf_counter() - t_page, 4)
         _write_summary(tmp, summary)
         from .manifest import write_manifest

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .checks import min_separation_at
 from .colors import vehicle_color
 from .scenario import Scenario, load_scenario
-from .trajectory import closest_approach, shared_target_exemption
 
 TEMPLATE = Path(__file__).with_name("page_template.html")
 MAX_CHART_POINTS = 300
@@ -66,26 +66,19 @@ def _separation_low(sc: Scenario, paths: dict, targets: dict, T: float) -> dict 
         x, y = sc.frame.to_xy(np.asarray(lon), np.asarray(lat))
         g = grid[grid <= t[-1] + 1e-9]
         pos[vid] = np.column_stack([np.interp(g, t, x), np.interp(g, t, y)])
-    dsafe = sc.mission.safety_distance_m
-    best = (math.inf, None, 0)
-    ids = list(pos)
-    for i, a in enumerate(ids):
-        for b in ids[i + 1:]:
-            ex = shared_target_exemption(pos[a], pos[b], targets[a], targets[b], dsafe)
-            d, k = closest_approach(pos[a], pos[b], ex)
-            if d < best[0]:
-                best = (d, (a, b), k)
-    if best[1] is None or not math.isfinite(best[0]):
+    d, pair, k = min_separation_at({v: (p, targets[v]) for v, p in pos.items()}, sc.mission.safety_distance_m)
+    if pair is None or not math.isfinite(d):
         return None
-    return {"m": round(best[0], 1), "pair": list(best[1]), "t_s": round(float(grid[max(best[2], 0)]), 2)}
+    return {"m": round(d, 1), "pair": list(pair), "t_s": round(float(grid[max(k, 0)]), 2)}
 
 
-def page_data(d: Path, flown: dict | None = None, flown_label: str = "") -> dict:
-    """Everything the page shows, from DIR's scenario.geojson, summary.json and paths.geojson.
+def page_data(d: Path, flown: dict | None = None, flown_label: str = "", sc: Scenario | None = None) -> dict:
+    """Everything the page shows, from DIR's scenario.geojson (or ``sc``, already loaded), summary.json
+    and paths.geojson.
 
     ``flown``: vehicle -> {"t": [...], "lon": [...], "lat": [...], "arrival_error_s": x or None}."""
     d = Path(d)
-    sc = load_scenario(d / "scenario.geojson")
+    sc = sc if sc is not None else load_scenario(d / "scenario.geojson")
     summary = json.loads((d / "summary.json").read_text())
     feats = {f["properties"]["vehicle"]: f for f in json.loads((d / "paths.geojson").read_text())["features"]}
     seq = summary.get("sequence") or {}
@@ -140,9 +133,10 @@ def render(data: dict) -> str:
     return TEMPLATE.read_text().replace("__TITLE__", title).replace("__DATA__", blob)
 
 
-def write_page(d: Path, name: str = "mission.html", flown: dict | None = None, flown_label: str = "") -> Path:
+def write_page(d: Path, name: str = "mission.html", flown: dict | None = None, flown_label: str = "",
+               sc: Scenario | None = None) -> Path:
     out = Path(d) / name
-    out.write_text(render(page_data(d, flown, flown_label)))
+    out.write_text(render(page_data(d, flown, flown_label, sc)))
     return out
 
 

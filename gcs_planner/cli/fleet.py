@@ -426,8 +426,8 @@ def cmd_fly(args, out) -> int:
     if clock.start is not None:
         import numpy as np
 
-        flown = {v: (np.array(st.flown)[:, 0] - clock.start, np.array(st.flown)[:, 1], np.array(st.flown)[:, 2])
-                 for v, st in states.items() if len(st.flown) > 1}
+        tracks = {v: np.array(st.flown) for v, st in states.items() if len(st.flown) > 1}
+        flown = {v: (a[:, 0] - clock.start, a[:, 1], a[:, 2]) for v, a in tracks.items()}
         _flown_page(d, sc, flown, {v: r["arrival_error_s"] for v, r in doc["vehicles"].items()}, "fly.html", "flown")
     out.emit_json(doc)
     out.text(f"{'vehicle':<10} {'required s':>10} {'arrived s':>10} {'error s':>8} {'commands':>8}  state")
@@ -454,7 +454,7 @@ def _flown_page(d: Path, sc, tracks: dict, errors: dict, name: str, label: str) 
         return
     from ..page import flown_tracks, page_data, render
 
-    _write_atomic(d / name, render(page_data(d, flown_tracks(sc, tracks, errors), label)))
+    _write_atomic(d / name, render(page_data(d, flown_tracks(sc, tracks, errors), label, sc)))
 
 
 def _write_atomic(path: Path, text: str) -> None:

@@ -324,15 +324,23 @@ def px4_preflight(link: Link, ts: int, tc: int, items: list[MissionItem]) -> str
     landing while MIS_TKO_LAND_REQ asks for one (1: takeoff, 2: landing, 3: both, 4: both or neither)."""
     if any(it.command == MAV_CMD_NAV_LAND for it in items):
         return None
-    req = read_param(link, ts, tc, "MIS_TKO_LAND_REQ", bytewise=True)
+    req = px4_landing_requirement(link, ts, tc)
     if req is None:
         return ("PX4 did not answer a read of MIS_TKO_LAND_REQ; with a landing requirement it refuses to start "
                 "missions like these, which end in an exit leg without a landing")
-    if int(round(req)) in (2, 3):
-        return (f"PX4's MIS_TKO_LAND_REQ is {int(req)}: it refuses to start a mission without a landing, and "
+    if req in LANDING_REQUIRED:
+        return (f"PX4's MIS_TKO_LAND_REQ is {req}: it refuses to start a mission without a landing, and "
                 "gcs-planner missions end in an exit leg. Set MIS_TKO_LAND_REQ to 0 on the vehicle (QGroundControl "
                 "parameters, or `param set MIS_TKO_LAND_REQ 0` in the PX4 shell), then upload again")
     return None
+
+
+LANDING_REQUIRED = (2, 3)  # MIS_TKO_LAND_REQ values that demand a landing
+
+
+def px4_landing_requirement(link: Link, ts: int, tc: int) -> int | None:
+    req = read_param(link, ts, tc, "MIS_TKO_LAND_REQ", bytewise=True)
+    return None if req is None else int(round(req))
 
 
 MAV_MODE_FLAG_SAFETY_ARMED = 128
@@ -376,9 +384,9 @@ class StartPrep:
         self.acks: dict[str, str] = {}
         self.said: list[str] = []
         if autopilot_family(hb) == PX4:  # its landing requirement, before anything is armed
-            req = read_param(link, self.ts, self.tc, "MIS_TKO_LAND_REQ", bytewise=True)
-            if req is not None and int(round(req)) in (2, 3):
-                raise LinkError(f"{link.url}: PX4's MIS_TKO_LAND_REQ is {int(req)}: it refuses to start a mission "
+            req = px4_landing_requirement(link, self.ts, self.tc)
+            if req in LANDING_REQUIRED:
+                raise LinkError(f"{link.url}: PX4's MIS_TKO_LAND_REQ is {req}: it refuses to start a mission "
                                 "without a landing; set it to 0 on the vehicle first")
         armed = bool(int(hb.base_mode) & MAV_MODE_FLAG_SAFETY_ARMED)
         if armed:
