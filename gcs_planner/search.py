@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
+from . import contraction
 from .network import Network
 
 
@@ -86,6 +87,8 @@ def walk(pred: np.ndarray, v: int) -> np.ndarray:
 
 
 PARALLEL_MIN_WORK = 6_000_000  # vertices x trees above which the trees are computed in two processes
+CONTRACT_MIN_TREES = 8  # trees in one direction from which contracting the graph first pays (see contraction.py)
+CONTRACT_MIN_VERTICES = 50_000
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -100,6 +103,9 @@ class _TreeJob:
     same_prev: np.ndarray
     same_next: np.ndarray
     out: dict  # "fwd"/"rev" -> (dist, pred, run) arrays (in shared memory when forked workers write them)
+    contract: dict  # "fwd"/"rev" -> search that direction over the contracted graph (built where it is used)
+    vline: np.ndarray
+    built: dict  # "fwd"/"rev" -> Contraction, filled by the process that needs it (each its own copy)
 
 
 def _runs(pred: np.ndarray, same_line: np.ndarray, forward: bool) -> np.ndarray:
@@ -118,6 +124,16 @@ def _tree_rows(job: _TreeJob, which: str, rows: list[int]) -> None:
     srcs = job.src if which == "fwd" else job.dst
     dist, pred, run = job.out[which]
     same = job.same_prev if which == "fwd" else job.same_next
+    if job.contract[which]:
+        c = job.built.get(which)
+        if c is None:
+            gt = job.rgraph if which == "fwd" else job.graph
+            c = job.built[which] = contraction.contract(g, gt, job.vline, 1 if which == "fwd" else -1, list(srcs))
+        dk = contraction.kept_distances(c, [srcs[r] for r in rows])
+        for k, r in enumerate(rows):  # expanded straight into the output rows
+            contraction.expand_tree(c, dk[k], srcs[r], dist[r], pred[r])
+            run[r] = _runs(pred[r], same, which == "fwd")
+        return
     d, p = dijkstra(g, directed=True, indices=[srcs[r] for r in rows], return_predecessors=True)
     d, p = np.atleast_2d(d), np.atleast_2d(p)
     for k, r in enumerate(rows):
@@ -148,7 +164,8 @@ def _shared_array(shape: tuple[int, int], dtype) -> np.ndarray:
     return np.frombuffer(buf, dtype=dtype, count=int(np.prod(shape))).reshape(shape)
 
 
-def _all_trees(net: Network, src: list[int], dst: list[int], workers: int) -> tuple[np.ndarray, ...]:
+def _all_trees(net: Network, src: list[int], dst: list[int], workers: int,
+               contract: bool | None = None) -> tuple[np.ndarray, ...]:
     nv = net.n_vertices
     same_prev = np.zeros(nv, bool)
     same_prev[1:] = net.vline[1:] == net.vline[:-1]
@@ -158,11 +175,14 @@ def _all_trees(net: Network, src: list[int], dst: list[int], workers: int) -> tu
     out = {}
     for which, n in (("fwd", len(src)), ("rev", len(dst))):
         out[which] = (alloc((n, nv), np.float64), alloc((n, nv), np.int32), alloc((n, nv), np.int32))
+    counts = {"fwd": len(src), "rev": len(dst)}
+    if contract is None:
+        use = {w: n >= CONTRACT_MIN_TREES and nv >= CONTRACT_MIN_VERTICES for w, n in counts.items()}
+    else:
+        use = dict.fromkeys(counts, contract)
     job = _TreeJob(graph=net.graph, rgraph=net.reversed_graph(), src=tuple(src), dst=tuple(dst),
-                   same_prev=same_prev, same_next=same_next, out=out)
-    tasks = [(which, list(range(k, len(src if which == "fwd" else dst), workers)))
-             for which in ("fwd", "rev") for k in range(workers)]
-    tasks = [t for t in tasks if t[1]]
+                   same_prev=same_prev, same_next=same_next, out=out, contract=use, vline=net.vline, built={})
+    tasks = _tasks(counts, use, workers)
     if workers > 1:
         import multiprocessing as mp
 
@@ -175,8 +195,19 @@ def _all_trees(net: Network, src: list[int], dst: list[int], workers: int) -> tu
     return out["fwd"] + out["rev"]
 
 
+def _tasks(counts: dict[str, int], contracted: dict[str, bool], workers: int) -> list[tuple[str, list[int]]]:
+    """The trees split over the workers. With two workers and contracted searches in both directions of
+    similar size, one worker takes each direction, so each contraction is built once; otherwise each
+    direction's rows are dealt out in turn."""
+    nf, nr = counts["fwd"], counts["rev"]
+    if workers == 2 and contracted["fwd"] and contracted["rev"] and 2 * min(nf, nr) >= max(nf, nr):
+        return [("fwd", list(range(nf))), ("rev", list(range(nr)))]
+    tasks = [(which, list(range(k, n, workers))) for which, n in counts.items() for k in range(workers)]
+    return [t for t in tasks if t[1]]
+
+
 def shortest_path_trees(net: Network, vehicle_ids: list[str], target_keys: list[str],
-                        workers: int | None = None) -> Trees:
+                        workers: int | None = None, contract: bool | None = None) -> Trees:
     """2n Dijkstra trees (scipy.sparse.csgraph): forward per vehicle, reversed per target replica.
 
     Large problems (vertices x trees above PARALLEL_MIN_WORK) use both cores: the trees are
@@ -185,6 +216,10 @@ def shortest_path_trees(net: Network, vehicle_ids: list[str], target_keys: list[
     hold), so the processes are used only when this is the process's only thread; otherwise (a
     caller planning in threads) the trees are computed serially. coordinate.py's own thread pool
     runs after the trees, never beside a fork.
+
+    A direction with at least CONTRACT_MIN_TREES trees on a large network is searched over the
+    contracted graph (contraction.py: half the vertices, same trees up to rounding); ``contract``
+    True/False forces it either way (tests compare the two).
     """
     import os
     import threading
@@ -195,7 +230,7 @@ def shortest_path_trees(net: Network, vehicle_ids: list[str], target_keys: list[
         big = net.n_vertices * (len(src) + len(dst)) >= PARALLEL_MIN_WORK
         alone = threading.active_count() == 1
         workers = min(2, os.cpu_count() or 1) if big and alone and hasattr(os, "fork") else 1
-    fd, fp, fwd_run, rd, rp, rev_run = _all_trees(net, src, dst, workers)
+    fd, fp, fwd_run, rd, rp, rev_run = _all_trees(net, src, dst, workers, contract)
     for a in (fd, fp, fwd_run, rd, rp, rev_run):
         a.setflags(write=False)
     return Trees(net=net, sources=tuple(vehicle_ids), sinks=tuple(target_keys), fwd_dist=fd, fwd_pred=fp,

@@ -1,0 +1,195 @@
+"""Shortest-path trees over a Mikado network with its pass-through vertices contracted.
+
+Every transition of a Mikado network leaves one line at an *exit* vertex (one edge in, two out) and
+joins another at an *entry* vertex (two in, one out), so about half of all vertices have a single
+out-edge: the straight piece to the next vertex of their line. A path that reaches such a vertex
+can only go on along the line until the next vertex with a choice. Contracting those runs gives a
+graph with half the vertices and two thirds of the edges on which Dijkstra takes half the time;
+the distances of the contracted vertices and the predecessors of all vertices are then recovered
+from the kept vertices' distances with a few array passes:
+
+* a contracted vertex ``v`` is reached either along its line from ``v - step`` or by one of its
+  other in-edges, whose sources are all kept (a contracted vertex's only out-edge is straight), so
+  ``d(v) = min(best other in-edge, d(v - step) + w)``, evaluated run by run in line order;
+* the predecessor of every vertex is the in-edge source ``u`` minimising ``d(u) + w``; on an exact
+  tie the source with the smaller ``d(u)`` wins, which is the one scipy's Dijkstra settles (and so
+  records) first.
+
+Distances of the kept vertices are sums of the same edge weights in another order, so they agree
+with a plain Dijkstra to floating-point rounding (1e-7 m on 80 km networks); ``tests/test_contraction``
+checks distances and trees against scipy on random networks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
+
+NO_PRED = -9999  # scipy's predecessor value for roots and unreachable vertices
+
+
+@dataclass(frozen=True, slots=True)
+class Contraction:
+    """One search direction of a network: the contracted graph and the tables that expand its trees."""
+
+    step: int  # +1: the searched graph's straight edges go v -> v + 1 (forward trees); -1: reversed
+    graph: sp.csr_array  # kept vertices only
+    kept: np.ndarray  # network index of every kept vertex
+    kept_id: np.ndarray  # network index -> kept index (-1: contracted)
+    levels: tuple[np.ndarray, ...]  # contracted vertices by their place in their run (1, 2, ...)
+    w_straight: np.ndarray  # weight of each vertex's straight in-edge (inf: none)
+    other_src: np.ndarray  # non-straight in-edges of contracted vertices, grouped by destination
+    other_w: np.ndarray
+    other_start: np.ndarray  # first edge of each group
+    other_vertex: np.ndarray  # destination of each group
+    one: tuple[np.ndarray, np.ndarray]  # vertices with one in-edge, and its source
+    two: tuple[np.ndarray, ...]  # vertices with two in-edges: vertex, source a, weight a, source b, weight b
+    many: tuple[np.ndarray, ...]  # the rest (3 or more): in-edge sources, weights, group starts, counts, vertices
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.kept_id)
+
+
+def contract(graph: sp.csr_array, graph_t: sp.csr_array, vline: np.ndarray, step: int,
+             keep: list[int]) -> Contraction:
+    """Contract ``graph`` (CSR, searched from the vertices ``keep``, which stay); ``graph_t`` is its
+    transpose (the in-edges). ``vline`` gives each vertex's line; a line's vertices are consecutive."""
+    n = graph.shape[0]
+    ar = np.arange(n, dtype=np.int32)
+    indptr, idx, wt = graph.indptr, graph.indices, graph.data
+    outdeg = np.diff(indptr)
+    chain = np.zeros(n, bool)  # one out-edge, straight to the next vertex of the same line
+    if step == 1:
+        chain[:-1] = vline[:-1] == vline[1:]
+    else:
+        chain[1:] = vline[1:] == vline[:-1]
+    chain &= outdeg == 1
+    maybe = np.nonzero(chain)[0]
+    chain[maybe] = idx[indptr[maybe]] == maybe + step
+    chain[np.asarray(keep, dtype=np.int64)] = False
+    links = np.nonzero(chain)[0]
+    kept = np.nonzero(~chain)[0]
+    kept_id = np.full(n, -1, np.int32)
+    kept_id[kept] = np.arange(len(kept), dtype=np.int32)
+
+    # the kept vertex each vertex's run ends at, and the straight length from the vertex to it
+    w_out = np.zeros(n)
+    w_out[links] = wt[indptr[links]]
+    if step == 1:
+        run_end = np.minimum.accumulate(np.where(chain, n, ar)[::-1])[::-1]
+        run_start = np.maximum.accumulate(np.where(chain, -1, ar))
+    else:
+        run_end = np.maximum.accumulate(np.where(chain, -1, ar))
+        run_start = np.minimum.accumulate(np.where(chain, n, ar)[::-1])[::-1]
+    to_end = _run_sums(w_out, links, _by_place(links, np.abs(run_end[links] - links)), step)
+
+    # contracted edges: every out-edge of a kept vertex, followed to the end of the run it enters
+    src = np.repeat(ar, outdeg)
+    from_kept = ~chain[src]
+    v, w = idx[from_kept], wt[from_kept]
+    ends = run_end[v]
+    cptr = np.zeros(len(kept) + 1, np.int64)
+    cptr[1:] = np.cumsum(outdeg[kept])
+    cgraph = sp.csr_array((w + to_end[v], kept_id[ends].astype(np.int32), cptr), shape=(len(kept), len(kept)))
+
+    # in-edges (the searched graph's transpose): straight ones and the others
+    tptr, tsrc, tw = graph_t.indptr, graph_t.indices, graph_t.data
+    indeg = np.diff(tptr)
+    tdst = np.repeat(ar, indeg)
+    straight = tsrc == tdst - step
+    w_straight = np.full(n, np.inf)
+    w_straight[tdst[straight]] = tw[straight]
+    other = ~straight & chain[tdst]
+    o_src, o_w, o_dst = tsrc[other], tw[other], tdst[other]
+    o_first = np.flatnonzero(np.r_[True, o_dst[1:] != o_dst[:-1]]) if len(o_dst) else np.zeros(0, np.int64)
+
+    # contracted vertices by their place in their run (1: right after a kept vertex), in line order
+    levels = _by_place(links, np.abs(links - run_start[links]))
+
+    v1 = np.nonzero(indeg == 1)[0]
+    v2 = np.nonzero(indeg == 2)[0]
+    a2 = tptr[v2]
+    vm = np.nonzero(indeg > 2)[0]
+    em = np.isin(tdst, vm)
+    return Contraction(step=step, graph=cgraph, kept=kept, kept_id=kept_id, levels=levels, w_straight=w_straight,
+                       other_src=o_src, other_w=o_w, other_start=o_first, other_vertex=o_dst[o_first],
+                       one=(v1, tsrc[tptr[v1]]), two=(v2, tsrc[a2], tw[a2], tsrc[a2 + 1], tw[a2 + 1]),
+                       many=(tsrc[em], tw[em], np.concatenate([[0], np.cumsum(indeg[vm])[:-1]]).astype(np.int64),
+                             indeg[vm], vm))
+
+
+def _by_place(vertices: np.ndarray, place: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``vertices`` grouped by ``place`` (1, 2, ...): one array per place."""
+    if not len(vertices):
+        return ()
+    order = np.argsort(place.astype(np.int16 if place.max() < 2**15 else np.int64), kind="stable")
+    bounds = np.cumsum(np.bincount(place))
+    return tuple(vertices[order[bounds[k - 1]:bounds[k]]] for k in range(1, len(bounds)))
+
+
+def _run_sums(w_out: np.ndarray, links: np.ndarray, from_end: tuple[np.ndarray, ...], step: int) -> np.ndarray:
+    """Straight length from every vertex to the end of its run, summed along the run from its end
+    (local sums, so the rounding does not grow with the line's length); 0 for kept vertices."""
+    out = np.zeros(len(w_out))
+    for vs in from_end:
+        out[vs] = w_out[vs] + out[vs + step]
+    return out
+
+
+def trees(c: Contraction, sources: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Distances and predecessors of the full network from each source, as scipy's dijkstra gives them."""
+    dist = np.empty((len(sources), c.n_vertices))
+    pred = np.empty((len(sources), c.n_vertices), np.int32)
+    for k, (s, dk) in enumerate(zip(sources, kept_distances(c, sources))):
+        expand_tree(c, dk, s, dist[k], pred[k])
+    return dist, pred
+
+
+def kept_distances(c: Contraction, sources: list[int]) -> np.ndarray:
+    """Dijkstra over the contracted graph: one row of kept-vertex distances per source."""
+    return np.atleast_2d(dijkstra(c.graph, directed=True, indices=[int(c.kept_id[s]) for s in sources]))
+
+
+def expand_tree(c: Contraction, dk: np.ndarray, source: int, dist: np.ndarray, pred: np.ndarray) -> None:
+    """One tree of the full network from its kept-vertex distances ``dk``, written into ``dist``, ``pred``."""
+    dist.fill(np.inf)
+    dist[c.kept] = dk
+    _expand(c, dist)
+    pred[:] = predecessors(c, dist, source)
+
+
+def _expand(c: Contraction, d: np.ndarray) -> None:
+    """Fill in the contracted vertices' distances from the kept ones (in place)."""
+    other = np.full(c.n_vertices, np.inf)
+    if len(c.other_src):
+        other[c.other_vertex] = np.minimum.reduceat(d[c.other_src] + c.other_w, c.other_start)
+    for lev in c.levels:
+        d[lev] = np.minimum(other[lev], d[lev - c.step] + c.w_straight[lev])
+
+
+def predecessors(c: Contraction, d: np.ndarray, source: int) -> np.ndarray:
+    """The shortest-path tree of the distances ``d``: each vertex's best in-edge source (on an exact tie
+    the source with the smaller distance, which Dijkstra settles first; then the first in order)."""
+    pred = np.full(c.n_vertices, NO_PRED, np.int32)
+    v1, s1 = c.one
+    pred[v1] = s1
+    v2, a, wa, b, wb = c.two
+    da, db = d[a], d[b]
+    ca, cb = da + wa, db + wb
+    pred[v2] = np.where((cb < ca) | ((cb == ca) & (db < da)), b, a)
+    src, w, start, count, vm = c.many
+    if len(vm):
+        du = d[src]
+        cand = du + w
+        tie = cand == np.repeat(np.minimum.reduceat(cand, start), count)
+        du_tie = np.where(tie, du, np.inf)
+        pick = tie & (du_tie == np.repeat(np.minimum.reduceat(du_tie, start), count))
+        first = np.minimum.reduceat(np.where(pick, np.arange(len(cand)), len(cand)), start)
+        pred[vm] = src[first]
+    pred[~np.isfinite(d)] = NO_PRED
+    pred[source] = NO_PRED
+    return pred
