@@ -32,6 +32,31 @@ NO_PRED = -9999  # scipy's predecessor value for roots and unreachable vertices
 
 
 @dataclass(frozen=True, slots=True)
+class InEdges:
+    """Every vertex's in-edges in the searched graph, by in-degree: what a tree is read from."""
+
+    n_vertices: int
+    one: tuple[np.ndarray, np.ndarray]  # vertices with one in-edge, and its source
+    two: tuple[np.ndarray, ...]  # vertices with two in-edges: vertex, source a, weight a, source b, weight b
+    many: tuple[np.ndarray, ...]  # the rest (3 or more): in-edge sources, weights, group starts, counts, vertices
+
+
+def in_edges(graph_t: sp.csr_array) -> InEdges:
+    """The in-edge tables of the graph whose transpose (CSR) is ``graph_t``."""
+    tptr, tsrc, tw = graph_t.indptr, graph_t.indices, graph_t.data
+    indeg = np.diff(tptr)
+    v1 = np.flatnonzero(indeg == 1).astype(np.int32)
+    v2 = np.flatnonzero(indeg == 2).astype(np.int32)
+    a2 = tptr[v2]
+    vm = np.flatnonzero(indeg > 2).astype(np.int32)
+    em = np.repeat(indeg > 2, indeg)
+    return InEdges(n_vertices=graph_t.shape[0], one=(v1, tsrc[tptr[v1]]),
+                   two=(v2, tsrc[a2], tw[a2], tsrc[a2 + 1], tw[a2 + 1]),
+                   many=(tsrc[em], tw[em], np.concatenate([[0], np.cumsum(indeg[vm])[:-1]]).astype(np.int64),
+                         indeg[vm], vm))
+
+
+@dataclass(frozen=True, slots=True)
 class Contraction:
     """One search direction of a network: the contracted graph and the tables that expand its trees."""
 
@@ -45,9 +70,7 @@ class Contraction:
     other_w: np.ndarray
     other_start: np.ndarray  # first edge of each group
     other_vertex: np.ndarray  # destination of each group
-    one: tuple[np.ndarray, np.ndarray]  # vertices with one in-edge, and its source
-    two: tuple[np.ndarray, ...]  # vertices with two in-edges: vertex, source a, weight a, source b, weight b
-    many: tuple[np.ndarray, ...]  # the rest (3 or more): in-edge sources, weights, group starts, counts, vertices
+    inn: InEdges
 
     @property
     def n_vertices(self) -> int:
@@ -110,16 +133,9 @@ def contract(graph: sp.csr_array, graph_t: sp.csr_array, vline: np.ndarray, step
     # contracted vertices by their place in their run (1: right after a kept vertex), in line order
     levels = _by_place(links, np.abs(links - run_start[links]))
 
-    v1 = np.nonzero(indeg == 1)[0]
-    v2 = np.nonzero(indeg == 2)[0]
-    a2 = tptr[v2]
-    vm = np.nonzero(indeg > 2)[0]
-    em = np.isin(tdst, vm)
     return Contraction(step=step, graph=cgraph, kept=kept, kept_id=kept_id, levels=levels, w_straight=w_straight,
                        other_src=o_src, other_w=o_w, other_start=o_first, other_vertex=o_dst[o_first],
-                       one=(v1, tsrc[tptr[v1]]), two=(v2, tsrc[a2], tw[a2], tsrc[a2 + 1], tw[a2 + 1]),
-                       many=(tsrc[em], tw[em], np.concatenate([[0], np.cumsum(indeg[vm])[:-1]]).astype(np.int64),
-                             indeg[vm], vm))
+                       inn=in_edges(graph_t))
 
 
 def _by_place(vertices: np.ndarray, place: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -144,8 +160,8 @@ def trees(c: Contraction, sources: list[int]) -> tuple[np.ndarray, np.ndarray]:
     """Distances and predecessors of the full network from each source, as scipy's dijkstra gives them."""
     dist = np.empty((len(sources), c.n_vertices))
     pred = np.empty((len(sources), c.n_vertices), np.int32)
-    for k, (s, dk) in enumerate(zip(sources, kept_distances(c, sources))):
-        expand_tree(c, dk, s, dist[k], pred[k])
+    for k, dk in kept_distance_batches(c, sources):
+        expand_tree(c, dk, sources[k], dist[k], pred[k])
     return dist, pred
 
 
@@ -154,12 +170,21 @@ def kept_distances(c: Contraction, sources: list[int]) -> np.ndarray:
     return np.atleast_2d(dijkstra(c.graph, directed=True, indices=[int(c.kept_id[s]) for s in sources]))
 
 
-def expand_tree(c: Contraction, dk: np.ndarray, source: int, dist: np.ndarray, pred: np.ndarray) -> None:
-    """One tree of the full network from its kept-vertex distances ``dk``, written into ``dist``, ``pred``."""
+def kept_distance_batches(c: Contraction, sources: list[int], batch: int = 4):
+    """``kept_distances`` a few sources at a time (memory): yields (index into sources, row)."""
+    for b0 in range(0, len(sources), batch):
+        for k, row in enumerate(kept_distances(c, sources[b0:b0 + batch])):
+            yield b0 + k, row
+
+
+def expand_tree(c: Contraction, dk: np.ndarray, source: int, dist: np.ndarray, pred: np.ndarray | None) -> None:
+    """One tree of the full network from its kept-vertex distances ``dk``, written into ``dist`` (and
+    ``pred`` unless None)."""
     dist.fill(np.inf)
     dist[c.kept] = dk
     _expand(c, dist)
-    pred[:] = predecessors(c, dist, source)
+    if pred is not None:
+        pred[:] = predecessors(c.inn, dist, source)
 
 
 def _expand(c: Contraction, d: np.ndarray) -> None:
@@ -171,7 +196,7 @@ def _expand(c: Contraction, d: np.ndarray) -> None:
         d[lev] = np.minimum(other[lev], d[lev - c.step] + c.w_straight[lev])
 
 
-def predecessors(c: Contraction, d: np.ndarray, source: int) -> np.ndarray:
+def predecessors(c: InEdges, d: np.ndarray, source: int) -> np.ndarray:
     """The shortest-path tree of the distances ``d``: each vertex's best in-edge source (on an exact tie
     the source with the smaller distance, which Dijkstra settles first; then the first in order)."""
     pred = np.full(c.n_vertices, NO_PRED, np.int32)

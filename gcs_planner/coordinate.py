@@ -256,20 +256,41 @@ def closest_through_length(lp: np.ndarray, lo: float, hi: float, goal: float) ->
     return float(lp[first[0]]) if len(first) else float("nan")
 
 
-def _closest_row(fwd: np.ndarray, revs: list[np.ndarray], lo: float, hi: float, goal: float) -> list[float]:
-    """``closest_through_length`` of ``fwd + rev`` for every ``rev``, without temporary arrays."""
-    buf = np.empty_like(fwd)
+CLOSEST_CHUNK = 16384  # vertices per block of the closest-path search (a block of every target fits in cache)
+
+
+def _closest_row(fwd: np.ndarray, rev: np.ndarray, rows, lo: float, hi: float, goal: float) -> list[float]:
+    """``closest_through_length`` of ``fwd + rev[r]`` for every row ``r`` in ``rows`` of the 2-D ``rev``.
+
+    Computed block by block over the vertices for all rows at once, so each reversed tree is read once
+    and nothing larger than a block is written; the first vertex of minimal |length - goal| wins, as
+    in a single argmin over the whole array.
+    """
+    rows = np.asarray(rows, dtype=np.intp)
+    m, n = len(rows), len(fwd)
+    best_v = np.full(m, np.inf)
+    best_k = np.zeros(m, np.intp)
+    buf = np.empty((m, min(CLOSEST_CHUNK, n)))
+    at = np.arange(m)
+    for c0 in range(0, n, CLOSEST_CHUNK):
+        c1 = min(c0 + CLOSEST_CHUNK, n)
+        blk = buf[:, :c1 - c0]
+        np.take(rev[:, c0:c1], rows, axis=0, out=blk)
+        np.add(fwd[c0:c1], blk, out=blk)
+        np.subtract(blk, goal, out=blk)
+        np.abs(blk, out=blk)
+        k = blk.argmin(axis=1)
+        v = blk[at, k]
+        better = v < best_v
+        best_v[better] = v[better]
+        best_k[better] = k[better] + c0
     out = []
-    for rev in revs:
-        np.add(fwd, rev, out=buf)
-        np.subtract(buf, goal, out=buf)
-        np.abs(buf, out=buf)
-        k = int(np.argmin(buf))
-        best = float(fwd[k] + rev[k])
+    for r, k in zip(rows, best_k):
+        best = float(fwd[k] + rev[r, k])
         if not np.isfinite(best):
             best = float("nan")
         elif not lo <= best <= hi:  # the closest is outside the speed window: look inside it
-            best = closest_through_length(fwd + rev, lo, hi, goal)
+            best = closest_through_length(fwd + rev[r], lo, hi, goal)
         out.append(best)
     return out
 
@@ -291,8 +312,8 @@ def prolongation_matrix(sc: Scenario, trees_of: dict[str, Trees], cols: list[tup
         trees = trees_of[veh.id]
         fwd = trees.fwd_dist[trees.source_index(veh.id)]
         js = np.nonzero(ok[i])[0]
-        revs = [trees.rev_dist[trees.sink_index(cols[j][2])] for j in js]
-        best = _closest_row(fwd, revs, *_window(tau, veh.type, sc.mission.wind.speed_mps))
+        rows = [trees.sink_index(cols[j][2]) for j in js]
+        best = _closest_row(fwd, trees.rev_dist, rows, *_window(tau, veh.type, sc.mission.wind.speed_mps))
         for j, b in zip(js, best):
             out[i, j] = NO_PATH_PENALTY_S if np.isnan(b) else b / veh.type.speed_mps - cost[i, j]
 
@@ -507,6 +528,7 @@ def plan_mission(sc: Scenario, *, lines: int | None = None, seed: int | None = N
     for a_no, (seed_k, lines_k) in enumerate(schedule):
         if progress and a_no:
             progress(f"attempt {a_no + 1}: seed {seed_k}, {lines_k} lines")
+        nets = trees_of = tie = None  # the last network's trees go before the next one is built (peak memory)
         nets, trees_of = _trees_for(sc, cols, np.random.default_rng(seed_k), lines_k, progress, timings)
         cost = np.array([[trees_of[v.id].length(v.id, c[2]) / v.type.speed_mps for c in cols] for v in sc.vehicles])
         forbidden: set[tuple[int, int]] = set()

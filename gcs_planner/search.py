@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,17 +19,20 @@ class Trees:
 
     ``fwd_dist[i, p]`` is the length of the shortest path from vehicle ``sources[i]``'s release
     vertex to vertex ``p``; ``rev_dist[j, p]`` the length from ``p`` to target replica ``sinks[j]``.
+    On very large networks the predecessors are not stored (``fwd_pred`` etc. are None) but read
+    from the distances when a path needs them (``derived``; see PRED_MEMORY_BYTES).
     """
 
     net: Network
     sources: tuple[str, ...]
     sinks: tuple[str, ...]
     fwd_dist: np.ndarray
-    fwd_pred: np.ndarray
     rev_dist: np.ndarray
-    rev_pred: np.ndarray
-    fwd_run: np.ndarray  # first vertex of the straight run of tree edges ending at each vertex
-    rev_run: np.ndarray  # last vertex of the straight run of reversed-tree edges starting at each vertex
+    fwd_pred: np.ndarray | None = None
+    rev_pred: np.ndarray | None = None
+    fwd_run: np.ndarray | None = None  # first vertex of the straight run of tree edges ending at each vertex
+    rev_run: np.ndarray | None = None  # last vertex of the straight run of reversed-tree edges starting at each
+    derived: _DerivedTrees | None = None
 
     def source_index(self, vid: str) -> int:
         return self.sources.index(vid)
@@ -39,17 +44,62 @@ class Trees:
         """Shortest path length vehicle -> target replica (inf when unreachable)."""
         return float(self.fwd_dist[self.source_index(vid), self.net.target_vertex[key]])
 
+    def tree(self, which: str, row: int) -> tuple[np.ndarray, np.ndarray]:
+        """(predecessors, straight-run table) of forward tree ``row`` (which="fwd") or reversed tree ``row``."""
+        if self.derived is not None:
+            return self.derived.get(which, row)
+        if which == "fwd":
+            return self.fwd_pred[row], self.fwd_run[row]
+        return self.rev_pred[row], self.rev_run[row]
+
     def path_via(self, vid: str, key: str, p: int) -> np.ndarray:
         """Junction vertices release -> p -> target (concatenation of the two tree paths).
 
         Straight runs along one line are collapsed to their end vertices, so consecutive
         junctions are joined either by a straight piece of one line or by one transition edge.
         """
-        i = self.source_index(vid)
-        j = self.sink_index(key)
-        head = walk_runs(self.fwd_pred[i], self.fwd_run[i], p)[::-1]
-        tail = walk_runs(self.rev_pred[j], self.rev_run[j], p)
+        head = walk_runs(*self.tree("fwd", self.source_index(vid)), p)[::-1]
+        tail = walk_runs(*self.tree("rev", self.sink_index(key)), p)
         return np.concatenate([head, tail[1:]])
+
+
+class _DerivedTrees:
+    """Predecessors and run tables read from stored distances on demand, the last few kept (a vehicle's
+    candidates all use the same two trees). Thread-safe."""
+
+    KEEP = 4
+
+    def __init__(self, net: Network, roots: dict[str, list[int]], dist: dict[str, np.ndarray]):
+        self._inn = {"fwd": contraction.in_edges(net.reversed_graph()), "rev": contraction.in_edges(net.graph)}
+        self._same = _same_line(net)
+        self._roots = roots
+        self._dist = dist
+        self._cache: OrderedDict[tuple[str, int], tuple[np.ndarray, np.ndarray]] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, which: str, row: int) -> tuple[np.ndarray, np.ndarray]:
+        key = (which, row)
+        with self._lock:
+            if key in self._cache:
+                self._cache.move_to_end(key)
+                return self._cache[key]
+            pred = contraction.predecessors(self._inn[which], self._dist[which][row], self._roots[which][row])
+            run = _runs(pred, self._same[which], which == "fwd")
+            for a in (pred, run):
+                a.setflags(write=False)
+            self._cache[key] = (pred, run)
+            while len(self._cache) > self.KEEP:
+                self._cache.popitem(last=False)
+            return pred, run
+
+
+def _same_line(net: Network) -> dict[str, np.ndarray]:
+    """Per direction: whether each vertex's neighbour along the tree's straight edges is on its line."""
+    same_prev = np.zeros(net.n_vertices, bool)
+    same_prev[1:] = net.vline[1:] == net.vline[:-1]
+    same_next = np.zeros(net.n_vertices, bool)
+    same_next[:-1] = same_prev[1:]
+    return {"fwd": same_prev, "rev": same_next}
 
 
 def walk_runs(pred: np.ndarray, run: np.ndarray, v: int) -> np.ndarray:
@@ -87,6 +137,7 @@ def walk(pred: np.ndarray, v: int) -> np.ndarray:
 
 
 PARALLEL_MIN_WORK = 6_000_000  # vertices x trees above which the trees are computed in two processes
+PRED_MEMORY_BYTES = 1_500_000_000  # stored predecessors + run tables above this: derived on demand instead
 CONTRACT_MIN_TREES = 8  # trees in one direction from which contracting the graph first pays (see contraction.py)
 CONTRACT_MIN_VERTICES = 50_000
 
@@ -100,9 +151,9 @@ class _TreeJob:
     rgraph: object
     src: tuple[int, ...]
     dst: tuple[int, ...]
-    same_prev: np.ndarray
-    same_next: np.ndarray
-    out: dict  # "fwd"/"rev" -> (dist, pred, run) arrays (in shared memory when forked workers write them)
+    same: dict  # "fwd"/"rev" -> see _same_line
+    out: dict  # "fwd"/"rev" -> (dist, pred, run) arrays (in shared memory when forked workers write them;
+    #            pred and run None when the predecessors are derived later)
     contract: dict  # "fwd"/"rev" -> search that direction over the contracted graph (built where it is used)
     vline: np.ndarray
     built: dict  # "fwd"/"rev" -> Contraction, filled by the process that needs it (each its own copy)
@@ -123,23 +174,26 @@ def _tree_rows(job: _TreeJob, which: str, rows: list[int]) -> None:
     g = job.graph if which == "fwd" else job.rgraph
     srcs = job.src if which == "fwd" else job.dst
     dist, pred, run = job.out[which]
-    same = job.same_prev if which == "fwd" else job.same_next
+    same = job.same[which]
     if job.contract[which]:
         c = job.built.get(which)
         if c is None:
             gt = job.rgraph if which == "fwd" else job.graph
             c = job.built[which] = contraction.contract(g, gt, job.vline, 1 if which == "fwd" else -1, list(srcs))
-        dk = contraction.kept_distances(c, [srcs[r] for r in rows])
-        for k, r in enumerate(rows):  # expanded straight into the output rows
-            contraction.expand_tree(c, dk[k], srcs[r], dist[r], pred[r])
-            run[r] = _runs(pred[r], same, which == "fwd")
+        for k, dk in contraction.kept_distance_batches(c, [srcs[r] for r in rows]):
+            r = rows[k]  # expanded straight into the output rows
+            contraction.expand_tree(c, dk, srcs[r], dist[r], None if pred is None else pred[r])
+            if pred is not None:
+                run[r] = _runs(pred[r], same, which == "fwd")
         return
-    d, p = dijkstra(g, directed=True, indices=[srcs[r] for r in rows], return_predecessors=True)
-    d, p = np.atleast_2d(d), np.atleast_2d(p)
+    res = dijkstra(g, directed=True, indices=[srcs[r] for r in rows], return_predecessors=pred is not None)
+    d, p = (res[0], res[1]) if pred is not None else (res, None)
+    d = np.atleast_2d(d)
     for k, r in enumerate(rows):
         dist[r] = d[k]
-        pred[r] = p[k]
-        run[r] = _runs(p[k], same, which == "fwd")
+        if pred is not None:
+            pred[r] = np.atleast_2d(p)[k]
+            run[r] = _runs(pred[r], same, which == "fwd")
 
 
 _WORKER_JOB: _TreeJob | None = None  # set only inside a forked worker process, by _init_worker
@@ -164,24 +218,21 @@ def _shared_array(shape: tuple[int, int], dtype) -> np.ndarray:
     return np.frombuffer(buf, dtype=dtype, count=int(np.prod(shape))).reshape(shape)
 
 
-def _all_trees(net: Network, src: list[int], dst: list[int], workers: int,
-               contract: bool | None = None) -> tuple[np.ndarray, ...]:
+def _all_trees(net: Network, src: list[int], dst: list[int], workers: int, contract: bool | None = None,
+               with_pred: bool = True) -> dict:
     nv = net.n_vertices
-    same_prev = np.zeros(nv, bool)
-    same_prev[1:] = net.vline[1:] == net.vline[:-1]
-    same_next = np.zeros(nv, bool)
-    same_next[:-1] = same_prev[1:]
     alloc = _shared_array if workers > 1 else (lambda shape, dtype: np.empty(shape, dtype))
     out = {}
     for which, n in (("fwd", len(src)), ("rev", len(dst))):
-        out[which] = (alloc((n, nv), np.float64), alloc((n, nv), np.int32), alloc((n, nv), np.int32))
+        out[which] = ((alloc((n, nv), np.float64), alloc((n, nv), np.int32), alloc((n, nv), np.int32)) if with_pred
+                      else (alloc((n, nv), np.float64), None, None))
     counts = {"fwd": len(src), "rev": len(dst)}
     if contract is None:
         use = {w: n >= CONTRACT_MIN_TREES and nv >= CONTRACT_MIN_VERTICES for w, n in counts.items()}
     else:
         use = dict.fromkeys(counts, contract)
     job = _TreeJob(graph=net.graph, rgraph=net.reversed_graph(), src=tuple(src), dst=tuple(dst),
-                   same_prev=same_prev, same_next=same_next, out=out, contract=use, vline=net.vline, built={})
+                   same=_same_line(net), out=out, contract=use, vline=net.vline, built={})
     tasks = _tasks(counts, use, workers)
     if workers > 1:
         import multiprocessing as mp
@@ -192,7 +243,7 @@ def _all_trees(net: Network, src: list[int], dst: list[int], workers: int,
     else:
         for t in tasks:
             _tree_rows(job, *t)
-    return out["fwd"] + out["rev"]
+    return out
 
 
 def _tasks(counts: dict[str, int], contracted: dict[str, bool], workers: int) -> list[tuple[str, list[int]]]:
@@ -207,7 +258,8 @@ def _tasks(counts: dict[str, int], contracted: dict[str, bool], workers: int) ->
 
 
 def shortest_path_trees(net: Network, vehicle_ids: list[str], target_keys: list[str],
-                        workers: int | None = None, contract: bool | None = None) -> Trees:
+                        workers: int | None = None, contract: bool | None = None,
+                        derive_pred: bool | None = None) -> Trees:
     """2n Dijkstra trees (scipy.sparse.csgraph): forward per vehicle, reversed per target replica.
 
     Large problems (vertices x trees above PARALLEL_MIN_WORK) use both cores: the trees are
@@ -219,10 +271,11 @@ def shortest_path_trees(net: Network, vehicle_ids: list[str], target_keys: list[
 
     A direction with at least CONTRACT_MIN_TREES trees on a large network is searched over the
     contracted graph (contraction.py: half the vertices, same trees up to rounding); ``contract``
-    True/False forces it either way (tests compare the two).
+    True/False forces it either way (tests compare the two). When the predecessors of all trees
+    would take more than PRED_MEMORY_BYTES they are not stored but derived from the distances for the
+    trees a path is read from (``derive_pred`` forces either way).
     """
     import os
-    import threading
 
     src = [net.release_vertex[v] for v in vehicle_ids]
     dst = [net.target_vertex[k] for k in target_keys]
@@ -230,8 +283,13 @@ def shortest_path_trees(net: Network, vehicle_ids: list[str], target_keys: list[
         big = net.n_vertices * (len(src) + len(dst)) >= PARALLEL_MIN_WORK
         alone = threading.active_count() == 1
         workers = min(2, os.cpu_count() or 1) if big and alone and hasattr(os, "fork") else 1
-    fd, fp, fwd_run, rd, rp, rev_run = _all_trees(net, src, dst, workers, contract)
-    for a in (fd, fp, fwd_run, rd, rp, rev_run):
-        a.setflags(write=False)
+    if derive_pred is None:
+        derive_pred = (len(src) + len(dst)) * net.n_vertices * 8 > PRED_MEMORY_BYTES
+    out = _all_trees(net, src, dst, workers, contract, with_pred=not derive_pred)
+    for a in (*out["fwd"], *out["rev"]):
+        if a is not None:
+            a.setflags(write=False)
+    (fd, fp, fwd_run), (rd, rp, rev_run) = out["fwd"], out["rev"]
+    derived = _DerivedTrees(net, {"fwd": src, "rev": dst}, {"fwd": fd, "rev": rd}) if derive_pred else None
     return Trees(net=net, sources=tuple(vehicle_ids), sinks=tuple(target_keys), fwd_dist=fd, fwd_pred=fp,
-                 rev_dist=rd, rev_pred=rp, fwd_run=fwd_run, rev_run=rev_run)
+                 rev_dist=rd, rev_pred=rp, fwd_run=fwd_run, rev_run=rev_run, derived=derived)

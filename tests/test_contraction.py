@@ -100,3 +100,34 @@ def test_trees_in_two_processes_equal_one(monkeypatch):
     for name in ("fwd_dist", "fwd_pred", "rev_dist", "rev_pred", "fwd_run", "rev_run"):
         assert np.array_equal(getattr(one, name), getattr(two, name)), name
     np.testing.assert_allclose(one.fwd_dist, plain.fwd_dist, rtol=1e-12)
+
+
+def test_predecessors_derived_on_demand_give_the_same_paths():
+    """Issue 17 (memory): on very large networks the trees keep only distances; the paths read from them
+    are those of stored predecessors."""
+    sc = parse_scenario(_doc(8, 150))
+    net = build_network(sc, sc.vehicles[0].type, np.random.default_rng(8), n_lines=150)
+    keys = ["t1#0", "t2#0"]
+    stored = shortest_path_trees(net, ["a", "b"], keys, derive_pred=False)
+    derived = shortest_path_trees(net, ["a", "b"], keys, derive_pred=True)
+    assert derived.fwd_pred is None and derived.rev_run is None
+    assert np.array_equal(stored.fwd_dist, derived.fwd_dist) and np.array_equal(stored.rev_dist, derived.rev_dist)
+    rng = np.random.default_rng(0)
+    reach = np.nonzero(np.isfinite(stored.fwd_dist[0] + stored.rev_dist[0]))[0]
+    for p in rng.choice(reach, 40, replace=False):
+        assert list(derived.path_via("a", "t1#0", int(p))) == list(stored.path_via("a", "t1#0", int(p)))
+    for which, rows in (("fwd", 2), ("rev", 2)):
+        for r in range(rows):
+            pa, ra = stored.tree(which, r)
+            pb, rb = derived.tree(which, r)
+            assert np.mean(pa == pb) > 0.999 and np.mean(ra == rb) > 0.999
+
+
+def test_plans_the_same_with_derived_predecessors(monkeypatch):
+    sc = parse_scenario(_doc(9, 150))
+    plain = plan_mission(sc)
+    monkeypatch.setattr(search, "PRED_MEMORY_BYTES", 0)
+    lean = plan_mission(sc)
+    assert [v.target_id for v in lean.vehicles] == [v.target_id for v in plain.vehicles]
+    for a, b in zip(plain.vehicles, lean.vehicles):
+        assert a.via_vertex == b.via_vertex and list(a.vertices) == list(b.vertices)

@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 
+from gcs_planner import coordinate
 from gcs_planner.assign import bottleneck_assignment, cut_off
 from gcs_planner.cli import main
 from gcs_planner.coordinate import (
@@ -102,17 +103,28 @@ def test_closest_through_length_respects_window():
     assert np.isnan(closest_through_length(lp, 102.0, 105.0, 103.0))
 
 
-def test_closest_row_matches_masked_search():
+def test_closest_row_matches_masked_search(monkeypatch):
     rng = np.random.default_rng(7)
     fwd = rng.random(500) * 100
     fwd[::9] = np.inf
     revs = [rng.random(500) * 100 for _ in range(6)]
     revs.append(np.full(500, np.inf))  # a target nothing reaches
+    rev = np.array(revs)
     for lo, hi, goal in ((90.0, 110.0, 100.0), (100.0, 101.0, 95.0), (150.0, 160.0, 155.0), (199.0, 210.0, 150.0)):
-        got = _closest_row(fwd, revs, lo, hi, goal)
-        want = [closest_through_length(fwd + r, lo, hi, goal) for r in revs]
-        assert np.allclose(got, want, equal_nan=True)
+        for chunk in (7, 64, 16384):  # blocks smaller than, around and larger than the arrays
+            monkeypatch.setattr(coordinate, "CLOSEST_CHUNK", chunk)
+            got = _closest_row(fwd, rev, range(len(revs)), lo, hi, goal)
+            want = [closest_through_length(fwd + r, lo, hi, goal) for r in revs]
+            assert np.allclose(got, want, equal_nan=True)
+            got_odd = _closest_row(fwd, rev, [5, 0, 3], lo, hi, goal)  # some rows, in any order
+            assert np.allclose(got_odd, [want[5], want[0], want[3]], equal_nan=True)
     assert np.isnan(got[-1])
+    # equal best lengths in different blocks: that length
+    f = np.full(300, 50.0)
+    r = np.full((1, 300), 100.0)
+    r[0, [20, 150, 299]] = 49.0  # three equal best lengths, in different blocks
+    monkeypatch.setattr(coordinate, "CLOSEST_CHUNK", 64)
+    assert _closest_row(f, r, [0], 0.0, 1000.0, 99.0) == [99.0]
 
 
 def test_prolongation_matrix_uses_closest_network_path():
