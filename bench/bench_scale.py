@@ -6,6 +6,10 @@ the bare cost of its 2n Dijkstra trees measured on the same network in the same 
     python3 bench/bench_scale.py [--write]   (--write: docs/benchmarks.md section "scale" and
                                               docs/scale.png)
 
+Last, the 24-aircraft layout made infeasible (safety distance 4000 m) is planned with the whole
+fallback schedule (1000, 1500, 2000 lines): time and peak RSS of the planning process and of its
+tree workers.
+
 Columns: vertices, edges, attempts (fallbacks), network / trees / rest seconds, plan total, the bare
 Dijkstra time of the final network's 2n trees, compute / bare-Dijkstra ratio (search + assign +
 coordinate over bare trees), peak RSS.
@@ -59,13 +63,38 @@ def child(n: int, lines: int) -> None:
                       + resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}))
 
 
+def fallback_child() -> None:
+    from scenarios import fleet_doc
+
+    from gcs_planner.coordinate import plan_mission
+    from gcs_planner.errors import InfeasibleError
+    from gcs_planner.scenario import parse_scenario
+
+    doc = fleet_doc(24, 1000)
+    doc["mission"]["safety_distance_m"] = 4000
+    sc = parse_scenario(doc)
+    t0 = time.perf_counter()
+    try:
+        plan_mission(sc)
+        attempts, ok = None, True
+    except InfeasibleError as e:
+        attempts, ok = len(e.attempts), False
+    print(json.dumps({"ok": ok, "attempts": attempts, "s": time.perf_counter() - t0,
+                      "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                      "workers_rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--write", action="store_true")
     ap.add_argument("--child", nargs=2, type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--fallback-child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
         child(*a.child)
+        return 0
+    if a.fallback_child:
+        fallback_child()
         return 0
     rows = []
     for lines in (300, 600, 1000):
@@ -91,6 +120,14 @@ def main() -> int:
         lines_out.append(f"| {r['n']} | {r['lines']} | {r['vertices']:,} | {r['edges']:,} | {r['attempts']} | "
                          f"{r['network_s']:.2f} | {r['search_s']:.2f} | {r['rest_s']:.2f} | {r['total_s']:.2f} | "
                          f"{r['bare_dijkstra_s']:.2f} | {r['ratio']:.2f} | {r['rss_mb']:.0f} |")
+    out = subprocess.run([sys.executable, __file__, "--fallback-child"], capture_output=True, text=True,
+                         check=True).stdout
+    fb = json.loads(out.strip().splitlines()[-1])
+    print(fb, file=sys.stderr, flush=True)
+    lines_out += ["", f"Infeasible 24-aircraft case (safety distance 4000 m) through the whole fallback schedule "
+                  f"(1000, 1500 and 2000 lines): {'feasible?!' if fb['ok'] else str(fb['attempts']) + ' attempts'}, "
+                  f"{fb['s']:.0f} s, peak RSS {fb['rss_mb']:.0f} MB in the planning process and "
+                  f"{fb['workers_rss_mb']:.0f} MB in a tree worker (pages shared with it counted in both)."]
     text = "\n".join(lines_out)
     print(text)
     if a.write:
