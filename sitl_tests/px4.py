@@ -49,8 +49,9 @@ def _link_dir(binary: Path) -> Path:
 
 
 class PX4:
-    def __init__(self, instance: int, bin_dir: Path, etc_dir: Path) -> None:
+    def __init__(self, instance: int, bin_dir: Path, etc_dir: Path, speedup: float = 1.0) -> None:
         self.instance = instance
+        self.speedup = speedup
         self.sysid = instance + 1
         self.bin_dir, self.etc_dir = bin_dir, etc_dir
         self.workdir = Path(tempfile.mkdtemp(prefix=f"gcs-px4-{instance}-"))
@@ -63,11 +64,17 @@ class PX4:
     def url(self, local_port: int) -> str:
         return f"udpout:127.0.0.1:{self.port}?local_port={local_port}"
 
+    def onboard_url(self, local_port: int) -> str:
+        """PX4's second (onboard/API) MAVLink instance, 127.0.0.1:14580 + N: telemetry beside the GCS link."""
+        return f"udpout:127.0.0.1:{14580 + self.instance}?local_port={local_port}"
+
     def start(self) -> PX4:
         sock = Path(tempfile.gettempdir()) / f"px4-sock-{self.instance}"
         if sock.exists():
             sock.unlink()
         env = dict(os.environ, PX4_SIM_MODEL="sihsim_airplane", PX4_SIMULATOR="sihsim")
+        if self.speedup != 1.0:  # lockstep: the vehicle's own clock (time_boot_ms) runs this much faster
+            env["PX4_SIM_SPEED_FACTOR"] = f"{self.speedup:g}"
         self.log = open(self.workdir / "px4.log", "wb")  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen([str(self.bin_dir / "px4"), "-i", str(self.instance), "-d", str(self.etc_dir)],
                                      cwd=self.workdir, env=env, stdin=subprocess.DEVNULL, stdout=self.log,
@@ -107,11 +114,11 @@ class PX4:
 
 
 class PX4Fleet:
-    def __init__(self, n: int, first: int = 0) -> None:
+    def __init__(self, n: int, first: int = 0, speedup: float = 1.0) -> None:
         binary = Path(px4_binary()).resolve()
         self.bin_dir = _link_dir(binary)
         etc = binary.parent.parent / "etc"
-        self.vehicles = [PX4(first + k, self.bin_dir, etc) for k in range(n)]
+        self.vehicles = [PX4(first + k, self.bin_dir, etc, speedup) for k in range(n)]
 
     def __enter__(self) -> PX4Fleet:
         try:
@@ -136,24 +143,37 @@ class PX4Fleet:
 def set_int_param(url: str, sysid: int, name: str, value: int, timeout_s: float = 10.0) -> int:
     """PARAM_SET of an INT32 parameter the way PX4 encodes integers (byte-wise in the float field);
     returns the value PX4 confirms."""
+    return int(set_params(url, sysid, {name: value}, timeout_s)[name])
+
+
+def set_params(url: str, sysid: int, values: dict[str, int | float], timeout_s: float = 10.0) -> dict[str, float]:
+    """PARAM_SET of each parameter (a Python int as INT32, byte-wise as PX4 wants it; a float as REAL32)
+    over one link; returns the values PX4 confirms."""
     from pymavlink.dialects.v20 import common as mav
 
     from gcs_planner.mavlink.link import Link, param_value
 
     link = Link(url)
+    out: dict[str, float] = {}
     try:
         link.heartbeat(timeout_s, sysid)
-        raw = struct.unpack("<f", struct.pack("<i", value))[0]
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            link.send(mav.MAVLink_param_set_message(sysid, 1, name.encode(), raw, mav.MAV_PARAM_TYPE_INT32))
-            t1 = time.monotonic() + 1.0
-            while time.monotonic() < t1:
-                m = link.recv(0.2)
-                if m is not None and m.get_type() == "PARAM_VALUE":
-                    pid = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
-                    if pid.rstrip("\x00") == name:
-                        return int(param_value(m, True))
-        raise TimeoutError(f"PX4 {sysid}: no PARAM_VALUE for {name}")
+        for name, value in values.items():
+            is_int = isinstance(value, int)
+            raw = struct.unpack("<f", struct.pack("<i", value))[0] if is_int else float(value)
+            kind = mav.MAV_PARAM_TYPE_INT32 if is_int else mav.MAV_PARAM_TYPE_REAL32
+            end = time.monotonic() + timeout_s
+            while name not in out and time.monotonic() < end:
+                link.send(mav.MAVLink_param_set_message(sysid, 1, name.encode(), raw, kind))
+                t1 = time.monotonic() + 1.0
+                while time.monotonic() < t1:
+                    m = link.recv(0.2)
+                    if m is not None and m.get_type() == "PARAM_VALUE":
+                        pid = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
+                        if pid.rstrip("\x00") == name:
+                            out[name] = param_value(m, is_int)
+                            break
+            if name not in out:
+                raise TimeoutError(f"PX4 {sysid}: no PARAM_VALUE for {name}")
+        return out
     finally:
         link.close()
