@@ -177,3 +177,15 @@ def set_params(url: str, sysid: int, values: dict[str, int | float], timeout_s: 
         return out
     finally:
         link.close()
+
+
+def get_params(url: str, sysid: int, names: list[str], timeout_s: float = 10.0) -> dict[str, float | None]:
+    """The current values of float parameters (None for one PX4 does not answer)."""
+    from gcs_planner.mavlink.link import Link, read_param
+
+    link = Link(url)
+    try:
+        hb = link.heartbeat(timeout_s, sysid)
+        return {n: read_param(link, sysid, hb.get_srcComponent(), n) for n in names}
+    finally:
+        link.close()

@@ -29,7 +29,7 @@ from gcs_planner.scenario import load_scenario
 from gcs_planner.sim.flight import planned_paths_of
 
 from .conftest import free_udp_port
-from .px4 import PX4Fleet, set_params
+from .px4 import PX4Fleet, get_params, set_params
 from .sitl_flight import _arrival, _msg_interval, measure
 
 PX4_HOME = (8.545594, 47.397742, 489.0)  # lon, lat, m AMSL: where every SIH instance starts
@@ -40,6 +40,7 @@ PX4_PARAMS: dict[str, int | float] = {
     "FW_AIRSPD_TRIM": 25.0,
     "FW_AIRSPD_MIN": 12.0,
 }
+PATH_PARAMS = ["NAV_ACC_RAD", "NPFG_PERIOD", "NPFG_DAMPING", "FW_R_LIM", "FW_AIRSPD_TRIM"]  # recorded with each flight
 MAV_CMD_NAV_TAKEOFF = 22
 GLOBAL_POSITION_INT_ID = 33
 VFR_HUD_ID = 74
@@ -59,7 +60,7 @@ def px4_flown_mission(items: list[MissionItem], release: tuple[float, float], he
             MissionItem(command=16, frame=3, x=float(near[1]), y=float(near[0]), z=alt_m), *items]
 
 
-def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 3500.0, lead_in_m: float = 1000.0,
+def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m: float = 1000.0,
                 params: dict[str, int | float] | None = None, first_instance: int = 0, timeout_s: float = 600.0,
                 log=print) -> dict:
     """Fly a plan directory (planned with ``--firmware px4``) in PX4 SITL; see the module docstring."""
@@ -78,6 +79,7 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 3500.0, lead_in_m
     with PX4Fleet(len(vids), first=first_instance, speedup=speedup) as fleet:
         gcs = {vid: v.url(free_udp_port()) for vid, v in zip(vids, fleet.vehicles)}
         confirmed = {vid: set_params(gcs[vid], v.sysid, params or PX4_PARAMS) for vid, v in zip(vids, fleet.vehicles)}
+        path_params = get_params(gcs[vids[0]], fleet.vehicles[0].sysid, PATH_PARAMS)
         t0 = time.monotonic()
         up = fleet_upload([(vid, gcs[vid], items, (PX4_HOME[1], PX4_HOME[0], PX4_HOME[2])) for vid, items in jobs],
                           ProtocolConfig(), {}, None, heartbeat_s=10)
@@ -103,9 +105,6 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 3500.0, lead_in_m
             finally:
                 link.close()
 
-        recorders = [threading.Thread(target=record, args=(vid, v), daemon=True) for vid, v in zip(vids, fleet.vehicles)]
-        for t in recorders:
-            t.start()
         barrier = threading.Barrier(len(vids))
         starts: dict[str, dict] = {}
 
@@ -125,9 +124,14 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 3500.0, lead_in_m
         for t in th:
             t.join()
         if not all(s.get("ok") for s in starts.values()):
-            stop.set()
             raise RuntimeError(f"start failed: {starts}")
         log(f"started: {starts}")
+        # recording starts after the start: its parsing would delay the start links past their COMMAND_ACKs
+        # (at 5x the ground-station link alone brings ~1,700 messages a second per vehicle); the release
+        # points are minutes of flight away
+        recorders = [threading.Thread(target=record, args=a, daemon=True) for a in zip(vids, fleet.vehicles)]
+        for t in recorders:
+            t.start()
         end = time.monotonic() + timeout_s
         done: set[str] = set()
         while time.monotonic() < end and len(done) < len(vids):
@@ -142,7 +146,8 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 3500.0, lead_in_m
         wall = time.monotonic() - t0
     hud4 = {vid: [(t, a, g, float("nan"), float("nan")) for t, a, g in h] for vid, h in hud.items()}
     res = measure(sc, summary, planned_paths_of(d, sc), samples, hud4)
-    return res | {"wall_s": round(wall, 1), "speedup": speedup, "params": confirmed, "tracks": samples}
+    return res | {"wall_s": round(wall, 1), "speedup": speedup, "params": confirmed, "path_params": path_params,
+                  "tracks": samples}
 
 
 def _shift(obj, dlon: float, dlat: float):
@@ -153,12 +158,18 @@ def _shift(obj, dlon: float, dlat: float):
     return obj
 
 
-def near_px4_home(doc: dict, east_m: float = 3000.0) -> dict:
-    """A scenario moved so that its first vehicle's release point lies ``east_m`` east of the SIH start
-    point, with the ground there as home altitude (489 m AMSL: the EAS the plan commands depends on it)."""
+def near_px4_home(doc: dict, lead_m: float = 2500.0) -> dict:
+    """A scenario moved so that the mean of its vehicles' lead-in start points (``lead_m`` behind each
+    release point) is 1 km north of the SIH start point, with the ground there as home altitude (489 m
+    AMSL: the EAS the plan commands depends on it)."""
     doc = json.loads(json.dumps(doc))
-    lon0, lat0 = next(f["geometry"]["coordinates"] for f in doc["features"] if f["properties"]["kind"] == "vehicle")
-    lon1, lat1, _ = GEOD.fwd(PX4_HOME[0], PX4_HOME[1], 90.0, east_m)
+    starts = []
+    for f in doc["features"]:
+        if f["properties"]["kind"] == "vehicle":
+            lon, lat = f["geometry"]["coordinates"][:2]
+            starts.append(GEOD.fwd(lon, lat, f["properties"]["heading_deg"] + 180.0, lead_m)[:2])
+    lon0, lat0 = (sum(s[0] for s in starts) / len(starts), sum(s[1] for s in starts) / len(starts))
+    lon1, lat1, _ = GEOD.fwd(PX4_HOME[0], PX4_HOME[1], 0.0, 1000.0)
     for f in doc["features"]:
         f["geometry"]["coordinates"] = _shift(f["geometry"]["coordinates"], lon1 - lon0, lat1 - lat0)
     doc["mission"]["home_alt_amsl_m"] = PX4_HOME[2]

@@ -1,0 +1,53 @@
+"""Issue 19: a 25 m/s plan made with ``--firmware px4`` flown in PX4 SITL (SIH airplane) arrives on time,
+apart and on track, and the project's fixed-wing model predicts the same flight."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from gcs_planner.cli import main
+from gcs_planner.sim import simulate_dir
+
+from .conftest import ROOT
+from .px4 import requires_px4
+from .px4_flight import PX4_PARAMS, fly_dir_px4, near_px4_home
+
+pytestmark = requires_px4
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory):
+    d = tmp_path_factory.mktemp("px4flight")
+    doc = near_px4_home(json.loads((ROOT / "missions" / "uav25.geojson").read_text()))
+    (d / "uav25-px4.geojson").write_text(json.dumps(doc))
+    assert main(["plan", str(d / "uav25-px4.geojson"), "--out", str(d / "plan"), "--firmware", "px4",
+                 "--no-plots", "-q"]) == 0
+    return d / "plan", fly_dir_px4(d / "plan", speedup=5.0)
+
+
+def test_px4_flies_the_plan_on_time_and_apart(flown):
+    d, res = flown
+    summary = json.loads((d / "summary.json").read_text())
+    print(json.dumps({k: v for k, v in res.items() if k != "tracks"}, indent=1))
+    assert set(res["vehicles"]) == {"a1", "a2", "a3"}
+    for vid, r in res["vehicles"].items():
+        assert r["flown_s"] is not None, f"{vid} never crossed its release and target lines"
+        assert abs(r["error_s"]) <= 1.0, (vid, r)
+        assert r["max_cross_track_m"] < 15.0, (vid, r)
+        assert r["planned_s"] == pytest.approx(summary["mission_time_s"], abs=0.01)
+    assert res["fleet"]["min_separation_m"] >= summary["safety_distance_m"]
+    # the parameters the flight depends on were really set
+    for got in res["params"].values():
+        assert got["SIH_T_MAX"] == PX4_PARAMS["SIH_T_MAX"] and got["MIS_TKO_LAND_REQ"] == 0
+    assert res["path_params"]["NAV_ACC_RAD"] is not None
+
+
+def test_the_model_predicts_the_px4_flight(flown):
+    """The project's fixed-wing model (simulate) flies the same files to within 0.5 s of PX4 per vehicle."""
+    d, res = flown
+    sim, _ = simulate_dir(d)
+    for vid, r in res["vehicles"].items():
+        got = sim.doc["vehicles"][vid]
+        assert abs(got["error_s"] - r["error_s"]) <= 0.5, (vid, got, r)
