@@ -339,7 +339,9 @@ LANDING_REQUIRED = (2, 3)  # MIS_TKO_LAND_REQ values that demand a landing
 
 
 def px4_landing_requirement(link: Link, ts: int, tc: int) -> int | None:
-    req = read_param(link, ts, tc, "MIS_TKO_LAND_REQ", bytewise=True)
+    # patient: behind a busy telemetry stream (PX4's ground-station link sends hundreds of messages a second,
+    # more in a sped-up simulation) the answer can take longer than a second to be read
+    req = read_param(link, ts, tc, "MIS_TKO_LAND_REQ", tries=4, timeout_s=2.0, bytewise=True)
     return None if req is None else int(round(req))
 
 
