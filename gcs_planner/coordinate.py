@@ -190,16 +190,36 @@ def replica_columns(sc: Scenario) -> list[tuple[str, int, str]]:
     return cols
 
 
-def candidate_order(lp: np.ndarray, goal: float, lo: float, hi: float) -> np.ndarray:
-    """Vertices whose through-length lies in [lo, hi], one per distinct length, closest to ``goal`` first."""
-    ok = np.nonzero((lp >= lo) & (lp <= hi))[0]
+def candidate_order(lp: np.ndarray, goal: float, lo: float, hi: float, limit: int | None = None) -> np.ndarray:
+    """Vertices whose through-length lies in [lo, hi], one per distinct length (rounded to 1e-6 m; the
+    lowest vertex of each), closest to ``goal`` first; with ``limit``, only the first ``limit`` of them.
+
+    With a limit much smaller than the window, only the vertices within some distance D of the goal
+    are ordered: every length group whose representative lies more than 2e-6 m inside D has all its
+    members inside D (a group spans less than 1e-6 m), so those groups are exactly the first ones of
+    the full order. D grows until there are ``limit`` of them (or the window is exhausted).
+    """
+    ok = np.flatnonzero((lp >= lo) & (lp <= hi))
+    if limit is not None and len(ok) > 16 * limit:
+        d = np.abs(lp[ok] - goal)
+        m = 8 * limit
+        while m < len(ok):
+            dd = np.partition(d, m)[m]
+            inner = _distinct_closest(lp, ok[d < dd], goal)
+            inner = inner[np.abs(lp[inner] - goal) < dd - 2e-6]
+            if len(inner) >= limit:
+                return inner[:limit]
+            m *= 4
+    out = _distinct_closest(lp, ok, goal)
+    return out if limit is None else out[:limit]
+
+
+def _distinct_closest(lp: np.ndarray, ok: np.ndarray, goal: float) -> np.ndarray:
     if len(ok) == 0:
         return ok
-    key = np.round(lp[ok], 6)
-    _, first = np.unique(key, return_index=True)
+    _, first = np.unique(np.round(lp[ok], 6), return_index=True)
     ok = ok[first]
-    order = np.argsort(np.abs(lp[ok] - goal), kind="stable")
-    return ok[order]
+    return ok[np.argsort(np.abs(lp[ok] - goal), kind="stable")]
 
 
 def sequential_times(shortest_times: list[float], delays: tuple[float, ...],
@@ -252,7 +272,7 @@ def path_timing(pts: dict, wind_xy: np.ndarray) -> PathTiming:
 
 def closest_through_length(lp: np.ndarray, lo: float, hi: float, goal: float) -> float:
     """The through-length in [lo, hi] closest to ``goal`` (nan if there is none): the first candidate."""
-    first = candidate_order(lp, goal, lo, hi)[:1]
+    first = candidate_order(lp, goal, lo, hi, limit=1)
     return float(lp[first[0]]) if len(first) else float("nan")
 
 
@@ -336,7 +356,7 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
     wind = sc.mission.wind
     w_xy = trees.net.wind_xy
     lo, hi, goal = _window(t_req, vtype, wind.speed_mps)
-    cands = candidate_order(lp, goal, lo, hi)
+    cands = candidate_order(lp, goal, lo, hi, limit=budget)
     if len(cands) == 0:
         if w_xy is None:
             return Conflict(vid, f"{vid}: no network path of length {lo:.0f}..{hi:.0f} m to {key.split('#')[0]}",

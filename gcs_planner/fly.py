@@ -271,6 +271,14 @@ class SpeedCommander:
                              f"({self.lo_eas:.2f} > {self.hi_eas:.2f} m/s)")
 
 
+def wind_from_ned(north_mps: float, east_mps: float) -> tuple[float, float] | None:
+    """PX4's WIND_COV (the air's velocity toward north and east) as (direction it comes from, speed);
+    None while PX4 has no estimate (NaN)."""
+    if not (math.isfinite(north_mps) and math.isfinite(east_mps)):
+        return None
+    return (math.degrees(math.atan2(east_mps, north_mps)) + 180.0) % 360.0, math.hypot(north_mps, east_mps)
+
+
 def wind_xy_from_message(direction_deg: float, speed: float, frame) -> np.ndarray:
     """ArduPilot's WIND message (direction the wind comes from, speed) as a local vector."""
     return local_wind_vector(Wind(float(direction_deg) % 360.0, max(float(speed), 0.0)), frame)

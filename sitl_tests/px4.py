@@ -189,3 +189,28 @@ def get_params(url: str, sysid: int, names: list[str], timeout_s: float = 10.0) 
         return {n: read_param(link, sysid, hb.get_srcComponent(), n) for n in names}
     finally:
         link.close()
+
+
+# what PX4 SITL's ground-station link streams at 50 Hz (20 Hz, 10 Hz) as started by px4-rc.mavlink
+SITL_GCS_STREAMS = {"POSITION_TARGET_LOCAL_NED": 85, "LOCAL_POSITION_NED": 32, "GLOBAL_POSITION_INT": 33,
+                    "ATTITUDE": 30, "ATTITUDE_QUATERNION": 31, "ATTITUDE_TARGET": 83, "SERVO_OUTPUT_RAW": 36,
+                    "RC_CHANNELS": 65, "OPTICAL_FLOW_RAD": 106}
+
+
+def quiet_streams(url: str, sysid: int, hz: float = 2.0) -> None:
+    """Turn the SITL ground-station link's high-rate streams down to ``hz`` (on the vehicle clock).
+    Sped up five times, they bring ~1,700 messages a second per vehicle; Python clients reading three
+    such links on two busy cores read COMMAND_ACKs seconds late (measured: ARM and MISSION_START
+    reported unacknowledged although accepted)."""
+    from pymavlink.dialects.v20 import common as mav
+
+    from gcs_planner.mavlink.link import Link
+
+    link = Link(url)
+    try:
+        link.heartbeat(10, sysid)
+        for mid in SITL_GCS_STREAMS.values():
+            link.send(mav.MAVLink_command_long_message(sysid, 1, 511, 0, mid, 1e6 / hz, 0, 0, 0, 0, 0))
+            time.sleep(0.02)
+    finally:
+        link.close()

@@ -29,7 +29,7 @@ from gcs_planner.scenario import load_scenario
 from gcs_planner.sim.flight import planned_paths_of
 
 from .conftest import free_udp_port
-from .px4 import PX4Fleet, get_params, set_params
+from .px4 import PX4Fleet, get_params, quiet_streams, set_params
 from .sitl_flight import _arrival, _msg_interval, measure
 
 PX4_HOME = (8.545594, 47.397742, 489.0)  # lon, lat, m AMSL: where every SIH instance starts
@@ -80,6 +80,8 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
         gcs = {vid: v.url(free_udp_port()) for vid, v in zip(vids, fleet.vehicles)}
         confirmed = {vid: set_params(gcs[vid], v.sysid, params or PX4_PARAMS) for vid, v in zip(vids, fleet.vehicles)}
         path_params = get_params(gcs[vids[0]], fleet.vehicles[0].sysid, PATH_PARAMS)
+        for vid, v in zip(vids, fleet.vehicles):
+            quiet_streams(gcs[vid], v.sysid)
         t0 = time.monotonic()
         up = fleet_upload([(vid, gcs[vid], items, (PX4_HOME[1], PX4_HOME[0], PX4_HOME[2])) for vid, items in jobs],
                           ProtocolConfig(), {}, None, heartbeat_s=10)

@@ -417,3 +417,22 @@ def test_heterogeneous_fleet_plans(tmp_path):
     b = plan.vehicle("b")
     assert 45 * 0.9 <= b.speed_mps <= 45 * 1.1
     assert abs(plan.vehicle("a").arrival_time_s - b.arrival_time_s) < 1e-6
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_candidate_order_with_a_limit_is_the_start_of_the_full_order(seed):
+    """Issue 17: the partial ordering (only vertices near the goal sorted) gives exactly the first
+    ``limit`` candidates of the full one, duplicates and lengths on the 1e-6 rounding edge included."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(3000, 20000))
+    base = rng.uniform(900.0, 1100.0, n // 4)
+    lp = np.concatenate([base, base, base + rng.choice([0.0, 4.9e-7, 5.1e-7, -5e-7, 1e-6], len(base)),
+                         rng.uniform(800.0, 1200.0, n - 3 * len(base))])
+    lp[rng.random(len(lp)) < 0.05] = np.inf
+    rng.shuffle(lp)
+    goal, lo, hi = float(rng.uniform(950, 1050)), 930.0, 1080.0
+    full = candidate_order(lp, goal, lo, hi)
+    for limit in (1, 7, 50, 150):
+        got = candidate_order(lp, goal, lo, hi, limit=limit)
+        assert np.array_equal(got, full[:limit]), limit
+    assert len(candidate_order(lp, goal, 1e5, 2e5, limit=5)) == 0

@@ -27,6 +27,7 @@ from ..fly import (
     line_coords,
     needed_airspeed,
     remaining_timing,
+    wind_from_ned,
     wind_xy_from_message,
 )
 from ..trajectory import shared_target_exemption
@@ -34,8 +35,9 @@ from .link import Link, result_text
 
 MAV_CMD_DO_CHANGE_SPEED = 178
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
-STREAMS_HZ = {33: 10.0, 74: 4.0, 168: 1.0}  # GLOBAL_POSITION_INT, VFR_HUD, WIND
-AIRSPEED_PARAMS = {"AIRSPEED_MIN": "lo", "AIRSPEED_MAX": "hi", "ARSPD_FBW_MIN": "lo", "ARSPD_FBW_MAX": "hi"}
+STREAMS_HZ = {33: 10.0, 74: 4.0, 168: 1.0, 231: 1.0}  # GLOBAL_POSITION_INT, VFR_HUD, WIND (ArduPilot), WIND_COV (PX4)
+AIRSPEED_PARAMS = {"AIRSPEED_MIN": "lo", "AIRSPEED_MAX": "hi", "ARSPD_FBW_MIN": "lo", "ARSPD_FBW_MAX": "hi",
+                   "FW_AIRSPD_MIN": "lo", "FW_AIRSPD_MAX": "hi"}  # ArduPlane's (new, old names) and PX4's
 ACK_TIMEOUT_S = 1.5  # host seconds
 RELEASE_LATERAL_M = 500.0
 
@@ -191,6 +193,10 @@ class VehicleFollower(threading.Thread):
             self.tas = self.air.eas_to_tas(float(m.airspeed), self.st.track.alt_amsl_m) if m.airspeed > 0 else None
         elif t == "WIND":
             st.wind.from_wind_message(wind_xy_from_message(m.direction, m.speed, self.sc.frame))
+        elif t == "WIND_COV":  # PX4's estimate
+            w = wind_from_ned(float(m.wind_x), float(m.wind_y))
+            if w is not None:
+                st.wind.from_wind_message(wind_xy_from_message(*w, self.sc.frame))
         elif t == "COMMAND_ACK" and int(m.command) == MAV_CMD_DO_CHANGE_SPEED and self.pending is not None:
             code = int(m.result)
             self.pending["result"] = result_text(code)
