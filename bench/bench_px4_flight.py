@@ -9,8 +9,8 @@ home altitude 489 m, the standard atmosphere SIH flies in): plan with ``--firmwa
 timing), fly with one PX4 instance per aircraft (sitl_tests/px4_flight.py: SIH_T_MAX 20, FW_AIRSPD_MAX
 32, FW_AIRSPD_TRIM 25; take-off at the common start point, a 2.5 km lead-in, then the plan's items;
 times on the vehicles' own clocks), and fly the same files in the project's model, once with its
-defaults (ArduPlane's L1 17 s, WP_RADIUS 90 m) and once with PX4's path-following period and acceptance
-radius (NPFG_PERIOD 10, NPFG_DAMPING 0.7, NAV_ACC_RAD 10). Prints per vehicle flown - planned (SITL and
+defaults (ArduPlane's L1 17 s, WP_RADIUS 90 m) and once with ``simulate --autopilot px4``'s settings
+(sim/timing.px4_params: fitted to these flights). Prints per vehicle flown - planned (SITL and
 model), cross-track and the aligned separation; ``--write`` puts the table into docs/results.md
 (section "px4-flight").
 """
@@ -34,7 +34,8 @@ def main() -> int:
     from sections import replace_section
 
     from gcs_planner.cli import main as cli
-    from gcs_planner.sim import AutopilotParams, simulate_dir
+    from gcs_planner.sim import simulate_dir
+    from gcs_planner.sim.timing import px4_params
     from sitl_tests.px4 import px4_binary
     from sitl_tests.px4_flight import fly_dir_px4, near_px4_home
 
@@ -45,7 +46,7 @@ def main() -> int:
     if px4_binary() is None:
         print("set PX4_SITL to the PX4 SITL binary (bin/px4)", file=sys.stderr)
         return 2
-    px4_like = AutopilotParams(l1_period_s=10.0, l1_damping=0.7, wp_radius_m=10.0)
+    px4_like = px4_params()
     rows, worst, wall, path_params = [], {}, [], None
     with tempfile.TemporaryDirectory() as tmp:
         for name in SCENARIOS:
@@ -80,8 +81,9 @@ def main() -> int:
            "(geometric timing, no autopilot model). Every aircraft takes off there, runs in 2.5 km along its release "
            "heading, then flies the plan's items. *Flown* is the time from crossing the release line to crossing the "
            "target line; *model* is the project's fixed-wing model flying the same files with its defaults "
-           "(ArduPlane's L1 period 17 s, WP_RADIUS 90 m), *model (PX4)* with PX4's period and acceptance radius "
-           "(10 s, 0.7, 10 m).", "",
+           "(ArduPlane's L1 period 17 s, WP_RADIUS 90 m), *model (PX4)* with `simulate --autopilot px4` (period 12 s, "
+           "damping 0.7, acceptance radius 10 m, roll time constant 0.25 s: fitted to these six flights, so this "
+           "column shows the fit, not a prediction).", "",
            "| scenario | vehicle | planned s | flown s | flown − planned s | model − planned s | "
            "model (PX4) − planned s | max / mean cross-track m |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, vid, planned, flown, e, m1, m2, xmax, xmean in rows:

@@ -9,6 +9,7 @@ import pytest
 
 from gcs_planner.cli import main
 from gcs_planner.sim import simulate_dir
+from gcs_planner.sim.timing import px4_params
 
 from .conftest import ROOT
 from .px4 import requires_px4
@@ -45,9 +46,10 @@ def test_px4_flies_the_plan_on_time_and_apart(flown):
 
 
 def test_the_model_predicts_the_px4_flight(flown):
-    """The project's fixed-wing model (simulate) flies the same files to within 0.5 s of PX4 per vehicle."""
+    """The project's fixed-wing model with its PX4 settings (simulate --autopilot px4) flies the same files to
+    within 0.5 s of PX4 per vehicle."""
     d, res = flown
-    sim, _ = simulate_dir(d)
+    sim, _ = simulate_dir(d, params=px4_params())
     for vid, r in res["vehicles"].items():
         got = sim.doc["vehicles"][vid]
         assert abs(got["error_s"] - r["error_s"]) <= 0.5, (vid, got, r)

@@ -149,3 +149,28 @@ def test_simulate_writes_flight_png(flown, tmp_path):
     shutil.copytree(d, t)
     assert main(["simulate", str(t), "-q"]) == 0
     assert (t / "flight.png").stat().st_size > 20_000
+
+
+@pytest.mark.parametrize("extra,want", [([], (17.0, 0.75, 90.0, 0.5)),
+                                        (["--autopilot", "px4"], (12.0, 0.7, 10.0, 0.25)),
+                                        (["--autopilot", "px4", "--wp-radius", "30", "--l1-period", "14"],
+                                         (14.0, 0.7, 30.0, 0.25))])
+def test_simulate_autopilot_presets(flown, tmp_path, extra, want, monkeypatch):
+    """Issue 19: `simulate --autopilot px4` flies with the settings fitted to PX4 SITL; explicit options win."""
+    from gcs_planner.sim import flight
+
+    seen = {}
+    real = flight.simulate_missions
+
+    def spy(sc, missions, assigned, params, *a, **kw):
+        seen["p"] = params
+        return real(sc, missions, assigned, params, *a, **kw)
+
+    monkeypatch.setattr(flight, "simulate_missions", spy)
+    d, _ = flown["fig8"]
+    t = tmp_path / "preset"
+    shutil.copytree(d, t)
+    assert main(["simulate", str(t), "--no-plots", "-q", *extra]) == 0
+    st = json.loads((t / "flight.json").read_text())["settings"]
+    assert (st["l1_period_s"], st["l1_damping"], st["wp_radius_m"]) == want[:3]
+    assert seen["p"].roll_time_constant_s == want[3]

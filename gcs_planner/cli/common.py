@@ -79,9 +79,12 @@ def add_wind_option(sp: argparse.ArgumentParser, what: str) -> None:
                          "scenario's mission.wind)")
 
 
-def add_l1_options(sp: argparse.ArgumentParser) -> None:
-    """The autopilot's L1 settings: turn anticipation when planning, guidance when simulating."""
-    sp.add_argument("--l1-period", type=float, default=17.0, metavar="S",
-                    help="the autopilot's NAVL1_PERIOD (default 17, ArduPlane's)")
-    sp.add_argument("--l1-damping", type=float, default=0.75, metavar="D",
-                    help="the autopilot's NAVL1_DAMPING (default 0.75)")
+def add_l1_options(sp: argparse.ArgumentParser, preset: bool = False) -> None:
+    """The autopilot's L1 settings: turn anticipation when planning, guidance when simulating (``preset``:
+    the default comes from --autopilot)."""
+    sp.add_argument("--l1-period", type=float, default=None if preset else 17.0, metavar="S",
+                    help="the autopilot's NAVL1_PERIOD (default: " + ("the --autopilot's, 17 for ArduPlane" if preset
+                                                                       else "17, ArduPlane's") + ")")
+    sp.add_argument("--l1-damping", type=float, default=None if preset else 0.75, metavar="D",
+                    help="the autopilot's NAVL1_DAMPING (default: " + ("the --autopilot's, 0.75 for ArduPlane"
+                                                                        if preset else "0.75") + ")")

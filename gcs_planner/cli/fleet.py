@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -14,9 +15,12 @@ from .common import add_l1_options, add_wind_option, wind_arg
 
 def cmd_simulate(args, out) -> int:
     from ..sim import AutopilotParams, simulate_dir
+    from ..sim.timing import px4_params
 
-    params = AutopilotParams(l1_period_s=args.l1_period, l1_damping=args.l1_damping, wp_radius_m=args.wp_radius,
-                             speed_time_constant_s=args.speed_tau, dt_s=args.dt)
+    base = px4_params() if args.autopilot == "px4" else AutopilotParams()
+    given = {"l1_period_s": args.l1_period, "l1_damping": args.l1_damping, "wp_radius_m": args.wp_radius}
+    params = dataclasses.replace(base, speed_time_constant_s=args.speed_tau, dt_s=args.dt,
+                                 **{k: v for k, v in given.items() if v is not None})
     d = Path(args.dir)
     if d.is_dir():
         from ..manifest import checked_dir
@@ -322,8 +326,12 @@ def add_fleet_commands(add) -> None:
     sp.add_argument("--arrival-tol", type=float, default=1.0, metavar="S",
                     help="allowed flown-minus-planned arrival error (default 1 s)")
 
-    add_l1_options(sp)
-    sp.add_argument("--wp-radius", type=float, default=90.0, metavar="M", help="WP_RADIUS (default 90)")
+    sp.add_argument("--autopilot", choices=["ardupilot", "px4"], default="ardupilot",
+                    help="whose path following to model: ardupilot (L1 17 s, 0.75, WP_RADIUS 90) or px4 "
+                         "(fitted to PX4 SITL flights: period 12 s, damping 0.7, acceptance radius 10 m, faster roll)")
+    add_l1_options(sp, preset=True)
+    sp.add_argument("--wp-radius", type=float, default=None, metavar="M",
+                    help="WP_RADIUS / NAV_ACC_RAD (default: the --autopilot's, 90 for ArduPlane)")
     sp.add_argument("--speed-tau", type=float, default=2.0, metavar="S",
                     help="time constant of the airspeed response (default 2 s)")
     sp.add_argument("--dt", type=float, default=0.05, metavar="S", help="integration step (default 0.05 s)")

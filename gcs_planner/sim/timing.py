@@ -38,6 +38,14 @@ def arduplane_params(l1_period_s: float = 17.0, l1_damping: float = 0.75, wp_rad
                            turn_speed_loss=ARDUPLANE_TURN_SPEED_LOSS)
 
 
+def px4_params() -> AutopilotParams:
+    """The model's settings for PX4 (NPFG path following as shipped: NPFG_PERIOD 10, NAV_ACC_RAD 10), fitted
+    to six 25 m/s flights of the SIH airplane in PX4 SITL (bench/bench_px4_flight.py): a 12 s guidance
+    period and a faster roll response than ArduPlane's bring the model within 0.45 s of every flight,
+    where PX4 itself varies by about 0.25 s between runs of the same plan."""
+    return AutopilotParams(l1_period_s=12.0, l1_damping=0.7, wp_radius_m=10.0, roll_time_constant_s=0.25)
+
+
 def _with_speed_factor(vm: VehicleMission, factor: float) -> VehicleMission:
     items = tuple(dataclasses.replace(it, param2=it.param2 * factor) if it.command == MAV_CMD_DO_CHANGE_SPEED else it
                   for it in vm.items)
