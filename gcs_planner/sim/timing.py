@@ -41,8 +41,9 @@ def arduplane_params(l1_period_s: float = 17.0, l1_damping: float = 0.75, wp_rad
 def px4_params() -> AutopilotParams:
     """The model's settings for PX4 (NPFG path following as shipped: NPFG_PERIOD 10, NAV_ACC_RAD 10), fitted
     to six 25 m/s flights of the SIH airplane in PX4 SITL (bench/bench_px4_flight.py): a 12 s guidance
-    period and a faster roll response than ArduPlane's bring the model within 0.45 s of every flight,
-    where PX4 itself varies by about 0.25 s between runs of the same plan."""
+    period and a faster roll response than ArduPlane's bring the model within 0.6 s of each of twelve
+    vehicle flights (two runs of the six), where PX4 itself varies by up to 0.25 s between runs of the
+    same plan."""
     return AutopilotParams(l1_period_s=12.0, l1_damping=0.7, wp_radius_m=10.0, roll_time_constant_s=0.25)
 
 
