@@ -22,7 +22,7 @@ from pathlib import Path
 
 from gcs_planner.geodesy import GEOD
 from gcs_planner.mavlink.files import read_plan
-from gcs_planner.mavlink.link import Link, fleet_upload, start_mission
+from gcs_planner.mavlink.link import Link, fleet_upload
 from gcs_planner.mavlink.protocol import ProtocolConfig
 from gcs_planner.mission import MissionItem
 from gcs_planner.scenario import load_scenario
@@ -30,7 +30,7 @@ from gcs_planner.sim.flight import planned_paths_of
 
 from .conftest import free_udp_port
 from .px4 import PX4Fleet, get_params, quiet_streams, set_params
-from .sitl_flight import _arrival, _msg_interval, measure
+from .sitl_flight import _msg_interval, measure, start_all, wait_for_arrivals
 
 PX4_HOME = (8.545594, 47.397742, 489.0)  # lon, lat, m AMSL: where every SIH instance starts
 PX4_PARAMS: dict[str, int | float] = {
@@ -107,26 +107,7 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
             finally:
                 link.close()
 
-        barrier = threading.Barrier(len(vids))
-        starts: dict[str, dict] = {}
-
-        def go(vid, v):
-            link = Link(gcs[vid])
-            try:
-                starts[vid] = start_mission(link, v.sysid, 10.0, barrier, arm=True)
-            except Exception as e:  # noqa: BLE001 - reported below
-                starts[vid] = {"ok": False, "error": str(e)}
-                barrier.abort()
-            finally:
-                link.close()
-
-        th = [threading.Thread(target=go, args=(vid, v)) for vid, v in zip(vids, fleet.vehicles)]
-        for t in th:
-            t.start()
-        for t in th:
-            t.join()
-        if not all(s.get("ok") for s in starts.values()):
-            raise RuntimeError(f"start failed: {starts}")
+        starts = start_all({vid: (gcs[vid], v.sysid) for vid, v in zip(vids, fleet.vehicles)})
         log(f"started: {starts}")
         # recording starts after the start: its parsing would delay the start links past their COMMAND_ACKs
         # (at 5x the ground-station link alone brings ~1,700 messages a second per vehicle); the release
@@ -134,14 +115,7 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
         recorders = [threading.Thread(target=record, args=a, daemon=True) for a in zip(vids, fleet.vehicles)]
         for t in recorders:
             t.start()
-        end = time.monotonic() + timeout_s
-        done: set[str] = set()
-        while time.monotonic() < end and len(done) < len(vids):
-            time.sleep(0.5)
-            for vid in vids:
-                if vid not in done and _arrival(sc, summary, vid, list(samples[vid]))[1] is not None:
-                    done.add(vid)
-        time.sleep(1.0)
+        wait_for_arrivals(sc, summary, samples, timeout_s)
         stop.set()
         for t in recorders:
             t.join(timeout=2)

@@ -107,41 +107,18 @@ def fly_dir(d: Path, speedup: float = 10.0, lead_m: float = 2500.0, lead_in_m: f
         recorders = [threading.Thread(target=record, args=(vid, p), daemon=True) for vid, p in zip(vids, fleet.planes)]
         for t in recorders:
             t.start()
-        barrier = threading.Barrier(len(vids))
-        starts: dict[str, dict] = {}
-
-        def go(vid, plane):
-            link = Link(plane.url(1))
-            try:
-                starts[vid] = start_mission(link, None, 10.0, barrier, arm=True)
-            except Exception as e:  # noqa: BLE001
-                starts[vid] = {"ok": False, "error": str(e)}
-                barrier.abort()
-            finally:
-                link.close()
-
-        th = [threading.Thread(target=go, args=(vid, p)) for vid, p in zip(vids, fleet.planes)]
-        for t in th:
-            t.start()
-        for t in th:
-            t.join()
-        if not all(s.get("ok") for s in starts.values()):
+        try:
+            starts = start_all({vid: (p.url(1), None) for vid, p in zip(vids, fleet.planes)})
+        except RuntimeError:
             stop.set()
-            raise RuntimeError(f"start failed: {starts}")
+            raise
         log(f"started: {starts}")
         side = None
         if during is not None:
             side = threading.Thread(target=during, args=(fleet,), daemon=True)
             side.start()
-        # until every vehicle has crossed its target line (vehicle clock), or the host timeout
         end = time.monotonic() + timeout_s
-        done = set()
-        while time.monotonic() < end and len(done) < len(vids):
-            time.sleep(0.5)
-            for vid in vids:
-                if vid not in done and _arrival(sc, summary, vid, list(samples[vid]))[1] is not None:
-                    done.add(vid)
-        time.sleep(1.0)
+        wait_for_arrivals(sc, summary, samples, timeout_s)
         if side is not None:
             side.join(timeout=max(end - time.monotonic(), 0.0) + 30.0)
         stop.set()
@@ -150,6 +127,44 @@ def fly_dir(d: Path, speedup: float = 10.0, lead_m: float = 2500.0, lead_in_m: f
         wall = time.monotonic() - t0
     res = measure(sc, summary, planned_paths_of(d, sc), samples, airspeed)
     return res | {"wall_s": round(wall, 1), "speedup": speedup, "tracks": samples, "hud": airspeed}
+
+
+def start_all(links: dict[str, tuple[str, int | None]]) -> dict[str, dict]:
+    """Arm every vehicle and start all missions together (one thread per vehicle, ``start_mission``'s
+    barrier); ``links``: vehicle -> (url, sysid or None). Raises RuntimeError naming what failed."""
+    barrier = threading.Barrier(len(links))
+    starts: dict[str, dict] = {}
+
+    def go(vid, url, sysid):
+        link = Link(url)
+        try:
+            starts[vid] = start_mission(link, sysid, 10.0, barrier, arm=True)
+        except Exception as e:  # noqa: BLE001 - reported below
+            starts[vid] = {"ok": False, "error": str(e)}
+            barrier.abort()
+        finally:
+            link.close()
+
+    th = [threading.Thread(target=go, args=(vid, url, sysid)) for vid, (url, sysid) in links.items()]
+    for t in th:
+        t.start()
+    for t in th:
+        t.join()
+    if not all(s.get("ok") for s in starts.values()):
+        raise RuntimeError(f"start failed: {starts}")
+    return starts
+
+
+def wait_for_arrivals(sc, summary: dict, samples: dict[str, list], timeout_s: float) -> None:
+    """Until every vehicle has crossed its target line (vehicle clock) or ``timeout_s`` host seconds pass."""
+    end = time.monotonic() + timeout_s
+    done: set[str] = set()
+    while time.monotonic() < end and len(done) < len(samples):
+        time.sleep(0.5)
+        for vid in samples:
+            if vid not in done and _arrival(sc, summary, vid, list(samples[vid]))[1] is not None:
+                done.add(vid)
+    time.sleep(1.0)
 
 
 def _msg_interval(sysid: int, msg_id: int, hz: float):

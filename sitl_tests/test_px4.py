@@ -14,17 +14,10 @@ from gcs_planner.mavlink.files import read_mission_file
 
 from .conftest import ROOT, free_udp_port
 from .px4 import PX4Fleet, requires_px4, set_int_param
+from .px4_flight import _shift
 
 pytestmark = requires_px4
 PX4_HOME = (8.545594, 47.397742)  # the SIH model's default start point (SIH_LOC_LON0/LAT0)
-
-
-def _shift(obj, dlon: float, dlat: float):
-    if isinstance(obj, list) and obj and isinstance(obj[0], (int, float)):
-        return [round(obj[0] + dlon, 7), round(obj[1] + dlat, 7), *obj[2:]]
-    if isinstance(obj, list):
-        return [_shift(o, dlon, dlat) for o in obj]
-    return obj
 
 
 @pytest.fixture(scope="module")
