@@ -69,9 +69,10 @@ class _DerivedTrees:
 
     KEEP = 4
 
-    def __init__(self, net: Network, roots: dict[str, list[int]], dist: dict[str, np.ndarray]):
-        self._inn = {"fwd": contraction.in_edges(net.reversed_graph()), "rev": contraction.in_edges(net.graph)}
-        self._same = _same_line(net)
+    def __init__(self, net: Network, rgraph, same: dict[str, np.ndarray], roots: dict[str, list[int]],
+                 dist: dict[str, np.ndarray]):
+        self._inn = {"fwd": contraction.in_edges(rgraph), "rev": contraction.in_edges(net.graph)}
+        self._same = same
         self._roots = roots
         self._dist = dist
         self._cache: OrderedDict[tuple[str, int], tuple[np.ndarray, np.ndarray]] = OrderedDict()
@@ -186,14 +187,15 @@ def _tree_rows(job: _TreeJob, which: str, rows: list[int]) -> None:
             if pred is not None:
                 run[r] = _runs(pred[r], same, which == "fwd")
         return
-    res = dijkstra(g, directed=True, indices=[srcs[r] for r in rows], return_predecessors=pred is not None)
-    d, p = (res[0], res[1]) if pred is not None else (res, None)
-    d = np.atleast_2d(d)
+    if pred is None:
+        dist[rows] = np.atleast_2d(dijkstra(g, directed=True, indices=[srcs[r] for r in rows]))
+        return
+    d, p = dijkstra(g, directed=True, indices=[srcs[r] for r in rows], return_predecessors=True)
+    d, p = np.atleast_2d(d), np.atleast_2d(p)
     for k, r in enumerate(rows):
         dist[r] = d[k]
-        if pred is not None:
-            pred[r] = np.atleast_2d(p)[k]
-            run[r] = _runs(pred[r], same, which == "fwd")
+        pred[r] = p[k]
+        run[r] = _runs(p[k], same, which == "fwd")
 
 
 _WORKER_JOB: _TreeJob | None = None  # set only inside a forked worker process, by _init_worker
@@ -218,8 +220,8 @@ def _shared_array(shape: tuple[int, int], dtype) -> np.ndarray:
     return np.frombuffer(buf, dtype=dtype, count=int(np.prod(shape))).reshape(shape)
 
 
-def _all_trees(net: Network, src: list[int], dst: list[int], workers: int, contract: bool | None = None,
-               with_pred: bool = True) -> dict:
+def _all_trees(net: Network, rgraph, same: dict, src: list[int], dst: list[int], workers: int,
+               contract: bool | None = None, with_pred: bool = True) -> dict:
     nv = net.n_vertices
     alloc = _shared_array if workers > 1 else (lambda shape, dtype: np.empty(shape, dtype))
     out = {}
@@ -231,8 +233,8 @@ def _all_trees(net: Network, src: list[int], dst: list[int], workers: int, contr
         use = {w: n >= CONTRACT_MIN_TREES and nv >= CONTRACT_MIN_VERTICES for w, n in counts.items()}
     else:
         use = dict.fromkeys(counts, contract)
-    job = _TreeJob(graph=net.graph, rgraph=net.reversed_graph(), src=tuple(src), dst=tuple(dst),
-                   same=_same_line(net), out=out, contract=use, vline=net.vline, built={})
+    job = _TreeJob(graph=net.graph, rgraph=rgraph, src=tuple(src), dst=tuple(dst), same=same, out=out,
+                   contract=use, vline=net.vline, built={})
     tasks = _tasks(counts, use, workers)
     if workers > 1:
         import multiprocessing as mp
@@ -285,11 +287,13 @@ def shortest_path_trees(net: Network, vehicle_ids: list[str], target_keys: list[
         workers = min(2, os.cpu_count() or 1) if big and alone and hasattr(os, "fork") else 1
     if derive_pred is None:
         derive_pred = (len(src) + len(dst)) * net.n_vertices * 8 > PRED_MEMORY_BYTES
-    out = _all_trees(net, src, dst, workers, contract, with_pred=not derive_pred)
+    rgraph, same = net.reversed_graph(), _same_line(net)  # once, for the searches and the derived trees
+    out = _all_trees(net, rgraph, same, src, dst, workers, contract, with_pred=not derive_pred)
     for a in (*out["fwd"], *out["rev"]):
         if a is not None:
             a.setflags(write=False)
     (fd, fp, fwd_run), (rd, rp, rev_run) = out["fwd"], out["rev"]
-    derived = _DerivedTrees(net, {"fwd": src, "rev": dst}, {"fwd": fd, "rev": rd}) if derive_pred else None
+    derived = (_DerivedTrees(net, rgraph, same, {"fwd": src, "rev": dst}, {"fwd": fd, "rev": rd})
+               if derive_pred else None)
     return Trees(net=net, sources=tuple(vehicle_ids), sinks=tuple(target_keys), fwd_dist=fd, fwd_pred=fp,
                  rev_dist=rd, rev_pred=rp, fwd_run=fwd_run, rev_run=rev_run, derived=derived)

@@ -120,8 +120,7 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
         for t in recorders:
             t.join(timeout=2)
         wall = time.monotonic() - t0
-    hud4 = {vid: [(t, a, g, float("nan"), float("nan")) for t, a, g in h] for vid, h in hud.items()}
-    res = measure(sc, summary, planned_paths_of(d, sc), samples, hud4)
+    res = measure(sc, summary, planned_paths_of(d, sc), samples, hud)
     return res | {"wall_s": round(wall, 1), "speedup": speedup, "params": confirmed, "path_params": path_params,
                   "tracks": samples}
 
