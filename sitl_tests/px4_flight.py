@@ -18,7 +18,10 @@ from __future__ import annotations
 import json
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
+
+import numpy as np
 
 from gcs_planner.geodesy import GEOD
 from gcs_planner.mavlink.files import read_plan
@@ -30,7 +33,7 @@ from gcs_planner.sim.flight import planned_paths_of
 
 from .conftest import free_udp_port
 from .px4 import PX4Fleet, get_params, quiet_streams, set_params
-from .sitl_flight import _msg_interval, measure, start_all, wait_for_arrivals
+from .sitl_flight import _aligned_separation, _arrival, _msg_interval, measure, start_all, wait_for_arrivals
 
 PX4_HOME = (8.545594, 47.397742, 489.0)  # lon, lat, m AMSL: where every SIH instance starts
 PX4_PARAMS: dict[str, int | float] = {
@@ -48,33 +51,86 @@ VFR_HUD_ID = 74
 
 def px4_flown_mission(items: list[MissionItem], release: tuple[float, float], heading_deg: float, alt_m: float,
                       lead_m: float, lead_in_m: float) -> list[MissionItem]:
-    """Take-off from the common start point, the plan's speed, two lead-in waypoints on the release line
+    """Take-off from the common start point (the SIH airplane starts heading north and climbs straight
+    ahead, towards a point 800 m north), the plan's speed, two lead-in waypoints on the release line
     (``lead_m`` and ``lead_in_m`` before the release point), then the plan's items."""
     speed = next(it for it in items if it.command == 178)
-    far = GEOD.fwd(release[0], release[1], heading_deg + 180.0, lead_m)
     near = GEOD.fwd(release[0], release[1], heading_deg + 180.0, lead_in_m)
+    near_wp = MissionItem(command=16, frame=3, x=float(near[1]), y=float(near[0]), z=alt_m)
     # PX4 stores NAV_TAKEOFF's param1 (pitch) as 0 for fixed-wing: send 0 so the read-back compares equal
+    far = GEOD.fwd(release[0], release[1], heading_deg + 180.0, lead_m)
     tko = GEOD.fwd(PX4_HOME[0], PX4_HOME[1], 0.0, 800.0)
     return [MissionItem(command=MAV_CMD_NAV_TAKEOFF, frame=3, param1=0.0, z=alt_m, x=float(tko[1]), y=float(tko[0])),
-            speed, MissionItem(command=16, frame=3, x=float(far[1]), y=float(far[0]), z=alt_m),
-            MissionItem(command=16, frame=3, x=float(near[1]), y=float(near[0]), z=alt_m), *items]
+            speed, MissionItem(command=16, frame=3, x=float(far[1]), y=float(far[0]), z=alt_m), near_wp, *items]
+
+
+TAKEOFF_DONE_M = 500.0  # measured: the SIH airplane ends its take-off climb ~500 m north of the start point
+
+
+def equal_run_ins(sc, summary: dict, lead_m: float, lead_in_m: float, stagger_s: dict[str, float]
+                  ) -> dict[str, float]:
+    """Run-in lengths (distance of the first lead-in waypoint behind the release point) with which every
+    vehicle flies the same distance from the end of its take-off climb (TAKEOFF_DONE_M north of the
+    common start) to its release point, plus ``stagger_s`` at its planned speed: straight to the first
+    lead-in waypoint, then along the release line. Every instance takes off from the same point, so with
+    equal run-ins the vehicles whose release points are farther away are released tens of seconds late
+    (measured: 49 and 92 s on uav25). What the turns add differs by a few seconds between vehicles; the
+    releases are measured, not assumed (``measure_common``)."""
+    from scipy.optimize import brentq
+
+    air = sc.mission.atmosphere
+    start = np.array(sc.frame.to_xy(*GEOD.fwd(PX4_HOME[0], PX4_HOME[1], 0.0, TAKEOFF_DONE_M)[:2]), float)
+    tas = {v.id: air.eas_to_tas(float(summary["vehicles"][v.id]["commanded_speed_mps"]),
+                                sc.mission.home_alt_amsl_m + v.altitude_m) for v in sc.vehicles}
+
+    def run_in_s(v, lead: float) -> float:
+        far = np.asarray(v.xy) - lead * np.array([np.cos(v.angle_rad), np.sin(v.angle_rad)])
+        return (float(np.hypot(*(far - start))) + lead) / tas[v.id]
+
+    goal = max(run_in_s(v, lead_m) - stagger_s.get(v.id, 0.0) for v in sc.vehicles)
+    lo = lead_in_m + 500.0
+    out = {}
+    for v in sc.vehicles:
+        want = goal + stagger_s.get(v.id, 0.0)
+        if run_in_s(v, lo) >= want:
+            raise ValueError(f"{v.id}: cannot be released {stagger_s.get(v.id, 0.0):+g} s from the others "
+                             f"(its run-in would be shorter than {lo:g} m)")
+        out[v.id] = float(brentq(lambda x, v=v, want=want: run_in_s(v, x) - want, lo, 200_000.0, xtol=0.1))
+    return out
 
 
 def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m: float = 1000.0,
                 params: dict[str, int | float] | None = None, first_instance: int = 0, timeout_s: float = 600.0,
-                log=print) -> dict:
-    """Fly a plan directory (planned with ``--firmware px4``) in PX4 SITL; see the module docstring."""
+                log=print, stagger_s: dict[str, float] | None = None, speed_scale: dict[str, float] | None = None,
+                during=None) -> dict:
+    """Fly a plan directory (planned with ``--firmware px4``) in PX4 SITL; see the module docstring.
+
+    Disturbances the plan does not know: ``stagger_s`` lengthens (or shortens) a vehicle's run-in by that
+    many seconds at its planned speed, so it reaches its release point that much later; ``speed_scale``
+    multiplies the airspeed of the plan's DO_CHANGE_SPEED items in its uploaded mission (the speed commanded
+    at the release; the run-in is flown at the plan's speed).
+    ``during(fleet, links, rate)``, when given, runs in a thread once every vehicle is started and its
+    clock rate measured (``links``: vehicle -> ground-station URL; ``rate``: the mean vehicle-clock seconds
+    per host second), e.g. `gcs-planner fly`; it is joined before the fleet stops. The result then also
+    has ``common``: the measurement on one fleet clock (see ``measure_common``)."""
     d = Path(d)
     sc = load_scenario(d / "scenario.geojson")
     summary = json.loads((d / "summary.json").read_text())
     vids = [v.id for v in sc.vehicles]
     jobs = []
+    leads = equal_run_ins(sc, summary, lead_m, lead_in_m, stagger_s) if stagger_s is not None else {}
     for v in sc.vehicles:
         _, items, _ = read_plan(d / f"{v.id}.plan")
-        jobs.append((v.id, px4_flown_mission(items, (v.lon_deg, v.lat_deg), v.heading_deg, v.altitude_m, lead_m,
-                                             lead_in_m)))
+        mission = px4_flown_mission(items, (v.lon_deg, v.lat_deg), v.heading_deg, v.altitude_m,
+                                    leads.get(v.id, lead_m), lead_in_m)
+        scale = (speed_scale or {}).get(v.id, 1.0)
+        if scale != 1.0:  # the plan's own speed commands, not the run-in's
+            k = len(mission) - len(items)
+            mission[k:] = [replace(it, param2=it.param2 * scale) if it.command == 178 else it for it in mission[k:]]
+        jobs.append((v.id, mission))
     samples: dict[str, list] = {vid: [] for vid in vids}
     hud: dict[str, list] = {vid: [] for vid in vids}
+    rx: dict[str, list] = {vid: [] for vid in vids}  # (host monotonic s, vehicle clock s) per position message
     stop = threading.Event()
     with PX4Fleet(len(vids), first=first_instance, speedup=speedup) as fleet:
         gcs = {vid: v.url(free_udp_port()) for vid, v in zip(vids, fleet.vehicles)}
@@ -101,6 +157,7 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
                     if m is None or m.get_srcSystem() != v.sysid:
                         continue
                     if m.get_type() == "GLOBAL_POSITION_INT":
+                        rx[vid].append((time.monotonic(), m.time_boot_ms / 1000.0))
                         samples[vid].append((m.time_boot_ms / 1000.0, m.lat / 1e7, m.lon / 1e7, m.relative_alt / 1e3))
                     elif samples[vid]:
                         hud[vid].append((samples[vid][-1][0], float(m.airspeed), float(m.groundspeed)))
@@ -115,14 +172,79 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
         recorders = [threading.Thread(target=record, args=a, daemon=True) for a in zip(vids, fleet.vehicles)]
         for t in recorders:
             t.start()
+        side, epochs, rates = None, None, None
+        if during is not None:
+            epochs, rates = _clock_epochs(rx)
+            log(f"vehicle clocks run {', '.join(f'{r:.3f}' for r in rates.values())} x host time")
+            side = threading.Thread(target=during, args=(fleet, gcs, sum(rates.values()) / len(rates)), daemon=True)
+            side.start()
+        end = time.monotonic() + timeout_s
         wait_for_arrivals(sc, summary, samples, timeout_s)
+        if side is not None:
+            side.join(timeout=max(end - time.monotonic(), 0.0) + 30.0)
         stop.set()
         for t in recorders:
             t.join(timeout=2)
         wall = time.monotonic() - t0
-    res = measure(sc, summary, planned_paths_of(d, sc), samples, hud)
+    paths = planned_paths_of(d, sc)
+    res = measure(sc, summary, paths, samples, hud)
+    if epochs is not None:
+        res["common"] = measure_common(sc, summary, samples, epochs) | {"clock_rates": rates}
     return res | {"wall_s": round(wall, 1), "speedup": speedup, "params": confirmed, "path_params": path_params,
-                  "tracks": samples}
+                  "tracks": samples, "stagger_s": stagger_s or {}, "speed_scale": speed_scale or {}}
+
+
+def _clock_epochs(rx: dict[str, list], span_s: float = 3.0) -> tuple[dict[str, float], dict[str, float]]:
+    """Every vehicle's clock reading at one host instant, and its rate (vehicle s per host s): the rate
+    is the least-squares slope of its position messages' timestamps against their arrival over ``span_s``
+    host seconds, the reading is extrapolated from the least delayed of them. Each SIH instance keeps its
+    own lockstep clock; sped up on two busy cores they run at different rates, so the fleet's one clock is
+    each vehicle's own, counted from the same instant."""
+    end = time.monotonic() + 60.0
+    while time.monotonic() < end and not all(len(r) > 5 and r[-1][0] - r[0][0] >= span_s for r in rx.values()):
+        time.sleep(0.1)
+    h_c = time.monotonic()
+    epochs, rates = {}, {}
+    for vid, r in rx.items():
+        a = np.array(r[-400:])
+        if len(a) < 5:
+            raise RuntimeError(f"{vid}: no telemetry from its onboard link")
+        k = float(np.polyfit(a[:, 0] - h_c, a[:, 1], 1)[0])
+        # the reading at h_c extrapolated from the least delayed message (a message is never early)
+        epochs[vid], rates[vid] = float(np.max(a[:, 1] - k * (a[:, 0] - h_c))), k
+    return epochs, rates
+
+
+def measure_common(sc, summary: dict, samples: dict[str, list], epochs: dict[str, float]) -> dict:
+    """Arrivals and separation on one fleet clock: each vehicle's times counted from its clock's reading
+    at the common instant (``epochs``), the mission clock started at the first release crossing (as
+    `gcs-planner fly` starts it). Per vehicle: release crossing and arrival on that clock, and the
+    arrival's error against the plan's time; the fleet's closest approach at equal times."""
+    cross = {vid: _arrival(sc, summary, vid, list(s)) for vid, s in samples.items()}
+    rel = {vid: c[0] - epochs[vid] for vid, c in cross.items() if c[0] is not None}
+    out: dict = {"vehicles": {}}
+    if len(rel) < len(samples):
+        return out | {"start_s": None, "worst_abs_error_s": None, "min_separation_m": None}
+    start = min(rel.values())
+    tracks = {}
+    for vid, s in samples.items():
+        info = summary["vehicles"][vid]
+        tt = cross[vid][1]
+        rec = {"release_s": round(rel[vid] - start, 3), "arrival_s": None, "error_s": None,
+               "required_s": info["arrival_time_s"]}
+        if tt is not None:
+            arr = tt - epochs[vid] - start
+            rec["arrival_s"] = round(arr, 3)
+            rec["error_s"] = round(arr - info["arrival_time_s"], 3)
+            a = np.array([x[:3] for x in s if x[0] - epochs[vid] - start >= 0.0 and x[0] <= tt])
+            x, y = sc.frame.to_xy(a[:, 2], a[:, 1])
+            tracks[vid] = (a[:, 0] - epochs[vid] - start, np.column_stack([x, y]), arr)
+        out["vehicles"][vid] = rec
+    errs = [abs(r["error_s"]) for r in out["vehicles"].values() if r["error_s"] is not None]
+    targets = {vid: np.asarray(sc.target(summary["vehicles"][vid]["target"]).xy) for vid in tracks}
+    sep, pair = _aligned_separation(tracks, targets, sc.mission.safety_distance_m)
+    return out | {"start_s": 0.0, "worst_abs_error_s": round(max(errs), 3) if len(errs) == len(samples) else None,
+                  "min_separation_m": sep, "min_separation_pair": pair}
 
 
 def _shift(obj, dlon: float, dlat: float):
@@ -150,3 +272,38 @@ def near_px4_home(doc: dict, lead_m: float = 2500.0) -> dict:
     doc["mission"]["home_alt_amsl_m"] = PX4_HOME[2]
     doc["mission"]["name"] = doc["mission"].get("name", "") + " (moved next to the PX4 SIH start point)"
     return doc
+
+
+FLY_STAGGER_S = {"a1": -5.0, "a2": 5.0}  # run-ins lengthened / shortened by this many seconds
+FLY_SPEED_SCALE = {"a3": 1.05}  # the speed commanded at the release 5 % too high
+
+
+def fly_with_controller(d: Path, use_fly: bool = True, speedup: float = 5.0, tolerance_s: float = 0.5,
+                        stagger_s: dict[str, float] | None = None, speed_scale: dict[str, float] | None = None,
+                        log=print) -> tuple[dict, int | None, dict | None]:
+    """Fly a plan directory in PX4 SITL with disturbances the plan does not know (releases staggered,
+    a wrong commanded speed), with `gcs-planner fly` in its own process on every vehicle's ground-station
+    link (``--time-factor``: the vehicle clocks' measured mean rate), or without it. Returns the harness
+    result (with ``common``), fly's exit code and fly.json (None without `fly`)."""
+    import subprocess
+    import sys
+
+    stagger_s = FLY_STAGGER_S if stagger_s is None else stagger_s
+    speed_scale = FLY_SPEED_SCALE if speed_scale is None else speed_scale
+    d = Path(d)
+    got: dict = {}
+
+    def during(fleet, links, rate):
+        if not use_fly:
+            return
+        argv = [sys.executable, "-m", "gcs_planner", "fly", str(d), *[f"--link={v}={u}" for v, u in links.items()],
+                "-q", "--heartbeat-timeout", "10", "--timeout", "1500", "--tolerance", f"{tolerance_s:g}",
+                "--time-factor", f"{rate:.4f}"]
+        p = subprocess.run(argv, capture_output=True, text=True)
+        got["rc"], got["stderr"] = p.returncode, p.stderr
+
+    res = fly_dir_px4(d, speedup=speedup, stagger_s=stagger_s, speed_scale=speed_scale, during=during, log=log)
+    doc = json.loads((d / "fly.json").read_text()) if use_fly and (d / "fly.json").exists() else None
+    if got.get("stderr"):
+        log(got["stderr"].strip())
+    return res, got.get("rc"), doc

@@ -444,6 +444,11 @@ def cmd_fly(args, out) -> int:
         err = f"{r['arrival_error_s']:>+8.2f}" if r["arrival_error_s"] is not None else f"{'-':>8}"
         out.text(f"{vid:<10} {r['required_arrival_s']:>10.2f} {arr} {err} {len(r['commands']):>8}  {r['status']}")
     out.text(f"wrote {d / 'fly.json'}")
+    for vid, r in doc["vehicles"].items():
+        rate = r["clock_rate"]
+        if rate is not None and abs(rate / args.time_factor - 1.0) > CLOCK_RATE_WARN:
+            out.warn(f"{vid}'s clock ran {rate:.3g} times as fast as the host's (--time-factor {args.time_factor:g}): "
+                     "its times are on its own clock; the live table's mission clock was off by as much")
     if interrupted:
         print("interrupted: stopped commanding (the vehicles keep their last commanded airspeed)", file=sys.stderr)
         return 130
@@ -542,6 +547,9 @@ def _fly_table(sc, states: dict, clock, now: float, sep: float, pair) -> str:
     return "\n".join(lines)
 
 
+CLOCK_RATE_WARN = 0.03  # a vehicle clock this far off --time-factor is reported
+
+
 def _fly_vehicle_record(st, start: float | None, sc) -> dict:
     def rel(t):
         return None if t is None or start is None else round(t - start, 3)
@@ -553,6 +561,7 @@ def _fly_vehicle_record(st, start: float | None, sc) -> dict:
                          for k, v in c.items() if k != "host_t"} for c in st.commands],
            "refusals": st.refusals, "link_lost": st.link_lost, "telemetry_samples": st.samples,
            "window_eas_mps": [round(x, 3) for x in st.window_eas] if st.window_eas else None,
+           "clock_rate": None if st.clock_rate is None else round(st.clock_rate, 4),
            "wind_estimate": st.wind.describe(sc.frame) if st.wind else None}
     if st.arrival_t is not None and start is not None:
         rec["measured_arrival_s"] = rel(st.arrival_t)

@@ -39,6 +39,9 @@ STREAMS_HZ = {33: 10.0, 74: 4.0, 168: 1.0, 231: 1.0}  # GLOBAL_POSITION_INT, VFR
 AIRSPEED_PARAMS = {"AIRSPEED_MIN": "lo", "AIRSPEED_MAX": "hi", "ARSPD_FBW_MIN": "lo", "ARSPD_FBW_MAX": "hi",
                    "FW_AIRSPD_MIN": "lo", "FW_AIRSPD_MAX": "hi"}  # ArduPlane's (new, old names) and PX4's
 ACK_TIMEOUT_S = 1.5  # host seconds
+# host seconds of a vehicle's first timestamps from which its clock's rate and offset are measured; the
+# offset is fixed after them, so that the vehicle's times run on its own clock (VehicleFollower._time)
+OFFSET_WINDOW_S = 3.0
 RELEASE_LATERAL_M = 500.0
 
 
@@ -97,6 +100,7 @@ class VehicleFollow:
     flown: list = field(default_factory=list)  # (t, x, y) every 0.25 s of fleet time
     window_eas: tuple[float, float] | None = None
     wind: WindEstimate | None = None
+    clock_rate: float | None = None  # vehicle clock seconds per host second, measured
 
 
 class VehicleFollower(threading.Thread):
@@ -119,7 +123,9 @@ class VehicleFollower(threading.Thread):
         self.cmdr = SpeedCommander(lo_eas=atmosphere.tas_to_eas(tr.vmin_tas, tr.alt_amsl_m),
                                    hi_eas=atmosphere.tas_to_eas(tr.vmax_tas, tr.alt_amsl_m))
         st.window_eas = (self.cmdr.lo_eas, self.cmdr.hi_eas)
-        self.offset: float | None = None  # fleet clock - vehicle clock (best = smallest seen)
+        self.offset: float | None = None  # fleet clock - vehicle clock (smallest seen in OFFSET_WINDOW_S)
+        self.first_rx: tuple[float, float] | None = None  # (host monotonic s, vehicle s) of the first timestamp
+        self.window: list | None = []  # (host, vehicle) timestamps of the first OFFSET_WINDOW_S; None once fixed
         self.prev_rel: tuple[float, float] | None = None
         self.prev_tgt: tuple[float, float] | None = None
         self.tas: float | None = None
@@ -220,12 +226,38 @@ class VehicleFollower(threading.Thread):
                     st.status, st.error = "failed", str(e)  # nothing will be commanded to this vehicle
 
     def _time(self, boot_ms: int) -> float:
-        """A telemetry timestamp on the fleet clock (vehicle clock + the smallest offset seen)."""
+        """A telemetry timestamp on the fleet clock: the vehicle's own clock, counted from its reading at the
+        instant `fly` started (the fleet clock's zero, the same instant for every vehicle).
+
+        That reading comes from the first OFFSET_WINDOW_S host seconds of timestamps: the clock's rate
+        (vehicle seconds per host second) is their least-squares slope, and the reading is extrapolated
+        back from the least delayed of them. Until the window is over, the smallest (fleet clock - vehicle
+        clock) seen stands in. After it the offset is fixed: a vehicle whose clock runs at another rate
+        than ``--time-factor`` (a simulator slower than its speed-up; every SITL instance keeps its own
+        clock) keeps its own clock, on which its flight is consistent; the rate is recorded."""
         tv = boot_ms / 1000.0
-        off = self.clock.now() - tv
-        if self.offset is None or off < self.offset:
-            self.offset = off
+        host = time.monotonic()
+        if self.first_rx is None:
+            self.first_rx = (host, tv)
+        if self.window is not None:
+            self.window.append((host, tv))
+            off = self.clock.now() - tv
+            if self.offset is None or off < self.offset:
+                self.offset = off
+            if host - self.first_rx[0] > OFFSET_WINDOW_S:
+                self._fix_offset()
+        if host - self.first_rx[0] > 1.0:
+            self.st.clock_rate = (tv - self.first_rx[1]) / (host - self.first_rx[0])
         return tv + self.offset
+
+    def _fix_offset(self) -> None:
+        a = np.array(self.window)
+        self.window = None
+        h = a[:, 0] - self.clock.m0
+        if len(a) < 5 or h[-1] - h[0] < 1.0:
+            return  # too few timestamps for a rate: keep the smallest offset
+        rate = float(np.polyfit(h, a[:, 1], 1)[0])
+        self.offset = -float(np.max(a[:, 1] - rate * h))  # vehicle clock at the fleet clock's zero -> 0
 
     def _position(self, m) -> None:
         st = self.st

@@ -1,0 +1,60 @@
+"""Issue 19: `gcs-planner fly` against three PX4 SITL instances (SIH airplane, 5x speed-up) brings a
+25 m/s plan made with ``--firmware px4`` to its targets on time and apart, although the releases are
+staggered and one aircraft is commanded 5 % too fast at its release (disturbances the plan does not know;
+SIH has no wind).
+
+Times: each SIH instance keeps its own lockstep clock (at 5x on two busy cores they run 4.2-4.9 times
+the host's, not alike), so the fleet clock is each vehicle's own, counted from one host instant; `fly`
+and the harness each align them on their own link (sitl_tests/px4_flight.py), and the two alignments
+agreed to 0.3 s in the runs measured (bench/bench_px4_fly.py, docs/results.md "px4-fly")."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from gcs_planner.cli import main
+
+from .conftest import ROOT
+from .px4 import requires_px4
+from .px4_flight import FLY_SPEED_SCALE, fly_with_controller, near_px4_home
+
+pytestmark = requires_px4
+ALIGNMENT_S = 0.5  # what the harness's independent clock alignment may add at 5x (measured <= 0.3 s)
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory):
+    d = tmp_path_factory.mktemp("px4fly")
+    doc = near_px4_home(json.loads((ROOT / "missions" / "uav25.geojson").read_text()))
+    (d / "uav25-px4.geojson").write_text(json.dumps(doc))
+    assert main(["plan", str(d / "uav25-px4.geojson"), "--out", str(d / "plan"), "--firmware", "px4",
+                 "--no-plots", "-q"]) == 0
+    res, rc, fly = fly_with_controller(d / "plan", use_fly=True)
+    return d / "plan", res, rc, fly
+
+
+def test_fly_brings_the_px4_fleet_on_time(flown):
+    d, res, rc, fly = flown
+    print(json.dumps({"common": res["common"], "fly": fly}, indent=1))
+    assert rc == 0 and fly is not None and fly["ok"]
+    for vid, r in fly["vehicles"].items():
+        assert r["arrival_error_s"] is not None and abs(r["arrival_error_s"]) <= 0.5, (vid, r)
+        assert any(c["result"] == "MAV_RESULT_ACCEPTED" for c in r["commands"]), (vid, r["commands"])
+        assert r["clock_rate"] > 1.0  # the vehicle clock ran sped up, and fly measured it
+    # the independent measurement on the harness's own link and clock alignment
+    for vid, r in res["common"]["vehicles"].items():
+        assert r["error_s"] is not None and abs(r["error_s"]) <= 0.5 + ALIGNMENT_S, (vid, r)
+    assert res["common"]["min_separation_m"] >= fly["safety_distance_m"]
+
+
+def test_the_disturbances_were_real(flown):
+    """The releases really were seconds apart, and `fly` commanded the too-fast aircraft after its release."""
+    d, res, rc, fly = flown
+    rel = [r["release_s"] for r in res["common"]["vehicles"].values()]
+    assert max(rel) - min(rel) >= 3.0, rel
+    for vid in FLY_SPEED_SCALE:  # its mission's DO_CHANGE_SPEED at the release was overridden after it
+        r = fly["vehicles"][vid]
+        after = [c for c in r["commands"] if c["t_s"] >= r["release_crossing_s"] and c["result"] == "MAV_RESULT_ACCEPTED"]
+        assert after, r["commands"]
