@@ -56,5 +56,6 @@ def test_the_disturbances_were_real(flown):
     assert max(rel) - min(rel) >= 3.0, rel
     for vid in FLY_SPEED_SCALE:  # its mission's DO_CHANGE_SPEED at the release was overridden after it
         r = fly["vehicles"][vid]
-        after = [c for c in r["commands"] if c["t_s"] >= r["release_crossing_s"] and c["result"] == "MAV_RESULT_ACCEPTED"]
+        after = [c for c in r["commands"]
+                 if c["t_s"] >= r["release_crossing_s"] and c["result"] == "MAV_RESULT_ACCEPTED"]
         assert after, r["commands"]
