@@ -74,8 +74,9 @@ def equal_run_ins(sc, summary: dict, lead_m: float, lead_in_m: float, stagger_s:
     common start) to its release point, plus ``stagger_s`` at its planned speed: straight to the first
     lead-in waypoint, then along the release line. Every instance takes off from the same point, so with
     equal run-ins the vehicles whose release points are farther away are released tens of seconds late
-    (measured: 49 and 92 s on uav25). What the turns add differs by a few seconds between vehicles; the
-    releases are measured, not assumed (``measure_common``)."""
+    (measured: 49 and 92 s on uav25). What the turns add differs by a few seconds between vehicles, and
+    the instances' take-offs do not start alike (releases 25 and 34 s apart in one run without `fly`,
+    within 8 s in others), so the releases are measured, not assumed (``measure_common``)."""
     from scipy.optimize import brentq
 
     air = sc.mission.atmosphere
@@ -274,23 +275,27 @@ def near_px4_home(doc: dict, lead_m: float = 2500.0) -> dict:
     return doc
 
 
-FLY_STAGGER_S = {"a1": -5.0, "a2": 5.0}  # run-ins lengthened / shortened by this many seconds
-FLY_SPEED_SCALE = {"a3": 1.05}  # the speed commanded at the release 5 % too high
+FLY_STAGGER_S = (-5.0, 5.0, 0.0)  # by vehicle order: run-ins shortened / lengthened by this many seconds
+FLY_SPEED_SCALE = (1.0, 1.0, 1.05)  # by vehicle order: the speed commanded at the release 5 % too high
 
 
 def fly_with_controller(d: Path, use_fly: bool = True, speedup: float = 5.0, tolerance_s: float = 0.5,
                         stagger_s: dict[str, float] | None = None, speed_scale: dict[str, float] | None = None,
                         log=print) -> tuple[dict, int | None, dict | None]:
     """Fly a plan directory in PX4 SITL with disturbances the plan does not know (releases staggered,
-    a wrong commanded speed), with `gcs-planner fly` in its own process on every vehicle's ground-station
+    a wrong commanded speed; by default FLY_STAGGER_S and FLY_SPEED_SCALE in vehicle order), with
+    `gcs-planner fly` in its own process on every vehicle's ground-station
     link (``--time-factor``: the vehicle clocks' measured mean rate), or without it. Returns the harness
     result (with ``common``), fly's exit code and fly.json (None without `fly`)."""
     import subprocess
     import sys
 
-    stagger_s = FLY_STAGGER_S if stagger_s is None else stagger_s
-    speed_scale = FLY_SPEED_SCALE if speed_scale is None else speed_scale
     d = Path(d)
+    vids = [v.id for v in load_scenario(d / "scenario.geojson").vehicles]
+    if stagger_s is None:
+        stagger_s = {vid: s for vid, s in zip(vids, FLY_STAGGER_S) if s}
+    if speed_scale is None:
+        speed_scale = {vid: k for vid, k in zip(vids, FLY_SPEED_SCALE) if k != 1.0}
     got: dict = {}
 
     def during(fleet, links, rate):
@@ -307,3 +312,17 @@ def fly_with_controller(d: Path, use_fly: bool = True, speedup: float = 5.0, tol
     if got.get("stderr"):
         log(got["stderr"].strip())
     return res, got.get("rc"), doc
+
+
+def plan_near_px4_home(scenario: Path, d: Path) -> Path:
+    """Plan ``scenario`` moved next to the SIH start point (``near_px4_home``) with ``--firmware px4``
+    into ``d``/plan; returns that plan directory."""
+    from gcs_planner.cli import main
+
+    d = Path(d)
+    doc = near_px4_home(json.loads(Path(scenario).read_text()))
+    src = d / f"{Path(scenario).stem}-px4.geojson"
+    src.write_text(json.dumps(doc))
+    if main(["plan", str(src), "--out", str(d / "plan"), "--firmware", "px4", "--no-plots", "-q"]) != 0:
+        raise RuntimeError(f"planning {src} failed")
+    return d / "plan"

@@ -7,25 +7,20 @@ import json
 
 import pytest
 
-from gcs_planner.cli import main
 from gcs_planner.sim import simulate_dir
 from gcs_planner.sim.timing import px4_params
 
 from .conftest import ROOT
 from .px4 import requires_px4
-from .px4_flight import PX4_PARAMS, fly_dir_px4, near_px4_home
+from .px4_flight import PX4_PARAMS, fly_dir_px4, plan_near_px4_home
 
 pytestmark = requires_px4
 
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
-    d = tmp_path_factory.mktemp("px4flight")
-    doc = near_px4_home(json.loads((ROOT / "missions" / "uav25.geojson").read_text()))
-    (d / "uav25-px4.geojson").write_text(json.dumps(doc))
-    assert main(["plan", str(d / "uav25-px4.geojson"), "--out", str(d / "plan"), "--firmware", "px4",
-                 "--no-plots", "-q"]) == 0
-    return d / "plan", fly_dir_px4(d / "plan", speedup=5.0)
+    plan = plan_near_px4_home(ROOT / "missions" / "uav25.geojson", tmp_path_factory.mktemp("px4flight"))
+    return plan, fly_dir_px4(plan, speedup=5.0)
 
 
 def test_px4_flies_the_plan_on_time_and_apart(flown):

@@ -14,11 +14,9 @@ import json
 
 import pytest
 
-from gcs_planner.cli import main
-
 from .conftest import ROOT
 from .px4 import requires_px4
-from .px4_flight import FLY_SPEED_SCALE, fly_with_controller, near_px4_home
+from .px4_flight import fly_with_controller, plan_near_px4_home
 
 pytestmark = requires_px4
 ALIGNMENT_S = 0.5  # what the harness's independent clock alignment may add at 5x (measured <= 0.3 s)
@@ -26,13 +24,9 @@ ALIGNMENT_S = 0.5  # what the harness's independent clock alignment may add at 5
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
-    d = tmp_path_factory.mktemp("px4fly")
-    doc = near_px4_home(json.loads((ROOT / "missions" / "uav25.geojson").read_text()))
-    (d / "uav25-px4.geojson").write_text(json.dumps(doc))
-    assert main(["plan", str(d / "uav25-px4.geojson"), "--out", str(d / "plan"), "--firmware", "px4",
-                 "--no-plots", "-q"]) == 0
-    res, rc, fly = fly_with_controller(d / "plan", use_fly=True)
-    return d / "plan", res, rc, fly
+    plan = plan_near_px4_home(ROOT / "missions" / "uav25.geojson", tmp_path_factory.mktemp("px4fly"))
+    res, rc, fly = fly_with_controller(plan, use_fly=True)
+    return plan, res, rc, fly
 
 
 def test_fly_brings_the_px4_fleet_on_time(flown):
@@ -54,7 +48,8 @@ def test_the_disturbances_were_real(flown):
     d, res, rc, fly = flown
     rel = [r["release_s"] for r in res["common"]["vehicles"].values()]
     assert max(rel) - min(rel) >= 3.0, rel
-    for vid in FLY_SPEED_SCALE:  # its mission's DO_CHANGE_SPEED at the release was overridden after it
+    assert res["speed_scale"] and res["stagger_s"]
+    for vid in res["speed_scale"]:  # its mission's DO_CHANGE_SPEED at the release was overridden after it
         r = fly["vehicles"][vid]
         after = [c for c in r["commands"]
                  if c["t_s"] >= r["release_crossing_s"] and c["result"] == "MAV_RESULT_ACCEPTED"]

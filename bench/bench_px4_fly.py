@@ -1,0 +1,103 @@
+#!/usr/bin/env python3
+"""`gcs-planner fly` against PX4 SITL: three SIH airplanes whose releases are staggered and one of which
+is commanded 5 % too fast at its release (SIH has no wind, so these are the disturbances the plan does
+not know).
+
+    PX4_SITL=/path/to/bin/px4 python3 bench/bench_px4_fly.py [--speedup 5] [--write]
+
+Each scenario is moved next to the SIH start point and planned with ``--firmware px4``; it is flown once
+without `fly` and once with `gcs-planner fly DIR --link ...` (in its own process, on every vehicle's
+ground-station link) by sitl_tests/px4_flight.fly_with_controller: run-ins of equal length from the
+common take-off point, a1's 5 s shorter and a2's 5 s longer, a3's DO_CHANGE_SPEED at the release 5 %
+high. Arrivals are measured twice: by `fly` (fly.json, its own clock alignment) and by the harness on
+each instance's onboard link with its own alignment of the vehicle clocks (``common``). Prints the table;
+``--write`` puts it into docs/results.md (section "px4-fly").
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+SCENARIOS = ["uav25", "sitl3seq"]
+
+
+def main() -> int:
+    from sections import replace_section
+
+    from gcs_planner.cli import main as cli
+    from sitl_tests.px4 import px4_binary
+    from sitl_tests.px4_flight import FLY_SPEED_SCALE, FLY_STAGGER_S, fly_with_controller, near_px4_home
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--speedup", type=float, default=5.0)
+    ap.add_argument("--scenarios", nargs="+", default=SCENARIOS)
+    ap.add_argument("--write", action="store_true", help="write the table into docs/results.md")
+    a = ap.parse_args()
+    if px4_binary() is None:
+        print("set PX4_SITL to the PX4 SITL binary (bin/px4)", file=sys.stderr)
+        return 2
+    rows, notes, ok = [], [], True
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in a.scenarios:
+            doc = near_px4_home(json.loads((ROOT / "missions" / f"{name}.geojson").read_text()))
+            doc["mission"].pop("air_temperature_c", None)  # SIH flies in the standard atmosphere
+            for use_fly in (False, True):
+                d = Path(tmp) / f"{name}-{'fly' if use_fly else 'without'}"
+                d.mkdir()
+                (d / "s.geojson").write_text(json.dumps(doc))
+                if cli(["plan", str(d / "s.geojson"), "--out", str(d / "plan"), "--firmware", "px4",
+                        "--no-plots", "-q"]) != 0:
+                    print(f"{name}: planning failed", file=sys.stderr)
+                    return 1
+                res, rc, fly = fly_with_controller(d / "plan", use_fly=use_fly, speedup=a.speedup,
+                                                   log=lambda m: print(m, file=sys.stderr))
+                label = "with `fly`" if use_fly else "without"
+                com = res["common"]
+                for vid, r in com["vehicles"].items():
+                    fv = fly["vehicles"][vid] if fly else {}
+                    fe = fv.get("arrival_error_s")
+                    he = "—" if r["error_s"] is None else f"{r['error_s']:+.2f}"
+                    fs = "" if not fly else ("—" if fe is None else f"{fe:+.2f}")
+                    rows.append(f"| {name} | {label} | {vid} | {r['release_s']:+.2f} | {r['required_s']:.2f} | "
+                                f"{he} | {fs} | "
+                                f"{len(fv.get('commands', [])) if fly else ''} | "
+                                f"{com['clock_rates'][vid]:.2f} |")
+                sep = com["min_separation_m"]
+                extra = ""
+                if fly:
+                    extra = (f", `fly` exit {rc}, its own measured separation {fly['measured_min_separation_m']} m")
+                    errs = [r["arrival_error_s"] for r in fly["vehicles"].values()]
+                    ok = ok and rc == 0 and all(e is not None and abs(e) <= 0.5 for e in errs)
+                notes.append(f"- {name} {label}: worst |error| {com['worst_abs_error_s']} s (harness); closest "
+                             f"approach at equal fleet times {sep} m (safety {res['fleet']['safety_distance_m']:g} m)"
+                             f"{extra}; wall {res['wall_s']:.0f} s.")
+                print("\n".join(rows[-3:] + notes[-1:]), flush=True)
+    out = ["## `fly` against PX4 SITL (`bench/bench_px4_fly.py`)", "",
+           f"Three SIH airplanes (settings as in \"Flown in PX4 SITL\"), {a.speedup:g}× speed-up. Disturbances the "
+           f"plan does not know: the run-ins, of equal length from the common take-off point, changed by "
+           f"{', '.join(f'{x:+g}' for x in FLY_STAGGER_S)} s (vehicles in order) and the speed commanded at the "
+           f"release scaled by {', '.join(f'{x:g}' for x in FLY_SPEED_SCALE)}. *Release* is each vehicle's "
+           "release crossing after the first one's (the mission "
+           "clock's start), *error* its arrival against the plan on that clock: measured by the harness on each "
+           "instance's onboard link, and by `fly` itself (fly.json) on the ground-station link. Each SIH instance "
+           "keeps its own lockstep clock, running at the rate shown (host seconds → vehicle seconds); both align "
+           "the vehicles' clocks at one host instant, each on its own link, so the two columns differ by what that "
+           "alignment can resolve when a millisecond of host latency is several of vehicle time.", "",
+           "| scenario | run | vehicle | release s | required s | error s (harness) | error s (fly.json) | "
+           "commands | clock rate |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |", *rows, "", *notes]
+    text = "\n".join(out)
+    print(text)
+    if a.write:
+        replace_section(ROOT / "docs" / "results.md", "px4-fly", text)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
