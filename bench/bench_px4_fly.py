@@ -11,7 +11,7 @@ ground-station link) by sitl_tests/px4_flight.fly_with_controller: run-ins of eq
 common take-off point, a1's 5 s shorter and a2's 5 s longer, a3's DO_CHANGE_SPEED at the release 5 %
 high. Arrivals are measured twice: by `fly` (fly.json, its own clock alignment) and by the harness on
 each instance's onboard link with its own alignment of the vehicle clocks (``common``). Prints the table;
-``--write`` puts it into docs/results.md (section "px4-fly").
+``--write`` puts it into docs/results.md (section "px4-fly", or ``--section``).
 """
 
 from __future__ import annotations
@@ -38,6 +38,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--speedup", type=float, default=5.0)
     ap.add_argument("--scenarios", nargs="+", default=SCENARIOS)
+    ap.add_argument("--skip-without", action="store_true", help="only the runs with `fly`")
+    ap.add_argument("--section", default="px4-fly", help="docs/results.md section to write (default px4-fly)")
     ap.add_argument("--write", action="store_true", help="write the table into docs/results.md")
     a = ap.parse_args()
     if px4_binary() is None:
@@ -48,7 +50,7 @@ def main() -> int:
         for name in a.scenarios:
             doc = near_px4_home(json.loads((ROOT / "missions" / f"{name}.geojson").read_text()))
             doc["mission"].pop("air_temperature_c", None)  # SIH flies in the standard atmosphere
-            for use_fly in (False, True):
+            for use_fly in ((True,) if a.skip_without else (False, True)):
                 d = Path(tmp) / f"{name}-{'fly' if use_fly else 'without'}"
                 d.mkdir()
                 (d / "s.geojson").write_text(json.dumps(doc))
@@ -79,7 +81,9 @@ def main() -> int:
                              f"approach at equal fleet times {sep} m (safety {res['fleet']['safety_distance_m']:g} m)"
                              f"{extra}; wall {res['wall_s']:.0f} s.")
                 print("\n".join(rows[-3:] + notes[-1:]), flush=True)
-    out = ["## `fly` against PX4 SITL (`bench/bench_px4_fly.py`)", "",
+    title = "## `fly` against PX4 SITL (`bench/bench_px4_fly.py`)" if a.section == "px4-fly" else \
+        f"### The same at {a.speedup:g}× (`bench/bench_px4_fly.py --speedup {a.speedup:g}`)"
+    out = [title, "",
            f"Three SIH airplanes (settings as in \"Flown in PX4 SITL\"), {a.speedup:g}× speed-up. Disturbances the "
            f"plan does not know: the run-ins, of equal length from the common take-off point, changed by "
            f"{', '.join(f'{x:+g}' for x in FLY_STAGGER_S)} s (vehicles in order) and the speed commanded at the "
@@ -95,7 +99,7 @@ def main() -> int:
     text = "\n".join(out)
     print(text)
     if a.write:
-        replace_section(ROOT / "docs" / "results.md", "px4-fly", text)
+        replace_section(ROOT / "docs" / "results.md", a.section, text)
     return 0 if ok else 1
 
 

@@ -89,11 +89,14 @@ def equal_run_ins(sc, summary: dict, lead_m: float, lead_in_m: float, stagger_s:
         return (float(np.hypot(*(far - start))) + lead) / tas[v.id]
 
     goal = max(run_in_s(v, lead_m) - stagger_s.get(v.id, 0.0) for v in sc.vehicles)
-    lo = lead_in_m + 500.0
+    lo = min(lead_in_m + 500.0, lead_m)
     out = {}
     for v in sc.vehicles:
         want = goal + stagger_s.get(v.id, 0.0)
-        if run_in_s(v, lo) >= want:
+        if abs(run_in_s(v, lo) - want) < 1e-6:  # the vehicle that sets the goal, at the shortest run-in
+            out[v.id] = lo
+            continue
+        if run_in_s(v, lo) > want:
             raise ValueError(f"{v.id}: cannot be released {stagger_s.get(v.id, 0.0):+g} s from the others "
                              f"(its run-in would be shorter than {lo:g} m)")
         out[v.id] = float(brentq(lambda x, v=v, want=want: run_in_s(v, x) - want, lo, 200_000.0, xtol=0.1))
@@ -256,10 +259,12 @@ def _shift(obj, dlon: float, dlat: float):
     return obj
 
 
-def near_px4_home(doc: dict, lead_m: float = 2500.0) -> dict:
+def near_px4_home(doc: dict, lead_m: float = 2500.0, center: bool = False) -> dict:
     """A scenario moved so that the mean of its vehicles' lead-in start points (``lead_m`` behind each
     release point) is 1 km north of the SIH start point, with the ground there as home altitude (489 m
-    AMSL: the EAS the plan commands depends on it)."""
+    AMSL: the EAS the plan commands depends on it). ``center``: so that the end of the take-off climb
+    (TAKEOFF_DONE_M north of the start point) is the centre of the smallest circle around those points
+    instead, which makes the longest run-in as short as it can be."""
     doc = json.loads(json.dumps(doc))
     starts = []
     for f in doc["features"]:
@@ -268,6 +273,14 @@ def near_px4_home(doc: dict, lead_m: float = 2500.0) -> dict:
             starts.append(GEOD.fwd(lon, lat, f["properties"]["heading_deg"] + 180.0, lead_m)[:2])
     lon0, lat0 = (sum(s[0] for s in starts) / len(starts), sum(s[1] for s in starts) / len(starts))
     lon1, lat1, _ = GEOD.fwd(PX4_HOME[0], PX4_HOME[1], 0.0, 1000.0)
+    if center:
+        import shapely
+
+        k = np.cos(np.radians(lat0))  # degrees of longitude scaled to degrees of latitude, near the points
+        c = shapely.minimum_bounding_circle(shapely.multipoints([((x - lon0) * k, y - lat0) for x, y in starts]))
+        cx, cy = c.centroid.x, c.centroid.y
+        lon0, lat0 = lon0 + cx / k, lat0 + cy
+        lon1, lat1, _ = GEOD.fwd(PX4_HOME[0], PX4_HOME[1], 0.0, TAKEOFF_DONE_M)
     for f in doc["features"]:
         f["geometry"]["coordinates"] = _shift(f["geometry"]["coordinates"], lon1 - lon0, lat1 - lat0)
     doc["mission"]["home_alt_amsl_m"] = PX4_HOME[2]
@@ -281,7 +294,7 @@ FLY_SPEED_SCALE = (1.0, 1.0, 1.05)  # by vehicle order: the speed commanded at t
 
 def fly_with_controller(d: Path, use_fly: bool = True, speedup: float = 5.0, tolerance_s: float = 0.5,
                         stagger_s: dict[str, float] | None = None, speed_scale: dict[str, float] | None = None,
-                        log=print) -> tuple[dict, int | None, dict | None]:
+                        lead_m: float = 2500.0, log=print) -> tuple[dict, int | None, dict | None]:
     """Fly a plan directory in PX4 SITL with disturbances the plan does not know (releases staggered,
     a wrong commanded speed; by default FLY_STAGGER_S and FLY_SPEED_SCALE in vehicle order), with
     `gcs-planner fly` in its own process on every vehicle's ground-station
@@ -307,20 +320,21 @@ def fly_with_controller(d: Path, use_fly: bool = True, speedup: float = 5.0, tol
         p = subprocess.run(argv, capture_output=True, text=True)
         got["rc"], got["stderr"] = p.returncode, p.stderr
 
-    res = fly_dir_px4(d, speedup=speedup, stagger_s=stagger_s, speed_scale=speed_scale, during=during, log=log)
+    res = fly_dir_px4(d, speedup=speedup, lead_m=lead_m, stagger_s=stagger_s, speed_scale=speed_scale,
+                      during=during, log=log)
     doc = json.loads((d / "fly.json").read_text()) if use_fly and (d / "fly.json").exists() else None
     if got.get("stderr"):
         log(got["stderr"].strip())
     return res, got.get("rc"), doc
 
 
-def plan_near_px4_home(scenario: Path, d: Path) -> Path:
+def plan_near_px4_home(scenario: Path, d: Path, lead_m: float = 2500.0, center: bool = False) -> Path:
     """Plan ``scenario`` moved next to the SIH start point (``near_px4_home``) with ``--firmware px4``
     into ``d``/plan; returns that plan directory."""
     from gcs_planner.cli import main
 
     d = Path(d)
-    doc = near_px4_home(json.loads(Path(scenario).read_text()))
+    doc = near_px4_home(json.loads(Path(scenario).read_text()), lead_m, center)
     src = d / f"{Path(scenario).stem}-px4.geojson"
     src.write_text(json.dumps(doc))
     if main(["plan", str(src), "--out", str(d / "plan"), "--firmware", "px4", "--no-plots", "-q"]) != 0:

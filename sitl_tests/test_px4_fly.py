@@ -19,13 +19,15 @@ from .px4 import requires_px4
 from .px4_flight import fly_with_controller, plan_near_px4_home
 
 pytestmark = requires_px4
+LEAD_M = 1500.0  # run-ins 1.5 km, the climb ending amid them: the shortest flight (bench/ flies 2.5 km)
 ALIGNMENT_S = 0.5  # what the harness's independent clock alignment may add at 5x (measured <= 0.3 s)
 
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
-    plan = plan_near_px4_home(ROOT / "missions" / "uav25.geojson", tmp_path_factory.mktemp("px4fly"))
-    res, rc, fly = fly_with_controller(plan, use_fly=True)
+    plan = plan_near_px4_home(ROOT / "missions" / "uav25.geojson", tmp_path_factory.mktemp("px4fly"), LEAD_M,
+                              center=True)
+    res, rc, fly = fly_with_controller(plan, use_fly=True, lead_m=LEAD_M)
     return plan, res, rc, fly
 
 

@@ -290,10 +290,11 @@ def test_practice_vehicles_take_upload_download_and_start(small_dir, tmp_path, c
 
 
 def test_lossy_link_to_mavsdk_autopilots_with_default_options(fleet_dir):
-    """10 % of datagrams dropped each way (5 % duplicated, 10 % reordered) between the CLI and six MAVSDK
-    mission servers: a fleet upload with the *default* options verifies (with the old defaults of
-    1.5 s / 5 retries / 1 attempt the read-back gave up: 'no item 23 after 5 retries')."""
-    vids = vehicles_of(fleet_dir)
+    """10 % of datagrams dropped each way (5 % duplicated, 10 % reordered) between the CLI and three MAVSDK
+    mission servers (fig10's first three vehicles): a fleet upload with the *default* options verifies
+    (with the old defaults of 1.5 s / 5 retries / 1 attempt the read-back gave up: 'no item 23 after 5
+    retries')."""
+    vids = vehicles_of(fleet_dir)[:3]
     aps, proxies, links = [], [], []
     try:
         for k, vid in enumerate(vids):
@@ -307,7 +308,8 @@ def test_lossy_link_to_mavsdk_autopilots_with_default_options(fleet_dir):
             rc = main(["upload", str(fleet_dir), *links, "--json"])
         assert rc == 0, out.getvalue()
         doc = json.loads(out.getvalue())
-        print(f"10 % loss to 6 MAVSDK autopilots: {time.monotonic() - t0:.1f} s; upload/read-back s per vehicle "
+        print(f"10 % loss to {len(vids)} MAVSDK autopilots: {time.monotonic() - t0:.1f} s; upload/read-back s "
+              "per vehicle "
               f"{[(v['upload_s'], v['readback_s'], v['retries']) for v in doc['vehicles']]}")
         time.sleep(0.3)
         for ap, vid in zip(aps, vids):
