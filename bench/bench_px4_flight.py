@@ -53,7 +53,6 @@ def main() -> int:
             d = Path(tmp) / name
             d.mkdir()
             doc = near_px4_home(json.loads((ROOT / "missions" / f"{name}.geojson").read_text()))
-            doc["mission"].pop("air_temperature_c", None)  # SIH flies in the standard atmosphere
             (d / "s.geojson").write_text(json.dumps(doc))
             if cli(["plan", str(d / "s.geojson"), "--out", str(d / "plan"), "--firmware", "px4", "--no-plots",
                     "-q"]) != 0:

@@ -49,7 +49,6 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for name in a.scenarios:
             doc = near_px4_home(json.loads((ROOT / "missions" / f"{name}.geojson").read_text()))
-            doc["mission"].pop("air_temperature_c", None)  # SIH flies in the standard atmosphere
             for use_fly in ((True,) if a.skip_without else (False, True)):
                 d = Path(tmp) / f"{name}-{'fly' if use_fly else 'without'}"
                 d.mkdir()

@@ -52,16 +52,32 @@ VFR_HUD_ID = 74
 def px4_flown_mission(items: list[MissionItem], release: tuple[float, float], heading_deg: float, alt_m: float,
                       lead_m: float, lead_in_m: float) -> list[MissionItem]:
     """Take-off from the common start point (the SIH airplane starts heading north and climbs straight
-    ahead, towards a point 800 m north), the plan's speed, two lead-in waypoints on the release line
-    (``lead_m`` and ``lead_in_m`` before the release point), then the plan's items."""
+    ahead, towards a point 800 m north), the plan's speed, an entry waypoint beside the release line
+    (``run_in_entry``), two lead-in waypoints on the line (``lead_m`` and ``lead_in_m`` before the
+    release point), then the plan's items."""
     speed = next(it for it in items if it.command == 178)
     near = GEOD.fwd(release[0], release[1], heading_deg + 180.0, lead_in_m)
-    near_wp = MissionItem(command=16, frame=3, x=float(near[1]), y=float(near[0]), z=alt_m)
-    # PX4 stores NAV_TAKEOFF's param1 (pitch) as 0 for fixed-wing: send 0 so the read-back compares equal
     far = GEOD.fwd(release[0], release[1], heading_deg + 180.0, lead_m)
+    entry, _ = run_in_entry(far[:2], heading_deg)
+    # PX4 stores NAV_TAKEOFF's param1 (pitch) as 0 for fixed-wing: send 0 so the read-back compares equal
     tko = GEOD.fwd(PX4_HOME[0], PX4_HOME[1], 0.0, 800.0)
     return [MissionItem(command=MAV_CMD_NAV_TAKEOFF, frame=3, param1=0.0, z=alt_m, x=float(tko[1]), y=float(tko[0])),
-            speed, MissionItem(command=16, frame=3, x=float(far[1]), y=float(far[0]), z=alt_m), near_wp, *items]
+            speed, *[MissionItem(command=16, frame=3, x=float(p[1]), y=float(p[0]), z=alt_m)
+                     for p in (entry, far, near)], *items]
+
+
+def run_in_entry(far: tuple[float, float], heading_deg: float) -> tuple[tuple[float, float], float]:
+    """The waypoint from which an aircraft coming from the end of the take-off climb joins its release
+    line at ``far`` (lon, lat) square to it, and the length of that run-in from the climb's end to
+    ``far``. It lies beside ``far`` on the climb's side of the line, half the climb end's distance from
+    the line (300-800 m): the turns are then at most about 90 deg. A run-in that reached the line head
+    on and turned back along it came round in a loop in some PX4 runs (releases up to 56 s late)."""
+    top = GEOD.fwd(PX4_HOME[0], PX4_HOME[1], 0.0, TAKEOFF_DONE_M)[:2]
+    az, _, dist = GEOD.inv(far[0], far[1], top[0], top[1])
+    rel = (az - heading_deg + 180.0) % 360.0 - 180.0  # > 0: the climb ends right of the line
+    off = float(np.clip(dist * abs(np.sin(np.radians(rel))) / 2.0, 300.0, 800.0))
+    lon, lat, _ = GEOD.fwd(far[0], far[1], heading_deg + (90.0 if rel >= 0 else -90.0), off)
+    return (float(lon), float(lat)), float(GEOD.inv(top[0], top[1], lon, lat)[2]) + off
 
 
 TAKEOFF_DONE_M = 500.0  # measured: the SIH airplane ends its take-off climb ~500 m north of the start point
@@ -71,8 +87,9 @@ def equal_run_ins(sc, summary: dict, lead_m: float, lead_in_m: float, stagger_s:
                   ) -> dict[str, float]:
     """Run-in lengths (distance of the first lead-in waypoint behind the release point) with which every
     vehicle flies the same distance from the end of its take-off climb (TAKEOFF_DONE_M north of the
-    common start) to its release point, plus ``stagger_s`` at its planned speed: straight to the first
-    lead-in waypoint, then along the release line. Every instance takes off from the same point, so with
+    common start) to its release point, plus ``stagger_s`` at its planned speed: over the entry waypoint
+    (``run_in_entry``) to the first lead-in waypoint, then along the release line. Every instance takes
+    off from the same point, so with
     equal run-ins the vehicles whose release points are farther away are released tens of seconds late
     (measured: 49 and 92 s on uav25). What the turns add differs by a few seconds between vehicles, and
     the instances' take-offs do not start alike (releases 25 and 34 s apart in one run without `fly`,
@@ -80,13 +97,12 @@ def equal_run_ins(sc, summary: dict, lead_m: float, lead_in_m: float, stagger_s:
     from scipy.optimize import brentq
 
     air = sc.mission.atmosphere
-    start = np.array(sc.frame.to_xy(*GEOD.fwd(PX4_HOME[0], PX4_HOME[1], 0.0, TAKEOFF_DONE_M)[:2]), float)
     tas = {v.id: air.eas_to_tas(float(summary["vehicles"][v.id]["commanded_speed_mps"]),
                                 sc.mission.home_alt_amsl_m + v.altitude_m) for v in sc.vehicles}
 
     def run_in_s(v, lead: float) -> float:
-        far = np.asarray(v.xy) - lead * np.array([np.cos(v.angle_rad), np.sin(v.angle_rad)])
-        return (float(np.hypot(*(far - start))) + lead) / tas[v.id]
+        far = GEOD.fwd(v.lon_deg, v.lat_deg, v.heading_deg + 180.0, lead)[:2]
+        return (run_in_entry(far, v.heading_deg)[1] + lead) / tas[v.id]
 
     goal = max(run_in_s(v, lead_m) - stagger_s.get(v.id, 0.0) for v in sc.vehicles)
     lo = min(lead_in_m + 500.0, lead_m)
@@ -262,7 +278,7 @@ def _shift(obj, dlon: float, dlat: float):
 def near_px4_home(doc: dict, lead_m: float = 2500.0, center: bool = False) -> dict:
     """A scenario moved so that the mean of its vehicles' lead-in start points (``lead_m`` behind each
     release point) is 1 km north of the SIH start point, with the ground there as home altitude (489 m
-    AMSL: the EAS the plan commands depends on it). ``center``: so that the end of the take-off climb
+    AMSL: the EAS the plan commands depends on it) and the standard atmosphere SIH flies in. ``center``: so that the end of the take-off climb
     (TAKEOFF_DONE_M north of the start point) is the centre of the smallest circle around those points
     instead, which makes the longest run-in as short as it can be."""
     doc = json.loads(json.dumps(doc))
@@ -284,6 +300,7 @@ def near_px4_home(doc: dict, lead_m: float = 2500.0, center: bool = False) -> di
     for f in doc["features"]:
         f["geometry"]["coordinates"] = _shift(f["geometry"]["coordinates"], lon1 - lon0, lat1 - lat0)
     doc["mission"]["home_alt_amsl_m"] = PX4_HOME[2]
+    doc["mission"].pop("air_temperature_c", None)  # SIH flies in the standard atmosphere
     doc["mission"]["name"] = doc["mission"].get("name", "") + " (moved next to the PX4 SIH start point)"
     return doc
 
