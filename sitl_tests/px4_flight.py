@@ -278,7 +278,8 @@ def _shift(obj, dlon: float, dlat: float):
 def near_px4_home(doc: dict, lead_m: float = 2500.0, center: bool = False) -> dict:
     """A scenario moved so that the mean of its vehicles' lead-in start points (``lead_m`` behind each
     release point) is 1 km north of the SIH start point, with the ground there as home altitude (489 m
-    AMSL: the EAS the plan commands depends on it) and the standard atmosphere SIH flies in. ``center``: so that the end of the take-off climb
+    AMSL: the EAS the plan commands depends on it) and the standard atmosphere SIH flies in.
+    ``center``: so that the end of the take-off climb
     (TAKEOFF_DONE_M north of the start point) is the centre of the smallest circle around those points
     instead, which makes the longest run-in as short as it can be."""
     doc = json.loads(json.dumps(doc))
