@@ -91,9 +91,8 @@ def equal_run_ins(sc, summary: dict, lead_m: float, lead_in_m: float, stagger_s:
     (``run_in_entry``) to the first lead-in waypoint, then along the release line. Every instance takes
     off from the same point, so with
     equal run-ins the vehicles whose release points are farther away are released tens of seconds late
-    (measured: 49 and 92 s on uav25). What the turns add differs by a few seconds between vehicles, and
-    the instances' take-offs do not start alike (releases 25 and 34 s apart in one run without `fly`,
-    within 8 s in others), so the releases are measured, not assumed (``measure_common``)."""
+    (measured: 49 and 92 s on uav25). What the turns add differs by a few seconds between vehicles, so
+    the releases are measured, not assumed (``measure_common``)."""
     from scipy.optimize import brentq
 
     air = sc.mission.atmosphere
