@@ -52,7 +52,8 @@ VFR_HUD_ID = 74
 def px4_flown_mission(items: list[MissionItem], release: tuple[float, float], heading_deg: float, alt_m: float,
                       lead_m: float, lead_in_m: float) -> list[MissionItem]:
     """Take-off from the common start point (the SIH airplane starts heading north and climbs straight
-    ahead, towards a point 800 m north), the plan's speed, an entry waypoint beside the release line
+    ahead, towards a point 800 m north), the plan's speed, a waypoint COMMON_POINT_M north of the start
+    point (the same for every aircraft), an entry waypoint beside the release line
     (``run_in_entry``), two lead-in waypoints on the line (``lead_m`` and ``lead_in_m`` before the
     release point), then the plan's items."""
     speed = next(it for it in items if it.command == 178)
@@ -61,33 +62,38 @@ def px4_flown_mission(items: list[MissionItem], release: tuple[float, float], he
     entry, _ = run_in_entry(far[:2], heading_deg)
     # PX4 stores NAV_TAKEOFF's param1 (pitch) as 0 for fixed-wing: send 0 so the read-back compares equal
     tko = GEOD.fwd(PX4_HOME[0], PX4_HOME[1], 0.0, 800.0)
+    common = GEOD.fwd(PX4_HOME[0], PX4_HOME[1], 0.0, COMMON_POINT_M)[:2]
     return [MissionItem(command=MAV_CMD_NAV_TAKEOFF, frame=3, param1=0.0, z=alt_m, x=float(tko[1]), y=float(tko[0])),
             speed, *[MissionItem(command=16, frame=3, x=float(p[1]), y=float(p[0]), z=alt_m)
-                     for p in (entry, far, near)], *items]
+                     for p in (common, entry, far, near)], *items]
 
 
 def run_in_entry(far: tuple[float, float], heading_deg: float) -> tuple[tuple[float, float], float]:
-    """The waypoint from which an aircraft coming from the end of the take-off climb joins its release
+    """The waypoint from which an aircraft coming from the common point (COMMON_POINT_M) joins its release
     line at ``far`` (lon, lat) square to it, and the length of that run-in from the climb's end to
-    ``far``. It lies beside ``far`` on the climb's side of the line, half the climb end's distance from
+    ``far``. It lies beside ``far`` on the common point's side of the line, half its distance from
     the line (300-800 m): the turns are then at most about 90 deg. With run-ins that reached the line
     head on and turned back along it, some PX4 runs released aircraft up to 56 s late."""
-    top = GEOD.fwd(PX4_HOME[0], PX4_HOME[1], 0.0, TAKEOFF_DONE_M)[:2]
+    top = GEOD.fwd(PX4_HOME[0], PX4_HOME[1], 0.0, COMMON_POINT_M)[:2]
     az, _, dist = GEOD.inv(far[0], far[1], top[0], top[1])
-    rel = (az - heading_deg + 180.0) % 360.0 - 180.0  # > 0: the climb ends right of the line
+    rel = (az - heading_deg + 180.0) % 360.0 - 180.0  # > 0: the common point is right of the line
     off = float(np.clip(dist * abs(np.sin(np.radians(rel))) / 2.0, 300.0, 800.0))
     lon, lat, _ = GEOD.fwd(far[0], far[1], heading_deg + (90.0 if rel >= 0 else -90.0), off)
     return (float(lon), float(lat)), float(GEOD.inv(top[0], top[1], lon, lat)[2]) + off
 
 
-TAKEOFF_DONE_M = 500.0  # measured: the SIH airplane ends its take-off climb ~500 m north of the start point
+# every aircraft's first waypoint after the take-off, straight ahead (north) of the common start point.
+# The SIH airplane starts heading north; some instances climb straight ahead for ~500 m, others turn
+# towards the next waypoint soon after lift-off (measured: a 27 s earlier release from that alone), so
+# the run-ins are made equal from a point every one of them flies over.
+COMMON_POINT_M = 1500.0
 
 
 def equal_run_ins(sc, summary: dict, lead_m: float, lead_in_m: float, stagger_s: dict[str, float]
                   ) -> dict[str, float]:
     """Run-in lengths (distance of the first lead-in waypoint behind the release point) with which every
-    vehicle flies the same distance from the end of its take-off climb (TAKEOFF_DONE_M north of the
-    common start) to its release point, plus ``stagger_s`` at its planned speed: over the entry waypoint
+    vehicle flies the same distance from the common waypoint (COMMON_POINT_M north of the common
+    start) to its release point, plus ``stagger_s`` at its planned speed: over the entry waypoint
     (``run_in_entry``) to the first lead-in waypoint, then along the release line. Every instance takes
     off from the same point, so with
     equal run-ins the vehicles whose release points are farther away are released tens of seconds late
@@ -278,8 +284,8 @@ def near_px4_home(doc: dict, lead_m: float = 2500.0, center: bool = False) -> di
     """A scenario moved so that the mean of its vehicles' lead-in start points (``lead_m`` behind each
     release point) is 1 km north of the SIH start point, with the ground there as home altitude (489 m
     AMSL: the EAS the plan commands depends on it) and the standard atmosphere SIH flies in.
-    ``center``: so that the end of the take-off climb
-    (TAKEOFF_DONE_M north of the start point) is the centre of the smallest circle around those points
+    ``center``: so that the common waypoint
+    (COMMON_POINT_M north of the start point) is the centre of the smallest circle around those points
     instead, which makes the longest run-in as short as it can be."""
     doc = json.loads(json.dumps(doc))
     starts = []
@@ -296,7 +302,7 @@ def near_px4_home(doc: dict, lead_m: float = 2500.0, center: bool = False) -> di
         c = shapely.minimum_bounding_circle(shapely.multipoints([((x - lon0) * k, y - lat0) for x, y in starts]))
         cx, cy = c.centroid.x, c.centroid.y
         lon0, lat0 = lon0 + cx / k, lat0 + cy
-        lon1, lat1, _ = GEOD.fwd(PX4_HOME[0], PX4_HOME[1], 0.0, TAKEOFF_DONE_M)
+        lon1, lat1, _ = GEOD.fwd(PX4_HOME[0], PX4_HOME[1], 0.0, COMMON_POINT_M)
     for f in doc["features"]:
         f["geometry"]["coordinates"] = _shift(f["geometry"]["coordinates"], lon1 - lon0, lat1 - lat0)
     doc["mission"]["home_alt_amsl_m"] = PX4_HOME[2]
