@@ -72,8 +72,7 @@ def run_in_entry(far: tuple[float, float], heading_deg: float) -> tuple[tuple[fl
     """The waypoint from which an aircraft coming from the common point (COMMON_POINT_M) joins its release
     line at ``far`` (lon, lat) square to it, and the length of that run-in from the climb's end to
     ``far``. It lies beside ``far`` on the common point's side of the line, half its distance from
-    the line (300-800 m): the turns are then at most about 90 deg. With run-ins that reached the line
-    head on and turned back along it, some PX4 runs released aircraft up to 56 s late."""
+    the line (300-800 m): the turns are then at most about 90 deg, not a turn back along the line."""
     top = GEOD.fwd(PX4_HOME[0], PX4_HOME[1], 0.0, COMMON_POINT_M)[:2]
     az, _, dist = GEOD.inv(far[0], far[1], top[0], top[1])
     rel = (az - heading_deg + 180.0) % 360.0 - 180.0  # > 0: the common point is right of the line
