@@ -84,7 +84,8 @@ def main() -> int:
         f"### The same at {a.speedup:g}× (`bench/bench_px4_fly.py --speedup {a.speedup:g}`)"
     out = [title, "",
            f"Three SIH airplanes (settings as in \"Flown in PX4 SITL\"), {a.speedup:g}× speed-up. Disturbances the "
-           f"plan does not know: the run-ins, of equal length from the common take-off point, changed by "
+           "plan does not know: the run-ins, of equal length from a common waypoint 1.5 km ahead of the common "
+           "take-off point, changed by "
            f"{', '.join(f'{x:+g}' for x in FLY_STAGGER_S)} s (vehicles in order) and the speed commanded at the "
            f"release scaled by {', '.join(f'{x:g}' for x in FLY_SPEED_SCALE)}. *Release* is each vehicle's "
            "release crossing after the first one's (the mission "
@@ -92,7 +93,9 @@ def main() -> int:
            "instance's onboard link, and by `fly` itself (fly.json) on the ground-station link. Each SIH instance "
            "keeps its own lockstep clock, running at the rate shown (host seconds → vehicle seconds); both align "
            "the vehicles' clocks at one host instant, each on its own link, so the two columns differ by what that "
-           "alignment can resolve when a millisecond of host latency is several of vehicle time.", "",
+           "alignment can resolve when a millisecond of host latency is several of vehicle time. The harness's "
+           "closest approach counts from the first release; `fly`'s own counts from when it started following, "
+           "so it includes the harness's shared take-off point and common first waypoint.", "",
            "| scenario | run | vehicle | release s | required s | error s (harness) | error s (fly.json) | "
            "commands | clock rate |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |", *rows, "", *notes]
     text = "\n".join(out)
