@@ -106,7 +106,7 @@ def test_mavsdk_client_backend_against_the_project_vehicle(small_dir, capsys):
         assert compare_missions(items, v.server.mission) == []
 
 
-RUNS = 4  # fleet uploads through the lossy link (bench/bench_lossy_link.py runs more: docs/results.md)
+RUNS = 3  # fleet uploads through the lossy link (bench/bench_lossy_link.py runs more: docs/results.md)
 
 
 def test_lossy_link_repeated_fleet_uploads(small_dir):
