@@ -34,6 +34,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from ..mission import MissionItem
 from .encode import item_to_msg, msg_to_item
+from .link import force_mavlink2
 
 ITEM_TIMEOUT_S = 0.5
 ITEM_RETRIES = 10
@@ -257,6 +258,7 @@ class VehicleEndpoint:
                  armed: bool = False, booting_s: float = 0.0, booting_status: bool = True) -> None:
         self.time_fn = time_fn
         self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=1, dialect="common")
+        force_mavlink2(self.conn)
         self.conn.mav.robust_parsing = True
         self.rejected = 0
         if signing_key is not None:
