@@ -1,7 +1,8 @@
 """A signed link stays signed in a fresh process (no MAVLINK20 in the environment): pymavlink opens such
 a connection as MAVLink 1 and, at the first MAVLink 2 byte, replaces its parser by one without signing,
 so the project's vehicle accepted unsigned uploads and the count of good signatures stayed 0 (seen in
-sitl_tests/test_transport.py run alone). Both ends now switch to MAVLink 2 before signing is set up."""
+sitl_tests/test_transport.py run alone). The vehicle endpoint now switches to MAVLink 2 before signing
+is set up."""
 
 from __future__ import annotations
 

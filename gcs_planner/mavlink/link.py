@@ -72,7 +72,9 @@ def force_mavlink2(conn) -> None:
     """Put a pymavlink connection on MAVLink 2 now. One opened as MAVLink 1 (no MAVLINK20 in the
     environment: a fresh process) replaces its parser by a new MAVLink 2 one at the first MAVLink 2
     byte it receives, and that new parser has no signing set up: a signed link would then accept
-    unsigned messages and stop signing its own. Switching before ``setup_signing`` keeps it."""
+    unsigned messages and stop signing its own. Switching before ``setup_signing`` keeps it (the
+    project's vehicle endpoint does; the client's links were not changed: see the closing note of
+    session 7)."""
     if not conn.mavlink20():
         conn.auto_mavlink_version(b"\xfd")
 
@@ -98,7 +100,6 @@ class Link:
             except OSError as e:
                 self.conn.close()
                 raise LinkError(f"{url}: cannot send from local port {local_port}: {e}") from None
-        force_mavlink2(self.conn)
         self.conn.mav.robust_parsing = True
         if signing_key is not None:
             self.conn.setup_signing(signing_key, sign_outgoing=True)
