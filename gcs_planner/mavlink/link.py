@@ -72,9 +72,8 @@ def force_mavlink2(conn) -> None:
     """Put a pymavlink connection on MAVLink 2 now. One opened as MAVLink 1 (no MAVLINK20 in the
     environment: a fresh process) replaces its parser by a new MAVLink 2 one at the first MAVLink 2
     byte it receives, and that new parser has no signing set up: a signed link would then accept
-    unsigned messages and stop signing its own. Switching before ``setup_signing`` keeps it (the
-    project's vehicle endpoint does; the client's links were not changed: see the closing note of
-    session 7)."""
+    unsigned messages and stop signing its own. Switching before ``setup_signing`` keeps it. The
+    project's vehicle endpoint does this; client links are left as pymavlink opens them."""
     if not conn.mavlink20():
         conn.auto_mavlink_version(b"\xfd")
 
