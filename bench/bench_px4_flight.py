@@ -33,11 +33,10 @@ SCENARIOS = ["uav25", "sitl3seq"]
 def main() -> int:
     from sections import replace_section
 
-    from gcs_planner.cli import main as cli
     from gcs_planner.sim import simulate_dir
     from gcs_planner.sim.timing import px4_params
     from sitl_tests.px4 import px4_binary
-    from sitl_tests.px4_flight import fly_dir_px4, near_px4_home
+    from sitl_tests.px4_flight import fly_dir_px4, plan_near_px4_home
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--speedup", type=float, default=5.0)
@@ -52,12 +51,7 @@ def main() -> int:
         for name in SCENARIOS:
             d = Path(tmp) / name
             d.mkdir()
-            doc = near_px4_home(json.loads((ROOT / "missions" / f"{name}.geojson").read_text()))
-            (d / "s.geojson").write_text(json.dumps(doc))
-            if cli(["plan", str(d / "s.geojson"), "--out", str(d / "plan"), "--firmware", "px4", "--no-plots",
-                    "-q"]) != 0:
-                print(f"{name}: planning failed", file=sys.stderr)
-                return 1
+            plan_near_px4_home(ROOT / "missions" / f"{name}.geojson", d)
             res = fly_dir_px4(d / "plan", speedup=a.speedup, log=lambda m: print(m, file=sys.stderr))
             path_params = res["path_params"]
             wall.append(res["wall_s"])

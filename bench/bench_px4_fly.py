@@ -17,7 +17,6 @@ each instance's onboard link with its own alignment of the vehicle clocks (``com
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 from pathlib import Path
@@ -31,9 +30,8 @@ SCENARIOS = ["uav25", "sitl3seq"]
 def main() -> int:
     from sections import replace_section
 
-    from gcs_planner.cli import main as cli
     from sitl_tests.px4 import px4_binary
-    from sitl_tests.px4_flight import FLY_SPEED_SCALE, FLY_STAGGER_S, fly_with_controller, near_px4_home
+    from sitl_tests.px4_flight import FLY_SPEED_SCALE, FLY_STAGGER_S, fly_with_controller, plan_near_px4_home
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--speedup", type=float, default=5.0)
@@ -48,16 +46,11 @@ def main() -> int:
     rows, notes, ok = [], [], True
     with tempfile.TemporaryDirectory() as tmp:
         for name in a.scenarios:
-            doc = near_px4_home(json.loads((ROOT / "missions" / f"{name}.geojson").read_text()))
             for use_fly in ((True,) if a.skip_without else (False, True)):
                 d = Path(tmp) / f"{name}-{'fly' if use_fly else 'without'}"
                 d.mkdir()
-                (d / "s.geojson").write_text(json.dumps(doc))
-                if cli(["plan", str(d / "s.geojson"), "--out", str(d / "plan"), "--firmware", "px4",
-                        "--no-plots", "-q"]) != 0:
-                    print(f"{name}: planning failed", file=sys.stderr)
-                    return 1
-                res, rc, fly = fly_with_controller(d / "plan", use_fly=use_fly, speedup=a.speedup,
+                plan = plan_near_px4_home(ROOT / "missions" / f"{name}.geojson", d)
+                res, rc, fly = fly_with_controller(plan, use_fly=use_fly, speedup=a.speedup,
                                                    log=lambda m: print(m, file=sys.stderr))
                 label = "with `fly`" if use_fly else "without"
                 com = res["common"]
