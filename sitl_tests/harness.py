@@ -161,6 +161,7 @@ class FrameFaultProxy:
         self.drop, self.dup, self.delay, self.delay_ms = drop, dup, delay, delay_ms
         self.udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.udp.bind(("127.0.0.1", listen_port))
+        self.tcp_port = tcp_port
         self.tcp = socket.create_connection(("127.0.0.1", tcp_port), timeout=5)
         self.client = None
         self.stats = {"frames": 0, "from_vehicle": 0, "dropped": 0, "duplicated": 0, "delayed": 0}
@@ -171,13 +172,21 @@ class FrameFaultProxy:
         self.threads = [threading.Thread(target=f, daemon=True) for f in (self._from_client, self._from_vehicle,
                                                                           self._sender)]
 
-    def start(self, wait_vehicle_s: float = 10.0) -> FrameFaultProxy:
-        """Start, and wait until the vehicle's side delivers frames (SITL accepts a new TCP client late)."""
+    def start(self, wait_vehicle_s: float = 30.0) -> FrameFaultProxy:
+        """Start, and wait until the vehicle's side delivers frames: SITL takes a new TCP client only once it
+        has noticed the previous one leave. Raises when the vehicle stays silent, so that a harness problem
+        is not reported as the client's; ``stats["vehicle_wait_s"]`` says how long it took."""
+        t0 = time.monotonic()
         for t in self.threads:
             t.start()
-        end = time.monotonic() + wait_vehicle_s
+        end = t0 + wait_vehicle_s
         while self.stats["from_vehicle"] == 0 and time.monotonic() < end:
             time.sleep(0.05)
+        self.stats["vehicle_wait_s"] = round(time.monotonic() - t0, 2)
+        if self.stats["from_vehicle"] == 0:
+            self.stop()
+            raise RuntimeError(f"FrameFaultProxy: TCP port {self.tcp_port} sent no frame within "
+                               f"{wait_vehicle_s:g} s ({self.stats})")
         return self
 
     def stop(self) -> None:
@@ -251,6 +260,7 @@ class FrameFaultProxy:
             except (TimeoutError, OSError):
                 continue
             if not data:
+                self.stats["vehicle_closed_at"] = time.monotonic()
                 return
             buf += data
             for f in split_frames(buf):

@@ -70,6 +70,38 @@ def test_upload_to_a_vehicle_that_is_still_booting(plan_dir, capsys):
         p.stop()
 
 
+def test_fleet_uploads_through_a_lossy_link_with_default_options(fleet, tmp_path, capsys):
+    """30 % of MAVLink frames dropped each way, 5 % duplicated, 10 % delayed 5-80 ms, between the CLI (UDP) and
+    three ArduPlanes (TCP): a fleet upload with the default options, each vehicle read back equal through
+    a clean link afterwards. (bench/bench_lossy_link.py runs ten with ~100 items each: docs/results.md.)
+    It runs first on the fleet, on ports no test has used yet: run after the others, it failed twice in about
+    ten runs (once in CI) with one vehicle's heartbeat missing for 8 s. The cause was not found; SITL takes a
+    new TCP client on a port only after it notices the last one leave. The proxies now report how long the
+    vehicle side stayed silent, and raise if it is silent for 30 s."""
+    from .conftest import free_udp_port
+    from .harness import FrameFaultProxy
+
+    d = tmp_path / "small"
+    assert main(["plan", str(ROOT / "missions" / "sitl3seq.geojson"), "--out", str(d), "--no-plots", "-q"]) == 0
+    vids = ["s1", "s2", "s3"]
+    proxies, links = [], []
+    try:
+        for k, (vid, p) in enumerate(zip(vids, fleet.planes)):
+            port = free_udp_port()
+            proxies.append(FrameFaultProxy(port, p.port(1), drop=0.3, dup=0.05, delay=0.1, seed=100 + k).start())
+            links.append(f"--link={vid}=udpout:127.0.0.1:{port}")
+        rc, doc, err = run_json(capsys, ["upload", str(d), *links])
+        assert rc == 0, (err, [s.stats for s in proxies])
+        for vid, p in zip(vids, fleet.planes):
+            _, items, _ = read_plan(d / f"{vid}.plan")
+            assert compare_readback(items, p.mission(), ARDUPILOT) == [], vid
+        assert all(s.stats["dropped"] > 100 and s.stats["duplicated"] > 0 and s.stats["delayed"] > 0
+                   for s in proxies)
+    finally:
+        for s in proxies:
+            s.stop()
+
+
 def test_refusal_from_ardupilot_names_its_result_code(plan_dir, tmp_path, capsys, fleet):
     """ArduPilot refuses NaN in a waypoint's param1 (hold time): exit 4, the MAV_MISSION_RESULT named."""
     doc = json.loads((plan_dir / "p1.plan").read_text())
@@ -148,32 +180,3 @@ def test_start_arms_and_switches_every_vehicle_to_auto(plan_dir, fleet, capsys):
     for p in fleet.planes:
         hb = p.last_hb
         assert int(hb.base_mode) & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED and int(hb.custom_mode) == 10
-
-
-def test_fleet_uploads_through_a_lossy_link_with_default_options(fleet, tmp_path, capsys):
-    """30 % of MAVLink frames dropped each way, 5 % duplicated, 10 % delayed 5-80 ms, between the CLI (UDP) and
-    three ArduPlanes (TCP): a fleet upload with the default options, each vehicle read back equal through
-    a clean link afterwards. (bench/bench_lossy_link.py runs ten with ~100 items each: docs/results.md.)"""
-    from .conftest import free_udp_port
-    from .harness import FrameFaultProxy
-
-    d = tmp_path / "small"
-    assert main(["plan", str(ROOT / "missions" / "sitl3seq.geojson"), "--out", str(d), "--no-plots", "-q"]) == 0
-    vids = ["s1", "s2", "s3"]
-    proxies, links = [], []
-    try:
-        for k, (vid, p) in enumerate(zip(vids, fleet.planes)):
-            port = free_udp_port()
-            proxies.append(FrameFaultProxy(port, p.port(1), drop=0.3, dup=0.05, delay=0.1, seed=100 + k).start())
-            links.append(f"--link={vid}=udpout:127.0.0.1:{port}")
-        for run in range(1):
-            rc, doc, err = run_json(capsys, ["upload", str(d), *links])
-            assert rc == 0, (run, err)
-            for vid, p in zip(vids, fleet.planes):
-                _, items, _ = read_plan(d / f"{vid}.plan")
-                assert compare_readback(items, p.mission(), ARDUPILOT) == [], (run, vid)
-        assert all(s.stats["dropped"] > 100 and s.stats["duplicated"] > 0 and s.stats["delayed"] > 0
-                   for s in proxies)
-    finally:
-        for s in proxies:
-            s.stop()

@@ -207,11 +207,12 @@ def test_signed_upload_and_wrong_key(small_dir, tmp_path, capsys):
         assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--signing-key", str(good)]) == 0
         assert v.server.received_missions and v.conn.mav.signing.goodsig_count > 0
         # unsigned and wrongly signed uploads are refused
-        assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--heartbeat-timeout", "2"]) == 4
+        assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--heartbeat-timeout", "2",
+                     "--retries", "2", "--attempts", "1"]) == 4
         err = capsys.readouterr().err
         assert "FAIL a" in err
         assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--signing-key", str(bad),
-                     "--heartbeat-timeout", "2"]) == 4
+                     "--heartbeat-timeout", "2", "--retries", "2", "--attempts", "1"]) == 4
         err = capsys.readouterr().err
         assert "wrong --signing-key" in err
         assert len(v.server.received_missions) == 1

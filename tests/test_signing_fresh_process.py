@@ -29,7 +29,8 @@ with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 34, signing_key=key) as v:
     link = f"--link=a=udpout:127.0.0.1:{port}"
     signed = main(["upload", str(d / "out"), link, "--signing-key", str(d / "k"), "-q"])
     good = v.conn.mav.signing.goodsig_count
-    unsigned = main(["upload", str(d / "out"), link, "--heartbeat-timeout", "2", "-q"])
+    unsigned = main(["upload", str(d / "out"), link, "--heartbeat-timeout", "2", "--retries", "2",
+                     "--attempts", "1", "-q"])
     print(json.dumps({"signed": signed, "good": good, "unsigned": unsigned, "stored": len(v.server.received_missions)}))
 """
 
