@@ -12,13 +12,38 @@ minimise).
 
 from __future__ import annotations
 
+import importlib.machinery
+import importlib.util
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
+import scipy
 import scipy.sparse as sp
-from scipy.optimize import linear_sum_assignment
 from scipy.sparse.csgraph import maximum_bipartite_matching
+
+
+def _load_lsap():
+    """scipy's ``linear_sum_assignment``, loaded from its compiled module ``scipy.optimize._lsap`` without
+    running ``scipy/optimize/__init__.py``: that imports all of scipy.optimize, 0.15-0.3 s of every CLI
+    start on this machine for one function (scipy.optimize re-exports this very function). Falls back
+    to the public import when the layout differs."""
+    try:
+        name = "scipy.optimize._lsap"
+        so = next((Path(scipy.__file__).parent / "optimize").glob("_lsap.*"))
+        loader = importlib.machinery.ExtensionFileLoader(name, str(so))
+        spec = importlib.util.spec_from_file_location(name, so, loader=loader)
+        mod = importlib.util.module_from_spec(spec)
+        loader.exec_module(mod)
+        return mod.linear_sum_assignment
+    except Exception:  # noqa: BLE001 - any surprise: the documented import
+        from scipy.optimize import linear_sum_assignment
+
+        return linear_sum_assignment
+
+
+linear_sum_assignment = _load_lsap()
 
 
 @dataclass(frozen=True, slots=True)

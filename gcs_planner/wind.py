@@ -16,7 +16,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 
 
 @dataclass(frozen=True, slots=True)
@@ -108,6 +107,8 @@ class PathTiming:
             return float("nan")
         if t_lo == t_hi:
             return float(lo)
+        from scipy.optimize import brentq  # only in the wind: importing scipy.optimize costs 0.15-0.3 s
+
         return float(brentq(lambda v: self.time(v) - t_req, lo, hi, xtol=1e-9, rtol=1e-12))
 
 

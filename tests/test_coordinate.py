@@ -436,3 +436,29 @@ def test_candidate_order_with_a_limit_is_the_start_of_the_full_order(seed):
         got = candidate_order(lp, goal, lo, hi, limit=limit)
         assert np.array_equal(got, full[:limit]), limit
     assert len(candidate_order(lp, goal, 1e5, 2e5, limit=5)) == 0
+
+
+def test_assignment_uses_scipys_own_lsap_without_importing_scipy_optimize(tmp_path):
+    """assign.py loads scipy's compiled linear_sum_assignment directly (scipy.optimize's import costs
+    0.15-0.3 s of CLI start-up): the very answers of the public function, and a still-air plan in a
+    fresh process never imports scipy.optimize."""
+    import subprocess
+    import sys
+
+    from scipy.optimize import linear_sum_assignment as public
+
+    from gcs_planner import assign
+
+    rng = np.random.default_rng(5)
+    for n, m in ((1, 1), (3, 7), (12, 30), (24, 24)):
+        c = rng.random((n, m)) * 1000.0
+        c[rng.random((n, m)) < 0.3] = np.inf
+        c[np.arange(n), rng.permutation(m)[:n]] = 1.0  # a feasible assignment exists
+        got, want = assign.linear_sum_assignment(c), public(c)
+        assert all(np.array_equal(a, b) for a, b in zip(got, want))
+    (tmp_path / "s.geojson").write_text(json.dumps(small_doc()))
+    code = ("import sys; from gcs_planner.cli import main; "
+            f"rc = main(['plan', {str(tmp_path / 's.geojson')!r}, '--out', {str(tmp_path / 'out')!r}, '--no-plots', "
+            "'-q']); print(rc, 'scipy.optimize' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.stdout.split() == ["0", "False"], r.stderr
