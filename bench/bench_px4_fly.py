@@ -7,8 +7,8 @@ not know).
 
 Each scenario is moved next to the SIH start point and planned with ``--firmware px4``; it is flown once
 without `fly` and once with `gcs-planner fly DIR --link ...` (in its own process, on every vehicle's
-ground-station link) by sitl_tests/px4_flight.fly_with_controller: run-ins of equal length from the
-common take-off point, a1's 5 s shorter and a2's 5 s longer, a3's DO_CHANGE_SPEED at the release 5 %
+ground-station link) by sitl_tests/px4_flight.fly_with_controller: the harness paces the run-ins so that
+a1 is released 5 s early and a2 5 s late (RunInPacer), and a3's DO_CHANGE_SPEED at the release is 5 %
 high. Arrivals are measured twice: by `fly` (fly.json, its own clock alignment) and by the harness on
 each instance's onboard link with its own alignment of the vehicle clocks (``common``). Prints the table;
 ``--write`` puts it into docs/results.md (section "px4-fly", or ``--section``).
@@ -69,7 +69,11 @@ def main() -> int:
                     extra = (f", `fly` exit {rc}, its own measured separation {fly['measured_min_separation_m']} m")
                     errs = [r["arrival_error_s"] for r in fly["vehicles"].values()]
                     ok = ok and rc == 0 and all(e is not None and abs(e) <= 0.5 for e in errs)
-                notes.append(f"- {name} {label}: worst |error| {com['worst_abs_error_s']} s (harness); closest "
+                pace = res.get("pacing", {}).get("vehicles", {})
+                paced = ", ".join(f"{v} {p['near_error_s']:+.2f} s ({p['commands']} commands)" for v, p in pace.items()
+                                  if p.get("near_error_s") is not None)
+                notes.append(f"- {name} {label}: run-in pacing, off its time 1 km before the release: {paced}; "
+                             f"worst |error| {com['worst_abs_error_s']} s (harness); closest "
                              f"approach at equal fleet times {sep} m (safety {res['fleet']['safety_distance_m']:g} m)"
                              f"{extra}; wall {res['wall_s']:.0f} s.")
                 print("\n".join(rows[-3:] + notes[-1:]), flush=True)
@@ -77,9 +81,9 @@ def main() -> int:
         f"### The same at {a.speedup:g}× (`bench/bench_px4_fly.py --speedup {a.speedup:g}`)"
     out = [title, "",
            f"Three SIH airplanes (settings as in \"Flown in PX4 SITL\"), {a.speedup:g}× speed-up. Disturbances the "
-           "plan does not know: the run-ins, of equal length from a common waypoint 1.5 km ahead of the common "
-           "take-off point, changed by "
-           f"{', '.join(f'{x:+g}' for x in FLY_STAGGER_S)} s (vehicles in order) and the speed commanded at the "
+           "plan does not know: releases staggered by "
+           f"{', '.join(f'{x:+g}' for x in FLY_STAGGER_S)} s (vehicles in order; the harness paces each run-in, "
+           "from a common waypoint 1.5 km ahead of the common take-off point, to that) and the speed commanded at the "
            f"release scaled by {', '.join(f'{x:g}' for x in FLY_SPEED_SCALE)}. *Release* is each vehicle's "
            "release crossing after the first one's (the mission "
            "clock's start), *error* its arrival against the plan on that clock: measured by the harness on each "

@@ -35,6 +35,10 @@ WIND_TIME_CONSTANT_S = 8.0
 ARRIVAL_LATERAL_M = 300.0  # a target-line crossing counts only this close to the target ...
 ARRIVAL_PROGRESS_M = 150.0  # ... and within this much of the end of the planned path
 SCHEDULE_HORIZON_S = 30.0  # get back onto the planned schedule within this long (or by the arrival)
+# how long an autopilot's airspeed takes to follow a DO_CHANGE_SPEED (first-order lag the controller
+# allows for), by MAV_AUTOPILOT: PX4 (12) slowed by 0.3-0.7 m/s over 5-10 s in SIH (measured); ArduPlane
+# SITL arrived within 0.13 s without any allowance, and the project's simulated aircraft follow in 2 s
+AIRSPEED_RESPONSE_S = {12: 5.0}
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -203,6 +207,19 @@ def blended_airspeed(tr: PlannedTrack, t_mission: float, s: float, xy, released:
         va_sched, _ = needed_airspeed(remaining_timing(tr, s, xy, released, w, s_goal), dt_goal, lo, hi)
     spare = 0.5 * min(va_arr - lo, hi - va_arr)
     return float(min(max(va_sched, va_arr - spare), va_arr + spare))
+
+
+def lag_compensated(va: float, tas_now: float | None, t_left: float, lo: float, hi: float,
+                    tau_s: float) -> float:
+    """The command that flies as far in ``t_left`` as ``va`` held from now would, for an aircraft now at
+    ``tas_now`` whose airspeed follows commands with a first-order lag ``tau_s``: it covers about
+    (tas_now - command) x tau_s more on the way, so ``va + (va - tas_now) tau / (t_left - tau)``,
+    inside [lo, hi]. Without it an aircraft that caught up at high speed arrives early: PX4 SIH took
+    5-10 s to slow by 0.3-0.7 m/s (measured), and uav25's late aircraft came in 0.54 s early.
+    Only while ``t_left`` > 3 tau (later the correction would be large and noisy); ``tau_s`` 0: none."""
+    if tau_s <= 0.0 or tas_now is None or not math.isfinite(tas_now) or t_left <= 3.0 * tau_s:
+        return va
+    return float(min(max(va + (va - tas_now) * tau_s / (t_left - tau_s), lo), hi))
 
 
 class WindEstimate:

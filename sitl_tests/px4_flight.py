@@ -45,8 +45,10 @@ PX4_PARAMS: dict[str, int | float] = {
 }
 PATH_PARAMS = ["NAV_ACC_RAD", "NPFG_PERIOD", "NPFG_DAMPING", "FW_R_LIM", "FW_AIRSPD_TRIM"]  # recorded with each flight
 MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_CHANGE_SPEED = 178
 GLOBAL_POSITION_INT_ID = 33
 VFR_HUD_ID = 74
+MISSION_CURRENT_ID = 42
 
 
 def px4_flown_mission(items: list[MissionItem], release: tuple[float, float], heading_deg: float, alt_m: float,
@@ -92,7 +94,8 @@ def equal_run_ins(sc, summary: dict, lead_m: float, lead_in_m: float, stagger_s:
                   ) -> dict[str, float]:
     """Run-in lengths (distance of the first lead-in waypoint behind the release point) with which every
     vehicle flies the same distance from the common waypoint (COMMON_POINT_M north of the common
-    start) to its release point, plus ``stagger_s`` at its planned speed: over the entry waypoint
+    start) to its release point, plus ``stagger_s`` at its planned speed (RunInPacer then holds the
+    releases to the stagger: pass none to make the routes equal): over the entry waypoint
     (``run_in_entry``) to the first lead-in waypoint, then along the release line. Every instance takes
     off from the same point, so with
     equal run-ins the vehicles whose release points are farther away are released tens of seconds late
@@ -123,14 +126,105 @@ def equal_run_ins(sc, summary: dict, lead_m: float, lead_in_m: float, stagger_s:
     return out
 
 
+class RunInPacer:
+    """Paces the run-ins so that the releases come ``stagger_s`` apart as designed (a harness's job: the
+    aircraft are not released yet and `gcs-planner fly` has not started its clock).
+
+    Every instance takes off from the same point and flies the same kind of route, yet their releases
+    came up to 19 s apart with equal run-ins (measured, from take-offs and turns). So once every
+    aircraft is past the common waypoint, the pacer sets one goal on the fleet clock for reaching the
+    last run-in waypoint ("near", ``lead_in_m`` before the release on the release line), that the
+    slowest can make at the plan's speed, and commands each aircraft's airspeed (DO_CHANGE_SPEED on
+    its onboard link, every ``period_s`` host seconds) so that it gets there at the goal plus its
+    stagger: the remaining route length over the remaining time, within ``ratio`` of the plan's
+    speed. At "near" it commands the plan's speed again; the straight ``lead_in_m`` to the release
+    are flown as planned. ``report`` has what happened."""
+
+    def __init__(self, sc, summary: dict, routes: dict[str, list], speed_items: dict, stagger_s: dict[str, float],
+                 samples: dict[str, list], current: dict[str, int], epochs: dict[str, float], links: dict,
+                 sysids: dict[str, int], period_s: float = 0.5, ratio: tuple[float, float] = (0.75, 1.2)) -> None:
+        air = sc.mission.atmosphere
+        self.frame, self.samples, self.epochs, self.links, self.sysids = sc.frame, samples, epochs, links, sysids
+        self.current = current
+        self.items, self.stagger = speed_items, {vid: float(stagger_s.get(vid, 0.0)) for vid in routes}
+        self.period_s, self.ratio = period_s, ratio
+        self.tas = {v.id: air.eas_to_tas(float(summary["vehicles"][v.id]["commanded_speed_mps"]),
+                                          sc.mission.home_alt_amsl_m + v.altitude_m) for v in sc.vehicles}
+        self.wps = {vid: np.array([self.frame.to_xy(lon, lat) for lon, lat in r], dtype=float)
+                    for vid, r in routes.items()}
+        self.goal: float | None = None
+        self.report: dict = {"goal_s": None, "vehicles": {vid: {"commands": 0, "ratios": [], "near_error_s": None,
+                                                                 "trace": []} for vid in routes}}
+
+    def _next(self, vid: str) -> int | None:
+        """Index into the route of the waypoint the vehicle flies to, from its MISSION_CURRENT (mission
+        items: take-off, speed, common, entry, far, near, then the plan's)."""
+        seq = self.current.get(vid)
+        return None if seq is None else (0 if seq <= 1 else min(seq - 1, len(self.wps[vid])))
+
+    def _state(self, vid: str) -> tuple[float, float] | None:
+        """(fleet-clock time, remaining route length to "near") of the latest fix: to the waypoint the
+        autopilot flies to, then along the legs after it (the autopilot's turns cut the corners, so this
+        is a little long; the pacing closes on it)."""
+        j = self._next(vid)
+        if not self.samples[vid] or j is None:
+            return None
+        t, lat, lon = self.samples[vid][-1][:3]
+        p = np.array(self.frame.to_xy(lon, lat), dtype=float)
+        w = self.wps[vid]
+        if j == len(w) or (j == len(w) - 1 and float(np.dot(p - w[j], w[j] - w[j - 1])) >= 0.0):
+            return t - self.epochs[vid], 0.0  # past "near" (the autopilot reports the next item only later)
+        rest = float(np.sum(np.hypot(*np.diff(w[j:], axis=0).T))) if j < len(w) - 1 else 0.0
+        return t - self.epochs[vid], float(np.hypot(*(p - w[j]))) + rest
+
+    def _command(self, vid: str, ratio: float) -> None:
+        from pymavlink.dialects.v20 import common as mavlink2
+
+        it = self.items[vid]
+        self.links[vid].send(mavlink2.MAVLink_command_long_message(
+            self.sysids[vid], 1, MAV_CMD_DO_CHANGE_SPEED, 0, it.param1, it.param2 * ratio, it.param3, 0, 0, 0, 0))
+        rep = self.report["vehicles"][vid]
+        rep["commands"] += 1
+        rep["ratios"].append(round(ratio, 3))
+
+    def run(self, stop: threading.Event) -> None:
+        active = set(self.wps)
+        last: dict[str, tuple[float, float]] = {}  # vehicle -> (ratio, host time) of its last command
+        while active and not stop.wait(self.period_s):
+            states = {vid: self._state(vid) for vid in active}
+            if any(st is None for st in states.values()) or any(vid not in self.links for vid in active):
+                continue
+            if self.goal is None and all(self._next(vid) >= 2 for vid in active):
+                self.goal = max(t + rem / self.tas[vid] - self.stagger[vid] for vid, (t, rem) in states.items())
+                self.report["goal_s"] = round(self.goal, 2)
+            for vid, (t, rem) in states.items():
+                tr = self.report["vehicles"][vid]["trace"]
+                if not tr or t - tr[-1][0] >= 5.0:  # (fleet s, route index, remaining m, s to its goal)
+                    tr.append((round(t, 1), self._next(vid), round(rem), None if self.goal is None else
+                               round(self.goal + self.stagger[vid] - t, 1)))
+                if self.goal is None:
+                    continue
+                due = self.goal + self.stagger[vid]
+                if rem == 0.0:  # at "near": the plan's speed for the last straight to the release
+                    self._command(vid, 1.0)
+                    self.report["vehicles"][vid]["near_error_s"] = round(t - due, 2)
+                    active.discard(vid)
+                    continue
+                ratio = float(np.clip(rem / max(due - t, 1.0) / self.tas[vid], *self.ratio))
+                prev = last.get(vid)
+                if prev is None or abs(ratio - prev[0]) > 0.004 or time.monotonic() - prev[1] > 2.0:
+                    self._command(vid, ratio)
+                    last[vid] = (ratio, time.monotonic())
+
+
 def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m: float = 1000.0,
                 params: dict[str, int | float] | None = None, first_instance: int = 0, timeout_s: float = 600.0,
                 log=print, stagger_s: dict[str, float] | None = None, speed_scale: dict[str, float] | None = None,
                 during=None) -> dict:
     """Fly a plan directory (planned with ``--firmware px4``) in PX4 SITL; see the module docstring.
 
-    Disturbances the plan does not know: ``stagger_s`` lengthens (or shortens) a vehicle's run-in by that
-    many seconds at its planned speed, so it reaches its release point that much later; ``speed_scale``
+    Disturbances the plan does not know: ``stagger_s`` releases a vehicle that many seconds after the
+    others (its run-in paced by RunInPacer; the result's ``pacing`` says how well); ``speed_scale``
     multiplies the airspeed of the plan's DO_CHANGE_SPEED items in its uploaded mission (the speed commanded
     at the release; the run-in is flown at the plan's speed).
     ``during(fleet, links, rate)``, when given, runs in a thread once every vehicle is started and its
@@ -142,11 +236,14 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
     summary = json.loads((d / "summary.json").read_text())
     vids = [v.id for v in sc.vehicles]
     jobs = []
-    leads = equal_run_ins(sc, summary, lead_m, lead_in_m, stagger_s) if stagger_s is not None else {}
+    # with a stagger, routes of equal length from the common waypoint, paced to the stagger (RunInPacer)
+    leads = equal_run_ins(sc, summary, lead_m, lead_in_m, {}) if stagger_s is not None else {}
+    routes = {}  # vehicle -> (lon, lat) of its take-off waypoint and run-in waypoints: common, entry, far, near
     for v in sc.vehicles:
         _, items, _ = read_plan(d / f"{v.id}.plan")
         mission = px4_flown_mission(items, (v.lon_deg, v.lat_deg), v.heading_deg, v.altitude_m,
                                     leads.get(v.id, lead_m), lead_in_m)
+        routes[v.id] = [(it.y, it.x) for it in (mission[0], *mission[2:6])]
         scale = (speed_scale or {}).get(v.id, 1.0)
         if scale != 1.0:  # the plan's own speed commands, not the run-in's
             k = len(mission) - len(items)
@@ -155,6 +252,9 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
     samples: dict[str, list] = {vid: [] for vid in vids}
     hud: dict[str, list] = {vid: [] for vid in vids}
     rx: dict[str, list] = {vid: [] for vid in vids}  # (host monotonic s, vehicle clock s) per position message
+    onboard: dict[str, Link] = {}
+    acks: dict[str, list] = {vid: [] for vid in vids}  # DO_CHANGE_SPEED results on the onboard link
+    current: dict[str, int] = {}  # the mission item each vehicle flies to (MISSION_CURRENT)
     stop = threading.Event()
     with PX4Fleet(len(vids), first=first_instance, speedup=speedup) as fleet:
         gcs = {vid: v.url(free_udp_port()) for vid, v in zip(vids, fleet.vehicles)}
@@ -172,15 +272,23 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
 
         def record(vid, v):
             link = Link(v.onboard_url(free_udp_port()), source_system=254)
+            onboard[vid] = link
             try:
                 link.heartbeat(10, v.sysid)
                 link.send(_msg_interval(v.sysid, GLOBAL_POSITION_INT_ID, 10.0))  # on the vehicle clock
                 link.send(_msg_interval(v.sysid, VFR_HUD_ID, 5.0))
+                link.send(_msg_interval(v.sysid, MISSION_CURRENT_ID, 5.0))
                 while not stop.is_set():
-                    m = link.conn.recv_match(type=["GLOBAL_POSITION_INT", "VFR_HUD"], blocking=True, timeout=0.2)
+                    m = link.conn.recv_match(type=["GLOBAL_POSITION_INT", "VFR_HUD", "COMMAND_ACK", "MISSION_CURRENT"],
+                                             blocking=True, timeout=0.2)
                     if m is None or m.get_srcSystem() != v.sysid:
                         continue
-                    if m.get_type() == "GLOBAL_POSITION_INT":
+                    if m.get_type() == "MISSION_CURRENT":
+                        current[vid] = int(m.seq)
+                    elif m.get_type() == "COMMAND_ACK":
+                        if m.command == MAV_CMD_DO_CHANGE_SPEED:
+                            acks[vid].append(int(m.result))
+                    elif m.get_type() == "GLOBAL_POSITION_INT":
                         rx[vid].append((time.monotonic(), m.time_boot_ms / 1000.0))
                         samples[vid].append((m.time_boot_ms / 1000.0, m.lat / 1e7, m.lon / 1e7, m.relative_alt / 1e3))
                     elif samples[vid]:
@@ -202,11 +310,22 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
             log(f"vehicle clocks run {', '.join(f'{r:.3f}' for r in rates.values())} x host time")
             side = threading.Thread(target=during, args=(fleet, gcs, sum(rates.values()) / len(rates)), daemon=True)
             side.start()
+        pacing = None
+        if stagger_s is not None:
+            if epochs is None:
+                epochs, rates = _clock_epochs(rx)
+            speeds = {vid: next(it for it in m if it.command == MAV_CMD_DO_CHANGE_SPEED) for vid, m in jobs}
+            sysids = {vid: v.sysid for vid, v in zip(vids, fleet.vehicles)}
+            pacer = RunInPacer(sc, summary, routes, speeds, stagger_s, samples, current, epochs, onboard, sysids)
+            pacing = threading.Thread(target=pacer.run, args=(stop,), daemon=True)
+            pacing.start()
         end = time.monotonic() + timeout_s
         wait_for_arrivals(sc, summary, samples, timeout_s)
         if side is not None:
             side.join(timeout=max(end - time.monotonic(), 0.0) + 30.0)
         stop.set()
+        if pacing is not None:
+            pacing.join(timeout=5)
         for t in recorders:
             t.join(timeout=2)
         wall = time.monotonic() - t0
@@ -214,6 +333,8 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
     res = measure(sc, summary, paths, samples, hud)
     if epochs is not None:
         res["common"] = measure_common(sc, summary, samples, epochs) | {"clock_rates": rates}
+    if pacing is not None:
+        res["pacing"] = pacer.report | {"acks": acks}
     return res | {"wall_s": round(wall, 1), "speedup": speedup, "params": confirmed, "path_params": path_params,
                   "tracks": samples, "stagger_s": stagger_s or {}, "speed_scale": speed_scale or {}}
 

@@ -21,6 +21,7 @@ from .px4_flight import fly_with_controller, plan_near_px4_home
 pytestmark = requires_px4
 LEAD_M = 1500.0  # run-ins 1.5 km, the climb ending amid them: the shortest flight (bench/ flies 2.5 km)
 ALIGNMENT_S = 0.5  # what the harness's independent clock alignment may add at 5x (measured <= 0.3 s)
+PACED_S = 2.5  # releases vs the designed stagger, with the run-ins paced (measured: 1.2 s)
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +34,7 @@ def flown(tmp_path_factory):
 
 def test_fly_brings_the_px4_fleet_on_time(flown):
     d, res, rc, fly = flown
-    print(json.dumps({"common": res["common"], "fly": fly}, indent=1))
+    print(json.dumps({"common": res["common"], "pacing": res["pacing"], "fly": fly}, indent=1))
     assert rc == 0 and fly is not None and fly["ok"]
     for vid, r in fly["vehicles"].items():
         assert r["arrival_error_s"] is not None and abs(r["arrival_error_s"]) <= 0.5, (vid, r)
@@ -46,11 +47,16 @@ def test_fly_brings_the_px4_fleet_on_time(flown):
 
 
 def test_the_disturbances_were_real(flown):
-    """The releases really were seconds apart, and `fly` commanded the too-fast aircraft after its release."""
+    """The releases came as staggered as designed (the harness paces the run-ins; within PACED_S of it),
+    seconds apart, and `fly` commanded the too-fast aircraft after its release."""
     d, res, rc, fly = flown
-    rel = [r["release_s"] for r in res["common"]["vehicles"].values()]
-    assert max(rel) - min(rel) >= 3.0, rel
+    rel = {vid: r["release_s"] for vid, r in res["common"]["vehicles"].items()}
+    assert max(rel.values()) - min(rel.values()) >= 3.0, rel
     assert res["speed_scale"] and res["stagger_s"]
+    want = {vid: res["stagger_s"].get(vid, 0.0) for vid in rel}
+    first = min(rel, key=rel.get)
+    for vid in rel:
+        assert abs((rel[vid] - rel[first]) - (want[vid] - want[first])) <= PACED_S, (rel, want, res["pacing"])
     for vid in res["speed_scale"]:  # its mission's DO_CHANGE_SPEED at the release was overridden after it
         r = fly["vehicles"][vid]
         after = [c for c in r["commands"]

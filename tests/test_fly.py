@@ -200,3 +200,21 @@ def test_px4_wind_cov_is_read_as_where_the_wind_comes_from(north, east, from_deg
     got = wind_from_ned(north, east)
     assert got[0] == pytest.approx(from_deg) and got[1] == pytest.approx(speed)
     assert wind_from_ned(float("nan"), 1.0) is None
+
+
+def test_clock_line_is_not_tilted_by_late_messages():
+    """A vehicle clock measured from timestamps that arrive late by a varying delay (a stall while the
+    host reads, a backlog at the start): the upper-hull line recovers rate and reading where a
+    least-squares fit does not."""
+    from gcs_planner.mavlink.follow import clock_line
+
+    rng = np.random.default_rng(3)
+    h = np.sort(rng.uniform(0.0, 3.0, 120))
+    delay = rng.exponential(0.004, 120)
+    delay[40:70] += np.linspace(0.37, 0.02, 30)  # a 0.37 s stall, then the backlog is read
+    delay[:8] += np.linspace(0.2, 0.0, 8)  # late first messages
+    v = 20.0 * (h - delay) + 7.0  # rate 20 (vehicle s per host s), reading 7 at host 0
+    rate, reading = clock_line(h, v)
+    assert rate == pytest.approx(20.0, rel=0.01) and reading == pytest.approx(7.0, abs=0.1)
+    ls = np.polyfit(h, v, 1)
+    assert abs(ls[1] - 7.0) > 0.5  # what the least-squares fit gets wrong

@@ -403,6 +403,11 @@ def _fly_row(st, start: float | None, frame) -> str:
 def cmd_fly(args, out) -> int:
     import threading
 
+    # the controller's airspeed solve needs scipy.optimize (wind.py imports it on first use, which keeps
+    # it off `plan`'s start-up): import it before the follower threads start, or its 0.2-0.4 s under the
+    # GIL stalls every link just as the vehicle clocks are being measured (seen: vehicles seconds apart)
+    import scipy.optimize  # noqa: F401
+
     from ..errors import EXIT_INFEASIBLE, EXIT_LINK
     from ..mavlink.follow import FleetClock, VehicleFollow, follower_threads
     from ..mavlink.link import read_signing_key
@@ -562,6 +567,7 @@ def _fly_vehicle_record(st, start: float | None, sc) -> dict:
            "refusals": st.refusals, "link_lost": st.link_lost, "telemetry_samples": st.samples,
            "window_eas_mps": [round(x, 3) for x in st.window_eas] if st.window_eas else None,
            "clock_rate": None if st.clock_rate is None else round(st.clock_rate, 4),
+           "airspeed_lag_s": st.airspeed_lag_s,
            "wind_estimate": st.wind.describe(sc.frame) if st.wind else None}
     if st.arrival_t is not None and start is not None:
         rec["measured_arrival_s"] = rel(st.arrival_t)

@@ -17,6 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from ..errors import LinkError
 from ..fly import (
+    AIRSPEED_RESPONSE_S,
     ARRIVAL_LATERAL_M,
     ARRIVAL_PROGRESS_M,
     PlannedTrack,
@@ -24,6 +25,7 @@ from ..fly import (
     SpeedCommander,
     WindEstimate,
     blended_airspeed,
+    lag_compensated,
     line_coords,
     needed_airspeed,
     remaining_timing,
@@ -41,8 +43,45 @@ AIRSPEED_PARAMS = {"AIRSPEED_MIN": "lo", "AIRSPEED_MAX": "hi", "ARSPD_FBW_MIN": 
 ACK_TIMEOUT_S = 1.5  # host seconds
 # host seconds of a vehicle's first timestamps from which its clock's rate and offset are measured; the
 # offset is fixed after them, so that the vehicle's times run on its own clock (VehicleFollower._time)
-OFFSET_WINDOW_S = 3.0
+OFFSET_SETTLE_S = 1.0  # host seconds after the first message before the clock is measured ...
+OFFSET_WINDOW_S = 3.0  # ... over this long
 RELEASE_LATERAL_M = 500.0
+
+
+def clock_line(host: np.ndarray, vehicle: np.ndarray, nominal: float | None = None,
+               max_dev: float = 0.25) -> tuple[float, float]:
+    """(rate, reading at host 0) of a vehicle clock from timestamps ``vehicle`` received at ``host``.
+
+    A message stamped v arrives after a delay d >= 0, so v = rate (h - d) + reading <= rate h + reading:
+    every point lies on or below the clock's line, the least delayed on it. The estimate is the line
+    through the edge of the points' upper convex hull over the middle of the window: delays only push
+    points down, so a stall or a backlog read late bends the hull only where it happens. A least-squares
+    slope did not hold: on the closed-loop test's four simulated aircraft at --time-factor 20 (one clock,
+    rate 20) it measured 12.7-21.6 over 3 s and put the vehicles seconds apart on the fleet clock. A rate
+    more than ``max_dev`` off ``nominal`` (the --time-factor) is not believed: then the nominal rate
+    through the least delayed point."""
+    order = np.argsort(host, kind="stable")
+    h, v = np.asarray(host, float)[order], np.asarray(vehicle, float)[order]
+    hull: list[int] = []
+    for i in range(len(h)):  # upper hull, monotone chain
+        while len(hull) >= 2:
+            a, b = hull[-2], hull[-1]
+            if (h[b] - h[a]) * (v[i] - v[a]) - (v[b] - v[a]) * (h[i] - h[a]) >= 0.0:
+                hull.pop()  # b lies on or below the chord a-i
+            else:
+                break
+        hull.append(i)
+    rate = None
+    if len(hull) >= 2 and h[hull[-1]] > h[hull[0]]:
+        mid = 0.5 * (h[0] + h[-1])
+        k = next(j for j in range(len(hull) - 1) if h[hull[j + 1]] >= mid)
+        a, b = hull[k], hull[k + 1]
+        rate = float((v[b] - v[a]) / max(h[b] - h[a], 1e-9))
+        reading = float(v[a] - rate * h[a])
+    if rate is None or (nominal is not None and abs(rate / nominal - 1.0) > max_dev):
+        rate = float(nominal) if nominal is not None else 0.0
+        reading = float(np.max(v - rate * h))
+    return rate, reading
 
 
 class FleetClock:
@@ -96,6 +135,7 @@ class VehicleFollow:
     refusals: int = 0
     link_lost: int = 0
     samples: int = 0
+    airspeed_lag_s: float = 0.0  # the lag the controller allows for (AIRSPEED_RESPONSE_S, by autopilot)
     restore_pending: bool = False  # --restore: the planned airspeed is still to be commanded after the arrival
     flown: list = field(default_factory=list)  # (t, x, y) every 0.25 s of fleet time
     window_eas: tuple[float, float] | None = None
@@ -152,6 +192,7 @@ class VehicleFollower(threading.Thread):
                 return
             self.ts, self.tc = hb.get_srcSystem(), hb.get_srcComponent()
             st.sysid = self.ts
+            st.airspeed_lag_s = AIRSPEED_RESPONSE_S.get(int(hb.autopilot), 0.0)
             st.status = "waiting"
             self._loop()
         except Exception as e:  # noqa: BLE001 - a crashed follower is a failed vehicle, never silence
@@ -229,10 +270,10 @@ class VehicleFollower(threading.Thread):
         """A telemetry timestamp on the fleet clock: the vehicle's own clock, counted from its reading at the
         instant `fly` started (the fleet clock's zero, the same instant for every vehicle).
 
-        That reading comes from the first OFFSET_WINDOW_S host seconds of timestamps: the clock's rate
-        (vehicle seconds per host second) is their least-squares slope, and the reading is extrapolated
-        back from the least delayed of them. Until the window is over, the smallest (fleet clock - vehicle
-        clock) seen stands in. After it the offset is fixed: a vehicle whose clock runs at another rate
+        That reading comes from OFFSET_WINDOW_S host seconds of timestamps, starting OFFSET_SETTLE_S after
+        the first: the clock's line (rate in vehicle seconds per host second, reading) is ``clock_line``'s
+        upper envelope of them. Until the window is over, the smallest (fleet clock - vehicle clock) seen
+        stands in. After it the offset is fixed: a vehicle whose clock runs at another rate
         than ``--time-factor`` (a simulator slower than its speed-up; every SITL instance keeps its own
         clock) keeps its own clock, on which its flight is consistent; the rate is recorded."""
         tv = boot_ms / 1000.0
@@ -240,11 +281,12 @@ class VehicleFollower(threading.Thread):
         if self.first_rx is None:
             self.first_rx = (host, tv)
         if self.window is not None:
-            self.window.append((host, tv))
+            if host - self.first_rx[0] > OFFSET_SETTLE_S:  # not the first messages: often read late
+                self.window.append((host, tv))
             off = self.clock.now() - tv
             if self.offset is None or off < self.offset:
                 self.offset = off
-            if host - self.first_rx[0] > OFFSET_WINDOW_S:
+            if host - self.first_rx[0] > OFFSET_SETTLE_S + OFFSET_WINDOW_S:
                 self._fix_offset()
         if host - self.first_rx[0] > 1.0:
             self.st.clock_rate = (tv - self.first_rx[1]) / (host - self.first_rx[0])
@@ -256,8 +298,8 @@ class VehicleFollower(threading.Thread):
         h = a[:, 0] - self.clock.m0
         if len(a) < 5 or h[-1] - h[0] < 1.0:
             return  # too few timestamps for a rate: keep the smallest offset
-        rate = float(np.polyfit(h, a[:, 1], 1)[0])
-        self.offset = -float(np.max(a[:, 1] - rate * h))  # vehicle clock at the fleet clock's zero -> 0
+        rate, reading = clock_line(h, a[:, 1], nominal=self.clock.factor)
+        self.offset = -reading  # the vehicle clock's reading at the fleet clock's zero -> 0
 
     def _position(self, m) -> None:
         st = self.st
@@ -318,6 +360,7 @@ class VehicleFollower(threading.Thread):
         lo = self.air.eas_to_tas(self.cmdr.lo_eas, tr.alt_amsl_m)
         hi = self.air.eas_to_tas(self.cmdr.hi_eas, tr.alt_amsl_m)
         va = blended_airspeed(tr, t - start, st.s, xy, released, st.wind.w, timing, t_req - t, lo, hi)
+        va = lag_compensated(va, self.tas, t_req - t, lo, hi, st.airspeed_lag_s)
         # the window is short of what the arrival itself needs
         st.authority = needed_airspeed(timing, t_req - t, lo, hi)[1]
         if self.pending is not None:

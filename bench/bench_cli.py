@@ -1,0 +1,80 @@
+#!/usr/bin/env python3
+"""Wall time of the whole CLI on a bundled mission, as a user runs it, beside the import floor.
+
+    python3 bench/bench_cli.py [--mission fig6] [--repeat 7] [--write]
+
+Each row is the median (and min / max) of ``--repeat`` fresh processes, measured from outside:
+
+* *interpreter*: ``python -c pass``;
+* *import floor*: ``python -c "import numpy, scipy.sparse.csgraph, shapely, pyproj"``, the libraries
+  every ``plan`` needs before it can read a scenario;
+* *+ matplotlib*: the same plus ``matplotlib.pyplot`` (what the pictures add before drawing);
+* ``gcs-planner plan MISSION --no-plots`` and ``gcs-planner plan MISSION`` (with map.png and
+  timeline.png), each into a fresh directory.
+
+``--write`` puts the table into docs/benchmarks.md (section "cli").
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "bench"))
+
+FLOOR = "import numpy, scipy.sparse.csgraph, shapely, pyproj"
+
+
+def wall(cmd: list[str]) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def main() -> int:
+    from sections import replace_section
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--mission", default="fig6")
+    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--write", action="store_true", help="write the table into docs/benchmarks.md")
+    a = ap.parse_args()
+    mission = ROOT / "missions" / f"{a.mission}.geojson"
+    py = sys.executable
+    with tempfile.TemporaryDirectory() as tmp:
+        runs = {
+            "interpreter (`python -c pass`)": lambda k: [py, "-c", "pass"],
+            f"import floor (`{FLOOR}`)": lambda k: [py, "-c", FLOOR],
+            "import floor + matplotlib.pyplot": lambda k: [py, "-c", FLOOR + ", matplotlib.pyplot"],
+            f"`plan {a.mission} --no-plots`": lambda k: [py, "-m", "gcs_planner", "plan", str(mission), "--out",
+                                                        f"{tmp}/n{k}", "-q", "--no-plots"],
+            f"`plan {a.mission}` (with map.png and timeline.png)": lambda k: [py, "-m", "gcs_planner", "plan",
+                                                                              str(mission), "--out", f"{tmp}/p{k}",
+                                                                              "-q"],
+        }
+        for cmd in runs.values():  # warm the file cache once
+            wall(cmd(-1))
+        got = {name: [] for name in runs}
+        for k in range(a.repeat):  # interleaved, so that load changes touch every row alike
+            for name, cmd in runs.items():
+                got[name].append(wall(cmd(k)))
+    rows = [f"| {name} | {statistics.median(t):.3f} | {min(t):.3f} | {max(t):.3f} |" for name, t in got.items()]
+    text = "\n".join([
+        f"## Whole CLI on {a.mission} (`bench/bench_cli.py`)", "",
+        f"Wall time of fresh processes measured from outside, {a.repeat} runs each, interleaved, on this machine "
+        "(2 cores).", "",
+        "| run | median s | min s | max s |", "| --- | --- | --- | --- |", *rows])
+    print(text)
+    if a.write:
+        replace_section(ROOT / "docs" / "benchmarks.md", "cli", text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
