@@ -431,6 +431,7 @@ def near_px4_home(doc: dict, lead_m: float = 2500.0, center: bool = False) -> di
     return doc
 
 
+PACED_LEAD_IN_M = 500.0  # with paced run-ins: the straight flown at the plan's speed before the release
 FLY_STAGGER_S = (-5.0, 5.0, 0.0)  # by vehicle order: run-ins shortened / lengthened by this many seconds
 FLY_SPEED_SCALE = (1.0, 1.0, 1.05)  # by vehicle order: the speed commanded at the release 5 % too high
 
@@ -463,8 +464,11 @@ def fly_with_controller(d: Path, use_fly: bool = True, speedup: float = 5.0, tol
         p = subprocess.run(argv, capture_output=True, text=True)
         got["rc"], got["stderr"] = p.returncode, p.stderr
 
-    res = fly_dir_px4(d, speedup=speedup, lead_m=lead_m, stagger_s=stagger_s, speed_scale=speed_scale,
-                      during=during, log=log)
+    # the last run-in waypoint ("near", where the pacing ends) 500 m before the release, so that the leg
+    # before it is long and straight: a corner cut where the route joins the release line made the pacer
+    # think it had 100-200 m more to go (one aircraft 4.9 s early with 500 m of line before "near")
+    res = fly_dir_px4(d, speedup=speedup, lead_m=lead_m, lead_in_m=PACED_LEAD_IN_M, stagger_s=stagger_s,
+                      speed_scale=speed_scale, during=during, log=log)
     doc = json.loads((d / "fly.json").read_text()) if use_fly and (d / "fly.json").exists() else None
     if got.get("stderr"):
         log(got["stderr"].strip())
