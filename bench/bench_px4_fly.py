@@ -31,7 +31,13 @@ def main() -> int:
     from sections import replace_section
 
     from sitl_tests.px4 import px4_binary
-    from sitl_tests.px4_flight import FLY_SPEED_SCALE, FLY_STAGGER_S, fly_with_controller, plan_near_px4_home
+    from sitl_tests.px4_flight import (
+        FLY_SPEED_SCALE,
+        FLY_STAGGER_S,
+        PACED_LEAD_IN_M,
+        fly_with_controller,
+        plan_near_px4_home,
+    )
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--speedup", type=float, default=5.0)
@@ -72,7 +78,8 @@ def main() -> int:
                 pace = res.get("pacing", {}).get("vehicles", {})
                 paced = ", ".join(f"{v} {p['near_error_s']:+.2f} s ({p['commands']} commands)" for v, p in pace.items()
                                   if p.get("near_error_s") is not None)
-                notes.append(f"- {name} {label}: run-in pacing, off its time 1 km before the release: {paced}; "
+                notes.append(f"- {name} {label}: run-in pacing, off its time {PACED_LEAD_IN_M:g} m before the release: "
+                             f"{paced}; "
                              f"worst |error| {com['worst_abs_error_s']} s (harness); closest "
                              f"approach at equal fleet times {sep} m (safety {res['fleet']['safety_distance_m']:g} m)"
                              f"{extra}; wall {res['wall_s']:.0f} s.")

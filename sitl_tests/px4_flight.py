@@ -25,6 +25,7 @@ import numpy as np
 
 from gcs_planner.geodesy import GEOD
 from gcs_planner.mavlink.files import read_plan
+from gcs_planner.mavlink.follow import clock_line
 from gcs_planner.mavlink.link import Link, fleet_upload
 from gcs_planner.mavlink.protocol import ProtocolConfig
 from gcs_planner.mission import MissionItem
@@ -340,9 +341,10 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
 
 
 def _clock_epochs(rx: dict[str, list], span_s: float = 3.0) -> tuple[dict[str, float], dict[str, float]]:
-    """Every vehicle's clock reading at one host instant, and its rate (vehicle s per host s): the rate
-    is the least-squares slope of its position messages' timestamps against their arrival over ``span_s``
-    host seconds, the reading is extrapolated from the least delayed of them. Each SIH instance keeps its
+    """Every vehicle's clock reading at one host instant, and its rate (vehicle s per host s), from its
+    position messages' timestamps against their arrival over ``span_s`` host seconds: the upper
+    envelope of them (``gcs_planner.mavlink.follow.clock_line``; a least-squares slope is tilted by
+    late messages). Each SIH instance keeps its
     own lockstep clock; sped up on two busy cores they run at different rates, so the fleet's one clock is
     each vehicle's own, counted from the same instant."""
     end = time.monotonic() + 60.0
@@ -354,9 +356,9 @@ def _clock_epochs(rx: dict[str, list], span_s: float = 3.0) -> tuple[dict[str, f
         a = np.array(r[-400:])
         if len(a) < 5:
             raise RuntimeError(f"{vid}: no telemetry from its onboard link")
-        k = float(np.polyfit(a[:, 0] - h_c, a[:, 1], 1)[0])
-        # the reading at h_c extrapolated from the least delayed message (a message is never early)
-        epochs[vid], rates[vid] = float(np.max(a[:, 1] - k * (a[:, 0] - h_c))), k
+        # the clock's line through the least delayed messages (a message is never early), as `fly` finds it
+        k, reading = clock_line(a[:, 0] - h_c, a[:, 1])
+        epochs[vid], rates[vid] = reading, k
     return epochs, rates
 
 
