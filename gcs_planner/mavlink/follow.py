@@ -53,13 +53,14 @@ def clock_line(host: np.ndarray, vehicle: np.ndarray, nominal: float | None = No
     """(rate, reading at host 0) of a vehicle clock from timestamps ``vehicle`` received at ``host``.
 
     A message stamped v arrives after a delay d >= 0, so v = rate (h - d) + reading <= rate h + reading:
-    every point lies on or below the clock's line, the least delayed on it. The estimate is the line
-    through the edge of the points' upper convex hull over the middle of the window: delays only push
-    points down, so a stall or a backlog read late bends the hull only where it happens. A least-squares
-    slope did not hold: on the closed-loop test's four simulated aircraft at --time-factor 20 (one clock,
-    rate 20) it measured 12.7-21.6 over 3 s and put the vehicles seconds apart on the fleet clock. A rate
-    more than ``max_dev`` off ``nominal`` (the --time-factor) is not believed: then the nominal rate
-    through the least delayed point."""
+    every point lies on or below the clock's line, the least delayed on it. Each edge of the points'
+    upper convex hull gives a line above all of them; the estimate is the one closest to all points on
+    average (the least-squares line under that constraint, a linear programme whose optimum is a hull
+    edge). Delays only push points down, so stalls barely move it, and it rests on the whole window,
+    not on two neighbouring fixes. A least-squares slope did not hold: on the closed-loop test's four
+    simulated aircraft at --time-factor 20 (one clock, rate 20) it measured 12.7-21.6 over 3 s and put
+    the vehicles seconds apart on the fleet clock. A rate more than ``max_dev`` off ``nominal`` (the
+    --time-factor) is not believed: then the nominal rate through the least delayed point."""
     order = np.argsort(host, kind="stable")
     h, v = np.asarray(host, float)[order], np.asarray(vehicle, float)[order]
     hull: list[int] = []
@@ -71,13 +72,16 @@ def clock_line(host: np.ndarray, vehicle: np.ndarray, nominal: float | None = No
             else:
                 break
         hull.append(i)
-    rate = None
-    if len(hull) >= 2 and h[hull[-1]] > h[hull[0]]:
-        mid = 0.5 * (h[0] + h[-1])
-        k = next(j for j in range(len(hull) - 1) if h[hull[j + 1]] >= mid)
-        a, b = hull[k], hull[k + 1]
-        rate = float((v[b] - v[a]) / max(h[b] - h[a], 1e-9))
-        reading = float(v[a] - rate * h[a])
+    rate, reading, best = None, 0.0, math.inf
+    hm, vm = float(np.mean(h)), float(np.mean(v))
+    for a, b in zip(hull[:-1], hull[1:]):
+        if h[b] - h[a] <= 1e-9:
+            continue
+        r = float((v[b] - v[a]) / (h[b] - h[a]))
+        c = float(v[a] - r * h[a])
+        gap = r * hm + c - vm  # mean distance of the points below this line
+        if gap < best:
+            rate, reading, best = r, c, gap
     if rate is None or (nominal is not None and abs(rate / nominal - 1.0) > max_dev):
         rate = float(nominal) if nominal is not None else 0.0
         reading = float(np.max(v - rate * h))
