@@ -89,10 +89,13 @@ class LossyProxy:
             s.close()
 
     def _out(self, direction: int, data: bytes) -> None:
-        if direction == 0:
-            self.sock_s.sendto(data, self.target)
-        elif self.client_addr is not None:
-            self.sock_c.sendto(data, self.client_addr)
+        try:
+            if direction == 0:
+                self.sock_s.sendto(data, self.target)
+            elif self.client_addr is not None:
+                self.sock_c.sendto(data, self.client_addr)
+        except OSError:  # the proxy was stopped while a datagram was on its way
+            pass
 
     def _pump(self, sock, direction: int) -> None:
         sock.settimeout(0.1)
