@@ -91,17 +91,14 @@ def run_in_entry(far: tuple[float, float], heading_deg: float) -> tuple[tuple[fl
 COMMON_POINT_M = 1500.0
 
 
-def equal_run_ins(sc, summary: dict, lead_m: float, lead_in_m: float, stagger_s: dict[str, float]
-                  ) -> dict[str, float]:
+def equal_run_ins(sc, summary: dict, lead_m: float, lead_in_m: float) -> dict[str, float]:
     """Run-in lengths (distance of the first lead-in waypoint behind the release point) with which every
     vehicle flies the same distance from the common waypoint (COMMON_POINT_M north of the common
-    start) to its release point, plus ``stagger_s`` at its planned speed (RunInPacer then holds the
-    releases to the stagger: pass none to make the routes equal): over the entry waypoint
-    (``run_in_entry``) to the first lead-in waypoint, then along the release line. Every instance takes
-    off from the same point, so with
+    start) to its release point: over the entry waypoint (``run_in_entry``) to the first lead-in
+    waypoint, then along the release line. Every instance takes off from the same point, so with
     equal run-ins the vehicles whose release points are farther away are released tens of seconds late
-    (measured: 49 and 92 s on uav25). What the turns add differs by a few seconds between vehicles, so
-    the releases are measured, not assumed (``measure_common``)."""
+    (measured: 49 and 92 s on uav25). The stagger is RunInPacer's; the releases are measured, not
+    assumed (``measure_common``)."""
     from scipy.optimize import brentq
 
     air = sc.mission.atmosphere
@@ -112,18 +109,16 @@ def equal_run_ins(sc, summary: dict, lead_m: float, lead_in_m: float, stagger_s:
         far = GEOD.fwd(v.lon_deg, v.lat_deg, v.heading_deg + 180.0, lead)[:2]
         return (run_in_entry(far, v.heading_deg)[1] + lead) / tas[v.id]
 
-    goal = max(run_in_s(v, lead_m) - stagger_s.get(v.id, 0.0) for v in sc.vehicles)
+    goal = max(run_in_s(v, lead_m) for v in sc.vehicles)
     lo = min(lead_in_m + 500.0, lead_m)
     out = {}
     for v in sc.vehicles:
-        want = goal + stagger_s.get(v.id, 0.0)
-        if abs(run_in_s(v, lo) - want) < 1e-6:  # the vehicle that sets the goal, at the shortest run-in
+        if abs(run_in_s(v, lo) - goal) < 1e-6:  # the vehicle that sets the goal, at the shortest run-in
             out[v.id] = lo
             continue
-        if run_in_s(v, lo) > want:
-            raise ValueError(f"{v.id}: cannot be released {stagger_s.get(v.id, 0.0):+g} s from the others "
-                             f"(its run-in would be shorter than {lo:g} m)")
-        out[v.id] = float(brentq(lambda x, v=v, want=want: run_in_s(v, x) - want, lo, 200_000.0, xtol=0.1))
+        if run_in_s(v, lo) > goal:
+            raise ValueError(f"{v.id}: its run-in would be shorter than {lo:g} m")
+        out[v.id] = float(brentq(lambda x, v=v: run_in_s(v, x) - goal, lo, 200_000.0, xtol=0.1))
     return out
 
 
@@ -238,7 +233,7 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
     vids = [v.id for v in sc.vehicles]
     jobs = []
     # with a stagger, routes of equal length from the common waypoint, paced to the stagger (RunInPacer)
-    leads = equal_run_ins(sc, summary, lead_m, lead_in_m, {}) if stagger_s is not None else {}
+    leads = equal_run_ins(sc, summary, lead_m, lead_in_m) if stagger_s is not None else {}
     routes = {}  # vehicle -> (lon, lat) of its take-off waypoint and run-in waypoints: common, entry, far, near
     for v in sc.vehicles:
         _, items, _ = read_plan(d / f"{v.id}.plan")

@@ -55,8 +55,8 @@ def clock_line(host: np.ndarray, vehicle: np.ndarray, nominal: float | None = No
     A message stamped v arrives after a delay d >= 0, so v = rate (h - d) + reading <= rate h + reading:
     every point lies on or below the clock's line, the least delayed on it. Each edge of the points'
     upper convex hull gives a line above all of them; the estimate is the one closest to all points on
-    average (the least-squares line under that constraint, a linear programme whose optimum is a hull
-    edge). Delays only push points down, so stalls barely move it, and it rests on the whole window,
+    average (the line above all points with the least mean gap: a linear programme whose optimum is a
+    hull edge). Delays only push points down, so stalls barely move it, and it rests on the whole window,
     not on two neighbouring fixes. A least-squares slope did not hold: on the closed-loop test's four
     simulated aircraft at --time-factor 20 (one clock, rate 20) it measured 12.7-21.6 over 3 s and put
     the vehicles seconds apart on the fleet clock. A rate more than ``max_dev`` off ``nominal`` (the
