@@ -91,6 +91,13 @@ def run_in_entry(far: tuple[float, float], heading_deg: float) -> tuple[tuple[fl
 COMMON_POINT_M = 1500.0
 
 
+def planned_tas(sc, summary: dict) -> dict[str, float]:
+    """Every vehicle's planned true airspeed (its commanded EAS at its altitude)."""
+    air = sc.mission.atmosphere
+    return {v.id: air.eas_to_tas(float(summary["vehicles"][v.id]["commanded_speed_mps"]),
+                                 sc.mission.home_alt_amsl_m + v.altitude_m) for v in sc.vehicles}
+
+
 def equal_run_ins(sc, summary: dict, lead_m: float, lead_in_m: float) -> dict[str, float]:
     """Run-in lengths (distance of the first lead-in waypoint behind the release point) with which every
     vehicle flies the same distance from the common waypoint (COMMON_POINT_M north of the common
@@ -101,9 +108,7 @@ def equal_run_ins(sc, summary: dict, lead_m: float, lead_in_m: float) -> dict[st
     assumed (``measure_common``)."""
     from scipy.optimize import brentq
 
-    air = sc.mission.atmosphere
-    tas = {v.id: air.eas_to_tas(float(summary["vehicles"][v.id]["commanded_speed_mps"]),
-                                sc.mission.home_alt_amsl_m + v.altitude_m) for v in sc.vehicles}
+    tas = planned_tas(sc, summary)
 
     def run_in_s(v, lead: float) -> float:
         far = GEOD.fwd(v.lon_deg, v.lat_deg, v.heading_deg + 180.0, lead)[:2]
@@ -139,13 +144,11 @@ class RunInPacer:
     def __init__(self, sc, summary: dict, routes: dict[str, list], speed_items: dict, stagger_s: dict[str, float],
                  samples: dict[str, list], current: dict[str, int], epochs: dict[str, float], links: dict,
                  sysids: dict[str, int], period_s: float = 0.5, ratio: tuple[float, float] = (0.75, 1.2)) -> None:
-        air = sc.mission.atmosphere
         self.frame, self.samples, self.epochs, self.links, self.sysids = sc.frame, samples, epochs, links, sysids
         self.current = current
         self.items, self.stagger = speed_items, {vid: float(stagger_s.get(vid, 0.0)) for vid in routes}
         self.period_s, self.ratio = period_s, ratio
-        self.tas = {v.id: air.eas_to_tas(float(summary["vehicles"][v.id]["commanded_speed_mps"]),
-                                          sc.mission.home_alt_amsl_m + v.altitude_m) for v in sc.vehicles}
+        self.tas = planned_tas(sc, summary)
         self.wps = {vid: np.array([self.frame.to_xy(lon, lat) for lon, lat in r], dtype=float)
                     for vid, r in routes.items()}
         self.goal: float | None = None
