@@ -10,7 +10,9 @@ Each row is the median (and min / max) of ``--repeat`` fresh processes, measured
   every ``plan`` needs before it can read a scenario;
 * *+ matplotlib*: the same plus ``matplotlib.pyplot`` (what the pictures add before drawing);
 * ``gcs-planner plan MISSION --no-plots`` and ``gcs-planner plan MISSION`` (with map.png and
-  timeline.png), each into a fresh directory.
+  timeline.png), each into a fresh directory;
+* the same with the pictures drawn in the planning process (``GCS_PLANNER_PAINTER=0``, the way it
+  was before gcs_planner/painter.py), the baseline for the forked painter.
 
 ``--write`` puts the table into docs/benchmarks.md (section "cli").
 """
@@ -18,6 +20,7 @@ Each row is the median (and min / max) of ``--repeat`` fresh processes, measured
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -32,8 +35,11 @@ FLOOR = "import numpy, scipy.sparse.csgraph, shapely, pyproj"
 
 
 def wall(cmd: list[str]) -> float:
+    env = dict(os.environ)
+    if cmd[0] == "GCS_PLANNER_PAINTER=0":
+        env["GCS_PLANNER_PAINTER"], cmd = "0", cmd[1:]
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+    subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL, env=env)
     return time.perf_counter() - t0
 
 
@@ -57,6 +63,9 @@ def main() -> int:
             f"`plan {a.mission}` (with map.png and timeline.png)": lambda k: [py, "-m", "gcs_planner", "plan",
                                                                               str(mission), "--out", f"{tmp}/p{k}",
                                                                               "-q"],
+            f"`plan {a.mission}`, pictures drawn in the planning process (`GCS_PLANNER_PAINTER=0`)":
+                lambda k: ["GCS_PLANNER_PAINTER=0", py, "-m", "gcs_planner", "plan", str(mission), "--out",
+                           f"{tmp}/i{k}", "-q"],
         }
         for cmd in runs.values():  # warm the file cache once
             wall(cmd(-1))

@@ -144,13 +144,15 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
                 l1_damping: float = 0.75, kml: bool = False, plots: bool = True,
                 network_in_map: bool = False, scenario_file: Path | None = None,
                 fence_file: Path | None = None, timing_model: str = "geometric", wp_radius_m: float = 90.0,
-                wind_override: bool = False) -> dict:
+                wind_override: bool = False, painter=None) -> dict:
     """Write every file into ``out_dir``; nothing (new) is left there if anything fails.
 
     ``wind_override``: the plan's wind came from the command line; the copy of the scenario in
     ``out_dir`` records it as mission.wind, so that verify and simulate fly the same air.
 
     Files are generated in a temporary directory beside ``out_dir`` and moved in at the end.
+    ``painter`` (painter.Painter, optional): a forked process that draws the pictures while the mission
+    files are written; without it, or when it fails, they are drawn here.
     Returns the summary dict.
     """
     from .mavlink.files import write_plan, write_waypoints
@@ -171,6 +173,7 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
     polys, circles = fence_lists(plan)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=parent))
     try:
+        painting = plots and painter is not None and not network_in_map and painter.draw(plan, tmp)
         for vm in missions:
             write_plan(tmp / f"{vm.vehicle_id}.plan", list(vm.items), vm.home, cruise_speed=vm.planned_speed_mps,
                        firmware=firmware, fence_polygons=polys, fence_circles=circles)
@@ -180,11 +183,8 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
         (tmp / "paths.geojson").write_text(json.dumps(paths_geojson(plan), allow_nan=False) + "\n")
         if kml:
             (tmp / "fleet.kml").write_text(fleet_kml(plan))
-        if plots:
-            from .plot import plot_map, plot_timeline
-
-            plot_map(plan, tmp / "map.png", network=network_in_map)
-            plot_timeline(plan, tmp / "timeline.png")
+        if plots and not painting:
+            _draw(plan, tmp, network_in_map)
         summary = summary_dict(plan, missions, time.perf_counter() - t0)
         summary["warnings"] = [w for vm in missions for w in vm.warnings]
         summary["timing_model"] = timing or {"model": "geometric"}
@@ -214,15 +214,29 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
             t_page = time.perf_counter()
             write_page(tmp, "mission.html", sc=plan.scenario)
             summary["timings_s"]["page"] = round(time.perf_counter() - t_page, 4)
+        if painting:
+            t_wait = time.perf_counter()
+            if not painter.wait():
+                _draw(plan, tmp, network_in_map)
+            summary["timings_s"]["pictures_wait"] = round(time.perf_counter() - t_wait, 4)
         _write_summary(tmp, summary)
         from .manifest import write_manifest
 
         write_manifest(tmp, [vm.vehicle_id for vm in missions])
         _move_in(tmp, out_dir)
     finally:
+        if painter is not None:
+            painter.close()  # it may still be writing into tmp
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
     return summary
+
+
+def _draw(plan: FleetPlan, d: Path, network_in_map: bool) -> None:
+    from .plot import plot_map, plot_timeline
+
+    plot_map(plan, d / "map.png", network=network_in_map)
+    plot_timeline(plan, d / "timeline.png")
 
 
 def _arduplane_timed(plan: FleetPlan, missions: list[VehicleMission], l1_period_s: float, l1_damping: float,

@@ -21,6 +21,22 @@ def _save(fig, path) -> None:
     plt.close(fig)
 
 
+def warm_up() -> None:
+    """Draw a throw-away figure (fonts loaded, text and PNG code paths warm); painter.py calls it while a
+    plan is being made so that the real pictures are drawn at warm speed."""
+    import io
+
+    fig, ax = plt.subplots(figsize=(2, 1.5), dpi=50)
+    ax.plot([0, 1], [0, 1], label="a")
+    ax.text(0.5, 0.5, "warm", fontsize=8, weight="bold", bbox=dict(boxstyle="round", fc="white"))
+    ax.annotate("", xy=(1, 0), xytext=(0, 1), arrowprops=dict(arrowstyle="-|>"))
+    ax.set_title("t", fontsize=10)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(io.BytesIO(), format="png", metadata=META)
+    plt.close(fig)
+
+
 def _km(a):
     return np.asarray(a) / 1000.0
 

@@ -36,6 +36,7 @@ def test_plan_and_simulate_pictures(path, tmp_path, monkeypatch):
         save(fig, p)
 
     monkeypatch.setattr(plot, "_save", keep)
+    monkeypatch.setenv("GCS_PLANNER_PAINTER", "0")  # drawn in this process, where keep() sees the figures
     out = tmp_path / path.stem
     assert main(["plan", str(path), "--out", str(out), "-q", "--kml"]) == 0
     _check_png(out / "map.png")
@@ -89,6 +90,7 @@ def test_pictures_draw_holes_name_obstacles_and_keep_each_vehicle_colour(tmp_pat
         figs[str(path).rsplit("/", 1)[-1]] = fig
 
     monkeypatch.setattr(plot, "_save", keep)
+    monkeypatch.setenv("GCS_PLANNER_PAINTER", "0")
     out = tmp_path / "o"
     assert main(["plan", str(src), "--out", str(out), "-q"]) == 0
     assert main(["simulate", str(out), "-q"]) == 0
@@ -106,3 +108,90 @@ def test_pictures_draw_holes_name_obstacles_and_keep_each_vehicle_colour(tmp_pat
     for vid in ("a", "b"):
         c = colour(mp, vid, " ->")
         assert c == colour(tl, vid, " ->") == colour(fl, vid, " planned") == plot.vehicle_color(sc, vid)
+
+
+def _plan_files(tmp_path, name, monkeypatch, painter: bool):
+    import json
+
+    monkeypatch.setenv("GCS_PLANNER_PAINTER", "1" if painter else "0")
+    out = tmp_path / name
+    assert main(["plan", str(MISSIONS[0]), "--out", str(out), "-q"]) == 0
+    timings = json.loads((out / "timings.json").read_text())["timings_s"]
+    return {p.name: p.read_bytes() for p in out.iterdir() if p.name != "timings.json"}, timings
+
+
+def test_the_painter_draws_the_same_pictures_as_the_planning_process(tmp_path, monkeypatch):
+    """`plan` draws map.png and timeline.png in a forked painter (painter.py); every file, the pictures
+    byte for byte, is what drawing them in the planning process gives."""
+    from gcs_planner import painter
+
+    monkeypatch.delenv("GCS_PLANNER_PAINTER", raising=False)
+    if not painter.usable():
+        pytest.skip("no painter here (not Linux, one core, or other threads running)")
+    forked, t_forked = _plan_files(tmp_path, "forked", monkeypatch, painter=True)
+    inline, t_inline = _plan_files(tmp_path, "inline", monkeypatch, painter=False)
+    assert "pictures_wait" in t_forked and "pictures_wait" not in t_inline  # the painter really drew them
+    assert sorted(forked) == sorted(inline) and {"map.png", "timeline.png"} <= set(forked)
+    for name in forked:
+        assert forked[name] == inline[name], name
+    _check_png(tmp_path / "forked" / "map.png")
+
+
+def test_a_failing_painter_leaves_the_pictures_to_the_planning_process(tmp_path, monkeypatch):
+    import os
+
+    import gcs_planner.plot as plot
+    from gcs_planner import painter
+
+    if not painter.usable():
+        pytest.skip("no painter here (not Linux, one core, or other threads running)")
+    inline, _ = _plan_files(tmp_path, "inline", monkeypatch, painter=False)
+    parent, draw = os.getpid(), plot.plot_map
+
+    def broken_in_the_painter(*a, **k):
+        if os.getpid() != parent:
+            raise RuntimeError("painter crash")
+        return draw(*a, **k)
+
+    waited = []
+    real_wait = painter.Painter.wait
+
+    def record(self):
+        waited.append(real_wait(self))
+        return waited[-1]
+
+    monkeypatch.setattr(plot, "plot_map", broken_in_the_painter)
+    monkeypatch.setattr(painter.Painter, "wait", record)
+    files, timings = _plan_files(tmp_path, "fallback", monkeypatch, painter=True)
+    assert waited == [False] and "pictures_wait" in timings  # the painter failed, the parent drew them
+    assert files["map.png"] == inline["map.png"] and files["timeline.png"] == inline["timeline.png"]
+
+
+def test_a_painter_that_gets_no_plan_is_reaped(tmp_path, monkeypatch):
+    """An infeasible plan never reaches the painter: it exits and is reaped, nothing is written."""
+    import json
+    import os
+
+    from gcs_planner import painter
+
+    monkeypatch.delenv("GCS_PLANNER_PAINTER", raising=False)
+    if not painter.usable():
+        pytest.skip("no painter here (not Linux, one core, or other threads running)")
+    pids = []
+    real = painter.Painter.__init__
+
+    def record(self):
+        real(self)
+        pids.append(self._pid)
+
+    monkeypatch.setattr(painter.Painter, "__init__", record)
+    doc = json.loads(MISSIONS[0].read_text())
+    doc.setdefault("mission", {})["safety_distance_m"] = 1e6
+    src = tmp_path / "far.geojson"
+    src.write_text(json.dumps(doc))
+    out = tmp_path / "none"
+    assert main(["plan", str(src), "--out", str(out), "-q", "--no-fallback"]) == 3
+    assert not out.exists() and not list(tmp_path.glob(".none*"))
+    assert len(pids) == 1 and pids[0] is not None
+    with pytest.raises(ChildProcessError):
+        os.waitpid(pids[0], os.WNOHANG)  # already reaped: no zombie left behind

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import time
@@ -69,11 +70,19 @@ def _print_plan_table(out: Output, plan, summary: dict) -> None:
 
 
 def cmd_plan(args, out: Output) -> int:
+    from ..painter import Painter
+
+    t0 = time.perf_counter()
+    # the pictures' process is forked first, so that it imports matplotlib while the mission is planned
+    with Painter() if not (args.no_plots or args.network_in_map) else contextlib.nullcontext() as painter:
+        return _plan_and_write(args, out, painter, t0)
+
+
+def _plan_and_write(args, out: Output, painter, t0: float) -> int:
     from ..coordinate import plan_mission
     from ..export import export_plan
     from ..scenario import with_overrides
 
-    t0 = time.perf_counter()
     margin = args.tracking_margin
     if margin is not None and not (0 <= margin <= 1000):
         raise UsageError(f"--tracking-margin {margin:g}: must be in [0, 1000] m")
@@ -94,7 +103,7 @@ def cmd_plan(args, out: Output) -> int:
                           plots=not args.no_plots, network_in_map=args.network_in_map,
                           scenario_file=Path(args.scenario), fence_file=Path(args.fence) if args.fence else None,
                           timing_model=args.timing_model, wp_radius_m=args.wp_radius,
-                          wind_override=wind is not None)
+                          wind_override=wind is not None, painter=painter)
     for w in summary.get("warnings", []):
         out.warn(w)
     summary["timings_s"]["command"] = round(time.perf_counter() - t0, 4)

@@ -1,0 +1,161 @@
+"""map.png and timeline.png drawn beside the planning, in a forked process.
+
+Importing matplotlib and drawing the two pictures cold takes about a second, longer than planning a
+small mission. `gcs-planner plan` therefore forks a painter before it plans: the painter imports
+matplotlib and draws a throw-away figure (fonts loaded, caches warm) while the parent plans on the
+other core. Once the files are about to be written, the parent sends the plan (pickled, without its
+networks) and writes the mission files while the painter draws the map and a second fork of it the
+timeline. The parent waits for both before anything is checked, listed in the manifest or moved in.
+
+If the painter is not there or fails in any way (no fork on this platform, one core, a crash), the
+parent draws the pictures itself, so the output is the same and a real drawing error is raised in
+the parent with its own traceback.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import pickle
+import sys
+import threading
+import traceback
+from pathlib import Path
+
+ENV_SWITCH = "GCS_PLANNER_PAINTER"  # "0": always draw in the planning process (the baseline bench_cli compares)
+
+
+def usable() -> bool:
+    """Forking is safe and worth it: Linux, two cores or more, no other thread in this process, and not
+    switched off by GCS_PLANNER_PAINTER=0."""
+    return (sys.platform.startswith("linux") and (os.cpu_count() or 1) >= 2 and threading.active_count() == 1
+            and os.environ.get(ENV_SWITCH, "1") != "0")
+
+
+class Painter:
+    """A forked process that will draw map.png and timeline.png; use as a context manager.
+
+    ``draw(plan, directory)`` hands it the plan; ``wait()`` returns True once both files are written,
+    False when the painter failed (the caller then draws them itself). Leaving the context without
+    ``wait()`` ends the painter (it exits as soon as it sees that no plan comes) and reaps it.
+    """
+
+    def __init__(self) -> None:
+        self._pid: int | None = None
+        self._job: int | None = None
+        self._res: int | None = None
+        self._sent = False
+        if not usable():
+            return
+        job_r, job_w = os.pipe()
+        res_r, res_w = os.pipe()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:  # the painter: never returns into the caller's code
+            code = 70
+            try:
+                os.close(job_w)
+                os.close(res_r)
+                code = _serve(job_r, res_w)
+            except BaseException:  # noqa: BLE001 - nothing may escape a forked child
+                pass
+            finally:
+                os._exit(code)
+        os.close(job_r)
+        os.close(res_w)
+        self._pid, self._job, self._res = pid, job_w, res_r
+
+    @property
+    def running(self) -> bool:
+        return self._pid is not None
+
+    def draw(self, plan, directory: Path) -> bool:
+        """Send the plan to be drawn into ``directory``; False if the painter cannot take it."""
+        if self._pid is None or self._sent:
+            return False
+        payload = pickle.dumps((dataclasses.replace(plan, networks=()), str(directory)),
+                               protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            _write_all(self._job, payload)
+        except OSError:
+            self.close()
+            return False
+        finally:
+            self._close_job()
+        self._sent = True
+        return True
+
+    def wait(self) -> bool:
+        """Wait for the pictures; True when the painter wrote both."""
+        if self._pid is None or not self._sent:
+            self.close()
+            return False
+        msg = self._reap()
+        return msg == b"ok"
+
+    def close(self) -> None:
+        """End the painter without pictures (or after them) and reap it."""
+        self._close_job()
+        if self._pid is not None:
+            self._reap()
+
+    def _close_job(self) -> None:
+        if self._job is not None:
+            os.close(self._job)
+            self._job = None
+
+    def _reap(self) -> bytes:
+        msg = b""
+        if self._res is not None:
+            with os.fdopen(self._res, "rb") as f:
+                msg = f.read()
+            self._res = None
+        _, status = os.waitpid(self._pid, 0)
+        self._pid = None
+        return msg if status == 0 else b"painter exit status %d" % status
+
+    def __enter__(self) -> Painter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
+def _serve(job_r: int, res_w: int) -> int:
+    """The painter's life: import and warm up, wait for a plan, draw it (the timeline in a second fork)."""
+    from . import coordinate, plot  # noqa: F401 - coordinate: the classes the plan is unpickled into
+
+    plot.warm_up()
+    with os.fdopen(job_r, "rb") as f:
+        data = f.read()
+    if not data:
+        os.close(res_w)
+        return 0  # no plan is coming
+    plan, directory = pickle.loads(data)
+    directory = Path(directory)
+    try:
+        pid = os.fork()
+        if pid == 0:
+            code = 1
+            try:
+                plot.plot_timeline(plan, directory / "timeline.png")
+                code = 0
+            except BaseException:  # noqa: BLE001 - the parent redraws and raises the real error
+                pass
+            finally:
+                os._exit(code)
+        plot.plot_map(plan, directory / "map.png")
+        _, status = os.waitpid(pid, 0)
+        msg = b"ok" if status == 0 else b"timeline failed"
+    except BaseException:  # noqa: BLE001
+        msg = traceback.format_exc().encode()[-4000:]
+    _write_all(res_w, msg)
+    os.close(res_w)
+    return 0
