@@ -39,6 +39,7 @@ class InEdges:
     one: tuple[np.ndarray, np.ndarray]  # vertices with one in-edge, and its source
     two: tuple[np.ndarray, ...]  # vertices with two in-edges: vertex, source a, weight a, source b, weight b
     many: tuple[np.ndarray, ...]  # the rest (3 or more): in-edge sources, weights, group starts, counts, vertices
+    template: np.ndarray  # predecessors before a tree is read: the one-in-edge vertices' sources, NO_PRED elsewhere
 
 
 def in_edges(graph_t: sp.csr_array) -> InEdges:
@@ -50,10 +51,12 @@ def in_edges(graph_t: sp.csr_array) -> InEdges:
     a2 = tptr[v2]
     vm = np.flatnonzero(indeg > 2).astype(np.int32)
     em = np.repeat(indeg > 2, indeg)
+    template = np.full(graph_t.shape[0], NO_PRED, np.int32)
+    template[v1] = tsrc[tptr[v1]]
     return InEdges(n_vertices=graph_t.shape[0], one=(v1, tsrc[tptr[v1]]),
                    two=(v2, tsrc[a2], tw[a2], tsrc[a2 + 1], tw[a2 + 1]),
                    many=(tsrc[em], tw[em], np.concatenate([[0], np.cumsum(indeg[vm])[:-1]]).astype(np.int64),
-                         indeg[vm], vm))
+                         indeg[vm], vm), template=template)
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,11 +68,13 @@ class Contraction:
     kept: np.ndarray  # network index of every kept vertex
     kept_id: np.ndarray  # network index -> kept index (-1: contracted)
     levels: tuple[np.ndarray, ...]  # contracted vertices by their place in their run (1, 2, ...)
-    w_straight: np.ndarray  # weight of each vertex's straight in-edge (inf: none)
+    level_prev: tuple[np.ndarray, ...]  # per level: each vertex's neighbour before it on its line (levels - step)
+    level_w: tuple[np.ndarray, ...]  # per level: the weight of the straight edge from that neighbour
+    level_group: tuple[np.ndarray, ...]  # per level: each vertex's group of other in-edges (n_groups: none)
     other_src: np.ndarray  # non-straight in-edges of contracted vertices, grouped by destination
     other_w: np.ndarray
-    other_start: np.ndarray  # first edge of each group
-    other_vertex: np.ndarray  # destination of each group
+    other_start: np.ndarray | None  # first edge of each group (None: every group is one edge)
+    n_groups: int
     inn: InEdges
 
     @property
@@ -130,12 +135,19 @@ def contract(graph: sp.csr_array, graph_t: sp.csr_array, vline: np.ndarray, step
     o_src, o_w, o_dst = tsrc[other], tw[other], tdst[other]
     o_first = np.flatnonzero(np.r_[True, o_dst[1:] != o_dst[:-1]]) if len(o_dst) else np.zeros(0, np.int64)
 
-    # contracted vertices by their place in their run (1: right after a kept vertex), in line order
+    # contracted vertices by their place in their run (1: right after a kept vertex), in line order,
+    # with what each level reads (gathered once here, not once per tree)
     levels = _by_place(links, np.abs(links - run_start[links]))
+    n_groups = len(o_first)
+    group_of = np.full(n, n_groups, np.int64)
+    group_of[o_dst[o_first]] = np.arange(n_groups)
 
-    return Contraction(step=step, graph=cgraph, kept=kept, kept_id=kept_id, levels=levels, w_straight=w_straight,
-                       other_src=o_src, other_w=o_w, other_start=o_first, other_vertex=o_dst[o_first],
-                       inn=in_edges(graph_t))
+    return Contraction(step=step, graph=cgraph, kept=kept, kept_id=kept_id, levels=levels,
+                       level_prev=tuple(lev - step for lev in levels),
+                       level_w=tuple(w_straight[lev] for lev in levels),
+                       level_group=tuple(group_of[lev] for lev in levels),
+                       other_src=o_src, other_w=o_w, other_start=None if n_groups == len(o_dst) else o_first,
+                       n_groups=n_groups, inn=in_edges(graph_t))
 
 
 def _by_place(vertices: np.ndarray, place: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -180,28 +192,30 @@ def kept_distance_batches(c: Contraction, sources: list[int], batch: int = 4):
 def expand_tree(c: Contraction, dk: np.ndarray, source: int, dist: np.ndarray, pred: np.ndarray | None) -> None:
     """One tree of the full network from its kept-vertex distances ``dk``, written into ``dist`` (and
     ``pred`` unless None)."""
-    dist.fill(np.inf)
-    dist[c.kept] = dk
+    dist[c.kept] = dk  # every other vertex is on one of the levels _expand fills in
     _expand(c, dist)
     if pred is not None:
-        pred[:] = predecessors(c.inn, dist, source)
+        predecessors(c.inn, dist, source, out=pred)
 
 
 def _expand(c: Contraction, d: np.ndarray) -> None:
     """Fill in the contracted vertices' distances from the kept ones (in place)."""
-    other = np.full(c.n_vertices, np.inf)
-    if len(c.other_src):
-        other[c.other_vertex] = np.minimum.reduceat(d[c.other_src] + c.other_w, c.other_start)
-    for lev in c.levels:
-        d[lev] = np.minimum(other[lev], d[lev - c.step] + c.w_straight[lev])
+    other = np.empty(c.n_groups + 1)
+    other[-1] = np.inf  # the group of vertices without other in-edges
+    if c.n_groups and c.other_start is None:
+        np.add(d[c.other_src], c.other_w, out=other[:-1])
+    elif c.n_groups:
+        np.minimum.reduceat(d[c.other_src] + c.other_w, c.other_start, out=other[:-1])
+    for lev, prev, w, grp in zip(c.levels, c.level_prev, c.level_w, c.level_group):
+        d[lev] = np.minimum(other[grp], d[prev] + w)
 
 
-def predecessors(c: InEdges, d: np.ndarray, source: int) -> np.ndarray:
+def predecessors(c: InEdges, d: np.ndarray, source: int, out: np.ndarray | None = None) -> np.ndarray:
     """The shortest-path tree of the distances ``d``: each vertex's best in-edge source (on an exact tie
-    the source with the smaller distance, which Dijkstra settles first; then the first in order)."""
-    pred = np.full(c.n_vertices, NO_PRED, np.int32)
-    v1, s1 = c.one
-    pred[v1] = s1
+    the source with the smaller distance, which Dijkstra settles first; then the first in order);
+    written into ``out`` when given."""
+    pred = np.empty(c.n_vertices, np.int32) if out is None else out
+    np.copyto(pred, c.template)
     v2, a, wa, b, wb = c.two
     da, db = d[a], d[b]
     ca, cb = da + wa, db + wb
@@ -215,6 +229,8 @@ def predecessors(c: InEdges, d: np.ndarray, source: int) -> np.ndarray:
         pick = tie & (du_tie == np.repeat(np.minimum.reduceat(du_tie, start), count))
         first = np.minimum.reduceat(np.where(pick, np.arange(len(cand)), len(cand)), start)
         pred[vm] = src[first]
-    pred[~np.isfinite(d)] = NO_PRED
+    unreached = np.isinf(d)
+    if unreached.any():
+        pred[unreached] = NO_PRED
     pred[source] = NO_PRED
     return pred

@@ -160,14 +160,21 @@ class _TreeJob:
     built: dict  # "fwd"/"rev" -> Contraction, filled by the process that needs it (each its own copy)
 
 
-def _runs(pred: np.ndarray, same_line: np.ndarray, forward: bool) -> np.ndarray:
-    """Straight-run jump table of one tree (see walk_runs)."""
-    ar = np.arange(len(pred))
-    if forward:
-        straight = (pred == ar - 1) & same_line
-        return np.maximum.accumulate(np.where(straight, 0, ar)).astype(np.int32)
-    straight = (pred == ar + 1) & same_line
-    return np.minimum.accumulate(np.where(straight, len(pred), ar)[::-1])[::-1].astype(np.int32)
+def _runs(pred: np.ndarray, same_line: np.ndarray, forward: bool, out: np.ndarray | None = None) -> np.ndarray:
+    """Straight-run jump table of one tree (see walk_runs), written into ``out`` when given."""
+    n = len(pred)
+    ar = np.arange(n, dtype=np.int32)
+    run = np.empty(n, np.int32) if out is None else out
+    straight = np.zeros(n, bool)
+    if forward:  # the tree edge into v is the straight one from v - 1
+        np.equal(pred[1:], ar[:-1], out=straight[1:])
+        straight &= same_line
+        np.maximum.accumulate(np.where(straight, np.int32(0), ar), out=run)
+    else:  # the reversed tree's edge out of v is the straight one to v + 1
+        np.equal(pred[:-1], ar[1:], out=straight[:-1])
+        straight &= same_line
+        np.minimum.accumulate(np.where(straight, np.int32(n), ar)[::-1], out=run[::-1])
+    return run
 
 
 def _tree_rows(job: _TreeJob, which: str, rows: list[int]) -> None:
@@ -185,7 +192,7 @@ def _tree_rows(job: _TreeJob, which: str, rows: list[int]) -> None:
             r = rows[k]  # expanded straight into the output rows
             contraction.expand_tree(c, dk, srcs[r], dist[r], None if pred is None else pred[r])
             if pred is not None:
-                run[r] = _runs(pred[r], same, which == "fwd")
+                _runs(pred[r], same, which == "fwd", out=run[r])
         return
     if pred is None:
         dist[rows] = np.atleast_2d(dijkstra(g, directed=True, indices=[srcs[r] for r in rows]))
@@ -195,7 +202,7 @@ def _tree_rows(job: _TreeJob, which: str, rows: list[int]) -> None:
     for k, r in enumerate(rows):
         dist[r] = d[k]
         pred[r] = p[k]
-        run[r] = _runs(p[k], same, which == "fwd")
+        _runs(p[k], same, which == "fwd", out=run[r])
 
 
 _WORKER_JOB: _TreeJob | None = None  # set only inside a forked worker process, by _init_worker
