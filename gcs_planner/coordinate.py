@@ -292,11 +292,16 @@ def _closest_row(fwd: np.ndarray, rev: np.ndarray, rows, lo: float, hi: float, g
     best_k = np.zeros(m, np.intp)
     buf = np.empty((m, min(CLOSEST_CHUNK, n)))
     at = np.arange(m)
+    # consecutive rows (usually all of them) are read in place, without a copy
+    span = slice(rows[0], rows[-1] + 1) if m and np.array_equal(rows, np.arange(rows[0], rows[0] + m)) else None
     for c0 in range(0, n, CLOSEST_CHUNK):
         c1 = min(c0 + CLOSEST_CHUNK, n)
         blk = buf[:, :c1 - c0]
-        np.take(rev[:, c0:c1], rows, axis=0, out=blk)
-        np.add(fwd[c0:c1], blk, out=blk)
+        if span is None:
+            np.take(rev[:, c0:c1], rows, axis=0, out=blk)
+            np.add(fwd[c0:c1], blk, out=blk)
+        else:
+            np.add(fwd[c0:c1], rev[span, c0:c1], out=blk)
         np.subtract(blk, goal, out=blk)
         np.abs(blk, out=blk)
         k = blk.argmin(axis=1)
