@@ -26,7 +26,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import dijkstra
 
 NO_PRED = -9999  # scipy's predecessor value for roots and unreachable vertices
 
@@ -67,10 +66,13 @@ class Contraction:
     graph: sp.csr_array  # kept vertices only
     kept: np.ndarray  # network index of every kept vertex
     kept_id: np.ndarray  # network index -> kept index (-1: contracted)
-    levels: tuple[np.ndarray, ...]  # contracted vertices by their place in their run (1, 2, ...)
-    level_prev: tuple[np.ndarray, ...]  # per level: each vertex's neighbour before it on its line (levels - step)
-    level_w: tuple[np.ndarray, ...]  # per level: the weight of the straight edge from that neighbour
-    level_group: tuple[np.ndarray, ...]  # per level: each vertex's group of other in-edges (n_groups: none)
+    # the contracted vertices by their place in their run (1, 2, ...), all levels concatenated in order
+    # (level k is lev[bounds[k]:bounds[k + 1]]), with what each reads:
+    lev: np.ndarray
+    lev_bounds: np.ndarray
+    lev_prev: np.ndarray  # its neighbour before it on its line (lev - step)
+    lev_w: np.ndarray  # the weight of the straight edge from that neighbour
+    lev_group: np.ndarray  # its group of other in-edges (n_groups: none)
     other_src: np.ndarray  # non-straight in-edges of contracted vertices, grouped by destination
     other_w: np.ndarray
     other_start: np.ndarray | None  # first edge of each group (None: every group is one edge)
@@ -80,6 +82,7 @@ class Contraction:
     @property
     def n_vertices(self) -> int:
         return len(self.kept_id)
+
 
 
 def contract(graph: sp.csr_array, graph_t: sp.csr_array, vline: np.ndarray, step: int,
@@ -138,14 +141,14 @@ def contract(graph: sp.csr_array, graph_t: sp.csr_array, vline: np.ndarray, step
     # contracted vertices by their place in their run (1: right after a kept vertex), in line order,
     # with what each level reads (gathered once here, not once per tree)
     levels = _by_place(links, np.abs(links - run_start[links]))
+    lev = np.concatenate(levels) if levels else np.zeros(0, np.int64)
+    bounds = np.concatenate([[0], np.cumsum([len(x) for x in levels])]).astype(np.int64)
     n_groups = len(o_first)
     group_of = np.full(n, n_groups, np.int64)
     group_of[o_dst[o_first]] = np.arange(n_groups)
 
-    return Contraction(step=step, graph=cgraph, kept=kept, kept_id=kept_id, levels=levels,
-                       level_prev=tuple(lev - step for lev in levels),
-                       level_w=tuple(w_straight[lev] for lev in levels),
-                       level_group=tuple(group_of[lev] for lev in levels),
+    return Contraction(step=step, graph=cgraph, kept=kept, kept_id=kept_id, lev=lev, lev_bounds=bounds,
+                       lev_prev=lev - step, lev_w=w_straight[lev], lev_group=group_of[lev],
                        other_src=o_src, other_w=o_w, other_start=None if n_groups == len(o_dst) else o_first,
                        n_groups=n_groups, inn=in_edges(graph_t))
 
@@ -178,8 +181,11 @@ def trees(c: Contraction, sources: list[int]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def kept_distances(c: Contraction, sources: list[int]) -> np.ndarray:
-    """Dijkstra over the contracted graph: one row of kept-vertex distances per source."""
-    return np.atleast_2d(dijkstra(c.graph, directed=True, indices=[int(c.kept_id[s]) for s in sources]))
+    """Shortest distances over the contracted graph (sssp.py: scipy's Dijkstra's values, found faster):
+    one row of kept-vertex distances per source."""
+    from . import sssp
+
+    return sssp.distances(c.graph, [int(c.kept_id[s]) for s in sources])
 
 
 def kept_distance_batches(c: Contraction, sources: list[int], batch: int = 4):
@@ -192,8 +198,14 @@ def kept_distance_batches(c: Contraction, sources: list[int], batch: int = 4):
 def expand_tree(c: Contraction, dk: np.ndarray, source: int, dist: np.ndarray, pred: np.ndarray | None) -> None:
     """One tree of the full network from its kept-vertex distances ``dk``, written into ``dist`` (and
     ``pred`` unless None)."""
-    dist[c.kept] = dk  # every other vertex is on one of the levels _expand fills in
-    _expand(c, dist)
+    from .sssp import kernels
+
+    k = kernels()
+    if k is not None and c.other_start is None:
+        k.expand(dist, c.kept, dk, c.lev, c.lev_prev, c.lev_w, c.lev_group, c.other_src, c.other_w)
+    else:
+        dist[c.kept] = dk  # every other vertex is on one of the levels _expand fills in
+        _expand(c, dist)
     if pred is not None:
         predecessors(c.inn, dist, source, out=pred)
 
@@ -206,7 +218,9 @@ def _expand(c: Contraction, d: np.ndarray) -> None:
         np.add(d[c.other_src], c.other_w, out=other[:-1])
     elif c.n_groups:
         np.minimum.reduceat(d[c.other_src] + c.other_w, c.other_start, out=other[:-1])
-    for lev, prev, w, grp in zip(c.levels, c.level_prev, c.level_w, c.level_group):
+    b = c.lev_bounds
+    for k in range(len(b) - 1):
+        lev, prev, w, grp = (a[b[k]:b[k + 1]] for a in (c.lev, c.lev_prev, c.lev_w, c.lev_group))
         d[lev] = np.minimum(other[grp], d[prev] + w)
 
 
@@ -214,12 +228,18 @@ def predecessors(c: InEdges, d: np.ndarray, source: int, out: np.ndarray | None 
     """The shortest-path tree of the distances ``d``: each vertex's best in-edge source (on an exact tie
     the source with the smaller distance, which Dijkstra settles first; then the first in order);
     written into ``out`` when given."""
+    from .sssp import kernels
+
     pred = np.empty(c.n_vertices, np.int32) if out is None else out
-    np.copyto(pred, c.template)
     v2, a, wa, b, wb = c.two
-    da, db = d[a], d[b]
-    ca, cb = da + wa, db + wb
-    pred[v2] = np.where((cb < ca) | ((cb == ca) & (db < da)), b, a)
+    k = kernels()
+    if k is not None:
+        k.predecessors_two(pred, c.template, d, v2, a, wa, b, wb)
+    else:
+        np.copyto(pred, c.template)
+        da, db = d[a], d[b]
+        ca, cb = da + wa, db + wb
+        pred[v2] = np.where((cb < ca) | ((cb == ca) & (db < da)), b, a)
     src, w, start, count, vm = c.many
     if len(vm):
         du = d[src]
@@ -229,6 +249,9 @@ def predecessors(c: InEdges, d: np.ndarray, source: int, out: np.ndarray | None 
         pick = tie & (du_tie == np.repeat(np.minimum.reduceat(du_tie, start), count))
         first = np.minimum.reduceat(np.where(pick, np.arange(len(cand)), len(cand)), start)
         pred[vm] = src[first]
+    if k is not None:
+        k.predecessors_finish(pred, d, source, NO_PRED)
+        return pred
     unreached = np.isinf(d)
     if unreached.any():
         pred[unreached] = NO_PRED

@@ -162,9 +162,15 @@ class _TreeJob:
 
 def _runs(pred: np.ndarray, same_line: np.ndarray, forward: bool, out: np.ndarray | None = None) -> np.ndarray:
     """Straight-run jump table of one tree (see walk_runs), written into ``out`` when given."""
+    from .sssp import kernels
+
     n = len(pred)
-    ar = np.arange(n, dtype=np.int32)
     run = np.empty(n, np.int32) if out is None else out
+    k = kernels()
+    if k is not None:
+        k.runs(pred, same_line, forward, run)
+        return run
+    ar = np.arange(n, dtype=np.int32)
     straight = np.zeros(n, bool)
     if forward:  # the tree edge into v is the straight one from v - 1
         np.equal(pred[1:], ar[:-1], out=straight[1:])
@@ -243,6 +249,10 @@ def _all_trees(net: Network, rgraph, same: dict, src: list[int], dst: list[int],
     job = _TreeJob(graph=net.graph, rgraph=rgraph, src=tuple(src), dst=tuple(dst), same=same, out=out,
                    contract=use, vline=net.vline, built={})
     tasks = _tasks(counts, use, workers)
+    if any(use.values()):
+        from . import sssp
+
+        sssp.warm()  # loaded once here, inherited by forked workers
     if workers > 1:
         import multiprocessing as mp
 

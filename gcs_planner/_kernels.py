@@ -1,0 +1,124 @@
+"""numba-compiled loops for large networks: the bucketed search of sssp.py and the per-tree passes of
+contraction.py and search.py (each gives bitwise what its numpy form gives; tests/test_sssp.py checks).
+Imported only when a large network is searched: numba loads here, and compiles once per machine."""
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def search(indptr, indices, data, sources, delta, slots, out):  # pragma: no cover - compiled by numba
+    """Distances from each of ``sources`` into the rows of ``out``; False if the entry pool ran out."""
+    n = len(indptr) - 1
+    cap = n + len(indices) + 1
+    ent_v = np.empty(cap, np.int32)
+    ent_next = np.empty(cap, np.int64)
+    head = np.empty(slots, np.int64)
+    mask = slots - 1
+    for k in range(len(sources)):
+        dist = out[k]
+        for i in range(n):
+            dist[i] = np.inf
+        for i in range(slots):
+            head[i] = -1
+        free = -1  # entries given back, as a list through ent_next
+        src = sources[k]
+        dist[src] = 0.0
+        ent_v[0] = src
+        ent_next[0] = -1
+        head[0] = 0
+        top = 1  # entries never used start here
+        pending = 1
+        base = 0  # the bucket being emptied
+        while pending > 0:
+            slot = base & mask
+            while head[slot] != -1:
+                e = head[slot]
+                head[slot] = ent_next[e]
+                pending -= 1
+                u = ent_v[e]
+                ent_next[e] = free
+                free = e
+                du = dist[u]
+                if np.int64(du / delta) != base:
+                    continue  # stale: u was improved into a lower bucket and settled there
+                for j in range(indptr[u], indptr[u + 1]):
+                    v = indices[j]
+                    nd = du + data[j]
+                    if nd < dist[v]:
+                        dist[v] = nd
+                        if free != -1:
+                            f = free
+                            free = ent_next[f]
+                        elif top < cap:
+                            f = top
+                            top += 1
+                        else:
+                            return False
+                        b = np.int64(nd / delta) & mask
+                        ent_v[f] = v
+                        ent_next[f] = head[b]
+                        head[b] = f
+                        pending += 1
+            base += 1
+    return True
+
+
+@njit(cache=True, nogil=True)
+def expand(d, kept, dk, lev, prev, w, grp, other_src, other_w):  # pragma: no cover - compiled by numba
+    """contraction._expand for networks whose contracted vertices have at most one other in-edge each:
+    ``lev`` (all levels in order), ``prev``, ``w``, ``grp`` concatenated."""
+    for i in range(len(kept)):
+        d[kept[i]] = dk[i]
+    ng = len(other_src)
+    for i in range(len(lev)):
+        a = d[prev[i]] + w[i]
+        g = grp[i]
+        if g < ng:
+            o = d[other_src[g]] + other_w[g]
+            if o < a:
+                a = o
+        d[lev[i]] = a
+
+
+@njit(cache=True, nogil=True)
+def predecessors_two(pred, template, d, v2, a, wa, b, wb):  # pragma: no cover - compiled by numba
+    """contraction.predecessors for the one- and two-in-edge vertices."""
+    for i in range(len(pred)):
+        pred[i] = template[i]
+    for i in range(len(v2)):
+        da = d[a[i]]
+        db = d[b[i]]
+        ca = da + wa[i]
+        cb = db + wb[i]
+        pred[v2[i]] = b[i] if (cb < ca) or (cb == ca and db < da) else a[i]
+
+
+@njit(cache=True, nogil=True)
+def predecessors_finish(pred, d, source, no_pred):  # pragma: no cover - compiled by numba
+    for i in range(len(pred)):
+        if d[i] == np.inf:
+            pred[i] = no_pred
+    pred[source] = no_pred
+
+
+@njit(cache=True, nogil=True)
+def runs(pred, same_line, forward, out):  # pragma: no cover - compiled by numba
+    """search._runs: the first (forward) or last (reversed) vertex of each vertex's straight run."""
+    n = len(pred)
+    if forward:
+        cur = 0
+        for v in range(n):
+            if v > 0 and pred[v] == v - 1 and same_line[v]:
+                out[v] = cur
+            else:
+                cur = v
+                out[v] = v
+    else:
+        cur = n
+        for v in range(n - 1, -1, -1):
+            if v < n - 1 and pred[v] == v + 1 and same_line[v]:
+                out[v] = cur
+            else:
+                cur = v
+                out[v] = v

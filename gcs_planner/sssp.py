@@ -1,0 +1,99 @@
+"""Single-source shortest-path distances on large networks: a bucketed label-correcting search (numba).
+
+scipy's Dijkstra spends most of its time in its Fibonacci heap. On the contracted Mikado networks of
+large fleets (contraction.py: 0.7 M vertices, 1.4 M edges) a search that keeps its open vertices in
+buckets of distance width ``delta`` instead takes a quarter of the time:
+
+* a vertex whose distance falls into bucket ``floor(d / delta)`` is put on that bucket's list; the
+  buckets are emptied in order, and a vertex improved while its bucket is being emptied (by an edge
+  shorter than ``delta``) goes back on the same list, so it is settled again with its better distance;
+* an entry whose vertex has since moved to a lower bucket is stale and skipped;
+* the lists live in ``n_buckets`` circular slots, more than the longest edge spans, so a bucket
+  ahead never shares a slot with the bucket being emptied.
+
+The result is the fixed point of ``d(v) = min over in-edges (d(u) + w)`` in floating point, which
+Dijkstra computes too. Every edge weight is at least 1e-9 (network/build.py floors them), far above
+the rounding step of distances of this size, so ``d(u) + w > d(u)`` and the fixed point is unique:
+the distances are bitwise scipy's (``tests/test_sssp.py`` checks that on random graphs, and
+``bench/bench_sssp.py`` on a fleet network). Predecessors are not computed here; contraction.py
+reads them from the distances.
+
+numba compiles the search once per machine (about 2 s, cached beside this file or in numba's user
+cache). Without numba, or with ``GCS_PLANNER_SSSP=scipy``, scipy's Dijkstra is used.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+ENV_SWITCH = "GCS_PLANNER_SSSP"  # "scipy": always scipy's Dijkstra (the baseline the benches compare against)
+BUCKET_SLOTS_MAX = 4096  # circular bucket slots at most; delta grows with the longest edge to respect it
+
+_kernel = None  # the compiled search, once loaded
+
+
+def enabled() -> bool:
+    """The bucketed search is used: numba is installed and GCS_PLANNER_SSSP is not "scipy"."""
+    if os.environ.get(ENV_SWITCH, "") == "scipy":
+        return False
+    from importlib.util import find_spec
+
+    return find_spec("numba") is not None
+
+
+def warm() -> bool:
+    """Import numba and the compiled loops now: call before forking workers, so that they inherit them."""
+    if not enabled():
+        return False
+    _load()
+    return True
+
+
+def kernels():
+    """The compiled loops (gcs_planner._kernels) if they are in use in this process, else None: loaded
+    by warm() for large networks only, so that small ones never import numba."""
+    import sys
+
+    mod = sys.modules.get("gcs_planner._kernels")
+    return mod if mod is not None and enabled() else None
+
+
+def distances(graph, sources: list[int]) -> np.ndarray:
+    """Distances from each source to every vertex of ``graph`` (CSR, weights > 0): one row per source,
+    inf where unreachable; the same values as ``scipy.sparse.csgraph.dijkstra``."""
+    if not enabled() or not len(sources):
+        return _scipy(graph, sources)
+    indptr, indices, data = graph.indptr, graph.indices, graph.data
+    n = graph.shape[0]
+    out = np.empty((len(sources), n))
+    if n == 0:
+        return out
+    if len(data) == 0:
+        out.fill(np.inf)
+        out[np.arange(len(sources)), sources] = 0.0
+        return out
+    w_max = float(data.max())
+    delta = max(float(data.mean()), w_max / (BUCKET_SLOTS_MAX - 2))
+    slots = 1 << int(np.ceil(np.log2(w_max / delta + 2)))
+    ok = _load()(indptr.astype(np.int64, copy=False), indices.astype(np.int32, copy=False),
+                 data.astype(np.float64, copy=False), np.asarray(sources, dtype=np.int64), delta, slots, out)
+    if not ok:  # the entry pool ran out (not seen on flight networks): scipy's answer instead
+        return _scipy(graph, sources)
+    return out
+
+
+def _scipy(graph, sources: list[int]) -> np.ndarray:
+    from scipy.sparse.csgraph import dijkstra
+
+    return np.atleast_2d(dijkstra(graph, directed=True, indices=list(sources)))
+
+
+def _load():
+    global _kernel  # noqa: PLW0603 - compiled once per process
+    if _kernel is None:
+        from ._kernels import search
+
+        _kernel = search
+    return _kernel

@@ -1,0 +1,90 @@
+"""Issue 17: the numba paths (sssp.py's bucketed search, _kernels.py's per-tree passes) give bitwise what
+scipy's Dijkstra and the numpy passes give, so switching them on cannot change a plan."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
+
+from gcs_planner import contraction, search, sssp
+from gcs_planner.network import build_network
+from gcs_planner.scenario import parse_scenario
+
+from .conftest import small_doc
+
+pytestmark = pytest.mark.skipif(not sssp.enabled(), reason="numba is not installed")
+
+
+def _random_graph(rng, n: int, m: int, weights: str) -> sp.csr_array:
+    u, v = rng.integers(0, n, m), rng.integers(0, n, m)
+    if weights == "tiny":  # the 1e-9 floor of coincident vertices, equal weights (ties), a few long edges
+        w = rng.choice([1e-9, 0.5, 1.0, 1.0, 3.0, 5000.0], m)
+    elif weights == "long":  # one edge far longer than the rest: the bucket slots must span it
+        w = rng.random(m) + 1e-9
+        w[0] = 1e6
+    else:
+        w = rng.random(m) * 800 + 1e-9
+    g = sp.csr_array((w, (u, v)), shape=(n, n))
+    g.sum_duplicates()
+    g.data = np.maximum(g.data, 1e-9)
+    return g
+
+
+@pytest.mark.parametrize("weights", ["tiny", "long", "uniform"])
+def test_bucketed_search_gives_scipys_distances_bit_for_bit(weights):
+    rng = np.random.default_rng({"tiny": 1, "long": 2, "uniform": 3}[weights])
+    for _ in range(40):
+        n = int(rng.integers(1, 600))
+        g = _random_graph(rng, n, int(rng.integers(0, 4 * n)), weights)
+        src = [int(s) for s in rng.integers(0, n, 3)]
+        got = sssp.distances(g, src)
+        ref = np.atleast_2d(dijkstra(g, directed=True, indices=src))
+        assert np.array_equal(got, ref)  # inf where unreachable, every finite distance identical
+
+
+def test_the_switch_gives_scipy(monkeypatch):
+    monkeypatch.setenv(sssp.ENV_SWITCH, "scipy")
+    assert not sssp.enabled() and not sssp.warm() and sssp.kernels() is None
+
+
+def _net(seed: int, lines: int, wind: bool):
+    d = small_doc()
+    d["mission"]["network"] = {"lines": lines, "seed": seed}
+    if wind:
+        d["mission"]["wind"] = {"from_deg": 250, "speed_mps": 6}
+    sc = parse_scenario(d)
+    return build_network(sc, sc.vehicles[0].type, np.random.default_rng(seed), n_lines=lines)
+
+
+@pytest.mark.parametrize("seed,lines,wind", [(1, 80, False), (2, 200, False), (3, 150, True)])
+def test_compiled_tree_passes_equal_the_numpy_ones(seed, lines, wind, monkeypatch):
+    """Contracted trees (distances, predecessors, straight-run tables) with the compiled loops and with
+    numpy, in both directions, are identical arrays."""
+    net = _net(seed, lines, wind)
+    vids, keys = sorted(net.release_vertex), sorted(net.target_vertex)
+    assert sssp.warm()
+    fast = search.shortest_path_trees(net, vids, keys, workers=1, contract=True)
+    assert sssp.kernels() is not None
+    monkeypatch.setattr(sssp, "kernels", lambda: None)
+    monkeypatch.setenv(sssp.ENV_SWITCH, "scipy")
+    slow = search.shortest_path_trees(net, vids, keys, workers=1, contract=True)
+    for name in ("fwd_dist", "rev_dist", "fwd_pred", "rev_pred", "fwd_run", "rev_run"):
+        assert np.array_equal(getattr(fast, name), getattr(slow, name)), name
+
+
+def test_compiled_predecessors_of_derived_trees_equal_the_numpy_ones(monkeypatch):
+    net = _net(4, 120, False)
+    rg = net.reversed_graph()
+    roots = sorted(net.release_vertex.values())
+    c = contraction.contract(net.graph, rg, net.vline, 1, roots)
+    assert sssp.warm()
+    dist, pred = contraction.trees(c, roots)
+    same = search._same_line(net)["fwd"]
+    runs = [search._runs(p, same, True) for p in pred]
+    monkeypatch.setattr(sssp, "kernels", lambda: None)
+    dist2, pred2 = contraction.trees(c, roots)
+    assert np.array_equal(dist, dist2) and np.array_equal(pred, pred2)
+    for p, r in zip(pred2, runs):
+        assert np.array_equal(search._runs(p, same, True), r)
