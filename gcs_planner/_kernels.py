@@ -122,3 +122,36 @@ def runs(pred, same_line, forward, out):  # pragma: no cover - compiled by numba
             else:
                 cur = v
                 out[v] = v
+
+
+@njit(cache=True, nogil=True)
+def closest(fwd, frows, goals, rev, crows, allowed, best_k):  # pragma: no cover - compiled by numba
+    """coordinate.prolongation_matrix's search: for each allowed pair (vehicle a, column b) the first
+    vertex p of least |fwd[frows[a], p] + rev[crows[b], p] - goals[a]| (0 when every length is
+    infinite), into ``best_k[a, b]``. Block by block over the vertices, so that every tree is read
+    from memory once for all pairs (the blocks of all trees stay in cache)."""
+    n = fwd.shape[1]
+    mi, mj = len(frows), len(crows)
+    bv = np.full((mi, mj), np.inf)
+    for a in range(mi):
+        for b in range(mj):
+            best_k[a, b] = 0
+    step = 4096
+    for p0 in range(0, n, step):
+        p1 = min(p0 + step, n)
+        for a in range(mi):
+            fr = frows[a]
+            g = goals[a]
+            for b in range(mj):
+                if not allowed[a, b]:
+                    continue
+                r = crows[b]
+                best = bv[a, b]
+                bk = best_k[a, b]
+                for p in range(p0, p1):
+                    v = abs((fwd[fr, p] + rev[r, p]) - g)
+                    if v < best:
+                        best = v
+                        bk = p
+                bv[a, b] = best
+                best_k[a, b] = bk

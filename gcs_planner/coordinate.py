@@ -288,8 +288,8 @@ def _closest_row(fwd: np.ndarray, rev: np.ndarray, rows, lo: float, hi: float, g
     """
     rows = np.asarray(rows, dtype=np.intp)
     m, n = len(rows), len(fwd)
-    best_v = np.full(m, np.inf)
     best_k = np.zeros(m, np.intp)
+    best_v = np.full(m, np.inf)
     buf = np.empty((m, min(CLOSEST_CHUNK, n)))
     at = np.arange(m)
     # consecutive rows (usually all of them) are read in place, without a copy
@@ -309,6 +309,11 @@ def _closest_row(fwd: np.ndarray, rev: np.ndarray, rows, lo: float, hi: float, g
         better = v < best_v
         best_v[better] = v[better]
         best_k[better] = k[better] + c0
+    return _closest_values(fwd, rev, rows, best_k, lo, hi, goal)
+
+
+def _closest_values(fwd: np.ndarray, rev: np.ndarray, rows: np.ndarray, best_k: np.ndarray, lo: float, hi: float,
+                    goal: float) -> list[float]:
     out = []
     for r, k in zip(rows, best_k):
         best = float(fwd[k] + rev[r, k])
@@ -330,7 +335,12 @@ def prolongation_matrix(sc: Scenario, trees_of: dict[str, Trees], cols: list[tup
     when nothing else is bottleneck-optimal (its vehicle then reports the missing path).
     The vehicles' rows run on two threads (numpy releases the GIL on these array operations).
     """
+    from .sssp import kernels
+
     out = np.zeros(cost.shape)
+    fast = kernels()  # loaded for large networks: all pairs of a half of the fleet in one compiled pass
+    if fast is not None:
+        return _prolongation_compiled(fast, sc, trees_of, cols, cost, tau, ok, out)
 
     def row(i: int) -> None:
         veh = sc.vehicles[i]
@@ -344,6 +354,38 @@ def prolongation_matrix(sc: Scenario, trees_of: dict[str, Trees], cols: list[tup
 
     with ThreadPoolExecutor(max_workers=2) as pool:
         list(pool.map(row, range(len(sc.vehicles))))
+    return out
+
+
+def _prolongation_compiled(fast, sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, int, str]],
+                           cost: np.ndarray, tau: float, ok: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """prolongation_matrix with _kernels.closest: the vehicles sharing a network in two halves, one per
+    thread; the same closest vertex per pair as _closest_row, then the same values."""
+    by_trees: dict[int, list[int]] = {}
+    for i, v in enumerate(sc.vehicles):
+        by_trees.setdefault(id(trees_of[v.id]), []).append(i)
+    jobs = []
+    for members in by_trees.values():
+        half = (len(members) + 1) // 2
+        jobs += [m for m in (members[:half], members[half:]) if m]
+
+    def part(members: list[int]) -> None:
+        trees = trees_of[sc.vehicles[members[0]].id]
+        windows = [_window(tau, sc.vehicles[i].type, sc.mission.wind.speed_mps) for i in members]
+        frows = np.array([trees.source_index(sc.vehicles[i].id) for i in members], np.intp)
+        crows = np.array([trees.sink_index(c[2]) for c in cols], np.intp)
+        best_k = np.zeros((len(members), len(cols)), np.intp)
+        fast.closest(trees.fwd_dist, frows, np.array([w[2] for w in windows]), trees.rev_dist, crows,
+                     np.ascontiguousarray(ok[members]), best_k)
+        for a, i in enumerate(members):
+            veh = sc.vehicles[i]
+            js = np.nonzero(ok[i])[0]
+            best = _closest_values(trees.fwd_dist[frows[a]], trees.rev_dist, crows[js], best_k[a, js], *windows[a])
+            for j, b in zip(js, best):
+                out[i, j] = NO_PATH_PENALTY_S if np.isnan(b) else b / veh.type.speed_mps - cost[i, j]
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        list(pool.map(part, jobs))
     return out
 
 

@@ -249,16 +249,18 @@ def _all_trees(net: Network, rgraph, same: dict, src: list[int], dst: list[int],
     job = _TreeJob(graph=net.graph, rgraph=rgraph, src=tuple(src), dst=tuple(dst), same=same, out=out,
                    contract=use, vline=net.vline, built={})
     tasks = _tasks(counts, use, workers)
-    if any(use.values()):
-        from . import sssp
+    from . import sssp
 
-        sssp.warm()  # loaded once here, inherited by forked workers
+    compiled = any(use.values()) and sssp.warm()  # imported once here, inherited by forked workers
     if workers > 1:
         import multiprocessing as mp
 
         # fork: the children inherit the job (graphs, shared output arrays) without pickling it
         with mp.get_context("fork").Pool(workers, initializer=_init_worker, initargs=(job,)) as pool:
-            pool.map(_worker, tasks, chunksize=1)
+            done = pool.map_async(_worker, tasks, chunksize=1)
+            if compiled:
+                sssp.warm_closest()  # the parent's numba start-up, while the workers search
+            done.get()
     else:
         for t in tasks:
             _tree_rows(job, *t)

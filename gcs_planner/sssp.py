@@ -51,6 +51,21 @@ def warm() -> bool:
     return True
 
 
+def warm_closest() -> None:
+    """The parent's own first use of the compiled loops (coordinate's closest-path search over the
+    trees, read-only arrays): numba's first call in a process takes about 0.4 s even from its cache,
+    so search.py makes it while its forked workers compute the trees."""
+    if not enabled():
+        return
+    from . import _kernels as k
+
+    fwd, rev = np.zeros((1, 1)), np.zeros((1, 1))
+    for a in (fwd, rev):
+        a.setflags(write=False)
+    i = np.zeros(1, np.intp)
+    k.closest(fwd, i, np.zeros(1), rev, i, np.ones((1, 1), bool), np.zeros((1, 1), np.intp))
+
+
 def kernels():
     """The compiled loops (gcs_planner._kernels) if they are in use in this process, else None: loaded
     by warm() for large networks only, so that small ones never import numba."""

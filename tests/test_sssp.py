@@ -88,3 +88,31 @@ def test_compiled_predecessors_of_derived_trees_equal_the_numpy_ones(monkeypatch
     assert np.array_equal(dist, dist2) and np.array_equal(pred, pred2)
     for p, r in zip(pred2, runs):
         assert np.array_equal(search._runs(p, same, True), r)
+
+
+@pytest.mark.parametrize("mission,lines", [("fig7", 120), ("fig6", 200)])
+def test_compiled_prolongation_matrix_equals_the_numpy_one(mission, lines, monkeypatch):
+    """The assignment's tie-rule matrix from _kernels.closest (all pairs, block by block) is the numpy
+    search's, entry for entry, including forbidden pairs and pairs without a path in the window."""
+    from gcs_planner import coordinate
+    from gcs_planner.scenario import load_scenario
+
+    from .conftest import ROOT
+
+    sc = load_scenario(ROOT / "missions" / f"{mission}.geojson")
+    vt = sc.vehicle_types()[0]
+    net = build_network(sc, vt, np.random.default_rng(sc.mission.seed), n_lines=lines)
+    cols = coordinate.replica_columns(sc)
+    trees = search.shortest_path_trees(net, [v.id for v in sc.vehicles], sorted({c[2] for c in cols}))
+    trees_of = {v.id: trees for v in sc.vehicles}
+    cost = np.array([[trees.length(v.id, c[2]) / v.type.speed_mps for c in cols] for v in sc.vehicles])
+    assert sssp.warm()
+    for q in (-1, -2, -3):
+        tau = float(np.sort(cost[np.isfinite(cost)])[q])
+        ok = cost <= tau
+        ok[0, np.nonzero(ok[0])[0][:1]] = False  # a forbidden pair the search must leave out
+        fast = coordinate.prolongation_matrix(sc, trees_of, cols, cost, tau, ok)
+        with monkeypatch.context() as m:
+            m.setattr(sssp, "kernels", lambda: None)
+            slow = coordinate.prolongation_matrix(sc, trees_of, cols, cost, tau, ok)
+        assert np.array_equal(fast, slow)
