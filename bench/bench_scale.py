@@ -111,8 +111,9 @@ def main() -> int:
                  "planning only (no export); layouts from `bench/scenarios.py` (aircraft on the edges of an "
                  "80 x 16 km area, half as many targets inside with two approach headings each). *trees* is "
                  "the planner's search phase (2n trees per network tried), *bare* the 2n scipy Dijkstra "
-                 "calls alone on the final network, one process: the planner splits large searches over two forked "
-                 "processes, hence ratios below 1.", "", head, "|" + " --- |" * 12]
+                 "calls alone on the final network, one process: on large networks the planner searches the "
+                 "contracted network with sssp.py's compiled search in two forked processes, hence ratios well "
+                 "below 1.", "", head, "|" + " --- |" * 12]
     for r in rows:
         if not r["ok"]:
             lines_out.append(f"| {r['n']} | {r['lines']} | infeasible after {r['s']:.1f} s | | | | | | | | | |")

@@ -4,16 +4,20 @@
     python3 bench/bench_sssp.py [--aircraft 12] [--lines 1000] [--trees 4] [--write]
 
 Builds the bench/scenarios.fleet_doc network and times, per forward tree from a release vertex:
-scipy's Dijkstra on the full network (with predecessors, as the planner needs them), the same over
-the contracted network (gcs_planner.contraction: Dijkstra on the kept vertices, then the contracted
-vertices' distances and every predecessor recovered), and, when installed, python-igraph,
+scipy's Dijkstra on the full network (with predecessors, as the planner needs them); the contracted
+network (gcs_planner.contraction: a search on the kept vertices, then the contracted vertices'
+distances and every predecessor recovered) with scipy's Dijkstra and numpy passes
+(GCS_PLANNER_SSSP=scipy) and with the planner's default, sssp.py's bucketed search and the compiled
+passes (numba); that search alone on the full network; and, when installed, python-igraph,
 networkit and rustworkx (distances only, graph build not counted; they are not dependencies).
-Distances are checked against scipy's. --write: docs/benchmarks.md section "sssp".
+Distances are checked against scipy's (the compiled search must match bit for bit).
+--write: docs/benchmarks.md section "sssp".
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -88,6 +92,17 @@ def _candidates(n: int, coo, sources: list[int]) -> dict:
     return out
 
 
+def _diff(d: np.ndarray, ref: np.ndarray) -> float:
+    if not np.array_equal(np.isfinite(d), np.isfinite(ref)):
+        return np.inf
+    fin = np.isfinite(ref)
+    return float(np.max(np.abs(d[fin] - ref[fin])))
+
+
+def _check(err: float) -> str:
+    return "identical distances" if err == 0 else f"max abs diff {err:.1e} m"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--aircraft", type=int, default=12)
@@ -99,7 +114,7 @@ def main() -> int:
     from scenarios import fleet_doc
     from scipy.sparse.csgraph import dijkstra
 
-    from gcs_planner import contraction
+    from gcs_planner import contraction, sssp
     from gcs_planner.network import build_network
     from gcs_planner.scenario import parse_scenario
 
@@ -119,23 +134,34 @@ def main() -> int:
     base = float(np.mean(times))
     rows.append(("scipy Dijkstra, full network, with predecessors", 0.0, base, "reference"))
     t_build, c = _best(lambda: contraction.contract(net.graph, rg, net.vline, 1, sources), repeat=1)
+    sssp.warm()
+    sssp.distances(net.graph, sources[:1])  # numba's start-up in this process, not timed
+    contraction.trees(c, sources[:1])
+    for label, switch in ((f"scipy Dijkstra, contracted ({len(c.kept):,} kept vertices), numpy passes, with "
+                           "predecessors (`GCS_PLANNER_SSSP=scipy`)", "scipy"),
+                          ("bucketed search (sssp.py, numba), contracted, compiled passes, with predecessors: "
+                           "the planner's default", "")):
+        os.environ[sssp.ENV_SWITCH] = switch
+        times, err = [], 0.0
+        for s in sources:
+            t, (d, _p) = _best(lambda s=s: contraction.trees(c, [s]))
+            times.append(t)
+            err = max(err, _diff(d[0], ref[s]))
+        rows.append((label, t_build, float(np.mean(times)), _check(err)))
     times, err = [], 0.0
     for s in sources:
-        t, (d, _p) = _best(lambda s=s: contraction.trees(c, [s]))
+        t, d = _best(lambda s=s: sssp.distances(net.graph, [s]))
         times.append(t)
-        fin = np.isfinite(ref[s])
-        err = max(err, float(np.max(np.abs(d[0][fin] - ref[s][fin]))))
-    rows.append((f"scipy Dijkstra, contracted ({len(c.kept):,} kept vertices), with predecessors", t_build,
-                 float(np.mean(times)), f"max abs diff {err:.1e} m"))
+        err = max(err, _diff(d[0], ref[s]))
+    rows.append(("bucketed search (sssp.py), full network (distances only)", 0.0, float(np.mean(times)), _check(err)))
     for name, (build, run) in _candidates(net.n_vertices, net.graph.tocoo(), sources).items():
         t_build, g = _best(build, repeat=1)
         times, err = [], 0.0
         for s in sources:
             t, d = _best(lambda run=run, g=g, s=s: run(g, s))
             times.append(t)
-            fin = np.isfinite(ref[s])
-            err = max(err, float(np.max(np.abs(d[fin] - ref[s][fin]))))
-        rows.append((f"{name} (distances only)", t_build, float(np.mean(times)), f"max abs diff {err:.1e} m"))
+            err = max(err, _diff(d, ref[s]))
+        rows.append((f"{name} (distances only)", t_build, float(np.mean(times)), _check(err)))
     out = ["## Shortest-path trees: candidates on one network", "",
            f"`python3 bench/bench_sssp.py --aircraft {a.aircraft} --lines {a.lines}` on this machine: the "
            f"bench/scenarios.py network with {a.aircraft} aircraft and {a.lines} lines ({net.n_vertices:,} "

@@ -141,6 +141,7 @@ PARALLEL_MIN_WORK = 6_000_000  # vertices x trees above which the trees are comp
 PRED_MEMORY_BYTES = 1_500_000_000  # stored predecessors + run tables above this: derived on demand instead
 CONTRACT_MIN_TREES = 8  # trees in one direction from which contracting the graph first pays (see contraction.py)
 CONTRACT_MIN_VERTICES = 50_000
+COMPILED_MIN_WORK = 10_000_000  # vertices x trees from which loading the compiled search (sssp.py) pays
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -251,7 +252,9 @@ def _all_trees(net: Network, rgraph, same: dict, src: list[int], dst: list[int],
     tasks = _tasks(counts, use, workers)
     from . import sssp
 
-    compiled = any(use.values()) and sssp.warm()  # imported once here, inherited by forked workers
+    # the compiled search (numba's start-up ~0.65 s) for large contracted searches: loaded once here,
+    # inherited by forked workers
+    compiled = any(use.values()) and nv * (len(src) + len(dst)) >= COMPILED_MIN_WORK and sssp.warm()
     if workers > 1:
         import multiprocessing as mp
 

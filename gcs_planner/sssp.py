@@ -18,8 +18,10 @@ the distances are bitwise scipy's (``tests/test_sssp.py`` checks that on random 
 ``bench/bench_sssp.py`` on a fleet network). Predecessors are not computed here; contraction.py
 reads them from the distances.
 
-numba compiles the search once per machine (about 2 s, cached beside this file or in numba's user
-cache). Without numba, or with ``GCS_PLANNER_SSSP=scipy``, scipy's Dijkstra is used.
+numba compiles the loops once per machine (about 1 s, cached beside this file or in numba's user
+cache); loading them in a process takes about 0.25 s and their first call 0.4 s, which pays only
+on large searches: search.py loads them (warm) from COMPILED_MIN_WORK vertices x trees. Without
+numba, or with ``GCS_PLANNER_SSSP=scipy``, scipy's Dijkstra and numpy do the same work.
 """
 
 from __future__ import annotations
@@ -77,8 +79,9 @@ def kernels():
 
 def distances(graph, sources: list[int]) -> np.ndarray:
     """Distances from each source to every vertex of ``graph`` (CSR, weights > 0): one row per source,
-    inf where unreachable; the same values as ``scipy.sparse.csgraph.dijkstra``."""
-    if not enabled() or not len(sources):
+    inf where unreachable; the same values as ``scipy.sparse.csgraph.dijkstra``. The compiled search
+    once warm() has loaded it in this process, else scipy's."""
+    if kernels() is None or not len(sources):
         return _scipy(graph, sources)
     indptr, indices, data = graph.indptr, graph.indices, graph.data
     n = graph.shape[0]

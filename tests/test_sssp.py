@@ -34,6 +34,7 @@ def _random_graph(rng, n: int, m: int, weights: str) -> sp.csr_array:
 
 @pytest.mark.parametrize("weights", ["tiny", "long", "uniform"])
 def test_bucketed_search_gives_scipys_distances_bit_for_bit(weights):
+    assert sssp.warm() and sssp.kernels() is not None  # distances() uses the compiled search once loaded
     rng = np.random.default_rng({"tiny": 1, "long": 2, "uniform": 3}[weights])
     for _ in range(40):
         n = int(rng.integers(1, 600))
@@ -47,6 +48,24 @@ def test_bucketed_search_gives_scipys_distances_bit_for_bit(weights):
 def test_the_switch_gives_scipy(monkeypatch):
     monkeypatch.setenv(sssp.ENV_SWITCH, "scipy")
     assert not sssp.enabled() and not sssp.warm() and sssp.kernels() is None
+
+
+def test_small_searches_do_not_load_numba():
+    """A bundled mission's trees are far below COMPILED_MIN_WORK: planning it in a fresh process never
+    imports numba (its start-up would cost more than it saves)."""
+    import subprocess
+    import sys
+
+    from .conftest import ROOT
+
+    code = ("import sys; import numpy as np; from gcs_planner import load_scenario, plan_mission; "
+            "from gcs_planner.network import build_network; from gcs_planner.search import shortest_path_trees; "
+            f"sc = load_scenario({str(ROOT / 'missions' / 'fig6.geojson')!r}); plan_mission(sc); "
+            "net = build_network(sc, sc.vehicles[0].type, np.random.default_rng(1), n_lines=120); "
+            "shortest_path_trees(net, sorted(net.release_vertex), sorted(net.target_vertex), contract=True); "
+            "print('numba' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert out.stdout.strip() == "False"  # not even for a contracted search of that size
 
 
 def _net(seed: int, lines: int, wind: bool):
