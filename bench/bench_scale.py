@@ -13,6 +13,12 @@ tree workers.
 Columns: vertices, edges, attempts (fallbacks), network / trees / rest seconds, plan total, the bare
 Dijkstra time of the final network's 2n trees, compute / bare-Dijkstra ratio (search + assign +
 coordinate over bare trees), peak RSS.
+
+    python3 bench/bench_scale.py --goals [--repeat 3] [--write]
+
+Issue 17's two fleet goals only: 12 and 24 aircraft x 1000 lines, ``--repeat`` fresh processes each,
+interleaved with the same plans made without the compiled search (GCS_PLANNER_SSSP=scipy, the
+baseline in the same run); median / min / max plan seconds and peak RSS (docs section "goals").
 """
 
 from __future__ import annotations
@@ -63,6 +69,46 @@ def child(n: int, lines: int) -> None:
                       + resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}))
 
 
+def goals(repeat: int, write: bool) -> int:
+    import os
+    import statistics
+
+    got: dict[tuple[int, str], list[dict]] = {}
+    for k in range(repeat):  # interleaved, so that load changes touch both alike
+        for n in (12, 24):
+            for mode in ("compiled", "scipy"):
+                env = dict(os.environ)
+                env.pop("GCS_PLANNER_SSSP", None)
+                if mode == "scipy":
+                    env["GCS_PLANNER_SSSP"] = "scipy"
+                out = subprocess.run([sys.executable, __file__, "--child", str(n), "1000"], capture_output=True,
+                                     text=True, check=True, env=env).stdout
+                r = json.loads(out.strip().splitlines()[-1])
+                got.setdefault((n, mode), []).append(r)
+                print(n, mode, k, r["total_s"], file=sys.stderr, flush=True)
+    limit = {12: (5.0, 2048), 24: (6.0, 3072)}
+    lines_out = ["## Issue 17's fleet goals (`python3 bench/bench_scale.py --goals`)", "",
+                 f"{repeat} fresh processes per row, interleaved, on this machine (2 cores); planning only. "
+                 "*scipy* is the same planner with `GCS_PLANNER_SSSP=scipy` (scipy's Dijkstra and numpy passes, "
+                 "as before sssp.py), in the same run.", "",
+                 "| aircraft x lines | search | median plan s | min | max | network s (median) | trees s (median) "
+                 "| rest s (median) | peak RSS MB (max) | goal |", "|" + " --- |" * 10]
+    for (n, mode), rs in got.items():
+        t = [r["total_s"] for r in rs]
+        med = statistics.median
+        goal = f"≤ {limit[n][0]:g} s, ≤ {limit[n][1]} MB" if mode == "compiled" else "baseline"
+        lines_out.append(f"| {n} x 1000 | {mode} | {med(t):.2f} | {min(t):.2f} | {max(t):.2f} | "
+                         f"{med(r['network_s'] for r in rs):.2f} | {med(r['search_s'] for r in rs):.2f} | "
+                         f"{med(r['rest_s'] for r in rs):.2f} | {max(r['rss_mb'] for r in rs):.0f} | {goal} |")
+    text = "\n".join(lines_out)
+    print(text)
+    if write:
+        from sections import replace_section
+
+        replace_section(ROOT / "docs" / "benchmarks.md", "goals", text)
+    return 0
+
+
 def fallback_child() -> None:
     from scenarios import fleet_doc
 
@@ -87,6 +133,8 @@ def fallback_child() -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--write", action="store_true")
+    ap.add_argument("--goals", action="store_true", help="only issue 17's 12- and 24-aircraft goals, with baseline")
+    ap.add_argument("--repeat", type=int, default=3, help="--goals: processes per row")
     ap.add_argument("--child", nargs=2, type=int, help=argparse.SUPPRESS)
     ap.add_argument("--fallback-child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
@@ -96,6 +144,8 @@ def main() -> int:
     if a.fallback_child:
         fallback_child()
         return 0
+    if a.goals:
+        return goals(a.repeat, a.write)
     rows = []
     for lines in (300, 600, 1000):
         for n in (4, 8, 12, 24):
