@@ -34,11 +34,12 @@ ENV_SWITCH = "GCS_PLANNER_SSSP"  # "scipy": always scipy's Dijkstra (the baselin
 BUCKET_SLOTS_MAX = 4096  # circular bucket slots at most; delta grows with the longest edge to respect it
 
 _kernel = None  # the compiled search, once loaded
+_failed: str | None = None  # why the compiled loops could not be loaded in this process
 
 
 def enabled() -> bool:
     """The bucketed search is used: numba is installed and GCS_PLANNER_SSSP is not "scipy"."""
-    if os.environ.get(ENV_SWITCH, "") == "scipy":
+    if os.environ.get(ENV_SWITCH, "") == "scipy" or _failed is not None:
         return False
     from importlib.util import find_spec
 
@@ -46,10 +47,20 @@ def enabled() -> bool:
 
 
 def warm() -> bool:
-    """Import numba and the compiled loops now: call before forking workers, so that they inherit them."""
+    """Import numba and the compiled loops now: call before forking workers, so that they inherit them.
+    False when they are not in use, or cannot be loaded here (then scipy does the work, with a warning)."""
+    global _failed  # noqa: PLW0603 - once per process
     if not enabled():
         return False
-    _load()
+    try:
+        _load()
+    except Exception as e:  # noqa: BLE001 - a numba that cannot compile or cache here must not stop a plan
+        _failed = f"{type(e).__name__}: {e}"
+        import warnings
+
+        warnings.warn(f"gcs-planner: the compiled search is off, scipy's Dijkstra is used instead ({_failed})",
+                      RuntimeWarning, stacklevel=2)
+        return False
     return True
 
 

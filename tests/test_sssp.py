@@ -135,3 +135,18 @@ def test_compiled_prolongation_matrix_equals_the_numpy_one(mission, lines, monke
             m.setattr(sssp, "kernels", lambda: None)
             slow = coordinate.prolongation_matrix(sc, trees_of, cols, cost, tau, ok)
         assert np.array_equal(fast, slow)
+
+
+def test_a_compiled_search_that_cannot_load_leaves_scipy(monkeypatch):
+    """numba installed but unable to load the loops here (no cache location, a broken install): a
+    warning, then scipy's Dijkstra and numpy for the rest of the process, never a failed plan."""
+    import sys
+
+    monkeypatch.setattr(sssp, "_kernel", None)
+    monkeypatch.setattr(sssp, "_failed", None)
+    monkeypatch.setitem(sys.modules, "gcs_planner._kernels", None)  # its import now fails
+    with pytest.warns(RuntimeWarning, match="compiled search is off"):
+        assert not sssp.warm()
+    assert not sssp.enabled() and sssp.kernels() is None and not sssp.warm()
+    g = _random_graph(np.random.default_rng(5), 200, 600, "uniform")
+    assert np.array_equal(sssp.distances(g, [0, 7]), dijkstra(g, directed=True, indices=[0, 7]))
