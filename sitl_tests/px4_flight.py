@@ -335,7 +335,8 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
     if pacing is not None:
         res["pacing"] = pacer.report | {"acks": acks}
     return res | {"wall_s": round(wall, 1), "speedup": speedup, "params": confirmed, "path_params": path_params,
-                  "tracks": samples, "stagger_s": stagger_s or {}, "speed_scale": speed_scale or {}}
+                  "tracks": samples, "stagger_s": stagger_s or {}, "speed_scale": speed_scale or {},
+                  "clock_samples": rx, "mono_minus_unix": time.monotonic() - time.time()}
 
 
 def _clock_epochs(rx: dict[str, list], span_s: float = 3.0) -> tuple[dict[str, float], dict[str, float]]:
@@ -358,6 +359,24 @@ def _clock_epochs(rx: dict[str, list], span_s: float = 3.0) -> tuple[dict[str, f
         k, reading = clock_line(a[:, 0] - h_c, a[:, 1])
         epochs[vid], rates[vid] = reading, k
     return epochs, rates
+
+
+def clock_epochs_at(rx: dict[str, list], instant: float, span_s: float = 5.0) -> dict[str, float]:
+    """Every vehicle's clock reading at the host instant ``instant`` (monotonic), from its own position
+    messages' timestamps in the ``span_s`` host seconds on either side of it (``clock_line``: the least
+    delayed messages, so a stall while `fly` starts beside it does not move the reading). Vehicle clocks
+    that run at different rates make "the same time" depend on the instant their readings are taken at
+    (two clocks 0.15 apart in rate drift 0.6 s apart in 4 host seconds), so a measurement compared with
+    `fly`'s takes them at fly's own zero (fly.json ``clock.zero_unix_s``), each from this harness's own
+    link."""
+    epochs = {}
+    for vid, r in rx.items():
+        a = np.array(r)
+        a = a[np.abs(a[:, 0] - instant) <= span_s] if len(a) else a
+        if len(a) < 5:
+            raise RuntimeError(f"{vid}: no telemetry on the harness's link within {span_s:g} s of {instant:.1f}")
+        epochs[vid] = clock_line(a[:, 0] - instant, a[:, 1])[1]
+    return epochs
 
 
 def measure_common(sc, summary: dict, samples: dict[str, list], epochs: dict[str, float]) -> dict:
@@ -472,6 +491,13 @@ def fly_with_controller(d: Path, use_fly: bool = True, speedup: float = 5.0, tol
     doc = json.loads((d / "fly.json").read_text()) if use_fly and (d / "fly.json").exists() else None
     if got.get("stderr"):
         log(got["stderr"].strip())
+    zero = (doc or {}).get("clock", {}).get("zero_unix_s")
+    if zero is not None:  # the fleet clock as fly defines it, measured on this harness's own links
+        sc = load_scenario(d / "scenario.geojson")
+        summary = json.loads((d / "summary.json").read_text())
+        epochs = clock_epochs_at(res["clock_samples"], zero + res["mono_minus_unix"])
+        res["common"] = measure_common(sc, summary, res["tracks"], epochs) | {
+            "clock_rates": res["common"].get("clock_rates"), "clock_zero": "fly's (clock.zero_unix_s)"}
     return res, got.get("rc"), doc
 
 

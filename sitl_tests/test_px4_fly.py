@@ -1,12 +1,15 @@
-"""Issue 19: `gcs-planner fly` against three PX4 SITL instances (SIH airplane, 5x speed-up) brings a
+"""Issue 19: `gcs-planner fly` against three PX4 SITL instances (SIH airplane, 4x speed-up) brings a
 25 m/s plan made with ``--firmware px4`` to its targets on time and apart, although the releases are
 staggered and one aircraft is commanded 5 % too fast at its release (disturbances the plan does not know;
 SIH has no wind).
 
-Times: each SIH instance keeps its own lockstep clock (at 5x on two busy cores they run 4.2-4.9 times
-the host's, not alike), so the fleet clock is each vehicle's own, counted from one host instant; `fly`
-and the harness each align them on their own link (sitl_tests/px4_flight.py), and the two alignments
-agreed to 0.3 s in the runs measured (bench/bench_px4_fly.py, docs/results.md "px4-fly")."""
+Times: each SIH instance keeps its own lockstep clock (sped up on two busy cores they run at 3.5-4.9
+times the host's, not alike, and not steadily), so the fleet clock is each vehicle's own, counted from
+one host instant: fly's zero (fly.json ``clock.zero_unix_s``). `fly` and the harness each read every
+vehicle's clock at that instant on their own link (sitl_tests/px4_flight.py ``clock_epochs_at``).
+Read at different instants, clocks 0.15-0.3 apart in rate put one aircraft 1 s off (CI, 2026-12-15);
+at 5x the simulators were starved enough on a slow day for `fly` itself to miss by 1 s, at 4x two runs
+agreed within 0.04 s, every arrival within 0.25 s."""
 
 from __future__ import annotations
 
@@ -19,8 +22,9 @@ from .px4 import requires_px4
 from .px4_flight import fly_with_controller, plan_near_px4_home
 
 pytestmark = requires_px4
+SPEEDUP = 4.0  # SIH lockstep speed-up (see the docstring)
 LEAD_M = 1500.0  # run-ins 1.5 km, the climb ending amid them: the shortest flight (bench/ flies 2.5 km)
-ALIGNMENT_S = 0.5  # what the harness's independent clock alignment may add at 5x (measured <= 0.3 s)
+ALIGNMENT_S = 0.5  # what the harness's independent reading of the clocks may add (measured <= 0.07 s)
 PACED_S = 2.5  # releases vs the designed stagger, with the run-ins paced (measured: 1.2 s)
 
 
@@ -28,7 +32,7 @@ PACED_S = 2.5  # releases vs the designed stagger, with the run-ins paced (measu
 def flown(tmp_path_factory):
     plan = plan_near_px4_home(ROOT / "missions" / "uav25.geojson", tmp_path_factory.mktemp("px4fly"), LEAD_M,
                               center=True)
-    res, rc, fly = fly_with_controller(plan, use_fly=True, lead_m=LEAD_M)
+    res, rc, fly = fly_with_controller(plan, use_fly=True, lead_m=LEAD_M, speedup=SPEEDUP)
     return plan, res, rc, fly
 
 

@@ -598,7 +598,8 @@ def _fly_report(args, d: Path, sc, states: dict, clock, interrupted: bool, min_p
         sc.mission.safety_distance_m)
     doc = {"dir": str(d), "tolerance_s": args.tolerance, "time_factor": args.time_factor,
            "clock": {"started_by": clock.started_by or None,
-                     "start_unix_s": None if start is None else round(clock.to_unix(start), 3)},
+                     "start_unix_s": None if start is None else round(clock.to_unix(start), 3),
+                     "zero_unix_s": round(clock.u0, 3)},
            "interrupted": interrupted, "vehicles": vehicles,
            "predicted_min_separation_m": None if not math.isfinite(min_pred[0]) else round(min_pred[0], 1),
            "measured_min_separation_m": None if sep is None else round(sep, 1),
