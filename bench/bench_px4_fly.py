@@ -3,14 +3,15 @@
 is commanded 5 % too fast at its release (SIH has no wind, so these are the disturbances the plan does
 not know).
 
-    PX4_SITL=/path/to/bin/px4 python3 bench/bench_px4_fly.py [--speedup 5] [--write]
+    PX4_SITL=/path/to/bin/px4 python3 bench/bench_px4_fly.py [--speedup 4] [--write]
 
 Each scenario is moved next to the SIH start point and planned with ``--firmware px4``; it is flown once
 without `fly` and once with `gcs-planner fly DIR --link ...` (in its own process, on every vehicle's
 ground-station link) by sitl_tests/px4_flight.fly_with_controller: the harness paces the run-ins so that
 a1 is released 5 s early and a2 5 s late (RunInPacer), and a3's DO_CHANGE_SPEED at the release is 5 %
 high. Arrivals are measured twice: by `fly` (fly.json, its own clock alignment) and by the harness on
-each instance's onboard link with its own alignment of the vehicle clocks (``common``). Prints the table;
+each instance's onboard link, reading the vehicle clocks itself at fly's zero (``common``; runs without
+`fly` at the harness's own instant). Prints the table;
 ``--write`` puts it into docs/results.md (section "px4-fly", or ``--section``).
 """
 
@@ -40,7 +41,7 @@ def main() -> int:
     )
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--speedup", type=float, default=5.0)
+    ap.add_argument("--speedup", type=float, default=4.0)  # 5x starved the simulators on a slow day
     ap.add_argument("--scenarios", nargs="+", default=SCENARIOS)
     ap.add_argument("--skip-without", action="store_true", help="only the runs with `fly`")
     ap.add_argument("--section", default="px4-fly", help="docs/results.md section to write (default px4-fly)")
@@ -95,9 +96,10 @@ def main() -> int:
            "release crossing after the first one's (the mission "
            "clock's start), *error* its arrival against the plan on that clock: measured by the harness on each "
            "instance's onboard link, and by `fly` itself (fly.json) on the ground-station link. Each SIH instance "
-           "keeps its own lockstep clock, running at the rate shown (host seconds → vehicle seconds); both align "
-           "the vehicles' clocks at one host instant, each on its own link, so the two columns differ by what that "
-           "alignment can resolve when a millisecond of host latency is several of vehicle time. The harness's "
+           "keeps its own lockstep clock, running at the rate shown (host seconds → vehicle seconds); with `fly`, "
+           "both read the vehicles' clocks at `fly`'s zero (fly.json `clock.zero_unix_s`), each on its own link, "
+           "so the two columns differ by what that reading can resolve when a millisecond of host latency is "
+           "several of vehicle time (without `fly`, the harness reads them at its own instant). The harness's "
            "closest approach counts from the first release; `fly`'s own counts from when it started following, "
            "so it includes the harness's shared take-off point and common first waypoint.", "",
            "| scenario | run | vehicle | release s | required s | error s (harness) | error s (fly.json) | "
