@@ -20,7 +20,6 @@ Each row is the median (and min / max) of ``--repeat`` fresh processes, measured
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import subprocess
 import sys
@@ -35,11 +34,8 @@ FLOOR = "import numpy, scipy.sparse.csgraph, shapely, pyproj"
 
 
 def wall(cmd: list[str]) -> float:
-    env = dict(os.environ)
-    if cmd[0] == "GCS_PLANNER_PAINTER=0":
-        env["GCS_PLANNER_PAINTER"], cmd = "0", cmd[1:]
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL, env=env)
+    subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
     return time.perf_counter() - t0
 
 
@@ -64,7 +60,7 @@ def main() -> int:
                                                                               str(mission), "--out", f"{tmp}/p{k}",
                                                                               "-q"],
             f"`plan {a.mission}`, pictures drawn in the planning process (`GCS_PLANNER_PAINTER=0`)":
-                lambda k: ["GCS_PLANNER_PAINTER=0", py, "-m", "gcs_planner", "plan", str(mission), "--out",
+                lambda k: ["env", "GCS_PLANNER_PAINTER=0", py, "-m", "gcs_planner", "plan", str(mission), "--out",
                            f"{tmp}/i{k}", "-q"],
         }
         for cmd in runs.values():  # warm the file cache once

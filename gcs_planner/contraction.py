@@ -84,7 +84,6 @@ class Contraction:
         return len(self.kept_id)
 
 
-
 def contract(graph: sp.csr_array, graph_t: sp.csr_array, vline: np.ndarray, step: int,
              keep: list[int]) -> Contraction:
     """Contract ``graph`` (CSR, searched from the vertices ``keep``, which stay); ``graph_t`` is its

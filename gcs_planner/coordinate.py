@@ -288,8 +288,8 @@ def _closest_row(fwd: np.ndarray, rev: np.ndarray, rows, lo: float, hi: float, g
     """
     rows = np.asarray(rows, dtype=np.intp)
     m, n = len(rows), len(fwd)
-    best_k = np.zeros(m, np.intp)
     best_v = np.full(m, np.inf)
+    best_k = np.zeros(m, np.intp)
     buf = np.empty((m, min(CLOSEST_CHUNK, n)))
     at = np.arange(m)
     # consecutive rows (usually all of them) are read in place, without a copy

@@ -66,10 +66,6 @@ class Painter:
         os.close(res_w)
         self._pid, self._job, self._res = pid, job_w, res_r
 
-    @property
-    def running(self) -> bool:
-        return self._pid is not None
-
     def draw(self, plan, directory: Path) -> bool:
         """Send the plan to be drawn into ``directory``; False if the painter cannot take it."""
         if self._pid is None or self._sent:

@@ -8,7 +8,7 @@ buckets of distance width ``delta`` instead takes a quarter of the time:
   buckets are emptied in order, and a vertex improved while its bucket is being emptied (by an edge
   shorter than ``delta``) goes back on the same list, so it is settled again with its better distance;
 * an entry whose vertex has since moved to a lower bucket is stale and skipped;
-* the lists live in ``n_buckets`` circular slots, more than the longest edge spans, so a bucket
+* the lists live in ``slots`` circular slots, more than the longest edge spans, so a bucket
   ahead never shares a slot with the bucket being emptied.
 
 The result is the fixed point of ``d(v) = min over in-edges (d(u) + w)`` in floating point, which
@@ -33,7 +33,6 @@ import numpy as np
 ENV_SWITCH = "GCS_PLANNER_SSSP"  # "scipy": always scipy's Dijkstra (the baseline the benches compare against)
 BUCKET_SLOTS_MAX = 4096  # circular bucket slots at most; delta grows with the longest edge to respect it
 
-_kernel = None  # the compiled search, once loaded
 _failed: str | None = None  # why the compiled loops could not be loaded in this process
 
 
@@ -53,7 +52,9 @@ def warm() -> bool:
     if not enabled():
         return False
     try:
-        _load()
+        import importlib
+
+        importlib.import_module(f"{__package__}._kernels")  # numba compiles or loads the loops here
     except Exception as e:  # noqa: BLE001 - a numba that cannot compile or cache here must not stop a plan
         _failed = f"{type(e).__name__}: {e}"
         import warnings
@@ -92,7 +93,8 @@ def distances(graph, sources: list[int]) -> np.ndarray:
     """Distances from each source to every vertex of ``graph`` (CSR, weights > 0): one row per source,
     inf where unreachable; the same values as ``scipy.sparse.csgraph.dijkstra``. The compiled search
     once warm() has loaded it in this process, else scipy's."""
-    if kernels() is None or not len(sources):
+    k = kernels()
+    if k is None or not len(sources):
         return _scipy(graph, sources)
     indptr, indices, data = graph.indptr, graph.indices, graph.data
     n = graph.shape[0]
@@ -106,8 +108,8 @@ def distances(graph, sources: list[int]) -> np.ndarray:
     w_max = float(data.max())
     delta = max(float(data.mean()), w_max / (BUCKET_SLOTS_MAX - 2))
     slots = 1 << int(np.ceil(np.log2(w_max / delta + 2)))
-    ok = _load()(indptr.astype(np.int64, copy=False), indices.astype(np.int32, copy=False),
-                 data.astype(np.float64, copy=False), np.asarray(sources, dtype=np.int64), delta, slots, out)
+    ok = k.search(indptr.astype(np.int64, copy=False), indices.astype(np.int32, copy=False),
+                  data.astype(np.float64, copy=False), np.asarray(sources, dtype=np.int64), delta, slots, out)
     if not ok:  # the entry pool ran out (not seen on flight networks): scipy's answer instead
         return _scipy(graph, sources)
     return out
@@ -118,11 +120,3 @@ def _scipy(graph, sources: list[int]) -> np.ndarray:
 
     return np.atleast_2d(dijkstra(graph, directed=True, indices=list(sources)))
 
-
-def _load():
-    global _kernel  # noqa: PLW0603 - compiled once per process
-    if _kernel is None:
-        from ._kernels import search
-
-        _kernel = search
-    return _kernel

@@ -142,7 +142,6 @@ def test_a_compiled_search_that_cannot_load_leaves_scipy(monkeypatch):
     warning, then scipy's Dijkstra and numpy for the rest of the process, never a failed plan."""
     import sys
 
-    monkeypatch.setattr(sssp, "_kernel", None)
     monkeypatch.setattr(sssp, "_failed", None)
     monkeypatch.setitem(sys.modules, "gcs_planner._kernels", None)  # its import now fails
     with pytest.warns(RuntimeWarning, match="compiled search is off"):
