@@ -49,9 +49,11 @@ def _link_dir(binary: Path) -> Path:
 
 
 class PX4:
-    def __init__(self, instance: int, bin_dir: Path, etc_dir: Path, speedup: float = 1.0) -> None:
+    def __init__(self, instance: int, bin_dir: Path, etc_dir: Path, speedup: float = 1.0,
+                 home: tuple[float, float, float] | None = None) -> None:
         self.instance = instance
         self.speedup = speedup
+        self.home = home  # (lon, lat, m AMSL) where SIH starts it; None: SIH_LOC_* as shipped
         self.sysid = instance + 1
         self.bin_dir, self.etc_dir = bin_dir, etc_dir
         self.workdir = Path(tempfile.mkdtemp(prefix=f"gcs-px4-{instance}-"))
@@ -75,6 +77,9 @@ class PX4:
         env = dict(os.environ, PX4_SIM_MODEL="sihsim_airplane", PX4_SIMULATOR="sihsim")
         if self.speedup != 1.0:  # lockstep: the vehicle's own clock (time_boot_ms) runs this much faster
             env["PX4_SIM_SPEED_FACTOR"] = f"{self.speedup:g}"
+        if self.home is not None:  # px4-rc.simulator sets SIH_LOC_LAT0/LON0/H0 from these
+            env.update(PX4_HOME_LON=f"{self.home[0]:.7f}", PX4_HOME_LAT=f"{self.home[1]:.7f}",
+                       PX4_HOME_ALT=f"{self.home[2]:g}")
         self.log = open(self.workdir / "px4.log", "wb")  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen([str(self.bin_dir / "px4"), "-i", str(self.instance), "-d", str(self.etc_dir)],
                                      cwd=self.workdir, env=env, stdin=subprocess.DEVNULL, stdout=self.log,
@@ -114,11 +119,14 @@ class PX4:
 
 
 class PX4Fleet:
-    def __init__(self, n: int, first: int = 0, speedup: float = 1.0) -> None:
+    def __init__(self, n: int, first: int = 0, speedup: float = 1.0,
+                 homes: list[tuple[float, float, float]] | None = None) -> None:
+        """``homes``: each instance's start point (lon, lat, m AMSL); by default all start at SIH's own."""
         binary = Path(px4_binary()).resolve()
         self.bin_dir = _link_dir(binary)
         etc = binary.parent.parent / "etc"
-        self.vehicles = [PX4(first + k, self.bin_dir, etc, speedup) for k in range(n)]
+        self.vehicles = [PX4(first + k, self.bin_dir, etc, speedup, None if homes is None else homes[k])
+                         for k in range(n)]
 
     def __enter__(self) -> PX4Fleet:
         try:

@@ -53,35 +53,64 @@ MISSION_CURRENT_ID = 42
 
 
 def px4_flown_mission(items: list[MissionItem], release: tuple[float, float], heading_deg: float, alt_m: float,
-                      lead_m: float, lead_in_m: float) -> list[MissionItem]:
-    """Take-off from the common start point (the SIH airplane starts heading north and climbs straight
-    ahead, towards a point 800 m north), the plan's speed, a waypoint COMMON_POINT_M north of the start
-    point (the same for every aircraft), an entry waypoint beside the release line
+                      lead_m: float, lead_in_m: float, start: tuple[float, float] = PX4_HOME[:2]) -> list[MissionItem]:
+    """Take-off from ``start`` (the SIH airplane starts heading north and climbs straight ahead, towards
+    a point 800 m north), the plan's speed, a waypoint COMMON_POINT_M north of the start point (for a
+    common start, the same for every aircraft), an entry waypoint beside the release line
     (``run_in_entry``), two lead-in waypoints on the line (``lead_m`` and ``lead_in_m`` before the
     release point), then the plan's items."""
     speed = next(it for it in items if it.command == 178)
     near = GEOD.fwd(release[0], release[1], heading_deg + 180.0, lead_in_m)
     far = GEOD.fwd(release[0], release[1], heading_deg + 180.0, lead_m)
-    entry, _ = run_in_entry(far[:2], heading_deg)
+    common = top_of(start)
+    entry, _ = run_in_entry(far[:2], heading_deg, common)
     # PX4 stores NAV_TAKEOFF's param1 (pitch) as 0 for fixed-wing: send 0 so the read-back compares equal
-    tko = GEOD.fwd(PX4_HOME[0], PX4_HOME[1], 0.0, 800.0)
-    common = GEOD.fwd(PX4_HOME[0], PX4_HOME[1], 0.0, COMMON_POINT_M)[:2]
+    tko = GEOD.fwd(start[0], start[1], 0.0, 800.0)
     return [MissionItem(command=MAV_CMD_NAV_TAKEOFF, frame=3, param1=0.0, z=alt_m, x=float(tko[1]), y=float(tko[0])),
             speed, *[MissionItem(command=16, frame=3, x=float(p[1]), y=float(p[0]), z=alt_m)
                      for p in (common, entry, far, near)], *items]
 
 
-def run_in_entry(far: tuple[float, float], heading_deg: float) -> tuple[tuple[float, float], float]:
-    """The waypoint from which an aircraft coming from the common point (COMMON_POINT_M) joins its release
-    line at ``far`` (lon, lat) square to it, and the length of that run-in from the climb's end to
-    ``far``. It lies beside ``far`` on the common point's side of the line, half its distance from
-    the line (300-800 m): the turns are then at most about 90 deg, not a turn back along the line."""
-    top = GEOD.fwd(PX4_HOME[0], PX4_HOME[1], 0.0, COMMON_POINT_M)[:2]
+def top_of(start: tuple[float, float]) -> tuple[float, float]:
+    """The first waypoint after the take-off from ``start`` (lon, lat): COMMON_POINT_M north of it."""
+    lon, lat, _ = GEOD.fwd(start[0], start[1], 0.0, COMMON_POINT_M)
+    return float(lon), float(lat)
+
+
+def run_in_entry(far: tuple[float, float], heading_deg: float,
+                 top: tuple[float, float] | None = None) -> tuple[tuple[float, float], float]:
+    """The waypoint from which an aircraft coming from ``top`` (its first waypoint after the take-off; by
+    default the common one, COMMON_POINT_M north of SIH's start point) joins its release line at ``far``
+    (lon, lat) square to it, and the length of that run-in from ``top`` to ``far``. It lies beside
+    ``far`` on ``top``'s side of the line, half its distance from the line (300-800 m): the turns are
+    then at most about 90 deg, not a turn back along the line."""
+    top = top_of(PX4_HOME[:2]) if top is None else top
     az, _, dist = GEOD.inv(far[0], far[1], top[0], top[1])
-    rel = (az - heading_deg + 180.0) % 360.0 - 180.0  # > 0: the common point is right of the line
+    rel = (az - heading_deg + 180.0) % 360.0 - 180.0  # > 0: the top is right of the line
     off = float(np.clip(dist * abs(np.sin(np.radians(rel))) / 2.0, 300.0, 800.0))
     lon, lat, _ = GEOD.fwd(far[0], far[1], heading_deg + (90.0 if rel >= 0 else -90.0), off)
     return (float(lon), float(lat)), float(GEOD.inv(top[0], top[1], lon, lat)[2]) + off
+
+
+OWN_START_SIDE_M = 1600.0  # own starts: the first waypoint this far beside the run-in's start on the release line
+
+
+def own_start(release: tuple[float, float], heading_deg: float, lead_m: float) -> tuple[float, float]:
+    """A start point (lon, lat) of one aircraft's own, so that it flies a short run-in: its first waypoint
+    (COMMON_POINT_M north of it) lies OWN_START_SIDE_M square beside the point ``lead_m`` behind the
+    release point on the release line, on the side from which the way from that waypoint to the line
+    turns least away from north (the take-off heading). Every aircraft's run-in then has the same shape
+    (``run_in_entry``: entry 800 m from the line), and all are as long: 4.6 km from the start to the
+    release for 1.5 km of lead, where uav25's from SIH's one start point are 8.9 km."""
+    far = GEOD.fwd(release[0], release[1], heading_deg + 180.0, lead_m)[:2]
+
+    def turn(side: float) -> float:  # from north to the way from the waypoint to the line, deg
+        return abs((heading_deg + side + 180.0 + 180.0) % 360.0 - 180.0)
+
+    side = min((90.0, -90.0), key=turn)
+    top = GEOD.fwd(far[0], far[1], heading_deg + side, OWN_START_SIDE_M)
+    lon, lat, _ = GEOD.fwd(top[0], top[1], 180.0, COMMON_POINT_M)
+    return float(lon), float(lat)
 
 
 # every aircraft's first waypoint after the take-off, straight ahead (north) of the common start point.
@@ -98,7 +127,8 @@ def planned_tas(sc, summary: dict) -> dict[str, float]:
                                  sc.mission.home_alt_amsl_m + v.altitude_m) for v in sc.vehicles}
 
 
-def equal_run_ins(sc, summary: dict, lead_m: float, lead_in_m: float) -> dict[str, float]:
+def equal_run_ins(sc, summary: dict, lead_m: float, lead_in_m: float,
+                  starts: dict[str, tuple[float, float]] | None = None) -> dict[str, float]:
     """Run-in lengths (distance of the first lead-in waypoint behind the release point) with which every
     vehicle flies the same distance from the common waypoint (COMMON_POINT_M north of the common
     start) to its release point: over the entry waypoint (``run_in_entry``) to the first lead-in
@@ -112,7 +142,8 @@ def equal_run_ins(sc, summary: dict, lead_m: float, lead_in_m: float) -> dict[st
 
     def run_in_s(v, lead: float) -> float:
         far = GEOD.fwd(v.lon_deg, v.lat_deg, v.heading_deg + 180.0, lead)[:2]
-        return (run_in_entry(far, v.heading_deg)[1] + lead) / tas[v.id]
+        top = None if starts is None else top_of(starts[v.id])
+        return (run_in_entry(far, v.heading_deg, top)[1] + lead) / tas[v.id]
 
     goal = max(run_in_s(v, lead_m) for v in sc.vehicles)
     lo = min(lead_in_m + 500.0, lead_m)
@@ -219,7 +250,7 @@ class RunInPacer:
 def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m: float = 1000.0,
                 params: dict[str, int | float] | None = None, first_instance: int = 0, timeout_s: float = 600.0,
                 log=print, stagger_s: dict[str, float] | None = None, speed_scale: dict[str, float] | None = None,
-                during=None) -> dict:
+                during=None, own_starts: bool = False) -> dict:
     """Fly a plan directory (planned with ``--firmware px4``) in PX4 SITL; see the module docstring.
 
     Disturbances the plan does not know: ``stagger_s`` releases a vehicle that many seconds after the
@@ -229,19 +260,24 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
     ``during(fleet, links, rate)``, when given, runs in a thread once every vehicle is started and its
     clock rate measured (``links``: vehicle -> ground-station URL; ``rate``: the mean vehicle-clock seconds
     per host second), e.g. `gcs-planner fly`; it is joined before the fleet stops. The result then also
-    has ``common``: the measurement on one fleet clock (see ``measure_common``)."""
+    has ``common``: the measurement on one fleet clock (see ``measure_common``).
+    ``own_starts``: every instance starts at a point of its own near its run-in (``own_start``) instead
+    of all at SIH's start point: half the flying before the release (the tests' choice; the benches
+    keep the common start their documented figures come from)."""
     d = Path(d)
     sc = load_scenario(d / "scenario.geojson")
     summary = json.loads((d / "summary.json").read_text())
     vids = [v.id for v in sc.vehicles]
     jobs = []
     # with a stagger, routes of equal length from the common waypoint, paced to the stagger (RunInPacer)
-    leads = equal_run_ins(sc, summary, lead_m, lead_in_m) if stagger_s is not None else {}
+    starts = ({v.id: own_start((v.lon_deg, v.lat_deg), v.heading_deg, lead_m) for v in sc.vehicles} if own_starts
+              else {v.id: PX4_HOME[:2] for v in sc.vehicles})
+    leads = equal_run_ins(sc, summary, lead_m, lead_in_m, starts) if stagger_s is not None else {}
     routes = {}  # vehicle -> (lon, lat) of its take-off waypoint and run-in waypoints: common, entry, far, near
     for v in sc.vehicles:
         _, items, _ = read_plan(d / f"{v.id}.plan")
         mission = px4_flown_mission(items, (v.lon_deg, v.lat_deg), v.heading_deg, v.altitude_m,
-                                    leads.get(v.id, lead_m), lead_in_m)
+                                    leads.get(v.id, lead_m), lead_in_m, starts[v.id])
         routes[v.id] = [(it.y, it.x) for it in (mission[0], *mission[2:6])]
         scale = (speed_scale or {}).get(v.id, 1.0)
         if scale != 1.0:  # the plan's own speed commands, not the run-in's
@@ -255,15 +291,16 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
     acks: dict[str, list] = {vid: [] for vid in vids}  # DO_CHANGE_SPEED results on the onboard link
     current: dict[str, int] = {}  # the mission item each vehicle flies to (MISSION_CURRENT)
     stop = threading.Event()
-    with PX4Fleet(len(vids), first=first_instance, speedup=speedup) as fleet:
+    homes = [(*starts[vid], PX4_HOME[2]) for vid in vids]
+    with PX4Fleet(len(vids), first=first_instance, speedup=speedup, homes=homes if own_starts else None) as fleet:
         gcs = {vid: v.url(free_udp_port()) for vid, v in zip(vids, fleet.vehicles)}
         confirmed = {vid: set_params(gcs[vid], v.sysid, params or PX4_PARAMS) for vid, v in zip(vids, fleet.vehicles)}
         path_params = get_params(gcs[vids[0]], fleet.vehicles[0].sysid, PATH_PARAMS)
         for vid, v in zip(vids, fleet.vehicles):
             quiet_streams(gcs[vid], v.sysid)
         t0 = time.monotonic()
-        up = fleet_upload([(vid, gcs[vid], items, (PX4_HOME[1], PX4_HOME[0], PX4_HOME[2])) for vid, items in jobs],
-                          ProtocolConfig(), {}, None, heartbeat_s=10)
+        up = fleet_upload([(vid, gcs[vid], items, (home[1], home[0], home[2]))
+                           for (vid, items), home in zip(jobs, homes)], ProtocolConfig(), {}, None, heartbeat_s=10)
         bad = [r for r in up if not r.ok]
         if bad:
             raise RuntimeError(f"upload failed: {[r.as_dict() for r in bad]}")
@@ -457,7 +494,8 @@ FLY_SPEED_SCALE = (1.0, 1.0, 1.05)  # by vehicle order: the speed commanded at t
 
 def fly_with_controller(d: Path, use_fly: bool = True, speedup: float = 5.0, tolerance_s: float = 0.5,
                         stagger_s: dict[str, float] | None = None, speed_scale: dict[str, float] | None = None,
-                        lead_m: float = 2500.0, log=print) -> tuple[dict, int | None, dict | None]:
+                        lead_m: float = 2500.0, log=print,
+                        own_starts: bool = False) -> tuple[dict, int | None, dict | None]:
     """Fly a plan directory in PX4 SITL with disturbances the plan does not know (releases staggered,
     a wrong commanded speed; by default FLY_STAGGER_S and FLY_SPEED_SCALE in vehicle order), with
     `gcs-planner fly` in its own process on every vehicle's ground-station
@@ -487,7 +525,7 @@ def fly_with_controller(d: Path, use_fly: bool = True, speedup: float = 5.0, tol
     # before it is long and straight: a corner cut where the route joins the release line made the pacer
     # think it had 100-200 m more to go (one aircraft 4.9 s early with 500 m of line before "near")
     res = fly_dir_px4(d, speedup=speedup, lead_m=lead_m, lead_in_m=PACED_LEAD_IN_M, stagger_s=stagger_s,
-                      speed_scale=speed_scale, during=during, log=log)
+                      speed_scale=speed_scale, during=during, log=log, own_starts=own_starts)
     doc = json.loads((d / "fly.json").read_text()) if use_fly and (d / "fly.json").exists() else None
     if got.get("stderr"):
         log(got["stderr"].strip())

@@ -16,13 +16,15 @@ from .px4_flight import PX4_PARAMS, fly_dir_px4, plan_near_px4_home
 
 pytestmark = requires_px4
 LEAD_M = 1500.0  # run-ins 1.5 km, the climb ending amid them: the shortest flight (bench/ flies 2.5 km)
+# each instance starts near its own run-in (px4_flight.own_start): 4.6 km to the release instead of 8.9 km
+# from SIH's one start point, which took 40-50 s more per test (the benches keep the common start)
 
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
     plan = plan_near_px4_home(ROOT / "missions" / "uav25.geojson", tmp_path_factory.mktemp("px4flight"), LEAD_M,
                               center=True)
-    return plan, fly_dir_px4(plan, speedup=5.0, lead_m=LEAD_M)
+    return plan, fly_dir_px4(plan, speedup=5.0, lead_m=LEAD_M, own_starts=True)
 
 
 def test_px4_flies_the_plan_on_time_and_apart(flown):

@@ -24,6 +24,8 @@ from .px4_flight import fly_with_controller, plan_near_px4_home
 pytestmark = requires_px4
 SPEEDUP = 4.0  # SIH lockstep speed-up (see the docstring)
 LEAD_M = 1500.0  # run-ins 1.5 km, the climb ending amid them: the shortest flight (bench/ flies 2.5 km)
+# each instance starts near its own run-in (px4_flight.own_start): 4.6 km to the release instead of 8.9 km
+# from SIH's one start point, which took 40-50 s more per test (the benches keep the common start)
 ALIGNMENT_S = 0.5  # what the harness's independent reading of the clocks may add (measured <= 0.07 s)
 PACED_S = 2.5  # releases vs the designed stagger, with the run-ins paced (measured: 1.2 s)
 
@@ -32,7 +34,7 @@ PACED_S = 2.5  # releases vs the designed stagger, with the run-ins paced (measu
 def flown(tmp_path_factory):
     plan = plan_near_px4_home(ROOT / "missions" / "uav25.geojson", tmp_path_factory.mktemp("px4fly"), LEAD_M,
                               center=True)
-    res, rc, fly = fly_with_controller(plan, use_fly=True, lead_m=LEAD_M, speedup=SPEEDUP)
+    res, rc, fly = fly_with_controller(plan, use_fly=True, lead_m=LEAD_M, speedup=SPEEDUP, own_starts=True)
     return plan, res, rc, fly
 
 
