@@ -135,7 +135,8 @@ def equal_run_ins(sc, summary: dict, lead_m: float, lead_in_m: float,
     waypoint, then along the release line. Every instance takes off from the same point, so with
     equal run-ins the vehicles whose release points are farther away are released tens of seconds late
     (measured: 49 and 92 s on uav25). The stagger is RunInPacer's; the releases are measured, not
-    assumed (``measure_common``)."""
+    assumed (``measure_common``). ``starts``: each vehicle's start point, its first waypoint
+    COMMON_POINT_M north of it (default: SIH's one start point for all)."""
     from scipy.optimize import brentq
 
     tas = planned_tas(sc, summary)
@@ -162,7 +163,8 @@ class RunInPacer:
     """Paces the run-ins so that the releases come ``stagger_s`` apart as designed (a harness's job: the
     aircraft are not released yet and `gcs-planner fly` has not started its clock).
 
-    Every instance takes off from the same point and flies the same kind of route, yet their releases
+    Every instance takes off from the same point (or from its own, of the same shape: ``own_start``) and
+    flies the same kind of route, yet their releases
     came up to 19 s apart with equal run-ins (measured, from take-offs and turns). So once every
     aircraft is past the common waypoint, the pacer sets one goal on the fleet clock for reaching the
     last run-in waypoint ("near", ``lead_in_m`` before the release on the release line), that the
