@@ -125,6 +125,55 @@ def runs(pred, same_line, forward, out):  # pragma: no cover - compiled by numba
 
 
 @njit(cache=True, nogil=True)
+def _pred_of(indptr, indices, data, d, source, v, no_pred):  # pragma: no cover - compiled by numba
+    """contraction.predecessors for one vertex: its in-edge source of least d(u) + w, on a tie the
+    smaller d(u), then the first; ``indptr``/``indices``/``data``: the in-edges (CSR of the transpose)."""
+    if v == source or d[v] == np.inf:
+        return no_pred
+    j0, j1 = indptr[v], indptr[v + 1]
+    if j0 == j1:
+        return no_pred
+    best = indices[j0]
+    bd = d[best]
+    bc = bd + data[j0]
+    for j in range(j0 + 1, j1):
+        u = indices[j]
+        du = d[u]
+        c = du + data[j]
+        if c < bc or (c == bc and du < bd):
+            best, bd, bc = u, du, c
+    return best
+
+
+@njit(cache=True, nogil=True)
+def walk(indptr, indices, data, d, source, same_line, step, v, no_pred, out):  # pragma: no cover - numba
+    """search.walk_runs over the tree of the distances ``d`` without its predecessor and run tables: from
+    ``v`` to the root, each vertex's predecessor found from its in-edges as it is reached, straight runs
+    (predecessor ``v - step`` on the same line) collapsed to their ends. Writes the vertices into
+    ``out`` (length n + 1) and returns their count, -1 on a cycle."""
+    n = len(d)
+    k = 0
+    out[k] = v
+    k += 1
+    while True:
+        a = v
+        u = _pred_of(indptr, indices, data, d, source, a, no_pred)
+        while u == a - step and same_line[a]:
+            a = u
+            u = _pred_of(indptr, indices, data, d, source, a, no_pred)
+        if a != v:
+            out[k] = a
+            k += 1
+        if u < 0:
+            return k
+        if k >= n:
+            return -1
+        out[k] = u
+        k += 1
+        v = u
+
+
+@njit(cache=True, nogil=True)
 def closest(fwd, frows, goals, rev, crows, allowed, best_k):  # pragma: no cover - compiled by numba
     """coordinate.prolongation_matrix's search: for each allowed pair (vehicle a, column b) the first
     vertex p of least |fwd[frows[a], p] + rev[crows[b], p] - goals[a]| (0 when every length is

@@ -19,8 +19,8 @@ class Trees:
 
     ``fwd_dist[i, p]`` is the length of the shortest path from vehicle ``sources[i]``'s release
     vertex to vertex ``p``; ``rev_dist[j, p]`` the length from ``p`` to target replica ``sinks[j]``.
-    On very large networks the predecessors are not stored (``fwd_pred`` etc. are None) but read
-    from the distances when a path needs them (``derived``; see PRED_MEMORY_BYTES).
+    On large networks the predecessors are not stored (``fwd_pred`` etc. are None) but read from the
+    distances when a path needs them (``derived``; see shortest_path_trees).
     """
 
     net: Network
@@ -58,25 +58,47 @@ class Trees:
         Straight runs along one line are collapsed to their end vertices, so consecutive
         junctions are joined either by a straight piece of one line or by one transition edge.
         """
-        head = walk_runs(*self.tree("fwd", self.source_index(vid)), p)[::-1]
-        tail = walk_runs(*self.tree("rev", self.sink_index(key)), p)
+        i, j = self.source_index(vid), self.sink_index(key)
+        if self.derived is not None:
+            head, tail = self.derived.walk("fwd", i, p)[::-1], self.derived.walk("rev", j, p)
+        else:
+            head, tail = walk_runs(*self.tree("fwd", i), p)[::-1], walk_runs(*self.tree("rev", j), p)
         return np.concatenate([head, tail[1:]])
 
 
 class _DerivedTrees:
-    """Predecessors and run tables read from stored distances on demand, the last few kept (a vehicle's
-    candidates all use the same two trees). Thread-safe."""
+    """Paths read from stored distances, without stored predecessors: with the compiled loops, each path
+    vertex's predecessor is found from its in-edges as the path is walked (``walk``); without them, a
+    tree's predecessors and run tables are derived whole, the last few kept (a vehicle's candidates all
+    use the same two trees). Either way the predecessor is contraction.predecessors's. Thread-safe."""
 
     KEEP = 4
 
     def __init__(self, net: Network, rgraph, same: dict[str, np.ndarray], roots: dict[str, list[int]],
                  dist: dict[str, np.ndarray]):
-        self._inn = {"fwd": contraction.in_edges(rgraph), "rev": contraction.in_edges(net.graph)}
+        self._in_csr = {"fwd": rgraph, "rev": net.graph}  # each direction's in-edges, as CSR rows
+        self._inn: dict[str, contraction.InEdges] = {}
         self._same = same
         self._roots = roots
         self._dist = dist
         self._cache: OrderedDict[tuple[str, int], tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self._lock = threading.Lock()
+
+    def walk(self, which: str, row: int, v: int) -> np.ndarray:
+        """walk_runs(*get(which, row), v), the same vertices, found without the whole tree's tables."""
+        from .sssp import kernels
+
+        k = kernels()
+        if k is None:
+            return walk_runs(*self.get(which, row), v)
+        g = self._in_csr[which]
+        d = self._dist[which][row]
+        out = np.empty(len(d) + 1, np.int64)
+        n = k.walk(g.indptr, g.indices, g.data, d, self._roots[which][row], self._same[which],
+                   1 if which == "fwd" else -1, int(v), contraction.NO_PRED, out)
+        if n < 0:
+            raise RuntimeError("predecessor cycle")
+        return out[:n].copy()
 
     def get(self, which: str, row: int) -> tuple[np.ndarray, np.ndarray]:
         key = (which, row)
@@ -84,6 +106,8 @@ class _DerivedTrees:
             if key in self._cache:
                 self._cache.move_to_end(key)
                 return self._cache[key]
+            if which not in self._inn:
+                self._inn[which] = contraction.in_edges(self._in_csr[which])
             pred = contraction.predecessors(self._inn[which], self._dist[which][row], self._roots[which][row])
             run = _runs(pred, self._same[which], which == "fwd")
             for a in (pred, run):
@@ -234,8 +258,15 @@ def _shared_array(shape: tuple[int, int], dtype) -> np.ndarray:
     return np.frombuffer(buf, dtype=dtype, count=int(np.prod(shape))).reshape(shape)
 
 
+def _contracted(nv: int, counts: dict[str, int], contract: bool | None) -> dict[str, bool]:
+    """Per direction: searched over the contracted graph."""
+    if contract is None:
+        return {w: n >= CONTRACT_MIN_TREES and nv >= CONTRACT_MIN_VERTICES for w, n in counts.items()}
+    return dict.fromkeys(counts, contract)
+
+
 def _all_trees(net: Network, rgraph, same: dict, src: list[int], dst: list[int], workers: int,
-               contract: bool | None = None, with_pred: bool = True) -> dict:
+               use: dict[str, bool], compiled: bool, with_pred: bool = True) -> dict:
     nv = net.n_vertices
     alloc = _shared_array if workers > 1 else (lambda shape, dtype: np.empty(shape, dtype))
     out = {}
@@ -243,18 +274,11 @@ def _all_trees(net: Network, rgraph, same: dict, src: list[int], dst: list[int],
         out[which] = ((alloc((n, nv), np.float64), alloc((n, nv), np.int32), alloc((n, nv), np.int32)) if with_pred
                       else (alloc((n, nv), np.float64), None, None))
     counts = {"fwd": len(src), "rev": len(dst)}
-    if contract is None:
-        use = {w: n >= CONTRACT_MIN_TREES and nv >= CONTRACT_MIN_VERTICES for w, n in counts.items()}
-    else:
-        use = dict.fromkeys(counts, contract)
     job = _TreeJob(graph=net.graph, rgraph=rgraph, src=tuple(src), dst=tuple(dst), same=same, out=out,
                    contract=use, vline=net.vline, built={})
     tasks = _tasks(counts, use, workers)
     from . import sssp
 
-    # the compiled search (numba's start-up ~0.65 s) for large contracted searches: loaded once here,
-    # inherited by forked workers
-    compiled = any(use.values()) and nv * (len(src) + len(dst)) >= COMPILED_MIN_WORK and sssp.warm()
     if workers > 1:
         import multiprocessing as mp
 
@@ -295,9 +319,11 @@ def shortest_path_trees(net: Network, vehicle_ids: list[str], target_keys: list[
 
     A direction with at least CONTRACT_MIN_TREES trees on a large network is searched over the
     contracted graph (contraction.py: half the vertices, same trees up to rounding); ``contract``
-    True/False forces it either way (tests compare the two). When the predecessors of all trees
-    would take more than PRED_MEMORY_BYTES they are not stored but derived from the distances for the
-    trees a path is read from (``derive_pred`` forces either way).
+    True/False forces it either way (tests compare the two). The predecessors are not stored but
+    derived from the distances where a path is read (``_DerivedTrees``) when the compiled search is in
+    use (its walk finds each path vertex's predecessor as it goes: no per-tree pass, a third less
+    memory) or when storing them would take more than PRED_MEMORY_BYTES; ``derive_pred`` forces
+    either way.
     """
     import os
 
@@ -307,10 +333,17 @@ def shortest_path_trees(net: Network, vehicle_ids: list[str], target_keys: list[
         big = net.n_vertices * (len(src) + len(dst)) >= PARALLEL_MIN_WORK
         alone = threading.active_count() == 1
         workers = min(2, os.cpu_count() or 1) if big and alone and hasattr(os, "fork") else 1
-    if derive_pred is None:
-        derive_pred = (len(src) + len(dst)) * net.n_vertices * 8 > PRED_MEMORY_BYTES
+    nv = net.n_vertices
+    use = _contracted(nv, {"fwd": len(src), "rev": len(dst)}, contract)
+    from . import sssp
+
+    # the compiled search (numba's start-up ~0.65 s) for large contracted searches: loaded once here,
+    # inherited by forked workers
+    compiled = any(use.values()) and nv * (len(src) + len(dst)) >= COMPILED_MIN_WORK and sssp.warm()
+    if derive_pred is None:  # with the compiled loops, a path's predecessors are found as it is walked
+        derive_pred = compiled or (len(src) + len(dst)) * nv * 8 > PRED_MEMORY_BYTES
     rgraph, same = net.reversed_graph(), _same_line(net)  # once, for the searches and the derived trees
-    out = _all_trees(net, rgraph, same, src, dst, workers, contract, with_pred=not derive_pred)
+    out = _all_trees(net, rgraph, same, src, dst, workers, use, compiled, with_pred=not derive_pred)
     for a in (*out["fwd"], *out["rev"]):
         if a is not None:
             a.setflags(write=False)

@@ -149,3 +149,59 @@ def test_a_compiled_search_that_cannot_load_leaves_scipy(monkeypatch):
     assert not sssp.enabled() and sssp.kernels() is None and not sssp.warm()
     g = _random_graph(np.random.default_rng(5), 200, 600, "uniform")
     assert np.array_equal(sssp.distances(g, [0, 7]), dijkstra(g, directed=True, indices=[0, 7]))
+
+
+@pytest.mark.parametrize("seed,lines,wind", [(5, 120, False), (6, 200, True)])
+def test_compiled_walk_gives_the_paths_of_stored_trees(seed, lines, wind, monkeypatch):
+    """Trees without stored predecessors (the compiled search's): the compiled walk finds every path's
+    predecessors as it goes; the paths are those of the stored tables, and of the tables derived whole
+    without the compiled loops, in both directions."""
+    net = _net(seed, lines, wind)
+    vids, keys = sorted(net.release_vertex), sorted(net.target_vertex)
+    assert sssp.warm()
+    stored = search.shortest_path_trees(net, vids, keys, workers=1, contract=True, derive_pred=False)
+    walked = search.shortest_path_trees(net, vids, keys, workers=1, contract=True, derive_pred=True)
+    assert walked.fwd_pred is None and walked.derived is not None
+    rng = np.random.default_rng(seed)
+    pairs = [(vid, key) for vid in vids for key in keys]
+    seen = 0
+    for vid, key in pairs:
+        i, j = stored.source_index(vid), stored.sink_index(key)
+        reach = np.nonzero(np.isfinite(stored.fwd_dist[i] + stored.rev_dist[j]))[0]
+        for p in rng.choice(reach, min(30, len(reach)), replace=False):
+            ref = stored.path_via(vid, key, int(p))
+            assert np.array_equal(walked.path_via(vid, key, int(p)), ref), (vid, key, p)
+            seen += len(ref)
+    with monkeypatch.context() as m:  # the same trees' paths with the tables derived in numpy
+        m.setattr(sssp, "kernels", lambda: None)
+        vid, key = pairs[0]
+        for p in np.nonzero(np.isfinite(stored.fwd_dist[0] + stored.rev_dist[0]))[0][::97]:
+            assert np.array_equal(walked.path_via(vid, key, int(p)), stored.path_via(vid, key, int(p)))
+    assert seen > 1000  # paths of many junctions were compared, not only trivial ones
+
+
+def test_compiled_trees_store_no_predecessors_and_plan_the_same(monkeypatch):
+    """Where the compiled search is used (forced here on a small mission), the trees keep distances only,
+    and the plan is the one planned with scipy and stored predecessors over the same contracted graph."""
+    from gcs_planner.coordinate import plan_mission
+    from gcs_planner.scenario import load_scenario
+
+    from .conftest import ROOT
+
+    sc = load_scenario(ROOT / "missions" / "fig7.geojson")
+    monkeypatch.setattr(search, "CONTRACT_MIN_TREES", 1)  # contracted both times (its sums differ in the last bit)
+    with monkeypatch.context() as m:
+        m.setenv(sssp.ENV_SWITCH, "scipy")
+        ref = plan_mission(sc)
+    monkeypatch.setattr(search, "COMPILED_MIN_WORK", 0)
+    assert sssp.warm()
+    net = ref.networks[0]
+    trees = search.shortest_path_trees(net, [v.id for v in sc.vehicles], sorted(net.target_vertex), workers=1)
+    assert trees.fwd_pred is None and trees.rev_run is None and trees.derived is not None
+    got = plan_mission(sc)
+    for a, b in zip(ref.vehicles, got.vehicles):
+        assert (a.vehicle_id, a.target_id, a.critical) == (b.vehicle_id, b.target_id, b.critical)
+        assert np.array_equal(a.trajectory.x, b.trajectory.x) and np.array_equal(a.trajectory.y, b.trajectory.y)
+        assert a.via_vertex == b.via_vertex and np.array_equal(a.vertices, b.vertices)
+        assert a.arrival_time_s == b.arrival_time_s
+    assert ref.mission_time_s == got.mission_time_s
