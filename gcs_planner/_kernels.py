@@ -174,11 +174,51 @@ def walk(indptr, indices, data, d, source, same_line, step, v, no_pred, out):  #
 
 
 @njit(cache=True, nogil=True)
+def window(f, q, lo, hi, idx, val):  # pragma: no cover - compiled by numba
+    """coordinate.candidate_order's window: the vertices p with lo <= f[p] + q[p] <= hi, ascending, into
+    ``idx`` and their sums into ``val``; returns how many."""
+    k = 0
+    for p in range(len(f)):
+        v = f[p] + q[p]
+        if v >= lo and v <= hi:
+            idx[k] = p
+            val[k] = v
+            k += 1
+    return k
+
+
+@njit(cache=True, nogil=True)
+def _block_min(f, q, g, p0, p1):  # pragma: no cover - compiled by numba
+    """min over p0 <= p < p1 of |f[p] + q[p] - g|, in four independent running minima (a minimum is
+    exact in any order; one chain of compares is 2.6 times slower here)."""
+    m0 = m1 = m2 = m3 = np.inf
+    p = p0
+    while p + 4 <= p1:
+        v0 = abs((f[p] + q[p]) - g)
+        v1 = abs((f[p + 1] + q[p + 1]) - g)
+        v2 = abs((f[p + 2] + q[p + 2]) - g)
+        v3 = abs((f[p + 3] + q[p + 3]) - g)
+        m0 = v0 if v0 < m0 else m0
+        m1 = v1 if v1 < m1 else m1
+        m2 = v2 if v2 < m2 else m2
+        m3 = v3 if v3 < m3 else m3
+        p += 4
+    while p < p1:
+        v0 = abs((f[p] + q[p]) - g)
+        m0 = v0 if v0 < m0 else m0
+        p += 1
+    m0 = m1 if m1 < m0 else m0
+    m2 = m3 if m3 < m2 else m2
+    return m2 if m2 < m0 else m0
+
+
+@njit(cache=True, nogil=True)
 def closest(fwd, frows, goals, rev, crows, allowed, best_k):  # pragma: no cover - compiled by numba
     """coordinate.prolongation_matrix's search: for each allowed pair (vehicle a, column b) the first
     vertex p of least |fwd[frows[a], p] + rev[crows[b], p] - goals[a]| (0 when every length is
     infinite), into ``best_k[a, b]``. Block by block over the vertices, so that every tree is read
-    from memory once for all pairs (the blocks of all trees stay in cache)."""
+    from memory once for all pairs (the blocks of all trees stay in cache); in each block the least
+    value first (_block_min), the vertex only where it beats the best so far."""
     n = fwd.shape[1]
     mi, mj = len(frows), len(crows)
     bv = np.full((mi, mj), np.inf)
@@ -189,18 +229,16 @@ def closest(fwd, frows, goals, rev, crows, allowed, best_k):  # pragma: no cover
     for p0 in range(0, n, step):
         p1 = min(p0 + step, n)
         for a in range(mi):
-            fr = frows[a]
+            f = fwd[frows[a]]
             g = goals[a]
             for b in range(mj):
                 if not allowed[a, b]:
                     continue
-                r = crows[b]
-                best = bv[a, b]
-                bk = best_k[a, b]
-                for p in range(p0, p1):
-                    v = abs((fwd[fr, p] + rev[r, p]) - g)
-                    if v < best:
-                        best = v
-                        bk = p
-                bv[a, b] = best
-                best_k[a, b] = bk
+                q = rev[crows[b]]
+                m = _block_min(f, q, g, p0, p1)
+                if m < bv[a, b]:
+                    for p in range(p0, p1):
+                        if abs((f[p] + q[p]) - g) == m:
+                            best_k[a, b] = p
+                            break
+                    bv[a, b] = m

@@ -200,26 +200,50 @@ def candidate_order(lp: np.ndarray, goal: float, lo: float, hi: float, limit: in
     the full order. D grows until there are ``limit`` of them (or the window is exhausted).
     """
     ok = np.flatnonzero((lp >= lo) & (lp <= hi))
+    return order_members(ok, lp[ok], goal, limit)
+
+
+def order_members(ok: np.ndarray, vals: np.ndarray, goal: float, limit: int | None = None) -> np.ndarray:
+    """candidate_order of the window's members ``ok`` (ascending vertices) and their through-lengths."""
     if limit is not None and len(ok) > 16 * limit:
-        d = np.abs(lp[ok] - goal)
+        d = np.abs(vals - goal)
         m = 8 * limit
         while m < len(ok):
             dd = np.partition(d, m)[m]
-            inner = _distinct_closest(lp, ok[d < dd], goal)
-            inner = inner[np.abs(lp[inner] - goal) < dd - 2e-6]
+            near = d < dd
+            inner, iv = _distinct_closest(ok[near], vals[near], goal)
+            inner = inner[np.abs(iv - goal) < dd - 2e-6]
             if len(inner) >= limit:
                 return inner[:limit]
             m *= 4
-    out = _distinct_closest(lp, ok, goal)
+    out, _ = _distinct_closest(ok, vals, goal)
     return out if limit is None else out[:limit]
 
 
-def _distinct_closest(lp: np.ndarray, ok: np.ndarray, goal: float) -> np.ndarray:
+def _distinct_closest(ok: np.ndarray, vals: np.ndarray, goal: float) -> tuple[np.ndarray, np.ndarray]:
+    """The first member of each distinct length, closest to ``goal`` first, with their lengths."""
     if len(ok) == 0:
-        return ok
-    _, first = np.unique(np.round(lp[ok], 6), return_index=True)
-    ok = ok[first]
-    return ok[np.argsort(np.abs(lp[ok] - goal), kind="stable")]
+        return ok, vals
+    _, first = np.unique(np.round(vals, 6), return_index=True)
+    ok, vals = ok[first], vals[first]
+    o = np.argsort(np.abs(vals - goal), kind="stable")
+    return ok[o], vals[o]
+
+
+def _candidates(trees: Trees, i: int, j: int, goal: float, lo: float, hi: float,
+                limit: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """candidate_order of vehicle row ``i`` and target row ``j``, and their through-lengths over the
+    whole network (None where the compiled loops picked the window's members without them)."""
+    from .sssp import kernels
+
+    k = kernels()
+    if k is None:
+        lp = trees.fwd_dist[i] + trees.rev_dist[j]
+        return candidate_order(lp, goal, lo, hi, limit=limit), lp
+    n = trees.fwd_dist.shape[1]
+    ok, vals = np.empty(n, np.intp), np.empty(n)
+    m = k.window(trees.fwd_dist[i], trees.rev_dist[j], lo, hi, ok, vals)
+    return order_members(ok[:m], vals[:m], goal, limit), None
 
 
 def sequential_times(shortest_times: list[float], delays: tuple[float, ...],
@@ -399,12 +423,12 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
     """The closest safe prolongation of vehicle ``vid`` arriving at ``t_req``, or why there is none."""
     i = trees.source_index(vid)
     j = trees.sink_index(key)
-    lp = trees.fwd_dist[i] + trees.rev_dist[j]
     wind = sc.mission.wind
     w_xy = trees.net.wind_xy
     lo, hi, goal = _window(t_req, vtype, wind.speed_mps)
-    cands = candidate_order(lp, goal, lo, hi, limit=budget)
+    cands, lp = _candidates(trees, i, j, goal, lo, hi, budget)
     if len(cands) == 0:
+        lp = trees.fwd_dist[i] + trees.rev_dist[j] if lp is None else lp
         if w_xy is None:
             return Conflict(vid, f"{vid}: no network path of length {lo:.0f}..{hi:.0f} m to {key.split('#')[0]}",
                             "window", _window_advice(lp, lo, hi, goal, vtype))
@@ -442,6 +466,7 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
         if ok:
             return Fit(int(p), verts, pts, v, n_tried + 1)
     if not worst:  # in wind: no candidate's airspeed fell inside the window
+        lp = trees.fwd_dist[i] + trees.rev_dist[j] if lp is None else lp
         return Conflict(vid, _wind_miss(vid, key, t_req, vtype, wind, trees, lp, goal), "window", WIND_ADVICE)
     who = ", ".join(f"{k} ({n}x)" for k, n in sorted(worst.items(), key=lambda kv: -kv[1]))
     extra = f" ({out_of_window} more need an airspeed outside the window in the wind)" if out_of_window else ""

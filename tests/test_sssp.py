@@ -205,3 +205,26 @@ def test_compiled_trees_store_no_predecessors_and_plan_the_same(monkeypatch):
         assert a.via_vertex == b.via_vertex and np.array_equal(a.vertices, b.vertices)
         assert a.arrival_time_s == b.arrival_time_s
     assert ref.mission_time_s == got.mission_time_s
+
+
+@pytest.mark.parametrize("limit", [1, 5, 40, None])
+def test_compiled_candidate_window_orders_like_numpy(limit, monkeypatch):
+    """The prolongation candidates picked by _kernels.window (no whole-network sum) are candidate_order's,
+    in order, for windows narrow and wide."""
+    from gcs_planner import coordinate
+
+    net = _net(10, 150, False)
+    vids, keys = sorted(net.release_vertex), sorted(net.target_vertex)
+    trees = search.shortest_path_trees(net, vids, keys, workers=1)
+    assert sssp.warm()
+    lp = trees.fwd_dist[0] + trees.rev_dist[1]
+    short = float(np.min(lp))
+    for lo, hi in ((short, short * 1.02), (short * 1.05, short * 1.3), (short * 0.5, short * 3.0)):
+        goal = 0.5 * (lo + hi)
+        fast, _ = coordinate._candidates(trees, 0, 1, goal, lo, hi, limit)
+        ref = coordinate.candidate_order(lp, goal, lo, hi, limit=limit)
+        assert len(ref) > 0 and np.array_equal(fast, ref), (lo, hi, limit)
+    with monkeypatch.context() as m:
+        m.setattr(sssp, "kernels", lambda: None)
+        slow, full = coordinate._candidates(trees, 0, 1, goal, lo, hi, limit)
+        assert np.array_equal(slow, ref) and np.array_equal(full, lp)
