@@ -2,13 +2,15 @@
 
 ``common`` holds what every command shares, ``planning`` the planning commands (validate, network,
 plan, verify), ``fleet`` the ones that fly or talk to vehicles (simulate, upload, download, start,
-practice, fly). ``main`` maps every error to its exit code (errors.py decides which).
+practice, fly). ``main`` maps every error to its exit code (errors.py decides which); ``run`` is the
+console entry point.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import traceback
 
@@ -18,7 +20,10 @@ from .common import EXIT_CODES_HELP, Output
 from .fleet import add_fleet_commands
 from .planning import add_planning_commands
 
-__all__ = ["build_parser", "main"]
+__all__ = ["build_parser", "main", "run"]
+
+# commands whose process may end without the interpreter's teardown once they have returned (see run)
+FAST_EXIT_COMMANDS = frozenset({"plan"})
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -46,12 +51,36 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
+def run() -> None:
+    """The console entry point (``gcs-planner``, ``python -m gcs_planner``): ``main``, then the exit.
+
+    After ``plan`` (FAST_EXIT_COMMANDS) the process ends at once with ``os._exit`` once stdout and
+    stderr are flushed: by then every file is written and closed and the output directory moved in,
+    no thread or child process is left, and tearing down the interpreter (a large plan's arrays, the
+    compiled search) took 0.25-0.4 s of the command's time on fleet12 for nothing. Every other
+    command exits normally."""
+    rc = main(_fast_exit=True)
+    sys.exit(rc)
+
+
+def main(argv: list[str] | None = None, *, _fast_exit: bool = False) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "fn", None):
         parser.print_help()
         return EXIT_INVALID_INPUT
+    rc = _dispatch(args)
+    if _fast_exit and args.command in FAST_EXIT_COMMANDS:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # a reader gone (| head) or a closed stream: nothing to lose
+                pass
+        os._exit(rc)
+    return rc
+
+
+def _dispatch(args) -> int:
     out = Output(args)
     try:
         return int(args.fn(args, out))
