@@ -2,6 +2,7 @@
 """Wall time of the whole CLI on a bundled mission, as a user runs it, beside the import floor.
 
     python3 bench/bench_cli.py [--mission fig6] [--repeat 7] [--write]
+    python3 bench/bench_cli.py --mission bench/fleet12.geojson --repeat 5 --write   (issue 17's fleets)
 
 Each row is the median (and min / max) of ``--repeat`` fresh processes, measured from outside:
 
@@ -14,7 +15,8 @@ Each row is the median (and min / max) of ``--repeat`` fresh processes, measured
 * the same with the pictures drawn in the planning process (``GCS_PLANNER_PAINTER=0``, the way it
   was before gcs_planner/painter.py), the baseline for the forked painter.
 
-``--write`` puts the table into docs/benchmarks.md (section "cli").
+``--mission`` is a bundled mission's name or a scenario file. ``--write`` puts the table into
+docs/benchmarks.md: section "cli" for fig6, "cli-NAME" for any other.
 """
 
 from __future__ import annotations
@@ -43,11 +45,13 @@ def main() -> int:
     from sections import replace_section
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--mission", default="fig6")
+    ap.add_argument("--mission", default="fig6", help="a name in missions/ or a scenario file")
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--write", action="store_true", help="write the table into docs/benchmarks.md")
     a = ap.parse_args()
-    mission = ROOT / "missions" / f"{a.mission}.geojson"
+    given = Path(a.mission)
+    mission = given.resolve() if given.suffix == ".geojson" else ROOT / "missions" / f"{a.mission}.geojson"
+    a.mission = mission.stem
     py = sys.executable
     with tempfile.TemporaryDirectory() as tmp:
         runs = {
@@ -77,7 +81,7 @@ def main() -> int:
         "| run | median s | min s | max s |", "| --- | --- | --- | --- |", *rows])
     print(text)
     if a.write:
-        replace_section(ROOT / "docs" / "benchmarks.md", "cli", text)
+        replace_section(ROOT / "docs" / "benchmarks.md", "cli" if a.mission == "fig6" else f"cli-{a.mission}", text)
     return 0
 
 

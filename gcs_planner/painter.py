@@ -22,6 +22,7 @@ import threading
 import traceback
 from pathlib import Path
 
+NICE = 10  # the painter's priority below the planning's (see _serve)
 ENV_SWITCH = "GCS_PLANNER_PAINTER"  # "0": always draw in the planning process (the baseline bench_cli compares)
 
 
@@ -125,7 +126,13 @@ def _write_all(fd: int, data: bytes) -> None:
 
 
 def _serve(job_r: int, res_w: int) -> int:
-    """The painter's life: import and warm up, wait for a plan, draw it (the timeline in a second fork)."""
+    """The painter's life: import and warm up, wait for a plan, draw it (the timeline in a second fork).
+    At a lower priority (nice +NICE): it uses a core the planning leaves idle, and yields it to the two
+    tree workers of a large plan instead of slowing them down."""
+    try:
+        os.nice(NICE)
+    except OSError:  # not allowed here: draw at the planning's priority
+        pass
     from . import coordinate, plot  # noqa: F401 - coordinate: the classes the plan is unpickled into
 
     plot.warm_up()
