@@ -230,20 +230,18 @@ def _distinct_closest(ok: np.ndarray, vals: np.ndarray, goal: float) -> tuple[np
     return ok[o], vals[o]
 
 
-def _candidates(trees: Trees, i: int, j: int, goal: float, lo: float, hi: float,
-                limit: int) -> tuple[np.ndarray, np.ndarray | None]:
-    """candidate_order of vehicle row ``i`` and target row ``j``, and their through-lengths over the
-    whole network (None where the compiled loops picked the window's members without them)."""
+def _candidates(trees: Trees, i: int, j: int, goal: float, lo: float, hi: float, limit: int) -> np.ndarray:
+    """candidate_order of vehicle row ``i`` and target row ``j``; with the compiled loops, the window's
+    members are picked without the whole network's through-lengths."""
     from .sssp import kernels
 
     k = kernels()
     if k is None:
-        lp = trees.fwd_dist[i] + trees.rev_dist[j]
-        return candidate_order(lp, goal, lo, hi, limit=limit), lp
+        return candidate_order(trees.fwd_dist[i] + trees.rev_dist[j], goal, lo, hi, limit=limit)
     n = trees.fwd_dist.shape[1]
     ok, vals = np.empty(n, np.intp), np.empty(n)
     m = k.window(trees.fwd_dist[i], trees.rev_dist[j], lo, hi, ok, vals)
-    return order_members(ok[:m], vals[:m], goal, limit), None
+    return order_members(ok[:m], vals[:m], goal, limit)
 
 
 def sequential_times(shortest_times: list[float], delays: tuple[float, ...],
@@ -426,9 +424,9 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
     wind = sc.mission.wind
     w_xy = trees.net.wind_xy
     lo, hi, goal = _window(t_req, vtype, wind.speed_mps)
-    cands, lp = _candidates(trees, i, j, goal, lo, hi, budget)
-    if len(cands) == 0:
-        lp = trees.fwd_dist[i] + trees.rev_dist[j] if lp is None else lp
+    cands = _candidates(trees, i, j, goal, lo, hi, budget)
+    if len(cands) == 0:  # why not: read from the through-lengths (a failure, so computing them again is cheap)
+        lp = trees.fwd_dist[i] + trees.rev_dist[j]
         if w_xy is None:
             return Conflict(vid, f"{vid}: no network path of length {lo:.0f}..{hi:.0f} m to {key.split('#')[0]}",
                             "window", _window_advice(lp, lo, hi, goal, vtype))
@@ -466,7 +464,7 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
         if ok:
             return Fit(int(p), verts, pts, v, n_tried + 1)
     if not worst:  # in wind: no candidate's airspeed fell inside the window
-        lp = trees.fwd_dist[i] + trees.rev_dist[j] if lp is None else lp
+        lp = trees.fwd_dist[i] + trees.rev_dist[j]
         return Conflict(vid, _wind_miss(vid, key, t_req, vtype, wind, trees, lp, goal), "window", WIND_ADVICE)
     who = ", ".join(f"{k} ({n}x)" for k, n in sorted(worst.items(), key=lambda kv: -kv[1]))
     extra = f" ({out_of_window} more need an airspeed outside the window in the wind)" if out_of_window else ""

@@ -221,10 +221,10 @@ def test_compiled_candidate_window_orders_like_numpy(limit, monkeypatch):
     short = float(np.min(lp))
     for lo, hi in ((short, short * 1.02), (short * 1.05, short * 1.3), (short * 0.5, short * 3.0)):
         goal = 0.5 * (lo + hi)
-        fast, _ = coordinate._candidates(trees, 0, 1, goal, lo, hi, limit)
+        fast = coordinate._candidates(trees, 0, 1, goal, lo, hi, limit)
         ref = coordinate.candidate_order(lp, goal, lo, hi, limit=limit)
         assert len(ref) > 0 and np.array_equal(fast, ref), (lo, hi, limit)
     with monkeypatch.context() as m:
         m.setattr(sssp, "kernels", lambda: None)
-        slow, full = coordinate._candidates(trees, 0, 1, goal, lo, hi, limit)
-        assert np.array_equal(slow, ref) and np.array_equal(full, lp)
+        slow = coordinate._candidates(trees, 0, 1, goal, lo, hi, limit)
+        assert np.array_equal(slow, ref)
