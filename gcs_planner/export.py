@@ -165,15 +165,15 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
         from .errors import UsageError
 
         raise UsageError(f"--out {out_dir} exists and is not a directory")
-    missions = fleet_missions(plan, xtrack_tol_m=xtrack_tol_m, exit_m=exit_m, speed_as_true=speed_as_true,
-                              l1_period_s=l1_period_s, l1_damping=l1_damping)
-    timing = None
-    if timing_model == "arduplane":
-        missions, timing = _arduplane_timed(plan, missions, l1_period_s, l1_damping, wp_radius_m)
-    polys, circles = fence_lists(plan)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=parent))
     try:
         painting = plots and painter is not None and not network_in_map and painter.draw(plan, tmp)
+        missions = fleet_missions(plan, xtrack_tol_m=xtrack_tol_m, exit_m=exit_m, speed_as_true=speed_as_true,
+                                  l1_period_s=l1_period_s, l1_damping=l1_damping)
+        timing = None
+        if timing_model == "arduplane":
+            missions, timing = _arduplane_timed(plan, missions, l1_period_s, l1_damping, wp_radius_m)
+        polys, circles = fence_lists(plan)
         for vm in missions:
             write_plan(tmp / f"{vm.vehicle_id}.plan", list(vm.items), vm.home, cruise_speed=vm.planned_speed_mps,
                        firmware=firmware, fence_polygons=polys, fence_circles=circles)

@@ -1,11 +1,13 @@
 """map.png and timeline.png drawn beside the planning, in a forked process.
 
 Importing matplotlib and drawing the two pictures cold takes about a second, longer than planning a
-small mission. `gcs-planner plan` therefore forks a painter before it plans: the painter imports
-matplotlib and draws a throw-away figure (fonts loaded, caches warm) while the parent plans on the
-other core. Once the files are about to be written, the parent sends the plan (pickled, without its
-networks) and writes the mission files while the painter draws the map and a second fork of it the
-timeline. The parent waits for both before anything is checked, listed in the manifest or moved in.
+small mission. `gcs-planner plan` therefore forks a painter once the scenario is read, before it plans:
+while the parent plans on the other core, the painter imports matplotlib, lays out the map and renders
+everything on it that the scenario alone decides (plot.prepare_map, which warms matplotlib up as well).
+Once the files are about to be written, the parent sends what the pictures show of the plan (a Sketch:
+nothing the painter would have to import the planning's modules for) and writes the mission files
+while the painter adds the paths to the prepared map and a second fork of it draws the timeline. The
+parent waits for both before anything is checked, listed in the manifest or moved in.
 
 If the painter is not there or fails in any way (no fork on this platform, one core, a crash), the
 parent draws the pictures itself, so the output is the same and a real drawing error is raised in
@@ -33,15 +35,48 @@ def usable() -> bool:
             and os.environ.get(ENV_SWITCH, "1") != "0")
 
 
+@dataclasses.dataclass(frozen=True, slots=True)
+class VehicleSketch:
+    """What the pictures show of a coordinate.VehiclePlan."""
+
+    vehicle_id: str
+    target_id: str
+    critical: bool
+    arrival_time_s: float
+    trajectory: object  # trajectory.Trajectory
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Sketch:
+    """What the pictures show of a coordinate.FleetPlan (plot.py draws either): sent to the painter in its
+    place, so that the painter never imports the planning's modules (scipy and all) to unpickle it."""
+
+    scenario: object  # None on the way to a painter that holds the plan's own scenario
+    arrival: str
+    mission_time_s: float
+    min_separation_m: float
+    vehicles: tuple[VehicleSketch, ...]
+
+    @classmethod
+    def of(cls, plan, scenario=True) -> Sketch:
+        return cls(scenario=plan.scenario if scenario else None, arrival=plan.arrival,
+                   mission_time_s=plan.mission_time_s, min_separation_m=plan.min_separation_m,
+                   vehicles=tuple(VehicleSketch(v.vehicle_id, v.target_id, v.critical, v.arrival_time_s,
+                                                v.trajectory) for v in plan.vehicles))
+
+
 class Painter:
     """A forked process that will draw map.png and timeline.png; use as a context manager.
 
-    ``draw(plan, directory)`` hands it the plan; ``wait()`` returns True once both files are written,
-    False when the painter failed (the caller then draws them itself). Leaving the context without
-    ``wait()`` ends the painter (it exits as soon as it sees that no plan comes) and reaps it.
+    ``scenario``: the scenario that will be planned; its part of the map is prepared before the plan
+    comes (a plan of another scenario object is drawn from scratch). ``draw(plan, directory)`` hands it
+    the plan; ``wait()`` returns True once both files are written, False when the painter failed (the
+    caller then draws them itself). Leaving the context without ``wait()`` ends the painter (it exits
+    as soon as it sees that no plan comes) and reaps it.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, scenario=None) -> None:
+        self._scenario = scenario
         self._pid: int | None = None
         self._job: int | None = None
         self._res: int | None = None
@@ -58,7 +93,7 @@ class Painter:
             try:
                 os.close(job_w)
                 os.close(res_r)
-                code = _serve(job_r, res_w)
+                code = _serve(job_r, res_w, scenario)
             except BaseException:  # noqa: BLE001 - nothing may escape a forked child
                 pass
             finally:
@@ -71,7 +106,9 @@ class Painter:
         """Send the plan to be drawn into ``directory``; False if the painter cannot take it."""
         if self._pid is None or self._sent:
             return False
-        payload = pickle.dumps((dataclasses.replace(plan, networks=()), str(directory)),
+        # the painter's own copy of the scenario stands in for the plan's when it is the same one
+        prepared = self._scenario is not None and plan.scenario is self._scenario
+        payload = pickle.dumps((Sketch.of(plan, scenario=not prepared), str(directory)),
                                protocol=pickle.HIGHEST_PROTOCOL)
         try:
             _write_all(self._job, payload)
@@ -125,23 +162,31 @@ def _write_all(fd: int, data: bytes) -> None:
         view = view[os.write(fd, view):]
 
 
-def _serve(job_r: int, res_w: int) -> int:
-    """The painter's life: import and warm up, wait for a plan, draw it (the timeline in a second fork).
+def _serve(job_r: int, res_w: int, scenario) -> int:
+    """The painter's life: import, prepare the map and warm up, wait for a plan, draw it (the timeline in a
+    second fork).
     At a lower priority (nice +NICE): it uses a core the planning leaves idle, and yields it to the two
     tree workers of a large plan instead of slowing them down."""
     try:
         os.nice(NICE)
     except OSError:  # not allowed here: draw at the planning's priority
         pass
-    from . import coordinate, plot  # noqa: F401 - coordinate: the classes the plan is unpickled into
+    from . import plot
 
-    plot.warm_up()
+    if scenario is not None:  # drawing the scenario's part of the map warms matplotlib up as well
+        sheet = plot.prepare_map(scenario)
+    else:
+        sheet = None
+        plot.warm_up()
     with os.fdopen(job_r, "rb") as f:
         data = f.read()
     if not data:
         os.close(res_w)
         return 0  # no plan is coming
     plan, directory = pickle.loads(data)
+    prepared = plan.scenario is None
+    if prepared:
+        plan = dataclasses.replace(plan, scenario=scenario)
     directory = Path(directory)
     try:
         pid = os.fork()
@@ -154,7 +199,10 @@ def _serve(job_r: int, res_w: int) -> int:
                 pass
             finally:
                 os._exit(code)
-        plot.plot_map(plan, directory / "map.png")
+        if prepared:
+            plot.finish_map(sheet, plan, directory / "map.png")
+        else:
+            plot.plot_map(plan, directory / "map.png")
         _, status = os.waitpid(pid, 0)
         msg = b"ok" if status == 0 else b"timeline failed"
     except BaseException:  # noqa: BLE001

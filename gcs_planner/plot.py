@@ -16,8 +16,15 @@ from .colors import COLORS, vehicle_color  # noqa: E402, F401 - the palette live
 META = {"Software": "gcs-planner"}
 
 
-def _save(fig, path) -> None:
-    fig.savefig(path, metadata=META)
+def _save(fig, path, *, drawn: bool = False) -> None:
+    """Write the figure as PNG and close it; ``drawn``: its canvas already holds the finished pixels (a map
+    sheet), written as they are, as savefig would write them after drawing the figure."""
+    if drawn:
+        from matplotlib.image import imsave
+
+        imsave(path, fig.canvas.buffer_rgba(), format="png", origin="upper", dpi=fig.dpi, metadata=META)
+    else:
+        fig.savefig(path, metadata=META)
     plt.close(fig)
 
 
@@ -100,40 +107,59 @@ def _wind_arrow(ax, sc) -> None:
             bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="none", alpha=0.8))
 
 
-def plot_map(plan, path: str | Path, network: bool = False, flown: dict | None = None) -> None:
-    """Map: area, obstacles, threats, every path (critical in red), starts, targets, scale bar."""
-    sc = plan.scenario
+FOREGROUND_ZORDER = 3  # the paths' zorder: on a map sheet, artists from here up are drawn after the plan arrives
+
+
+class MapSheet:
+    """map.png in two stages (``prepare_map``, then ``finish_map``).
+
+    Everything the scenario alone decides (area, obstacles, threats, network, targets and their approach
+    arrows, scale bar, wind arrow, axes and their layout) is placed and the part of it below the paths
+    (zorder < FOREGROUND_ZORDER) rendered once, before the plan exists; the painter does that while the
+    mission is being planned. ``finish_map`` puts the rendered background back, adds the plan's
+    artists and draws every artist from the paths' zorder up, in the order a full draw of the figure
+    would (zorder, then insertion: the plan's before the scenario's), so the pixels are those of a full
+    draw. The layout is made for the widest legend the plan can have (each vehicle towards the target
+    with the longest name, critical), as the plan's own legend is not known yet.
+    """
+
+    def __init__(self, sc, fig, ax, background, foreground) -> None:
+        self.scenario = sc
+        self.fig, self.ax = fig, ax
+        self.background = background  # the rendered pixels below the paths
+        self.foreground = foreground  # the scenario's own artists from FOREGROUND_ZORDER up, in insertion order
+
+
+def _title(plan_or_none, sc, mission_time_s: float, min_sep_m: float) -> str:
+    arrival = sc.mission.arrival if plan_or_none is None else plan_or_none.arrival
+    kind = "simultaneous" if arrival == "simultaneous" else f"sequential ({sc.mission.delay_mode})"
+    return (f"{sc.mission.name}: {kind}, mission time {mission_time_s:.1f} s, "
+            f"min separation {min_sep_m:.0f} m (safety {sc.mission.safety_distance_m:.0f} m)")
+
+
+def _legend(ax, handles=None):
+    kw = dict(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    return ax.legend(**kw) if handles is None else ax.legend(handles=handles, **kw)
+
+
+def prepare_map(sc, networks=()) -> MapSheet:
+    """The scenario's part of map.png, laid out and its background rendered (see MapSheet).
+    ``networks``: draw these networks' straight edges faintly (``--network-in-map``)."""
+    from matplotlib.lines import Line2D
+
     x0, y0, x1, y1 = sc.area.bounds
     w = 13.0
     h = max(4.0, min(11.0, 10.0 * (y1 - y0) / max(x1 - x0, 1.0) + 1.2))
     fig, ax = plt.subplots(figsize=(w, h), dpi=110)
     _scene(ax, sc)
-    if network:
-        for net in plan.networks:
-            st = net.e_kappa == 0
-            u, v = net.e_src[st], net.e_dst[st]
-            segs = np.stack([np.column_stack([net.vx[u], net.vy[u]]), np.column_stack([net.vx[v], net.vy[v]])], 1)
-            from matplotlib.collections import LineCollection
+    for net in networks:
+        st = net.e_kappa == 0
+        u, v = net.e_src[st], net.e_dst[st]
+        segs = np.stack([np.column_stack([net.vx[u], net.vy[u]]), np.column_stack([net.vx[v], net.vy[v]])], 1)
+        from matplotlib.collections import LineCollection
 
-            ax.add_collection(LineCollection(segs / 1000.0, colors="0.85", linewidths=0.3, zorder=0))
-    for vp in plan.vehicles:
-        tr = vp.trajectory
-        col = vehicle_color(sc, vp.vehicle_id)
-        lw = 2.4 if vp.critical else 1.5
-        ax.plot(_km(tr.x), _km(tr.y), color=col, lw=lw, label=f"{vp.vehicle_id} -> {vp.target_id}"
-                + (" (critical)" if vp.critical else ""), zorder=3)
-        if flown and vp.vehicle_id in flown:
-            fx, fy = flown[vp.vehicle_id]
-            ax.plot(_km(fx), _km(fy), color=col, lw=0.8, ls="--", zorder=4)
-        ang = tr.heading[0]
-        ax.annotate("", xy=(_km(tr.x[0] + 900 * np.cos(ang)), _km(tr.y[0] + 900 * np.sin(ang))),
-                    xytext=(_km(tr.x[0]), _km(tr.y[0])),
-                    arrowprops=dict(arrowstyle="-|>", color=col, lw=1.5), zorder=5)
-        ax.plot(_km(tr.x[0]), _km(tr.y[0]), "o", color=col, ms=5, zorder=5)
-        # the label sits behind the start point, opposite to the release heading
-        ax.text(_km(tr.x[0] - 700 * np.cos(ang)), _km(tr.y[0] - 700 * np.sin(ang)), vp.vehicle_id, fontsize=8,
-                color=col, ha="center", va="center", zorder=6,
-                bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.7))
+        ax.add_collection(LineCollection(segs / 1000.0, colors="0.85", linewidths=0.3, zorder=0))
+    before = set(ax.get_children())
     for t in sc.targets:
         ax.plot(_km(t.xy[0]), _km(t.xy[1]), marker="*", color="k", ms=12, zorder=6)
         for a in t.approach_angles_rad:
@@ -148,18 +174,61 @@ def plot_map(plan, path: str | Path, network: bool = False, flown: dict | None =
                 bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.7))
     _scale_bar(ax, sc)
     _wind_arrow(ax, sc)
+    later = [a for a in ax.get_children() if a not in before and a.get_zorder() >= FOREGROUND_ZORDER]
     ax.set_aspect("equal")
     ax.set_xlim(_km(x0) - 0.5, _km(x1) + 0.5)
     ax.set_ylim(_km(y0) - 0.5, _km(y1) + 0.5)
     ax.set_xlabel("east [km]")
     ax.set_ylabel("north [km]")
-    kind = "simultaneous" if plan.arrival == "simultaneous" else f"sequential ({sc.mission.delay_mode})"
-    ax.set_title(f"{sc.mission.name}: {kind}, mission time {plan.mission_time_s:.1f} s, "
-                 f"min separation {plan.min_separation_m:.0f} m (safety {sc.mission.safety_distance_m:.0f} m)",
-                 fontsize=10)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    # the layout, for the widest title and legend the plan can bring
+    longest = max((t.id for t in sc.targets), key=len)
+    widest = [Line2D([], [], lw=2.4, label=f"{v.id} -> {longest} (critical)") for v in sc.vehicles]
+    placeholder = _legend(ax, widest)
+    ax.set_title(_title(None, sc, 88888.8, 888888), fontsize=10)
     fig.tight_layout()
-    _save(fig, path)
+    placeholder.remove()
+    ax.set_title("", fontsize=10)
+    for a in later:
+        a.set_visible(False)
+    fig.canvas.draw()
+    background = fig.canvas.copy_from_bbox(fig.bbox)
+    for a in later:
+        a.set_visible(True)
+    return MapSheet(sc, fig, ax, background, later)
+
+
+def finish_map(sheet: MapSheet, plan, path: str | Path) -> None:
+    """The plan's paths, starts, legend and title on a prepared sheet, written as ``path``."""
+    sc, fig, ax = sheet.scenario, sheet.fig, sheet.ax
+    added = []
+    for vp in plan.vehicles:
+        tr = vp.trajectory
+        col = vehicle_color(sc, vp.vehicle_id)
+        lw = 2.4 if vp.critical else 1.5
+        added += ax.plot(_km(tr.x), _km(tr.y), color=col, lw=lw, label=f"{vp.vehicle_id} -> {vp.target_id}"
+                         + (" (critical)" if vp.critical else ""), zorder=3)
+        ang = tr.heading[0]
+        added.append(ax.annotate("", xy=(_km(tr.x[0] + 900 * np.cos(ang)), _km(tr.y[0] + 900 * np.sin(ang))),
+                                 xytext=(_km(tr.x[0]), _km(tr.y[0])),
+                                 arrowprops=dict(arrowstyle="-|>", color=col, lw=1.5), zorder=5))
+        added += ax.plot(_km(tr.x[0]), _km(tr.y[0]), "o", color=col, ms=5, zorder=5)
+        # the label sits behind the start point, opposite to the release heading
+        added.append(ax.text(_km(tr.x[0] - 700 * np.cos(ang)), _km(tr.y[0] - 700 * np.sin(ang)), vp.vehicle_id,
+                             fontsize=8, color=col, ha="center", va="center", zorder=6,
+                             bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.7)))
+    ax.set_title(_title(plan, sc, plan.mission_time_s, plan.min_separation_m), fontsize=10)
+    legend = _legend(ax)
+    # a full draw's order: by zorder, ties in the axes' children order (its own artists, the title, the legend)
+    ahead = [a for a in (*added, *sheet.foreground, ax.title, legend) if a.get_visible()]
+    fig.canvas.restore_region(sheet.background)
+    for a in sorted(ahead, key=lambda a: a.get_zorder()):
+        ax.draw_artist(a)
+    _save(fig, path, drawn=True)
+
+
+def plot_map(plan, path: str | Path, network: bool = False) -> None:
+    """Map: area, obstacles, threats, every path (critical in red), starts, targets, scale bar."""
+    finish_map(prepare_map(plan.scenario, plan.networks if network else ()), plan, path)
 
 
 def plot_timeline(plan, path: str | Path) -> None:

@@ -161,7 +161,7 @@ def walk(pred: np.ndarray, v: int) -> np.ndarray:
     return np.array(out, dtype=np.int64)
 
 
-PARALLEL_MIN_WORK = 6_000_000  # vertices x trees above which the trees are computed in two processes
+PARALLEL_MIN_WORK = 500_000  # vertices x trees from which the trees are computed in two processes (fig6: 1.1 M)
 PRED_MEMORY_BYTES = 1_500_000_000  # stored predecessors + run tables above this: derived on demand instead
 CONTRACT_MIN_TREES = 8  # trees in one direction from which contracting the graph first pays (see contraction.py)
 CONTRACT_MIN_VERTICES = 50_000
@@ -279,19 +279,52 @@ def _all_trees(net: Network, rgraph, same: dict, src: list[int], dst: list[int],
     tasks = _tasks(counts, use, workers)
     from . import sssp
 
-    if workers > 1:
+    if workers > 1 and compiled:
         import multiprocessing as mp
 
         # fork: the children inherit the job (graphs, shared output arrays) without pickling it
         with mp.get_context("fork").Pool(workers, initializer=_init_worker, initargs=(job,)) as pool:
             done = pool.map_async(_worker, tasks, chunksize=1)
-            if compiled:
-                sssp.warm_closest()  # the parent's numba start-up, while the workers search
+            sssp.warm_closest()  # the parent's numba start-up, while the workers search
             done.get()
+    elif workers > 1:
+        _split_with_child(job, tasks)
     else:
         for t in tasks:
             _tree_rows(job, *t)
     return out
+
+
+def _split_with_child(job: _TreeJob, tasks: list[tuple[str, list[int]]]) -> None:
+    """Every other task in one forked child, the rest here, both writing into the job's shared arrays.
+    Cheaper than a pool (no worker start-up, nothing pickled), so it pays from a fig6-sized network on.
+    Should the child fail, its rows are computed here after all."""
+    import os
+    import signal
+
+    mine, theirs = tasks[0::2], tasks[1::2]
+    pid = os.fork()
+    if pid == 0:  # the child: never returns into the caller's code
+        code = 70
+        try:
+            for t in theirs:
+                _tree_rows(job, *t)
+            code = 0
+        except BaseException:  # noqa: BLE001 - nothing may escape a forked child; the parent redoes its rows
+            pass
+        finally:
+            os._exit(code)
+    try:
+        for t in mine:
+            _tree_rows(job, *t)
+    except BaseException:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        raise
+    _, status = os.waitpid(pid, 0)
+    if status != 0:
+        for t in theirs:
+            _tree_rows(job, *t)
 
 
 def _tasks(counts: dict[str, int], contracted: dict[str, bool], workers: int) -> list[tuple[str, list[int]]]:

@@ -192,6 +192,43 @@ def test_parallel_trees_equal_serial(small_trees):
         assert np.array_equal(getattr(par, name), getattr(tr, name)), name
 
 
+def test_a_failed_tree_child_leaves_its_rows_to_the_parent(small_trees, monkeypatch):
+    """Two-process trees (search._split_with_child): a child that fails is noticed and its rows are
+    computed in the parent, so the trees are still complete and equal to the serial ones."""
+    import os
+
+    from gcs_planner import search
+
+    sc, net, tr = small_trees
+    parent, rows = os.getpid(), search._tree_rows
+
+    def failing_in_the_child(*a):
+        if os.getpid() != parent:
+            raise RuntimeError("child crash")
+        return rows(*a)
+
+    monkeypatch.setattr(search, "_tree_rows", failing_in_the_child)
+    par = shortest_path_trees(net, ["a", "b"], ["t1#0", "t2#0"], workers=2)
+    for name in ("fwd_dist", "fwd_pred", "rev_dist", "rev_pred", "fwd_run", "rev_run"):
+        assert np.array_equal(getattr(par, name), getattr(tr, name)), name
+
+
+def test_compiled_trees_in_a_pool_equal_serial(small_trees, monkeypatch):
+    """The compiled search's two-worker pool (with the parent warming numba meanwhile) gives the serial
+    trees."""
+    from gcs_planner import search, sssp
+
+    sc, net, _ = small_trees
+    if not sssp.warm():
+        pytest.skip("no compiled search here (numba missing or switched off)")
+    monkeypatch.setattr(search, "COMPILED_MIN_WORK", 0)
+    one = shortest_path_trees(net, ["a", "b"], ["t1#0", "t2#0"], workers=1, contract=True)
+    two = shortest_path_trees(net, ["a", "b"], ["t1#0", "t2#0"], workers=2, contract=True)
+    assert one.derived is not None and two.derived is not None  # the compiled search's walked trees
+    for name in ("fwd_dist", "rev_dist"):
+        assert np.array_equal(getattr(one, name), getattr(two, name)), name
+
+
 def _fit_tuple(*args, **kw):
     fit = _fit_vehicle(*args, **kw)
     assert not isinstance(fit, Conflict), fit

@@ -30,10 +30,10 @@ def test_plan_and_simulate_pictures(path, tmp_path, monkeypatch):
     figs = {}
     save = plot._save
 
-    def keep(fig, p):  # look at what was drawn, then write it as usual
+    def keep(fig, p, **kw):  # look at what was drawn, then write it as usual
         figs[p.name] = [(ln.get_label(), np.asarray(ln.get_xdata(), float), np.asarray(ln.get_ydata(), float))
                         for ax in fig.axes for ln in ax.get_lines()]
-        save(fig, p)
+        save(fig, p, **kw)
 
     monkeypatch.setattr(plot, "_save", keep)
     monkeypatch.setenv("GCS_PLANNER_PAINTER", "0")  # drawn in this process, where keep() sees the figures
@@ -86,7 +86,7 @@ def test_pictures_draw_holes_name_obstacles_and_keep_each_vehicle_colour(tmp_pat
     src.write_text(json.dumps(doc))
     figs = {}
 
-    def keep(fig, path):
+    def keep(fig, path, **kw):
         figs[str(path).rsplit("/", 1)[-1]] = fig
 
     monkeypatch.setattr(plot, "_save", keep)
@@ -146,7 +146,7 @@ def test_a_failing_painter_leaves_the_pictures_to_the_planning_process(tmp_path,
     if not painter.usable():
         pytest.skip("no painter here (not Linux, one core, or other threads running)")
     inline, _ = _plan_files(tmp_path, "inline", monkeypatch, painter=False)
-    parent, draw = os.getpid(), plot.plot_map
+    parent, draw = os.getpid(), plot.finish_map
 
     def broken_in_the_painter(*a, **k):
         if os.getpid() != parent:
@@ -160,7 +160,7 @@ def test_a_failing_painter_leaves_the_pictures_to_the_planning_process(tmp_path,
         waited.append(real_wait(self))
         return waited[-1]
 
-    monkeypatch.setattr(plot, "plot_map", broken_in_the_painter)
+    monkeypatch.setattr(plot, "finish_map", broken_in_the_painter)
     monkeypatch.setattr(painter.Painter, "wait", record)
     files, timings = _plan_files(tmp_path, "fallback", monkeypatch, painter=True)
     assert waited == [False] and "pictures_wait" in timings  # the painter failed, the parent drew them
@@ -180,8 +180,8 @@ def test_a_painter_that_gets_no_plan_is_reaped(tmp_path, monkeypatch):
     pids = []
     real = painter.Painter.__init__
 
-    def record(self):
-        real(self)
+    def record(self, *a, **kw):
+        real(self, *a, **kw)
         pids.append(self._pid)
 
     monkeypatch.setattr(painter.Painter, "__init__", record)
@@ -195,3 +195,55 @@ def test_a_painter_that_gets_no_plan_is_reaped(tmp_path, monkeypatch):
     assert len(pids) == 1 and pids[0] is not None
     with pytest.raises(ChildProcessError):
         os.waitpid(pids[0], os.WNOHANG)  # already reaped: no zombie left behind
+
+
+@pytest.mark.parametrize("name", ["fig6", "sitl3seq", "fig10"])
+def test_a_prepared_map_has_the_pixels_of_a_full_draw(name, tmp_path, monkeypatch):
+    """plot.finish_map draws only the artists from the paths up over the background prepare_map rendered
+    before the plan existed; the pixels written equal a full draw of the finished figure (same order of
+    every artist), for a simultaneous, a sequential-with-wind and a shared-target mission."""
+    import gcs_planner.plot as plot
+    from gcs_planner import load_scenario
+    from gcs_planner.coordinate import plan_mission
+
+    sc = load_scenario(next(p for p in MISSIONS if p.stem == name))
+    plan = plan_mission(sc)
+    written = {}
+
+    def compare(fig, path, **kw):
+        written["blit"] = np.array(fig.canvas.buffer_rgba())
+        fig.canvas.draw()  # everything, in matplotlib's own order
+        written["full"] = np.array(fig.canvas.buffer_rgba())
+        written["paths"] = sum(ln.get_label().startswith(tuple(v.vehicle_id + " ->" for v in plan.vehicles))
+                               for ln in fig.axes[0].get_lines())
+
+    sheet = plot.prepare_map(sc)
+    background = np.array(sheet.fig.canvas.buffer_rgba())
+    monkeypatch.setattr(plot, "_save", compare)
+    plot.finish_map(sheet, plan, tmp_path / "map.png")
+    assert written["paths"] == len(plan.vehicles)
+    assert not np.array_equal(written["blit"], background)  # the plan was drawn onto the background
+    assert np.array_equal(written["blit"], written["full"])
+
+
+def test_a_painter_without_the_plans_scenario_draws_from_scratch(tmp_path, monkeypatch):
+    """A painter prepared for another scenario object (or none) draws the map from scratch: the same
+    bytes as drawing it in the planning process."""
+    from gcs_planner import load_scenario, painter
+    from gcs_planner.coordinate import plan_mission
+    from gcs_planner.export import _draw
+
+    monkeypatch.delenv("GCS_PLANNER_PAINTER", raising=False)
+    if not painter.usable():
+        pytest.skip("no painter here (not Linux, one core, or other threads running)")
+    plan = plan_mission(load_scenario(MISSIONS[0]))
+    inline = tmp_path / "inline"
+    inline.mkdir()
+    _draw(plan, inline, False)
+    for k, other in enumerate((None, load_scenario(MISSIONS[0]))):
+        d = tmp_path / f"painted{k}"
+        d.mkdir()
+        with painter.Painter(other) as p:
+            assert p.draw(plan, d) and p.wait()
+        for f in ("map.png", "timeline.png"):
+            assert (d / f).read_bytes() == (inline / f).read_bytes(), (k, f)

@@ -70,17 +70,18 @@ def _print_plan_table(out: Output, plan, summary: dict) -> None:
 
 
 def cmd_plan(args, out: Output) -> int:
+    t0 = time.perf_counter()
+    sc, wind = _plan_scenario(args)
     from ..painter import Painter
 
-    t0 = time.perf_counter()
-    # the pictures' process is forked first, so that it imports matplotlib while the mission is planned
-    with Painter() if not (args.no_plots or args.network_in_map) else contextlib.nullcontext() as painter:
-        return _plan_and_write(args, out, painter, t0)
+    # the pictures' process is forked before the planning, so that it imports matplotlib and prepares
+    # the map while the mission is planned
+    with Painter(sc) if not (args.no_plots or args.network_in_map) else contextlib.nullcontext() as painter:
+        return _plan_and_write(args, out, painter, t0, sc, wind)
 
 
-def _plan_and_write(args, out: Output, painter, t0: float) -> int:
-    from ..coordinate import plan_mission
-    from ..export import export_plan
+def _plan_scenario(args):
+    """The scenario as planned (with the command line's overrides) and the --wind given, if any."""
     from ..scenario import with_overrides
 
     margin = args.tracking_margin
@@ -92,7 +93,13 @@ def _plan_and_write(args, out: Output, painter, t0: float) -> int:
 
         margin = ARDUPLANE_TRACKING_MARGIN_M
     wind = wind_arg(args.wind)
-    sc = with_overrides(sc, lines=args.lines, seed=args.seed, tracking_margin_m=margin, wind=wind)
+    return with_overrides(sc, lines=args.lines, seed=args.seed, tracking_margin_m=margin, wind=wind), wind
+
+
+def _plan_and_write(args, out: Output, painter, t0: float, sc, wind) -> int:
+    from ..coordinate import plan_mission
+    from ..export import export_plan
+
     if not sc.mission.wind.calm:
         out.progress(f"planning in the {sc.mission.wind.describe()}")
     plan = plan_mission(sc, fallback=not args.no_fallback, progress=out.progress)
