@@ -249,15 +249,6 @@ def _worker(task: tuple[str, list[int]]) -> None:
     _tree_rows(_WORKER_JOB, *task)
 
 
-def _shared_array(shape: tuple[int, int], dtype) -> np.ndarray:
-    """An array in anonymous shared memory: forked children write into the parent's copy."""
-    import mmap
-
-    n = int(np.prod(shape)) * np.dtype(dtype).itemsize
-    buf = mmap.mmap(-1, max(n, 1), flags=mmap.MAP_SHARED)
-    return np.frombuffer(buf, dtype=dtype, count=int(np.prod(shape))).reshape(shape)
-
-
 def _contracted(nv: int, counts: dict[str, int], contract: bool | None) -> dict[str, bool]:
     """Per direction: searched over the contracted graph."""
     if contract is None:
@@ -268,7 +259,9 @@ def _contracted(nv: int, counts: dict[str, int], contract: bool | None) -> dict[
 def _all_trees(net: Network, rgraph, same: dict, src: list[int], dst: list[int], workers: int,
                use: dict[str, bool], compiled: bool, with_pred: bool = True) -> dict:
     nv = net.n_vertices
-    alloc = _shared_array if workers > 1 else (lambda shape, dtype: np.empty(shape, dtype))
+    from . import forked
+
+    alloc = forked.shared_array if workers > 1 else (lambda shape, dtype: np.empty(shape, dtype))
     out = {}
     for which, n in (("fwd", len(src)), ("rev", len(dst))):
         out[which] = ((alloc((n, nv), np.float64), alloc((n, nv), np.int32), alloc((n, nv), np.int32)) if with_pred
@@ -296,35 +289,15 @@ def _all_trees(net: Network, rgraph, same: dict, src: list[int], dst: list[int],
 
 
 def _split_with_child(job: _TreeJob, tasks: list[tuple[str, list[int]]]) -> None:
-    """Every other task in one forked child, the rest here, both writing into the job's shared arrays.
-    Cheaper than a pool (no worker start-up, nothing pickled), so it pays from a fig6-sized network on.
-    Should the child fail, its rows are computed here after all."""
-    import os
-    import signal
+    """Every other task in one forked child, the rest here, both writing into the job's shared arrays
+    (forked.side_by_side: should the child fail, its rows are computed here after all). Cheaper than a
+    pool (no worker start-up, nothing pickled), so it pays from a fig6-sized network on."""
+    from . import forked
 
-    mine, theirs = tasks[0::2], tasks[1::2]
-    pid = os.fork()
-    if pid == 0:  # the child: never returns into the caller's code
-        code = 70
-        try:
-            for t in theirs:
-                _tree_rows(job, *t)
-            code = 0
-        except BaseException:  # noqa: BLE001 - nothing may escape a forked child; the parent redoes its rows
-            pass
-        finally:
-            os._exit(code)
-    try:
-        for t in mine:
-            _tree_rows(job, *t)
-    except BaseException:
-        os.kill(pid, signal.SIGKILL)
-        os.waitpid(pid, 0)
-        raise
-    _, status = os.waitpid(pid, 0)
-    if status != 0:
-        for t in theirs:
-            _tree_rows(job, *t)
+    def rows(part):
+        return lambda: [_tree_rows(job, *t) for t in part]
+
+    forked.side_by_side(rows(tasks[0::2]), rows(tasks[1::2]))
 
 
 def _tasks(counts: dict[str, int], contracted: dict[str, bool], workers: int) -> list[tuple[str, list[int]]]:
@@ -343,12 +316,12 @@ def shortest_path_trees(net: Network, vehicle_ids: list[str], target_keys: list[
                         derive_pred: bool | None = None) -> Trees:
     """2n Dijkstra trees (scipy.sparse.csgraph): forward per vehicle, reversed per target replica.
 
-    Large problems (vertices x trees above PARALLEL_MIN_WORK) use both cores: the trees are
-    split over forked processes that write into shared memory (scipy's Dijkstra holds the GIL).
-    Forking is only safe while no other thread runs (a child would inherit locks other threads
-    hold), so the processes are used only when this is the process's only thread; otherwise (a
-    caller planning in threads) the trees are computed serially. coordinate.py's own thread pool
-    runs after the trees, never beside a fork.
+    Problems from PARALLEL_MIN_WORK vertices x trees on use both cores: the trees are split between
+    this process and a forked child (with the compiled search, over a pool of two while this process
+    warms numba up), all writing into shared memory (scipy's Dijkstra holds the GIL). Forking is only
+    safe while no other thread runs (forked.usable), so otherwise (a caller planning in threads) the
+    trees are computed serially. coordinate.py's own thread pool runs after the trees, never beside a
+    fork.
 
     A direction with at least CONTRACT_MIN_TREES trees on a large network is searched over the
     contracted graph (contraction.py: half the vertices, same trees up to rounding); ``contract``
@@ -358,14 +331,14 @@ def shortest_path_trees(net: Network, vehicle_ids: list[str], target_keys: list[
     memory) or when storing them would take more than PRED_MEMORY_BYTES; ``derive_pred`` forces
     either way.
     """
-    import os
 
     src = [net.release_vertex[v] for v in vehicle_ids]
     dst = [net.target_vertex[k] for k in target_keys]
     if workers is None:
         big = net.n_vertices * (len(src) + len(dst)) >= PARALLEL_MIN_WORK
-        alone = threading.active_count() == 1
-        workers = min(2, os.cpu_count() or 1) if big and alone and hasattr(os, "fork") else 1
+        from . import forked
+
+        workers = 2 if big and forked.usable() else 1
     nv = net.n_vertices
     use = _contracted(nv, {"fwd": len(src), "rev": len(dst)}, contract)
     from . import sssp
