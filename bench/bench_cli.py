@@ -17,6 +17,11 @@ Each row is the median (and min / max) of ``--repeat`` fresh processes, measured
 
 ``--mission`` is a bundled mission's name or a scenario file. ``--write`` puts the table into
 docs/benchmarks.md: section "cli" for fig6, "cli-NAME" for any other.
+
+``--baseline DIR``: one more row, ``plan`` (with pictures) run from DIR, another checkout of the
+project (``git worktree add DIR REV``), so that a change is compared with the code before it in the
+same run. The row names DIR's commit; the command runs with DIR as its working directory, where
+``python -m gcs_planner`` imports DIR's package, not this one (checked before measuring).
 """
 
 from __future__ import annotations
@@ -48,6 +53,7 @@ def main() -> int:
     ap.add_argument("--mission", default="fig6", help="a name in missions/ or a scenario file")
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--write", action="store_true", help="write the table into docs/benchmarks.md")
+    ap.add_argument("--baseline", metavar="DIR", help="another checkout of the project to compare with")
     a = ap.parse_args()
     given = Path(a.mission)
     mission = given.resolve() if given.suffix == ".geojson" else ROOT / "missions" / f"{a.mission}.geojson"
@@ -67,6 +73,16 @@ def main() -> int:
                 lambda k: ["env", "GCS_PLANNER_PAINTER=0", py, "-m", "gcs_planner", "plan", str(mission), "--out",
                            f"{tmp}/i{k}", "-q"],
         }
+        if a.baseline:
+            base = Path(a.baseline).resolve()
+            found = subprocess.run([py, "-c", "import gcs_planner; print(gcs_planner.__file__)"], cwd=base,
+                                   capture_output=True, text=True, check=True).stdout.strip()
+            if not Path(found).is_relative_to(base):
+                raise SystemExit(f"--baseline {base}: python there imports {found}, not the checkout's own package")
+            rev = subprocess.run(["git", "-C", str(base), "log", "-1", "--format=%h"], capture_output=True,
+                                 text=True, check=True).stdout.strip()
+            runs[f"`plan {a.mission}` (with pictures) at the baseline, commit {rev}"] = lambda k: [
+                "env", f"--chdir={base}", py, "-m", "gcs_planner", "plan", str(mission), "--out", f"{tmp}/b{k}", "-q"]
         for cmd in runs.values():  # warm the file cache once
             wall(cmd(-1))
         got = {name: [] for name in runs}

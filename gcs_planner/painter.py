@@ -20,7 +20,6 @@ import dataclasses
 import os
 import pickle
 import sys
-import threading
 import traceback
 from pathlib import Path
 
@@ -29,10 +28,11 @@ ENV_SWITCH = "GCS_PLANNER_PAINTER"  # "0": always draw in the planning process (
 
 
 def usable() -> bool:
-    """Forking is safe and worth it: Linux, two cores or more, no other thread in this process, and not
-    switched off by GCS_PLANNER_PAINTER=0."""
-    return (sys.platform.startswith("linux") and (os.cpu_count() or 1) >= 2 and threading.active_count() == 1
-            and os.environ.get(ENV_SWITCH, "1") != "0")
+    """Forking is safe and worth it (forked.usable: Linux, two cores or more, no other thread in this
+    process), and not switched off by GCS_PLANNER_PAINTER=0."""
+    from . import forked
+
+    return forked.usable() and os.environ.get(ENV_SWITCH, "1") != "0"
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
