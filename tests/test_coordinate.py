@@ -213,6 +213,29 @@ def test_a_failed_tree_child_leaves_its_rows_to_the_parent(small_trees, monkeypa
         assert np.array_equal(getattr(par, name), getattr(tr, name)), name
 
 
+@pytest.mark.parametrize("seed", [3, 8, 21])
+def test_plans_with_trees_on_two_cores_equal_serial_plans(seed, monkeypatch):
+    """Speed must not change answers: a small mission planned with its trees split over two processes
+    (PARALLEL_MIN_WORK forced down) gives the plan of the serial trees, path for path."""
+    from gcs_planner import forked, search
+
+    if not forked.usable():
+        pytest.skip("no fork here (not Linux, one core, or other threads running)")
+    d = small_doc()
+    d["mission"]["network"] = {"lines": 120, "seed": seed}
+    sc = parse_scenario(d)
+    plans = {}
+    for name, limit in (("serial", 10**15), ("split", 0)):
+        monkeypatch.setattr(search, "PARALLEL_MIN_WORK", limit)
+        plans[name] = plan_mission(sc)
+    a, b = plans["serial"], plans["split"]
+    assert a.mission_time_s == b.mission_time_s
+    for va, vb in zip(a.vehicles, b.vehicles, strict=True):
+        assert (va.vehicle_id, va.target_id, va.via_vertex) == (vb.vehicle_id, vb.target_id, vb.via_vertex)
+        assert np.array_equal(va.vertices, vb.vertices)
+        assert np.array_equal(va.trajectory.x, vb.trajectory.x) and va.speed_mps == vb.speed_mps
+
+
 def test_compiled_trees_in_a_pool_equal_serial(small_trees, monkeypatch):
     """The compiled search's two-worker pool (with the parent warming numba meanwhile) gives the serial
     trees."""
