@@ -18,6 +18,10 @@ Each row is the median (and min / max) of ``--repeat`` fresh processes, measured
 ``--mission`` is a bundled mission's name or a scenario file. ``--write`` puts the table into
 docs/benchmarks.md: section "cli" for fig6, "cli-NAME" for any other.
 
+The package's bytecode is compiled first (``compileall``) for this checkout and the baseline: where
+PYTHONDONTWRITEBYTECODE is set (as on this machine), Python would otherwise compile gcs_planner's
+sources again in every process (0.1 s of each run here), which no installed copy does.
+
 ``--baseline DIR``: one more row, ``plan`` (with pictures) run from DIR, another checkout of the
 project (``git worktree add DIR REV``), so that a change is compared with the code before it in the
 same run. The row names DIR's commit; the command runs with DIR as its working directory, where
@@ -83,6 +87,8 @@ def main() -> int:
                                  text=True, check=True).stdout.strip()
             runs[f"`plan {a.mission}` (with pictures) at the baseline, commit {rev}"] = lambda k: [
                 "env", f"--chdir={base}", py, "-m", "gcs_planner", "plan", str(mission), "--out", f"{tmp}/b{k}", "-q"]
+        for d in (ROOT, *([Path(a.baseline).resolve()] if a.baseline else [])):
+            subprocess.run([py, "-m", "compileall", "-q", str(d / "gcs_planner")], check=True)
         for cmd in runs.values():  # warm the file cache once
             wall(cmd(-1))
         got = {name: [] for name in runs}
