@@ -137,7 +137,10 @@ def test_the_painter_draws_the_same_pictures_as_the_planning_process(tmp_path, m
     _check_png(tmp_path / "forked" / "map.png")
 
 
-def test_a_failing_painter_leaves_the_pictures_to_the_planning_process(tmp_path, monkeypatch):
+@pytest.mark.parametrize("stage", ["prepare_map", "finish_map"])
+def test_a_failing_painter_leaves_the_pictures_to_the_planning_process(stage, tmp_path, monkeypatch):
+    """The painter crashing while it prepares the map (before the plan exists) or while it finishes it:
+    the planning process draws both pictures itself, the same bytes."""
     import os
 
     import gcs_planner.plot as plot
@@ -146,7 +149,7 @@ def test_a_failing_painter_leaves_the_pictures_to_the_planning_process(tmp_path,
     if not painter.usable():
         pytest.skip("no painter here (not Linux, one core, or other threads running)")
     inline, _ = _plan_files(tmp_path, "inline", monkeypatch, painter=False)
-    parent, draw = os.getpid(), plot.finish_map
+    parent, draw = os.getpid(), getattr(plot, stage)
 
     def broken_in_the_painter(*a, **k):
         if os.getpid() != parent:
@@ -160,10 +163,13 @@ def test_a_failing_painter_leaves_the_pictures_to_the_planning_process(tmp_path,
         waited.append(real_wait(self))
         return waited[-1]
 
-    monkeypatch.setattr(plot, "finish_map", broken_in_the_painter)
+    monkeypatch.setattr(plot, stage, broken_in_the_painter)
     monkeypatch.setattr(painter.Painter, "wait", record)
     files, timings = _plan_files(tmp_path, "fallback", monkeypatch, painter=True)
-    assert waited == [False] and "pictures_wait" in timings  # the painter failed, the parent drew them
+    if stage == "finish_map":
+        assert waited == [False] and "pictures_wait" in timings  # the painter failed, the parent drew them
+    else:  # gone before the plan came (it could not take it) or failing once it had it
+        assert waited in ([], [False])
     assert files["map.png"] == inline["map.png"] and files["timeline.png"] == inline["timeline.png"]
 
 
