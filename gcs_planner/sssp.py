@@ -19,8 +19,10 @@ the distances are bitwise scipy's (``tests/test_sssp.py`` checks that on random 
 reads them from the distances.
 
 numba compiles the loops once per machine (about 1 s, cached beside this file or in numba's user
-cache); loading them in a process takes about 0.25 s and their first call 0.4 s, which pays only
-on large searches: search.py loads them (warm) from COMPILED_MIN_WORK vertices x trees. Without
+cache); loading them in a process takes about 0.2 s and the first call of any of them 0.3 s (numba's
+run-time set-up, once per process), which pays only on large searches: search.py loads them (warm)
+from COMPILED_MIN_WORK vertices x trees, and warm() makes that first call too, so the tree workers
+forked afterwards start without it (fleet24's trees: 3.05 s against 3.16 s median of 8). Without
 numba, or with ``GCS_PLANNER_SSSP=scipy``, scipy's Dijkstra and numpy do the same work.
 """
 
@@ -46,7 +48,8 @@ def enabled() -> bool:
 
 
 def warm() -> bool:
-    """Import numba and the compiled loops now: call before forking workers, so that they inherit them.
+    """Import numba and the compiled loops now, and make numba's first call: call before forking workers,
+    so that they inherit both.
     False when they are not in use, or cannot be loaded here (then scipy does the work, with a warning)."""
     global _failed  # noqa: PLW0603 - once per process
     if not enabled():
@@ -54,7 +57,8 @@ def warm() -> bool:
     try:
         import importlib
 
-        importlib.import_module(f"{__package__}._kernels")  # numba compiles or loads the loops here
+        k = importlib.import_module(f"{__package__}._kernels")  # numba compiles or loads the loops here
+        _prime(k)
     except Exception as e:  # noqa: BLE001 - a numba that cannot compile or cache here must not stop a plan
         _failed = f"{type(e).__name__}: {e}"
         import warnings
@@ -65,10 +69,19 @@ def warm() -> bool:
     return True
 
 
+def _prime(k) -> None:
+    """numba's first call in a process costs about 0.3 s whichever loop it is (its runtime's set-up, even
+    from the cache): made here, on a one-edge graph, so that the processes forked afterwards (search.py's
+    tree workers) start with it done instead of each paying it."""
+    out = np.empty((1, 2))
+    k.search(np.array([0, 1, 1], np.int64), np.array([1], np.int32), np.array([1.0]), np.array([0], np.int64),
+             1.0, 4, out)
+
+
 def warm_closest() -> None:
-    """The parent's own first use of the compiled loops (coordinate's closest-path search over the
-    trees, read-only arrays): numba's first call in a process takes about 0.4 s even from its cache,
-    so search.py makes it while its forked workers compute the trees."""
+    """The parent's first use of coordinate's closest-path search over the trees (read-only arrays, a
+    signature of its own that numba loads from its cache): search.py makes it while its forked workers
+    compute the trees. A few ms once warm() has made numba's first call in this process."""
     if not enabled():
         return
     from . import _kernels as k
