@@ -26,12 +26,23 @@ from .errors import InfeasibleError
 from .network import Network, build_network, path_points
 from .scenario import Scenario, VehicleType
 from .search import Trees, shortest_path_trees
-from .trajectory import Trajectory, closest_approach, make_trajectory, shared_target_exemption
+from .trajectory import (
+    Trajectory,
+    approach_lower_bounds,
+    chunk_boxes,
+    closest_approach,
+    make_trajectory,
+    shared_target_exemption,
+    stack_boxes,
+)
 from .wind import PathTiming, segment_headings
 
 # speed window kept slightly inside [vmin, vmax] so that the exported polyline (whose speed is
 # re-derived from its own length) stays inside the tolerance too
 SPEED_MARGIN = 0.002
+# a candidate whose chunk-box bound (trajectory.approach_lower_bounds) keeps it this much beyond the required
+# separation from a fixed vehicle is not measured against it exactly: far above the bound's rounding error
+BOUND_MARGIN_M = 1e-3
 MAX_CANDIDATES = 500
 POLYLINE_XTRACK_M = 2.0  # the exported waypoints' default cross-track tolerance (mission.DEFAULT_XTRACK_TOL_M)
 NO_PATH_PENALTY_S = 1e7  # tie-rule cost of a pair with no prolonged path in its speed window
@@ -105,6 +116,11 @@ class _Fixed:
     vid: str
     samples: np.ndarray
     target_xy: np.ndarray
+    boxes: np.ndarray = field(default=None)  # trajectory.chunk_boxes of the samples
+
+    def __post_init__(self) -> None:
+        if self.boxes is None:
+            self.boxes = chunk_boxes(self.samples)
 
 
 @dataclass(frozen=True, slots=True)
@@ -438,6 +454,8 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
     va_lo, va_hi = airspeed_window(vtype)
     worst = {}
     best_sep = 0.0  # the largest distance a rejected candidate kept from the vehicle it came too close to
+    others = stack_boxes([f.boxes for f in fixed])
+    clear = dreq + BOUND_MARGIN_M
     out_of_window = 0
     for n_tried, p in enumerate(cands[:budget]):
         verts = trees.path_via(vid, key, int(p))
@@ -453,7 +471,10 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
             traj = make_trajectory(pts, v, w_xy)
         smp = traj.sample()
         ok = True
-        for f in fixed:
+        # the exact closest approach only where the chunk boxes' bound leaves a conflict possible
+        for f, bound in zip(fixed, approach_lower_bounds(chunk_boxes(smp), others), strict=True):
+            if bound > clear:
+                continue
             ex = shared_target_exemption(smp, f.samples, target_xy, f.target_xy, dsafe)
             d, _ = closest_approach(smp, f.samples, ex)
             if d < dreq:

@@ -111,6 +111,49 @@ def closest_approach(a: np.ndarray, b: np.ndarray, exempt: np.ndarray | None = N
     return float(d[i]), i
 
 
+BOX_SAMPLES = 32  # samples per chunk of a track's chunk boxes (chunk_boxes)
+FAR_BOX = (np.inf, np.inf, -np.inf, -np.inf)  # the box of a chunk a track does not have: infinitely far
+
+
+def chunk_boxes(samples: np.ndarray) -> np.ndarray:
+    """Bounding boxes (min x, min y, max x, max y) of a sample track's chunks: chunk c holds samples
+    c B .. (c + 1) B, B = BOX_SAMPLES (each shares its last sample with the next), so that every step
+    between two consecutive samples lies inside one chunk's box. Shape (C, 4)."""
+    k = len(samples)
+    if k == 0:
+        return np.empty((0, 4))
+    starts = np.arange(0, k, BOX_SAMPLES)
+    lo = np.minimum.reduceat(samples, starts, axis=0)
+    hi = np.maximum.reduceat(samples, starts, axis=0)
+    nxt = samples[starts[1:]]  # the next chunk's first sample closes this chunk's last step
+    np.minimum(lo[:-1], nxt, out=lo[:-1])
+    np.maximum(hi[:-1], nxt, out=hi[:-1])
+    return np.hstack([lo, hi])
+
+
+def stack_boxes(boxes: list[np.ndarray]) -> np.ndarray:
+    """Chunk boxes of several tracks as one (F, C, 4) array, shorter tracks padded with FAR_BOX."""
+    c = max((len(b) for b in boxes), default=0)
+    out = np.empty((len(boxes), c, 4))
+    out[:] = FAR_BOX
+    for f, b in enumerate(boxes):
+        out[f, :len(b)] = b
+    return out
+
+
+def approach_lower_bounds(boxes: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """For a track with chunk boxes ``boxes`` (C, 4) and F others (``stack_boxes``), a lower bound of each
+    closest_approach: the least distance between time-aligned chunk boxes (the two positions at any
+    instant lie in the same chunk of each track). inf where no chunk is shared. Shape (F,)."""
+    c = min(len(boxes), others.shape[1])
+    if c == 0:
+        return np.full(len(others), np.inf)
+    a, b = boxes[:c], others[:, :c]
+    dx = np.maximum(np.maximum(a[:, 0] - b[..., 2], b[..., 0] - a[:, 2]), 0.0)
+    dy = np.maximum(np.maximum(a[:, 1] - b[..., 3], b[..., 1] - a[:, 3]), 0.0)
+    return np.hypot(dx, dy).min(axis=1)
+
+
 def shared_target_exemption(a: np.ndarray, b: np.ndarray, ta: np.ndarray, tb: np.ndarray,
                             dsafe: float) -> np.ndarray | None:
     """Samples where two vehicles converging on one target point are both inside its safety radius."""

@@ -7,6 +7,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gcs_planner import coordinate
 from gcs_planner.assign import bottleneck_assignment, cut_off
@@ -315,6 +317,65 @@ def test_safety_check_catches_conflict_and_passes_near_miss():
     b = np.column_stack([6025.0 - 100.0 * t, np.full_like(t, 10.0)])
     d, _ = closest_approach(a, b)
     assert d == pytest.approx(10.0, abs=1e-6)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 150), st.lists(st.integers(1, 150), min_size=1, max_size=5),
+       st.floats(0.0, 3000.0))
+def test_chunk_box_bounds_never_exceed_the_closest_approach(seed, na, nbs, spread):
+    """The planner skips the exact closest approach of a candidate to a fixed vehicle where the chunk boxes'
+    bound (trajectory.approach_lower_bounds) already keeps them apart: the bound must never be above the
+    exact value, for tracks of any lengths (the common prefix counts), crossing or apart, fast or slow."""
+    from gcs_planner.trajectory import approach_lower_bounds, chunk_boxes, stack_boxes
+
+    rng = np.random.default_rng(seed)
+
+    def track(n):
+        return np.cumsum(rng.normal(0.0, 50.0, (n, 2)), axis=0) + rng.uniform(-spread, spread, 2)
+
+    a, bs = track(na), [track(n) for n in nbs]
+    bounds = approach_lower_bounds(chunk_boxes(a), stack_boxes([chunk_boxes(b) for b in bs]))
+    for b, bound in zip(bs, bounds, strict=True):
+        d, _ = closest_approach(a, b)
+        assert bound <= d + 1e-9, (bound, d)
+
+
+def test_chunk_box_bound_holds_for_a_closest_approach_inside_the_step_between_two_chunks():
+    """Head-on at 100 m per sample each, 10 m apart sideways, meeting between samples 31 and 32: the step
+    that joins the first chunk to the second. Its chunk boxes must both hold it, or the bound misses it."""
+    from gcs_planner.trajectory import BOX_SAMPLES, approach_lower_bounds, chunk_boxes, stack_boxes
+
+    assert BOX_SAMPLES == 32
+    k = np.arange(60.0)
+    a = np.column_stack([100.0 * k, np.zeros_like(k)])
+    b = np.column_stack([6350.0 - 100.0 * k, np.full_like(k, 10.0)])
+    d, i = closest_approach(a, b)
+    assert d == pytest.approx(10.0) and i == 31
+    bound = approach_lower_bounds(chunk_boxes(a), stack_boxes([chunk_boxes(b)]))[0]
+    assert bound <= d + 1e-9
+
+
+@pytest.mark.parametrize("name", ["fig10", "sitl3seq"])
+def test_plans_with_the_chunk_box_bound_equal_the_plans_measuring_every_pair(name, monkeypatch):
+    """Speed must not change answers: with the bound off (every candidate measured against every fixed
+    vehicle) a six-aircraft and a sequential mission give the same plans, and the bound did skip pairs."""
+    from gcs_planner import load_scenario
+
+    from .conftest import MISSIONS
+
+    sc = load_scenario(next(p for p in MISSIONS if p.stem == name))
+    plans, exact = {}, {}
+    for label, margin in (("bound", coordinate.BOUND_MARGIN_M), ("every pair", float("inf"))):
+        calls = []
+        monkeypatch.setattr(coordinate, "BOUND_MARGIN_M", margin)
+        monkeypatch.setattr(coordinate, "closest_approach", lambda *a, _c=calls: _c.append(1) or closest_approach(*a))
+        plans[label], exact[label] = plan_mission(sc), len(calls)
+    assert exact["bound"] < exact["every pair"], exact
+    a, b = plans["bound"], plans["every pair"]
+    assert a.mission_time_s == b.mission_time_s and a.min_separation_m == b.min_separation_m
+    for va, vb in zip(a.vehicles, b.vehicles, strict=True):
+        assert (va.vehicle_id, va.target_id, va.via_vertex) == (vb.vehicle_id, vb.target_id, vb.via_vertex)
+        assert np.array_equal(va.trajectory.x, vb.trajectory.x)
 
 
 def test_safety_check_in_the_planner_rejects_a_crafted_conflict(small_trees):
