@@ -99,7 +99,7 @@ def main() -> int:
     text = "\n".join([
         f"## Whole CLI on {a.mission} (`bench/bench_cli.py`)", "",
         f"Wall time of fresh processes measured from outside, {a.repeat} runs each, interleaved, on this machine "
-        "(2 cores).", "",
+        "(2 cores), the package's bytecode compiled first.", "",
         "| run | median s | min s | max s |", "| --- | --- | --- | --- |", *rows])
     print(text)
     if a.write:
