@@ -32,23 +32,30 @@ def shared_array(shape, dtype) -> np.ndarray:
     return np.frombuffer(buf, dtype=dtype, count=int(np.prod(shape))).reshape(shape)
 
 
+def child(run: Callable[[], object]) -> int:
+    """Fork a process that runs ``run()`` and exits with its return value if that is an int (else 0), or
+    70 when it raises: it never returns into the caller's code. Returns the child's pid."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    pid = os.fork()
+    if pid == 0:
+        code = 70
+        try:
+            r = run()
+            code = r if isinstance(r, int) else 0
+        except BaseException:  # noqa: BLE001 - nothing may escape a forked child; its parent sees the status
+            pass
+        finally:
+            os._exit(code)
+    return pid
+
+
 def side_by_side(here: Callable[[], None], there: Callable[[], None]) -> bool:
     """Run ``there`` in a forked child and ``here`` in this process at the same time; both are to write
     their results into shared memory (``shared_array``). Should the child fail in any way, ``there``
     runs here afterwards, so the work is always complete. Returns True when the child did its part.
     An exception in ``here`` kills the child and is raised."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    pid = os.fork()
-    if pid == 0:  # the child: never returns into the caller's code
-        code = 70
-        try:
-            there()
-            code = 0
-        except BaseException:  # noqa: BLE001 - nothing may escape a forked child; the parent redoes its part
-            pass
-        finally:
-            os._exit(code)
+    pid = child(there)
     try:
         here()
     except BaseException:

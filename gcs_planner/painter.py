@@ -19,7 +19,6 @@ from __future__ import annotations
 import dataclasses
 import os
 import pickle
-import sys
 import traceback
 from pathlib import Path
 
@@ -83,21 +82,17 @@ class Painter:
         self._sent = False
         if not usable():
             return
+        from . import forked
+
         job_r, job_w = os.pipe()
         res_r, res_w = os.pipe()
-        sys.stdout.flush()
-        sys.stderr.flush()
-        pid = os.fork()
-        if pid == 0:  # the painter: never returns into the caller's code
-            code = 70
-            try:
-                os.close(job_w)
-                os.close(res_r)
-                code = _serve(job_r, res_w, scenario)
-            except BaseException:  # noqa: BLE001 - nothing may escape a forked child
-                pass
-            finally:
-                os._exit(code)
+
+        def painter() -> int:
+            os.close(job_w)
+            os.close(res_r)
+            return _serve(job_r, res_w, scenario)
+
+        pid = forked.child(painter)
         os.close(job_r)
         os.close(res_w)
         self._pid, self._job, self._res = pid, job_w, res_r
