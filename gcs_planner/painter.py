@@ -183,17 +183,11 @@ def _serve(job_r: int, res_w: int, scenario) -> int:
     if prepared:
         plan = dataclasses.replace(plan, scenario=scenario)
     directory = Path(directory)
+    from . import forked
+
     try:
-        pid = os.fork()
-        if pid == 0:
-            code = 1
-            try:
-                plot.plot_timeline(plan, directory / "timeline.png")
-                code = 0
-            except BaseException:  # noqa: BLE001 - the parent redraws and raises the real error
-                pass
-            finally:
-                os._exit(code)
+        # a failing timeline exits non-zero: the parent then redraws both and raises the real error
+        pid = forked.child(lambda: plot.plot_timeline(plan, directory / "timeline.png"))
         if prepared:
             plot.finish_map(sheet, plan, directory / "map.png")
         else:

@@ -130,9 +130,8 @@ class MapSheet:
         self.foreground = foreground  # the scenario's own artists from FOREGROUND_ZORDER up, in insertion order
 
 
-def _title(plan_or_none, sc, mission_time_s: float, min_sep_m: float) -> str:
-    arrival = sc.mission.arrival if plan_or_none is None else plan_or_none.arrival
-    kind = "simultaneous" if arrival == "simultaneous" else f"sequential ({sc.mission.delay_mode})"
+def _title(sc, mission_time_s: float, min_sep_m: float) -> str:
+    kind = "simultaneous" if sc.mission.arrival == "simultaneous" else f"sequential ({sc.mission.delay_mode})"
     return (f"{sc.mission.name}: {kind}, mission time {mission_time_s:.1f} s, "
             f"min separation {min_sep_m:.0f} m (safety {sc.mission.safety_distance_m:.0f} m)")
 
@@ -184,7 +183,7 @@ def prepare_map(sc, networks=()) -> MapSheet:
     longest = max((t.id for t in sc.targets), key=len)
     widest = [Line2D([], [], lw=2.4, label=f"{v.id} -> {longest} (critical)") for v in sc.vehicles]
     placeholder = _legend(ax, widest)
-    ax.set_title(_title(None, sc, 88888.8, 888888), fontsize=10)
+    ax.set_title(_title(sc, 88888.8, 888888), fontsize=10)
     fig.tight_layout()
     placeholder.remove()
     ax.set_title("", fontsize=10)
@@ -216,7 +215,7 @@ def finish_map(sheet: MapSheet, plan, path: str | Path) -> None:
         added.append(ax.text(_km(tr.x[0] - 700 * np.cos(ang)), _km(tr.y[0] - 700 * np.sin(ang)), vp.vehicle_id,
                              fontsize=8, color=col, ha="center", va="center", zorder=6,
                              bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.7)))
-    ax.set_title(_title(plan, sc, plan.mission_time_s, plan.min_separation_m), fontsize=10)
+    ax.set_title(_title(sc, plan.mission_time_s, plan.min_separation_m), fontsize=10)
     legend = _legend(ax)
     # a full draw's order: by zorder, ties in the axes' children order (its own artists, the title, the legend)
     ahead = [a for a in (*added, *sheet.foreground, ax.title, legend) if a.get_visible()]
