@@ -173,6 +173,7 @@ def _serve(job_r: int, res_w: int, scenario) -> int:
     else:
         sheet = None
         plot.warm_up()
+    timeline = plot.prepare_timeline()
     with os.fdopen(job_r, "rb") as f:
         data = f.read()
     if not data:
@@ -187,7 +188,7 @@ def _serve(job_r: int, res_w: int, scenario) -> int:
 
     try:
         # a failing timeline exits non-zero: the parent then redraws both and raises the real error
-        pid = forked.child(lambda: plot.plot_timeline(plan, directory / "timeline.png"))
+        pid = forked.child(lambda: plot.finish_timeline(timeline, plan, directory / "timeline.png"))
         if prepared:
             plot.finish_map(sheet, plan, directory / "map.png")
         else:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import matplotlib
@@ -18,14 +19,27 @@ META = {"Software": "gcs-planner"}
 
 def _save(fig, path, *, drawn: bool = False) -> None:
     """Write the figure as PNG and close it; ``drawn``: its canvas already holds the finished pixels (a map
-    sheet), written as they are, as savefig would write them after drawing the figure."""
-    if drawn:
-        from matplotlib.image import imsave
-
-        imsave(path, fig.canvas.buffer_rgba(), format="png", origin="upper", dpi=fig.dpi, metadata=META)
-    else:
-        fig.savefig(path, metadata=META)
+    sheet), written as they are."""
+    if not drawn:
+        fig.canvas.draw()
+    _write_png(fig, path)
     plt.close(fig)
+
+
+PNG_COMPRESS_LEVEL = 1  # zlib level: half the time of savefig's default 6 for 3 % more bytes (docs/benchmarks.md)
+
+
+def _write_png(fig, path) -> None:
+    """The canvas's pixels as a PNG: RGB when every pixel is opaque (the pictures' white figures), which holds
+    the same picture in three bytes a pixel instead of four, RGBA otherwise."""
+    from PIL import Image, PngImagePlugin
+
+    rgba = np.asarray(fig.canvas.buffer_rgba())
+    img = Image.fromarray(rgba[..., :3] if (rgba[..., 3] == 255).all() else rgba)
+    info = PngImagePlugin.PngInfo()
+    for k, v in META.items():
+        info.add_text(k, v)
+    img.save(path, format="png", compress_level=PNG_COMPRESS_LEVEL, pnginfo=info, dpi=(fig.dpi, fig.dpi))
 
 
 def warm_up() -> None:
@@ -40,7 +54,8 @@ def warm_up() -> None:
     ax.set_title("t", fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(io.BytesIO(), format="png", metadata=META)
+    fig.canvas.draw()
+    _write_png(fig, io.BytesIO())
     plt.close(fig)
 
 
@@ -230,10 +245,38 @@ def plot_map(plan, path: str | Path, network: bool = False) -> None:
     finish_map(prepare_map(plan.scenario, plan.networks if network else ()), plan, path)
 
 
+# timeline.png's margins, fixed (a tight layout measured every text first: a third of the picture's time), room
+# for three-digit distances and the two-line title
+TIMELINE_MARGINS = dict(left=0.085, right=0.985, bottom=0.11, top=0.895)
+TIMELINE_LEGEND_ROWS = 12  # more vehicles than this: the legend in more columns, so that it stays inside the axes
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class TimelineSheet:
+    """timeline.png before the plan: the figure, its axes with their labels, grid and fixed margins."""
+
+    fig: object
+    ax: object
+
+
+def prepare_timeline() -> TimelineSheet:
+    """The part of timeline.png that does not depend on the plan (painter.py makes it before the plan comes)."""
+    fig, ax = plt.subplots(figsize=(9, 4.8), dpi=110)
+    fig.subplots_adjust(**TIMELINE_MARGINS)
+    ax.set_xlabel("time since release [s]")
+    ax.set_ylabel("straight-line distance to target [km]")
+    ax.grid(alpha=0.3)
+    return TimelineSheet(fig, ax)
+
+
 def plot_timeline(plan, path: str | Path) -> None:
     """Distance to the target over time for every vehicle (the paper's second figure)."""
-    sc = plan.scenario
-    fig, ax = plt.subplots(figsize=(9, 4.8), dpi=110)
+    finish_timeline(prepare_timeline(), plan, path)
+
+
+def finish_timeline(sheet: TimelineSheet, plan, path: str | Path) -> None:
+    """The plan's curves, arrival marks, title and legend on a prepared timeline, written as ``path``."""
+    sc, fig, ax = plan.scenario, sheet.fig, sheet.ax
     for vp in plan.vehicles:
         tr = vp.trajectory
         t = np.linspace(0, vp.arrival_time_s, 400)
@@ -256,18 +299,15 @@ def plot_timeline(plan, path: str | Path) -> None:
                     f"{b.arrival_time_s - a.arrival_time_s:.1f} s (asked {d:g})", ha="center", va="bottom", fontsize=8)
     else:
         ax.axvline(plan.mission_time_s, color="0.5", ls=":", lw=1)
-    ax.set_xlabel("time since release [s]")
-    ax.set_ylabel("straight-line distance to target [km]")
     ax.set_xlim(0, None)
     ax.set_ylim(0, None)
-    ax.grid(alpha=0.3)
     kind = "" if plan.arrival == "simultaneous" else f", {sc.mission.delay_mode} delays"
     if not sc.mission.wind.calm:
         kind += f", {sc.mission.wind.describe()}"
-    ax.set_title(f"{sc.mission.name}: distance to target over time (mission time {plan.mission_time_s:.1f} s{kind})",
+    # the mission's name on a line of its own: a long name and the wind no longer run off the picture
+    ax.set_title(f"{sc.mission.name}\ndistance to target over time (mission time {plan.mission_time_s:.1f} s{kind})",
                  fontsize=10)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
+    ax.legend(fontsize=8, ncols=1 + (len(plan.vehicles) - 1) // TIMELINE_LEGEND_ROWS)
     _save(fig, path)
 
 

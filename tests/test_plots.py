@@ -253,3 +253,80 @@ def test_a_painter_without_the_plans_scenario_draws_from_scratch(tmp_path, monke
             assert p.draw(plan, d) and p.wait()
         for f in ("map.png", "timeline.png"):
             assert (d / f).read_bytes() == (inline / f).read_bytes(), (k, f)
+
+
+def test_pictures_are_written_as_rgb_when_opaque_and_keep_their_pixels(tmp_path):
+    """plot._write_png: an opaque figure becomes an RGB PNG holding exactly the canvas's pixels (and the
+    project's Software tag and the figure's dpi); one with any transparent pixel keeps its alpha."""
+    import matplotlib.pyplot as plt
+    from PIL import Image
+
+    import gcs_planner.plot as plot
+
+    for transparent in (False, True):
+        fig, ax = plt.subplots(figsize=(3, 2), dpi=80)
+        ax.plot([0, 1], [0, 1], color="tab:red")
+        if transparent:
+            fig.patch.set_alpha(0.0)
+        fig.canvas.draw()
+        canvas = np.array(fig.canvas.buffer_rgba())
+        path = tmp_path / f"t{int(transparent)}.png"
+        plot._save(fig, path, drawn=True)
+        img = Image.open(path)
+        assert img.mode == ("RGBA" if transparent else "RGB")
+        assert np.array_equal(np.asarray(img), canvas if transparent else canvas[..., :3])
+        assert img.info["Software"] == "gcs-planner"
+        assert img.info["dpi"] == pytest.approx((80, 80), abs=0.01)
+
+
+def _timeline_figure(sketch, monkeypatch):
+    import gcs_planner.plot as plot
+
+    kept = {}
+    monkeypatch.setattr(plot, "_save", lambda fig, path, **kw: kept.setdefault("fig", fig))
+    plot.plot_timeline(sketch, "unused.png")
+    fig = kept["fig"]
+    fig.canvas.draw()
+    return fig
+
+
+def _inside(inner, outer) -> bool:
+    return (inner.x0 >= outer.x0 - 0.5 and inner.y0 >= outer.y0 - 0.5 and inner.x1 <= outer.x1 + 0.5
+            and inner.y1 <= outer.y1 + 0.5)
+
+
+@pytest.mark.parametrize("name", ["fig6", "sitl3seq"])
+def test_the_timeline_keeps_its_texts_inside_the_picture(name, monkeypatch):
+    """timeline.png has fixed margins: the two-line title (the mission's name above, sitl3seq's long name
+    and its delays included), both axis labels and every tick label lie inside the figure."""
+    from gcs_planner import load_scenario, painter
+    from gcs_planner.coordinate import plan_mission
+
+    sc = load_scenario(next(p for p in MISSIONS if p.stem == name))
+    fig = _timeline_figure(painter.Sketch.of(plan_mission(sc)), monkeypatch)
+    ax, renderer = fig.axes[0], fig.canvas.get_renderer()
+    assert ax.title.get_text().split("\n")[0] == sc.mission.name
+    # the axes' tight box holds every text drawn with it: title, axis labels, the tick labels in view
+    assert _inside(ax.title.get_window_extent(renderer), fig.bbox), ax.title.get_window_extent(renderer)
+    assert _inside(ax.get_tightbbox(renderer), fig.bbox), ax.get_tightbbox(renderer)
+
+
+def test_a_large_fleets_timeline_legend_takes_more_columns_and_stays_inside_the_axes(monkeypatch):
+    """More than TIMELINE_LEGEND_ROWS vehicles: the legend is set in columns and fits inside the axes
+    (one column of 24 entries ran past the figure's top)."""
+    import dataclasses
+
+    import gcs_planner.plot as plot
+    from gcs_planner import load_scenario, painter
+    from gcs_planner.coordinate import plan_mission
+
+    sketch = painter.Sketch.of(plan_mission(load_scenario(MISSIONS[0])))
+    many = dataclasses.replace(sketch, vehicles=(sketch.vehicles * 24)[:24])  # 24 curves
+    assert len(many.vehicles) == 24 > plot.TIMELINE_LEGEND_ROWS
+    fig = _timeline_figure(many, monkeypatch)
+    ax = fig.axes[0]
+    legend = ax.get_legend()
+    assert legend._ncols == 2 and len(legend.get_texts()) == 24
+    assert _inside(legend.get_window_extent(fig.canvas.get_renderer()), ax.bbox)
+    few = _timeline_figure(sketch, monkeypatch).axes[0].get_legend()
+    assert few._ncols == 1
