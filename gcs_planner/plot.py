@@ -26,7 +26,7 @@ def _save(fig, path, *, drawn: bool = False) -> None:
     plt.close(fig)
 
 
-PNG_COMPRESS_LEVEL = 1  # zlib level: half the time of savefig's default 6 for 3 % more bytes (docs/benchmarks.md)
+PNG_COMPRESS_LEVEL = 1  # zlib: half the encoding time of the default 6; files -4 % to +9 % (RGB at 1 vs RGBA at 6)
 
 
 def _write_png(fig, path) -> None:
