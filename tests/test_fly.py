@@ -218,3 +218,65 @@ def test_clock_line_is_not_tilted_by_late_messages():
     assert rate == pytest.approx(20.0, rel=0.01) and reading == pytest.approx(7.0, abs=0.1)
     ls = np.polyfit(h, v, 1)
     assert abs(ls[1] - 7.0) > 0.5  # what the least-squares fit gets wrong
+
+
+def test_a_clock_that_lagged_through_half_the_window_is_not_steady():
+    """A simulated clock (rate 20, reading 7) 0.3 host seconds behind through the first half of a 3 s
+    window, caught up in the second (the closed-loop test's model aircraft while `fly` starts up): the
+    window's line is tilted and its reading 12 s off, so steady_line says it was not steady; a window on
+    the caught-up clock, and steady clocks at other rates with delays and a stall, are steady and exact."""
+    from gcs_planner.mavlink.follow import clock_line, steady_line
+
+    rng = np.random.default_rng(1)
+    h = np.sort(1.5 + rng.uniform(0.0, 3.0, 300))
+    lag = np.where(h < 3.0, 0.3, 0.0)
+    v = 20.0 * (h - lag - rng.exponential(0.003, 300)) + 7.0
+    rate, reading = clock_line(h, v, nominal=20.0)
+    assert abs(reading - 7.0) > 5.0 and abs(rate - 20.0) > 2.0  # what one window's line gets wrong
+    assert steady_line(h, v, nominal=20.0)[2] is False
+    later = h + 3.0
+    ok = steady_line(later, 20.0 * (later - rng.exponential(0.003, 300)) + 7.0, nominal=20.0)
+    assert ok[2] and ok[0] == pytest.approx(20.0, rel=0.002) and ok[1] == pytest.approx(7.0, abs=0.1)
+    for true_rate, nominal in ((4.3, 5.0), (1.0, 1.0), (21.0, 20.0)):
+        delay = rng.exponential(0.004, 300)
+        delay[100:130] += np.linspace(0.3, 0.01, 30)  # a stall while the host reads, then the backlog
+        v = true_rate * (h - delay) + 3.0
+        rate, reading, steady = steady_line(h, v, nominal=nominal)
+        assert steady, true_rate
+        assert rate == pytest.approx(true_rate, rel=0.01) and reading == pytest.approx(3.0, abs=0.05 * true_rate)
+
+
+@pytest.mark.parametrize("lagged", [False, True])
+def test_the_follower_measures_an_unsteady_clock_again(lagged, monkeypatch):
+    """VehicleFollower._time on a simulated clock (rate 20, reading 7 at fly's zero): when the clock lagged
+    0.3 host seconds through the first half of the first window, the follower measures it over a second
+    window and fixes the offset there (the first window alone put it 12 s off); a steady clock is fixed
+    after one window. Either way every later timestamp lands on the fleet clock."""
+    import threading
+
+    import gcs_planner.mavlink.follow as follow
+    from gcs_planner.mavlink.follow import FleetClock, VehicleFollow, VehicleFollower
+    from gcs_planner.scenario import load_scenario
+
+    from .conftest import MISSIONS
+
+    now = [100.0]
+    monkeypatch.setattr(follow.time, "monotonic", lambda: now[0])
+    clock = FleetClock(time_factor=20.0)
+    _, tr, _, _ = _recorded()
+    sc = load_scenario(MISSIONS[0])
+    st = VehicleFollow(vid="a", url="udpout:127.0.0.1:1", track=tr)
+    f = VehicleFollower(st, clock, sc, sc.mission.atmosphere, sysid=None, signing_key=None, heartbeat_s=2.0,
+                        restore=False, stop=threading.Event(), planned_wind_xy=np.zeros(2))
+    rng = np.random.default_rng(5)
+    first_rx = 0.2
+    mapped = []
+    for h in np.arange(first_rx, 14.0, 0.01):
+        now[0] = 100.0 + h
+        lag = 0.3 if lagged and first_rx + 1.0 < h < first_rx + 2.5 else 0.0
+        tv = 20.0 * (h - lag - rng.exponential(0.002)) + 7.0
+        mapped.append((h, f._time(int(round(tv * 1000)))))
+    assert f.window is None and st.clock_windows == (2 if lagged else 1)
+    assert f.offset == pytest.approx(-7.0, abs=0.15)
+    late = [t - 20.0 * h for h, t in mapped if h > 10.0]
+    assert max(abs(e) for e in late) < 0.3  # the message delays alone (2 ms mean, x 20)

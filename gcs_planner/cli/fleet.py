@@ -567,6 +567,7 @@ def _fly_vehicle_record(st, start: float | None, sc) -> dict:
            "refusals": st.refusals, "link_lost": st.link_lost, "telemetry_samples": st.samples,
            "window_eas_mps": [round(x, 3) for x in st.window_eas] if st.window_eas else None,
            "clock_rate": None if st.clock_rate is None else round(st.clock_rate, 4),
+           "clock_windows": st.clock_windows,
            "airspeed_lag_s": st.airspeed_lag_s,
            "wind_estimate": st.wind.describe(sc.frame) if st.wind else None}
     if st.arrival_t is not None and start is not None:

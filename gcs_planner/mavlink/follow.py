@@ -45,6 +45,8 @@ ACK_TIMEOUT_S = 1.5  # host seconds
 # offset is fixed after them, so that the vehicle's times run on its own clock (VehicleFollower._time)
 OFFSET_SETTLE_S = 1.0  # host seconds after the first message before the clock is measured ...
 OFFSET_WINDOW_S = 3.0  # ... over this long
+OFFSET_AGREE_S = 0.02  # host seconds: the lines of a window's two halves meet this close (steady_line) ...
+OFFSET_WINDOWS = 4  # ... or the clock is measured again over the next window, this many at most
 RELEASE_LATERAL_M = 500.0
 
 
@@ -86,6 +88,30 @@ def clock_line(host: np.ndarray, vehicle: np.ndarray, nominal: float | None = No
         rate = float(nominal) if nominal is not None else 0.0
         reading = float(np.max(v - rate * h))
     return rate, reading
+
+
+def steady_line(host: np.ndarray, vehicle: np.ndarray, nominal: float | None = None,
+                agree_s: float = OFFSET_AGREE_S) -> tuple[float, float, bool]:
+    """``clock_line`` of a window of timestamps, and whether the clock ran steadily through it: the lines of
+    the window's two halves (split at its middle host time) meet there within ``agree_s`` host seconds
+    (times the rate) and their rates are within 10 % of each other.
+
+    A clock that lagged through one half and caught up in the other (a simulator short of CPU while `fly`
+    starts up) is not steady: the hull edge over the window's mean then joins a lagging point to a
+    caught-up one, and its slope, extrapolated to the fleet clock's zero, put the reading seconds off (the
+    closed-loop test's model aircraft at --time-factor 20: a 0.3 s lag in the first half gave rate 24 and a
+    reading 12 s early, one aircraft commanded at full speed and 6.5 s late). A steady clock at any rate,
+    a simulator's own included, passes."""
+    h, v = np.asarray(host, float), np.asarray(vehicle, float)
+    rate, reading = clock_line(h, v, nominal)
+    mid = 0.5 * (float(h.min()) + float(h.max()))
+    first = h < mid
+    if first.sum() < 5 or (~first).sum() < 5:
+        return rate, reading, True  # too few timestamps to tell
+    r1, c1 = clock_line(h[first], v[first], nominal)
+    r2, c2 = clock_line(h[~first], v[~first], nominal)
+    steady = abs((r1 - r2) * mid + c1 - c2) <= agree_s * abs(rate) and abs(r1 - r2) <= 0.1 * abs(rate)
+    return rate, reading, steady
 
 
 class FleetClock:
@@ -145,6 +171,7 @@ class VehicleFollow:
     window_eas: tuple[float, float] | None = None
     wind: WindEstimate | None = None
     clock_rate: float | None = None  # vehicle clock seconds per host second, measured
+    clock_windows: int = 1  # OFFSET_WINDOW_S windows the clock was measured over (more: it was not steady)
 
 
 class VehicleFollower(threading.Thread):
@@ -169,7 +196,7 @@ class VehicleFollower(threading.Thread):
         st.window_eas = (self.cmdr.lo_eas, self.cmdr.hi_eas)
         self.offset: float | None = None  # fleet clock - vehicle clock (smallest seen in OFFSET_WINDOW_S)
         self.first_rx: tuple[float, float] | None = None  # (host monotonic s, vehicle s) of the first timestamp
-        self.window: list | None = []  # (host, vehicle) timestamps of the first OFFSET_WINDOW_S; None once fixed
+        self.window: list | None = []  # (host, vehicle) timestamps of the window being measured; None once fixed
         self.prev_rel: tuple[float, float] | None = None
         self.prev_tgt: tuple[float, float] | None = None
         self.tas: float | None = None
@@ -276,8 +303,10 @@ class VehicleFollower(threading.Thread):
 
         That reading comes from OFFSET_WINDOW_S host seconds of timestamps, starting OFFSET_SETTLE_S after
         the first: the clock's line (rate in vehicle seconds per host second, reading) is ``clock_line``'s
-        upper envelope of them. Until the window is over, the smallest (fleet clock - vehicle clock) seen
-        stands in. After it the offset is fixed: a vehicle whose clock runs at another rate
+        upper envelope of them. A window whose clock was not steady (``steady_line``: its two halves
+        disagree) is measured again over the next one, on new timestamps, up to OFFSET_WINDOWS; the last
+        is taken as it is. Until then, the smallest (fleet clock - vehicle clock) seen stands in. After it
+        the offset is fixed: a vehicle whose clock runs at another rate
         than ``--time-factor`` (a simulator slower than its speed-up; every SITL instance keeps its own
         clock) keeps its own clock, on which its flight is consistent; the rate is recorded."""
         tv = boot_ms / 1000.0
@@ -290,7 +319,7 @@ class VehicleFollower(threading.Thread):
             off = self.clock.now() - tv
             if self.offset is None or off < self.offset:
                 self.offset = off
-            if host - self.first_rx[0] > OFFSET_SETTLE_S + OFFSET_WINDOW_S:
+            if host - self.first_rx[0] > OFFSET_SETTLE_S + self.st.clock_windows * OFFSET_WINDOW_S:
                 self._fix_offset()
         if host - self.first_rx[0] > 1.0:
             self.st.clock_rate = (tv - self.first_rx[1]) / (host - self.first_rx[0])
@@ -298,11 +327,16 @@ class VehicleFollower(threading.Thread):
 
     def _fix_offset(self) -> None:
         a = np.array(self.window)
-        self.window = None
-        h = a[:, 0] - self.clock.m0
+        h = a[:, 0] - self.clock.m0 if len(a) else a
         if len(a) < 5 or h[-1] - h[0] < 1.0:
+            self.window = None
             return  # too few timestamps for a rate: keep the smallest offset
-        rate, reading = clock_line(h, a[:, 1], nominal=self.clock.factor)
+        rate, reading, steady = steady_line(h, a[:, 1], nominal=self.clock.factor)
+        if not steady and self.st.clock_windows < OFFSET_WINDOWS:
+            self.st.clock_windows += 1  # measure again over the next window, on new timestamps only
+            self.window = []
+            return
+        self.window = None
         self.offset = -reading  # the vehicle clock's reading at the fleet clock's zero -> 0
 
     def _position(self, m) -> None:
