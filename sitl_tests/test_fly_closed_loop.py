@@ -2,16 +2,14 @@
 wind the plan does not know, released seconds early or late; the controller commands their airspeeds.
 
 The aircraft are the project's fixed-wing model (nothing real can be told to fly 20x faster than real
-time); the controller, `gcs-planner fly` in its own process, talks to them over real MAVLink bytes on
-UDP, with the vehicles' telemetry timestamps on the simulated clock (--time-factor 20).
+time); the controller talks to them over real MAVLink bytes on UDP, with the vehicles' telemetry
+timestamps on the simulated clock (--time-factor 20).
 """
 
 from __future__ import annotations
 
 import json
 import shutil
-import subprocess
-import sys
 import threading
 import time
 
@@ -30,8 +28,7 @@ from gcs_planner.wind import Wind, local_wind_vector
 from .conftest import ROOT, free_udp_port
 
 FACTOR = 20.0
-LEAD_S = 80.0  # nominal flight time from the start of the lead-in to the release point (4 s of host time:
-# fly, started as its own process once the vehicles fly, is connected before the first release)
+LEAD_S = 30.0  # nominal flight time from the start of the lead-in to the release point
 
 
 def _with_lead_in(plan_dir, out_dir, stagger_s: dict[str, float]):
@@ -69,12 +66,8 @@ def _fly(d, sc, wind: Wind, use_fly: bool, faults=None, extra=(), drop=None):
         if drop:
             threading.Timer(drop[1], lambda: fleet.endpoints[drop[0]].stop()).start()
         if use_fly:
-            # fly in its own process, as a ground station runs it: in this one it shared the interpreter
-            # with the simulated fleet, whose clock then lagged while fly started up (one aircraft measured
-            # 6.5 s late) and whose COMMAND_ACKs could miss fly's 1.5 s timeout
-            rc = subprocess.run([sys.executable, "-m", "gcs_planner", "fly", str(d), *links, "--time-factor",
-                                 str(FACTOR), "--start-time", f"{start_unix:.6f}", "--heartbeat-timeout", "2", "-q",
-                                 *extra], timeout=300).returncode
+            rc = main(["fly", str(d), *links, "--time-factor", str(FACTOR), "--start-time", f"{start_unix:.6f}",
+                       "--heartbeat-timeout", "2", "-q", *extra])
             doc = json.loads((d / "fly.json").read_text())
             # the mission page with the flown tracks beside the plan, one per vehicle that flew
             page = (d / "fly.html").read_text()
