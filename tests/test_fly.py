@@ -246,12 +246,14 @@ def test_a_clock_that_lagged_through_half_the_window_is_not_steady():
         assert rate == pytest.approx(true_rate, rel=0.01) and reading == pytest.approx(3.0, abs=0.05 * true_rate)
 
 
-@pytest.mark.parametrize("lagged", [False, True])
-def test_the_follower_measures_an_unsteady_clock_again(lagged, monkeypatch):
-    """VehicleFollower._time on a simulated clock (rate 20, reading 7 at fly's zero): when the clock lagged
-    0.3 host seconds through the first half of the first window, the follower measures it over a second
-    window and fixes the offset there (the first window alone put it 12 s off); a steady clock is fixed
-    after one window. Either way every later timestamp lands on the fleet clock."""
+@pytest.mark.parametrize("case", ["steady", "lagged_half", "lagged_window", "own_rate"])
+def test_the_follower_places_a_lagging_or_own_rate_clock(case, monkeypatch):
+    """VehicleFollower._time on a simulated clock, reading 7 at fly's zero, at --time-factor 20:
+    steady; 0.3 host seconds behind through the first half of its first window (that window's line was
+    12 s off: the clock is measured again over a second window); 1 host second behind through the whole
+    first window after on time before it (a steady line, 20 s low: the least delayed timestamp places it);
+    and a clock of its own rate (4.3 vehicle seconds per host second against --time-factor 5, as PX4 SIH
+    instances run), placed by its line. Every later timestamp lands where it belongs."""
     import threading
 
     import gcs_planner.mavlink.follow as follow
@@ -260,9 +262,10 @@ def test_the_follower_measures_an_unsteady_clock_again(lagged, monkeypatch):
 
     from .conftest import MISSIONS
 
+    factor, rate = (5.0, 4.3) if case == "own_rate" else (20.0, 20.0)
     now = [100.0]
     monkeypatch.setattr(follow.time, "monotonic", lambda: now[0])
-    clock = FleetClock(time_factor=20.0)
+    clock = FleetClock(time_factor=factor)
     _, tr, _, _ = _recorded()
     sc = load_scenario(MISSIONS[0])
     st = VehicleFollow(vid="a", url="udpout:127.0.0.1:1", track=tr)
@@ -270,13 +273,15 @@ def test_the_follower_measures_an_unsteady_clock_again(lagged, monkeypatch):
                         restore=False, stop=threading.Event(), planned_wind_xy=np.zeros(2))
     rng = np.random.default_rng(5)
     first_rx = 0.2
+    lag_of = {"steady": lambda h: 0.0, "own_rate": lambda h: 0.0,
+              "lagged_half": lambda h: 0.3 if first_rx + 1.0 < h < first_rx + 2.5 else 0.0,
+              "lagged_window": lambda h: 1.0 if first_rx + 1.0 < h < first_rx + 4.2 else 0.0}[case]
     mapped = []
     for h in np.arange(first_rx, 14.0, 0.01):
         now[0] = 100.0 + h
-        lag = 0.3 if lagged and first_rx + 1.0 < h < first_rx + 2.5 else 0.0
-        tv = 20.0 * (h - lag - rng.exponential(0.002)) + 7.0
+        tv = rate * (h - lag_of(h) - rng.exponential(0.002)) + 7.0
         mapped.append((h, f._time(int(round(tv * 1000)))))
-    assert f.window is None and st.clock_windows == (2 if lagged else 1)
+    assert f.window is None and st.clock_windows == (2 if case == "lagged_half" else 1)
     assert f.offset == pytest.approx(-7.0, abs=0.15)
-    late = [t - 20.0 * h for h, t in mapped if h > 10.0]
-    assert max(abs(e) for e in late) < 0.3  # the message delays alone (2 ms mean, x 20)
+    late = [t - rate * h for h, t in mapped if h > 10.0]  # the vehicle's own clock, from 0 at fly's zero
+    assert max(abs(e) for e in late) < 0.3  # the message delays alone (2 ms mean, x rate)

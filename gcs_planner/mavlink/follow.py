@@ -47,6 +47,7 @@ OFFSET_SETTLE_S = 1.0  # host seconds after the first message before the clock i
 OFFSET_WINDOW_S = 3.0  # ... over this long
 OFFSET_AGREE_S = 0.02  # host seconds: the lines of a window's two halves meet this close (steady_line) ...
 OFFSET_WINDOWS = 4  # ... or the clock is measured again over the next window, this many at most
+NOMINAL_RATE_TOL = 0.02  # a clock within this of --time-factor runs at it: placed by its least delayed timestamp
 RELEASE_LATERAL_M = 500.0
 
 
@@ -303,10 +304,12 @@ class VehicleFollower(threading.Thread):
 
         That reading comes from OFFSET_WINDOW_S host seconds of timestamps, starting OFFSET_SETTLE_S after
         the first: the clock's line (rate in vehicle seconds per host second, reading) is ``clock_line``'s
-        upper envelope of them. A window whose clock was not steady (``steady_line``: its two halves
-        disagree) is measured again over the next one, on new timestamps, up to OFFSET_WINDOWS; the last
-        is taken as it is. Until then, the smallest (fleet clock - vehicle clock) seen stands in. After it
-        the offset is fixed: a vehicle whose clock runs at another rate
+        upper envelope of them. Until then, the smallest (fleet clock - vehicle clock) seen stands in,
+        and it stays when the line's rate is within NOMINAL_RATE_TOL of --time-factor: such a clock is
+        placed by its least delayed timestamp, which a window that caught a simulator lagging throughout
+        cannot tilt or lower. A window whose clock was not steady (``steady_line``: its two halves
+        disagree) is measured again over the next one, on new timestamps, up to OFFSET_WINDOWS; after
+        that the smallest offset stays too. After it the offset is fixed: a vehicle whose clock runs at another rate
         than ``--time-factor`` (a simulator slower than its speed-up; every SITL instance keeps its own
         clock) keeps its own clock, on which its flight is consistent; the rate is recorded."""
         tv = boot_ms / 1000.0
@@ -332,12 +335,18 @@ class VehicleFollower(threading.Thread):
             self.window = None
             return  # too few timestamps for a rate: keep the smallest offset
         rate, reading, steady = steady_line(h, a[:, 1], nominal=self.clock.factor)
+        if abs(rate / self.clock.factor - 1.0) <= NOMINAL_RATE_TOL:
+            # it runs at --time-factor: the least delayed timestamp seen so far (the offset standing in)
+            # places it better than a line whose window may have caught the clock lagging throughout
+            self.window = None
+            return
         if not steady and self.st.clock_windows < OFFSET_WINDOWS:
             self.st.clock_windows += 1  # measure again over the next window, on new timestamps only
             self.window = []
             return
         self.window = None
-        self.offset = -reading  # the vehicle clock's reading at the fleet clock's zero -> 0
+        if steady:  # a clock of its own rate: its reading at the fleet clock's zero -> 0
+            self.offset = -reading
 
     def _position(self, m) -> None:
         st = self.st
