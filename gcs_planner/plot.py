@@ -54,9 +54,7 @@ def warm_up() -> None:
     ax.set_title("t", fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.canvas.draw()
-    _write_png(fig, io.BytesIO())
-    plt.close(fig)
+    _save(fig, io.BytesIO())
 
 
 def _km(a):

@@ -330,10 +330,10 @@ class VehicleFollower(threading.Thread):
 
     def _fix_offset(self) -> None:
         a = np.array(self.window)
-        h = a[:, 0] - self.clock.m0 if len(a) else a
-        if len(a) < 5 or h[-1] - h[0] < 1.0:
+        if len(a) < 5 or a[-1, 0] - a[0, 0] < 1.0:
             self.window = None
             return  # too few timestamps for a rate: keep the smallest offset
+        h = a[:, 0] - self.clock.m0
         rate, reading, steady = steady_line(h, a[:, 1], nominal=self.clock.factor)
         if abs(rate / self.clock.factor - 1.0) <= NOMINAL_RATE_TOL:
             # it runs at --time-factor: the least delayed timestamp seen so far (the offset standing in)
