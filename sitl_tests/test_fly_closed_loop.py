@@ -26,6 +26,7 @@ from gcs_planner.sim.live import LiveFleet
 from gcs_planner.wind import Wind, local_wind_vector
 
 from .conftest import ROOT, free_udp_port
+from .fleet_process import FleetProcess
 
 FACTOR = 20.0
 LEAD_S = 30.0  # nominal flight time from the start of the lead-in to the release point
@@ -47,38 +48,27 @@ def _with_lead_in(plan_dir, out_dir, stagger_s: dict[str, float]):
     return sc
 
 
-def _fly(d, sc, wind: Wind, use_fly: bool, faults=None, extra=(), drop=None):
-    """Upload, start, and either run `fly` or just record; returns (fly exit code or None, arrivals, fly.json)."""
+def _fly(d, sc, wind: Wind, faults=None, extra=(), drop=None):
+    """Upload, start and run `fly` against the simulated fleet (in its own process); returns (exit code,
+    fly.json). ``drop`` = (vehicle, host seconds after the start): that vehicle's link goes silent then."""
     vids = [v.id for v in sc.vehicles]
     ports = {v: free_udp_port() for v in vids}
-    params = AutopilotParams(wind_mps=tuple(local_wind_vector(wind, sc.frame)))
-    fleet = LiveFleet(sc, ports, {v: 70 + k for k, v in enumerate(vids)}, time_factor=FACTOR, params=params,
-                      telemetry_hz=100.0, duration_s=900.0, airspeed_limits=(60.0, 140.0), faults=faults).start()
-    summary = json.loads((d / "summary.json").read_text())
     links = [f"--link={v}=udpout:127.0.0.1:{ports[v]}" for v in vids]
-    rc, doc = None, None
-    try:
+    with FleetProcess(d / "scenario.geojson", ports, {v: 70 + k for k, v in enumerate(vids)}, FACTOR,
+                      wind=(wind.from_deg, wind.speed_mps), telemetry_hz=100.0, duration_s=900.0,
+                      airspeed_limits=(60.0, 140.0), faults=faults) as fleet:
         assert main(["upload", str(d), *links, "-q"]) == 0
         assert main(["start", str(d), *links, "-q"]) == 0
-        while fleet.t0_unix is None:
-            time.sleep(0.01)
-        start_unix = fleet.t0_unix + LEAD_S / FACTOR
+        start_unix = fleet.wait_t0() + LEAD_S / FACTOR
         if drop:
-            threading.Timer(drop[1], lambda: fleet.endpoints[drop[0]].stop()).start()
-        if use_fly:
-            rc = main(["fly", str(d), *links, "--time-factor", str(FACTOR), "--start-time", f"{start_unix:.6f}",
-                       "--heartbeat-timeout", "2", "-q", *extra])
-            doc = json.loads((d / "fly.json").read_text())
-            # the mission page with the flown tracks beside the plan, one per vehicle that flew
-            page = (d / "fly.html").read_text()
-            data = json.loads(page.split('<script type="application/json" id="data">', 1)[1].split("</script>")[0])
-            assert set(data["flown"]) <= set(doc["vehicles"]) and data["flown"] and data["flown_label"] == "flown"
-        else:
-            end = summary["mission_time_s"] + LEAD_S + 20
-            while fleet.sim_t < end:
-                time.sleep(0.05)
-    finally:
-        fleet.stop()
+            threading.Timer(drop[1], fleet.drop, args=(drop[0],)).start()
+        rc = main(["fly", str(d), *links, "--time-factor", str(FACTOR), "--start-time", f"{start_unix:.6f}",
+                   "--heartbeat-timeout", "2", "-q", *extra])
+    doc = json.loads((d / "fly.json").read_text())
+    # the mission page with the flown tracks beside the plan, one per vehicle that flew
+    page = (d / "fly.html").read_text()
+    data = json.loads(page.split('<script type="application/json" id="data">', 1)[1].split("</script>")[0])
+    assert set(data["flown"]) <= set(doc["vehicles"]) and data["flown"] and data["flown_label"] == "flown"
     return rc, doc
 
 
@@ -112,7 +102,7 @@ def test_fly_brings_every_arrival_within_half_a_second(name, tmp_path):
     without = _model_arrivals(d, sc, wind, stagger)
     assert max(abs(e) for e in without.values()) > 3.0, without  # the wind and the staggered releases show
     restore = name == "fig11"
-    rc, doc = _fly(d, sc, wind, use_fly=True, extra=("--restore",) if restore else ())
+    rc, doc = _fly(d, sc, wind, extra=("--restore",) if restore else ())
     errs = {v: r["arrival_error_s"] for v, r in doc["vehicles"].items()}
     print(f"{name}: without fly {without}, with fly {errs}, measured separation {doc['measured_min_separation_m']}")
     assert rc == 0, doc
@@ -148,7 +138,7 @@ def test_refused_commands_and_a_dropped_link_are_reported_and_the_others_go_on(f
     wind, stagger = CASES["fig6"]
     d = tmp_path / "flown"
     sc = _with_lead_in(fig6_flown_dir, d, stagger)
-    rc, doc = _fly(d, sc, wind, use_fly=True, faults={"uav2": {"refuse_speed"}}, drop=("uav3", 6.0))
+    rc, doc = _fly(d, sc, wind, faults={"uav2": {"refuse_speed"}}, drop=("uav3", 6.0))
     r2, r3 = doc["vehicles"]["uav2"], doc["vehicles"]["uav3"]
     assert rc == 4 and not doc["ok"]
     assert r2["refusals"] >= 1 and "MAV_RESULT_FAILED (4)" in r2["error"], r2
