@@ -285,3 +285,66 @@ def test_the_follower_places_a_lagging_or_own_rate_clock(case, monkeypatch):
     assert f.offset == pytest.approx(-7.0, abs=0.15)
     late = [t - rate * h for h, t in mapped if h > 10.0]  # the vehicle's own clock, from 0 at fly's zero
     assert max(abs(e) for e in late) < 0.3  # the message delays alone (2 ms mean, x rate)
+
+
+@pytest.mark.parametrize("gap", [None, (-8.0, 1.0), (-3.0, 4.0)])
+def test_arrival_is_found_across_a_gap_in_the_telemetry(gap):
+    """A VehicleFollower fed the recorded SITL flight fix by fix finds the release and the arrival where the
+    harness measured them; also when the fixes of several seconds around the target line are missing (a
+    starved ground station or a lossy link: PX4 SITL in CI once crossed all three targets unseen, and fly
+    waited for them until its timeout). The crossing is then interpolated across the gap."""
+    import dataclasses
+    import threading
+    from types import SimpleNamespace
+
+    from gcs_planner.geodesy import Atmosphere
+    from gcs_planner.mavlink.follow import FleetClock, VehicleFollow, VehicleFollower
+
+    rec, tr, t, xy = _recorded()
+    tr = dataclasses.replace(tr, release_angle=float(tr.course[0]))
+    frame = LocalFrame.around(np.asarray(rec["path"]["geometry"]["coordinates"], float))
+    smp = np.asarray(rec["samples"], float)
+    t_rel, t_arr = rec["measured"]["release_t"], rec["measured"]["arrival_t"]
+    keep = np.ones(len(t), bool) if gap is None else ~((t > t_arr + gap[0]) & (t < t_arr + gap[1]))
+    st = VehicleFollow(vid="a", url="udpout:127.0.0.1:1", track=tr)
+    f = VehicleFollower(st, FleetClock(), SimpleNamespace(frame=frame), Atmosphere(), sysid=None,
+                        signing_key=None, heartbeat_s=2.0, restore=False, stop=threading.Event(),
+                        planned_wind_xy=np.zeros(2))
+    f._time = lambda boot_ms: boot_ms / 1000.0  # the recorded times are the fleet clock's
+    f._control = lambda *a: None  # what it would command is not the question here
+    v = np.gradient(xy, t, axis=0)
+    for k in np.flatnonzero(keep):
+        f._position(SimpleNamespace(time_boot_ms=int(round(t[k] * 1000)), lat=smp[k, 1] * 1e7, lon=smp[k, 2] * 1e7,
+                                    vx=v[k, 1] * 100.0, vy=v[k, 0] * 100.0, hdg=65535))
+    assert st.release_t == pytest.approx(t_rel, abs=0.1)
+    assert st.status == "arrived" and st.arrival_t == pytest.approx(t_arr, abs=0.1 if gap is None else 0.3)
+
+
+def test_a_vehicle_past_its_target_line_far_from_the_target_is_missed_not_followed_on():
+    """An aircraft that leaves the track before the target and passes the target line 400 m to its side
+    is reported missed once it is at the end of its path and 150 m past the line; it is not commanded
+    after that (it could only be pushed on towards a time it can no longer make), and fly stops waiting."""
+    import threading
+    from types import SimpleNamespace
+
+    from gcs_planner.geodesy import Atmosphere
+    from gcs_planner.mavlink.follow import ARRIVAL_LATERAL_M, FleetClock, VehicleFollow, VehicleFollower
+
+    tr = _track(np.column_stack([np.linspace(0.0, 5000.0, 51), np.zeros(51)]), required_s=200.0)
+    flat = SimpleNamespace(to_xy=lambda lon, lat: (lon, lat))  # positions in metres, as lon/lat
+    st = VehicleFollow(vid="a", url="udpout:127.0.0.1:1", track=tr)
+    f = VehicleFollower(st, FleetClock(), SimpleNamespace(frame=flat), Atmosphere(), sysid=None, signing_key=None,
+                        heartbeat_s=2.0, restore=False, stop=threading.Event(), planned_wind_xy=np.zeros(2))
+    f._time = lambda boot_ms: boot_ms / 1000.0
+    controlled = []
+    f._control = lambda t, xy: controlled.append(t)
+    for t in np.arange(0.0, 260.0, 0.1):
+        x = -100.0 + 25.0 * t
+        y = float(np.clip((x - 4000.0) / 600.0, 0.0, 1.0)) * 400.0  # off to the side from 4 km on
+        f._position(SimpleNamespace(time_boot_ms=int(round(t * 1000)), lat=y * 1e7, lon=x * 1e7, vx=0, vy=2500,
+                                    hdg=65535))
+    assert st.release_t == pytest.approx(4.0, abs=0.05) and st.arrival_t is None
+    assert st.status == "missed" and "crossed its target line 400 m from the target" in st.error
+    assert f"within {ARRIVAL_LATERAL_M:g} m" in st.error
+    # the end of the path is 5 km (t = 204 s); missed 150 m past the line, at t = 210 s, then left alone
+    assert max(controlled) == pytest.approx(210.0, abs=0.15)

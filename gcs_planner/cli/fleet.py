@@ -521,7 +521,7 @@ def _fly_watch(args, out, sc, states: dict, clock, timeout: float, min_pred: lis
     while True:
         time.sleep(0.05)
         now = clock.now()
-        done = all((st.status == "arrived" and not st.restore_pending) or st.status == "failed"
+        done = all((st.status == "arrived" and not st.restore_pending) or st.status in ("failed", "missed")
                    or (st.status == "lost" and st.link_lost) for st in states.values())
         if done or now - t_begin > timeout:
             return
@@ -591,6 +591,8 @@ def _fly_report(args, d: Path, sc, states: dict, clock, interrupted: bool, min_p
                 missed.append(f"{vid} {rec['arrival_error_s']:+.2f} s")
         elif st.status in ("lost", "failed"):
             lost.append(f"{vid}: {st.error or st.status}")
+        elif st.status == "missed":
+            missed.append(f"{vid} missed its target: {st.error}")
         else:
             missed.append(f"{vid} did not arrive")
     sep, sep_pair, sep_t = measured_separation(

@@ -200,6 +200,7 @@ class VehicleFollower(threading.Thread):
         self.window: list | None = []  # (host, vehicle) timestamps of the window being measured; None once fixed
         self.prev_rel: tuple[float, float] | None = None
         self.prev_tgt: tuple[float, float] | None = None
+        self.line_lateral: float | None = None  # distance from the target where the target line was last crossed
         self.tas: float | None = None
         self.heading: float | None = None
         self.pending: dict | None = None
@@ -252,7 +253,7 @@ class VehicleFollower(threading.Thread):
                 if st.status == "lost":
                     st.status = "released" if st.release_t is not None else "waiting"
                 self._handle(m)
-            if time.monotonic() - last_rx > self.hb_s and st.status not in ("lost", "arrived"):
+            if time.monotonic() - last_rx > self.hb_s and st.status not in ("lost", "arrived", "missed"):
                 st.status = "lost"
                 st.link_lost += 1
                 st.error = f"no message for {self.hb_s:g} s"
@@ -376,15 +377,27 @@ class VehicleFollower(threading.Thread):
         st.xy, st.t = xy, t
         if not st.flown or t - st.flown[-1][0] >= 0.25:
             st.flown.append((t, float(xy[0]), float(xy[1])))
-        # arrival: the target line, near the end of the path
-        if st.release_t is not None and st.arrival_t is None and st.s >= tr.length_m - ARRIVAL_PROGRESS_M:
+        # arrival: the target line crossed, the fix after it near the end of the path. The fix before it is
+        # whichever came last, however far back: a starved ground station or a lossy link can leave seconds
+        # between fixes, and one from before the last ARRIVAL_PROGRESS_M must still count (PX4 SITL, CI)
+        if st.release_t is not None and st.arrival_t is None:
             tg = line_coords(xy, tr.target_xy, tr.target_angle)
-            st.arrival_t = _crossing(self.prev_tgt, t, tg, ARRIVAL_LATERAL_M)
+            if self.prev_tgt is not None and self.prev_tgt[1] < 0 <= tg[0]:
+                self.line_lateral = abs(tg[1])  # crossed the target line (anywhere): this far from the target
+            if st.s >= tr.length_m - ARRIVAL_PROGRESS_M:
+                st.arrival_t = _crossing(self.prev_tgt, t, tg, ARRIVAL_LATERAL_M)
             if st.arrival_t is not None:
                 st.status = "arrived"
                 st.restore_pending = self.restore
+            elif st.s >= tr.length_m - 1.0 and tg[0] > ARRIVAL_PROGRESS_M:
+                # at the end of its path and well past the target line, never across it near the target:
+                # it missed (commanding it on towards a time it can no longer make would only push it on)
+                st.status = "missed"
+                st.error = ("passed the end of its path without crossing its target line" if self.line_lateral is None
+                            else f"crossed its target line {self.line_lateral:.0f} m from the target (an arrival "
+                                 f"counts within {ARRIVAL_LATERAL_M:g} m)")
             self.prev_tgt = (t, tg[0])
-        if st.arrival_t is None:
+        if st.arrival_t is None and st.status != "missed":
             self._control(t, xy)
         elif st.restore_pending and self.pending is None and t - self.cmdr.last_t >= self.cmdr.min_interval_s:
             st.restore_pending = False  # once, and no sooner than the command interval allows
@@ -453,7 +466,7 @@ def predicted_min_separation(states: dict[str, VehicleFollow], dsafe: float, hor
     planned path at its current ground speed (vehicles sharing a target point exempt near it)."""
     fut = {}
     for vid, st in states.items():
-        if st.xy is None or st.status in ("arrived", "failed"):
+        if st.xy is None or st.status in ("arrived", "missed", "failed"):
             continue
         tr = st.track
         taus = np.arange(0.0, horizon_s + 1e-9, dt)
