@@ -205,6 +205,24 @@ SITL_GCS_STREAMS = {"POSITION_TARGET_LOCAL_NED": 85, "LOCAL_POSITION_NED": 32, "
                     "RC_CHANNELS": 65, "OPTICAL_FLOW_RAD": 106}
 
 
+# what its onboard link (14580 + N) streams unasked, above a few Hz: at 4x about 1,600 messages a second per
+# vehicle, which kept the harness's recorders (three in the test process) busy on a core that `fly` and the
+# simulators needed (measured; `fly` then saw seconds without a position fix and half its ACKs late)
+SITL_ONBOARD_STREAMS = {"ATTITUDE": 30, "HIGHRES_IMU": 105, "ATTITUDE_QUATERNION": 31, "LOCAL_POSITION_NED": 32,
+                        "ODOMETRY": 331, "ALTITUDE": 141, "DISTANCE_SENSOR": 132, "ATTITUDE_TARGET": 83,
+                        "NAV_CONTROLLER_OUTPUT": 62, "POSITION_TARGET_LOCAL_NED": 85, "ESTIMATOR_STATUS": 230,
+                        "VIBRATION": 241, "SCALED_IMU": 26, "SERVO_OUTPUT_RAW": 36, "ACTUATOR_CONTROL_TARGET": 140,
+                        "EXTENDED_SYS_STATE": 245, "GPS_RAW_INT": 24, "SYS_STATUS": 1, "BATTERY_STATUS": 147}
+
+
+def stream_intervals(sysid: int, hz: dict[int, float]):
+    """MAV_CMD_SET_MESSAGE_INTERVAL commands: message id -> rate on the vehicle clock (0: off)."""
+    from pymavlink.dialects.v20 import common as mav
+
+    return [mav.MAVLink_command_long_message(sysid, 1, 511, 0, mid, 1e6 / r if r > 0 else -1, 0, 0, 0, 0, 0)
+            for mid, r in hz.items()]
+
+
 def quiet_streams(url: str, sysid: int, hz: float = 2.0) -> None:
     """Turn the SITL ground-station link's high-rate streams down to ``hz`` (on the vehicle clock).
     Sped up five times, they bring ~1,700 messages a second per vehicle; Python clients reading three

@@ -348,3 +348,39 @@ def test_a_vehicle_past_its_target_line_far_from_the_target_is_missed_not_follow
     assert f"within {ARRIVAL_LATERAL_M:g} m" in st.error
     # the end of the path is 5 km (t = 204 s); missed 150 m past the line, at t = 210 s, then left alone
     assert max(controlled) == pytest.approx(210.0, abs=0.15)
+
+
+def test_an_ack_after_the_timeout_answers_the_command_given_up_on():
+    """A COMMAND_ACK that comes after ACK_TIMEOUT_S is taken for the last command if that one had been given
+    up on ("no ACK") and nothing was sent since: marked late, its speed is what the vehicle flies (or a
+    refusal is counted). A stray ACK with no command waiting for one changes nothing."""
+    import threading
+    from types import SimpleNamespace
+
+    from gcs_planner.geodesy import Atmosphere
+    from gcs_planner.mavlink.follow import FleetClock, VehicleFollow, VehicleFollower
+
+    tr = _track(np.column_stack([np.linspace(0.0, 5000.0, 51), np.zeros(51)]))
+
+    def follower():
+        st = VehicleFollow(vid="a", url="udpout:127.0.0.1:1", track=tr)
+        return st, VehicleFollower(st, FleetClock(), SimpleNamespace(frame=None), Atmosphere(), sysid=None,
+                                   signing_key=None, heartbeat_s=2.0, restore=False, stop=threading.Event(),
+                                   planned_wind_xy=np.zeros(2))
+
+    def ack(result):
+        return SimpleNamespace(get_type=lambda: "COMMAND_ACK", command=178, result=result)
+
+    st, f = follower()
+    st.commands.append({"t_s": 10.0, "eas_mps": 24.2, "tas_mps": 24.2, "result": "no ACK", "host_t": 0.0})
+    f._handle(ack(0))
+    assert st.commands[-1]["result"] == "MAV_RESULT_ACCEPTED" and st.commands[-1]["late"]
+    assert st.cmd_eas == 24.2 and f.cmdr.last_eas == 24.2 and st.refusals == 0
+    f._handle(ack(4))  # a second ACK: the command is answered already
+    assert st.commands[-1]["result"] == "MAV_RESULT_ACCEPTED" and st.refusals == 0
+
+    st, f = follower()
+    st.commands.append({"t_s": 10.0, "eas_mps": 24.2, "tas_mps": 24.2, "result": "no ACK", "host_t": 0.0})
+    f._handle(ack(4))
+    assert st.commands[-1]["result"] == "MAV_RESULT_FAILED" and st.refusals == 1 and st.cmd_eas is None
+    assert "refused" in st.error

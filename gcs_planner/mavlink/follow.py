@@ -40,7 +40,7 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 STREAMS_HZ = {33: 10.0, 74: 4.0, 168: 1.0, 231: 1.0}  # GLOBAL_POSITION_INT, VFR_HUD, WIND (ArduPilot), WIND_COV (PX4)
 AIRSPEED_PARAMS = {"AIRSPEED_MIN": "lo", "AIRSPEED_MAX": "hi", "ARSPD_FBW_MIN": "lo", "ARSPD_FBW_MAX": "hi",
                    "FW_AIRSPD_MIN": "lo", "FW_AIRSPD_MAX": "hi"}  # ArduPlane's (new, old names) and PX4's
-ACK_TIMEOUT_S = 1.5  # host seconds
+ACK_TIMEOUT_S = 1.5  # host seconds; an ACK after it is still taken for the last command
 # host seconds of a vehicle's first timestamps from which its clock's rate and offset are measured; the
 # offset is fixed after them, so that the vehicle's times run on its own clock (VehicleFollower._time)
 OFFSET_SETTLE_S = 1.0  # host seconds after the first message before the clock is measured ...
@@ -277,6 +277,19 @@ class VehicleFollower(threading.Thread):
             w = wind_from_ned(float(m.wind_x), float(m.wind_y))
             if w is not None:
                 st.wind.from_wind_message(wind_xy_from_message(*w, self.sc.frame))
+        elif t == "COMMAND_ACK" and int(m.command) == MAV_CMD_DO_CHANGE_SPEED and self.pending is None:
+            # an ACK after ACK_TIMEOUT_S (a busy link or ground station): it answers the last command, if that
+            # one was given up on and nothing has been sent since; the vehicle flies that speed
+            last = st.commands[-1] if st.commands else None
+            if last is not None and last["result"] == "no ACK":
+                code = int(m.result)
+                last["result"], last["result_code"], last["late"] = result_text(code), code, True
+                if code == 0:
+                    st.cmd_eas = last["eas_mps"]
+                    self.cmdr.last_eas = last["eas_mps"]
+                else:
+                    st.refusals += 1
+                    st.error = f"DO_CHANGE_SPEED {last['eas_mps']:.2f} m/s refused: {result_text(code)} ({code})"
         elif t == "COMMAND_ACK" and int(m.command) == MAV_CMD_DO_CHANGE_SPEED and self.pending is not None:
             code = int(m.result)
             self.pending["result"] = result_text(code)
