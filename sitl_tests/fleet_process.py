@@ -7,7 +7,8 @@ on their own interpreter; the test talks to the child over a pipe:
 
 - the child prints ``ready`` once every endpoint listens, then ``t0 UNIX`` when every vehicle has been
   started (the host time at simulated time 0);
-- the parent writes ``drop VEHICLE`` to silence that vehicle's link, and closes stdin to stop the fleet.
+- the parent writes ``go UNIX`` (with ``hold``: when to begin the flight, see LiveFleet) and ``drop
+  VEHICLE`` to silence that vehicle's link, and closes stdin to stop the fleet.
 
 Run as ``python -m sitl_tests.fleet_process CONFIG_JSON``.
 """
@@ -29,8 +30,9 @@ class FleetProcess:
 
     def __init__(self, scenario: Path, ports: dict[str, int], sysids: dict[str, int], time_factor: float,
                  wind: tuple[float, float] = (0.0, 0.0), telemetry_hz: float = 50.0, duration_s: float = 600.0,
-                 airspeed_limits: tuple[float, float] | None = None, faults: dict[str, set] | None = None) -> None:
-        cfg = {"scenario": str(scenario), "ports": ports, "sysids": sysids, "time_factor": time_factor,
+                 airspeed_limits: tuple[float, float] | None = None, faults: dict[str, set] | None = None,
+                 hold: bool = False) -> None:
+        cfg = {"hold": hold, "scenario": str(scenario), "ports": ports, "sysids": sysids, "time_factor": time_factor,
                "wind": list(wind), "telemetry_hz": telemetry_hz, "duration_s": duration_s,
                "airspeed_limits": list(airspeed_limits) if airspeed_limits else None,
                "faults": {v: sorted(f) for v, f in (faults or {}).items()}}
@@ -61,7 +63,13 @@ class FleetProcess:
         return self.t0_unix
 
     def drop(self, vid: str) -> None:
-        self.proc.stdin.write(f"drop {vid}\n")
+        self._say(f"drop {vid}")
+
+    def go(self, unix_s: float) -> None:
+        self._say(f"go {unix_s:.6f}")
+
+    def _say(self, line: str) -> None:
+        self.proc.stdin.write(line + "\n")
         self.proc.stdin.flush()
 
     def stop(self) -> None:
@@ -90,7 +98,7 @@ def _child(cfg: dict) -> None:
     limits = tuple(cfg["airspeed_limits"]) if cfg["airspeed_limits"] else None
     fleet = LiveFleet(sc, cfg["ports"], cfg["sysids"], time_factor=cfg["time_factor"], params=params,
                       telemetry_hz=cfg["telemetry_hz"], duration_s=cfg["duration_s"], airspeed_limits=limits,
-                      faults={v: set(f) for v, f in cfg["faults"].items()}).start()
+                      faults={v: set(f) for v, f in cfg["faults"].items()}, hold=cfg["hold"]).start()
 
     def report_t0() -> None:
         while fleet.t0_unix is None:
@@ -101,9 +109,11 @@ def _child(cfg: dict) -> None:
     print("ready", flush=True)
     try:
         for line in sys.stdin:
-            word, _, vid = line.strip().partition(" ")
+            word, _, arg = line.strip().partition(" ")
             if word == "drop":
-                fleet.endpoints[vid].stop()
+                fleet.endpoints[arg].stop()
+            elif word == "go":
+                fleet.go(float(arg))
     finally:
         fleet.stop()
 

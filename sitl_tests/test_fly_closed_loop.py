@@ -48,28 +48,42 @@ def _with_lead_in(plan_dir, out_dir, stagger_s: dict[str, float]):
     return sc
 
 
+GO_S = 5.0  # host seconds from launching `fly` to the fleet's first move: fly's start-up (1-3 s) and its clocks
+
+
 def _fly(d, sc, wind: Wind, faults=None, extra=(), drop=None):
-    """Upload, start and run `fly` against the simulated fleet (in its own process); returns (exit code,
-    fly.json). ``drop`` = (vehicle, host seconds after the start): that vehicle's link goes silent then."""
+    """Upload and start the simulated fleet (its own process), launch `fly` (its own process, as an operator
+    runs it), and let the fleet fly GO_S later, so that fly is connected and has measured the clocks before
+    the lead-in begins. Returns (fly's exit code, fly.json). ``drop`` = (vehicle, host seconds after the
+    fleet's first move): that vehicle's link goes silent then."""
+    import subprocess
+    import sys
+
     vids = [v.id for v in sc.vehicles]
     ports = {v: free_udp_port() for v in vids}
     links = [f"--link={v}=udpout:127.0.0.1:{ports[v]}" for v in vids]
     with FleetProcess(d / "scenario.geojson", ports, {v: 70 + k for k, v in enumerate(vids)}, FACTOR,
                       wind=(wind.from_deg, wind.speed_mps), telemetry_hz=100.0, duration_s=900.0,
-                      airspeed_limits=(60.0, 140.0), faults=faults) as fleet:
+                      airspeed_limits=(60.0, 140.0), faults=faults, hold=True) as fleet:
         assert main(["upload", str(d), *links, "-q"]) == 0
-        assert main(["start", str(d), *links, "-q"]) == 0
-        start_unix = fleet.wait_t0() + LEAD_S / FACTOR
+        assert main(["start", str(d), *links, "-q"]) == 0  # every vehicle started: they hold until "go"
+        go = time.time() + GO_S
+        start_unix = go + LEAD_S / FACTOR
+        p = subprocess.Popen([sys.executable, "-m", "gcs_planner", "fly", str(d), *links, "--time-factor", str(FACTOR),
+                              "--start-time", f"{start_unix:.6f}", "--heartbeat-timeout", "2", "-q", *extra],
+                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        fleet.go(go)
         if drop:
-            threading.Timer(drop[1], fleet.drop, args=(drop[0],)).start()
-        rc = main(["fly", str(d), *links, "--time-factor", str(FACTOR), "--start-time", f"{start_unix:.6f}",
-                   "--heartbeat-timeout", "2", "-q", *extra])
+            threading.Timer(go - time.time() + drop[1], fleet.drop, args=(drop[0],)).start()
+        out, err = p.communicate(timeout=300)
+        print(err, file=sys.stderr)
+        assert fleet.wait_t0() == pytest.approx(go, abs=0.05)  # the fleet began when fly was told it would
     doc = json.loads((d / "fly.json").read_text())
     # the mission page with the flown tracks beside the plan, one per vehicle that flew
     page = (d / "fly.html").read_text()
     data = json.loads(page.split('<script type="application/json" id="data">', 1)[1].split("</script>")[0])
     assert set(data["flown"]) <= set(doc["vehicles"]) and data["flown"] and data["flown_label"] == "flown"
-    return rc, doc
+    return p.returncode, doc
 
 
 def _model_arrivals(d, sc, wind, stagger):

@@ -384,3 +384,57 @@ def test_an_ack_after_the_timeout_answers_the_command_given_up_on():
     f._handle(ack(4))
     assert st.commands[-1]["result"] == "MAV_RESULT_FAILED" and st.refusals == 1 and st.cmd_eas is None
     assert "refused" in st.error
+
+
+def test_a_backlog_is_read_at_once_and_the_airspeed_decided_on_its_newest_fix():
+    """A link that fell behind (80 fixes and a COMMAND_ACK waiting): the follower reads all of it in one go,
+    in order, decides the airspeed once, on the newest fix, and takes the ACK for the command waiting for
+    it (read one message per pass, with a decision on every fix, the ACK came after its timeout)."""
+    import threading
+    from types import SimpleNamespace
+
+    from gcs_planner.geodesy import Atmosphere
+    from gcs_planner.mavlink.follow import FleetClock, VehicleFollow, VehicleFollower
+
+    tr = _track(np.column_stack([np.linspace(0.0, 5000.0, 51), np.zeros(51)]))
+    flat = SimpleNamespace(to_xy=lambda lon, lat: (lon, lat))
+    st = VehicleFollow(vid="a", url="udpout:127.0.0.1:1", track=tr)
+    stop = threading.Event()
+    f = VehicleFollower(st, FleetClock(), SimpleNamespace(frame=flat), Atmosphere(), sysid=None, signing_key=None,
+                        heartbeat_s=30.0, restore=False, stop=stop, planned_wind_xy=np.zeros(2))
+    f.ts, f.tc = 7, 1
+    f._time = lambda boot_ms: boot_ms / 1000.0
+
+    def msg(kind, **kw):
+        return SimpleNamespace(get_type=lambda: kind, get_srcSystem=lambda: 7, **kw)
+
+    queue = [msg("GLOBAL_POSITION_INT", time_boot_ms=int(t * 1000), lat=0, lon=int((-100 + 25 * t) * 1e7), vx=0,
+                 vy=2500, hdg=65535) for t in np.arange(0.0, 8.0, 0.1)]
+    queue.insert(40, msg("COMMAND_ACK", command=178, result=0))
+    reads = []
+
+    class Backlog:
+        def send(self, m):
+            pass
+
+        def recv(self, timeout):
+            reads.append("recv")
+            if not queue:
+                stop.set()
+                return None
+            return queue.pop(0)
+
+        def poll(self):
+            reads.append("poll")
+            return queue.pop(0) if queue else None
+
+    f.link = Backlog()
+    decided = []
+    f._control = lambda t, xy: decided.append(t)
+    f.pending = {"t_s": 0.0, "eas_mps": 24.0, "tas_mps": 24.0, "result": "sent", "host_t": 0.0}
+    st.commands.append(f.pending)
+    f._loop()
+    assert reads.count("recv") == 2  # the backlog in one batch, then the empty link
+    assert decided == [pytest.approx(7.9)] and st.release_t == pytest.approx(4.0, abs=0.05)
+    assert st.commands[0]["result"] == "MAV_RESULT_ACCEPTED" and "late" not in st.commands[0]
+    assert f.pending is None and st.cmd_eas == 24.0

@@ -49,6 +49,7 @@ OFFSET_AGREE_S = 0.02  # host seconds: the lines of a window's two halves meet t
 OFFSET_WINDOWS = 4  # ... or the clock is measured again over the next window, this many at most
 NOMINAL_RATE_TOL = 0.02  # a clock within this of --time-factor runs at it: placed by its least delayed timestamp
 RELEASE_LATERAL_M = 500.0
+MAX_BATCH = 500  # messages read at once from a link that has fallen behind (VehicleFollower._batch)
 
 
 def clock_line(host: np.ndarray, vehicle: np.ndarray, nominal: float | None = None,
@@ -247,12 +248,18 @@ class VehicleFollower(threading.Thread):
             if now >= next_hb:
                 self.link.send(gcs_hb)
                 next_hb = now + 1.0
-            m = self.link.recv(0.05)
-            if m is not None and m.get_srcSystem() == self.ts:
+            batch = self._batch()
+            ours = [m for m in batch if m.get_srcSystem() == self.ts]
+            if ours:
                 last_rx = time.monotonic()
                 if st.status == "lost":
                     st.status = "released" if st.release_t is not None else "waiting"
-                self._handle(m)
+            # every message in order, but the airspeed decided only on the newest fix of what was waiting: a
+            # ground station that fell behind (a busy host, a fleet's worth of links) catches up at once instead
+            # of deciding on stale fixes while COMMAND_ACKs wait behind them past their timeout
+            newest = max((k for k, m in enumerate(ours) if m.get_type() == "GLOBAL_POSITION_INT"), default=-1)
+            for k, m in enumerate(ours):
+                self._handle(m, decide=k == newest)
             if time.monotonic() - last_rx > self.hb_s and st.status not in ("lost", "arrived", "missed"):
                 st.status = "lost"
                 st.link_lost += 1
@@ -262,12 +269,23 @@ class VehicleFollower(threading.Thread):
                 self.pending = None
                 self.cmdr.last_eas = None  # send it again at the next chance
 
+    def _batch(self) -> list:
+        """The next message (waiting up to 50 ms for it) and every one already waiting behind it."""
+        m = self.link.recv(0.05)
+        batch = []
+        while m is not None:
+            batch.append(m)
+            if len(batch) >= MAX_BATCH:
+                break
+            m = self.link.poll()
+        return batch
+
     # ---------------------------------------------------------------- messages
-    def _handle(self, m) -> None:
+    def _handle(self, m, decide: bool = True) -> None:
         t = m.get_type()
         st = self.st
         if t == "GLOBAL_POSITION_INT":
-            self._position(m)
+            self._position(m, decide)
         elif t == "VFR_HUD":
             st.eas = float(m.airspeed)
             self.tas = self.air.eas_to_tas(float(m.airspeed), self.st.track.alt_amsl_m) if m.airspeed > 0 else None
@@ -362,7 +380,7 @@ class VehicleFollower(threading.Thread):
         if steady:  # a clock of its own rate: its reading at the fleet clock's zero -> 0
             self.offset = -reading
 
-    def _position(self, m) -> None:
+    def _position(self, m, decide: bool = True) -> None:
         st = self.st
         tr = st.track
         t = self._time(int(m.time_boot_ms))
@@ -411,7 +429,8 @@ class VehicleFollower(threading.Thread):
                                  f"counts within {ARRIVAL_LATERAL_M:g} m)")
             self.prev_tgt = (t, tg[0])
         if st.arrival_t is None and st.status != "missed":
-            self._control(t, xy)
+            if decide:
+                self._control(t, xy)
         elif st.restore_pending and self.pending is None and t - self.cmdr.last_t >= self.cmdr.min_interval_s:
             st.restore_pending = False  # once, and no sooner than the command interval allows
             self.cmdr.last_t = t

@@ -111,6 +111,10 @@ class Link:
     def recv(self, timeout: float) -> object | None:
         return self.conn.recv_match(blocking=True, timeout=max(timeout, 0.001))
 
+    def poll(self) -> object | None:
+        """A message already received, or None at once."""
+        return self.conn.recv_match(blocking=False)
+
     def heartbeat(self, timeout_s: float, sysid: int | None = None) -> object:
         """Wait for a vehicle heartbeat (not a GCS's); returns the message."""
         end = time.monotonic() + timeout_s

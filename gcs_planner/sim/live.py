@@ -23,10 +23,15 @@ from .model import AutopilotParams
 class LiveFleet:
     def __init__(self, sc: Scenario, ports: dict[str, int], sysids: dict[str, int], time_factor: float = 40.0,
                  params: AutopilotParams | None = None, telemetry_hz: float = 50.0, duration_s: float = 600.0,
-                 airspeed_limits: tuple[float, float] | None = None, faults: dict[str, set] | None = None) -> None:
+                 airspeed_limits: tuple[float, float] | None = None, faults: dict[str, set] | None = None,
+                 hold: bool = False) -> None:
         """``params.wind_mps`` is the wind the aircraft really fly in (local frame); ``airspeed_limits``
         (EAS) are the vehicles' AIRSPEED_MIN/MAX, answered to parameter reads and enforced on
-        DO_CHANGE_SPEED commands, which set the airspeed of the rest of the mission."""
+        DO_CHANGE_SPEED commands, which set the airspeed of the rest of the mission.
+
+        ``hold``: once every vehicle has been started, wait at the missions' first position until
+        ``go(unix_s)`` says when to fly; the vehicles' clocks run from ``start()`` on, as an autopilot's
+        does from its boot (without it they read 0 until the flight begins, then the flight's time)."""
         self.sc = sc
         self.factor = time_factor
         self.params = params or AutopilotParams()
@@ -35,10 +40,15 @@ class LiveFleet:
         self.vids: list[str] = []
         self.sim_t = 0.0
         self.t0_unix: float | None = None
+        self.hold = hold
+        self._go_unix: float | None = None
+        self._go = threading.Event()
+        self._boot: float | None = None  # host monotonic s at start() (hold: the vehicle clocks' zero)
+        self._pre_s: float | None = None  # hold: simulated seconds from start() to the flight's begin
         self.lock = threading.Lock()
         self.endpoints = {
             vid: VehicleEndpoint(f"udpin:127.0.0.1:{ports[vid]}", sysids[vid], position=self._pos_fn(vid),
-                                 telemetry_hz=telemetry_hz, time_fn=lambda: self.sim_t, armed=True,
+                                 telemetry_hz=telemetry_hz, time_fn=self._clock, armed=True,
                                  faults=(faults or {}).get(vid))
             for vid in ports}
         for vid, ep in self.endpoints.items():
@@ -76,7 +86,21 @@ class LiveFleet:
                 self.sim.spd[i, max(leg - 1, 0):] = eas  # the rest of the mission flies the commanded airspeed
         return on_speed
 
+    def _clock(self) -> float:
+        """The vehicles' clock (simulated seconds)."""
+        if not self.hold:
+            return self.sim_t
+        if self._pre_s is None:
+            return (time.monotonic() - self._boot) * self.factor if self._boot is not None else 0.0
+        return self._pre_s + self.sim_t
+
+    def go(self, unix_s: float) -> None:
+        """hold: begin the flight at host time ``unix_s`` (at once if that has passed)."""
+        self._go_unix = unix_s
+        self._go.set()
+
     def start(self) -> LiveFleet:
+        self._boot = time.monotonic()
         for ep in self.endpoints.values():
             ep.start()
         self._thread.start()
@@ -98,8 +122,18 @@ class LiveFleet:
         missions = {vid: ep.server.mission for vid, ep in self.endpoints.items()}
         with self.lock:
             self.sim, self.vids, _, _ = fleet_sim_for(self.sc, missions, self.params)
+        if self.hold:
+            while not self._go.wait(0.05):
+                if self._stop.is_set():
+                    return
+            while time.time() < self._go_unix - 0.002:
+                time.sleep(min(0.01, max(self._go_unix - time.time() - 0.001, 0.0)))
+            while time.time() < self._go_unix:
+                pass
         t0 = time.monotonic()
         self.t0_unix = time.time()  # host clock at simulated time 0
+        if self.hold:
+            self._pre_s = (t0 - self._boot) * self.factor
         dt = self.params.dt_s
         while not self._stop.is_set() and self.sim_t < self.duration:
             target = (time.monotonic() - t0) * self.factor
