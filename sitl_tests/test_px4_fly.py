@@ -1,4 +1,4 @@
-"""Issue 19: `gcs-planner fly` against three PX4 SITL instances (SIH airplane, 4x speed-up) brings a
+"""Issue 19: `gcs-planner fly` against three PX4 SITL instances (SIH airplane, 3x speed-up) brings a
 25 m/s plan made with ``--firmware px4`` to its targets on time and apart, although the releases are
 staggered and one aircraft is commanded 5 % too fast at its release (disturbances the plan does not know;
 SIH has no wind).
@@ -9,7 +9,10 @@ one host instant: fly's zero (fly.json ``clock.zero_unix_s``). `fly` and the har
 vehicle's clock at that instant on their own link (sitl_tests/px4_flight.py ``clock_epochs_at``).
 Read at different instants, clocks 0.15-0.3 apart in rate put one aircraft 1 s off (CI, 2026-12-15);
 at 5x the simulators were starved enough on a slow day for `fly` itself to miss by 1 s, at 4x two runs
-agreed within 0.04 s, every arrival within 0.25 s."""
+agreed within 0.04 s, every arrival within 0.25 s. On a slower day (2026-12-17) 4x failed two CI rehearsals
+of three (arrivals 0.56-2.3 s off; a quarter to most of the DO_CHANGE_SPEED commands never acknowledged,
+the instances' clocks 3.4-4.4x, unalike); at 3x one run had every command acknowledged and every arrival
+within 0.034 s."""
 
 from __future__ import annotations
 
@@ -19,10 +22,10 @@ import pytest
 
 from .conftest import ROOT
 from .px4 import requires_px4
-from .px4_flight import fly_with_controller, plan_near_px4_home
+from .px4_fly_process import fly_in_own_process
 
 pytestmark = requires_px4
-SPEEDUP = 4.0  # SIH lockstep speed-up (see the docstring)
+SPEEDUP = 3.0  # SIH lockstep speed-up (see the docstring)
 LEAD_M = 1500.0  # run-ins 1.5 km, the climb ending amid them: the shortest flight (bench/ flies 2.5 km)
 # each instance starts near its own run-in (px4_flight.own_start): 4.6 km to the release instead of 8.9 km
 # from SIH's one start point, which took 40-50 s more per test (the benches keep the common start)
@@ -32,10 +35,8 @@ PACED_S = 2.5  # releases vs the designed stagger, with the run-ins paced (measu
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
-    plan = plan_near_px4_home(ROOT / "missions" / "uav25.geojson", tmp_path_factory.mktemp("px4fly"), LEAD_M,
-                              center=True)
-    res, rc, fly = fly_with_controller(plan, use_fly=True, lead_m=LEAD_M, speedup=SPEEDUP, own_starts=True)
-    return plan, res, rc, fly
+    """The flight in a fresh interpreter (px4_fly_process.py says why), `fly` in one of its own."""
+    return fly_in_own_process(ROOT / "missions" / "uav25.geojson", tmp_path_factory.mktemp("px4fly"), LEAD_M, SPEEDUP)
 
 
 def test_fly_brings_the_px4_fleet_on_time(flown):
