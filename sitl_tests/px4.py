@@ -215,28 +215,20 @@ SITL_ONBOARD_STREAMS = {"ATTITUDE": 30, "HIGHRES_IMU": 105, "ATTITUDE_QUATERNION
                         "EXTENDED_SYS_STATE": 245, "GPS_RAW_INT": 24, "SYS_STATUS": 1, "BATTERY_STATUS": 147}
 
 
-def stream_intervals(sysid: int, hz: dict[int, float]):
-    """MAV_CMD_SET_MESSAGE_INTERVAL commands: message id -> rate on the vehicle clock (0: off)."""
-    from pymavlink.dialects.v20 import common as mav
-
-    return [mav.MAVLink_command_long_message(sysid, 1, 511, 0, mid, 1e6 / r if r > 0 else -1, 0, 0, 0, 0, 0)
-            for mid, r in hz.items()]
-
-
 def quiet_streams(url: str, sysid: int, hz: float = 2.0) -> None:
     """Turn the SITL ground-station link's high-rate streams down to ``hz`` (on the vehicle clock).
     Sped up five times, they bring ~1,700 messages a second per vehicle; Python clients reading three
     such links on two busy cores read COMMAND_ACKs seconds late (measured: ARM and MISSION_START
     reported unacknowledged although accepted)."""
-    from pymavlink.dialects.v20 import common as mav
-
     from gcs_planner.mavlink.link import Link
+
+    from .sitl_flight import _msg_interval
 
     link = Link(url)
     try:
         link.heartbeat(10, sysid)
         for mid in SITL_GCS_STREAMS.values():
-            link.send(mav.MAVLink_command_long_message(sysid, 1, 511, 0, mid, 1e6 / hz, 0, 0, 0, 0, 0))
+            link.send(_msg_interval(sysid, mid, hz))
             time.sleep(0.02)
     finally:
         link.close()

@@ -33,7 +33,7 @@ from gcs_planner.scenario import load_scenario
 from gcs_planner.sim.flight import planned_paths_of
 
 from .conftest import free_udp_port
-from .px4 import SITL_ONBOARD_STREAMS, PX4Fleet, get_params, quiet_streams, set_params, stream_intervals
+from .px4 import SITL_ONBOARD_STREAMS, PX4Fleet, get_params, quiet_streams, set_params
 from .sitl_flight import _aligned_separation, _arrival, _msg_interval, measure, start_all, wait_for_arrivals
 
 PX4_HOME = (8.545594, 47.397742, 489.0)  # lon, lat, m AMSL: where every SIH instance starts
@@ -313,8 +313,8 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
             onboard[vid] = link
             try:
                 link.heartbeat(10, v.sysid)
-                for cmd in stream_intervals(v.sysid, dict.fromkeys(SITL_ONBOARD_STREAMS.values(), 0.0)):
-                    link.send(cmd)  # what the recorder does not read, off
+                for mid in SITL_ONBOARD_STREAMS.values():
+                    link.send(_msg_interval(v.sysid, mid, 0.0))  # what the recorder does not read, off
                     time.sleep(0.01)
                 link.send(_msg_interval(v.sysid, GLOBAL_POSITION_INT_ID, 10.0))  # on the vehicle clock
                 link.send(_msg_interval(v.sysid, VFR_HUD_ID, 5.0))

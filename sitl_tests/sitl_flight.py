@@ -168,10 +168,11 @@ def wait_for_arrivals(sc, summary: dict, samples: dict[str, list], timeout_s: fl
 
 
 def _msg_interval(sysid: int, msg_id: int, hz: float):
+    """MAV_CMD_SET_MESSAGE_INTERVAL: ``msg_id`` at ``hz`` on the vehicle clock (0: off)."""
     from pymavlink.dialects.v20 import common as mavlink2
 
-    return mavlink2.MAVLink_command_long_message(sysid, 1, MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / hz,
-                                                 0, 0, 0, 0, 0)
+    return mavlink2.MAVLink_command_long_message(sysid, 1, MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id,
+                                                 1e6 / hz if hz > 0 else -1, 0, 0, 0, 0, 0)
 
 
 def _arrival(sc, summary, vid, s):
