@@ -295,30 +295,23 @@ class VehicleFollower(threading.Thread):
             w = wind_from_ned(float(m.wind_x), float(m.wind_y))
             if w is not None:
                 st.wind.from_wind_message(wind_xy_from_message(*w, self.sc.frame))
-        elif t == "COMMAND_ACK" and int(m.command) == MAV_CMD_DO_CHANGE_SPEED and self.pending is None:
-            # an ACK after ACK_TIMEOUT_S (a busy link or ground station): it answers the last command, if that
-            # one was given up on and nothing has been sent since; the vehicle flies that speed
-            last = st.commands[-1] if st.commands else None
-            if last is not None and last["result"] == "no ACK":
+        elif t == "COMMAND_ACK" and int(m.command) == MAV_CMD_DO_CHANGE_SPEED:
+            rec, late = self.pending, self.pending is None
+            if late:  # after ACK_TIMEOUT_S (a busy link or ground station): it answers the last command, if
+                # that one was given up on and nothing has been sent since
+                rec = st.commands[-1] if st.commands and st.commands[-1]["result"] == "no ACK" else None
+            if rec is not None:
                 code = int(m.result)
-                last["result"], last["result_code"], last["late"] = result_text(code), code, True
-                if code == 0:
-                    st.cmd_eas = last["eas_mps"]
-                    self.cmdr.last_eas = last["eas_mps"]
-                else:
+                rec["result"], rec["result_code"] = result_text(code), code
+                if late:
+                    rec["late"] = True
+                if code != 0:
                     st.refusals += 1
-                    st.error = f"DO_CHANGE_SPEED {last['eas_mps']:.2f} m/s refused: {result_text(code)} ({code})"
-        elif t == "COMMAND_ACK" and int(m.command) == MAV_CMD_DO_CHANGE_SPEED and self.pending is not None:
-            code = int(m.result)
-            self.pending["result"] = result_text(code)
-            self.pending["result_code"] = code
-            if code != 0:
-                st.refusals += 1
-                st.error = f"DO_CHANGE_SPEED {self.pending['eas_mps']:.2f} m/s refused: {result_text(code)} ({code})"
-                self.cmdr.last_eas = None
-            else:
-                st.cmd_eas = self.pending["eas_mps"]
-            self.pending = None
+                    st.error = f"DO_CHANGE_SPEED {rec['eas_mps']:.2f} m/s refused: {result_text(code)} ({code})"
+                    self.cmdr.last_eas = None
+                else:  # the vehicle flies that speed
+                    st.cmd_eas = self.cmdr.last_eas = rec["eas_mps"]
+                self.pending = None
         elif t == "PARAM_VALUE":
             name = m.param_id.rstrip("\x00") if isinstance(m.param_id, str) else m.param_id.decode().rstrip("\x00")
             side = AIRSPEED_PARAMS.get(name)
