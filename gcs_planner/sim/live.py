@@ -126,10 +126,7 @@ class LiveFleet:
             while not self._go.wait(0.05):
                 if self._stop.is_set():
                     return
-            while time.time() < self._go_unix - 0.002:
-                time.sleep(min(0.01, max(self._go_unix - time.time() - 0.001, 0.0)))
-            while time.time() < self._go_unix:
-                pass
+            time.sleep(max(self._go_unix - time.time(), 0.0))
         t0 = time.monotonic()
         self.t0_unix = time.time()  # host clock at simulated time 0
         if self.hold:
