@@ -1,9 +1,9 @@
 """A simulated fleet (:class:`gcs_planner.sim.live.LiveFleet`) in a process of its own.
 
-In the test process the fleet shared one interpreter lock with `fly` and with pytest: a garbage
-collection of the suite's large heap, or fly's own start-up, stalled the simulated clock for tenths of
-a second (seconds of flight at 20x) and held COMMAND_ACKs past fly's timeout. Here the aircraft fly
-on their own interpreter; the test talks to the child over a pipe:
+In the test process the fleet shared one interpreter lock with `fly`, pytest and whatever earlier
+tests had left running there: its simulated clock stalled (seconds of flight at 20x) and its COMMAND_ACKs
+came past fly's timeout (CI, 2026-12-17). Here the aircraft fly on their own interpreter; the test talks
+to the child over a pipe:
 
 - the child prints ``ready`` once every endpoint listens, then ``t0 UNIX`` when every vehicle has been
   started (the host time at simulated time 0);
@@ -22,7 +22,7 @@ import threading
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from .conftest import ROOT
 
 
 class FleetProcess:

@@ -16,7 +16,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from .conftest import ROOT
+
 KEYS = ("common", "pacing", "speed_scale", "stagger_s")  # of the harness result, what the tests check
 
 
