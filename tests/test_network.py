@@ -201,6 +201,25 @@ def test_path_points_lengths_are_exact(fig6_net):
     assert poly == pytest.approx(pts["s"][-1], rel=1e-5)
 
 
+def test_path_points_do_not_depend_on_the_curves_kept_before(fig6_net):
+    """path_points keeps every transition's samples (Network.curve_points): a path's points are the same
+    bit for bit whether its curves were sampled for it, for other paths before, or at another step."""
+    import dataclasses
+
+    _, net = fig6_net
+    paths = _random_paths(net, np.random.default_rng(4), 6)
+    warm = [path_points(net, v) for v in paths[::-1]] + [path_points(net, v, step_m=3.0) for v in paths]
+    assert net.curve_points
+    for k, verts in enumerate(paths):
+        fresh = dataclasses.replace(net, curve_points={})
+        a, b = path_points(fresh, verts), warm[len(paths) - 1 - k]
+        assert len(fresh.curve_points) <= len(net.curve_points)
+        for name in ("x", "y", "heading", "curvature", "s"):
+            assert np.array_equal(a[name], b[name]), name
+        c = path_points(dataclasses.replace(net, curve_points={}), verts, step_m=3.0)
+        assert np.array_equal(c["s"][[0, -1]], a["s"][[0, -1]]) and len(c["s"]) > len(a["s"])
+
+
 def test_heterogeneous_fleet_gets_its_own_network():
     d = small_doc()
     d["features"][2]["properties"]["speed_mps"] = 40

@@ -46,6 +46,8 @@ class Network:
     wind: Wind | None = None  # None: still air, graph weights are lengths
     wind_xy: np.ndarray | None = None  # the wind in the local frame (m/s) when there is wind
     design_speed_mps: float = 0.0  # the speed the curves are built for (curvature = a / v^2)
+    # geometry.path_points's dense points of the transitions it has sampled, by (step, edge id)
+    curve_points: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def n_vertices(self) -> int:

@@ -24,7 +24,10 @@ def path_points(net: Network, vertices: np.ndarray, step_m: float = DEFAULT_STEP
     """Dense geometry of a path given as a vertex sequence.
 
     Consecutive vertices are joined by a network edge, or — when both lie on one line in
-    increasing order — by the straight run of edges between them (see Trees.path_via).
+    increasing order — by the straight run of edges between them (see Trees.path_via). A straight
+    piece contributes its first vertex; a transition its samples every ``step_m`` at most (at least
+    two), which depend on the transition alone: they are computed once per network and step and
+    kept (``Network.curve_points``), since a vehicle's candidate paths share most of their curves.
     """
     vertices = np.asarray(vertices, dtype=np.int64)
     if len(vertices) < 2:
@@ -33,35 +36,51 @@ def path_points(net: Network, vertices: np.ndarray, step_m: float = DEFAULT_STEP
                 "curvature": np.zeros(1), "s": np.zeros(1)}
     u, w = vertices[:-1], vertices[1:]
     straight = (net.vline[u] == net.vline[w]) & (w > u)
-    curved = ~straight
     ln = np.where(straight, net.vs[w] - net.vs[np.minimum(u, w)], 0.0)
-    eid = np.zeros(len(u), np.int64)
-    if curved.any():
-        eid[curved] = net.edge_ids(u[curved], w[curved])
-        ln[curved] = net.e_len[eid[curved]]
-    nseg = np.where(curved, np.maximum(2, np.ceil(ln / step_m)).astype(np.int64), 1)
-    owner = np.repeat(np.arange(len(u)), nseg)
-    first = np.concatenate([[0], np.cumsum(nseg)[:-1]])
-    local = np.arange(len(owner)) - first[owner]
-    s_in = local / nseg[owner] * ln[owner]
-    a = u[owner]
-    x = net.vx[a] + s_in * np.cos(net.vangle[a])
-    y = net.vy[a] + s_in * np.sin(net.vangle[a])
-    hd = net.vangle[a].astype(float).copy()
-    k = np.zeros(len(owner))
-    c = curved[owner]
-    if c.any():
-        ce = np.nonzero(curved)[0]
-        remap = np.full(len(u), -1)
-        remap[ce] = np.arange(len(ce))
-        e = eid[ce]
-        start = np.column_stack([net.vx[u[ce]], net.vy[u[ce]]])
-        wx, wy, wh, wk = cl.world_points_grouped(start, net.vangle[u[ce]], net.e_dpsi[e], net.e_kappa[e], net.sigma,
-                                                 s_in[c], remap[owner[c]])
-        x[c], y[c], hd[c], k[c] = wx, wy, wh, wk
-    s0 = np.concatenate([[0.0], np.cumsum(ln)[:-1]])
-    s = s0[owner] + s_in
+    ce = np.flatnonzero(~straight)
+    nseg = np.ones(len(u), np.int64)
+    pieces = ()
+    if len(ce):
+        eid = net.edge_ids(u[ce], w[ce])
+        ln[ce] = net.e_len[eid]
+        pieces = _curve_pieces(net, eid, step_m)
+        nseg[ce] = [p.shape[1] for p in pieces]
+    first = np.zeros(len(u), np.int64)
+    np.cumsum(nseg[:-1], out=first[1:])
+    n = int(first[-1] + nseg[-1])
+    out = np.empty((5, n + 1))  # x, y, heading, curvature, arc length within the piece
+    si = first[straight]
+    us = u[straight]
+    out[0, si], out[1, si], out[2, si], out[3, si], out[4, si] = net.vx[us], net.vy[us], net.vangle[us], 0.0, 0.0
+    if len(ce):
+        at = np.concatenate([np.arange(f, f + m) for f, m in zip(first[ce].tolist(), nseg[ce].tolist())])
+        out[:, at] = np.concatenate(pieces, axis=1)
     last = vertices[-1]
-    return {"x": np.append(x, net.vx[last]), "y": np.append(y, net.vy[last]),
-            "heading": np.unwrap(np.append(hd, net.vangle[last])), "curvature": np.append(k, 0.0),
-            "s": np.append(s, ln.sum())}
+    out[:4, n] = net.vx[last], net.vy[last], net.vangle[last], 0.0
+    s0 = np.concatenate([[0.0], np.cumsum(ln)[:-1]])
+    out[4, :n] += np.repeat(s0, nseg)
+    out[4, n] = ln.sum()
+    return {"x": out[0], "y": out[1], "heading": np.unwrap(out[2]), "curvature": out[3], "s": out[4]}
+
+
+def _curve_pieces(net: Network, eid: np.ndarray, step_m: float) -> list[np.ndarray]:
+    """The samples of each transition ``eid[i]`` as rows x, y, heading, curvature, arc length (from the
+    transition's start), from the network's cache; the missing ones are sampled together and kept."""
+    cache = net.curve_points
+    step = float(step_m)
+    keys = [(step, e) for e in eid.tolist()]
+    missing = sorted({k[1] for k in keys if k not in cache})
+    if missing:
+        e = np.asarray(missing, np.int64)
+        ln = net.e_len[e]
+        nseg = np.maximum(2, np.ceil(ln / step_m)).astype(np.int64)
+        owner = np.repeat(np.arange(len(e)), nseg)
+        first = np.concatenate([[0], np.cumsum(nseg)[:-1]])
+        s_in = (np.arange(len(owner)) - first[owner]) / nseg[owner] * ln[owner]
+        src = net.e_src[e]
+        start = np.column_stack([net.vx[src], net.vy[src]])
+        pts = np.vstack([*cl.world_points_grouped(start, net.vangle[src], net.e_dpsi[e], net.e_kappa[e], net.sigma,
+                                                  s_in, owner), s_in])
+        for k, (f, m) in enumerate(zip(first.tolist(), nseg.tolist())):
+            cache[(step, missing[k])] = pts[:, f:f + m]
+    return [cache[k] for k in keys]
