@@ -25,7 +25,7 @@ from .checks import min_separation
 from .errors import InfeasibleError
 from .network import Network, build_network, path_points
 from .scenario import Scenario, VehicleType
-from .search import Trees, shortest_path_trees
+from .search import Trees, shortest_path_trees, warm_beside_build
 from .trajectory import (
     Trajectory,
     approach_lower_bounds,
@@ -588,10 +588,21 @@ def _coordinate(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, 
 def _trees_for(sc: Scenario, cols: list, rng, lines: int, progress, timings: dict) -> tuple[dict, dict]:
     """One network per vehicle type and the 2n trees over it: (networks by type, trees by vehicle id)."""
     t0 = time.perf_counter()
-    nets = {vt: build_network(sc, vt, rng, n_lines=lines, progress=progress) for vt in sc.vehicle_types()}
+    keys = sorted({c[2] for c in cols})
+
+    def build() -> dict:
+        return {vt: build_network(sc, vt, rng, n_lines=lines, progress=progress) for vt in sc.vehicle_types()}
+
+    # a network large enough for the compiled search: built in a forked child while this process loads
+    # and warms the compiled loops up (search.warm_beside_build)
+    if warm_beside_build(lines, max(sum(v.type == vt for v in sc.vehicles) for vt in sc.vehicle_types()) + len(keys)):
+        from . import forked, sssp
+
+        nets = forked.beside(build, sssp.warm)
+    else:
+        nets = build()
     timings["network"] += time.perf_counter() - t0
     t0 = time.perf_counter()
-    keys = sorted({c[2] for c in cols})
     trees_by_type = {vt: shortest_path_trees(net, [v.id for v in sc.vehicles if v.type == vt], keys)
                      for vt, net in nets.items()}
     timings["search"] += time.perf_counter() - t0

@@ -66,3 +66,88 @@ def side_by_side(here: Callable[[], None], there: Callable[[], None]) -> bool:
     if status != 0:
         there()
     return status == 0
+
+
+def beside(there: Callable[[], object], here: Callable[[], object]) -> object:
+    """``there()`` computed in a forked child while ``here()`` runs in this process; returns there's result.
+
+    The result comes back by memory, not through a pipe: the child pickles it (protocol 5) with every
+    large array's bytes out of band, writes those into a memfd made before the fork, and sends only the
+    small pickle; this process maps the memfd privately (copy-on-write) and unpickles the arrays onto
+    that mapping without copying them. If the child fails in any way (``there`` raises, a crash, a
+    result that cannot be pickled), ``there()`` runs here afterwards, so that a real error is raised in
+    this process with its own traceback. An exception in ``here`` kills the child and is raised.
+    Fork only when ``usable()``.
+    """
+    fd = os.memfd_create("gcs-planner-result")
+    head_r, head_w = os.pipe()
+
+    def run() -> int:
+        os.close(head_r)
+        _send_result(there(), fd, head_w)
+        return 0
+
+    try:
+        pid = child(run)
+    except BaseException:
+        for f in (fd, head_r, head_w):
+            os.close(f)
+        raise
+    os.close(head_w)
+    try:
+        here()
+    except BaseException:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        os.close(head_r)
+        os.close(fd)
+        raise
+    with os.fdopen(head_r, "rb") as f:
+        head = f.read()
+    _, status = os.waitpid(pid, 0)
+    try:
+        if status == 0 and head:
+            return _receive_result(head, fd)
+    except Exception:  # noqa: BLE001 - a result that does not come back whole is computed here instead
+        pass
+    finally:
+        os.close(fd)
+    return there()
+
+
+_RESULT_ALIGN = 64
+_WRITE_CHUNK = 1 << 26
+
+
+def _send_result(result: object, fd: int, head_w: int) -> None:
+    import pickle
+
+    buffers: list[pickle.PickleBuffer] = []
+    body = pickle.dumps(result, protocol=5, buffer_callback=buffers.append)
+    raws = [b.raw() for b in buffers]
+    layout, off = [], 0
+    for r in raws:
+        layout.append((off, r.nbytes))
+        off += -(-r.nbytes // _RESULT_ALIGN) * _RESULT_ALIGN
+    os.ftruncate(fd, max(off, 1))
+    for (o, n), r in zip(layout, raws, strict=True):  # pwrite: the kernel fills the pages, no faults here
+        done = 0
+        while done < n:
+            done += os.pwrite(fd, r[done:done + _WRITE_CHUNK], o + done)
+    head = pickle.dumps((body, layout, off), protocol=pickle.HIGHEST_PROTOCOL)
+    view = memoryview(head)
+    while view:
+        view = view[os.write(head_w, view):]
+    os.close(head_w)
+
+
+def _receive_result(head: bytes, fd: int) -> object:
+    import mmap
+    import pickle
+
+    body, layout, size = pickle.loads(head)
+    if os.fstat(fd).st_size < size:
+        raise ValueError("result memory is short")
+    mm = mmap.mmap(fd, max(size, 1), flags=mmap.MAP_PRIVATE)
+    view = memoryview(mm)
+    return pickle.loads(body, buffers=[view[o:o + n] for o, n in layout])

@@ -168,6 +168,21 @@ CONTRACT_MIN_VERTICES = 50_000
 COMPILED_MIN_WORK = 10_000_000  # vertices x trees from which loading the compiled search (sssp.py) pays
 
 
+PREDICTED_VERTICES_PER_LINE2 = 1.3  # vertices of a network of n lines / n^2 (bench/scenarios.py's: 1.35-1.5)
+
+
+def warm_beside_build(n_lines: int, n_trees: int) -> bool:
+    """Whether the network about to be built is to be built in a forked child while this process loads and
+    warms the compiled search up (sssp.warm: 0.4 s, otherwise paid between the build and the trees):
+    forking is usable, the compiled search is, and a network of ``n_lines`` lines is predicted large
+    enough for it (PREDICTED_VERTICES_PER_LINE2 x lines^2 x trees >= COMPILED_MIN_WORK). A network that
+    turns out smaller is searched by scipy as usual; the warm-up then only took the idle core's time."""
+    from . import forked, sssp
+
+    return (PREDICTED_VERTICES_PER_LINE2 * n_lines ** 2 * n_trees >= COMPILED_MIN_WORK and forked.usable()
+            and sssp.enabled())
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class _TreeJob:
     """Everything one tree computation reads, and the arrays it writes: passed explicitly, never global,

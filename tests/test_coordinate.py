@@ -238,6 +238,49 @@ def test_plans_with_trees_on_two_cores_equal_serial_plans(seed, monkeypatch):
         assert np.array_equal(va.trajectory.x, vb.trajectory.x) and va.speed_mps == vb.speed_mps
 
 
+@pytest.mark.parametrize("seed", [3, 21])
+def test_plans_with_the_network_built_in_a_child_equal_plans_built_here(seed, monkeypatch):
+    """Large networks are built in a forked child while this process warms the compiled search up
+    (search.warm_beside_build) and come back by shared memory: the plan is the same, path for path."""
+    import gcs_planner.coordinate as coordinate
+    from gcs_planner import forked
+
+    if not forked.usable():
+        pytest.skip("no fork here (not Linux, one core, or other threads running)")
+    d = small_doc()
+    d["mission"]["network"] = {"lines": 120, "seed": seed}
+    sc = parse_scenario(d)
+    received = []
+    receive = forked._receive_result
+    monkeypatch.setattr(forked, "_receive_result", lambda *a: received.append(1) or receive(*a))
+    plans = {}
+    for name, beside in (("here", False), ("child", True)):
+        monkeypatch.setattr(coordinate, "warm_beside_build", lambda *a, b=beside: b)
+        plans[name] = plan_mission(sc)
+    assert received == [1]  # the child's network was used, not a rebuild here
+    a, b = plans["here"], plans["child"]
+    assert a.mission_time_s == b.mission_time_s and a.timings_s.keys() == b.timings_s.keys()
+    assert a.networks[0].stats["vertices"] == b.networks[0].stats["vertices"]
+    for va, vb in zip(a.vehicles, b.vehicles, strict=True):
+        assert (va.vehicle_id, va.target_id, va.via_vertex) == (vb.vehicle_id, vb.target_id, vb.via_vertex)
+        assert np.array_equal(va.vertices, vb.vertices)
+        assert np.array_equal(va.trajectory.x, vb.trajectory.x) and va.speed_mps == vb.speed_mps
+
+
+def test_warm_beside_build_predicts_from_lines_and_trees(monkeypatch):
+    from gcs_planner import search, sssp
+
+    monkeypatch.setattr(sssp, "enabled", lambda: True)
+    monkeypatch.setattr(search, "COMPILED_MIN_WORK", 10_000_000)
+    import gcs_planner.forked as forked
+
+    monkeypatch.setattr(forked, "usable", lambda: True)
+    assert search.warm_beside_build(1000, 24) and search.warm_beside_build(1000, 8)  # fleet12: 1.4 M x 24
+    assert not search.warm_beside_build(300, 8)  # fig6: 137 k vertices x 8 trees, scipy's search
+    monkeypatch.setattr(sssp, "enabled", lambda: False)
+    assert not search.warm_beside_build(1000, 24)
+
+
 def test_compiled_trees_in_a_pool_equal_serial(small_trees, monkeypatch):
     """The compiled search's two-worker pool (with the parent warming numba meanwhile) gives the serial
     trees."""

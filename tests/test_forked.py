@@ -1,0 +1,89 @@
+"""forked.beside: a result computed in a forked child comes back whole (by shared memory), and every way
+the child can fail ends with the result computed in this process, or the real error raised here."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from gcs_planner import forked
+
+pytestmark = pytest.mark.skipif(not forked.usable(), reason="no fork here (not Linux, one core, or threads)")
+
+
+def _result() -> dict:
+    rng = np.random.default_rng(5)
+    return {"a": rng.random(300_000), "b": np.arange(7, dtype=np.int32), "empty": np.zeros(0),
+            "strided": rng.random((40, 30))[:, ::3], "name": "net", "nested": [1.5, {"x": np.ones(3)}]}
+
+
+def _same(a, b) -> None:
+    assert a.keys() == b.keys()
+    for k in a:
+        if isinstance(a[k], np.ndarray):
+            assert a[k].dtype == b[k].dtype and np.array_equal(a[k], b[k]), k
+    assert a["name"] == b["name"] and a["nested"][0] == b["nested"][0]
+    assert np.array_equal(a["nested"][1]["x"], b["nested"][1]["x"])
+
+
+def test_result_comes_from_the_child_while_here_runs_here():
+    parent = os.getpid()
+    where, here_ran = [], []
+
+    def there():
+        where.append(os.getpid())  # in the child: the parent's list never sees it
+        return _result() | {"pid": os.getpid()}
+
+    out = forked.beside(there, lambda: here_ran.append(os.getpid()))
+    assert out.pop("pid") != parent and where == [] and here_ran == [parent]
+    _same(out, _result())
+    out["a"][0] = -1.0  # the arrays are this process's own (copy-on-write), writable
+    assert out["a"][0] == -1.0
+
+
+def test_a_child_that_fails_has_its_result_computed_here():
+    parent = os.getpid()
+    calls = []
+
+    def there():
+        if os.getpid() != parent:
+            raise RuntimeError("child crash")
+        calls.append("here")
+        return _result()
+
+    _same(forked.beside(there, lambda: None), _result())
+    assert calls == ["here"]
+
+
+def test_a_child_that_dies_has_its_result_computed_here():
+    parent = os.getpid()
+
+    def there():
+        if os.getpid() != parent:
+            os._exit(9)
+        return {"v": 3}
+
+    assert forked.beside(there, lambda: None) == {"v": 3}
+
+
+def test_a_real_error_is_raised_here_with_its_own_traceback():
+    def there():
+        raise ValueError("no lines fit the area")
+
+    with pytest.raises(ValueError, match="no lines fit"):
+        forked.beside(there, lambda: None)
+
+
+def test_an_error_in_here_stops_the_child_and_is_raised():
+    import time
+
+    def there():
+        time.sleep(30)
+        return 1
+
+    t0 = time.perf_counter()
+    with pytest.raises(KeyError):
+        forked.beside(there, lambda: {}["missing"])
+    assert time.perf_counter() - t0 < 10  # the sleeping child was killed, not waited for
