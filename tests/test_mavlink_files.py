@@ -320,3 +320,41 @@ def test_fence_from_a_plan_adds_obstacles(exported, tmp_path):
     doc = json.loads((out / "uav1.plan").read_text())
     assert len(doc["geoFence"]["circles"]) == len(base.threats) + 1
     assert main(["verify", str(out)]) == 0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_plan_text_is_json_dumps_byte_for_byte(seed):
+    """write_plan's fast writer (plan_text) gives exactly json.dumps(doc, indent=2)'s text: floats of every
+    size and sign, NaN params (null), integers, both autocontinue values, with and without fences."""
+    from gcs_planner.mavlink.files import plan_document, plan_text
+    from gcs_planner.mission import MissionItem
+
+    rng = np.random.default_rng(seed)
+    vals = [0.0, -0.0, 1e-300, 5e-324, 1e22, 123456789.123, -47.25, 1 / 3, float("nan")]
+    names = ("param1", "param2", "param3", "param4", "x", "y", "z")
+
+    def value() -> float:
+        return float(rng.choice(vals)) if rng.random() < 0.5 else float(rng.normal() * 10.0 ** rng.integers(-8, 9))
+
+    items = [MissionItem(command=int(rng.integers(0, 65536)), frame=int(rng.integers(0, 12)),
+                         autocontinue=bool(rng.random() < 0.8), **{n: value() for n in names}) for _ in range(40)]
+    fences = dict(fence_polygons=[[(47.1, 8.2), (47.2, 8.3), (47.15, 8.25)]], fence_circles=[(47.0, 8.0, 350.0)])
+    for kw in ({}, fences):
+        doc = plan_document(items, (47.0, 8.0, 500.0), cruise_speed=25.0, **kw)
+        assert plan_text(doc) == json.dumps(doc, indent=2, allow_nan=False) + "\n"
+    empty = plan_document([], (47.0, 8.0, 500.0), cruise_speed=25.0)
+    assert plan_text(empty) == json.dumps(empty, indent=2, allow_nan=False) + "\n"
+
+
+def test_plan_text_refuses_what_json_refuses_and_keeps_unusual_items():
+    from gcs_planner.mavlink.files import plan_document, plan_text
+    from gcs_planner.mission import MissionItem
+
+    doc = plan_document([MissionItem(command=16, frame=3, x=47.0, y=8.0, z=100.0)], (47.0, 8.0, 500.0),
+                        cruise_speed=25.0)
+    doc["mission"]["items"][0]["params"][2] = float("inf")
+    with pytest.raises(ValueError):
+        plan_text(doc)
+    doc["mission"]["items"][0]["params"][2] = 1
+    doc["mission"]["items"][0]["extra"] = {"note": "kept"}  # not the layout plan_document makes
+    assert plan_text(doc) == json.dumps(doc, indent=2, allow_nan=False) + "\n"

@@ -55,8 +55,73 @@ def plan_document(items: list[MissionItem], home: tuple[float, float, float], *,
 
 
 def write_plan(path: str | Path, items: list[MissionItem], home: tuple[float, float, float], **kwargs) -> None:
-    doc = plan_document(items, home, **kwargs)
-    Path(path).write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    Path(path).write_text(plan_text(plan_document(items, home, **kwargs)), encoding="utf-8")
+
+
+_ITEMS_MARK = "\x00gcs-planner items\x00"
+
+
+def plan_text(doc: dict) -> str:
+    """``json.dumps(doc, indent=2, allow_nan=False) + "\\n"``, the same bytes, made faster: with an indent
+    the json module encodes in Python, and a long mission's items were most of ``plan``'s export time
+    (12 vehicles: 0.17 s). The items are written from a template of their fixed layout (scalars as the
+    json module writes them: repr of floats and ints, true/false/null), the rest by json itself;
+    ``tests/test_mavlink_files.py`` checks the two agree."""
+    items = doc["mission"]["items"]
+    if not items or any(list(it) != _ITEM_KEYS for it in items):
+        return json.dumps(doc, indent=2, allow_nan=False) + "\n"
+    shell = dict(doc, mission=dict(doc["mission"], items=_ITEMS_MARK))
+    text = json.dumps(shell, indent=2, allow_nan=False)
+    mark = json.dumps(_ITEMS_MARK)
+    assert text.count(mark) == 1
+    return text.replace(mark, "[\n" + ",\n".join(_item_text(it) for it in items) + "\n    ]") + "\n"
+
+
+_ITEM_KEYS = ["autoContinue", "command", "doJumpId", "frame", "params", "type"]  # plan_document's order
+
+
+def _scalar(v) -> str:
+    if v is None:
+        return "null"
+    if v is True:
+        return "true"
+    if v is False:
+        return "false"
+    if type(v) is float:
+        if v != v or v in (math.inf, -math.inf):
+            raise ValueError(f"Out of range float values are not JSON compliant: {v!r}")
+        return float.__repr__(v)
+    if type(v) is int:
+        return int.__repr__(v)
+    return json.dumps(v, allow_nan=False)
+
+
+def _item_text(it: dict) -> str:
+    params = it["params"]
+    if not params:
+        body = "[]"
+    else:
+        try:  # the usual case, floats and None, at C speed
+            vals = [_FLOAT_REPR(p) if p is not None else "null" for p in params]
+        except TypeError:
+            vals = [_scalar(p) for p in params]
+        if any(v in _NON_FINITE for v in vals):
+            raise ValueError(f"Out of range float values are not JSON compliant: {params!r}")
+        body = "[\n          " + ",\n          ".join(vals) + "\n        ]"
+    return ("      {\n"
+            f'        "autoContinue": {_scalar(it["autoContinue"])},\n'
+            f'        "command": {_scalar(it["command"])},\n'
+            f'        "doJumpId": {_scalar(it["doJumpId"])},\n'
+            f'        "frame": {_scalar(it["frame"])},\n'
+            f'        "params": {body},\n'
+            f'        "type": {json.dumps(it["type"])}\n'
+            "      }")
+
+
+_FLOAT_REPR = float.__repr__
+_NON_FINITE = frozenset({"nan", "inf", "-inf"})
+
+
 
 
 def read_plan(path: str | Path) -> tuple[tuple[float, float, float] | None, list[MissionItem], dict]:
