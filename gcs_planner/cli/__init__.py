@@ -58,7 +58,11 @@ def run() -> None:
     stderr are flushed: by then every file is written and closed and the output directory moved in,
     no thread or child process is left, and tearing down the interpreter (a large plan's arrays, the
     compiled search) took 0.25-0.4 s of the command's time on fleet12 for nothing. Every other
-    command exits normally."""
+    command exits normally. Before anything, numpy's rarely used subpackages are made lazy
+    (startup.py: 0.13 s of every start)."""
+    from .startup import defer_numpy_subpackages
+
+    defer_numpy_subpackages()  # before scipy is imported (see startup.py)
     rc = main(_fast_exit=True)
     sys.exit(rc)
 
