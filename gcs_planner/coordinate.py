@@ -10,6 +10,7 @@ the safety distance to vehicles already fixed. Attempts fall back automatically 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import re
 import time
@@ -23,7 +24,7 @@ import numpy as np
 from .assign import Assignment, bottleneck_assignment, cut_off
 from .checks import min_separation
 from .errors import InfeasibleError
-from .network import Network, build_network, path_points
+from .network import Network, build_network, path_points, prefetch_curves
 from .scenario import Scenario, VehicleType
 from .search import Trees, shortest_path_trees, warm_beside_build
 from .trajectory import (
@@ -457,8 +458,7 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
     others = stack_boxes([f.boxes for f in fixed])
     clear = dreq + BOUND_MARGIN_M
     out_of_window = 0
-    for n_tried, p in enumerate(cands[:budget]):
-        verts = trees.path_via(vid, key, int(p))
+    for n_tried, p, verts in _candidate_paths(trees, vid, key, cands[:budget]):
         pts = path_points(trees.net, verts)
         if w_xy is None:
             v = pts["s"][-1] / t_req
@@ -497,6 +497,31 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
               + "; or more network lines, or moving the release points or targets apart")
     return Conflict(vid, f"{vid}: all {min(len(cands), budget) - out_of_window} closest candidate paths come closer "
                          f"than {dreq:.0f} m to {who}, the best keeps {best_sep:.0f} m{extra}", "separation", advice)
+
+
+CANDIDATE_BATCHES = (1, 3, 12)  # candidates whose curves are sampled together: the first alone (it usually
+#                                 passes), then 3, then 12 at a time
+
+
+def _candidate_paths(trees: Trees, vid: str, key: str, cands: np.ndarray):
+    """(index, vertex, path) of each candidate in order; the curves of each batch of them (CANDIDATE_BATCHES)
+    are sampled in one pass first (network.prefetch_curves), which costs less than one path at a time."""
+    k = 0
+    for size in itertools.chain(CANDIDATE_BATCHES, itertools.repeat(CANDIDATE_BATCHES[-1])):
+        if k >= len(cands):
+            return
+        batch = []
+        for n, p in enumerate(cands[k:k + size]):
+            try:
+                batch.append((k + n, int(p), trees.path_via(vid, key, int(p))))
+            except Exception:  # noqa: BLE001 - raised when (and if) the loop gets to this candidate
+                if not batch:
+                    raise
+                break
+        if len(batch) > 1:
+            prefetch_curves(trees.net, [b[2] for b in batch])
+        yield from batch
+        k += len(batch)
 
 
 def _tolerance_needed(ratio: float) -> float:

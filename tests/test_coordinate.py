@@ -626,3 +626,41 @@ def test_assignment_uses_scipys_own_lsap_without_importing_scipy_optimize(tmp_pa
             "'-q']); print(rc, 'scipy.optimize' in sys.modules)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert r.stdout.split() == ["0", "False"], r.stderr
+
+
+def test_candidates_checked_in_batches_give_the_plan_checked_one_by_one(monkeypatch):
+    """fig6 (150 candidates of one vehicle rejected, then a reordering): sampling the candidates' curves a
+    batch at a time (coordinate.CANDIDATE_BATCHES) changes nothing, record for record."""
+    sc = load_scenario(ROOT / "missions" / "fig6.geojson")
+    plans = {}
+    for name, batches in (("one by one", (1,)), ("batched", coordinate.CANDIDATE_BATCHES)):
+        monkeypatch.setattr(coordinate, "CANDIDATE_BATCHES", batches)
+        plans[name] = plan_mission(sc)
+    a, b = plans["one by one"], plans["batched"]
+    assert a.attempts == b.attempts  # every candidate count and rejection reason
+    assert sum(a.attempts[0]["candidates_tried"].values()) > 10
+    for va, vb in zip(a.vehicles, b.vehicles, strict=True):
+        assert va.via_vertex == vb.via_vertex and np.array_equal(va.trajectory.x, vb.trajectory.x)
+        assert np.array_equal(va.trajectory.y, vb.trajectory.y) and va.speed_mps == vb.speed_mps
+
+
+def test_a_candidate_path_that_fails_fails_only_when_its_turn_comes(small_trees):
+    from types import SimpleNamespace
+
+    sc, net, tr = small_trees
+    path_via = tr.path_via
+    j = tr.sink_index("t1#0")
+    cands = np.nonzero(np.isfinite(tr.fwd_dist[0] + tr.rev_dist[j]))[0][:6]
+    bad = int(cands[3])
+
+    def failing(vid, key, p):
+        if p == bad:
+            raise RuntimeError("predecessor cycle")
+        return path_via(vid, key, p)
+
+    seen = []
+    with pytest.raises(RuntimeError, match="cycle"):
+        for n, _p, _verts in coordinate._candidate_paths(SimpleNamespace(path_via=failing, net=net), "a", "t1#0",
+                                                           cands):
+            seen.append(n)
+    assert seen == [0, 1, 2]  # the three before it, each once, in order

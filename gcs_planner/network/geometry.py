@@ -63,6 +63,22 @@ def path_points(net: Network, vertices: np.ndarray, step_m: float = DEFAULT_STEP
     return {"x": out[0], "y": out[1], "heading": np.unwrap(out[2]), "curvature": out[3], "s": out[4]}
 
 
+def prefetch_curves(net: Network, paths: list[np.ndarray], step_m: float = DEFAULT_STEP_M) -> None:
+    """Sample the transitions of several paths (vertex sequences, as for path_points) in one pass and keep
+    them, so that path_points on each of them then only assembles: what a batch of candidate paths costs
+    less together than one at a time (the samples are the same either way)."""
+    curved = []
+    for vertices in paths:
+        vertices = np.asarray(vertices, dtype=np.int64)
+        if len(vertices) < 2:
+            continue
+        u, w = vertices[:-1], vertices[1:]
+        c = ~((net.vline[u] == net.vline[w]) & (w > u))
+        curved.append(net.edge_ids(u[c], w[c]))
+    if curved:
+        _curve_pieces(net, np.unique(np.concatenate(curved)), step_m)
+
+
 def _curve_pieces(net: Network, eid: np.ndarray, step_m: float) -> list[np.ndarray]:
     """The samples of each transition ``eid[i]`` as rows x, y, heading, curvature, arc length (from the
     transition's start), from the network's cache; the missing ones are sampled together and kept."""
