@@ -249,6 +249,11 @@ class RunInPacer:
                     last[vid] = (ratio, time.monotonic())
 
 
+def _px4_log_tail(v, lines: int = 12) -> str:
+    """The last lines of an instance's console output (what it said about a refused upload)."""
+    return " | ".join(v.output().strip().splitlines()[-lines:])
+
+
 def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m: float = 1000.0,
                 params: dict[str, int | float] | None = None, first_instance: int = 0, timeout_s: float = 600.0,
                 log=print, stagger_s: dict[str, float] | None = None, speed_scale: dict[str, float] | None = None,
@@ -301,11 +306,20 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
         for vid, v in zip(vids, fleet.vehicles):
             quiet_streams(gcs[vid], v.sysid)
         t0 = time.monotonic()
-        up = fleet_upload([(vid, gcs[vid], items, (home[1], home[0], home[2]))
-                           for (vid, items), home in zip(jobs, homes)], ProtocolConfig(), {}, None, heartbeat_s=10)
+        todo = [(vid, gcs[vid], items, (home[1], home[0], home[2])) for (vid, items), home in zip(jobs, homes)]
+        up = fleet_upload(todo, ProtocolConfig(), {}, None, heartbeat_s=10)
         bad = [r for r in up if not r.ok]
         if bad:
-            raise RuntimeError(f"upload failed: {[r.as_dict() for r in bad]}")
+            # seen once in a CI rehearsal on a starved host (PX4 at 5x): MAV_MISSION_ERROR after 22 retries; the
+            # flight is what this harness measures (the upload has tests of its own), so once more, said aloud
+            log(f"upload failed for {[r.vehicle_id for r in bad]} ({bad[0].error}); once more")
+            again = {r.vehicle_id: r for r in fleet_upload([t for t in todo if t[0] in {r.vehicle_id for r in bad}],
+                                                        ProtocolConfig(), {}, None, heartbeat_s=10)}
+            up = [again.get(r.vehicle_id, r) for r in up]
+            bad = [r for r in up if not r.ok]
+        if bad:
+            said = {r.vehicle_id: _px4_log_tail(fleet.vehicles[vids.index(r.vehicle_id)]) for r in bad}
+            raise RuntimeError(f"upload failed: {[r.as_dict() for r in bad]}; PX4 said: {said}")
         log(f"uploaded and read back {sum(r.items for r in up)} items in {time.monotonic() - t0:.1f} s")
 
         def record(vid, v):
