@@ -56,14 +56,14 @@ def _geometry(sc: Scenario) -> dict:
 
 
 def _separation_low(sc: Scenario, paths: dict, targets: dict, T: float) -> dict | None:
-    """The fleet's minimum separation over the planned paths and when it happens (each until it arrives;
-    vehicles converging on one target exempt inside its safety radius, as in `verify`)."""
+    """The fleet's minimum separation over the planned paths (vehicle -> (t, x, y), local metres) and when it
+    happens (each until it arrives; vehicles converging on one target exempt inside its safety radius, as
+    in `verify`)."""
     if len(paths) < 2:
         return None
     grid = np.arange(0.0, T + 1e-9, SEPARATION_DT_S)
     pos = {}
-    for vid, (t, lon, lat) in paths.items():
-        x, y = sc.frame.to_xy(np.asarray(lon), np.asarray(lat))
+    for vid, (t, x, y) in paths.items():
         g = grid[grid <= t[-1] + 1e-9]
         pos[vid] = np.column_stack([np.interp(g, t, x), np.interp(g, t, y)])
     d, pair, k = min_separation_at({v: (p, targets[v]) for v, p in pos.items()}, sc.mission.safety_distance_m)
@@ -92,11 +92,11 @@ def page_data(d: Path, flown: dict | None = None, flown_label: str = "", sc: Sce
             continue
         c = np.asarray(f["geometry"]["coordinates"], float)
         t = np.asarray(f["properties"]["times_s"], float)
-        paths[v.id] = (t, c[:, 0], c[:, 1])
         tgt = sc.target(info["target"])
         targets_xy[v.id] = np.asarray(tgt.xy)
-        # distance to the target over time, for the small chart
         x, y = sc.frame.to_xy(c[:, 0], c[:, 1])
+        paths[v.id] = (t, x, y)  # local metres, for the fleet's separation
+        # distance to the target over time, for the small chart
         dist = np.hypot(x - tgt.xy[0], y - tgt.xy[1])
         step = max(1, len(t) // MAX_CHART_POINTS)
         keep = np.unique(np.r_[np.arange(0, len(t), step), len(t) - 1])
