@@ -9,6 +9,7 @@ everything here.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
@@ -96,15 +97,18 @@ def beside(there: Callable[[], object], here: Callable[[], object]) -> object:
     os.close(head_w)
     try:
         here()
-    except BaseException:
-        os.kill(pid, signal.SIGKILL)
-        os.waitpid(pid, 0)
-        os.close(head_r)
-        os.close(fd)
+        with os.fdopen(head_r, "rb") as f:
+            head_r = -1
+            head = f.read()
+        _, status = os.waitpid(pid, 0)
+    except BaseException:  # here() failed, or an interrupt while waiting: no child is left behind
+        with contextlib.suppress(ProcessLookupError, ChildProcessError):
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+        for f in (head_r, fd):
+            if f >= 0:
+                os.close(f)
         raise
-    with os.fdopen(head_r, "rb") as f:
-        head = f.read()
-    _, status = os.waitpid(pid, 0)
     try:
         if status == 0 and head:
             return _receive_result(head, fd)
