@@ -122,8 +122,6 @@ _FLOAT_REPR = float.__repr__
 _NON_FINITE = frozenset({"nan", "inf", "-inf"})
 
 
-
-
 def read_plan(path: str | Path) -> tuple[tuple[float, float, float] | None, list[MissionItem], dict]:
     """Read a QGC plan: (home, items, document). Only SimpleItems are supported."""
     path = Path(path)

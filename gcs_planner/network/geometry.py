@@ -35,7 +35,7 @@ def path_points(net: Network, vertices: np.ndarray, step_m: float = DEFAULT_STEP
         return {"x": np.array([net.vx[v]]), "y": np.array([net.vy[v]]), "heading": np.array([net.vangle[v]]),
                 "curvature": np.zeros(1), "s": np.zeros(1)}
     u, w = vertices[:-1], vertices[1:]
-    straight = (net.vline[u] == net.vline[w]) & (w > u)
+    straight = _straight(net, u, w)
     ln = np.where(straight, net.vs[w] - net.vs[np.minimum(u, w)], 0.0)
     ce = np.flatnonzero(~straight)
     nseg = np.ones(len(u), np.int64)
@@ -73,10 +73,15 @@ def prefetch_curves(net: Network, paths: list[np.ndarray], step_m: float = DEFAU
         if len(vertices) < 2:
             continue
         u, w = vertices[:-1], vertices[1:]
-        c = ~((net.vline[u] == net.vline[w]) & (w > u))
+        c = ~_straight(net, u, w)
         curved.append(net.edge_ids(u[c], w[c]))
     if curved:
         _curve_pieces(net, np.unique(np.concatenate(curved)), step_m)
+
+
+def _straight(net: Network, u: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Which consecutive path vertices u -> w are joined by a straight run of one line (else a transition)."""
+    return (net.vline[u] == net.vline[w]) & (w > u)
 
 
 def _curve_pieces(net: Network, eid: np.ndarray, step_m: float) -> list[np.ndarray]:
