@@ -242,3 +242,122 @@ def closest(fwd, frows, goals, rev, crows, allowed, best_k):  # pragma: no cover
                             best_k[a, b] = p
                             break
                     bv[a, b] = m
+
+
+@njit(cache=True, nogil=True)
+def contract(indptr, idx, wt, vline, step, keep, tptr, tsrc, tw):  # pragma: no cover - compiled by numba
+    """contraction.contract's tables in a few passes over the vertices (the numpy form makes some twenty
+    whole-array passes): the same arrays, the same sums in the same order. ``indptr``/``idx``/``wt``:
+    the searched graph (CSR), ``tptr``/``tsrc``/``tw`` its transpose. Returns (kept, kept_id, cptr,
+    cindices, cdata, lev, lev_bounds, lev_w, lev_group, other_src, other_w, other_first)."""
+    n = len(indptr) - 1
+    chain = np.empty(n, np.bool_)  # one out-edge, straight to the next vertex of the same line
+    n_kept = 0
+    for v in range(n):
+        u = v + step
+        c = 0 <= u < n and vline[v] == vline[u] and indptr[v + 1] - indptr[v] == 1 and idx[indptr[v]] == u
+        chain[v] = c
+        if not c:
+            n_kept += 1
+    for s in keep:
+        if chain[s]:
+            chain[s] = False
+            n_kept += 1
+    kept = np.empty(n_kept, np.int64)
+    kept_id = np.empty(n, np.int32)
+    k = 0
+    for v in range(n):
+        if chain[v]:
+            kept_id[v] = -1
+        else:
+            kept[k] = v
+            kept_id[v] = k
+            k += 1
+    # each vertex's run end (the kept vertex its straight run leads to, by its kept index), its straight
+    # length to it, and its place in its run counted from the kept vertex before it (1: right after it)
+    end_id = np.empty(n, np.int32)
+    to_end = np.empty(n)
+    place = np.empty(n, np.int32)
+    for i in range(n):  # against the searched direction: from each run's end back to its start
+        v = n - 1 - i if step == 1 else i
+        if chain[v]:
+            end_id[v] = end_id[v + step]
+            to_end[v] = wt[indptr[v]] + to_end[v + step]
+        else:
+            end_id[v] = kept_id[v]
+            to_end[v] = 0.0
+    max_place = 0
+    for i in range(n):  # along the searched direction
+        v = i if step == 1 else n - 1 - i
+        if chain[v]:
+            p = place[v - step] + 1 if 0 <= v - step < n else 1
+            place[v] = p
+            if p > max_place:
+                max_place = p
+        else:
+            place[v] = 0
+    # contracted edges: every out-edge of a kept vertex, followed to the end of the run it enters
+    cptr = np.empty(n_kept + 1, np.int64)
+    cptr[0] = 0
+    for i in range(n_kept):
+        cptr[i + 1] = cptr[i] + (indptr[kept[i] + 1] - indptr[kept[i]])
+    cind = np.empty(cptr[n_kept], np.int32)
+    cdata = np.empty(cptr[n_kept])
+    e = 0
+    for i in range(n_kept):
+        for j in range(indptr[kept[i]], indptr[kept[i] + 1]):
+            w = idx[j]
+            cdata[e] = wt[j] + to_end[w]
+            cind[e] = end_id[w]
+            e += 1
+    # in-edges of contracted vertices: the straight one, and the others grouped by destination
+    w_straight = np.empty(n)
+    n_other = 0
+    for v in range(n):
+        w_straight[v] = np.inf
+        for j in range(tptr[v], tptr[v + 1]):
+            if tsrc[j] == v - step:
+                w_straight[v] = tw[j]
+            elif chain[v]:
+                n_other += 1
+    o_src = np.empty(n_other, tsrc.dtype)
+    o_w = np.empty(n_other)
+    o_first = np.empty(n_other, np.int64)
+    # contracted vertices by their place, ascending, each place's in vertex order
+    bounds = np.zeros(max_place + 1, np.int64)
+    for v in range(n):
+        if chain[v]:
+            bounds[place[v]] += 1
+    for p in range(1, max_place + 1):
+        bounds[p] += bounds[p - 1]
+    fill = np.empty(max_place + 1, np.int64)
+    fill[0] = 0
+    fill[1:] = bounds[:-1]
+    n_lev = bounds[-1]
+    lev = np.empty(n_lev, np.int64)
+    lev_w = np.empty(n_lev)
+    lev_group = np.empty(n_lev, np.int64)
+    e = 0
+    g = 0
+    for v in range(n):
+        if not chain[v]:
+            continue
+        at = fill[place[v]]
+        fill[place[v]] += 1
+        lev[at] = v
+        lev_w[at] = w_straight[v]
+        grp = -1
+        for j in range(tptr[v], tptr[v + 1]):
+            if tsrc[j] != v - step:
+                if grp == -1:
+                    grp = g
+                    o_first[g] = e
+                    g += 1
+                o_src[e] = tsrc[j]
+                o_w[e] = tw[j]
+                e += 1
+        lev_group[at] = grp
+    for i in range(n_lev):
+        if lev_group[i] == -1:
+            lev_group[i] = g  # no other in-edge: the group past the last
+    return kept, kept_id, cptr, cind, cdata, lev, bounds, lev_w, lev_group, o_src, o_w, o_first[:g]

@@ -77,17 +77,29 @@ class Contraction:
     other_w: np.ndarray
     other_start: np.ndarray | None  # first edge of each group (None: every group is one edge)
     n_groups: int
-    inn: InEdges
+    graph_t: sp.csr_array  # the searched graph's transpose (its in-edges)
+    inn: InEdges | None = None  # in_edges(graph_t), made when a tree's predecessors are first needed
 
     @property
     def n_vertices(self) -> int:
         return len(self.kept_id)
+
+    def in_edge_tables(self) -> InEdges:
+        """in_edges(graph_t), made once (only trees that store their predecessors read it)."""
+        if self.inn is None:
+            object.__setattr__(self, "inn", in_edges(self.graph_t))  # a cache on a frozen dataclass
+        return self.inn
 
 
 def contract(graph: sp.csr_array, graph_t: sp.csr_array, vline: np.ndarray, step: int,
              keep: list[int]) -> Contraction:
     """Contract ``graph`` (CSR, searched from the vertices ``keep``, which stay); ``graph_t`` is its
     transpose (the in-edges). ``vline`` gives each vertex's line; a line's vertices are consecutive."""
+    from .sssp import kernels
+
+    k = kernels()
+    if k is not None:
+        return _contract_compiled(k, graph, graph_t, vline, step, keep)
     n = graph.shape[0]
     ar = np.arange(n, dtype=np.int32)
     indptr, idx, wt = graph.indptr, graph.indices, graph.data
@@ -149,7 +161,32 @@ def contract(graph: sp.csr_array, graph_t: sp.csr_array, vline: np.ndarray, step
     return Contraction(step=step, graph=cgraph, kept=kept, kept_id=kept_id, lev=lev, lev_bounds=bounds,
                        lev_prev=lev - step, lev_w=w_straight[lev], lev_group=group_of[lev],
                        other_src=o_src, other_w=o_w, other_start=None if n_groups == len(o_dst) else o_first,
-                       n_groups=n_groups, inn=in_edges(graph_t))
+                       n_groups=n_groups, graph_t=graph_t)
+
+
+def read_only(a, dtype) -> np.ndarray:
+    """``a`` as a read-only array of ``dtype`` (a view when it has that type already): numba compiles a loop
+    once per signature, and an array's writeable flag is part of it, so the compiled contraction is always
+    given read-only inputs (sssp._prime loads that one signature before the tree workers fork)."""
+    v = np.asarray(a, dtype).view()
+    v.setflags(write=False)
+    return v
+
+
+def _contract_compiled(k, graph: sp.csr_array, graph_t: sp.csr_array, vline: np.ndarray, step: int,
+                       keep: list[int]) -> Contraction:
+    """contract with _kernels.contract: the same tables (tests/test_sssp.py compares every array)."""
+    i64, f64 = (lambda a: read_only(a, np.int64)), (lambda a: read_only(a, np.float64))
+    (kept, kept_id, cptr, cind, cdata, lev, bounds, lev_w, lev_group, o_src, o_w,
+     o_first) = k.contract(i64(graph.indptr), i64(graph.indices), f64(graph.data), i64(vline), step, i64(keep),
+                           i64(graph_t.indptr), i64(graph_t.indices), f64(graph_t.data))
+    o_src = o_src.astype(graph_t.indices.dtype, copy=False)  # as the numpy form's
+    n_groups = len(o_first)
+    return Contraction(step=step, graph=sp.csr_array((cdata, cind, cptr), shape=(len(kept), len(kept))), kept=kept,
+                       kept_id=kept_id, lev=lev, lev_bounds=bounds, lev_prev=lev - step, lev_w=lev_w,
+                       lev_group=lev_group, other_src=o_src, other_w=o_w,
+                       other_start=None if n_groups == len(o_src) else o_first, n_groups=n_groups,
+                       graph_t=graph_t)
 
 
 def _by_place(vertices: np.ndarray, place: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -206,7 +243,7 @@ def expand_tree(c: Contraction, dk: np.ndarray, source: int, dist: np.ndarray, p
         dist[c.kept] = dk  # every other vertex is on one of the levels _expand fills in
         _expand(c, dist)
     if pred is not None:
-        predecessors(c.inn, dist, source, out=pred)
+        predecessors(c.in_edge_tables(), dist, source, out=pred)
 
 
 def _expand(c: Contraction, d: np.ndarray) -> None:

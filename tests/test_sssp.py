@@ -93,6 +93,55 @@ def test_compiled_tree_passes_equal_the_numpy_ones(seed, lines, wind, monkeypatc
         assert np.array_equal(getattr(fast, name), getattr(slow, name)), name
 
 
+def _tables(c: contraction.Contraction) -> dict:
+    out = {f: getattr(c, f) for f in c.__dataclass_fields__ if f not in ("graph", "graph_t", "inn")}
+    out.update({f"graph.{a}": getattr(c.graph, a) for a in ("indptr", "indices", "data")})
+    out["graph.shape"] = c.graph.shape
+    return out
+
+
+@pytest.mark.parametrize("seed,lines,wind", [(1, 80, False), (5, 200, False), (3, 150, True)])
+def test_compiled_contraction_gives_the_numpy_tables(seed, lines, wind, monkeypatch):
+    """_kernels.contract builds the same contracted graph and expansion tables as contraction.contract's
+    numpy passes: every array equal with its dtype, in both directions, with sources kept anywhere on
+    their runs (the start of a line, its middle, both ends of one straight edge)."""
+    net = _net(seed, lines, wind)
+    rg = net.reversed_graph()
+    rng = np.random.default_rng(seed)
+    for step, g, gt, roots in ((1, net.graph, rg, sorted(net.release_vertex.values())),
+                               (-1, rg, net.graph, sorted(net.target_vertex.values()))):
+        keep = roots + [0, net.n_vertices - 1] + [int(v) for v in rng.integers(0, net.n_vertices, 20)]
+        assert sssp.warm()
+        fast = _tables(contraction.contract(g, gt, net.vline, step, keep))
+        with monkeypatch.context() as m:
+            m.setattr(sssp, "kernels", lambda: None)
+            slow = _tables(contraction.contract(g, gt, net.vline, step, keep))
+        assert fast.keys() == slow.keys()
+        assert len(slow["lev_bounds"]) > 3 and slow["n_groups"] > 0  # runs of several vertices, other in-edges
+        for name, a in slow.items():
+            b = fast[name]
+            if isinstance(a, np.ndarray):
+                assert a.dtype == b.dtype and np.array_equal(a, b), name
+            else:
+                assert a == b, name
+
+
+def test_compiled_contraction_of_a_line_without_choices():
+    """Edge cases of the compiled tables: a single line 0 -> 1 -> 2 -> 3 searched from 0 contracts to
+    0 and 3 (the last vertex has no out-edge), with the straight lengths summed; nothing is kept but
+    the source when every vertex continues the run."""
+    g = sp.csr_array((np.array([1.0, 2.0, 4.0]), np.array([1, 2, 3]), np.array([0, 1, 2, 3, 3])), shape=(4, 4))
+    gt = g.T.tocsr()
+    assert sssp.warm()
+    c = contraction.contract(g, gt, np.zeros(4, np.int64), 1, [0])
+    assert c.kept.tolist() == [0, 3] and c.kept_id.tolist() == [0, -1, -1, 1]
+    assert c.graph.toarray().tolist() == [[0.0, 7.0], [0.0, 0.0]]
+    assert c.lev.tolist() == [1, 2] and c.lev_bounds.tolist() == [0, 1, 2] and c.n_groups == 0
+    d = np.empty(4)
+    contraction.expand_tree(c, np.array([0.0, 7.0]), 0, d, None)
+    assert d.tolist() == [0.0, 1.0, 3.0, 7.0]
+
+
 def test_compiled_predecessors_of_derived_trees_equal_the_numpy_ones(monkeypatch):
     net = _net(4, 120, False)
     rg = net.reversed_graph()
