@@ -1,5 +1,6 @@
-"""cli/startup.py: numpy's rarely used subpackages are loaded lazily in the command line's process, and
-still work the moment they are used. Each case runs in a fresh interpreter (the effect is process-wide)."""
+"""cli/startup.py: numpy's rarely used subpackages and scipy.sparse.linalg (through csgraph's laplacian)
+are loaded lazily in the command line's process, and still work the moment they are used. Each case
+runs in a fresh interpreter (the effect is process-wide)."""
 
 from __future__ import annotations
 
@@ -7,18 +8,31 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from .conftest import ROOT
 
 PROBE = """
 import sys
-from gcs_planner.cli.startup import defer_numpy_subpackages
-made = defer_numpy_subpackages()
+from gcs_planner.cli.startup import defer_unused_imports
+made = defer_unused_imports()
 import scipy.sparse.csgraph  # what made every plan import them
 executed = sorted(m for m in ("numpy.f2py.crackfortran", "numpy.ma.core", "numpy.testing._private.utils",
-                              "numpy.polynomial.polynomial") if m in sys.modules)
+                              "numpy.polynomial.polynomial", "scipy.sparse.linalg", "scipy.linalg")
+                  if m in sys.modules)
 print("made", ",".join(made))
 print("executed", ",".join(executed))
 import numpy as np
+from scipy.sparse import csr_array
+from scipy.sparse.csgraph import dijkstra, laplacian
+assert dijkstra(csr_array([[0, 2.0], [0, 0]]), indices=0).tolist() == [0.0, 2.0]
+g = np.array([[0, 1, 2], [1, 0, 0], [2, 0, 0]], float)
+assert laplacian(g).tolist() == [[3, -1, -2], [-1, 1, 0], [-2, 0, 2]]
+assert laplacian(csr_array(g), normed=True).toarray().round(6).tolist() == [
+    [1, -0.57735, -0.816497], [-0.57735, 1, 0], [-0.816497, 0, 1]]
+assert scipy.sparse.csgraph.laplacian.__module__ == "scipy.sparse.csgraph._laplacian"  # the real one now
+from scipy.sparse.csgraph._laplacian import LinearOperator, laplacian as direct
+assert direct is scipy.sparse.csgraph.laplacian and callable(LinearOperator)
 assert int(np.ma.masked_array([1, 2, 3], mask=[0, 1, 0]).sum()) == 4
 np.testing.assert_array_equal(np.arange(3), [0, 1, 2])
 assert np.polynomial.Polynomial([1, 2])(3) == 7
@@ -36,23 +50,26 @@ def _probe(env_extra: dict) -> dict:
     return dict(line.split(" ", 1) if " " in line else (line, "") for line in r.stdout.splitlines())
 
 
-def test_numpy_subpackages_load_on_first_use_not_with_scipy():
-    out = _probe({"GCS_PLANNER_LAZY_NUMPY": "1"})
-    assert out["made"].split(",") == ["numpy.f2py", "numpy.testing", "numpy.ma", "numpy.polynomial"]
+def test_unused_imports_load_on_first_use_not_with_scipy():
+    out = _probe({"GCS_PLANNER_LAZY_IMPORTS": "1", "GCS_PLANNER_LAZY_NUMPY": "1"})
+    assert out["made"].split(",") == ["numpy.f2py", "numpy.testing", "numpy.ma", "numpy.polynomial",
+                                      "scipy.sparse.csgraph._laplacian"]
     assert out["executed"] == ""  # scipy's import no longer ran them
-    assert out.get("used") == "ok"  # and each works the moment it is used
+    assert out.get("used") == "ok"  # and each works the moment it is used (laplacian: the real function's values)
 
 
-def test_switched_off_numpy_is_left_alone():
-    out = _probe({"GCS_PLANNER_LAZY_NUMPY": "0"})
-    assert out["made"] == "" and out["executed"]  # scipy imports them as before
-    assert out.get("used") == "ok"  # and each works the moment it is used
+@pytest.mark.parametrize("switch", ["GCS_PLANNER_LAZY_IMPORTS", "GCS_PLANNER_LAZY_NUMPY"])
+def test_switched_off_imports_are_left_alone(switch):
+    out = _probe({"GCS_PLANNER_LAZY_IMPORTS": "1", "GCS_PLANNER_LAZY_NUMPY": "1", switch: "0"})
+    assert out["made"] == ""
+    assert {"numpy.f2py.crackfortran", "scipy.sparse.linalg"} <= set(out["executed"].split(","))  # as before
+    assert out.get("used") == "ok"
 
 
 def test_the_console_entry_point_defers_them():
     code = ("import sys\nimport gcs_planner.cli as c\nimport gcs_planner.cli.startup as s\n"
-            "orig = s.defer_numpy_subpackages\n"
-            "s.defer_numpy_subpackages = lambda: print('deferred', orig()) or []\n"
+            "orig = s.defer_unused_imports\n"
+            "s.defer_unused_imports = lambda: print('deferred', orig()) or []\n"
             "sys.argv = ['gcs-planner', '--version']\nc.run()\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert r.returncode == 0 and r.stdout.startswith("deferred ['numpy.f2py'"), (r.stdout, r.stderr)

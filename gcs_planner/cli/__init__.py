@@ -58,11 +58,12 @@ def run() -> None:
     stderr are flushed: by then every file is written and closed and the output directory moved in,
     no thread or child process is left, and tearing down the interpreter (a large plan's arrays, the
     compiled search) took 0.25-0.4 s of the command's time on fleet12 for nothing. Every other
-    command exits normally. Before anything, numpy's rarely used subpackages are made lazy
-    (startup.py: 0.13 s of every start)."""
-    from .startup import defer_numpy_subpackages
+    command exits normally. Before anything, imports no command uses (numpy's
+    rarely used subpackages, scipy.sparse.linalg) are deferred to their first use (startup.py: about
+    0.2 s of every start)."""
+    from .startup import defer_unused_imports
 
-    defer_numpy_subpackages()  # before scipy is imported (see startup.py)
+    defer_unused_imports()  # before numpy's and scipy's importers run (see startup.py)
     rc = main(_fast_exit=True)
     sys.exit(rc)
 
