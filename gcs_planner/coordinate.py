@@ -26,7 +26,7 @@ from .checks import min_separation
 from .errors import InfeasibleError
 from .network import Network, build_network, path_points, prefetch_curves
 from .scenario import Scenario, VehicleType
-from .search import Trees, shortest_path_trees, warm_beside_build
+from .search import Trees, shortest_path_trees, warm_beside_build, while_the_network_is_built
 from .trajectory import (
     Trajectory,
     approach_lower_bounds,
@@ -619,17 +619,22 @@ def _trees_for(sc: Scenario, cols: list, rng, lines: int, progress, timings: dic
         return {vt: build_network(sc, vt, rng, n_lines=lines, progress=progress) for vt in sc.vehicle_types()}
 
     # a network large enough for the compiled search: built in a forked child while this process loads
-    # and warms the compiled loops up (search.warm_beside_build)
-    if warm_beside_build(lines, max(sum(v.type == vt for v in sc.vehicles) for vt in sc.vehicle_types()) + len(keys)):
-        from . import forked, sssp
+    # and warms the compiled loops up and reserves the trees' memory (search.warm_beside_build)
+    types = sc.vehicle_types()
+    n_trees = {vt: sum(v.type == vt for v in sc.vehicles) + len(keys) for vt in types}
+    from . import forked
 
-        nets = forked.beside(build, sssp.warm)
-    else:
-        nets = build()
-    timings["network"] += time.perf_counter() - t0
-    t0 = time.perf_counter()
-    trees_by_type = {vt: shortest_path_trees(net, [v.id for v in sc.vehicles if v.type == vt], keys)
-                     for vt, net in nets.items()}
+    try:
+        if warm_beside_build(lines, max(n_trees.values())):
+            nets = forked.beside(build, partial(while_the_network_is_built, lines, sum(n_trees.values())))
+        else:
+            nets = build()
+        timings["network"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        trees_by_type = {vt: shortest_path_trees(net, [v.id for v in sc.vehicles if v.type == vt], keys)
+                         for vt, net in nets.items()}
+    finally:
+        forked.release_reserve()
     timings["search"] += time.perf_counter() - t0
     return nets, {v.id: trees_by_type[v.type] for v in sc.vehicles}
 

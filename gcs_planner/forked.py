@@ -24,13 +24,69 @@ def usable() -> bool:
     return sys.platform.startswith("linux") and (os.cpu_count() or 1) >= 2 and threading.active_count() == 1
 
 
-def shared_array(shape, dtype) -> np.ndarray:
-    """An array in anonymous shared memory: what a forked child writes into it, the parent sees."""
+MADV_POPULATE_WRITE = 23  # Linux 5.14+: map (and zero) every page of a range in one call, ready for writing
+_reserved: list = []  # [mmap, next free offset] while reserve()'s memory is being handed out
+
+
+def populate(buf) -> bool:
+    """Map every page of the shared mapping ``buf`` (an mmap) into this process now, in one system call,
+    instead of one page fault per 4 KiB page as it is first written; False where the kernel cannot."""
+    try:
+        buf.madvise(MADV_POPULATE_WRITE)
+    except (OSError, ValueError, AttributeError):
+        return False
+    return True
+
+
+def reserve(nbytes: int) -> None:
+    """Shared memory for the next shared_array calls, its pages made now (populate): for a process that has
+    a core idle now and large shared arrays to fill later (coordinate.py: during the network build, for
+    the trees). The pages a forked child maps later are then there already; the arrays handed out are
+    zero, like any new shared_array. Replaces an earlier reserve; release_reserve ends it."""
     import mmap
 
-    n = int(np.prod(shape)) * np.dtype(dtype).itemsize
+    release_reserve()
+    buf = mmap.mmap(-1, max(int(nbytes), 1), flags=mmap.MAP_SHARED)
+    if not populate(buf):
+        import numpy as np
+
+        np.frombuffer(buf, np.uint8)[::mmap.PAGESIZE] = 0  # touched page by page instead
+    _reserved[:] = [buf, 0]
+
+
+def release_reserve() -> None:
+    """Stop handing out reserved memory; its pages no array took are given back now."""
+    if not _reserved:
+        return
+    import mmap
+
+    buf, used = _reserved
+    _reserved.clear()
+    start = -(-used // mmap.PAGESIZE) * mmap.PAGESIZE
+    if start < len(buf):
+        try:
+            buf.madvise(mmap.MADV_REMOVE, start, len(buf) - start)
+        except (OSError, ValueError):
+            pass
+
+
+def shared_array(shape, dtype) -> np.ndarray:
+    """An array in anonymous shared memory: what a forked child writes into it, the parent sees. Taken from
+    reserve()'s memory while it has room (the mapping lives as long as any array in it)."""
+    import mmap
+
+    import numpy as np
+
+    count = int(np.prod(shape))
+    n = count * np.dtype(dtype).itemsize
+    if _reserved:
+        buf, used = _reserved
+        at = -(-used // 64) * 64
+        if at + n <= len(buf):
+            _reserved[1] = at + n
+            return np.frombuffer(buf, dtype=dtype, count=count, offset=at).reshape(shape)
     buf = mmap.mmap(-1, max(n, 1), flags=mmap.MAP_SHARED)
-    return np.frombuffer(buf, dtype=dtype, count=int(np.prod(shape))).reshape(shape)
+    return np.frombuffer(buf, dtype=dtype, count=count).reshape(shape)
 
 
 def child(run: Callable[[], object]) -> int:

@@ -169,6 +169,7 @@ COMPILED_MIN_WORK = 10_000_000  # vertices x trees from which loading the compil
 
 
 PREDICTED_VERTICES_PER_LINE2 = 1.3  # vertices of a network of n lines / n^2 (bench/scenarios.py's: 1.35-1.5)
+RESERVED_VERTICES_PER_LINE2 = 1.5  # the same, at the top of that range: the trees' memory reserved for them
 
 
 def warm_beside_build(n_lines: int, n_trees: int) -> bool:
@@ -181,6 +182,19 @@ def warm_beside_build(n_lines: int, n_trees: int) -> bool:
 
     return (PREDICTED_VERTICES_PER_LINE2 * n_lines ** 2 * n_trees >= COMPILED_MIN_WORK and forked.usable()
             and sssp.enabled())
+
+
+def while_the_network_is_built(n_lines: int, n_trees: int) -> None:
+    """What this process does while a forked child builds a network of ``n_lines`` lines on which
+    ``n_trees`` trees are to be searched (coordinate.py, when warm_beside_build): the compiled search
+    loaded and warmed up (sssp.warm), and the trees' distances' shared memory reserved with its pages
+    made (forked.reserve, RESERVED_VERTICES_PER_LINE2 x lines^2 vertices a tree): otherwise each of the
+    tree workers' first writes into a page is a page fault, 0.2-0.4 s of fleet24's trees here. The
+    caller ends the reserve (forked.release_reserve) once the trees are made."""
+    from . import forked, sssp
+
+    sssp.warm()
+    forked.reserve(int(RESERVED_VERTICES_PER_LINE2 * n_lines ** 2) * n_trees * np.dtype(np.float64).itemsize)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -243,21 +243,35 @@ def test_plans_with_the_network_built_in_a_child_equal_plans_built_here(seed, mo
     """Large networks are built in a forked child while this process warms the compiled search up
     (search.warm_beside_build) and come back by shared memory: the plan is the same, path for path."""
     import gcs_planner.coordinate as coordinate
-    from gcs_planner import forked
+    from gcs_planner import forked, search
 
     if not forked.usable():
         pytest.skip("no fork here (not Linux, one core, or other threads running)")
     d = small_doc()
     d["mission"]["network"] = {"lines": 120, "seed": seed}
     sc = parse_scenario(d)
-    received = []
-    receive = forked._receive_result
+    received, reserved, handed = [], [], []
+    receive, reserve, shared = forked._receive_result, forked.reserve, forked.shared_array
+
+    def reserving(n):
+        reserve(n)
+        reserved.append((n, forked._reserved[0]))
+
     monkeypatch.setattr(forked, "_receive_result", lambda *a: received.append(1) or receive(*a))
+    monkeypatch.setattr(forked, "reserve", reserving)
+    monkeypatch.setattr(forked, "shared_array", lambda *a: handed.append(shared(*a)) or handed[-1])
+    monkeypatch.setattr(search, "PARALLEL_MIN_WORK", 0)  # trees in two processes, into shared memory
     plans = {}
     for name, beside in (("here", False), ("child", True)):
         monkeypatch.setattr(coordinate, "warm_beside_build", lambda *a, b=beside: b)
         plans[name] = plan_mission(sc)
+        assert forked._reserved == []  # released once the trees are made
     assert received == [1]  # the child's network was used, not a rebuild here
+    n_trees = len(sc.vehicles) + len({c[2] for c in coordinate.replica_columns(sc)})
+    assert [n for n, _ in reserved] == [int(search.RESERVED_VERTICES_PER_LINE2 * 120 ** 2) * n_trees * 8]
+    memory = np.frombuffer(reserved[0][1], np.uint8)
+    # and the trees' distances were taken from the memory reserved during the build
+    assert any(np.shares_memory(a, memory) for a in handed)
     a, b = plans["here"], plans["child"]
     assert a.mission_time_s == b.mission_time_s and a.timings_s.keys() == b.timings_s.keys()
     assert a.networks[0].stats["vertices"] == b.networks[0].stats["vertices"]

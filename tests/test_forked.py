@@ -87,3 +87,50 @@ def test_an_error_in_here_stops_the_child_and_is_raised():
     with pytest.raises(KeyError):
         forked.beside(there, lambda: {}["missing"])
     assert time.perf_counter() - t0 < 10  # the sleeping child was killed, not waited for
+
+
+def test_reserved_shared_memory_is_handed_out_zero_and_shared_with_children():
+    """forked.reserve: shared_array carves its arrays out of one mapping made (and its pages mapped) in
+    advance, zero like any new shared array, and what a forked child writes into them the parent sees."""
+    forked.reserve(100_000)
+    try:
+        a = forked.shared_array((3, 1000), np.float64)
+        b = forked.shared_array((5,), np.int32)
+        assert forked._reserved[1] == -(-24_000 // 64) * 64 + 20  # b right after a, 64-byte aligned
+        big = forked.shared_array((20_000,), np.float64)  # more than is left: a mapping of its own
+        assert forked._reserved[1] == -(-24_000 // 64) * 64 + 20
+        assert not a.any() and not b.any() and not big.any()
+
+        def there():
+            a[1] = 7.0
+            b[:] = np.arange(5)
+            big[-1] = 3.0
+
+        assert forked.side_by_side(lambda: None, there)  # the child did its part
+        assert a[1].tolist() == [7.0] * 1000 and not a[0].any() and b.tolist() == [0, 1, 2, 3, 4] and big[-1] == 3
+    finally:
+        forked.release_reserve()
+    assert forked._reserved == []
+    assert a[1, -1] == 7.0 and b[-1] == 4  # the pages handed out keep their contents; only the rest is given back
+    c = forked.shared_array((10,), np.float64)  # after the release: a mapping of its own again
+    assert not c.any() and not np.shares_memory(c, a)
+
+
+def test_reserved_memory_is_made_page_by_page_where_the_kernel_cannot_populate(monkeypatch):
+    monkeypatch.setattr(forked, "populate", lambda buf: False)
+    forked.reserve(3 * 4096 + 5)
+    try:
+        a = forked.shared_array((3 * 512,), np.float64)
+        assert a.shape == (1536,) and not a.any()
+        a[:] = 1.0
+        assert a.sum() == 1536
+    finally:
+        forked.release_reserve()
+
+
+def test_populate_maps_a_shared_mapping_or_says_it_cannot():
+    import mmap
+
+    buf = mmap.mmap(-1, 8 * 4096, flags=mmap.MAP_SHARED)
+    assert forked.populate(buf) in (True, False)  # True from Linux 5.14 on
+    assert not np.frombuffer(buf, np.uint8).any()
