@@ -258,7 +258,7 @@ def test_curve_bulging_between_its_test_chords_into_a_polygon_is_caught():
 
     kappa, turn = 1.0 / 1000.0, np.pi / 2
     lines = SimpleNamespace(p0=np.zeros((1, 2)), direction=np.array([[1.0, 0.0]]), angle=np.zeros(1))
-    tr = _Transitions(*(np.array([v]) for v in (0, 0, 0.0, 0.0, turn, kappa, 0.0)))
+    tr = _Transitions(*(np.array([v]) for v in (0, 0, 0.0, 0.0, turn, kappa, 0.0, 0, 0)))
     ltot = cl.transition_params(np.array([turn]), kappa, SIGMA)[3][0]
     nseg = max(2, int(np.ceil(ltot / CURVE_TEST_STEP_M)))
 
@@ -282,3 +282,28 @@ def test_curve_bulging_between_its_test_chords_into_a_polygon_is_caught():
     assert shapely.intersects(sq, shapely.LineString(dense)) and not shapely.intersects(sq, chords)
     bad, tested = _curves_hit(lines, tr, SIGMA, [], shapely.STRtree([sq]))
     assert tested == 1 and bad[0]
+
+
+@pytest.mark.parametrize("seed,lines,wind", [(1, 120, False), (8, 200, True)])
+def test_vertex_pieces_carried_from_the_transitions_are_the_looked_up_ones(seed, lines, wind, monkeypatch):
+    """network/build.py keeps the free piece of each transition end found while the candidates are made
+    and gives it to the vertices instead of looking every vertex up again (_Intervals.which): the same
+    piece for every vertex, special points included."""
+    from gcs_planner.network import build as nb
+
+    d = small_doc()
+    d["mission"]["network"] = {"lines": lines, "seed": seed}
+    if wind:
+        d["mission"]["wind"] = {"from_deg": 200, "speed_mps": 5}
+    sc = parse_scenario(d)
+    seen = []
+    real = nb._vertices
+
+    def check(lines_, tr, sp_lines, scale, iv):
+        vtx = real(lines_, tr, sp_lines, scale, iv)
+        seen.append((np.array_equal(vtx.piece, iv.which(vtx.line, vtx.s)), len(vtx.piece), int((vtx.piece < 0).sum())))
+        return vtx
+
+    monkeypatch.setattr(nb, "_vertices", check)
+    net = build_network(sc, sc.vehicles[0].type, np.random.default_rng(seed), n_lines=lines)
+    assert seen == [(True, net.n_vertices, 0)]  # every vertex lies in a free piece

@@ -210,7 +210,8 @@ def edge_times(src_angle: np.ndarray, dpsi: np.ndarray, kappa: np.ndarray, lengt
 @dataclass(frozen=True, slots=True)
 class _Transitions:
     """Candidate (or kept) transitions: from line, to line, start s on the from line, end s on the to
-    line, signed turn, manoeuvre curvature, and the crossing's s on the from line."""
+    line, signed turn, manoeuvre curvature, the crossing's s on the from line, and the free piece
+    (_Intervals) each end lies in."""
 
     f_line: np.ndarray
     t_line: np.ndarray
@@ -219,13 +220,14 @@ class _Transitions:
     turn: np.ndarray
     kappa: np.ndarray
     s_cross: np.ndarray
+    piece_a: np.ndarray
+    piece_b: np.ndarray
 
     def __len__(self) -> int:
         return len(self.f_line)
 
     def subset(self, keep: np.ndarray) -> _Transitions:
-        return _Transitions(*(a[keep] for a in (self.f_line, self.t_line, self.s_a, self.s_b, self.turn,
-                                                self.kappa, self.s_cross)))
+        return _Transitions(*(getattr(self, f)[keep] for f in self.__dataclass_fields__))
 
 
 def _crossings(lines: LineSet) -> tuple[np.ndarray, ...]:
@@ -254,28 +256,29 @@ def _candidate_transitions(lines: LineSet, crossings: tuple, iv: _Intervals, kap
     allowed = np.abs(turn) <= max_turn
     f_line, t_line, f_s, t_s, turn = f_line[allowed], t_line[allowed], f_s[allowed], t_s[allowed], turn[allowed]
     parts = []
+    at_a, at_b = iv.which(f_line, f_s), iv.which(t_line, t_s)  # the crossing's free piece on each line
     for kap in kappas:
         dist = cl.tangent_distance(turn, kap, sigma)
         s_a, s_b = f_s - dist, t_s + dist
         good = (s_a >= 0) & (s_b <= lines.length[t_line])
         ia = iv.which(f_line[good], s_a[good])
-        ic_a = iv.which(f_line[good], f_s[good])
         ib = iv.which(t_line[good], s_b[good])
-        ic_b = iv.which(t_line[good], t_s[good])
-        idx = np.nonzero(good)[0][(ia >= 0) & (ia == ic_a) & (ib >= 0) & (ib == ic_b)]
-        parts.append((idx, np.full(len(idx), kap), s_a[idx], s_b[idx]))
+        same = (ia >= 0) & (ia == at_a[good]) & (ib >= 0) & (ib == at_b[good])
+        idx = np.nonzero(good)[0][same]
+        parts.append((idx, np.full(len(idx), kap), s_a[idx], s_b[idx], ia[same], ib[same]))
     idx = np.concatenate([p[0] for p in parts])
-    return _Transitions(f_line[idx], t_line[idx], np.concatenate([p[2] for p in parts]),
-                        np.concatenate([p[3] for p in parts]), turn[idx], np.concatenate([p[1] for p in parts]),
-                        f_s[idx])
+    return _Transitions(f_line[idx], t_line[idx], *(np.concatenate([p[k] for p in parts]) for k in (2, 3)),
+                        turn[idx], np.concatenate([p[1] for p in parts]), f_s[idx],
+                        *(np.concatenate([p[k] for p in parts]) for k in (4, 5)))
 
 
 def _triangle_suspects(lines: LineSet, tr: _Transitions, polys, circles, tree) -> np.ndarray:
     """Transitions whose triangle (start, crossing, end), which holds the curve, touches an obstacle or
     threat: cheap bounding tests first, exact triangle tests for what remains."""
     P, D = lines.p0, lines.direction
-    start = P[tr.f_line] + tr.s_a[:, None] * D[tr.f_line]
-    crossing = P[tr.f_line] + tr.s_cross[:, None] * D[tr.f_line]
+    p_f, d_f = P[tr.f_line], D[tr.f_line]
+    start = p_f + tr.s_a[:, None] * d_f
+    crossing = p_f + tr.s_cross[:, None] * d_f
     end = P[tr.t_line] + tr.s_b[:, None] * D[tr.t_line]
     hit = np.zeros(len(tr), bool)
     g = (start + crossing + end) / 3.0  # bounding circle of each triangle around its centroid
@@ -351,17 +354,20 @@ class _Vertices:
     x: np.ndarray
     y: np.ndarray
     angle: np.ndarray
+    piece: np.ndarray     # the free piece (_Intervals) each vertex lies in
     special: np.ndarray   # vertex of every release/approach line's special point (in sp_lines order)
     tr_src: np.ndarray    # start and end vertex of every kept transition (in t_order)
     tr_dst: np.ndarray
     t_order: np.ndarray   # transitions in the order of their start vertices
 
 
-def _vertices(lines: LineSet, tr: _Transitions, sp_lines: np.ndarray, scale: float) -> _Vertices:
+def _vertices(lines: LineSet, tr: _Transitions, sp_lines: np.ndarray, scale: float, iv: _Intervals) -> _Vertices:
     """Transition ends and special points as vertices, numbered along their lines."""
     nt = len(tr)
     v_line = np.concatenate([tr.f_line, tr.t_line, sp_lines]).astype(np.int64)
     v_s = np.concatenate([tr.s_a, tr.s_b, lines.special_s[sp_lines]])
+    # the transition ends' free pieces are known already (_candidate_transitions); the special points' here
+    v_piece = np.concatenate([tr.piece_a, tr.piece_b, iv.which(sp_lines, lines.special_s[sp_lines])])
     order = np.argsort(v_line * scale + v_s, kind="stable")
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
@@ -369,7 +375,7 @@ def _vertices(lines: LineSet, tr: _Transitions, sp_lines: np.ndarray, scale: flo
     P, D = lines.p0, lines.direction
     t_ord = order[order < nt]  # read off the vertex order: no sort needed
     return _Vertices(v_line, v_s, P[v_line, 0] + v_s * D[v_line, 0], P[v_line, 1] + v_s * D[v_line, 1],
-                     lines.angle[v_line], rank[2 * nt:], rank[t_ord], rank[nt + t_ord], t_ord)
+                     lines.angle[v_line], v_piece[order], rank[2 * nt:], rank[t_ord], rank[nt + t_ord], t_ord)
 
 
 def _fastest_of_parallel(key: np.ndarray, weight: np.ndarray) -> np.ndarray | None:
@@ -389,10 +395,10 @@ def _fastest_of_parallel(key: np.ndarray, weight: np.ndarray) -> np.ndarray | No
     return pick
 
 
-def _edges(vtx: _Vertices, tr: _Transitions, c_len: np.ndarray, iv: _Intervals, weight_of) -> dict:
+def _edges(vtx: _Vertices, tr: _Transitions, c_len: np.ndarray, weight_of) -> dict:
     """Straight edges between consecutive vertices of one free piece and the transitions, in CSR order
     (src, then dst), parallel edges reduced to the fastest; ``weight_of(src, dpsi, kappa, length)``."""
-    vpiece = iv.which(vtx.line, vtx.s)
+    vpiece = vtx.piece
     same = (vtx.line[1:] == vtx.line[:-1]) & (vpiece[1:] == vpiece[:-1]) & (vpiece[1:] >= 0)
     st_src = np.nonzero(same)[0]
     nv = len(vtx.x)
@@ -459,7 +465,7 @@ def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *,
     c_len = cl.transition_params(tr.turn, tr.kappa, sigma)[3]
     t0 = lap("obstacle_filter", t0)
     sp_lines = np.nonzero(~np.isnan(lines.special_s))[0]
-    vtx = _vertices(lines, tr, sp_lines, scale)
+    vtx = _vertices(lines, tr, sp_lines, scale, iv)
     w_xy = None if wind.calm else local_wind_vector(wind, sc.frame)
 
     def weight_of(src, dpsi, kappa, length):
@@ -467,7 +473,7 @@ def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *,
             return length
         return vtype.speed_mps * edge_times(vtx.angle[src], dpsi, kappa, length, sigma, vtype.speed_mps, w_xy)
 
-    e = _edges(vtx, tr, c_len[vtx.t_order], iv, weight_of)
+    e = _edges(vtx, tr, c_len[vtx.t_order], weight_of)
     graph = _csr(e, len(vtx.x))
     ends = {RELEASE: {}, APPROACH: {}}
     for k, li in enumerate(sp_lines):
