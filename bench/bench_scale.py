@@ -16,7 +16,8 @@ coordinate over bare trees), peak RSS.
 
     python3 bench/bench_scale.py --goals [--repeat 3] [--write]
 
-Issue 17's two fleet goals only: 12 and 24 aircraft x 1000 lines, ``--repeat`` fresh processes each,
+Issue 17's two fleet goals only: 12 and 24 aircraft x 1000 lines over 80 x 16 km, and 12 over 80 x 24
+km (1.73 M vertices: the network size issue 17's 12-aircraft goal names), ``--repeat`` fresh processes each,
 interleaved with the same plans made without the compiled search (GCS_PLANNER_SSSP=scipy, the
 baseline in the same run); median / min / max plan seconds and peak RSS (docs section "goals").
 """
@@ -36,14 +37,14 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
 
-def child(n: int, lines: int) -> None:
+def child(n: int, lines: int, height_km: int = 16) -> None:
     from scenarios import fleet_doc
     from scipy.sparse.csgraph import dijkstra
 
     from gcs_planner.coordinate import plan_mission
     from gcs_planner.scenario import parse_scenario
 
-    sc = parse_scenario(fleet_doc(n, lines))
+    sc = parse_scenario(fleet_doc(n, lines, height_km=height_km))
     t0 = time.perf_counter()
     try:
         plan = plan_mission(sc)
@@ -73,31 +74,34 @@ def goals(repeat: int, write: bool) -> int:
     import os
     import statistics
 
-    got: dict[tuple[int, str], list[dict]] = {}
+    got: dict[tuple[int, int, str], list[dict]] = {}
+    # issue 17's 12-aircraft goal is for a network of about 1.7 M vertices: 80 x 24 km gives 1.73 M
+    layouts = ((12, 16), (12, 24), (24, 16))
     for k in range(repeat):  # interleaved, so that load changes touch both alike
-        for n in (12, 24):
+        for n, height in layouts:
             for mode in ("compiled", "scipy"):
                 env = dict(os.environ)
                 env.pop("GCS_PLANNER_SSSP", None)
                 if mode == "scipy":
                     env["GCS_PLANNER_SSSP"] = "scipy"
-                out = subprocess.run([sys.executable, __file__, "--child", str(n), "1000"], capture_output=True,
-                                     text=True, check=True, env=env).stdout
+                out = subprocess.run([sys.executable, __file__, "--child", str(n), "1000", str(height)],
+                                     capture_output=True, text=True, check=True, env=env).stdout
                 r = json.loads(out.strip().splitlines()[-1])
-                got.setdefault((n, mode), []).append(r)
-                print(n, mode, k, r["total_s"], file=sys.stderr, flush=True)
+                got.setdefault((n, height, mode), []).append(r)
+                print(n, height, mode, k, r["total_s"], file=sys.stderr, flush=True)
     limit = {12: (5.0, 2048), 24: (6.0, 3072)}
     lines_out = ["## Issue 17's fleet goals (`python3 bench/bench_scale.py --goals`)", "",
                  f"{repeat} fresh processes per row, interleaved, on this machine (2 cores); planning only. "
                  "*scipy* is the same planner with `GCS_PLANNER_SSSP=scipy` (scipy's Dijkstra and numpy passes, "
                  "as before sssp.py), in the same run.", "",
-                 "| aircraft x lines | search | median plan s | min | max | network s (median) | trees s (median) "
-                 "| rest s (median) | peak RSS MB (max) | goal |", "|" + " --- |" * 10]
-    for (n, mode), rs in got.items():
+                 "| aircraft x lines (area) | vertices | search | median plan s | min | max | network s (median) "
+                 "| trees s (median) | rest s (median) | peak RSS MB (max) | goal |", "|" + " --- |" * 11]
+    for (n, height, mode), rs in got.items():
         t = [r["total_s"] for r in rs]
         med = statistics.median
         goal = f"≤ {limit[n][0]:g} s, ≤ {limit[n][1]} MB" if mode == "compiled" else "baseline"
-        lines_out.append(f"| {n} x 1000 | {mode} | {med(t):.2f} | {min(t):.2f} | {max(t):.2f} | "
+        lines_out.append(f"| {n} x 1000 (80 x {height} km) | {rs[0]['vertices']:,} | {mode} | {med(t):.2f} | "
+                         f"{min(t):.2f} | {max(t):.2f} | "
                          f"{med(r['network_s'] for r in rs):.2f} | {med(r['search_s'] for r in rs):.2f} | "
                          f"{med(r['rest_s'] for r in rs):.2f} | {max(r['rss_mb'] for r in rs):.0f} | {goal} |")
     text = "\n".join(lines_out)
@@ -135,7 +139,7 @@ def main() -> int:
     ap.add_argument("--write", action="store_true")
     ap.add_argument("--goals", action="store_true", help="only issue 17's 12- and 24-aircraft goals, with baseline")
     ap.add_argument("--repeat", type=int, default=3, help="--goals: processes per row")
-    ap.add_argument("--child", nargs=2, type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--child", nargs="+", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--fallback-child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:

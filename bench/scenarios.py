@@ -1,7 +1,8 @@
 """Large bench layouts (not bundled missions): N fixed-wing aircraft released on the edges of an
-80 km x 16 km area, N/2 targets inside its eastern half with two approach headings each from
-different sides, a few obstacles and threats between. ``python3 bench/scenarios.py`` writes
-bench/fleet12.geojson and bench/fleet24.geojson."""
+80 km x 16 km area (or taller: ``height_km``), N/2 targets inside its eastern half with two approach
+headings each from different sides, a few obstacles and threats between. ``python3 bench/scenarios.py``
+writes bench/fleet12.geojson, bench/fleet24.geojson and bench/fleet12-24km.geojson (12 aircraft over
+80 km x 24 km: 1.73 M vertices at 1000 lines, the size of issue 17's 12-aircraft network)."""
 
 from __future__ import annotations
 
@@ -12,15 +13,18 @@ LON0, LAT0 = 8.0, 47.0
 DLON, DLAT = 1.054, 0.1437  # 80 km x 16 km at 47 deg N
 
 
-def _pt(fx: float, fy: float) -> list[float]:
-    return [round(LON0 + fx * DLON, 6), round(LAT0 + fy * DLAT, 6)]
+def _point(fx: float, fy: float, height_km: float = 16.0) -> list[float]:
+    return [round(LON0 + fx * DLON, 6), round(LAT0 + fy * DLAT * (height_km / 16.0), 6)]
 
 
 def _feature(kind: str, geom: dict, **props) -> dict:
     return {"type": "Feature", "geometry": geom, "properties": {"kind": kind, **props}}
 
 
-def fleet_doc(n: int, lines: int = 1000) -> dict:
+def fleet_doc(n: int, lines: int = 1000, height_km: float = 16.0) -> dict:
+    def _pt(fx: float, fy: float) -> list[float]:
+        return _point(fx, fy, height_km)
+
     feats = [_feature("area", {"type": "Polygon", "coordinates": [[_pt(0, 0), _pt(1, 0), _pt(1, 1), _pt(0, 1),
                                                                     _pt(0, 0)]]}, id="area")]
     # releases: a third on the west edge heading east, the rest on the north and south edges heading in
@@ -50,7 +54,7 @@ def fleet_doc(n: int, lines: int = 1000) -> dict:
     feats.append(_feature("threat", {"type": "Point", "coordinates": _pt(0.33, 0.62)}, id="sam1", radius_m=1200))
     feats.append(_feature("threat", {"type": "Point", "coordinates": _pt(0.52, 0.88)}, id="sam2", radius_m=1200))
     return {"type": "FeatureCollection", "features": feats,
-            "mission": {"name": f"bench-fleet{n}: {n} aircraft, {m} targets, 80 x 16 km", "altitude_m": 300,
+            "mission": {"name": f"bench-fleet{n}: {n} aircraft, {m} targets, 80 x {height_km:g} km", "altitude_m": 300,
                         "safety_distance_m": 250,
                         "vehicle": {"speed_mps": 100, "speed_tolerance": 0.05, "max_lateral_accel_mps2": 10,
                                     "maneuver_lateral_accels_mps2": [10, 5]},
@@ -59,9 +63,10 @@ def fleet_doc(n: int, lines: int = 1000) -> dict:
 
 def main() -> None:
     here = Path(__file__).resolve().parent
-    for n in (12, 24):
-        (here / f"fleet{n}.geojson").write_text(json.dumps(fleet_doc(n), indent=1) + "\n")
-        print(f"wrote bench/fleet{n}.geojson")
+    for name, doc in (("fleet12", fleet_doc(12)), ("fleet24", fleet_doc(24)),
+                      ("fleet12-24km", fleet_doc(12, height_km=24))):
+        (here / f"{name}.geojson").write_text(json.dumps(doc, indent=1) + "\n")
+        print(f"wrote bench/{name}.geojson")
 
 
 if __name__ == "__main__":
