@@ -38,20 +38,37 @@ def populate(buf) -> bool:
     return True
 
 
-def reserve(nbytes: int) -> None:
+RESERVE_MAX_SHARE = 0.25  # reserve() makes no more than this share of the memory available at the time
+
+
+def available_memory() -> int | None:
+    """Bytes of physical memory available now (None where the system does not say)."""
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def reserve(nbytes: int) -> bool:
     """Shared memory for the next shared_array calls, its pages made now (populate): for a process that has
     a core idle now and large shared arrays to fill later (coordinate.py: during the network build, for
     the trees). The pages a forked child maps later are then there already; the arrays handed out are
-    zero, like any new shared_array. Replaces an earlier reserve; release_reserve ends it."""
+    zero, like any new shared_array. Replaces an earlier reserve; release_reserve ends it. Nothing is
+    reserved (False) when ``nbytes`` is more than RESERVE_MAX_SHARE of the memory available now: made
+    early, the pages would add to what the network's build needs at the same time."""
     import mmap
 
     release_reserve()
+    free = available_memory()
+    if free is not None and nbytes > RESERVE_MAX_SHARE * free:
+        return False
     buf = mmap.mmap(-1, max(int(nbytes), 1), flags=mmap.MAP_SHARED)
     if not populate(buf):
         import numpy as np
 
         np.frombuffer(buf, np.uint8)[::mmap.PAGESIZE] = 0  # touched page by page instead
     _reserved[:] = [buf, 0]
+    return True
 
 
 def release_reserve() -> None:

@@ -134,3 +134,12 @@ def test_populate_maps_a_shared_mapping_or_says_it_cannot():
     buf = mmap.mmap(-1, 8 * 4096, flags=mmap.MAP_SHARED)
     assert forked.populate(buf) in (True, False)  # True from Linux 5.14 on
     assert not np.frombuffer(buf, np.uint8).any()
+
+
+def test_nothing_is_reserved_beyond_a_share_of_the_available_memory(monkeypatch):
+    monkeypatch.setattr(forked, "available_memory", lambda: 1_000_000)
+    assert not forked.reserve(300_000) and forked._reserved == []  # more than a quarter of what is free
+    a = forked.shared_array((10,), np.float64)  # a mapping of its own, as without a reserve
+    assert not a.any()
+    assert forked.reserve(200_000) and forked._reserved[1] == 0
+    forked.release_reserve()
