@@ -310,16 +310,14 @@ def contract(indptr, idx, wt, vline, step, keep, tptr, tsrc, tw):  # pragma: no 
             cdata[e] = wt[j] + to_end[w]
             cind[e] = end_id[w]
             e += 1
-    # in-edges of contracted vertices: the straight one, and the others grouped by destination
-    w_straight = np.empty(n)
+    # in-edges of contracted vertices: the straight one (its weight, read below), and the others grouped by
+    # destination
     n_other = 0
     for v in range(n):
-        w_straight[v] = np.inf
-        for j in range(tptr[v], tptr[v + 1]):
-            if tsrc[j] == v - step:
-                w_straight[v] = tw[j]
-            elif chain[v]:
-                n_other += 1
+        if chain[v]:
+            for j in range(tptr[v], tptr[v + 1]):
+                if tsrc[j] != v - step:
+                    n_other += 1
     o_src = np.empty(n_other, tsrc.dtype)
     o_w = np.empty(n_other)
     o_first = np.empty(n_other, np.int64)
@@ -345,10 +343,12 @@ def contract(indptr, idx, wt, vline, step, keep, tptr, tsrc, tw):  # pragma: no 
         at = fill[place[v]]
         fill[place[v]] += 1
         lev[at] = v
-        lev_w[at] = w_straight[v]
+        lev_w[at] = np.inf
         grp = -1
         for j in range(tptr[v], tptr[v + 1]):
-            if tsrc[j] != v - step:
+            if tsrc[j] == v - step:
+                lev_w[at] = tw[j]  # the straight in-edge (the last, should there be parallel ones)
+            else:
                 if grp == -1:
                     grp = g
                     o_first[g] = e

@@ -266,10 +266,8 @@ def _candidate_transitions(lines: LineSet, crossings: tuple, iv: _Intervals, kap
         same = (ia >= 0) & (ia == at_a[good]) & (ib >= 0) & (ib == at_b[good])
         idx = np.nonzero(good)[0][same]
         parts.append((idx, np.full(len(idx), kap), s_a[idx], s_b[idx], ia[same], ib[same]))
-    idx = np.concatenate([p[0] for p in parts])
-    return _Transitions(f_line[idx], t_line[idx], *(np.concatenate([p[k] for p in parts]) for k in (2, 3)),
-                        turn[idx], np.concatenate([p[1] for p in parts]), f_s[idx],
-                        *(np.concatenate([p[k] for p in parts]) for k in (4, 5)))
+    idx, kappa, s_a, s_b, piece_a, piece_b = (np.concatenate(column) for column in zip(*parts))
+    return _Transitions(f_line[idx], t_line[idx], s_a, s_b, turn[idx], kappa, f_s[idx], piece_a, piece_b)
 
 
 def _triangle_suspects(lines: LineSet, tr: _Transitions, polys, circles, tree) -> np.ndarray:
