@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -307,3 +308,66 @@ def test_vertex_pieces_carried_from_the_transitions_are_the_looked_up_ones(seed,
     monkeypatch.setattr(nb, "_vertices", check)
     net = build_network(sc, sc.vehicles[0].type, np.random.default_rng(seed), n_lines=lines)
     assert seen == [(True, net.n_vertices, 0)]  # every vertex lies in a free piece
+
+
+NETWORK_FIELDS = ("vx", "vy", "vangle", "vline", "vs", "e_src", "e_dst", "e_len", "e_dpsi", "e_kappa", "e_key")
+
+
+@pytest.mark.parametrize("seed,lines,wind", [(3, 150, False), (11, 220, True), (27, 260, False)])
+def test_transitions_made_on_two_cores_build_the_same_network(seed, lines, wind, monkeypatch):
+    """network/build.py makes the candidate transitions and their obstacle filter of a large network in two
+    halves, the second in a forked helper: the network is the one a single pass builds, array by array
+    (vertex order, edges, weights, CSR), with the same counts."""
+    from gcs_planner import forked
+    from gcs_planner.network import build as nb
+
+    if not forked.usable():
+        pytest.skip("forking a helper is not possible here (forked.usable: Linux, two cores, one thread)")
+    d = small_doc()
+    d["mission"]["network"] = {"lines": lines, "seed": seed}
+    if wind:
+        d["mission"]["wind"] = {"from_deg": 200, "speed_mps": 5}
+    sc = parse_scenario(d)
+    nets = {}
+    for threshold in (10**12, 0):  # one pass; always split
+        monkeypatch.setattr(nb, "SPLIT_MIN_CROSSINGS", threshold)
+        nets[threshold] = build_network(sc, sc.vehicles[0].type, np.random.default_rng(seed), n_lines=lines)
+    one, two = nets[10**12], nets[0]
+    assert one.stats["timings_s"]["transition_processes"] == 1
+    assert two.stats["timings_s"]["transition_processes"] == 2
+    assert one.stats["curves_sampled"] > 0 and one.stats["transitions"] < one.stats["transition_candidates"]
+    for f in NETWORK_FIELDS:
+        a, b = getattr(one, f), getattr(two, f)
+        assert a.dtype == b.dtype and np.array_equal(a, b), f
+    for f in ("data", "indices", "indptr"):
+        assert np.array_equal(getattr(one.graph, f), getattr(two.graph, f)), f
+    assert {k: v for k, v in one.stats.items() if k != "timings_s"} == \
+        {k: v for k, v in two.stats.items() if k != "timings_s"}
+    assert (one.release_vertex, one.target_vertex) == (two.release_vertex, two.target_vertex)
+
+
+def test_a_failed_transition_helper_leaves_the_network_whole(monkeypatch):
+    """Should the forked helper die, its half of the transitions is made in the building process (forked.beside):
+    the same network."""
+    from gcs_planner import forked
+    from gcs_planner.network import build as nb
+
+    if not forked.usable():
+        pytest.skip("forking a helper is not possible here (forked.usable: Linux, two cores, one thread)")
+    d = small_doc()
+    d["mission"]["network"] = {"lines": 150, "seed": 3}
+    sc = parse_scenario(d)
+    monkeypatch.setattr(nb, "SPLIT_MIN_CROSSINGS", 10**12)
+    ref = build_network(sc, sc.vehicles[0].type, np.random.default_rng(3), n_lines=150)
+    real, parent = nb._kept_part, os.getpid()
+
+    def dies_in_the_helper(*a, **k):
+        if os.getpid() != parent:
+            os._exit(9)
+        return real(*a, **k)
+
+    monkeypatch.setattr(nb, "SPLIT_MIN_CROSSINGS", 0)
+    monkeypatch.setattr(nb, "_kept_part", dies_in_the_helper)
+    net = build_network(sc, sc.vehicles[0].type, np.random.default_rng(3), n_lines=150)
+    for f in NETWORK_FIELDS:
+        assert np.array_equal(getattr(ref, f), getattr(net, f)), f

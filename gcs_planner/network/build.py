@@ -5,11 +5,13 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 import scipy.sparse as sp
 import shapely
 
+from .. import forked
 from ..scenario import Scenario, VehicleType
 from ..wind import Wind, ground_speed, local_wind_vector
 from . import clothoid as cl
@@ -245,17 +247,23 @@ def _crossings(lines: LineSet) -> tuple[np.ndarray, ...]:
     return ii, jj, ti, tj, np.mod(A[jj] - A[ii] + np.pi, 2 * np.pi) - np.pi
 
 
-def _candidate_transitions(lines: LineSet, crossings: tuple, iv: _Intervals, kappas: np.ndarray, sigma: float,
-                           max_turn: float) -> _Transitions:
-    """Transitions of every strength in both directions at every crossing whose ends lie on the lines, in
-    free space, in the same free piece as the crossing."""
+def _directed(crossings: tuple, max_turn: float) -> tuple[np.ndarray, ...]:
+    """Both directions of every crossing whose turn is allowed: (from line, to line, crossing's s on each,
+    signed turn), the forward directions first."""
     ii, jj, ti, tj, dpsi = crossings
     f_line, t_line = np.concatenate([ii, jj]), np.concatenate([jj, ii])
     f_s, t_s = np.concatenate([ti, tj]), np.concatenate([tj, ti])
     turn = np.concatenate([dpsi, -dpsi])
     allowed = np.abs(turn) <= max_turn
-    f_line, t_line, f_s, t_s, turn = f_line[allowed], t_line[allowed], f_s[allowed], t_s[allowed], turn[allowed]
-    parts = []
+    return f_line[allowed], t_line[allowed], f_s[allowed], t_s[allowed], turn[allowed]
+
+
+def _candidate_transitions(lines: LineSet, directed: tuple, iv: _Intervals, kappas: np.ndarray, sigma: float
+                           ) -> list[_Transitions]:
+    """Transitions of every strength (one _Transitions each, in ``kappas`` order) at the ``directed``
+    crossings whose ends lie on the lines, in free space, in the same free piece as the crossing."""
+    f_line, t_line, f_s, t_s, turn = directed
+    out = []
     at_a, at_b = iv.which(f_line, f_s), iv.which(t_line, t_s)  # the crossing's free piece on each line
     for kap in kappas:
         dist = cl.tangent_distance(turn, kap, sigma)
@@ -265,9 +273,13 @@ def _candidate_transitions(lines: LineSet, crossings: tuple, iv: _Intervals, kap
         ib = iv.which(t_line[good], s_b[good])
         same = (ia >= 0) & (ia == at_a[good]) & (ib >= 0) & (ib == at_b[good])
         idx = np.nonzero(good)[0][same]
-        parts.append((idx, np.full(len(idx), kap), s_a[idx], s_b[idx], ia[same], ib[same]))
-    idx, kappa, s_a, s_b, piece_a, piece_b = (np.concatenate(column) for column in zip(*parts))
-    return _Transitions(f_line[idx], t_line[idx], s_a, s_b, turn[idx], kappa, f_s[idx], piece_a, piece_b)
+        out.append(_Transitions(f_line[idx], t_line[idx], s_a[idx], s_b[idx], turn[idx], np.full(len(idx), kap),
+                                f_s[idx], ia[same], ib[same]))
+    return out
+
+
+def _concat(parts: list[_Transitions]) -> _Transitions:
+    return _Transitions(*(np.concatenate([getattr(p, f) for p in parts]) for f in _Transitions.__dataclass_fields__))
 
 
 def _triangle_suspects(lines: LineSet, tr: _Transitions, polys, circles, tree) -> np.ndarray:
@@ -330,19 +342,67 @@ def _curves_hit(lines: LineSet, tr: _Transitions, sigma: float, circles, tree) -
     return bad, n_tested
 
 
-def _feasible(lines: LineSet, tr: _Transitions, sigma: float, polys, circles) -> tuple[_Transitions, dict]:
-    """The transitions that keep clear of every obstacle and threat, and the filter's counts."""
+def _feasible(lines: LineSet, tr: _Transitions, sigma: float, polys, circles) -> tuple[np.ndarray, dict]:
+    """Which transitions keep clear of every obstacle and threat (a mask), and the filter's counts."""
     counts = {"triangles_hitting_obstacles": 0, "curves_sampled": 0}
+    keep = np.ones(len(tr), bool)
     if not (polys or circles) or not len(tr):
-        return tr, counts
+        return keep, counts
     tree = shapely.STRtree(polys) if polys else None
     hit_t = _triangle_suspects(lines, tr, polys, circles, tree)
     counts["triangles_hitting_obstacles"] = len(hit_t)
-    keep = np.ones(len(tr), bool)
     if len(hit_t):
         bad, counts["curves_sampled"] = _curves_hit(lines, tr.subset(hit_t), sigma, circles, tree)
         keep[hit_t[bad]] = False
-    return tr.subset(keep), counts
+    return keep, counts
+
+
+@dataclass(frozen=True, slots=True)
+class _KeptPart:
+    """The transitions of a range of directed crossings: the kept ones of each strength, how many candidates
+    there were, the filter's counts and this range's times of the two phases."""
+
+    kept: list[_Transitions]
+    n_candidates: int
+    counts: dict
+    seconds: tuple[float, float]
+
+
+def _kept_part(lines: LineSet, directed: tuple, lo: int, hi: int, iv: _Intervals, kappas: np.ndarray, sigma: float,
+               polys, circles) -> _KeptPart:
+    """Candidate transitions at directed crossings ``lo:hi`` and the ones the obstacle filter keeps.
+
+    Every test is made transition by transition, so any split of the crossings gives the same transitions;
+    within one strength they keep the crossings' order."""
+    t0 = time.perf_counter()
+    parts = _candidate_transitions(lines, tuple(a[lo:hi] for a in directed), iv, kappas, sigma)
+    t1 = time.perf_counter()
+    keep, counts = _feasible(lines, _concat(parts), sigma, polys, circles)
+    bounds = np.cumsum([0] + [len(p) for p in parts])
+    kept = [p.subset(keep[a:b]) for p, a, b in zip(parts, bounds[:-1], bounds[1:], strict=True)]
+    return _KeptPart(kept, int(bounds[-1]), counts, (t1 - t0, time.perf_counter() - t1))
+
+
+SPLIT_MIN_CROSSINGS = 100_000  # directed crossings from which the transitions are made on two cores
+
+
+def _kept_transitions(lines: LineSet, directed: tuple, iv: _Intervals, kappas: np.ndarray, sigma: float, polys,
+                      circles) -> tuple[_Transitions, int, dict, tuple[float, float], int]:
+    """Every kept transition, strength by strength and in the crossings' order within one (the order of one
+    pass over all crossings), the number of candidates, the filter's counts, the two phases' times (here)
+    and how many processes made them. Large networks: the second half of the crossings in a forked
+    helper (forked.beside) while this process makes the first."""
+    n = len(directed[0])
+    run = partial(_kept_part, lines, directed, iv=iv, kappas=kappas, sigma=sigma, polys=polys, circles=circles)
+    if n < SPLIT_MIN_CROSSINGS or not forked.usable():
+        halves = [run(0, n)]
+    else:
+        first: list[_KeptPart] = []
+        second = forked.beside(partial(run, n // 2, n), lambda: first.append(run(0, n // 2)))
+        halves = [first[0], second]
+    kept = _concat([h.kept[k] for k in range(len(kappas)) for h in halves])  # kappas: never empty (scenario.py)
+    counts = {k: sum(h.counts[k] for h in halves) for k in halves[0].counts}
+    return kept, sum(h.n_candidates for h in halves), counts, halves[0].seconds, len(halves)
 
 
 @dataclass(frozen=True, slots=True)
@@ -457,11 +517,11 @@ def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *,
     t0 = lap("crossings", t0)
     sigma = cl.sharpness_from_roll_rate(v_design, vtype.roll_rate_dps)
     kappas = np.array([a / v_design**2 for a in vtype.maneuver_lateral_accels_mps2])
-    cand = _candidate_transitions(lines, crossings, iv, kappas, sigma, np.radians(sc.mission.max_turn_deg))
-    t0 = lap("transitions", t0)
-    tr, counts = _feasible(lines, cand, sigma, polys, circles)
+    directed = _directed(crossings, np.radians(sc.mission.max_turn_deg))
+    tr, n_cand, counts, (t_cand, _), workers = _kept_transitions(lines, directed, iv, kappas, sigma, polys, circles)
+    timings["transitions"] = t_cand  # this process's part when two made them (see transition_processes)
     c_len = cl.transition_params(tr.turn, tr.kappa, sigma)[3]
-    t0 = lap("obstacle_filter", t0)
+    t0 = lap("obstacle_filter", t0 + t_cand)
     sp_lines = np.nonzero(~np.isnan(lines.special_s))[0]
     vtx = _vertices(lines, tr, sp_lines, scale, iv)
     w_xy = None if wind.calm else local_wind_vector(wind, sc.frame)
@@ -478,10 +538,11 @@ def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *,
         ends[RELEASE if lines.kind[li] == RELEASE else APPROACH][lines.owner[li]] = int(vtx.special[k])
     lap("graph", t0)
     timings["total"] = time.perf_counter() - t_all
+    timings["transition_processes"] = workers  # how the time was spent, not what was built: not in the stats
     for a in (vtx.x, vtx.y, vtx.angle, vtx.line, vtx.s, *e.values()):
         a.setflags(write=False)
     stats = {"lines": len(lines), "line_kinds": lines.counts(), "crossings": int(len(crossings[0])),
-             "transition_candidates": int(len(cand)), **{k: int(v) for k, v in counts.items()},
+             "transition_candidates": n_cand, **{k: int(v) for k, v in counts.items()},
              "transitions": int(len(tr)), "vertices": int(len(vtx.x)), "edges": int(len(e["src"])),
              "straight_edges": int(np.count_nonzero(e["kappa"] == 0)),
              "timings_s": {k: round(v, 4) for k, v in timings.items()}}
