@@ -1,6 +1,7 @@
-"""cli/startup.py: numpy's rarely used subpackages and scipy.sparse.linalg (through csgraph's laplacian)
-are loaded lazily in the command line's process, and still work the moment they are used. Each case
-runs in a fresh interpreter (the effect is process-wide)."""
+"""cli/startup.py: numpy's rarely used subpackages, scipy.sparse.linalg (through csgraph's laplacian) and
+scipy.special's package (all but its compiled fresnel) are loaded lazily in the command line's process,
+and still work the moment they are used. Each case runs in a fresh interpreter (the effect is
+process-wide)."""
 
 from __future__ import annotations
 
@@ -17,11 +18,24 @@ import sys
 from gcs_planner.cli.startup import defer_unused_imports
 made = defer_unused_imports()
 import scipy.sparse.csgraph  # what made every plan import them
+import gcs_planner.network.clothoid  # from scipy.special import fresnel
 executed = sorted(m for m in ("numpy.f2py.crackfortran", "numpy.ma.core", "numpy.testing._private.utils",
-                              "numpy.polynomial.polynomial", "scipy.sparse.linalg", "scipy.linalg")
+                              "numpy.polynomial.polynomial", "scipy.sparse.linalg", "scipy.linalg",
+                              "scipy.special._support_alternative_backends", "scipy.special._basic")
                   if m in sys.modules)
 print("made", ",".join(made))
 print("executed", ",".join(executed))
+import numpy as np
+from scipy.special import fresnel
+x = np.array([0.0, 0.3, 1.0, 2.5, -4.0])
+cheap = fresnel(x)
+import scipy.optimize  # imports scipy.special's own names: the real package from here on
+import scipy.special
+assert "scipy.special._support_alternative_backends" in sys.modules and scipy.special.gamma(5) == 24.0
+assert sys.modules["scipy.special"] is scipy.special and scipy.special.__spec__.name == "scipy.special"
+assert scipy.special.fresnel is fresnel is gcs_planner.network.clothoid.fresnel  # one ufunc, scipy's
+assert all(np.array_equal(a, b) for a, b in zip(cheap, scipy.special.fresnel(x)))
+assert abs(scipy.optimize.brentq(lambda t: t * t - 2, 0, 2) - 2 ** 0.5) < 1e-9
 import numpy as np
 from scipy.sparse import csr_array
 from scipy.sparse.csgraph import dijkstra, laplacian
@@ -53,7 +67,7 @@ def _probe(env_extra: dict) -> dict:
 def test_unused_imports_load_on_first_use_not_with_scipy():
     out = _probe({"GCS_PLANNER_LAZY_IMPORTS": "1", "GCS_PLANNER_LAZY_NUMPY": "1"})
     assert out["made"].split(",") == ["numpy.f2py", "numpy.testing", "numpy.ma", "numpy.polynomial",
-                                      "scipy.sparse.csgraph._laplacian"]
+                                      "scipy.sparse.csgraph._laplacian", "scipy.special"]
     assert out["executed"] == ""  # scipy's import no longer ran them
     assert out.get("used") == "ok"  # and each works the moment it is used (laplacian: the real function's values)
 
@@ -62,7 +76,8 @@ def test_unused_imports_load_on_first_use_not_with_scipy():
 def test_switched_off_imports_are_left_alone(switch):
     out = _probe({"GCS_PLANNER_LAZY_IMPORTS": "1", "GCS_PLANNER_LAZY_NUMPY": "1", switch: "0"})
     assert out["made"] == ""
-    assert {"numpy.f2py.crackfortran", "scipy.sparse.linalg"} <= set(out["executed"].split(","))  # as before
+    assert {"numpy.f2py.crackfortran", "scipy.sparse.linalg",
+            "scipy.special._support_alternative_backends"} <= set(out["executed"].split(","))  # as before
     assert out.get("used") == "ok"
 
 

@@ -15,8 +15,15 @@ are deferred to their first use.
   ``laplacian`` (and any other attribute) loads the real module from scipy's own file on first use and
   then puts the real function in place.
 
+* **scipy.special's package.** network/clothoid.py uses one function of it, ``fresnel``, a ufunc of the
+  compiled ``scipy.special._ufuncs``; the package's ``__init__`` also builds scipy's array-API wrappers of
+  every special function (``_support_alternative_backends``): 0.06-0.07 s of every plan, against
+  0.012 s for the compiled module alone. ``defer_scipy_special`` registers a stand-in for the package
+  that gives ``fresnel`` from ``_ufuncs`` (scipy.special's own object: its ``fresnel`` is that ufunc)
+  and loads the real package from scipy's file the first time anything else is asked of it.
+
 Only the console entry point (``cli.run``) does this, never an import of the library;
-``GCS_PLANNER_LAZY_IMPORTS=0`` (or the older ``GCS_PLANNER_LAZY_NUMPY=0``) switches both off.
+``GCS_PLANNER_LAZY_IMPORTS=0`` (or the older ``GCS_PLANNER_LAZY_NUMPY=0``) switches all of them off.
 """
 
 from __future__ import annotations
@@ -31,6 +38,8 @@ DEFERRED = ("f2py", "testing", "ma", "polynomial")
 ENV_SWITCH = "GCS_PLANNER_LAZY_IMPORTS"
 OLD_ENV_SWITCH = "GCS_PLANNER_LAZY_NUMPY"  # the name of the switch when it covered numpy alone
 LAPLACIAN = "scipy.sparse.csgraph._laplacian"
+SPECIAL = "scipy.special"
+SPECIAL_FROM_UFUNCS = ("fresnel",)  # the names gcs-planner takes from scipy.special: ufuncs of its _ufuncs
 
 
 def enabled() -> bool:
@@ -40,7 +49,8 @@ def enabled() -> bool:
 
 def defer_unused_imports() -> list[str]:
     """Everything this module defers (see its docstring); returns the modules now deferred."""
-    return defer_numpy_subpackages() + ([LAPLACIAN] if defer_csgraph_laplacian() else [])
+    return (defer_numpy_subpackages() + ([LAPLACIAN] if defer_csgraph_laplacian() else [])
+            + ([SPECIAL] if defer_scipy_special() else []))
 
 
 def defer_numpy_subpackages() -> list[str]:
@@ -114,4 +124,56 @@ def defer_csgraph_laplacian() -> bool:
     stand_in.laplacian = laplacian
     stand_in.__getattr__ = other
     sys.modules[LAPLACIAN] = stand_in
+    return True
+
+
+def defer_scipy_special() -> bool:
+    """Register the stand-in for the scipy.special package (see the module docstring), unless it is
+    imported already or scipy has no such package; True when registered."""
+    if not enabled() or SPECIAL in sys.modules:
+        return False
+    try:
+        spec = importlib.util.find_spec("scipy")  # the top-level package's location, without importing it
+        where = Path(spec.origin).parent / "special" if spec and spec.origin else None
+    except (ImportError, ValueError):
+        return False
+    if where is None or not (where / "__init__.py").is_file():
+        return False
+
+    def package_spec():
+        return importlib.util.spec_from_file_location(SPECIAL, where / "__init__.py",
+                                                      submodule_search_locations=[str(where)])
+
+    stand_in = types.ModuleType(SPECIAL, "Stand-in for scipy's package until its first use (gcs_planner.cli.startup).")
+    stand_in.__path__ = [str(where)]  # its compiled modules import as usual, beneath it
+    stand_in.__spec__ = package_spec()
+    stand_in.__file__ = str(where / "__init__.py")
+    stand_in.__package__ = SPECIAL
+    real: list[types.ModuleType] = []
+
+    def load() -> types.ModuleType:
+        if not real:
+            spec = package_spec()
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[SPECIAL] = module
+            try:
+                spec.loader.exec_module(module)  # its "from . import _ufuncs" finds the module loaded below
+            except BaseException:
+                sys.modules[SPECIAL] = stand_in
+                raise
+            real.append(module)
+            scipy = sys.modules.get("scipy")
+            if scipy is not None:
+                scipy.special = module
+        return real[0]
+
+    def other(name: str):  # PEP 562: every name the stand-in does not hold
+        if name.startswith("__"):  # the import system's probes must not load the package
+            raise AttributeError(name)
+        if name in SPECIAL_FROM_UFUNCS and not real:
+            return getattr(importlib.import_module(SPECIAL + "._ufuncs"), name)
+        return getattr(load(), name)
+
+    stand_in.__getattr__ = other
+    sys.modules[SPECIAL] = stand_in
     return True

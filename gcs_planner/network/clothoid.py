@@ -10,6 +10,8 @@ Right turns are the mirror image (y -> -y). All functions are vectorised over tr
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy.special import fresnel
 
@@ -33,7 +35,11 @@ def transition_params(dpsi: np.ndarray, kappa: np.ndarray | float, sigma: float)
     return lc, la, kp, 2.0 * lc + la
 
 
-GL_NODES, GL_WEIGHTS = np.polynomial.legendre.leggauss(4)
+@functools.cache
+def gauss_legendre() -> tuple[np.ndarray, np.ndarray]:
+    """The four-point Gauss-Legendre nodes and weights on [-1, 1], made on first use (only wind needs
+    them: numpy.polynomial is not imported by a still-air plan)."""
+    return np.polynomial.legendre.leggauss(4)
 
 
 def heading_quadrature(dpsi: np.ndarray, kappa: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
@@ -47,8 +53,9 @@ def heading_quadrature(dpsi: np.ndarray, kappa: np.ndarray, sigma: float) -> tup
     sgn = np.sign(np.asarray(dpsi, float))
     a = np.abs(np.asarray(dpsi, float))
     lc, la, kp, ln = transition_params(a, kappa, sigma)
-    u = 0.5 * (GL_NODES + 1.0)  # nodes on [0, 1]
-    w = 0.5 * GL_WEIGHTS
+    nodes, weights = gauss_legendre()
+    u = 0.5 * (nodes + 1.0)  # nodes on [0, 1]
+    w = 0.5 * weights
     s1 = lc[:, None] * u  # first clothoid, from its start
     h1 = 0.5 * sigma * s1**2
     h2 = (0.5 * sigma * lc**2)[:, None] + kp[:, None] * (la[:, None] * u)  # arc
