@@ -13,10 +13,14 @@ import os
 from typing import TYPE_CHECKING
 
 from .errors import GcsPlannerError, InfeasibleError, LinkError, MissionFormatError, ScenarioError
-from .scenario import Scenario, load_scenario, parse_scenario
 
 if TYPE_CHECKING:
     from .coordinate import FleetPlan
+    from .scenario import Scenario
+
+# the scenario's names are imported on first use (PEP 562): importing the package, as every command line
+# does first, then loads no third-party library, so that cli/startup.py can defer what they import
+_FROM_SCENARIO = ("Scenario", "load_scenario", "parse_scenario")
 
 __version__ = "0.1.0"
 
@@ -38,3 +42,15 @@ def export_plan(plan: FleetPlan, out_dir: str | os.PathLike, **kwargs) -> dict:
     from .export import export_plan as _export
 
     return _export(plan, out_dir, **kwargs)
+
+
+def __getattr__(name: str):
+    if name in _FROM_SCENARIO:
+        from . import scenario
+
+        return getattr(scenario, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_FROM_SCENARIO))

@@ -8,7 +8,6 @@ import shutil
 import tempfile
 import time
 from pathlib import Path
-from xml.sax.saxutils import escape
 
 import numpy as np
 
@@ -108,6 +107,12 @@ def paths_geojson(plan: FleetPlan) -> dict:
                                      # planned time over every coordinate (in the scenario's wind)
                                      "times_s": [round(float(t), 3) for t in tr.t]}})
     return {"type": "FeatureCollection", "features": feats}
+
+
+def escape(text: str) -> str:
+    """``&``, ``<`` and ``>`` as XML entities (xml.sax.saxutils.escape's rule, whose module imports
+    urllib.request and with it http.client, ssl and email: 0.02 s of every plan)."""
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
 
 
 def fleet_kml(plan: FleetPlan) -> str:

@@ -15,6 +15,8 @@ from .conftest import ROOT
 
 PROBE = """
 import sys
+for name in [m for m in sys.modules if m == "certifi" or m.startswith("certifi.")]:
+    del sys.modules[name]  # a site hook may import it at start-up (this machine's does); most do not
 from gcs_planner.cli.startup import defer_unused_imports
 made = defer_unused_imports()
 import scipy.sparse.csgraph  # what made every plan import them
@@ -67,7 +69,8 @@ def _probe(env_extra: dict) -> dict:
 def test_unused_imports_load_on_first_use_not_with_scipy():
     out = _probe({"GCS_PLANNER_LAZY_IMPORTS": "1", "GCS_PLANNER_LAZY_NUMPY": "1"})
     assert out["made"].split(",") == ["numpy.f2py", "numpy.testing", "numpy.ma", "numpy.polynomial",
-                                      "scipy.sparse.csgraph._laplacian", "scipy.special"]
+                                      "scipy.sparse.csgraph._laplacian", "scipy.special", "pyproj._show_versions",
+                                      "pyproj.sync", "certifi"]
     assert out["executed"] == ""  # scipy's import no longer ran them
     assert out.get("used") == "ok"  # and each works the moment it is used (laplacian: the real function's values)
 
@@ -88,3 +91,51 @@ def test_the_console_entry_point_defers_them():
             "sys.argv = ['gcs-planner', '--version']\nc.run()\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert r.returncode == 0 and r.stdout.startswith("deferred ['numpy.f2py'"), (r.stdout, r.stderr)
+
+
+PYPROJ_PROBE = """
+import sys
+for name in [m for m in sys.modules if m == "certifi" or m.startswith("certifi.")]:
+    del sys.modules[name]
+import gcs_planner.cli  # the package and the command line import no third-party library
+assert not {"numpy", "pyproj", "shapely", "scipy"} & set(sys.modules), sorted(sys.modules)
+from gcs_planner.cli.startup import defer_unused_imports
+made = defer_unused_imports()
+from gcs_planner import load_scenario  # pyproj, as every plan imports it
+sc = load_scenario("missions/fig6.geojson")
+lon, lat = sc.frame.to_lonlat(1000.0, 2000.0)
+loaded = sorted(m for m in ("importlib.metadata", "urllib.request", "http.client", "ssl", "certifi.core")
+                if m in sys.modules)
+print("loaded", ",".join(loaded))
+standing = sorted(n for n in ("pyproj._show_versions", "pyproj.sync", "certifi")
+                  if "Stand-in" in (sys.modules[n].__doc__ or ""))
+print("standing", ",".join(standing))
+import os
+import pyproj
+import pyproj.sync
+from pyproj.sync import get_proj_endpoint
+assert get_proj_endpoint().startswith("https://")
+assert pyproj.sync.__name__ == "pyproj.sync" and "Stand-in" not in (sys.modules["pyproj.sync"].__doc__ or "")
+assert pyproj.show_versions.__module__ == "gcs_planner.cli.startup"  # the forwarder until it is called
+import io, contextlib
+buf = io.StringIO()
+with contextlib.redirect_stdout(buf):
+    pyproj.show_versions()  # the forwarder: the real function's output
+assert "pyproj" in buf.getvalue() and "PROJ" in buf.getvalue()
+assert pyproj.show_versions.__module__ == "pyproj._show_versions" and pyproj.show_versions.__name__ == "show_versions"
+import certifi
+assert os.path.isfile(certifi.where()) and "Stand-in" not in (sys.modules["certifi"].__doc__ or "")
+print("used ok")
+"""
+
+
+def test_pyproj_extras_load_on_first_use():
+    """pyproj's show_versions and grid-download modules and certifi are stand-ins until used: a plan's
+    scenario projects without them, and each works the moment it is used."""
+    r = subprocess.run([sys.executable, "-c", PYPROJ_PROBE], capture_output=True, text=True, cwd=ROOT,
+                       env=dict(os.environ, GCS_PLANNER_LAZY_IMPORTS="1", GCS_PLANNER_LAZY_NUMPY="1"), timeout=120)
+    assert r.returncode == 0, r.stderr
+    out = dict(line.split(" ", 1) if " " in line else (line, "") for line in r.stdout.splitlines())
+    assert out["loaded"] == ""  # importlib.metadata, urllib.request and the rest: not imported by the plan's pyproj
+    assert out["standing"] == "certifi,pyproj._show_versions,pyproj.sync"
+    assert out.get("used") == "ok"

@@ -98,3 +98,14 @@ def test_directory_without_manifest_is_used_with_a_warning(tmp_path, capsys):
     capsys.readouterr()
     assert main(["verify", str(out)]) == 0
     assert "no manifest.json" in capsys.readouterr().err
+
+
+def test_kml_text_escaped_as_saxutils_does():
+    """export.escape (the KML's names and descriptions) gives xml.sax.saxutils.escape's text, without
+    importing that module's urllib.request."""
+    from xml.sax.saxutils import escape as sax
+
+    from gcs_planner.export import escape
+
+    for text in ["", "plain", "a & b", "<u1> -> t&2", "&amp; already", ">>&<<", "wind 5 m/s from 200° & gusts"]:
+        assert escape(text) == sax(text)
