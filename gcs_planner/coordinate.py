@@ -118,6 +118,7 @@ class _Fixed:
     samples: np.ndarray
     target_xy: np.ndarray
     boxes: np.ndarray = field(default=None)  # trajectory.chunk_boxes of the samples
+    via: int | None = None  # the network vertex its path was prolonged through (None: not from the network)
 
     def __post_init__(self) -> None:
         if self.boxes is None:
@@ -434,14 +435,27 @@ def _min_separation(sc: Scenario, plans: list[VehiclePlan]) -> tuple[float, tupl
 
 
 def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, vtype: VehicleType,
-                 fixed: list[_Fixed], target_xy: np.ndarray, budget: int = MAX_CANDIDATES) -> Fit | Conflict:
-    """The closest safe prolongation of vehicle ``vid`` arriving at ``t_req``, or why there is none."""
+                 fixed: list[_Fixed], target_xy: np.ndarray, budget: int = MAX_CANDIDATES,
+                 memo: dict | None = None) -> Fit | Conflict:
+    """The closest safe prolongation of vehicle ``vid`` arriving at ``t_req``, or why there is none.
+    ``memo``: what _try_orders's earlier orders of the same assignment made for this vehicle, by its
+    inputs: the candidate list (it depends on the trees and the window alone, never on the vehicles
+    fixed), each candidate's track, and its closest approach to each vehicle fixed on a given path."""
     i = trees.source_index(vid)
     j = trees.sink_index(key)
     wind = sc.mission.wind
     w_xy = trees.net.wind_xy
     lo, hi, goal = _window(t_req, vtype, wind.speed_mps)
-    cands = _candidates(trees, i, j, goal, lo, hi, budget)
+    made = (id(trees), i, j, goal, lo, hi, budget)
+    cands = None if memo is None else memo.get(made)
+    if cands is None:
+        cands = _candidates(trees, i, j, goal, lo, hi, budget)
+        if memo is not None:
+            memo[made] = cands
+    # what an earlier order found of these candidates: their tracks, and their closest approaches to
+    # vehicles fixed on the same paths (both depend on nothing else)
+    tracks = [] if memo is None else memo.setdefault(("tracks",) + made, [])
+    approaches = {} if memo is None else memo.setdefault(("approaches",) + made, {})
     if len(cands) == 0:  # why not: read from the through-lengths (a failure, so computing them again is cheap)
         lp = trees.fwd_dist[i] + trees.rev_dist[j]
         if w_xy is None:
@@ -458,25 +472,23 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
     others = stack_boxes([f.boxes for f in fixed])
     clear = dreq + BOUND_MARGIN_M
     out_of_window = 0
-    for n_tried, p, verts in _candidate_paths(trees, vid, key, cands[:budget]):
-        pts = path_points(trees.net, verts)
-        if w_xy is None:
-            v = pts["s"][-1] / t_req
-            traj = make_trajectory(pts, v)
-        else:
-            v = path_timing(pts, w_xy).airspeed_for(t_req, va_lo, va_hi)
-            if not np.isfinite(v):
-                out_of_window += 1
-                continue
-            traj = make_trajectory(pts, v, w_xy)
-        smp = traj.sample()
+    for n_tried, p, verts, pts, v, smp, boxes in _candidate_tracks(trees, vid, key, cands[:budget], t_req,
+                                                                   (va_lo, va_hi), tracks):
+        if smp is None:  # in wind: its airspeed would fall outside the window
+            out_of_window += 1
+            continue
         ok = True
         # the exact closest approach only where the chunk boxes' bound leaves a conflict possible
-        for f, bound in zip(fixed, approach_lower_bounds(chunk_boxes(smp), others), strict=True):
+        for f, bound in zip(fixed, approach_lower_bounds(boxes, others), strict=True):
             if bound > clear:
                 continue
-            ex = shared_target_exemption(smp, f.samples, target_xy, f.target_xy, dsafe)
-            d, _ = closest_approach(smp, f.samples, ex)
+            pair = (p, f.vid, f.via)
+            d = approaches.get(pair) if f.via is not None else None
+            if d is None:
+                ex = shared_target_exemption(smp, f.samples, target_xy, f.target_xy, dsafe)
+                d, _ = closest_approach(smp, f.samples, ex)
+                if f.via is not None:
+                    approaches[pair] = d
             if d < dreq:
                 worst[f.vid] = worst.get(f.vid, 0) + 1
                 best_sep = max(best_sep, d)
@@ -497,6 +509,27 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
               + "; or more network lines, or moving the release points or targets apart")
     return Conflict(vid, f"{vid}: all {min(len(cands), budget) - out_of_window} closest candidate paths come closer "
                          f"than {dreq:.0f} m to {who}, the best keeps {best_sep:.0f} m{extra}", "separation", advice)
+
+
+def _candidate_tracks(trees: Trees, vid: str, key: str, cands: np.ndarray, t_req: float, airspeeds: tuple,
+                      known: list):
+    """(index, vertex, path, points, airspeed, samples, chunk boxes) of each candidate in order; samples and
+    boxes None for a path whose airspeed in the wind falls outside ``airspeeds``. ``known``: the first
+    candidates' entries, from an earlier order (extended here as more are made)."""
+    w_xy = trees.net.wind_xy
+    yield from known
+    for _, p, verts in _candidate_paths(trees, vid, key, cands[len(known):]):
+        pts = path_points(trees.net, verts)
+        if w_xy is None:
+            v = pts["s"][-1] / t_req
+            traj = make_trajectory(pts, v)
+        else:
+            v = path_timing(pts, w_xy).airspeed_for(t_req, *airspeeds)
+            traj = make_trajectory(pts, v, w_xy) if np.isfinite(v) else None
+        smp = None if traj is None else traj.sample()
+        entry = (len(known), p, verts, pts, v, smp, None if smp is None else chunk_boxes(smp))
+        known.append(entry)
+        yield entry
 
 
 CANDIDATE_BATCHES = (1, 3, 12)  # candidates whose curves are sampled together: the first alone (it usually
@@ -564,9 +597,10 @@ def _wind_miss(vid: str, key: str, t_req: float, vtype: VehicleType, wind, trees
 
 
 def _coordinate(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, int, str]], asg: Assignment,
-                cost: np.ndarray, promote: tuple[int, ...] = (), budget: int = MAX_CANDIDATES
-                ) -> Coordinated | Conflict:
-    """Fix every vehicle of one assignment; ``promote`` lists vehicles to fix right after the first."""
+                cost: np.ndarray, promote: tuple[int, ...] = (), budget: int = MAX_CANDIDATES,
+                memo: dict | None = None) -> Coordinated | Conflict:
+    """Fix every vehicle of one assignment; ``promote`` lists vehicles to fix right after the first;
+    ``memo``: see _fit_vehicle (valid while ``trees_of``'s trees live)."""
     vids = [v.id for v in sc.vehicles]
     shortest_t = [float(cost[i, asg.cols[i]]) for i in range(len(vids))]
     if sc.mission.arrival == "simultaneous":
@@ -592,7 +626,7 @@ def _coordinate(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, 
         tgt = sc.target(tid)
         txy = np.asarray(tgt.xy)
         trees = trees_of[vid]
-        fit = _fit_vehicle(sc, trees, vid, key, t_req[i], veh.type, fixed, txy, budget)
+        fit = _fit_vehicle(sc, trees, vid, key, t_req[i], veh.type, fixed, txy, budget, memo)
         if isinstance(fit, Conflict):
             return dataclasses.replace(fit, vehicle_index=i, pair=(i, asg.cols[i]))
         p, verts, pts, v = fit.via, fit.vertices, fit.points, fit.airspeed
@@ -601,7 +635,7 @@ def _coordinate(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, 
         w_xy = trees.net.wind_xy
         traj = make_trajectory(pts, v) if w_xy is None else make_trajectory(pts, v, w_xy)
         eq = None if w_xy is None else veh.type.speed_mps * path_timing(pts, w_xy).time(veh.type.speed_mps)
-        fixed.append(_Fixed(vid, traj.sample(), txy))
+        fixed.append(_Fixed(vid, traj.sample(), txy, via=p))
         plans[i] = VehiclePlan(vehicle_id=vid, target_id=tid, approach_index=k,
                                approach_heading_deg=tgt.approach_headings_deg[k], trajectory=traj,
                                shortest_length_m=shortest_t[i] * veh.type.speed_mps,
@@ -646,9 +680,10 @@ def _try_orders(sc: Scenario, trees_of: dict, cols: list, asg: Assignment, cost:
     vids = [v.id for v in sc.vehicles]
     promote: tuple[int, ...] = ()
     full = False
+    memo: dict = {}  # each vehicle's candidates, made once for all the orders tried
     for o_k in range(ORDERS_PER_ASSIGNMENT):
         budget = MAX_CANDIDATES if full or o_k == ORDERS_PER_ASSIGNMENT - 1 else CANDIDATES_BEFORE_REORDER
-        res = _coordinate(sc, trees_of, cols, asg, cost, promote, budget)
+        res = _coordinate(sc, trees_of, cols, asg, cost, promote, budget, memo)
         if isinstance(res, Coordinated):
             return res
         rec.cause = res.as_cause()

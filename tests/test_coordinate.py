@@ -678,3 +678,31 @@ def test_a_candidate_path_that_fails_fails_only_when_its_turn_comes(small_trees)
                                                            cands):
             seen.append(n)
     assert seen == [0, 1, 2]  # the three before it, each once, in order
+
+
+def test_orders_tried_again_reuse_candidates_and_tracks_and_give_the_same_plan(monkeypatch):
+    """fig6 needs a second order (uav2 promoted): _try_orders's memo hands the second order each vehicle's
+    candidates, tracks and closest approaches from the first. The plan and every attempt's record are those
+    made without it, and the second order builds fewer candidate paths."""
+    sc = load_scenario(ROOT / "missions" / "fig6.geojson")
+    real_fit, real_points = coordinate._fit_vehicle, coordinate.path_points
+    built = []
+
+    def counted(*a, **k):
+        built.append(1)
+        return real_points(*a, **k)
+
+    monkeypatch.setattr(coordinate, "path_points", counted)
+    with_memo = plan_mission(sc)
+    n_memo = len(built)
+    built.clear()
+    monkeypatch.setattr(coordinate, "_fit_vehicle", lambda *a, **k: real_fit(*(a[:9] if len(a) > 9 else a),
+                                                                             **{**k, "memo": None}))
+    without = plan_mission(sc)
+    n_plain = len(built)
+    assert with_memo.attempts[0]["reorders"] == without.attempts[0]["reorders"] == ["uav2"]
+    assert with_memo.attempts == without.attempts
+    for va, vb in zip(with_memo.vehicles, without.vehicles, strict=True):
+        assert va.via_vertex == vb.via_vertex and np.array_equal(va.trajectory.x, vb.trajectory.x)
+        assert np.array_equal(va.trajectory.y, vb.trajectory.y) and va.speed_mps == vb.speed_mps
+    assert n_memo < n_plain, (n_memo, n_plain)
