@@ -9,7 +9,7 @@ import numpy as np
 from shapely.geometry import LineString, Point
 
 from .scenario import Scenario, Target
-from .trajectory import closest_approach, shared_target_exemption
+from .trajectory import approach_lower_bounds, chunk_boxes, closest_approach, shared_target_exemption, stack_boxes
 
 
 def clearance_m(sc: Scenario, line: LineString) -> float | None:
@@ -40,11 +40,19 @@ def min_separation(tracks: dict[str, tuple[np.ndarray, np.ndarray]], dsafe: floa
 
 def min_separation_at(tracks: dict[str, tuple[np.ndarray, np.ndarray]], dsafe: float
                       ) -> tuple[float, tuple[str, str] | None, int]:
-    """``min_separation`` and the sample step at which it happens (-1 for < 2 tracks)."""
+    """``min_separation`` and the sample step at which it happens (-1 for < 2 tracks).
+
+    A pair whose time-aligned chunk boxes (trajectory.approach_lower_bounds) keep it further apart than
+    the closest pair so far cannot be the closest, and is not measured: the same result, pair by pair
+    in the same order, at a fraction of the cost for a large fleet."""
     ids = list(tracks)
     best, pair, when = float("inf"), None, -1
-    for a in range(len(ids)):
+    boxes = [chunk_boxes(np.asarray(tracks[v][0], float)) for v in ids]
+    for a in range(len(ids) - 1):
+        bounds = approach_lower_bounds(boxes[a], stack_boxes(boxes[a + 1:]))
         for b in range(a + 1, len(ids)):
+            if bounds[b - a - 1] > best:
+                continue
             (pa, ta), (pb, tb) = tracks[ids[a]], tracks[ids[b]]
             d, k = closest_approach(pa, pb, shared_target_exemption(pa, pb, ta, tb, dsafe))
             if d < best:

@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+import pytest
+
 from gcs_planner.cli import main
 from gcs_planner.mavlink.files import read_plan, write_plan, write_waypoints
 
@@ -112,3 +115,37 @@ def test_plans_over_seeds_and_speeds_pass_verify(tmp_path):
             rc, d = _plan(tmp_path, doc, name=f"v{speed}s{seed}")
             assert rc == 0, (speed, seed)
             assert main(["verify", str(d), "-q"]) == 0, (speed, seed)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_min_separation_skipping_far_pairs_gives_every_pair_measured(seed, monkeypatch):
+    """checks.min_separation_at leaves out the pairs its chunk-box bound keeps further apart than the closest
+    so far: the same distance, pair and step as measuring every pair, with tracks of different lengths,
+    vehicles sharing targets (the exemption) and near misses."""
+    from gcs_planner.checks import min_separation_at
+    from gcs_planner.trajectory import closest_approach, shared_target_exemption
+
+    rng = np.random.default_rng(seed)
+    targets = rng.uniform(-2000, 2000, (3, 2))
+    tracks = {}
+    for n in range(9):
+        k = int(rng.integers(1, 400))
+        start = rng.uniform(-20000, 20000, 2)
+        tgt = targets[n % 3]
+        steps = np.linspace(0.0, 1.0, k)[:, None]
+        wobble = rng.normal(0, 300, (k, 2)).cumsum(0) * 0.05
+        tracks[f"v{n}"] = (start + (tgt - start) * steps + wobble, tgt)
+    ids = list(tracks)
+    want = (float("inf"), None, -1)
+    for a in range(len(ids)):
+        for b in range(a + 1, len(ids)):
+            (pa, ta), (pb, tb) = tracks[ids[a]], tracks[ids[b]]
+            d, k = closest_approach(pa, pb, shared_target_exemption(pa, pb, ta, tb, 500.0))
+            if d < want[0]:
+                want = (d, (ids[a], ids[b]), k)
+    from gcs_planner import checks
+
+    measured = []
+    monkeypatch.setattr(checks, "closest_approach", lambda *a: measured.append(1) or closest_approach(*a))
+    assert min_separation_at(tracks, 500.0) == want
+    assert np.isfinite(want[0]) and 0 < len(measured) < len(ids) * (len(ids) - 1) // 2  # some pairs were left out
