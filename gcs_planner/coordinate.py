@@ -150,6 +150,9 @@ class Fit:
     points: dict
     airspeed: float
     tried: int  # candidates looked at
+    trajectory: Trajectory  # flown at ``airspeed`` (in the scenario's wind)
+    samples: np.ndarray  # trajectory.sample()
+    boxes: np.ndarray  # trajectory.chunk_boxes of the samples
 
 
 @dataclass(frozen=True, slots=True)
@@ -472,9 +475,9 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
     others = stack_boxes([f.boxes for f in fixed])
     clear = dreq + BOUND_MARGIN_M
     out_of_window = 0
-    for n_tried, p, verts, pts, v, smp, boxes in _candidate_tracks(trees, vid, key, cands[:budget], t_req,
-                                                                   (va_lo, va_hi), tracks):
-        if smp is None:  # in wind: its airspeed would fall outside the window
+    for n_tried, p, verts, pts, v, traj, smp, boxes in _candidate_tracks(trees, vid, key, cands[:budget], t_req,
+                                                                         (va_lo, va_hi), tracks):
+        if traj is None:  # in wind: its airspeed would fall outside the window
             out_of_window += 1
             continue
         ok = True
@@ -495,7 +498,7 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
                 ok = False
                 break
         if ok:
-            return Fit(int(p), verts, pts, v, n_tried + 1)
+            return Fit(int(p), verts, pts, v, n_tried + 1, traj, smp, boxes)
     if not worst:  # in wind: no candidate's airspeed fell inside the window
         lp = trees.fwd_dist[i] + trees.rev_dist[j]
         return Conflict(vid, _wind_miss(vid, key, t_req, vtype, wind, trees, lp, goal), "window", WIND_ADVICE)
@@ -513,9 +516,9 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
 
 def _candidate_tracks(trees: Trees, vid: str, key: str, cands: np.ndarray, t_req: float, airspeeds: tuple,
                       known: list):
-    """(index, vertex, path, points, airspeed, samples, chunk boxes) of each candidate in order; samples and
-    boxes None for a path whose airspeed in the wind falls outside ``airspeeds``. ``known``: the first
-    candidates' entries, from an earlier order (extended here as more are made)."""
+    """(index, vertex, path, points, airspeed, trajectory, samples, chunk boxes) of each candidate in order;
+    trajectory, samples and boxes None for a path whose airspeed in the wind falls outside ``airspeeds``.
+    ``known``: the first candidates' entries, from an earlier order (extended here as more are made)."""
     w_xy = trees.net.wind_xy
     yield from known
     for _, p, verts in _candidate_paths(trees, vid, key, cands[len(known):]):
@@ -527,7 +530,7 @@ def _candidate_tracks(trees: Trees, vid: str, key: str, cands: np.ndarray, t_req
             v = path_timing(pts, w_xy).airspeed_for(t_req, *airspeeds)
             traj = make_trajectory(pts, v, w_xy) if np.isfinite(v) else None
         smp = None if traj is None else traj.sample()
-        entry = (len(known), p, verts, pts, v, smp, None if smp is None else chunk_boxes(smp))
+        entry = (len(known), p, verts, pts, v, traj, smp, None if smp is None else chunk_boxes(smp))
         known.append(entry)
         yield entry
 
@@ -629,13 +632,12 @@ def _coordinate(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, 
         fit = _fit_vehicle(sc, trees, vid, key, t_req[i], veh.type, fixed, txy, budget, memo)
         if isinstance(fit, Conflict):
             return dataclasses.replace(fit, vehicle_index=i, pair=(i, asg.cols[i]))
-        p, verts, pts, v = fit.via, fit.vertices, fit.points, fit.airspeed
+        p, verts, pts, traj = fit.via, fit.vertices, fit.points, fit.trajectory
         stats["candidates_tried"][vid] = fit.tried
         stats["order"] = [vids[o] for o in order]
         w_xy = trees.net.wind_xy
-        traj = make_trajectory(pts, v) if w_xy is None else make_trajectory(pts, v, w_xy)
         eq = None if w_xy is None else veh.type.speed_mps * path_timing(pts, w_xy).time(veh.type.speed_mps)
-        fixed.append(_Fixed(vid, traj.sample(), txy, via=p))
+        fixed.append(_Fixed(vid, fit.samples, txy, fit.boxes, via=p))
         plans[i] = VehiclePlan(vehicle_id=vid, target_id=tid, approach_index=k,
                                approach_heading_deg=tgt.approach_headings_deg[k], trajectory=traj,
                                shortest_length_m=shortest_t[i] * veh.type.speed_mps,
