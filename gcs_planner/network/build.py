@@ -360,12 +360,12 @@ def _feasible(lines: LineSet, tr: _Transitions, sigma: float, polys, circles) ->
 @dataclass(frozen=True, slots=True)
 class _KeptPart:
     """The transitions of a range of directed crossings: the kept ones of each strength, how many candidates
-    there were, the filter's counts and this range's times of the two phases."""
+    there were, the filter's counts and how long making the candidates took."""
 
     kept: list[_Transitions]
     n_candidates: int
     counts: dict
-    seconds: tuple[float, float]
+    candidates_s: float
 
 
 def _kept_part(lines: LineSet, directed: tuple, lo: int, hi: int, iv: _Intervals, kappas: np.ndarray, sigma: float,
@@ -380,18 +380,18 @@ def _kept_part(lines: LineSet, directed: tuple, lo: int, hi: int, iv: _Intervals
     keep, counts = _feasible(lines, _concat(parts), sigma, polys, circles)
     bounds = np.cumsum([0] + [len(p) for p in parts])
     kept = [p.subset(keep[a:b]) for p, a, b in zip(parts, bounds[:-1], bounds[1:], strict=True)]
-    return _KeptPart(kept, int(bounds[-1]), counts, (t1 - t0, time.perf_counter() - t1))
+    return _KeptPart(kept, int(bounds[-1]), counts, t1 - t0)
 
 
 SPLIT_MIN_CROSSINGS = 100_000  # directed crossings from which the transitions are made on two cores
 
 
 def _kept_transitions(lines: LineSet, directed: tuple, iv: _Intervals, kappas: np.ndarray, sigma: float, polys,
-                      circles) -> tuple[_Transitions, int, dict, tuple[float, float], int]:
+                      circles) -> tuple[_Transitions, int, dict, float, int]:
     """Every kept transition, strength by strength and in the crossings' order within one (the order of one
-    pass over all crossings), the number of candidates, the filter's counts, the two phases' times (here)
-    and how many processes made them. Large networks: the second half of the crossings in a forked
-    helper (forked.beside) while this process makes the first."""
+    pass over all crossings), the number of candidates, the filter's counts, the seconds this process
+    spent making candidates and how many processes made them. Large networks: the second half of the
+    crossings in a forked helper (forked.beside) while this process makes the first."""
     n = len(directed[0])
     run = partial(_kept_part, lines, directed, iv=iv, kappas=kappas, sigma=sigma, polys=polys, circles=circles)
     if n < SPLIT_MIN_CROSSINGS or not forked.usable():
@@ -402,7 +402,7 @@ def _kept_transitions(lines: LineSet, directed: tuple, iv: _Intervals, kappas: n
         halves = [first[0], second]
     kept = _concat([h.kept[k] for k in range(len(kappas)) for h in halves])  # kappas: never empty (scenario.py)
     counts = {k: sum(h.counts[k] for h in halves) for k in halves[0].counts}
-    return kept, sum(h.n_candidates for h in halves), counts, halves[0].seconds, len(halves)
+    return kept, sum(h.n_candidates for h in halves), counts, halves[0].candidates_s, len(halves)
 
 
 @dataclass(frozen=True, slots=True)
@@ -518,7 +518,7 @@ def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *,
     sigma = cl.sharpness_from_roll_rate(v_design, vtype.roll_rate_dps)
     kappas = np.array([a / v_design**2 for a in vtype.maneuver_lateral_accels_mps2])
     directed = _directed(crossings, np.radians(sc.mission.max_turn_deg))
-    tr, n_cand, counts, (t_cand, _), workers = _kept_transitions(lines, directed, iv, kappas, sigma, polys, circles)
+    tr, n_cand, counts, t_cand, workers = _kept_transitions(lines, directed, iv, kappas, sigma, polys, circles)
     timings["transitions"] = t_cand  # this process's part when two made them (see transition_processes)
     c_len = cl.transition_params(tr.turn, tr.kappa, sigma)[3]
     t0 = lap("obstacle_filter", t0 + t_cand)
