@@ -1,9 +1,9 @@
 """map.png and timeline.png drawn beside the planning, in a forked process.
 
-Importing matplotlib and drawing the two pictures cold takes about a second, longer than planning a
-small mission. `gcs-planner plan` therefore forks a painter once the scenario is read, before it plans:
-while the parent plans on the other core, the painter imports matplotlib, lays out the map and renders
-everything on it that the scenario alone decides (plot.prepare_map, which warms matplotlib up as well).
+Drawing the two pictures (raster.py) takes 0.1-0.2 s of processor time on fig6, more on a large
+fleet's map. `gcs-planner plan` therefore forks a painter once the scenario is read, before it plans:
+while the parent plans on the other core, the painter lays out the map and draws everything on it that
+the scenario alone decides (plot.prepare_map) and sets up the timeline's canvas.
 Once the files are about to be written, the parent sends what the pictures show of the plan (a Sketch:
 nothing the painter would have to import the planning's modules for) and writes the mission files
 while the painter adds the paths to the prepared map and a second fork of it draws the timeline. The
@@ -168,7 +168,7 @@ def _serve(job_r: int, res_w: int, scenario) -> int:
         pass
     from . import plot
 
-    if scenario is not None:  # drawing the scenario's part of the map warms matplotlib up as well
+    if scenario is not None:  # drawing the scenario's part of the map loads the fonts as well
         sheet = plot.prepare_map(scenario)
     else:
         sheet = None

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from matplotlib import image
+from PIL import Image
 
 from gcs_planner.cli import main
 
@@ -12,7 +12,7 @@ from .conftest import MISSIONS
 
 
 def _check_png(path, min_w=600, min_h=300):
-    img = image.imread(str(path))
+    img = np.asarray(Image.open(path).convert("RGB"), float) / 255.0
     h, w = img.shape[:2]
     assert w >= min_w and h >= min_h, (path, w, h)
     rgb = img[..., :3]
@@ -25,18 +25,7 @@ def _check_png(path, min_w=600, min_h=300):
 def test_plan_and_simulate_pictures(path, tmp_path, monkeypatch):
     import json
 
-    import gcs_planner.plot as plot
-
-    figs = {}
-    save = plot._save
-
-    def keep(fig, p, **kw):  # look at what was drawn, then write it as usual
-        figs[p.name] = [(ln.get_label(), np.asarray(ln.get_xdata(), float), np.asarray(ln.get_ydata(), float))
-                        for ax in fig.axes for ln in ax.get_lines()]
-        save(fig, p, **kw)
-
-    monkeypatch.setattr(plot, "_save", keep)
-    monkeypatch.setenv("GCS_PLANNER_PAINTER", "0")  # drawn in this process, where keep() sees the figures
+    figs = _keep_canvases(monkeypatch)
     out = tmp_path / path.stem
     assert main(["plan", str(path), "--out", str(out), "-q", "--kml"]) == 0
     _check_png(out / "map.png")
@@ -47,14 +36,30 @@ def test_plan_and_simulate_pictures(path, tmp_path, monkeypatch):
     for vid, v in summary["vehicles"].items():
         # every vehicle's path on the map (as long as its planned length, in km) and its distance-to-target
         # curve on the timeline ending at its arrival time, and its planned path on the flight picture
-        _, x, y = next(ln for ln in figs["map.png"] if ln[0].startswith(f"{vid} -> {v['target']}"))
+        x, y = figs["map.png"].find("line", f"{vid} -> {v['target']}")[0].data
         assert np.sum(np.hypot(np.diff(x), np.diff(y))) == pytest.approx(v["length_m"] / 1000, rel=0.01)
-        _, t, _ = next(ln for ln in figs["timeline.png"] if ln[0] == f"{vid} -> {v['target']}")
+        curve = f"{vid} -> {v['target']}"
+        t, _ = next(i.data for i in figs["timeline.png"].find("line", curve) if i.label == curve)
         assert t[-1] == pytest.approx(v["arrival_time_s"], abs=0.5)
-        assert any(ln[0] == f"{vid} planned" and len(ln[1]) > 10 for ln in figs["flight.png"])
+        assert len(figs["flight.png"].find("line", f"{vid} planned")[0].data[0]) > 10
     kml = (out / "fleet.kml").read_text()
     assert kml.count("<LineString>") == len(list(out.glob("*.plan")))
     assert 'xmlns="http://www.opengis.net/kml/2.2"' in kml
+
+
+def _keep_canvases(monkeypatch) -> dict:
+    """Every picture's canvas by file name, kept as it is written (the pictures drawn in this process)."""
+    from gcs_planner import raster
+
+    kept, save = {}, raster.Canvas.save
+
+    def keep(self, path, meta):
+        kept[str(path).rsplit("/", 1)[-1]] = self
+        save(self, path, meta)
+
+    monkeypatch.setattr(raster.Canvas, "save", keep)
+    monkeypatch.setenv("GCS_PLANNER_PAINTER", "0")
+    return kept
 
 
 def test_no_plots_option(tmp_path):
@@ -64,16 +69,14 @@ def test_no_plots_option(tmp_path):
 
 
 def test_pictures_draw_holes_name_obstacles_and_keep_each_vehicle_colour(tmp_path, monkeypatch):
-    """Captured figures: an obstacle with a hole is a path with two rings (the hole stays open), obstacles
-    and threats carry their names, and a vehicle has the same colour on the map, the timeline and the
-    flight picture (the critical one too: it is drawn thicker, not recoloured)."""
+    """What the canvases drew: an obstacle with a hole is one polygon of two rings (the hole stays open, and
+    its pixels stay white), obstacles and threats carry their names, and a vehicle has the same colour on
+    the map, the timeline and the flight picture (the critical one too: it is drawn thicker, not
+    recoloured)."""
     import json
 
-    from matplotlib.colors import to_hex
-    from matplotlib.patches import PathPatch
-
     import gcs_planner.plot as plot
-    from gcs_planner import load_scenario
+    from gcs_planner import load_scenario, raster
 
     from .conftest import small_doc
 
@@ -84,30 +87,26 @@ def test_pictures_draw_holes_name_obstacles_and_keep_each_vehicle_colour(tmp_pat
                             "geometry": {"type": "Polygon", "coordinates": [outer, inner]}})
     src = tmp_path / "s.geojson"
     src.write_text(json.dumps(doc))
-    figs = {}
-
-    def keep(fig, path, **kw):
-        figs[str(path).rsplit("/", 1)[-1]] = fig
-
-    monkeypatch.setattr(plot, "_save", keep)
-    monkeypatch.setenv("GCS_PLANNER_PAINTER", "0")
+    figs = _keep_canvases(monkeypatch)
     out = tmp_path / "o"
     assert main(["plan", str(src), "--out", str(out), "-q"]) == 0
     assert main(["simulate", str(out), "-q"]) == 0
-    mp, tl, fl = figs["map.png"].axes[0], figs["timeline.png"].axes[0], figs["flight.png"].axes[0]
-    rings = [p for p in mp.patches if isinstance(p, PathPatch)]
-    assert sorted(int((p.get_path().codes == 1).sum()) for p in rings) == [1, 2]  # MOVETO per ring: the hole
-    names = {t.get_text() for t in mp.texts}
+    mp, tl, fl = figs["map.png"], figs["timeline.png"], figs["flight.png"]
+    assert sorted(i.data[0] for i in mp.find("fill") if i.label in ("hill", "ring")) == [1, 2]
+    ring = next(i for i in mp.find("fill", "ring"))
+    cx, cy = (ring.box[0] + ring.box[2]) / 2, (ring.box[1] + ring.box[3]) / 2
+    img = np.asarray(Image.open(out / "map.png").convert("RGB"))
+    assert tuple(img[round(cy + 12), round(cx)]) == (255, 255, 255)  # inside the hole (below its name): not filled
+    names = {i.label for i in mp.find("text")}
     assert {"hill", "ring", "sam"} <= names
 
-    def colour(ax, vid, suffix):
-        line = next(ln for ln in ax.get_lines() if ln.get_label().startswith(vid + suffix))
-        return to_hex(line.get_color())
+    def colour(canvas, vid, suffix):
+        return canvas.find("line", vid + suffix)[0].color
 
     sc = load_scenario(src)
     for vid in ("a", "b"):
         c = colour(mp, vid, " ->")
-        assert c == colour(tl, vid, " ->") == colour(fl, vid, " planned") == plot.vehicle_color(sc, vid)
+        assert c == colour(tl, vid, " ->") == colour(fl, vid, " planned") == raster.rgb(plot.vehicle_color(sc, vid))
 
 
 def _plan_files(tmp_path, name, monkeypatch, painter: bool):
@@ -204,32 +203,45 @@ def test_a_painter_that_gets_no_plan_is_reaped(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("name", ["fig6", "sitl3seq", "fig10"])
-def test_a_prepared_map_has_the_pixels_of_a_full_draw(name, tmp_path, monkeypatch):
-    """plot.finish_map draws only the artists from the paths up over the background prepare_map rendered
-    before the plan existed; the pixels written equal a full draw of the finished figure (same order of
-    every artist), for a simultaneous, a sequential-with-wind and a shared-target mission."""
+def test_the_map_shows_every_path_in_its_colour_where_the_plan_puts_it(name, tmp_path):
+    """The pixels of map.png: at points along each vehicle's path (away from the start, the target and
+    the other paths) the picture has the vehicle's colour, and at each threat's centre its pink; the
+    same picture whether the map was prepared before the plan or drawn at once. For a simultaneous, a
+    sequential-with-wind and a shared-target mission."""
+    import shapely
+
     import gcs_planner.plot as plot
-    from gcs_planner import load_scenario
+    from gcs_planner import load_scenario, raster
     from gcs_planner.coordinate import plan_mission
 
     sc = load_scenario(next(p for p in MISSIONS if p.stem == name))
     plan = plan_mission(sc)
-    written = {}
-
-    def compare(fig, path, **kw):
-        written["blit"] = np.array(fig.canvas.buffer_rgba())
-        fig.canvas.draw()  # everything, in matplotlib's own order
-        written["full"] = np.array(fig.canvas.buffer_rgba())
-        written["paths"] = sum(ln.get_label().startswith(tuple(v.vehicle_id + " ->" for v in plan.vehicles))
-                               for ln in fig.axes[0].get_lines())
-
     sheet = plot.prepare_map(sc)
-    background = np.array(sheet.fig.canvas.buffer_rgba())
-    monkeypatch.setattr(plot, "_save", compare)
-    plot.finish_map(sheet, plan, tmp_path / "map.png")
-    assert written["paths"] == len(plan.vehicles)
-    assert not np.array_equal(written["blit"], background)  # the plan was drawn onto the background
-    assert np.array_equal(written["blit"], written["full"])
+    canvas = plot.finish_map(sheet, plan, tmp_path / "map.png")
+    plot.plot_map(plan, tmp_path / "again.png")
+    assert (tmp_path / "map.png").read_bytes() == (tmp_path / "again.png").read_bytes()
+    img = np.asarray(Image.open(tmp_path / "map.png").convert("RGB")).astype(int)
+    ax = sheet.ax
+    others = {vp.vehicle_id: np.column_stack([ax.tx(vp.trajectory.x / 1000), ax.ty(vp.trajectory.y / 1000)])
+              for vp in plan.vehicles}
+    boxes = [i.box for i in canvas.items if i.kind in ("text", "marker", "arrow", "legend")]
+    for vp in plan.vehicles:
+        want = np.array(raster.rgb(plot.vehicle_color(sc, vp.vehicle_id)))
+        px = others[vp.vehicle_id]
+        rest = shapely.MultiLineString([q for v, q in others.items() if v != vp.vehicle_id] or [[(0, -99), (1, -99)]])
+        clear = [p for p in px[len(px) // 10:-len(px) // 10] if rest.distance(shapely.Point(p)) > 6
+                 and not any(b[0] - 3 <= p[0] <= b[2] + 3 and b[1] - 3 <= p[1] <= b[3] + 3 for b in boxes)]
+        assert len(clear) >= 5, vp.vehicle_id
+        probe = clear[::max(1, len(clear) // 40)]
+        # the colour within a pixel of the path's centre line (its edges are blended with what lies under)
+        hits = sum(np.abs(img[round(p[1]) - 1:round(p[1]) + 2, round(p[0]) - 1:round(p[0]) + 2] - want).max(-1).min()
+                   <= 30 for p in probe)
+        assert hits >= 0.95 * len(probe), (vp.vehicle_id, hits, len(probe))
+    pink = np.array(raster.rgb(plot.THREAT_FILL)) * 0.6 + 255 * 0.4
+    for t in sc.threats:
+        x, y = float(ax.tx(t.xy[0] / 1000)), float(ax.ty(t.xy[1] / 1000))
+        r = t.radius_m / 1000 * ax.scale()
+        assert np.abs(img[round(y + 0.6 * r), round(x)] - pink).max() <= 3  # below its name, inside the circle
 
 
 def test_a_painter_without_the_plans_scenario_draws_from_scratch(tmp_path, monkeypatch):
@@ -255,65 +267,58 @@ def test_a_painter_without_the_plans_scenario_draws_from_scratch(tmp_path, monke
             assert (d / f).read_bytes() == (inline / f).read_bytes(), (k, f)
 
 
-def test_pictures_are_written_as_rgb_when_opaque_and_keep_their_pixels(tmp_path):
-    """plot._write_png: an opaque figure becomes an RGB PNG holding exactly the canvas's pixels (and the
-    project's Software tag and the figure's dpi); one with any transparent pixel keeps its alpha."""
-    import matplotlib.pyplot as plt
-    from PIL import Image
+def test_pictures_are_written_as_rgb_and_keep_their_pixels(tmp_path):
+    """raster.Canvas.save: an RGB PNG holding exactly the reduced canvas's pixels, with the project's
+    Software tag and the canvas's dpi."""
+    from gcs_planner import raster
 
-    import gcs_planner.plot as plot
-
-    for transparent in (False, True):
-        fig, ax = plt.subplots(figsize=(3, 2), dpi=80)
-        ax.plot([0, 1], [0, 1], color="tab:red")
-        if transparent:
-            fig.patch.set_alpha(0.0)
-        fig.canvas.draw()
-        canvas = np.array(fig.canvas.buffer_rgba())
-        path = tmp_path / f"t{int(transparent)}.png"
-        plot._save(fig, path, drawn=True)
-        img = Image.open(path)
-        assert img.mode == ("RGBA" if transparent else "RGB")
-        assert np.array_equal(np.asarray(img), canvas if transparent else canvas[..., :3])
-        assert img.info["Software"] == "gcs-planner"
-        assert img.info["dpi"] == pytest.approx((80, 80), abs=0.01)
+    c = raster.Canvas(120, 80, 80)
+    c.line([10, 110], [10, 70], "#d62728", 2.0)
+    c.text(60, 40, "x", 10)
+    c.save(tmp_path / "t.png", {"Software": "gcs-planner"})
+    img = Image.open(tmp_path / "t.png")
+    assert img.mode == "RGB" and img.size == (120, 80)
+    assert np.array_equal(np.asarray(img), np.asarray(c.image.reduce(raster.SUPERSAMPLE)))
+    assert img.info["Software"] == "gcs-planner"
+    assert img.info["dpi"] == pytest.approx((80, 80), abs=0.01)
 
 
-def _timeline_figure(sketch, monkeypatch):
-    import gcs_planner.plot as plot
+def test_ticks_are_round_numbers_inside_the_limits():
+    from gcs_planner.raster import MINUS, nice_ticks, tick_label
 
-    kept = {}
-    monkeypatch.setattr(plot, "_save", lambda fig, path, **kw: kept.setdefault("fig", fig))
-    plot.plot_timeline(sketch, "unused.png")
-    fig = kept["fig"]
-    fig.canvas.draw()
-    return fig
+    for lo, hi, n in [(-15.5, 15.5, 9), (0.0, 287.2, 9), (0.0, 28.4, 7), (-0.31, 0.33, 5), (2.0, 2.001, 4)]:
+        ticks, step = nice_ticks(lo, hi, n)
+        assert 2 <= len(ticks) <= n and lo - 1e-9 <= ticks[0] and ticks[-1] <= hi + 1e-9
+        assert np.allclose(np.diff(ticks), step) and step / 10 ** np.floor(np.log10(step)) in (1, 2, 2.5, 5)
+    assert [tick_label(v, 5.0) for v in (-15, 0, 5)] == [MINUS + "15", "0", "5"]
+    assert [tick_label(v, 2.5) for v in (-2.5, 0, 2.5)] == [MINUS + "2.5", "0.0", "2.5"]
+    assert tick_label(-0.0, 0.2) == "0.0"
 
 
 def _inside(inner, outer) -> bool:
-    return (inner.x0 >= outer.x0 - 0.5 and inner.y0 >= outer.y0 - 0.5 and inner.x1 <= outer.x1 + 0.5
-            and inner.y1 <= outer.y1 + 0.5)
+    return (inner[0] >= outer[0] - 0.5 and inner[1] >= outer[1] - 0.5 and inner[2] <= outer[2] + 0.5
+            and inner[3] <= outer[3] + 0.5)
 
 
 @pytest.mark.parametrize("name", ["fig6", "sitl3seq"])
-def test_the_timeline_keeps_its_texts_inside_the_picture(name, monkeypatch):
+def test_the_timeline_keeps_its_texts_inside_the_picture(name, tmp_path):
     """timeline.png has fixed margins: the two-line title (the mission's name above, sitl3seq's long name
-    and its delays included), both axis labels and every tick label lie inside the figure."""
+    and its delays included), both axis labels and every tick label lie inside the picture."""
+    import gcs_planner.plot as plot
     from gcs_planner import load_scenario, painter
     from gcs_planner.coordinate import plan_mission
 
     sc = load_scenario(next(p for p in MISSIONS if p.stem == name))
-    fig = _timeline_figure(painter.Sketch.of(plan_mission(sc)), monkeypatch)
-    ax, renderer = fig.axes[0], fig.canvas.get_renderer()
-    assert ax.title.get_text().split("\n")[0] == sc.mission.name
-    # the axes' tight box holds every text drawn with it: title, axis labels, the tick labels in view
-    assert _inside(ax.title.get_window_extent(renderer), fig.bbox), ax.title.get_window_extent(renderer)
-    assert _inside(ax.get_tightbbox(renderer), fig.bbox), ax.get_tightbbox(renderer)
+    c = plot.plot_timeline(painter.Sketch.of(plan_mission(sc)), tmp_path / "t.png")
+    texts = c.find("text")
+    assert any(t.label.split("\n")[0] == sc.mission.name for t in texts)
+    assert {"time since release [s]", "straight-line distance to target [km]"} <= {t.label for t in texts}
+    for t in texts:
+        assert _inside(t.box, (0, 0, c.width, c.height)), (t.label, t.box)
 
 
-def test_a_large_fleets_timeline_legend_takes_more_columns_and_stays_inside_the_axes(monkeypatch):
-    """More than TIMELINE_LEGEND_ROWS vehicles: the legend is set in columns and fits inside the axes
-    (one column of 24 entries ran past the figure's top)."""
+def test_a_large_fleets_timeline_legend_takes_more_columns_and_stays_inside_the_axes(tmp_path):
+    """More than TIMELINE_LEGEND_ROWS vehicles: the legend is set in columns and fits inside the axes."""
     import dataclasses
 
     import gcs_planner.plot as plot
@@ -323,10 +328,26 @@ def test_a_large_fleets_timeline_legend_takes_more_columns_and_stays_inside_the_
     sketch = painter.Sketch.of(plan_mission(load_scenario(MISSIONS[0])))
     many = dataclasses.replace(sketch, vehicles=(sketch.vehicles * 24)[:24])  # 24 curves
     assert len(many.vehicles) == 24 > plot.TIMELINE_LEGEND_ROWS
-    fig = _timeline_figure(many, monkeypatch)
-    ax = fig.axes[0]
-    legend = ax.get_legend()
-    assert legend._ncols == 2 and len(legend.get_texts()) == 24
-    assert _inside(legend.get_window_extent(fig.canvas.get_renderer()), ax.bbox)
-    few = _timeline_figure(sketch, monkeypatch).axes[0].get_legend()
-    assert few._ncols == 1
+    sheet = plot.prepare_timeline()
+    legend = plot.finish_timeline(sheet, many, tmp_path / "t.png").find("legend")[0]
+    assert legend.data == (2, 24)
+    assert _inside(legend.box, sheet.box)
+    few = plot.plot_timeline(sketch, tmp_path / "f.png").find("legend")[0]
+    assert few.data == (1, len(sketch.vehicles))
+
+
+def test_a_large_fleets_map_legend_stays_inside_the_picture(tmp_path):
+    """A map too short for one column of the fleet's legend sets it in more columns inside the picture."""
+    import dataclasses
+
+    import gcs_planner.plot as plot
+    from gcs_planner import load_scenario, painter
+    from gcs_planner.coordinate import plan_mission
+
+    sc = load_scenario(MISSIONS[0])
+    sketch = painter.Sketch.of(plan_mission(sc))
+    fleet = [dataclasses.replace(sc.vehicles[k % len(sc.vehicles)], id=f"v{k:02d}") for k in range(60)]
+    big = dataclasses.replace(sc, vehicles=tuple(fleet))
+    c = plot.finish_map(plot.prepare_map(big), dataclasses.replace(sketch, scenario=big), tmp_path / "m.png")
+    legend = c.find("legend")[0]
+    assert legend.data[0] >= 2 and _inside(legend.box, (0, 0, c.width, c.height))

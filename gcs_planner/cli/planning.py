@@ -74,8 +74,8 @@ def cmd_plan(args, out: Output) -> int:
     sc, wind = _plan_scenario(args)
     from ..painter import Painter
 
-    # the pictures' process is forked before the planning, so that it imports matplotlib and prepares
-    # the map while the mission is planned
+    # the pictures' process is forked before the planning, so that it prepares the map while the
+    # mission is planned
     with Painter(sc) if not (args.no_plots or args.network_in_map) else contextlib.nullcontext() as painter:
         return _plan_and_write(args, out, painter, t0, sc, wind)
 

@@ -7,7 +7,7 @@ are deferred to their first use.
   numpy.polynomial, about 0.13 s of a 1.3 s command on fig6, without using any of them.
   ``defer_numpy_subpackages`` puts each of them in place as a module that the standard library's
   ``importlib.util.LazyLoader`` executes on its first attribute access: copying the module object does
-  not load it, using it does (matplotlib's numpy.ma, for instance, in the painter).
+  not load it, using it does.
 * **Modules that other imports pull in for a function gcs-planner never calls.** Each gets a stand-in in
   ``sys.modules`` (``_stand_in``): the names its importers read at import time are forwarders that load
   the real module from its own file on their first call (and put the real function in the parent
