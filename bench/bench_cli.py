@@ -11,7 +11,8 @@ Each row is the median (and min / max) of ``--repeat`` fresh processes, measured
   every ``plan`` needs before it can read a scenario;
 * *import floor as ``plan`` loads it*: the same after ``gcs_planner.cli.startup``'s deferrals (what the
   console entry point does first: numpy's unused subpackages and scipy.sparse.linalg left out);
-* *+ matplotlib*: the import floor plus ``matplotlib.pyplot`` (what the pictures add before drawing);
+* *+ Pillow*: the import floor plus Pillow's Image, ImageDraw and ImageFont (what the pictures, drawn by
+  gcs_planner/raster.py, add before drawing);
 * ``gcs-planner plan MISSION --no-plots`` and ``gcs-planner plan MISSION`` (with map.png and
   timeline.png), each into a fresh directory;
 * the same with the pictures drawn in the planning process (``GCS_PLANNER_PAINTER=0``, the way it
@@ -71,7 +72,8 @@ def main() -> int:
             f"import floor (`{FLOOR}`)": lambda k: [py, "-c", FLOOR],
             "import floor as `plan` loads it (cli/startup.py's deferrals first)": lambda k: [
                 py, "-c", f"import gcs_planner.cli.startup as s; s.defer_unused_imports(); {FLOOR}"],
-            "import floor + matplotlib.pyplot": lambda k: [py, "-c", FLOOR + ", matplotlib.pyplot"],
+            "import floor + Pillow (`PIL.Image, PIL.ImageDraw, PIL.ImageFont`)": lambda k: [
+                py, "-c", FLOOR + ", PIL.Image, PIL.ImageDraw, PIL.ImageFont"],
             f"`plan {a.mission} --no-plots`": lambda k: [py, "-m", "gcs_planner", "plan", str(mission), "--out",
                                                         f"{tmp}/n{k}", "-q", "--no-plots"],
             f"`plan {a.mission}` (with map.png and timeline.png)": lambda k: [py, "-m", "gcs_planner", "plan",
