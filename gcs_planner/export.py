@@ -13,6 +13,7 @@ import numpy as np
 
 from .coordinate import FleetPlan
 from .mission import VehicleMission, fleet_missions
+from .rounding import rounded
 
 
 def _round(v: float, n: int = 4) -> float:
@@ -99,13 +100,13 @@ def paths_geojson(plan: FleetPlan) -> dict:
         tr = vp.trajectory
         # straight pieces are exact between their end points; keep the curve samples
         lon, lat = sc.frame.to_lonlat(tr.x, tr.y)
-        coords = [[round(float(a), 8), round(float(b), 8)] for a, b in zip(lon, lat)]
+        coords = rounded(np.column_stack([lon, lat]), 8)
         feats.append({"type": "Feature", "geometry": {"type": "LineString", "coordinates": coords},
                       "properties": {"vehicle": vp.vehicle_id, "target": vp.target_id,
                                      "length_m": _round(vp.length_m, 3), "speed_mps": _round(vp.speed_mps, 5),
                                      "arrival_time_s": _round(vp.arrival_time_s, 4), "critical": vp.critical,
                                      # planned time over every coordinate (in the scenario's wind)
-                                     "times_s": [round(float(t), 3) for t in tr.t]}})
+                                     "times_s": rounded(tr.t, 3)}})
     return {"type": "FeatureCollection", "features": feats}
 
 

@@ -20,6 +20,7 @@ import numpy as np
 
 from .checks import min_separation_at
 from .colors import vehicle_color
+from .rounding import rounded
 from .scenario import Scenario, load_scenario
 
 TEMPLATE = Path(__file__).with_name("page_template.html")
@@ -32,13 +33,13 @@ def _r(v: float, n: int = 6) -> float:
 
 
 def _ring(coords) -> list[list[float]]:
-    return [[_r(a), _r(b)] for a, b in np.asarray(coords)[:, :2]]
+    return rounded(np.asarray(coords)[:, :2], 6)
 
 
 def _circle_lonlat(sc: Scenario, xy, radius: float, n: int = 72) -> list[list[float]]:
     a = np.linspace(0.0, 2 * math.pi, n + 1)
     lon, lat = sc.frame.to_lonlat(xy[0] + radius * np.cos(a), xy[1] + radius * np.sin(a))
-    return [[_r(x), _r(y)] for x, y in zip(lon, lat)]
+    return rounded(np.column_stack([lon, lat]), 6)
 
 
 def _geometry(sc: Scenario) -> dict:
@@ -107,9 +108,8 @@ def page_data(d: Path, flown: dict | None = None, flown_label: str = "", sc: Sce
             "commanded_eas_mps": info.get("commanded_speed_mps"), "length_m": info["length_m"],
             "arrival_s": info["arrival_time_s"], "critical": bool(info.get("critical")),
             "slot": (order.index(v.id) + 1) if v.id in order else None,
-            "t": [round(float(a), 3) for a in t], "lon": [_r(a) for a in c[:, 0]], "lat": [_r(a) for a in c[:, 1]],
-            "chart": {"t": [round(float(a), 2) for a in t[keep]],
-                      "km": [round(float(a) / 1000, 3) for a in dist[keep]]},
+            "t": rounded(t, 3), "lon": rounded(c[:, 0], 6), "lat": rounded(c[:, 1], 6),
+            "chart": {"t": rounded(t[keep], 2), "km": rounded(dist[keep] / 1000, 3)},
         })
     lons, lats = np.asarray(sc.area_lonlat)[:, 0], np.asarray(sc.area_lonlat)[:, 1]
     lon0, lat0 = (float(lons.min()) + float(lons.max())) / 2, (float(lats.min()) + float(lats.max())) / 2
@@ -150,6 +150,6 @@ def flown_tracks(sc: Scenario, tracks: dict, errors: dict, dt_s: float = 1.0) ->
             continue
         g = np.arange(float(t[0]), float(t[-1]) + 1e-9, dt_s)
         lon, lat = sc.frame.to_lonlat(np.interp(g, t, x), np.interp(g, t, y))
-        out[vid] = {"t": [round(float(a), 2) for a in g], "lon": [_r(a) for a in lon], "lat": [_r(a) for a in lat],
+        out[vid] = {"t": rounded(g, 2), "lon": rounded(lon, 6), "lat": rounded(lat, 6),
                     "arrival_error_s": errors.get(vid)}
     return out
