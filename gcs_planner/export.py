@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -172,6 +173,7 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
 
         raise UsageError(f"--out {out_dir} exists and is not a directory")
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=parent))
+    page_pid = None
     try:
         painting = plots and painter is not None and not network_in_map and painter.draw(plan, tmp)
         missions = fleet_missions(plan, xtrack_tol_m=xtrack_tol_m, exit_m=exit_m, speed_as_true=speed_as_true,
@@ -200,6 +202,10 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
                                                                             if it.param2 > 0 and it.command == 16), 0.0)
                                                        for vm in missions}}
         _write_summary(tmp, summary)
+        page = plots and (tmp / "scenario.geojson").exists()
+        # mission.html (read from the files written so far) is made by a forked child while this process
+        # checks the files
+        page_pid = _page_beside(tmp, plan.scenario) if page else None
         # the same checks as `verify`, on the files themselves, before anything is moved in
         from .verify import verify_dir
 
@@ -214,12 +220,14 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
                                   + ". This is a bug in gcs-planner: please report it with the scenario")
         summary["checked_before_write"] = {"by": "verify", "failures": 0}
         summary["timings_s"]["verify"] = round(time.perf_counter() - t_check, 4)
-        if plots and (tmp / "scenario.geojson").exists():
-            from .page import write_page
-
+        if page:
             t_page = time.perf_counter()
-            write_page(tmp, "mission.html", sc=plan.scenario)
-            summary["timings_s"]["page"] = round(time.perf_counter() - t_page, 4)
+            pid, page_pid = page_pid, None
+            if pid is None or not _reaped_ok(pid):  # no child, or it failed: the page made here
+                from .page import write_page
+
+                write_page(tmp, "mission.html", sc=plan.scenario)
+            summary["timings_s"]["page" if pid is None else "page_wait"] = round(time.perf_counter() - t_page, 4)
         if painting:
             t_wait = time.perf_counter()
             if not painter.wait():
@@ -231,11 +239,45 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
         write_manifest(tmp, [vm.vehicle_id for vm in missions])
         _move_in(tmp, out_dir)
     finally:
+        if page_pid is not None:  # the check failed while the page was being made
+            _stop(page_pid)
         if painter is not None:
             painter.close()  # it may still be writing into tmp
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
     return summary
+
+
+PAGE_ENV_SWITCH = "GCS_PLANNER_PAGE_FORK"  # "0": mission.html always made in the planning process
+
+
+def _page_beside(d: Path, sc) -> int | None:
+    """Fork a child that writes ``d``/mission.html; its pid, or None where forking is not safe (forked.usable)
+    or is switched off."""
+    from . import forked
+
+    if not forked.usable() or os.environ.get(PAGE_ENV_SWITCH, "1") == "0":
+        return None
+    from .page import write_page
+
+    return forked.child(lambda: write_page(d, "mission.html", sc=sc))
+
+
+def _reaped_ok(pid: int) -> bool:
+    """Wait for the child ``pid``: True when it exited with status 0."""
+    try:
+        _, status = os.waitpid(pid, 0)
+    except ChildProcessError:
+        return False
+    return os.waitstatus_to_exitcode(status) == 0
+
+
+def _stop(pid: int) -> None:
+    import signal
+
+    with contextlib.suppress(ProcessLookupError, ChildProcessError):
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
 
 
 def _draw(plan: FleetPlan, d: Path, network_in_map: bool) -> None:

@@ -109,3 +109,81 @@ def test_kml_text_escaped_as_saxutils_does():
 
     for text in ["", "plain", "a & b", "<u1> -> t&2", "&amp; already", ">>&<<", "wind 5 m/s from 200° & gusts"]:
         assert escape(text) == sax(text)
+
+
+def _plan_into(out, monkeypatch, fork: str) -> dict:
+    monkeypatch.setenv("GCS_PLANNER_PAGE_FORK", fork)
+    assert main(["plan", str(ROOT / "missions" / "fig10.geojson"), "--out", str(out), "-q"]) == 0
+    return json.loads((out / "timings.json").read_text())["timings_s"]
+
+
+def test_the_page_made_beside_the_check_is_the_page_made_in_process(tmp_path, monkeypatch):
+    """mission.html is written by a forked child while the files are checked (where forking is safe):
+    the same bytes as writing it in the planning process; a child that fails leaves it to the planning
+    process, which writes the whole page."""
+    import os
+
+    from gcs_planner import export, forked
+
+    inline = _plan_into(tmp_path / "inline", monkeypatch, "0")
+    assert "page" in inline and "page_wait" not in inline
+    if not forked.usable():
+        return  # nothing to compare with: the page is always made in process here (checked above)
+    beside = _plan_into(tmp_path / "beside", monkeypatch, "1")
+    assert "page_wait" in beside and "page" not in beside  # the child made it
+    assert (tmp_path / "beside" / "mission.html").read_bytes() == (tmp_path / "inline" / "mission.html").read_bytes()
+    parent, real = os.getpid(), forked.child
+
+    def failing_child(run):  # the child writes half a page, then dies
+        def broken():
+            if os.getpid() != parent:
+                (tmp_dir[0] / "mission.html").write_text("<html>half")
+                (tmp_path / "crashed").touch()
+                raise RuntimeError("page child crash")
+            return run()
+        return real(broken)
+
+    tmp_dir = []
+    real_beside = export._page_beside
+
+    def recording(d, sc):
+        tmp_dir.append(d)
+        return real_beside(d, sc)
+
+    monkeypatch.setattr(export, "_page_beside", recording)
+    monkeypatch.setattr(forked, "child", failing_child)
+    _plan_into(tmp_path / "fallback", monkeypatch, "1")
+    assert (tmp_path / "crashed").exists()  # the child really failed
+    assert tmp_dir and (tmp_path / "fallback" / "mission.html").read_bytes() == (
+        tmp_path / "inline" / "mission.html").read_bytes()
+
+
+def test_a_failing_check_stops_the_page_child_and_leaves_nothing(tmp_path, monkeypatch):
+    """The files failing verify's check while the page child runs: it is killed and reaped, and no
+    output directory (or temporary one) is left."""
+    import os
+
+    import pytest
+
+    from gcs_planner import export, forked
+    from gcs_planner.errors import InfeasibleError
+
+    if not forked.usable():
+        pytest.skip("forking is not safe here (not Linux, one core, or other threads running)")
+    pids = []
+    real_beside = export._page_beside
+    monkeypatch.setattr(export, "_page_beside", lambda d, sc: pids.append(real_beside(d, sc)) or pids[-1])
+    import gcs_planner.verify as verify
+
+    monkeypatch.setattr(verify, "verify_dir", lambda sc, d: {"failures": ["made up for the test"]})
+    from gcs_planner import load_scenario
+    from gcs_planner.coordinate import plan_mission
+
+    plan = plan_mission(load_scenario(ROOT / "missions" / "fig6.geojson"))
+    out = tmp_path / "out"
+    with pytest.raises(InfeasibleError, match="made up for the test"):
+        export.export_plan(plan, out, scenario_file=ROOT / "missions" / "fig6.geojson")
+    assert not out.exists() and not list(tmp_path.iterdir())
+    assert len(pids) == 1 and pids[0] is not None
+    with pytest.raises(ChildProcessError):
+        os.waitpid(pids[0], os.WNOHANG)  # reaped: no zombie left
