@@ -23,6 +23,8 @@ import scipy
 import scipy.sparse as sp
 from scipy.sparse.csgraph import maximum_bipartite_matching
 
+from .arrays import unique
+
 
 def _load_lsap():
     """scipy's ``linear_sum_assignment``, loaded from its compiled module ``scipy.optimize._lsap`` without
@@ -78,7 +80,7 @@ def bottleneck_assignment(cost: np.ndarray, forbidden: set[tuple[int, int]] | No
     finite = np.isfinite(c)
     if not finite.any(axis=1).all():
         return None
-    vals = np.unique(c[finite])
+    vals = unique(c[finite])
     # a perfect matching must exist with everything finite
     if (_matching(finite) < 0).any():
         return None

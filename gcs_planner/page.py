@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .arrays import unique
 from .checks import min_separation_at
 from .colors import vehicle_color
 from .rounding import rounded
@@ -100,7 +101,7 @@ def page_data(d: Path, flown: dict | None = None, flown_label: str = "", sc: Sce
         # distance to the target over time, for the small chart
         dist = np.hypot(x - tgt.xy[0], y - tgt.xy[1])
         step = max(1, len(t) // MAX_CHART_POINTS)
-        keep = np.unique(np.r_[np.arange(0, len(t), step), len(t) - 1])
+        keep = unique(np.r_[np.arange(0, len(t), step), len(t) - 1])
         vehicles.append({
             "id": v.id, "color": vehicle_color(sc, v.id), "target": info["target"],
             "release": [_r(v.lon_deg), _r(v.lat_deg)], "heading_deg": v.heading_deg,

@@ -139,3 +139,23 @@ def test_pyproj_extras_load_on_first_use():
     assert out["loaded"] == ""  # importlib.metadata, urllib.request and the rest: not imported by the plan's pyproj
     assert out["standing"] == "certifi,pyproj._show_versions,pyproj.sync"
     assert out.get("used") == "ok"
+
+
+def test_a_plan_loads_neither_numpy_ma_nor_pymavlink(tmp_path):
+    """np.unique without return_index imports numpy.ma (np.ma.is_masked: arrays.unique instead), and
+    pymavlink's dialect is only needed to send or parse messages: a whole `plan` run, its check of the
+    written files included, imports neither."""
+    import subprocess
+    import sys
+
+    from .conftest import ROOT
+
+    # as the console entry point starts (startup.py's deferrals first); numpy.ma's place in sys.modules is
+    # a lazy module until its first use, its core module only once it is really loaded
+    code = ("import sys, gcs_planner.cli.startup as s; s.defer_unused_imports(); import gcs_planner.cli as c; "
+            "rc = c.main(['plan', sys.argv[1], '--out', sys.argv[2], '-q']); "
+            "print('numpy.ma.core' in sys.modules, 'pymavlink.dialects.v20.common' in sys.modules); sys.exit(rc)")
+    r = subprocess.run([sys.executable, "-c", code, str(ROOT / "missions" / "fig6.geojson"), str(tmp_path / "o")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "False False"

@@ -3,11 +3,22 @@
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink2
 
 from ..mission import MissionItem
+
+if TYPE_CHECKING:
+    from pymavlink.dialects.v20 import common as mavlink2
+
+
+def _dialect():
+    """pymavlink's MAVLink 2 common dialect, imported on first use: comparing items (verify's check of every
+    plan) needs none of it, and the module takes 0.03-0.04 s to import."""
+    from pymavlink.dialects.v20 import common
+
+    return common
 
 MAV_MISSION_TYPE_MISSION = 0
 NAV_COMMANDS_WITH_POSITION = {16, 17, 18, 19, 21, 22, 31, 82}
@@ -44,7 +55,7 @@ def xy_from_int(frame: int, x: int, y: int) -> tuple[float, float]:
 
 
 def make_mav(src_system: int = 255, src_component: int = 190) -> mavlink2.MAVLink:
-    mav = mavlink2.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
+    mav = _dialect().MAVLink(None, srcSystem=src_system, srcComponent=src_component)
     mav.robust_parsing = True
     return mav
 
@@ -52,7 +63,7 @@ def make_mav(src_system: int = 255, src_component: int = 190) -> mavlink2.MAVLin
 def item_to_msg(item: MissionItem, seq: int, target_system: int = 1, target_component: int = 1,
                 current: int = 0, mission_type: int = MAV_MISSION_TYPE_MISSION):
     x, y = xy_to_int(item.frame, item.x, item.y)
-    return mavlink2.MAVLink_mission_item_int_message(
+    return _dialect().MAVLink_mission_item_int_message(
         target_system, target_component, seq, item.frame, item.command, current, int(item.autocontinue),
         item.param1, item.param2, item.param3, item.param4, x, y, item.z, mission_type)
 

@@ -12,6 +12,7 @@ import scipy.sparse as sp
 import shapely
 
 from .. import forked
+from ..arrays import unique
 from ..scenario import Scenario, VehicleType
 from ..wind import Wind, ground_speed, local_wind_vector
 from . import clothoid as cl
@@ -338,7 +339,7 @@ def _curves_hit(lines: LineSet, tr: _Transitions, sigma: float, circles, tree) -
             compact = np.cumsum(~bad) - 1  # linestrings() needs indices 0..n-1
             curves = shapely.linestrings(pts[sel], indices=compact[owner[sel]])
             near = tree.query(curves, predicate="dwithin", distance=CHORD_MARGIN_M)[0]
-            bad[cu[np.unique(near)]] = True
+            bad[cu[unique(near)]] = True
     return bad, n_tested
 
 

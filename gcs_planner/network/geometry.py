@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..arrays import unique
 from . import clothoid as cl
 from .build import Network
 
@@ -76,7 +77,7 @@ def prefetch_curves(net: Network, paths: list[np.ndarray], step_m: float = DEFAU
         c = ~_straight(net, u, w)
         curved.append(net.edge_ids(u[c], w[c]))
     if curved:
-        _curve_pieces(net, np.unique(np.concatenate(curved)), step_m)
+        _curve_pieces(net, unique(np.concatenate(curved)), step_m)
 
 
 def _straight(net: Network, u: np.ndarray, w: np.ndarray) -> np.ndarray:
