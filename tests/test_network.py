@@ -316,8 +316,9 @@ NETWORK_FIELDS = ("vx", "vy", "vangle", "vline", "vs", "e_src", "e_dst", "e_len"
 @pytest.mark.parametrize("seed,lines,wind", [(3, 150, False), (11, 220, True), (27, 260, False)])
 def test_transitions_made_on_two_cores_build_the_same_network(seed, lines, wind, monkeypatch):
     """network/build.py makes the candidate transitions and their obstacle filter of a large network in two
-    halves, the second in a forked helper: the network is the one a single pass builds, array by array
-    (vertex order, edges, weights, CSR), with the same counts."""
+    halves, the second in a forked helper, and of a mid-sized one in two threads: either way the network is
+    the one a single pass builds, array by array (vertex order, edges, weights, CSR), with the same
+    counts."""
     from gcs_planner import forked
     from gcs_planner.network import build as nb
 
@@ -329,13 +330,19 @@ def test_transitions_made_on_two_cores_build_the_same_network(seed, lines, wind,
         d["mission"]["wind"] = {"from_deg": 200, "speed_mps": 5}
     sc = parse_scenario(d)
     nets = {}
-    for threshold in (10**12, 0):  # one pass; always split
-        monkeypatch.setattr(nb, "SPLIT_MIN_CROSSINGS", threshold)
-        nets[threshold] = build_network(sc, sc.vehicles[0].type, np.random.default_rng(seed), n_lines=lines)
-    one, two = nets[10**12], nets[0]
-    assert one.stats["timings_s"]["transition_processes"] == 1
-    assert two.stats["timings_s"]["transition_processes"] == 2
+    for name, split, thread in (("one", 10**12, 10**12), ("threads", 10**12, 0), ("forked", 0, 10**12)):
+        monkeypatch.setattr(nb, "SPLIT_MIN_CROSSINGS", split)
+        monkeypatch.setattr(nb, "THREAD_MIN_CROSSINGS", thread)
+        nets[name] = build_network(sc, sc.vehicles[0].type, np.random.default_rng(seed), n_lines=lines)
+    one = nets["one"]
+    assert [(n.stats["timings_s"]["transition_processes"], n.stats["timings_s"]["transition_threads"])
+            for n in nets.values()] == [(1, 1), (1, 2), (2, 1)]
     assert one.stats["curves_sampled"] > 0 and one.stats["transitions"] < one.stats["transition_candidates"]
+    for two in (nets["threads"], nets["forked"]):
+        _same_network(one, two)
+
+
+def _same_network(one, two) -> None:
     for f in NETWORK_FIELDS:
         a, b = getattr(one, f), getattr(two, f)
         assert a.dtype == b.dtype and np.array_equal(a, b), f

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -12,7 +13,7 @@ import scipy.sparse as sp
 import shapely
 
 from .. import forked
-from ..arrays import unique
+from ..arrays import intersection, unique
 from ..scenario import Scenario, VehicleType
 from ..wind import Wind, ground_speed, local_wind_vector
 from . import clothoid as cl
@@ -124,7 +125,7 @@ def _free_intervals(p0: np.ndarray, d: np.ndarray, length: np.ndarray, free: sha
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Free pieces of every line as (line, s_start, s_end), sorted by line then s."""
     segs = shapely.linestrings(np.stack([p0, p0 + length[:, None] * d], axis=1))
-    inter = shapely.intersection(segs, free)
+    inter = intersection(segs, free)
     parts, idx = shapely.get_parts(inter, return_index=True)
     if len(parts) == 0:
         return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
@@ -385,25 +386,38 @@ def _kept_part(lines: LineSet, directed: tuple, lo: int, hi: int, iv: _Intervals
 
 
 SPLIT_MIN_CROSSINGS = 100_000  # directed crossings from which the transitions are made on two cores
+THREAD_MIN_CROSSINGS = 20_000  # below SPLIT_MIN_CROSSINGS, from here: in two threads of this process
 
 
 def _kept_transitions(lines: LineSet, directed: tuple, iv: _Intervals, kappas: np.ndarray, sigma: float, polys,
-                      circles) -> tuple[_Transitions, int, dict, float, int]:
+                      circles) -> tuple[_Transitions, int, dict, float, int, int]:
     """Every kept transition, strength by strength and in the crossings' order within one (the order of one
     pass over all crossings), the number of candidates, the filter's counts, the seconds this process
-    spent making candidates and how many processes made them. Large networks: the second half of the
-    crossings in a forked helper (forked.beside) while this process makes the first."""
+    (its first thread) spent making candidates, and how many processes and threads made them. Large
+    networks: the second half of the crossings in a forked helper (forked.beside) while this process
+    makes the first. Mid-sized ones (fig6: 56,000 crossings): the two halves in two threads, as most of
+    the work is numpy and shapely calls on whole arrays, which release the GIL."""
     n = len(directed[0])
     run = partial(_kept_part, lines, directed, iv=iv, kappas=kappas, sigma=sigma, polys=polys, circles=circles)
+    threads = 1
     if n < SPLIT_MIN_CROSSINGS or not forked.usable():
-        halves = [run(0, n)]
+        if n >= THREAD_MIN_CROSSINGS and (os.cpu_count() or 1) >= 2:
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(2) as pool:  # joined on leaving: no thread outlives the build
+                halves = list(pool.map(lambda r: run(*r), ((0, n // 2), (n // 2, n))))
+            threads = 2
+        else:
+            halves = [run(0, n)]
+        processes = 1
     else:
         first: list[_KeptPart] = []
         second = forked.beside(partial(run, n // 2, n), lambda: first.append(run(0, n // 2)))
         halves = [first[0], second]
+        processes = 2
     kept = _concat([h.kept[k] for k in range(len(kappas)) for h in halves])  # kappas: never empty (scenario.py)
     counts = {k: sum(h.counts[k] for h in halves) for k in halves[0].counts}
-    return kept, sum(h.n_candidates for h in halves), counts, halves[0].candidates_s, len(halves)
+    return kept, sum(h.n_candidates for h in halves), counts, halves[0].candidates_s, processes, threads
 
 
 @dataclass(frozen=True, slots=True)
@@ -519,7 +533,8 @@ def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *,
     sigma = cl.sharpness_from_roll_rate(v_design, vtype.roll_rate_dps)
     kappas = np.array([a / v_design**2 for a in vtype.maneuver_lateral_accels_mps2])
     directed = _directed(crossings, np.radians(sc.mission.max_turn_deg))
-    tr, n_cand, counts, t_cand, workers = _kept_transitions(lines, directed, iv, kappas, sigma, polys, circles)
+    tr, n_cand, counts, t_cand, workers, threads = _kept_transitions(lines, directed, iv, kappas, sigma, polys,
+                                                                     circles)
     timings["transitions"] = t_cand  # this process's part when two made them (see transition_processes)
     c_len = cl.transition_params(tr.turn, tr.kappa, sigma)[3]
     t0 = lap("obstacle_filter", t0 + t_cand)
@@ -540,6 +555,7 @@ def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *,
     lap("graph", t0)
     timings["total"] = time.perf_counter() - t_all
     timings["transition_processes"] = workers  # how the time was spent, not what was built: not in the stats
+    timings["transition_threads"] = threads
     for a in (vtx.x, vtx.y, vtx.angle, vtx.line, vtx.s, *e.values()):
         a.setflags(write=False)
     stats = {"lines": len(lines), "line_kinds": lines.counts(), "crossings": int(len(crossings[0])),

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
+from ..arrays import intersection
 from ..scenario import Scenario
 
 RANDOM, TANGENT, RELEASE, APPROACH = 0, 1, 2, 3
@@ -51,7 +52,7 @@ def _clip_through(area: shapely.Geometry, pts: np.ndarray, ang: np.ndarray, *, f
     a = pts - big * d
     b = pts + big * d
     segs = shapely.linestrings(np.stack([a, b], axis=1))
-    inter = shapely.intersection(area, segs)
+    inter = intersection(area, segs)
     smin = np.zeros(len(pts))
     smax = np.zeros(len(pts))
     for k, g in enumerate(inter):
