@@ -23,7 +23,7 @@ import numpy as np
 import shapely
 from PIL import Image, ImageDraw, ImageFont
 
-SUPERSAMPLE = 3  # drawn at three times the size, then reduced: nine samples a pixel on every edge
+SUPERSAMPLE = 2  # drawn at twice the size, then reduced: four samples a pixel on every edge (3: 1.7-1.9 times the time)
 PNG_COMPRESS_LEVEL = 1  # zlib: half the encoding time of the default 6, files a few per cent larger
 MINUS = "\u2212"  # tick labels' minus sign, as matplotlib sets it
 
