@@ -18,28 +18,35 @@ def unique(a) -> np.ndarray:
     return s[keep]
 
 
+def halves(run, n: int, min_n: int) -> list:
+    """``[run(0, n)]``, or ``[run(0, n // 2), run(n // 2, n)]`` on two threads from ``n >= min_n`` on a
+    machine with two cores or more: for work whose time goes into numpy and shapely calls on whole arrays,
+    which release the GIL. The threads are joined before it returns (forked.usable asks that no other
+    thread runs)."""
+    import os
+
+    if n < min_n or (os.cpu_count() or 1) < 2:
+        return [run(0, n)]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(2) as pool:
+        return list(pool.map(lambda r: run(*r), ((0, n // 2), (n // 2, n))))
+
+
 PAIR_MIN = 64  # fewer geometries than this: one call (two threads cost more than they save)
 
 
 def intersection(a, b) -> np.ndarray:
     """``shapely.intersection(a, b)`` where one of the two is an array of geometries and the other one
-    geometry: the array cut in two halves, each intersected on its own thread (shapely's vectorised
-    functions release the GIL while GEOS works). The same array, element by element, operands in the
-    same order. The threads are joined before it returns (forked.usable asks that no other thread runs)."""
-    import os
-
+    geometry, the array in two halves on two threads (``halves``): the same array, element by element,
+    operands in the same order."""
     import shapely
 
     many_first = isinstance(a, np.ndarray)
     many = a if many_first else b
-    if len(many) < PAIR_MIN or (os.cpu_count() or 1) < 2:
-        return shapely.intersection(a, b)
-    from concurrent.futures import ThreadPoolExecutor
 
-    def part(chunk):
-        return shapely.intersection(chunk, b) if many_first else shapely.intersection(a, chunk)
+    def part(lo: int, hi: int):
+        return shapely.intersection(many[lo:hi], b) if many_first else shapely.intersection(a, many[lo:hi])
 
-    h = len(many) // 2
-    with ThreadPoolExecutor(2) as pool:
-        first, second = pool.map(part, (many[:h], many[h:]))
-    return np.concatenate([first, second])
+    parts = halves(part, len(many), PAIR_MIN)
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -13,7 +12,7 @@ import scipy.sparse as sp
 import shapely
 
 from .. import forked
-from ..arrays import intersection, unique
+from ..arrays import halves, intersection, unique
 from ..scenario import Scenario, VehicleType
 from ..wind import Wind, ground_speed, local_wind_vector
 from . import clothoid as cl
@@ -399,25 +398,17 @@ def _kept_transitions(lines: LineSet, directed: tuple, iv: _Intervals, kappas: n
     the work is numpy and shapely calls on whole arrays, which release the GIL."""
     n = len(directed[0])
     run = partial(_kept_part, lines, directed, iv=iv, kappas=kappas, sigma=sigma, polys=polys, circles=circles)
-    threads = 1
     if n < SPLIT_MIN_CROSSINGS or not forked.usable():
-        if n >= THREAD_MIN_CROSSINGS and (os.cpu_count() or 1) >= 2:
-            from concurrent.futures import ThreadPoolExecutor
-
-            with ThreadPoolExecutor(2) as pool:  # joined on leaving: no thread outlives the build
-                halves = list(pool.map(lambda r: run(*r), ((0, n // 2), (n // 2, n))))
-            threads = 2
-        else:
-            halves = [run(0, n)]
-        processes = 1
+        parts = halves(run, n, THREAD_MIN_CROSSINGS)
+        processes, threads = 1, len(parts)
     else:
         first: list[_KeptPart] = []
         second = forked.beside(partial(run, n // 2, n), lambda: first.append(run(0, n // 2)))
-        halves = [first[0], second]
-        processes = 2
-    kept = _concat([h.kept[k] for k in range(len(kappas)) for h in halves])  # kappas: never empty (scenario.py)
-    counts = {k: sum(h.counts[k] for h in halves) for k in halves[0].counts}
-    return kept, sum(h.n_candidates for h in halves), counts, halves[0].candidates_s, processes, threads
+        parts = [first[0], second]
+        processes, threads = 2, 1
+    kept = _concat([h.kept[k] for k in range(len(kappas)) for h in parts])  # kappas: never empty (scenario.py)
+    counts = {k: sum(h.counts[k] for h in parts) for k in parts[0].counts}
+    return kept, sum(h.n_candidates for h in parts), counts, parts[0].candidates_s, processes, threads
 
 
 @dataclass(frozen=True, slots=True)
