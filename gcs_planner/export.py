@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import shutil
@@ -173,7 +172,6 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
 
         raise UsageError(f"--out {out_dir} exists and is not a directory")
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=parent))
-    page_pid = None
     try:
         painting = plots and painter is not None and not network_in_map and painter.draw(plan, tmp)
         missions = fleet_missions(plan, xtrack_tol_m=xtrack_tol_m, exit_m=exit_m, speed_as_true=speed_as_true,
@@ -202,32 +200,26 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
                                                                             if it.param2 > 0 and it.command == 16), 0.0)
                                                        for vm in missions}}
         _write_summary(tmp, summary)
-        page = plots and (tmp / "scenario.geojson").exists()
-        # mission.html (read from the files written so far) is made by a forked child while this process
-        # checks the files
-        page_pid = _page_beside(tmp, plan.scenario) if page else None
-        # the same checks as `verify`, on the files themselves, before anything is moved in
-        from .verify import verify_dir
 
-        t_check = time.perf_counter()
-        check = verify_dir(plan.scenario, tmp)
-        if check["failures"]:
-            from .errors import InfeasibleError
+        def check() -> None:  # the same checks as `verify`, on the files themselves, before anything is moved in
+            from .verify import verify_dir
 
-            n = len(check["failures"])
-            raise InfeasibleError(f"the planned files fail {n} of verify's checks, so nothing was written: "
-                                  + "; ".join(check["failures"][:5]) + (" ..." if n > 5 else "")
-                                  + ". This is a bug in gcs-planner: please report it with the scenario")
-        summary["checked_before_write"] = {"by": "verify", "failures": 0}
-        summary["timings_s"]["verify"] = round(time.perf_counter() - t_check, 4)
-        if page:
-            t_page = time.perf_counter()
-            pid, page_pid = page_pid, None
-            if pid is None or not _reaped_ok(pid):  # no child, or it failed: the page made here
-                from .page import write_page
+            t_check = time.perf_counter()
+            found = verify_dir(plan.scenario, tmp)
+            if found["failures"]:
+                from .errors import InfeasibleError
 
-                write_page(tmp, "mission.html", sc=plan.scenario)
-            summary["timings_s"]["page" if pid is None else "page_wait"] = round(time.perf_counter() - t_page, 4)
+                n = len(found["failures"])
+                raise InfeasibleError(f"the planned files fail {n} of verify's checks, so nothing was written: "
+                                      + "; ".join(found["failures"][:5]) + (" ..." if n > 5 else "")
+                                      + ". This is a bug in gcs-planner: please report it with the scenario")
+            summary["checked_before_write"] = {"by": "verify", "failures": 0}
+            summary["timings_s"]["verify"] = round(time.perf_counter() - t_check, 4)
+
+        if plots and (tmp / "scenario.geojson").exists():
+            _check_beside_page(tmp, plan.scenario, check, summary["timings_s"])
+        else:
+            check()
         if painting:
             t_wait = time.perf_counter()
             if not painter.wait():
@@ -239,8 +231,6 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
         write_manifest(tmp, [vm.vehicle_id for vm in missions])
         _move_in(tmp, out_dir)
     finally:
-        if page_pid is not None:  # the check failed while the page was being made
-            _stop(page_pid)
         if painter is not None:
             painter.close()  # it may still be writing into tmp
         if tmp.exists():
@@ -251,33 +241,26 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
 PAGE_ENV_SWITCH = "GCS_PLANNER_PAGE_FORK"  # "0": mission.html always made in the planning process
 
 
-def _page_beside(d: Path, sc) -> int | None:
-    """Fork a child that writes ``d``/mission.html; its pid, or None where forking is not safe (forked.usable)
-    or is switched off."""
+def _check_beside_page(d: Path, sc, check, timings: dict) -> None:
+    """``check()`` while a forked child writes ``d``/mission.html from the files written so far
+    (forked.side_by_side: a child that fails leaves the page to this process, a failing check kills the
+    child); both here where forking is not safe (forked.usable) or is switched off. ``timings``: gets
+    "page" (made here) or "page_wait" (the wait for the child after the check)."""
     from . import forked
-
-    if not forked.usable() or os.environ.get(PAGE_ENV_SWITCH, "1") == "0":
-        return None
     from .page import write_page
 
-    return forked.child(lambda: write_page(d, "mission.html", sc=sc))
+    def page() -> None:
+        write_page(d, "mission.html", sc=sc)
 
-
-def _reaped_ok(pid: int) -> bool:
-    """Wait for the child ``pid``: True when it exited with status 0."""
-    try:
-        _, status = os.waitpid(pid, 0)
-    except ChildProcessError:
-        return False
-    return os.waitstatus_to_exitcode(status) == 0
-
-
-def _stop(pid: int) -> None:
-    import signal
-
-    with contextlib.suppress(ProcessLookupError, ChildProcessError):
-        os.kill(pid, signal.SIGKILL)
-        os.waitpid(pid, 0)
+    t0 = time.perf_counter()
+    if not forked.usable() or os.environ.get(PAGE_ENV_SWITCH, "1") == "0":
+        check()
+        t_page = time.perf_counter()
+        page()
+        timings["page"] = round(time.perf_counter() - t_page, 4)
+        return
+    forked.side_by_side(check, page)
+    timings["page_wait"] = round(max(0.0, time.perf_counter() - t0 - timings["verify"]), 4)
 
 
 def _draw(plan: FleetPlan, d: Path, network_in_map: bool) -> None:

@@ -144,13 +144,13 @@ def test_the_page_made_beside_the_check_is_the_page_made_in_process(tmp_path, mo
         return real(broken)
 
     tmp_dir = []
-    real_beside = export._page_beside
+    real_beside = export._check_beside_page
 
-    def recording(d, sc):
+    def recording(d, sc, check, timings):
         tmp_dir.append(d)
-        return real_beside(d, sc)
+        return real_beside(d, sc, check, timings)
 
-    monkeypatch.setattr(export, "_page_beside", recording)
+    monkeypatch.setattr(export, "_check_beside_page", recording)
     monkeypatch.setattr(forked, "child", failing_child)
     _plan_into(tmp_path / "fallback", monkeypatch, "1")
     assert (tmp_path / "crashed").exists()  # the child really failed
@@ -170,16 +170,15 @@ def test_a_failing_check_stops_the_page_child_and_leaves_nothing(tmp_path, monke
 
     if not forked.usable():
         pytest.skip("forking is not safe here (not Linux, one core, or other threads running)")
-    pids = []
-    real_beside = export._page_beside
-    monkeypatch.setattr(export, "_page_beside", lambda d, sc: pids.append(real_beside(d, sc)) or pids[-1])
     import gcs_planner.verify as verify
-
-    monkeypatch.setattr(verify, "verify_dir", lambda sc, d: {"failures": ["made up for the test"]})
     from gcs_planner import load_scenario
     from gcs_planner.coordinate import plan_mission
 
     plan = plan_mission(load_scenario(ROOT / "missions" / "fig6.geojson"))
+    pids = []  # the processes the export forks (the page child)
+    real_child = forked.child
+    monkeypatch.setattr(forked, "child", lambda run: pids.append(real_child(run)) or pids[-1])
+    monkeypatch.setattr(verify, "verify_dir", lambda sc, d: {"failures": ["made up for the test"]})
     out = tmp_path / "out"
     with pytest.raises(InfeasibleError, match="made up for the test"):
         export.export_plan(plan, out, scenario_file=ROOT / "missions" / "fig6.geojson")
