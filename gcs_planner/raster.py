@@ -40,7 +40,7 @@ def rgb(color) -> tuple[int, int, int]:
     return (g, g, g)
 
 
-NAMED = {"black": (0, 0, 0), "k": (0, 0, 0), "white": (255, 255, 255), "tab:blue": (31, 119, 180)}
+NAMED = {"black": (0, 0, 0), "white": (255, 255, 255)}
 
 
 @functools.cache
