@@ -717,7 +717,11 @@ def plan_mission(sc: Scenario, *, lines: int | None = None, seed: int | None = N
     for a_no, (seed_k, lines_k) in enumerate(schedule):
         if progress and a_no:
             progress(f"attempt {a_no + 1}: seed {seed_k}, {lines_k} lines")
-        nets = trees_of = tie = None  # the last network's trees go before the next one is built (peak memory)
+        if a_no:  # the last network's trees go before the next one is built (peak memory)
+            nets = trees_of = tie = None
+            from . import forked
+
+            forked.give_back_freed_memory()
         nets, trees_of = _trees_for(sc, cols, np.random.default_rng(seed_k), lines_k, progress, timings)
         cost = np.array([[trees_of[v.id].length(v.id, c[2]) / v.type.speed_mps for c in cols] for v in sc.vehicles])
         forbidden: set[tuple[int, int]] = set()

@@ -49,6 +49,21 @@ def available_memory() -> int | None:
         return None
 
 
+def give_back_freed_memory() -> bool:
+    """Return the memory this process's allocator keeps from what was freed (glibc's malloc_trim): numpy's
+    arrays under 32 MB come from the heap, which keeps their pages once they are freed. coordinate.py
+    calls it between networks: a fallback's earlier networks otherwise left 100-170 MB in the planning
+    process under the next one's trees. False where there is no glibc."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        return bool(libc.malloc_trim(0))
+    except (OSError, AttributeError):
+        return False
+
+
 def reserve(nbytes: int) -> bool:
     """Shared memory for the next shared_array calls, its pages made now (populate): for a process that has
     a core idle now and large shared arrays to fill later (coordinate.py: during the network build, for

@@ -163,6 +163,7 @@ def walk(pred: np.ndarray, v: int) -> np.ndarray:
 
 PARALLEL_MIN_WORK = 500_000  # vertices x trees from which the trees are computed in two processes (fig6: 1.1 M)
 PRED_MEMORY_BYTES = 1_500_000_000  # stored predecessors + run tables above this: derived on demand instead
+ONE_CONTRACTION_MIN_BYTES = 1_500_000_000  # the trees' distances above this: see _one_contraction_at_a_time
 CONTRACT_MIN_TREES = 8  # trees in one direction from which contracting the graph first pays (see contraction.py)
 CONTRACT_MIN_VERTICES = 50_000
 COMPILED_MIN_WORK = 10_000_000  # vertices x trees from which loading the compiled search (sssp.py) pays
@@ -170,6 +171,11 @@ COMPILED_MIN_WORK = 10_000_000  # vertices x trees from which loading the compil
 
 PREDICTED_VERTICES_PER_LINE2 = 1.3  # vertices of a network of n lines / n^2 (bench/scenarios.py's: 1.35-1.5)
 RESERVED_VERTICES_PER_LINE2 = 1.5  # the same, at the top of that range: the trees' memory reserved for them
+# the largest reserve made beside a build: its pages add to the build's own peak (a 2000-line fallback
+# network of 24 aircraft: 2.3 GB on top of the build child's 1.4 GB, 4.25 GB of the machine's memory in
+# all, against 3.9 GB without, in the same time), so beyond this the tree workers make their pages
+# themselves; fleet24's 1000-line reserve (0.58 GB) stays
+RESERVE_BESIDE_BUILD_MAX_BYTES = 1 << 30
 
 
 def warm_beside_build(n_lines: int, n_trees: int) -> bool:
@@ -189,12 +195,15 @@ def while_the_network_is_built(n_lines: int, n_trees: int) -> None:
     ``n_trees`` trees are to be searched (coordinate.py, when warm_beside_build): the compiled search
     loaded and warmed up (sssp.warm), and the trees' distances' shared memory reserved with its pages
     made (forked.reserve, RESERVED_VERTICES_PER_LINE2 x lines^2 vertices a tree): otherwise each of the
-    tree workers' first writes into a page is a page fault, 0.2-0.4 s of fleet24's trees here. The
-    caller ends the reserve (forked.release_reserve) once the trees are made."""
+    tree workers' first writes into a page is a page fault, 0.2-0.4 s of fleet24's trees here. Not
+    reserved when that is more than RESERVE_BESIDE_BUILD_MAX_BYTES (memory before time). The caller
+    ends the reserve (forked.release_reserve) once the trees are made."""
     from . import forked, sssp
 
     sssp.warm()
-    forked.reserve(int(RESERVED_VERTICES_PER_LINE2 * n_lines ** 2) * n_trees * np.dtype(np.float64).itemsize)
+    nbytes = int(RESERVED_VERTICES_PER_LINE2 * n_lines ** 2) * n_trees * np.dtype(np.float64).itemsize
+    if nbytes <= RESERVE_BESIDE_BUILD_MAX_BYTES:
+        forked.reserve(nbytes)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -244,10 +253,9 @@ def _tree_rows(job: _TreeJob, which: str, rows: list[int]) -> None:
     dist, pred, run = job.out[which]
     same = job.same[which]
     if job.contract[which]:
-        c = job.built.get(which)
-        if c is None:
-            gt = job.rgraph if which == "fwd" else job.graph
-            c = job.built[which] = contraction.contract(g, gt, job.vline, 1 if which == "fwd" else -1, list(srcs))
+        if which not in job.built:
+            _contract_here(job, which)
+        c = job.built[which]
         for k, dk in contraction.kept_distance_batches(c, [srcs[r] for r in rows]):
             r = rows[k]  # expanded straight into the output rows
             contraction.expand_tree(c, dk, srcs[r], dist[r], None if pred is None else pred[r])
@@ -304,17 +312,43 @@ def _all_trees(net: Network, rgraph, same: dict, src: list[int], dst: list[int],
     if workers > 1 and compiled:
         import multiprocessing as mp
 
-        # fork: the children inherit the job (graphs, shared output arrays) without pickling it
-        with mp.get_context("fork").Pool(workers, initializer=_init_worker, initargs=(job,)) as pool:
-            done = pool.map_async(_worker, tasks, chunksize=1)
-            sssp.warm_closest()  # the parent's numba start-up, while the workers search
-            done.get()
+        def pool_of(part: list, warm: bool) -> None:
+            # fork: the children inherit the job (graphs, shared output arrays) without pickling it
+            with mp.get_context("fork").Pool(workers, initializer=_init_worker, initargs=(job,)) as pool:
+                done = pool.map_async(_worker, part, chunksize=1)
+                if warm:
+                    sssp.warm_closest()  # the parent's numba start-up, while the workers search
+                done.get()
+
+        if _one_contraction_at_a_time(nv, counts, use):
+            for k, which in enumerate(w for w in ("fwd", "rev") if counts[w]):
+                _contract_here(job, which)  # the workers inherit it: one copy, not one each
+                pool_of([(which, list(range(i, counts[which], workers))) for i in range(workers)], warm=k == 0)
+                del job.built[which]
+        else:
+            pool_of(tasks, warm=True)
     elif workers > 1:
         _split_with_child(job, tasks)
     else:
         for t in tasks:
             _tree_rows(job, *t)
     return out
+
+
+def _one_contraction_at_a_time(nv: int, counts: dict[str, int], use: dict[str, bool]) -> bool:
+    """Whether a pool's two workers search one direction after the other over one contraction made here,
+    instead of one direction each over its own: when the trees' distances alone take more than
+    ONE_CONTRACTION_MIN_BYTES. Memory before time: a 2000-line fallback network of 24 aircraft holds
+    2.2 GB of distances, and a second contraction (0.3 GB) on top; the contraction made here instead of
+    in the workers side by side costs its time once more (1.5 s there)."""
+    return all(use.values()) and (counts["fwd"] + counts["rev"]) * nv * 8 > ONE_CONTRACTION_MIN_BYTES
+
+
+def _contract_here(job: _TreeJob, which: str) -> None:
+    """The contraction _tree_rows would make for ``which``, made in this process and kept in the job."""
+    g, gt = (job.graph, job.rgraph) if which == "fwd" else (job.rgraph, job.graph)
+    srcs = job.src if which == "fwd" else job.dst
+    job.built[which] = contraction.contract(g, gt, job.vline, 1 if which == "fwd" else -1, list(srcs))
 
 
 def _split_with_child(job: _TreeJob, tasks: list[tuple[str, list[int]]]) -> None:

@@ -295,9 +295,30 @@ def test_warm_beside_build_predicts_from_lines_and_trees(monkeypatch):
     assert not search.warm_beside_build(1000, 24)
 
 
-def test_compiled_trees_in_a_pool_equal_serial(small_trees, monkeypatch):
+def test_no_reserve_beside_a_build_above_its_cap(monkeypatch):
+    """The trees' memory is reserved beside the build up to RESERVE_BESIDE_BUILD_MAX_BYTES, not beyond (a
+    reserve that large would add its pages to the build's own peak)."""
+    from gcs_planner import forked, search, sssp
+
+    monkeypatch.setattr(sssp, "warm", lambda: True)
+    asked = []
+    monkeypatch.setattr(forked, "reserve", lambda n: asked.append(n) or True)
+    per_tree = int(search.RESERVED_VERTICES_PER_LINE2 * 1000 ** 2) * 8
+    search.while_the_network_is_built(1000, 48)  # fleet24: 48 trees over 1000 lines, 0.58 GB
+    assert asked == [per_tree * 48] and per_tree * 48 <= search.RESERVE_BESIDE_BUILD_MAX_BYTES
+    asked.clear()
+    search.while_the_network_is_built(2000, 48)  # its 2000-line fallback: 2.3 GB
+    assert asked == []
+    monkeypatch.setattr(search, "RESERVE_BESIDE_BUILD_MAX_BYTES", 4 * per_tree * 48)
+    search.while_the_network_is_built(2000, 48)
+    assert asked == [4 * per_tree * 48]
+
+
+@pytest.mark.parametrize("one_contraction", [False, True])
+def test_compiled_trees_in_a_pool_equal_serial(small_trees, monkeypatch, one_contraction):
     """The compiled search's two-worker pool (with the parent warming numba meanwhile) gives the serial
-    trees."""
+    trees, with a contraction per worker and with one made here for both workers, direction by
+    direction (search._one_contraction_at_a_time, for very large trees)."""
     from gcs_planner import search, sssp
 
     sc, net, _ = small_trees
@@ -305,7 +326,13 @@ def test_compiled_trees_in_a_pool_equal_serial(small_trees, monkeypatch):
         pytest.skip("no compiled search here (numba missing or switched off)")
     monkeypatch.setattr(search, "COMPILED_MIN_WORK", 0)
     one = shortest_path_trees(net, ["a", "b"], ["t1#0", "t2#0"], workers=1, contract=True)
+    made_here = []
+    contract_here = search._contract_here
+    monkeypatch.setattr(search, "_contract_here",
+                        lambda job, which: made_here.append(which) or contract_here(job, which))
+    monkeypatch.setattr(search, "ONE_CONTRACTION_MIN_BYTES", 0 if one_contraction else 1 << 62)
     two = shortest_path_trees(net, ["a", "b"], ["t1#0", "t2#0"], workers=2, contract=True)
+    assert made_here == (["fwd", "rev"] if one_contraction else [])  # else each worker made its own
     assert one.derived is not None and two.derived is not None  # the compiled search's walked trees
     for name in ("fwd_dist", "rev_dist"):
         assert np.array_equal(getattr(one, name), getattr(two, name)), name
@@ -706,3 +733,45 @@ def test_orders_tried_again_reuse_candidates_and_tracks_and_give_the_same_plan(m
         assert va.via_vertex == vb.via_vertex and np.array_equal(va.trajectory.x, vb.trajectory.x)
         assert np.array_equal(va.trajectory.y, vb.trajectory.y) and va.speed_mps == vb.speed_mps
     assert n_memo < n_plain, (n_memo, n_plain)
+
+
+def test_freed_memory_given_back_between_networks_only(monkeypatch):
+    """Before each fallback network (never before the first) the allocator's freed memory is given back."""
+    import gcs_planner.forked as forked
+    from gcs_planner.errors import InfeasibleError
+
+    calls = []
+    monkeypatch.setattr(forked, "give_back_freed_memory", lambda: calls.append(1) or True)
+    d = small_doc()
+    d["mission"]["safety_distance_m"] = 50_000  # no two paths are ever that far apart here
+    d["mission"]["network"] = {"lines": 40, "seed": 1}
+    sc = parse_scenario(d)
+    with pytest.raises(InfeasibleError) as e:
+        plan_mission(sc)
+    networks = len({(a["seed"], a["lines"]) for a in e.value.attempts})
+    assert networks == len(coordinate.attempt_schedule(1, 40)) and calls == [1] * (networks - 1)
+    calls.clear()
+    with pytest.raises(InfeasibleError):
+        plan_mission(sc, fallback=False)
+    assert calls == []
+
+
+def test_give_back_freed_memory_calls_the_allocator(monkeypatch):
+    """glibc's malloc_trim where there is one; False, not an error, where the C library has none."""
+    import ctypes
+
+    import gcs_planner.forked as forked
+
+    import platform
+
+    if platform.libc_ver()[0] == "glibc":
+        held = [np.ones(100_000) for _ in range(200)]  # 0.8 MB each: from the heap, not mmap
+        del held
+        assert forked.give_back_freed_memory() is True  # malloc_trim: some memory was given back
+
+    class NoTrim:
+        def __init__(self, *a):
+            pass
+
+    monkeypatch.setattr(ctypes, "CDLL", NoTrim)
+    assert forked.give_back_freed_memory() is False
