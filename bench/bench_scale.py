@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -71,7 +72,6 @@ def child(n: int, lines: int, height_km: int = 16) -> None:
 
 
 def goals(repeat: int, write: bool) -> int:
-    import os
     import statistics
 
     got: dict[tuple[int, int, str], list[dict]] = {}
@@ -134,6 +134,40 @@ def fallback_child() -> None:
                       "workers_rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}))
 
 
+MEMORY_EVERY_S = 0.05
+
+
+def process_memory_mb() -> float:
+    """The memory all processes hold on this machine: anonymous pages, shared memory (the tree workers'
+    output, the memfd a forked build returns its network through) and page tables (/proc/meminfo).
+    A shared page counts once, however many processes map it; caches and files do not count."""
+    got = {}
+    with open("/proc/meminfo") as f:
+        for line in f:
+            key, value = line.split(":")
+            got[key] = int(value.split()[0])
+    return (got["AnonPages"] + got["Shmem"] + got["PageTables"]) / 1024
+
+
+def fallback() -> dict:
+    """The infeasible 24-aircraft case in a child; meanwhile the machine's process memory
+    (process_memory_mb) is sampled every MEMORY_EVERY_S, and its peak above what it was before the child
+    started is the case's memory, all its processes together (meaningful on an otherwise quiet machine)."""
+    time.sleep(2)  # what an earlier child held is given back
+    before = process_memory_mb()
+    proc = subprocess.Popen([sys.executable, __file__, "--fallback-child"], stdout=subprocess.PIPE, text=True)
+    peak = before
+    while proc.poll() is None:
+        peak = max(peak, process_memory_mb())
+        time.sleep(MEMORY_EVERY_S)
+    out = proc.stdout.read()
+    if proc.returncode:
+        raise SystemExit(f"the fallback child failed ({proc.returncode})")
+    fb = json.loads(out.strip().splitlines()[-1])
+    fb["all_processes_mb"] = peak - before
+    return fb
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--write", action="store_true")
@@ -175,14 +209,14 @@ def main() -> int:
         lines_out.append(f"| {r['n']} | {r['lines']} | {r['vertices']:,} | {r['edges']:,} | {r['attempts']} | "
                          f"{r['network_s']:.2f} | {r['search_s']:.2f} | {r['rest_s']:.2f} | {r['total_s']:.2f} | "
                          f"{r['bare_dijkstra_s']:.2f} | {r['ratio']:.2f} | {r['rss_mb']:.0f} |")
-    out = subprocess.run([sys.executable, __file__, "--fallback-child"], capture_output=True, text=True,
-                         check=True).stdout
-    fb = json.loads(out.strip().splitlines()[-1])
+    fb = fallback()
     print(fb, file=sys.stderr, flush=True)
     lines_out += ["", f"Infeasible 24-aircraft case (safety distance 4000 m) through the whole fallback schedule "
                   f"(1000, 1500 and 2000 lines): {'feasible?!' if fb['ok'] else str(fb['attempts']) + ' attempts'}, "
                   f"{fb['s']:.0f} s, peak RSS {fb['rss_mb']:.0f} MB in the planning process and "
-                  f"{fb['workers_rss_mb']:.0f} MB in a tree worker (pages shared with it counted in both)."]
+                  f"{fb['workers_rss_mb']:.0f} MB in its largest child (pages shared with it counted in both); "
+                  f"all its processes together (anonymous and shared memory and page tables, sampled every "
+                  f"{MEMORY_EVERY_S:g} s, each page once): {fb['all_processes_mb']:.0f} MB at most."]
     text = "\n".join(lines_out)
     print(text)
     if a.write:
