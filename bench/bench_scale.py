@@ -7,8 +7,9 @@ the bare cost of its 2n Dijkstra trees measured on the same network in the same 
                                               docs/scale.png)
 
 Last, the 24-aircraft layout made infeasible (safety distance 4000 m) is planned with the whole
-fallback schedule (1000, 1500, 2000 lines): time and peak RSS of the planning process and of its
-tree workers.
+fallback schedule (1000, 1500, 2000 lines): time, peak RSS of the planning process and of its
+largest child, and the memory all its processes held together (each shared page once: the machine's
+anonymous and shared memory and page tables, sampled; run it on an otherwise quiet machine).
 
 Columns: vertices, edges, attempts (fallbacks), network / trees / rest seconds, plan total, the bare
 Dijkstra time of the final network's 2n trees, compute / bare-Dijkstra ratio (search + assign +
@@ -19,7 +20,8 @@ coordinate over bare trees), peak RSS.
 Issue 17's two fleet goals only: 12 and 24 aircraft x 1000 lines over 80 x 16 km, and 12 over 80 x 24
 km (1.73 M vertices: the network size issue 17's 12-aircraft goal names), ``--repeat`` fresh processes each,
 interleaved with the same plans made without the compiled search (GCS_PLANNER_SSSP=scipy, the
-baseline in the same run); median / min / max plan seconds and peak RSS (docs section "goals").
+baseline in the same run); median / min / max plan seconds, peak RSS and the memory all processes held
+together (docs section "goals").
 """
 
 from __future__ import annotations
@@ -84,18 +86,22 @@ def goals(repeat: int, write: bool) -> int:
                 env.pop("GCS_PLANNER_SSSP", None)
                 if mode == "scipy":
                     env["GCS_PLANNER_SSSP"] = "scipy"
-                out = subprocess.run([sys.executable, __file__, "--child", str(n), "1000", str(height)],
-                                     capture_output=True, text=True, check=True, env=env).stdout
+                out, mb = run_sampled([sys.executable, __file__, "--child", str(n), "1000", str(height)], env)
                 r = json.loads(out.strip().splitlines()[-1])
+                r["all_processes_mb"] = mb
                 got.setdefault((n, height, mode), []).append(r)
                 print(n, height, mode, k, r["total_s"], file=sys.stderr, flush=True)
     limit = {12: (5.0, 2048), 24: (6.0, 3072)}
     lines_out = ["## Issue 17's fleet goals (`python3 bench/bench_scale.py --goals`)", "",
                  f"{repeat} fresh processes per row, interleaved, on this machine (2 cores); planning only. "
                  "*scipy* is the same planner with `GCS_PLANNER_SSSP=scipy` (scipy's Dijkstra and numpy passes, "
-                 "as before sssp.py), in the same run.", "",
+                 "as before sssp.py), in the same run. *peak RSS*: the planning process's peak plus its "
+                 "children's largest (pages they share counted twice); *all processes*: what they held "
+                 "together at most, each page once (the machine's anonymous and shared memory and page "
+                 f"tables, sampled every {MEMORY_EVERY_S:g} s, above what they were before).", "",
                  "| aircraft x lines (area) | vertices | search | median plan s | min | max | network s (median) "
-                 "| trees s (median) | rest s (median) | peak RSS MB (max) | goal |", "|" + " --- |" * 11]
+                 "| trees s (median) | rest s (median) | peak RSS MB (max) | all processes MB (max) | goal |",
+                 "|" + " --- |" * 12]
     for (n, height, mode), rs in got.items():
         t = [r["total_s"] for r in rs]
         med = statistics.median
@@ -103,7 +109,8 @@ def goals(repeat: int, write: bool) -> int:
         lines_out.append(f"| {n} x 1000 (80 x {height} km) | {rs[0]['vertices']:,} | {mode} | {med(t):.2f} | "
                          f"{min(t):.2f} | {max(t):.2f} | "
                          f"{med(r['network_s'] for r in rs):.2f} | {med(r['search_s'] for r in rs):.2f} | "
-                         f"{med(r['rest_s'] for r in rs):.2f} | {max(r['rss_mb'] for r in rs):.0f} | {goal} |")
+                         f"{med(r['rest_s'] for r in rs):.2f} | {max(r['rss_mb'] for r in rs):.0f} | "
+                         f"{max(r['all_processes_mb'] for r in rs):.0f} | {goal} |")
     text = "\n".join(lines_out)
     print(text)
     if write:
@@ -149,22 +156,28 @@ def process_memory_mb() -> float:
     return (got["AnonPages"] + got["Shmem"] + got["PageTables"]) / 1024
 
 
-def fallback() -> dict:
-    """The infeasible 24-aircraft case in a child; meanwhile the machine's process memory
-    (process_memory_mb) is sampled every MEMORY_EVERY_S, and its peak above what it was before the child
-    started is the case's memory, all its processes together (meaningful on an otherwise quiet machine)."""
-    time.sleep(2)  # what an earlier child held is given back
+def run_sampled(cmd: list[str], env: dict | None = None) -> tuple[str, float]:
+    """Run ``cmd``; its stdout, and the peak of the machine's process memory (process_memory_mb, sampled
+    every MEMORY_EVERY_S) above what it was before: what the command's processes hold together
+    (meaningful on an otherwise quiet machine)."""
+    time.sleep(1)  # what an earlier child held is given back
     before = process_memory_mb()
-    proc = subprocess.Popen([sys.executable, __file__, "--fallback-child"], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env)
     peak = before
     while proc.poll() is None:
         peak = max(peak, process_memory_mb())
         time.sleep(MEMORY_EVERY_S)
     out = proc.stdout.read()
     if proc.returncode:
-        raise SystemExit(f"the fallback child failed ({proc.returncode})")
+        raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode})")
+    return out, peak - before
+
+
+def fallback() -> dict:
+    """The infeasible 24-aircraft case in a child, with the memory all its processes hold together."""
+    out, mb = run_sampled([sys.executable, __file__, "--fallback-child"])
     fb = json.loads(out.strip().splitlines()[-1])
-    fb["all_processes_mb"] = peak - before
+    fb["all_processes_mb"] = mb
     return fb
 
 
