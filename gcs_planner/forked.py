@@ -55,11 +55,9 @@ def give_back_freed_memory() -> bool:
     calls it between networks: a fallback's earlier networks otherwise left 100-170 MB in the planning
     process under the next one's trees. False where there is no glibc."""
     import ctypes
-    import ctypes.util
 
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        return bool(libc.malloc_trim(0))
+    try:  # glibc's name on Linux (ctypes.util.find_library would run ldconfig to find it)
+        return bool(ctypes.CDLL("libc.so.6").malloc_trim(0))
     except (OSError, AttributeError):
         return False
 

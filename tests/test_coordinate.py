@@ -759,10 +759,9 @@ def test_freed_memory_given_back_between_networks_only(monkeypatch):
 def test_give_back_freed_memory_calls_the_allocator(monkeypatch):
     """glibc's malloc_trim where there is one; False, not an error, where the C library has none."""
     import ctypes
+    import platform
 
     import gcs_planner.forked as forked
-
-    import platform
 
     if platform.libc_ver()[0] == "glibc":
         held = [np.ones(100_000) for _ in range(200)]  # 0.8 MB each: from the heap, not mmap
