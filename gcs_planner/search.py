@@ -165,6 +165,9 @@ PARALLEL_MIN_WORK = 500_000  # vertices x trees from which the trees are compute
 PRED_MEMORY_BYTES = 1_500_000_000  # stored predecessors + run tables above this: derived on demand instead
 ONE_CONTRACTION_MIN_BYTES = 1_500_000_000  # the trees' distances above this: see _one_contraction_at_a_time
 CONTRACT_MIN_TREES = 8  # trees in one direction from which contracting the graph first pays (see contraction.py)
+# the same where the compiled search runs (vertices x all trees >= COMPILED_MIN_WORK): its contraction and
+# searches are fast enough to pay sooner (4 aircraft x 1000 lines: trees 1.52 -> 0.52 s)
+CONTRACT_MIN_TREES_COMPILED = 4
 CONTRACT_MIN_VERTICES = 50_000
 COMPILED_MIN_WORK = 10_000_000  # vertices x trees from which loading the compiled search (sssp.py) pays
 
@@ -287,10 +290,15 @@ def _worker(task: tuple[str, list[int]]) -> None:
 
 
 def _contracted(nv: int, counts: dict[str, int], contract: bool | None) -> dict[str, bool]:
-    """Per direction: searched over the contracted graph."""
-    if contract is None:
-        return {w: n >= CONTRACT_MIN_TREES and nv >= CONTRACT_MIN_VERTICES for w, n in counts.items()}
-    return dict.fromkeys(counts, contract)
+    """Per direction: searched over the contracted graph (from CONTRACT_MIN_TREES trees in it, or from
+    CONTRACT_MIN_TREES_COMPILED where the compiled search will run)."""
+    if contract is not None:
+        return dict.fromkeys(counts, contract)
+    from . import sssp
+
+    least = (CONTRACT_MIN_TREES_COMPILED if nv * sum(counts.values()) >= COMPILED_MIN_WORK and sssp.enabled()
+             else CONTRACT_MIN_TREES)
+    return {w: n >= least and nv >= CONTRACT_MIN_VERTICES for w, n in counts.items()}
 
 
 def _all_trees(net: Network, rgraph, same: dict, src: list[int], dst: list[int], workers: int,
@@ -386,9 +394,10 @@ def shortest_path_trees(net: Network, vehicle_ids: list[str], target_keys: list[
     trees are computed serially. coordinate.py's own thread pool runs after the trees, never beside a
     fork.
 
-    A direction with at least CONTRACT_MIN_TREES trees on a large network is searched over the
-    contracted graph (contraction.py: half the vertices, same trees up to rounding); ``contract``
-    True/False forces it either way (tests compare the two). The predecessors are not stored but
+    A direction with at least CONTRACT_MIN_TREES trees on a large network (CONTRACT_MIN_TREES_COMPILED
+    where the compiled search runs) is searched over the contracted graph (contraction.py: half the
+    vertices, same trees up to rounding); ``contract`` True/False forces it either way (tests compare
+    the two). The predecessors are not stored but
     derived from the distances where a path is read (``_DerivedTrees``) when the compiled search is in
     use (its walk finds each path vertex's predecessor as it goes: no per-tree pass, a third less
     memory) or when storing them would take more than PRED_MEMORY_BYTES; ``derive_pred`` forces

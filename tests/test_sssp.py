@@ -45,6 +45,22 @@ def test_bucketed_search_gives_scipys_distances_bit_for_bit(weights):
         assert np.array_equal(got, ref)  # inf where unreachable, every finite distance identical
 
 
+def test_fewer_trees_are_contracted_where_the_compiled_search_runs(monkeypatch):
+    """A direction is contracted from CONTRACT_MIN_TREES trees, or from CONTRACT_MIN_TREES_COMPILED where
+    the compiled search will run (vertices x all trees from COMPILED_MIN_WORK, numba there)."""
+    monkeypatch.setattr(sssp, "enabled", lambda: True)
+    four = {"fwd": 4, "rev": 4}
+    assert search._contracted(1_354_234, four, None) == {"fwd": True, "rev": True}  # 4 aircraft, 1000 lines
+    assert search._contracted(137_000, four, None) == {"fwd": False, "rev": False}  # fig6: scipy's search
+    assert search._contracted(1_730_282, {"fwd": 3, "rev": 4}, None) == {"fwd": False, "rev": True}
+    assert search._contracted(1_354_234, {"fwd": 3, "rev": 4}, None) == {"fwd": False, "rev": False}  # 9.5 M
+    assert search._contracted(60_000, {"fwd": 8, "rev": 1}, None) == {"fwd": True, "rev": False}
+    assert search._contracted(1_354_234, four, False) == {"fwd": False, "rev": False}
+    monkeypatch.setattr(sssp, "enabled", lambda: False)  # without numba: numpy's contraction, from 8 trees
+    assert search._contracted(1_354_234, four, None) == {"fwd": False, "rev": False}
+    assert search._contracted(1_354_234, {"fwd": 8, "rev": 8}, None) == {"fwd": True, "rev": True}
+
+
 def test_the_switch_gives_scipy(monkeypatch):
     monkeypatch.setenv(sssp.ENV_SWITCH, "scipy")
     assert not sssp.enabled() and not sssp.warm() and sssp.kernels() is None
