@@ -331,7 +331,7 @@ def _all_trees(net: Network, rgraph, same: dict, src: list[int], dst: list[int],
         if _one_contraction_at_a_time(nv, counts, use):
             for k, which in enumerate(w for w in ("fwd", "rev") if counts[w]):
                 _contract_here(job, which)  # the workers inherit it: one copy, not one each
-                pool_of([(which, list(range(i, counts[which], workers))) for i in range(workers)], warm=k == 0)
+                pool_of(_dealt(which, counts[which], workers), warm=k == 0)
                 del job.built[which]
         else:
             pool_of(tasks, warm=True)
@@ -378,8 +378,12 @@ def _tasks(counts: dict[str, int], contracted: dict[str, bool], workers: int) ->
     nf, nr = counts["fwd"], counts["rev"]
     if workers == 2 and contracted["fwd"] and contracted["rev"] and 2 * min(nf, nr) >= max(nf, nr):
         return [("fwd", list(range(nf))), ("rev", list(range(nr)))]
-    tasks = [(which, list(range(k, n, workers))) for which, n in counts.items() for k in range(workers)]
-    return [t for t in tasks if t[1]]
+    return [t for which, n in counts.items() for t in _dealt(which, n, workers)]
+
+
+def _dealt(which: str, n: int, workers: int) -> list[tuple[str, list[int]]]:
+    """The ``n`` trees of one direction dealt out in turn to the workers (the ones that get any)."""
+    return [(which, rows) for k in range(workers) if (rows := list(range(k, n, workers)))]
 
 
 def shortest_path_trees(net: Network, vehicle_ids: list[str], target_keys: list[str],
