@@ -46,7 +46,7 @@ def twelve_uav_doc() -> dict:
 
 def end_to_end(path: Path, repeat: int) -> dict:
     from gcs_planner.coordinate import plan_mission
-    from gcs_planner.export import export_plan
+    from gcs_planner.export import ExportOptions, export_plan
     from gcs_planner.scenario import load_scenario
     from gcs_planner.search import shortest_path_trees
 
@@ -56,7 +56,7 @@ def end_to_end(path: Path, repeat: int) -> dict:
             t0 = time.perf_counter()
             sc = load_scenario(path)
             plan = plan_mission(sc)
-            export_plan(plan, Path(tmp) / f"r{k}", plots=False)
+            export_plan(plan, Path(tmp) / f"r{k}", ExportOptions(plots=False))
             t = time.perf_counter() - t0
             net = plan.networks[0]
             keys = sorted({f"{v.target_id}#{v.approach_index}" for v in plan.vehicles})

@@ -25,7 +25,7 @@ PAPER = {"fig6": "0.1 %", "fig7": "0.1 %", "fig8": "0.1 %", "fig10": "1.9 %", "f
 
 def main() -> None:
     from gcs_planner.coordinate import plan_mission
-    from gcs_planner.export import export_plan
+    from gcs_planner.export import ExportOptions, export_plan
     from gcs_planner.scenario import load_scenario
     from gcs_planner.sim import simulate_dir
     from gcs_planner.verify import verify_dir
@@ -44,7 +44,7 @@ def main() -> None:
                 plan = plan_mission(sc)
                 times.append(time.perf_counter() - t0)
             d = Path(tmp) / p.stem
-            export_plan(plan, d, plots=False, scenario_file=p)
+            export_plan(plan, d, ExportOptions(plots=False, scenario_file=p))
             ver = verify_dir(sc, d)
             res, _ = simulate_dir(d)
             devs = [abs(v.deviation_m) for v in plan.vehicles]

@@ -37,11 +37,13 @@ def plan_mission(scenario: Scenario, **kwargs) -> FleetPlan:
     return _plan(scenario, **kwargs)
 
 
-def export_plan(plan: FleetPlan, out_dir: str | os.PathLike, **kwargs) -> dict:
-    """Write a fleet plan's files into ``out_dir`` (see :func:`gcs_planner.export.export_plan`)."""
+def export_plan(plan: FleetPlan, out_dir: str | os.PathLike, **options) -> dict:
+    """Write a fleet plan's files into ``out_dir`` (see :func:`gcs_planner.export.export_plan`); ``options``
+    are the fields of :class:`gcs_planner.export.ExportOptions` (``plots=False``, ``firmware="px4"``, ...)."""
+    from .export import ExportOptions
     from .export import export_plan as _export
 
-    return _export(plan, out_dir, **kwargs)
+    return _export(plan, out_dir, ExportOptions(**options))
 
 
 def __getattr__(name: str):

@@ -50,3 +50,12 @@ def intersection(a, b) -> np.ndarray:
 
     parts = halves(part, len(many), PAIR_MIN)
     return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+
+def read_only(a, dtype) -> np.ndarray:
+    """``a`` as a read-only array of ``dtype`` (a view when it has that type already): numba compiles a loop
+    once per signature, and an array's writeable flag is part of it, so the compiled contraction is always
+    given read-only inputs (sssp._prime loads that one signature before the tree workers fork)."""
+    v = np.asarray(a, dtype).view()
+    v.setflags(write=False)
+    return v

@@ -9,7 +9,7 @@ import numpy as np
 from shapely.geometry import LineString, Point
 
 from .scenario import Scenario, Target
-from .trajectory import approach_lower_bounds, chunk_boxes, closest_approach, shared_target_exemption, stack_boxes
+from .separation import approach_lower_bounds, chunk_boxes, closest_approach, shared_target_exemption, stack_boxes
 
 
 def clearance_m(sc: Scenario, line: LineString) -> float | None:
@@ -42,7 +42,7 @@ def min_separation_at(tracks: dict[str, tuple[np.ndarray, np.ndarray]], dsafe: f
                       ) -> tuple[float, tuple[str, str] | None, int]:
     """``min_separation`` and the sample step at which it happens (-1 for < 2 tracks).
 
-    A pair whose time-aligned chunk boxes (trajectory.approach_lower_bounds) keep it further apart than
+    A pair whose time-aligned chunk boxes (separation.approach_lower_bounds) keep it further apart than
     the closest pair so far cannot be the closest, and is not measured: the same result, pair by pair
     in the same order, at a fraction of the cost for a large fleet."""
     ids = list(tracks)
@@ -88,3 +88,17 @@ def arrival_checks(sc: Scenario, arrivals: dict[str, float], tol_s: float, *, sp
             fails.append(f"gap {k + 1} is {g:.{decimals}f} s, at least {want:g} s asked")
     return {"order": order, "gaps_s": [round(g, decimals + 1) for g in gaps], "delays_s": list(sc.mission.delays_s),
             "delay_mode": sc.mission.delay_mode}, fails
+
+
+def leg_conflict(sc, leg) -> str | None:
+    """What a flown line (local frame) runs into: None when it stays inside the area, clear of obstacles
+    and threats; else "leaves the operating area", "crosses obstacle ...", "enters threat ..."."""
+    if not sc.area.buffer(1.0).contains(leg):
+        return "leaves the operating area"
+    for o in sc.obstacles:
+        if leg.intersects(o.polygon):
+            return f"crosses obstacle {o.id!r}" if o.id else f"crosses obstacle feature {o.feature_index}"
+    for t in sc.threats:
+        if leg.distance(Point(t.xy)) < t.radius_m:
+            return f"enters threat {t.id!r}" if t.id else f"enters threat feature {t.feature_index}"
+    return None

@@ -27,6 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from . import sssp
+from .arrays import read_only
+
 NO_PRED = -9999  # scipy's predecessor value for roots and unreachable vertices
 
 
@@ -95,9 +98,7 @@ def contract(graph: sp.csr_array, graph_t: sp.csr_array, vline: np.ndarray, step
              keep: list[int]) -> Contraction:
     """Contract ``graph`` (CSR, searched from the vertices ``keep``, which stay); ``graph_t`` is its
     transpose (the in-edges). ``vline`` gives each vertex's line; a line's vertices are consecutive."""
-    from .sssp import kernels
-
-    k = kernels()
+    k = sssp.kernels()
     if k is not None:
         return _contract_compiled(k, graph, graph_t, vline, step, keep)
     n = graph.shape[0]
@@ -164,15 +165,6 @@ def contract(graph: sp.csr_array, graph_t: sp.csr_array, vline: np.ndarray, step
                        n_groups=n_groups, graph_t=graph_t)
 
 
-def read_only(a, dtype) -> np.ndarray:
-    """``a`` as a read-only array of ``dtype`` (a view when it has that type already): numba compiles a loop
-    once per signature, and an array's writeable flag is part of it, so the compiled contraction is always
-    given read-only inputs (sssp._prime loads that one signature before the tree workers fork)."""
-    v = np.asarray(a, dtype).view()
-    v.setflags(write=False)
-    return v
-
-
 def _contract_compiled(k, graph: sp.csr_array, graph_t: sp.csr_array, vline: np.ndarray, step: int,
                        keep: list[int]) -> Contraction:
     """contract with _kernels.contract: the same tables (tests/test_sssp.py compares every array)."""
@@ -219,8 +211,6 @@ def trees(c: Contraction, sources: list[int]) -> tuple[np.ndarray, np.ndarray]:
 def kept_distances(c: Contraction, sources: list[int]) -> np.ndarray:
     """Shortest distances over the contracted graph (sssp.py: scipy's Dijkstra's values, found faster):
     one row of kept-vertex distances per source."""
-    from . import sssp
-
     return sssp.distances(c.graph, [int(c.kept_id[s]) for s in sources])
 
 
@@ -234,9 +224,7 @@ def kept_distance_batches(c: Contraction, sources: list[int], batch: int = 4):
 def expand_tree(c: Contraction, dk: np.ndarray, source: int, dist: np.ndarray, pred: np.ndarray | None) -> None:
     """One tree of the full network from its kept-vertex distances ``dk``, written into ``dist`` (and
     ``pred`` unless None)."""
-    from .sssp import kernels
-
-    k = kernels()
+    k = sssp.kernels()
     if k is not None and c.other_start is None:
         k.expand(dist, c.kept, dk, c.lev, c.lev_prev, c.lev_w, c.lev_group, c.other_src, c.other_w)
     else:
@@ -264,11 +252,9 @@ def predecessors(c: InEdges, d: np.ndarray, source: int, out: np.ndarray | None 
     """The shortest-path tree of the distances ``d``: each vertex's best in-edge source (on an exact tie
     the source with the smaller distance, which Dijkstra settles first; then the first in order);
     written into ``out`` when given."""
-    from .sssp import kernels
-
     pred = np.empty(c.n_vertices, np.int32) if out is None else out
     v2, a, wa, b, wb = c.two
-    k = kernels()
+    k = sssp.kernels()
     if k is not None:
         k.predecessors_two(pred, c.template, d, v2, a, wa, b, wb)
     else:

@@ -17,6 +17,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from enum import StrEnum
 from functools import partial
 
 import numpy as np
@@ -27,21 +28,14 @@ from .errors import InfeasibleError
 from .network import Network, build_network, path_points, prefetch_curves
 from .scenario import Scenario, VehicleType
 from .search import Trees, shortest_path_trees, warm_beside_build, while_the_network_is_built
-from .trajectory import (
-    Trajectory,
-    approach_lower_bounds,
-    chunk_boxes,
-    closest_approach,
-    make_trajectory,
-    shared_target_exemption,
-    stack_boxes,
-)
+from .separation import approach_lower_bounds, chunk_boxes, closest_approach, shared_target_exemption, stack_boxes
+from .trajectory import Trajectory, make_trajectory
 from .wind import PathTiming, segment_headings
 
 # speed window kept slightly inside [vmin, vmax] so that the exported polyline (whose speed is
 # re-derived from its own length) stays inside the tolerance too
 SPEED_MARGIN = 0.002
-# a candidate whose chunk-box bound (trajectory.approach_lower_bounds) keeps it this much beyond the required
+# a candidate whose chunk-box bound (separation.approach_lower_bounds) keeps it this much beyond the required
 # separation from a fixed vehicle is not measured against it exactly: far above the bound's rounding error
 BOUND_MARGIN_M = 1e-3
 MAX_CANDIDATES = 500
@@ -117,7 +111,7 @@ class _Fixed:
     vid: str
     samples: np.ndarray
     target_xy: np.ndarray
-    boxes: np.ndarray = field(default=None)  # trajectory.chunk_boxes of the samples
+    boxes: np.ndarray = field(default=None)  # separation.chunk_boxes of the samples
     via: int | None = None  # the network vertex its path was prolonged through (None: not from the network)
 
     def __post_init__(self) -> None:
@@ -125,14 +119,29 @@ class _Fixed:
             self.boxes = chunk_boxes(self.samples)
 
 
+class ConflictKind(StrEnum):
+    """Why a vehicle found no path: no path's time fits its speed window, or none keeps the separation."""
+
+    WINDOW = "window"
+    SEPARATION = "separation"
+
+
+class AttemptStatus(StrEnum):
+    """How one network x assignment ended."""
+
+    OK = "ok"
+    CONFLICT = "conflict"
+    NO_ASSIGNMENT = "no assignment"
+
+
 @dataclass(frozen=True, slots=True)
 class Conflict:
-    """Why one vehicle found no path: ``kind`` ("window", "separation") and the advice that would help;
+    """Why one vehicle found no path: ``kind`` (ConflictKind) and the advice that would help;
     ``vehicle_index``/``pair`` (vehicle, column) once known, for reordering and forbidding the pair."""
 
     vid: str
     reason: str
-    kind: str = "window"
+    kind: ConflictKind = ConflictKind.WINDOW
     advice: str = ""
     vehicle_index: int | None = None
     pair: tuple[int, int] | None = None
@@ -152,7 +161,7 @@ class Fit:
     tried: int  # candidates looked at
     trajectory: Trajectory  # flown at ``airspeed`` (in the scenario's wind)
     samples: np.ndarray  # trajectory.sample()
-    boxes: np.ndarray  # trajectory.chunk_boxes of the samples
+    boxes: np.ndarray  # separation.chunk_boxes of the samples
 
 
 @dataclass(frozen=True, slots=True)
@@ -166,14 +175,14 @@ class Coordinated:
 
 @dataclass
 class Attempt:
-    """One network x assignment tried; ``status`` "ok", "conflict" or "no assignment". ``as_dict`` is
+    """One network x assignment tried; ``status`` an AttemptStatus. ``as_dict`` is
     what summary.json and the error object show."""
 
     attempt: int
     seed: int
     lines: int
     assignment: int
-    status: str = ""
+    status: AttemptStatus | None = None
     reason: str = ""
     assigned: dict | None = None
     cause: dict | None = None
@@ -189,7 +198,7 @@ class Attempt:
         if self.reorders:
             d["reorders"] = list(self.reorders)
         d["result"] = self.status
-        if self.status != "ok":
+        if self.status != AttemptStatus.OK:
             d["reason"] = self.reason
         return d | self.stats
 
@@ -463,8 +472,9 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
         lp = trees.fwd_dist[i] + trees.rev_dist[j]
         if w_xy is None:
             return Conflict(vid, f"{vid}: no network path of length {lo:.0f}..{hi:.0f} m to {key.split('#')[0]}",
-                            "window", _window_advice(lp, lo, hi, goal, vtype))
-        return Conflict(vid, _wind_miss(vid, key, t_req, vtype, wind, trees, lp, goal), "window", WIND_ADVICE)
+                            ConflictKind.WINDOW, _window_advice(lp, lo, hi, goal, vtype))
+        miss = _wind_miss(vid, key, t_req, vtype, wind, trees, lp, goal)
+        return Conflict(vid, miss, ConflictKind.WINDOW, WIND_ADVICE)
     dsafe = sc.mission.safety_distance_m
     # + the tracking margin of both aircraft, + the waypoint polylines' cross-track tolerance of both: the files
     # (and every verifier) fly the chords, not the curves
@@ -501,7 +511,8 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
             return Fit(int(p), verts, pts, v, n_tried + 1, traj, smp, boxes)
     if not worst:  # in wind: no candidate's airspeed fell inside the window
         lp = trees.fwd_dist[i] + trees.rev_dist[j]
-        return Conflict(vid, _wind_miss(vid, key, t_req, vtype, wind, trees, lp, goal), "window", WIND_ADVICE)
+        miss = _wind_miss(vid, key, t_req, vtype, wind, trees, lp, goal)
+        return Conflict(vid, miss, ConflictKind.WINDOW, WIND_ADVICE)
     who = ", ".join(f"{k} ({n}x)" for k, n in sorted(worst.items(), key=lambda kv: -kv[1]))
     extra = f" ({out_of_window} more need an airspeed outside the window in the wind)" if out_of_window else ""
     margin = dreq - dsafe
@@ -511,7 +522,8 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
                  "cross-track tolerance of both aircraft)" if margin > 0 else "")
               + "; or more network lines, or moving the release points or targets apart")
     return Conflict(vid, f"{vid}: all {min(len(cands), budget) - out_of_window} closest candidate paths come closer "
-                         f"than {dreq:.0f} m to {who}, the best keeps {best_sep:.0f} m{extra}", "separation", advice)
+                         f"than {dreq:.0f} m to {who}, the best keeps {best_sep:.0f} m{extra}", ConflictKind.SEPARATION,
+                        advice)
 
 
 def _candidate_tracks(trees: Trees, vid: str, key: str, cands: np.ndarray, t_req: float, airspeeds: tuple,
@@ -737,7 +749,7 @@ def plan_mission(sc: Scenario, *, lines: int | None = None, seed: int | None = N
             if asg is None:
                 rows, ccols = cut_off(cost)
                 last_cut = ([vids[r] for r in rows], sorted({cols[c][0] for c in ccols}))
-                rec.status = "no assignment"
+                rec.status = AttemptStatus.NO_ASSIGNMENT
                 rec.reason = _cut_reason(last_cut) if a_k == 0 else "no further assignment"
                 break
             rec.assigned = {vids[i]: cols[c][2] for i, c in enumerate(asg.cols)}
@@ -745,12 +757,12 @@ def plan_mission(sc: Scenario, *, lines: int | None = None, seed: int | None = N
             res = _try_orders(sc, trees_of, cols, asg, cost, rec, progress)
             timings["coordinate"] += time.perf_counter() - t0
             if isinstance(res, Conflict):
-                rec.status, rec.reason = "conflict", res.reason
+                rec.status, rec.reason = AttemptStatus.CONFLICT, res.reason
                 forbidden.add(res.pair)
                 if sc.mission.arrival == "sequential":
                     break  # every column is the same target: a new network is needed
                 continue
-            rec.status, rec.stats = "ok", res.stats
+            rec.status, rec.stats = AttemptStatus.OK, res.stats
             dmin, pair = _min_separation(sc, res.plans)
             timings["total_planning"] = time.perf_counter() - t_start
             return FleetPlan(scenario=sc, arrival=sc.mission.arrival, mission_time_s=float(res.mission_time_s),

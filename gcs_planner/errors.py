@@ -1,9 +1,11 @@
 """One error tree for the whole package; every message names what is wrong and where.
 
-The class decides the exit code (``exit_code``); nothing sets it on an instance. A link failure says
-whether trying the whole transfer again can help (``retryable``).
+The class decides the outcome (``outcome``, and from it outcome.EXIT_CODES the exit code,
+``exit_code``); nothing sets it on an instance. A link failure says whether trying the whole transfer
+again can help (``retryable``).
 
     GcsPlannerError (1: a bug if it reaches the user)
+    ├── InternalError (1)       a check of the project's own work failed: a bug, reported as one
     ├── InvalidInputError (2)
     │   ├── UsageError          the command line: a bad option value, a missing or wrong directory
     │   ├── ScenarioError       the scenario file (every problem listed)
@@ -19,23 +21,27 @@ whether trying the whole transfer again can help (``retryable``).
 
 from __future__ import annotations
 
-EXIT_OK = 0
-EXIT_INTERNAL = 1
-EXIT_INVALID_INPUT = 2
-EXIT_INFEASIBLE = 3
-EXIT_LINK = 4
+from .outcome import EXIT_CODES, Outcome
 
 
 class GcsPlannerError(Exception):
     """Root of all errors raised on purpose by gcs_planner."""
 
-    exit_code = EXIT_INTERNAL
+    outcome = Outcome.INTERNAL
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_CODES[type(self).outcome]
+
+
+class InternalError(GcsPlannerError):
+    """The project's own check of its work failed (e.g. planned files failing verify's checks): a bug."""
 
 
 class InvalidInputError(GcsPlannerError):
     """Something the user gave is wrong (exit 2); the message names it."""
 
-    exit_code = EXIT_INVALID_INPUT
+    outcome = Outcome.INVALID_INPUT
 
 
 class UsageError(InvalidInputError):
@@ -63,7 +69,7 @@ class ScenarioError(InvalidInputError):
 class InfeasibleError(GcsPlannerError):
     """The mission cannot be planned; the message says why and what to change."""
 
-    exit_code = EXIT_INFEASIBLE
+    outcome = Outcome.INFEASIBLE
 
     def __init__(self, message: str, attempts: list[dict] | None = None) -> None:
         super().__init__(message)
@@ -77,11 +83,11 @@ class MissionFormatError(InvalidInputError):
 class VerificationError(GcsPlannerError):
     """Exported missions do not match the plan or the scenario."""
 
-    exit_code = EXIT_INFEASIBLE
+    outcome = Outcome.INFEASIBLE
 
 
 class LinkError(GcsPlannerError):
     """A MAVLink link or mission transfer failed; ``retryable``: another whole attempt may succeed."""
 
-    exit_code = EXIT_LINK
+    outcome = Outcome.LINK
     retryable = True

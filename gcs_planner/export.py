@@ -7,12 +7,14 @@ import os
 import shutil
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .coordinate import FleetPlan
-from .mission import VehicleMission, fleet_missions
+from .items import VehicleMission
+from .mission import fleet_missions
 from .rounding import rounded
 
 
@@ -145,24 +147,38 @@ def fence_lists(plan: FleetPlan) -> tuple[list[list[tuple[float, float]]], list[
     return polys, circles
 
 
-def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupilot", speed_as_true: bool = False,
-                xtrack_tol_m: float = 2.0, exit_m: float = 1000.0, l1_period_s: float = 17.0,
-                l1_damping: float = 0.75, kml: bool = False, plots: bool = True,
-                network_in_map: bool = False, scenario_file: Path | None = None,
-                fence_file: Path | None = None, timing_model: str = "geometric", wp_radius_m: float = 90.0,
-                wind_override: bool = False, painter=None) -> dict:
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ExportOptions:
+    """How a plan is written (`plan`'s options): the files' form, the timing model, what else to write.
+
+    ``wind_override``: the plan's wind came from the command line; the copy of the scenario in the
+    directory records it as mission.wind, so that verify and simulate fly the same air."""
+
+    firmware: str = "ardupilot"
+    speed_as_true: bool = False
+    xtrack_tol_m: float = 2.0
+    exit_m: float = 1000.0
+    l1_period_s: float = 17.0
+    l1_damping: float = 0.75
+    kml: bool = False
+    plots: bool = True
+    network_in_map: bool = False
+    scenario_file: Path | None = None
+    fence_file: Path | None = None
+    timing_model: str = "geometric"
+    wp_radius_m: float = 90.0
+    wind_override: bool = False
+
+
+def export_plan(plan: FleetPlan, out_dir: str | Path, options: ExportOptions = ExportOptions(), *,
+                painter=None) -> dict:
     """Write every file into ``out_dir``; nothing (new) is left there if anything fails.
 
-    ``wind_override``: the plan's wind came from the command line; the copy of the scenario in
-    ``out_dir`` records it as mission.wind, so that verify and simulate fly the same air.
-
-    Files are generated in a temporary directory beside ``out_dir`` and moved in at the end.
-    ``painter`` (painter.Painter, optional): a forked process that draws the pictures while the mission
-    files are written; without it, or when it fails, they are drawn here.
+    Files are generated in a temporary directory beside ``out_dir``, checked by `verify`'s checks and
+    moved in at the end. ``painter`` (painter.Painter, optional): a forked process that draws the
+    pictures while the mission files are written; without it, or when it fails, they are drawn here.
     Returns the summary dict.
     """
-    from .mavlink.files import write_plan, write_waypoints
-
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
     parent = out_dir.parent if str(out_dir.parent) else Path(".")
@@ -172,58 +188,18 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
 
         raise UsageError(f"--out {out_dir} exists and is not a directory")
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=parent))
+    opts = options
     try:
-        painting = plots and painter is not None and not network_in_map and painter.draw(plan, tmp)
-        missions = fleet_missions(plan, xtrack_tol_m=xtrack_tol_m, exit_m=exit_m, speed_as_true=speed_as_true,
-                                  l1_period_s=l1_period_s, l1_damping=l1_damping)
-        timing = None
-        if timing_model == "arduplane":
-            missions, timing = _arduplane_timed(plan, missions, l1_period_s, l1_damping, wp_radius_m)
-        polys, circles = fence_lists(plan)
-        for vm in missions:
-            write_plan(tmp / f"{vm.vehicle_id}.plan", list(vm.items), vm.home, cruise_speed=vm.planned_speed_mps,
-                       firmware=firmware, fence_polygons=polys, fence_circles=circles)
-            write_waypoints(tmp / f"{vm.vehicle_id}.waypoints", list(vm.items), vm.home)
-        if scenario_file is not None:
-            _write_scenario_copy(plan, tmp / "scenario.geojson", scenario_file, fence_file, wind_override)
-        (tmp / "paths.geojson").write_text(json.dumps(paths_geojson(plan), allow_nan=False) + "\n")
-        if kml:
-            (tmp / "fleet.kml").write_text(fleet_kml(plan))
-        if plots and not painting:
-            _draw(plan, tmp, network_in_map)
-        summary = summary_dict(plan, missions, time.perf_counter() - t0)
-        summary["warnings"] = [w for vm in missions for w in vm.warnings]
-        summary["timing_model"] = timing or {"model": "geometric"}
-        summary["export"] = {"firmware": firmware, "speed_as_true": speed_as_true, "xtrack_tol_m": xtrack_tol_m,
-                             "exit_m": exit_m, "l1_period_s": l1_period_s, "l1_damping": l1_damping,
-                             "curve_accept_radius_m": {vm.vehicle_id: next((it.param2 for it in vm.items
-                                                                            if it.param2 > 0 and it.command == 16), 0.0)
-                                                       for vm in missions}}
-        _write_summary(tmp, summary)
-
-        def check() -> None:  # the same checks as `verify`, on the files themselves, before anything is moved in
-            from .verify import verify_dir
-
-            t_check = time.perf_counter()
-            found = verify_dir(plan.scenario, tmp)
-            if found["failures"]:
-                from .errors import InfeasibleError
-
-                n = len(found["failures"])
-                raise InfeasibleError(f"the planned files fail {n} of verify's checks, so nothing was written: "
-                                      + "; ".join(found["failures"][:5]) + (" ..." if n > 5 else "")
-                                      + ". This is a bug in gcs-planner: please report it with the scenario")
-            summary["checked_before_write"] = {"by": "verify", "failures": 0}
-            summary["timings_s"]["verify"] = round(time.perf_counter() - t_check, 4)
-
-        if plots and (tmp / "scenario.geojson").exists():
-            _check_beside_page(tmp, plan.scenario, check, summary["timings_s"])
+        painting = opts.plots and painter is not None and not opts.network_in_map and painter.draw(plan, tmp)
+        missions, summary = _write_files(plan, tmp, opts, t0, draw=opts.plots and not painting)
+        if opts.plots and (tmp / "scenario.geojson").exists():
+            _check_beside_page(tmp, plan.scenario, lambda: _self_check(plan, tmp, summary), summary["timings_s"])
         else:
-            check()
+            _self_check(plan, tmp, summary)
         if painting:
             t_wait = time.perf_counter()
             if not painter.wait():
-                _draw(plan, tmp, network_in_map)
+                _draw(plan, tmp, opts.network_in_map)
             summary["timings_s"]["pictures_wait"] = round(time.perf_counter() - t_wait, 4)
         _write_summary(tmp, summary)
         from .manifest import write_manifest
@@ -236,6 +212,61 @@ def export_plan(plan: FleetPlan, out_dir: str | Path, *, firmware: str = "ardupi
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
     return summary
+
+
+def _write_files(plan: FleetPlan, tmp: Path, opts: ExportOptions, t0: float, draw: bool
+                 ) -> tuple[list[VehicleMission], dict]:
+    """The missions, their files, the scenario's copy, paths.geojson (fleet.kml, the pictures when
+    ``draw``) and summary.json into ``tmp``; returns the missions and the summary."""
+    from .mavlink.files import write_plan, write_waypoints
+
+    missions = fleet_missions(plan, xtrack_tol_m=opts.xtrack_tol_m, exit_m=opts.exit_m,
+                              speed_as_true=opts.speed_as_true, l1_period_s=opts.l1_period_s,
+                              l1_damping=opts.l1_damping)
+    timing = None
+    if opts.timing_model == "arduplane":
+        missions, timing = _arduplane_timed(plan, missions, opts.l1_period_s, opts.l1_damping, opts.wp_radius_m)
+    polys, circles = fence_lists(plan)
+    for vm in missions:
+        write_plan(tmp / f"{vm.vehicle_id}.plan", list(vm.items), vm.home, cruise_speed=vm.planned_speed_mps,
+                   firmware=opts.firmware, fence_polygons=polys, fence_circles=circles)
+        write_waypoints(tmp / f"{vm.vehicle_id}.waypoints", list(vm.items), vm.home)
+    if opts.scenario_file is not None:
+        _write_scenario_copy(plan, tmp / "scenario.geojson", opts.scenario_file, opts.fence_file, opts.wind_override)
+    (tmp / "paths.geojson").write_text(json.dumps(paths_geojson(plan), allow_nan=False) + "\n")
+    if opts.kml:
+        (tmp / "fleet.kml").write_text(fleet_kml(plan))
+    if draw:
+        _draw(plan, tmp, opts.network_in_map)
+    summary = summary_dict(plan, missions, time.perf_counter() - t0)
+    summary["warnings"] = [w for vm in missions for w in vm.warnings]
+    summary["timing_model"] = timing or {"model": "geometric"}
+    summary["export"] = {"firmware": opts.firmware, "speed_as_true": opts.speed_as_true,
+                         "xtrack_tol_m": opts.xtrack_tol_m, "exit_m": opts.exit_m, "l1_period_s": opts.l1_period_s,
+                         "l1_damping": opts.l1_damping,
+                         "curve_accept_radius_m": {vm.vehicle_id: next((it.param2 for it in vm.items
+                                                                        if it.param2 > 0 and it.command == 16), 0.0)
+                                                   for vm in missions}}
+    _write_summary(tmp, summary)
+    return missions, summary
+
+
+def _self_check(plan: FleetPlan, tmp: Path, summary: dict) -> None:
+    """The same checks as `verify`, on the files themselves, before anything is moved in: a failure is a
+    bug in gcs-planner (InternalError, exit 1)."""
+    from .verify import verify_dir
+
+    t_check = time.perf_counter()
+    found = verify_dir(plan.scenario, tmp)
+    if found["failures"]:
+        from .errors import InternalError
+
+        n = len(found["failures"])
+        raise InternalError(f"the planned files fail {n} of verify's checks, so nothing was written: "
+                            + "; ".join(found["failures"][:5]) + (" ..." if n > 5 else "")
+                            + ". This is a bug in gcs-planner: please report it with the scenario")
+    summary["checked_before_write"] = {"by": "verify", "failures": 0}
+    summary["timings_s"]["verify"] = round(time.perf_counter() - t_check, 4)
 
 
 PAGE_ENV_SWITCH = "GCS_PLANNER_PAGE_FORK"  # "0": mission.html always made in the planning process

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .scenario import Scenario
-from .trajectory import shared_target_exemption
+from .separation import shared_target_exemption
 from .wind import PathTiming, Wind, local_wind_vector, wind_from_local
 
 COMMAND_INTERVAL_S = 2.0

@@ -11,20 +11,22 @@ flown (its length over the planned arrival time), so the planned arrival time ho
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
+from .checks import leg_conflict
 from .coordinate import FleetPlan, VehiclePlan
 from .geodesy import GEOD
+from .items import (
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_NAV_WAYPOINT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    MAV_FRAME_MISSION,
+    NAN,
+    MissionItem,
+    VehicleMission,
+)
 from .wind import PathTiming
-
-MAV_CMD_NAV_WAYPOINT = 16
-MAV_CMD_DO_CHANGE_SPEED = 178
-MAV_FRAME_GLOBAL = 0
-MAV_FRAME_MISSION = 2
-MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
-NAN = float("nan")
 
 DEFAULT_XTRACK_TOL_M = 2.0
 MAX_TURN_PER_WAYPOINT_DEG = 10.0
@@ -54,42 +56,6 @@ def anticipation_radius(speed_mps: float, l1_period_s: float = DEFAULT_L1_PERIOD
 # airspeed window the autopilots accept at all (ArduPlane AIRSPEED_MAX is limited to 100 m/s;
 # PX4 and smaller airframes set lower limits): outside it only a warning
 AIRSPEED_WARN_RANGE = (5.0, 100.0)
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class MissionItem:
-    """One mission item; x/y are latitude/longitude in degrees for NAV items, 0 for DO items."""
-
-    command: int
-    frame: int
-    param1: float = 0.0
-    param2: float = 0.0
-    param3: float = 0.0
-    param4: float = 0.0
-    x: float = 0.0
-    y: float = 0.0
-    z: float = 0.0
-    autocontinue: bool = True
-
-    @property
-    def params(self) -> tuple[float, float, float, float, float, float, float]:
-        return (self.param1, self.param2, self.param3, self.param4, self.x, self.y, self.z)
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class VehicleMission:
-    vehicle_id: str
-    home: tuple[float, float, float]  # lat, lon, alt AMSL
-    items: tuple[MissionItem, ...]
-    planned_speed_mps: float  # true airspeed of the plan
-    commanded_true_speed_mps: float  # from the polyline length
-    commanded_speed_mps: float  # DO_CHANGE_SPEED p2 (equivalent airspeed unless speed_as_true)
-    polyline_length_m: float
-    planned_length_m: float
-    arrival_time_s: float
-    altitude_m: float
-    target_index: int  # index in items of the target waypoint
-    warnings: tuple[str, ...] = ()
 
 
 END_CHORD_TURN_DEG = 1.0  # a curve right at the release point or the target: heading change of its end chord
@@ -209,22 +175,6 @@ def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = D
 EXIT_FRACTIONS = (1.0, 0.75, 0.5, 0.35, 0.25, 0.15, 0.1)
 
 
-def leg_conflict(sc, leg) -> str | None:
-    """What a flown line (local frame) runs into: None when it stays inside the area, clear of obstacles
-    and threats; else "leaves the operating area", "crosses obstacle ...", "enters threat ..."."""
-    from shapely.geometry import Point
-
-    if not sc.area.buffer(1.0).contains(leg):
-        return "leaves the operating area"
-    for o in sc.obstacles:
-        if leg.intersects(o.polygon):
-            return f"crosses obstacle {o.id!r}" if o.id else f"crosses obstacle feature {o.feature_index}"
-    for t in sc.threats:
-        if leg.distance(Point(t.xy)) < t.radius_m:
-            return f"enters threat {t.id!r}" if t.id else f"enters threat feature {t.feature_index}"
-    return None
-
-
 def exit_leg_clear(sc, tgt, heading_deg: float, dist_m: float) -> str | None:
     """What the straight exit leg past the target runs into (see leg_conflict)."""
     from shapely.geometry import LineString
@@ -251,16 +201,3 @@ def fit_exit_leg(sc, tgt, heading_deg: float, exit_m: float) -> tuple[float, str
 
 def fleet_missions(plan: FleetPlan, **kwargs) -> list[VehicleMission]:
     return [vehicle_mission(plan, vp, **kwargs) for vp in plan.vehicles]
-
-
-def mission_legs(items: list[MissionItem]) -> tuple[list[tuple[float, float, float, float]], list[float]]:
-    """NAV waypoints (lat, lon, alt, acceptance radius) and the commanded airspeed on every leg after each one."""
-    wps, leg_speed, speed = [], [], math.nan
-    for it in items:
-        if it.command == MAV_CMD_DO_CHANGE_SPEED and it.param2 > 0:
-            speed = it.param2
-        elif it.command == MAV_CMD_NAV_WAYPOINT:
-            if wps:
-                leg_speed.append(speed)
-            wps.append((it.x, it.y, it.z, it.param2))
-    return wps, leg_speed

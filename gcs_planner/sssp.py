@@ -78,7 +78,7 @@ def _prime(k) -> None:
              1.0, 4, out)
     # and the contraction's tables and expansion (contraction.py), which each tree worker calls first: loading
     # a compiled loop from numba's cache costs some 0.04 s per process
-    from .contraction import read_only
+    from .arrays import read_only
 
     i64, f64 = (lambda *a: read_only(a, np.int64)), (lambda *a: read_only(a, np.float64))
     k.contract(i64(0, 1, 1), i64(1), f64(1.0), i64(0, 0), 1, i64(), i64(0, 0, 1), i64(0), f64(1.0))

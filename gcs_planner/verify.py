@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 from shapely.geometry import LineString
 
-from .checks import arrival_checks, clearance_m, min_separation, nearest_target, separation_failure
+from .checks import arrival_checks, clearance_m, leg_conflict, min_separation, nearest_target, separation_failure
 from .errors import MissionFormatError
 from .geodesy import GEOD, Atmosphere
+from .items import mission_legs
 from .mavlink.encode import compare_missions
 from .mavlink.files import read_plan, read_waypoints
-from .mission import leg_conflict, mission_legs
 from .scenario import Scenario
 from .wind import ground_speed_true
 

@@ -24,11 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from gcs_planner.geodesy import GEOD
+from gcs_planner.items import MissionItem
 from gcs_planner.mavlink.files import read_plan
 from gcs_planner.mavlink.follow import clock_line
 from gcs_planner.mavlink.link import Link, fleet_upload
 from gcs_planner.mavlink.protocol import ProtocolConfig
-from gcs_planner.mission import MissionItem
 from gcs_planner.scenario import load_scenario
 from gcs_planner.sim.flight import planned_paths_of
 

@@ -26,14 +26,14 @@ import numpy as np
 import shapely
 
 from gcs_planner.geodesy import GEOD
+from gcs_planner.items import MissionItem
 from gcs_planner.mavlink.files import read_plan
 from gcs_planner.mavlink.link import Link, fleet_upload, start_mission
 from gcs_planner.mavlink.protocol import ProtocolConfig
-from gcs_planner.mission import MissionItem
 from gcs_planner.scenario import load_scenario
+from gcs_planner.separation import shared_target_exemption
 from gcs_planner.sim.flight import planned_paths_of
 from gcs_planner.sim.live import crossing_time
-from gcs_planner.trajectory import shared_target_exemption
 
 from .ardupilot import ArduPlaneFleet
 

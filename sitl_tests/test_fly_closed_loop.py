@@ -17,9 +17,9 @@ import pytest
 
 from gcs_planner.cli import main
 from gcs_planner.geodesy import GEOD
+from gcs_planner.items import MissionItem
 from gcs_planner.manifest import write_manifest
 from gcs_planner.mavlink.files import read_plan, write_plan, write_waypoints
-from gcs_planner.mission import MissionItem
 from gcs_planner.scenario import load_scenario
 from gcs_planner.sim import AutopilotParams
 from gcs_planner.sim.live import LiveFleet

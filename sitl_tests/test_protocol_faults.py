@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import pytest
 
+from gcs_planner.items import MissionItem
 from gcs_planner.mavlink.encode import compare_missions
 from gcs_planner.mavlink.protocol import MissionClient, MissionTransferError, ProtocolConfig
 from gcs_planner.mavlink.vehicle import MissionServer
-from gcs_planner.mission import MissionItem
 
 from .harness import VirtualLink
 

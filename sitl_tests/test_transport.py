@@ -10,11 +10,11 @@ import time
 import pytest
 
 from gcs_planner.cli import main
+from gcs_planner.items import MissionItem
 from gcs_planner.mavlink.encode import compare_missions
 from gcs_planner.mavlink.files import read_plan
 from gcs_planner.mavlink.mavsdk_backend import from_mavsdk_item
 from gcs_planner.mavlink.vehicle import VehicleEndpoint
-from gcs_planner.mission import MissionItem
 
 from .conftest import ROOT, free_udp_port
 from .harness import LossyProxy

@@ -28,7 +28,7 @@ from gcs_planner.coordinate import (
 from gcs_planner.network import build_network, path_points
 from gcs_planner.scenario import load_scenario, parse_scenario
 from gcs_planner.search import shortest_path_trees
-from gcs_planner.trajectory import closest_approach, shared_target_exemption
+from gcs_planner.separation import closest_approach, shared_target_exemption
 
 from .conftest import MISSIONS, ROOT, small_doc
 
@@ -408,9 +408,9 @@ def test_safety_check_catches_conflict_and_passes_near_miss():
        st.floats(0.0, 3000.0))
 def test_chunk_box_bounds_never_exceed_the_closest_approach(seed, na, nbs, spread):
     """The planner skips the exact closest approach of a candidate to a fixed vehicle where the chunk boxes'
-    bound (trajectory.approach_lower_bounds) already keeps them apart: the bound must never be above the
+    bound (separation.approach_lower_bounds) already keeps them apart: the bound must never be above the
     exact value, for tracks of any lengths (the common prefix counts), crossing or apart, fast or slow."""
-    from gcs_planner.trajectory import approach_lower_bounds, chunk_boxes, stack_boxes
+    from gcs_planner.separation import approach_lower_bounds, chunk_boxes, stack_boxes
 
     rng = np.random.default_rng(seed)
 
@@ -427,7 +427,7 @@ def test_chunk_box_bounds_never_exceed_the_closest_approach(seed, na, nbs, sprea
 def test_chunk_box_bound_holds_for_a_closest_approach_inside_the_step_between_two_chunks():
     """Head-on at 100 m per sample each, 10 m apart sideways, meeting between samples 31 and 32: the step
     that joins the first chunk to the second. Its chunk boxes must both hold it, or the bound misses it."""
-    from gcs_planner.trajectory import BOX_SAMPLES, approach_lower_bounds, chunk_boxes, stack_boxes
+    from gcs_planner.separation import BOX_SAMPLES, approach_lower_bounds, chunk_boxes, stack_boxes
 
     assert BOX_SAMPLES == 32
     k = np.arange(60.0)

@@ -166,7 +166,7 @@ def test_a_failing_check_stops_the_page_child_and_leaves_nothing(tmp_path, monke
     import pytest
 
     from gcs_planner import export, forked
-    from gcs_planner.errors import InfeasibleError
+    from gcs_planner.errors import InternalError
 
     if not forked.usable():
         pytest.skip("forking is not safe here (not Linux, one core, or other threads running)")
@@ -180,8 +180,8 @@ def test_a_failing_check_stops_the_page_child_and_leaves_nothing(tmp_path, monke
     monkeypatch.setattr(forked, "child", lambda run: pids.append(real_child(run)) or pids[-1])
     monkeypatch.setattr(verify, "verify_dir", lambda sc, d: {"failures": ["made up for the test"]})
     out = tmp_path / "out"
-    with pytest.raises(InfeasibleError, match="made up for the test"):
-        export.export_plan(plan, out, scenario_file=ROOT / "missions" / "fig6.geojson")
+    with pytest.raises(InternalError, match="made up for the test"):
+        export.export_plan(plan, out, export.ExportOptions(scenario_file=ROOT / "missions" / "fig6.geojson"))
     assert not out.exists() and not list(tmp_path.iterdir())
     assert len(pids) == 1 and pids[0] is not None
     with pytest.raises(ChildProcessError):

@@ -173,7 +173,7 @@ def test_progress_and_arrival_prediction_on_a_recorded_sitl_flight():
 
 def test_live_table_rows_for_every_state():
     """The live table (terminal or -v) renders waiting, released, arrived and lost vehicles."""
-    from gcs_planner.cli.fleet import _fly_row
+    from gcs_planner.cli.fly import _fly_row
     from gcs_planner.mavlink.follow import VehicleFollow
 
     rec, tr, t, xy = _recorded()

@@ -12,12 +12,13 @@ from shapely.geometry import LineString, Point
 from gcs_planner.cli import main
 from gcs_planner.coordinate import plan_mission
 from gcs_planner.errors import MissionFormatError
-from gcs_planner.export import export_plan
+from gcs_planner.export import ExportOptions, export_plan
 from gcs_planner.geodesy import GEOD
+from gcs_planner.items import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_WAYPOINT
 from gcs_planner.mavlink.encode import compare_missions, deg_to_int, pack_items, parse_items
 from gcs_planner.mavlink.files import read_plan, read_waypoints
 from gcs_planner.mavlink.mavsdk_backend import from_mavsdk_item
-from gcs_planner.mission import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_WAYPOINT, fleet_missions
+from gcs_planner.mission import fleet_missions
 from gcs_planner.scenario import load_scenario
 
 from .conftest import MISSIONS, ROOT
@@ -30,7 +31,7 @@ def exported(tmp_path_factory):
     for p in MISSIONS:
         plan = plan_mission(load_scenario(p))
         d = tmp_path_factory.mktemp(p.stem)
-        export_plan(plan, d, plots=False, scenario_file=p)
+        export_plan(plan, d, ExportOptions(plots=False, scenario_file=p))
         out[p.stem] = (plan, d, fleet_missions(plan))
     return out
 
@@ -162,7 +163,7 @@ def test_waypoints_independent_of_locale(exported, tmp_path):
         except locale.Error:
             continue
     try:
-        export_plan(plan, tmp_path / "loc", plots=False)
+        export_plan(plan, tmp_path / "loc", ExportOptions(plots=False))
     finally:
         locale.setlocale(locale.LC_ALL, old)
     text = (tmp_path / "loc" / "uav1.waypoints").read_text()
@@ -277,7 +278,7 @@ def test_export_is_atomic(exported, tmp_path, monkeypatch):
 
     monkeypatch.setattr(files, "write_waypoints", flaky)
     with pytest.raises(OSError):
-        export_plan(plan, tmp_path / "new", plots=False)
+        export_plan(plan, tmp_path / "new", ExportOptions(plots=False))
     assert not (tmp_path / "new").exists()
     assert [p.name for p in tmp_path.iterdir()] == []  # no temporary directory left either
     # an existing directory keeps its old files
@@ -285,7 +286,7 @@ def test_export_is_atomic(exported, tmp_path, monkeypatch):
     (tmp_path / "old" / "uav1.plan").write_text("old")
     calls["n"] = 0
     with pytest.raises(OSError):
-        export_plan(plan, tmp_path / "old", plots=False)
+        export_plan(plan, tmp_path / "old", ExportOptions(plots=False))
     assert (tmp_path / "old" / "uav1.plan").read_text() == "old"
     assert sorted(p.name for p in (tmp_path / "old").iterdir()) == ["uav1.plan"]
 
@@ -326,8 +327,8 @@ def test_fence_from_a_plan_adds_obstacles(exported, tmp_path):
 def test_plan_text_is_json_dumps_byte_for_byte(seed):
     """write_plan's fast writer (plan_text) gives exactly json.dumps(doc, indent=2)'s text: floats of every
     size and sign, NaN params (null), integers, both autocontinue values, with and without fences."""
+    from gcs_planner.items import MissionItem
     from gcs_planner.mavlink.files import plan_document, plan_text
-    from gcs_planner.mission import MissionItem
 
     rng = np.random.default_rng(seed)
     vals = [0.0, -0.0, 1e-300, 5e-324, 1e22, 123456789.123, -47.25, 1 / 3, float("nan")]
@@ -347,8 +348,8 @@ def test_plan_text_is_json_dumps_byte_for_byte(seed):
 
 
 def test_plan_text_refuses_what_json_refuses_and_keeps_unusual_items():
+    from gcs_planner.items import MissionItem
     from gcs_planner.mavlink.files import plan_document, plan_text
-    from gcs_planner.mission import MissionItem
 
     doc = plan_document([MissionItem(command=16, frame=3, x=47.0, y=8.0, z=100.0)], (47.0, 8.0, 500.0),
                         cruise_speed=25.0)

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
+from gcs_planner.items import MissionItem
 from gcs_planner.mavlink.encode import ARDUPILOT, GENERIC, PX4, compare_readback, wire_form
-from gcs_planner.mission import MissionItem
 
 NAN = float("nan")
 SPEED = MissionItem(command=178, frame=2, param1=0.0, param2=23.737361907958984, param3=-1.0)

@@ -92,8 +92,12 @@ def test_plan_never_writes_files_that_fail_verify(tmp_path, capsys, monkeypatch)
 
     monkeypatch.setattr(verify, "verify_dir", failing)
     src = tmp_path / "out.geojson"
-    assert main(["plan", str(src), "--out", str(d), "--no-plots", "--seed", "7", "--json"]) == 3
-    err = json.loads(capsys.readouterr().out)["error"]["message"]
+    # a plan failing its own check is a bug in gcs-planner, not an infeasible mission: exit 1
+    assert main(["plan", str(src), "--out", str(d), "--no-plots", "--seed", "7", "--json"]) == 1
+    captured = capsys.readouterr()
+    err = json.loads(captured.out)["error"]
+    assert err["kind"] == "InternalError" and err["exit_code"] == 1 and "Traceback" in captured.err
+    err = err["message"]
     assert "fail 1 of verify's checks, so nothing was written: a: one waypoint turns 10.0 deg" in err
     assert {p.name: p.read_bytes() for p in d.iterdir()} == before
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out")]
@@ -123,7 +127,7 @@ def test_min_separation_skipping_far_pairs_gives_every_pair_measured(seed, monke
     so far: the same distance, pair and step as measuring every pair, with tracks of different lengths,
     vehicles sharing targets (the exemption) and near misses."""
     from gcs_planner.checks import min_separation_at
-    from gcs_planner.trajectory import closest_approach, shared_target_exemption
+    from gcs_planner.separation import closest_approach, shared_target_exemption
 
     rng = np.random.default_rng(seed)
     targets = rng.uniform(-2000, 2000, (3, 2))

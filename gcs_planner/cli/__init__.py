@@ -1,9 +1,10 @@
 """Command-line interface: ``gcs-planner <command> ...`` (also ``python -m gcs_planner``).
 
-``common`` holds what every command shares, ``planning`` the planning commands (validate, network,
-plan, verify), ``fleet`` the ones that fly or talk to vehicles (simulate, upload, download, start,
-practice, fly). ``main`` maps every error to its exit code (errors.py decides which); ``run`` is the
-console entry point.
+One module per command (``validate``, ``network``, ``plan``, ``verify``, ``simulate``, ``fly``,
+``upload``, ``practice``, ``download``, ``start``), each with its ``register(add)`` and its ``cmd_*``
+returning an ``outcome.CommandResult``; ``common`` holds what every command shares and ``links`` what
+the commands that talk to vehicles share. ``main`` turns a command's result, or the error that ended
+it, into the exit code (``outcome.exit_code``, the one table); ``run`` is the console entry point.
 """
 
 from __future__ import annotations
@@ -15,10 +16,12 @@ import sys
 import traceback
 
 from .. import __version__
-from ..errors import EXIT_INTERNAL, EXIT_INVALID_INPUT, EXIT_OK, GcsPlannerError
+from ..errors import GcsPlannerError, UsageError
+from ..outcome import EXIT_CODES, CommandResult, Outcome, exit_code
+from . import download, fly, network, plan, practice, simulate, start, upload, validate, verify
 from .common import EXIT_CODES_HELP, Output
-from .fleet import add_fleet_commands
-from .planning import add_planning_commands
+
+COMMANDS = (validate, network, plan, verify, simulate, fly, upload, practice, download, start)  # --help's order
 
 __all__ = ["build_parser", "main", "run"]
 
@@ -46,8 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
                             formatter_class=argparse.RawDescriptionHelpFormatter)
         sp.set_defaults(fn=fn)
         return sp
-    add_planning_commands(add)
-    add_fleet_commands(add)
+    for command in COMMANDS:
+        command.register(add)
     return p
 
 
@@ -73,7 +76,7 @@ def main(argv: list[str] | None = None, *, _fast_exit: bool = False) -> int:
     args = parser.parse_args(argv)
     if not getattr(args, "fn", None):
         parser.print_help()
-        return EXIT_INVALID_INPUT
+        return exit_code(UsageError("no command"))
     rc = _dispatch(args)
     if _fast_exit and args.command in FAST_EXIT_COMMANDS:
         for stream in (sys.stdout, sys.stderr):
@@ -88,27 +91,42 @@ def main(argv: list[str] | None = None, *, _fast_exit: bool = False) -> int:
 def _dispatch(args) -> int:
     out = Output(args)
     try:
-        return int(args.fn(args, out))
-    except GcsPlannerError as e:
-        print(f"error: {e}", file=sys.stderr)
-        code = int(e.exit_code)
-        if args.json:
-            err = {"message": str(e), "exit_code": code, "kind": type(e).__name__}
-            if getattr(e, "problems", None):
-                err["problems"] = list(e.problems)
-            if getattr(e, "attempts", None):
-                err["attempts"] = e.attempts
-            print(json.dumps({"error": err}, indent=2, default=str))
-        return code
-    except KeyboardInterrupt:
+        result = args.fn(args, out)
+    except (GcsPlannerError, KeyboardInterrupt, Exception) as e:  # noqa: BLE001 - every end has its exit code
+        return _report_error(args, e)
+    if not isinstance(result, CommandResult):
+        raise TypeError(f"command {args.command} returned {result!r}, not a CommandResult")  # a bug: fail loudly
+    for crash in result.crashes:
+        print(f"{crash.where} crashed (a bug in gcs-planner, please report it):\n{crash.traceback}", file=sys.stderr,
+              end="")
+    if result.crashes:
+        print(f"error: internal error (exit {EXIT_CODES[Outcome.INTERNAL]}) — this is a bug in gcs-planner",
+              file=sys.stderr)
+    return exit_code(result)
+
+
+def _report_error(args, e: BaseException) -> int:
+    """The message (and with --json the error object) of what ended a command; its exit code."""
+    code = exit_code(e)
+    if isinstance(e, KeyboardInterrupt):
         print("interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:
-        return EXIT_OK
-    except Exception as e:  # noqa: BLE001 - last resort: report as an internal error
-        traceback.print_exc()
-        print("error: internal error (exit 1) — this is a bug in gcs-planner", file=sys.stderr)
-        if getattr(args, "json", False):
-            print(json.dumps({"error": {"message": f"internal error: {type(e).__name__}: {e}",
-                                        "exit_code": EXIT_INTERNAL, "kind": "InternalError"}}, indent=2))
-        return EXIT_INTERNAL
+        return code
+    if isinstance(e, BrokenPipeError):  # a reader gone (| head): nothing to report
+        return exit_code(CommandResult())
+    internal = not isinstance(e, GcsPlannerError) or code == EXIT_CODES[Outcome.INTERNAL]
+    if internal:
+        traceback.print_exception(type(e), e, e.__traceback__)
+        print(f"error: internal error (exit {code}) — this is a bug in gcs-planner" +
+              (f": {e}" if isinstance(e, GcsPlannerError) else ""), file=sys.stderr)
+    else:
+        print(f"error: {e}", file=sys.stderr)
+    if getattr(args, "json", False):
+        kind = type(e).__name__ if isinstance(e, GcsPlannerError) else "InternalError"
+        msg = str(e) if isinstance(e, GcsPlannerError) else f"internal error: {type(e).__name__}: {e}"
+        err = {"message": msg, "exit_code": code, "kind": kind}
+        if getattr(e, "problems", None):
+            err["problems"] = list(e.problems)
+        if getattr(e, "attempts", None):
+            err["attempts"] = e.attempts
+        print(json.dumps({"error": err}, indent=2, default=str))
+    return code

@@ -9,14 +9,17 @@ import time
 from pathlib import Path
 
 from ..errors import UsageError
+from ..outcome import EXIT_CODES, Outcome
 
-EXIT_CODES_HELP = """exit codes:
-  0  ok
-  1  internal error (a bug: please report it with the traceback)
-  2  invalid input (scenario, mission file or command line)
-  3  infeasible mission, or a check failed (verify, simulate)
-  4  link or transport failure (upload, download, start)
-"""
+EXIT_MEANINGS = {  # outcome.EXIT_CODES gives the number of each
+    Outcome.OK: "ok",
+    Outcome.INTERNAL: "internal error (a bug: please report it with the traceback)",
+    Outcome.INVALID_INPUT: "invalid input (scenario, mission file or command line)",
+    Outcome.INFEASIBLE: "infeasible mission, or a check failed (verify, simulate, fly)",
+    Outcome.LINK: "link or transport failure (upload, download, start, fly)",
+    Outcome.INTERRUPTED: "interrupted (Ctrl-C)",
+}
+EXIT_CODES_HELP = "exit codes:\n" + "".join(f"  {EXIT_CODES[o]:<3} {text}\n" for o, text in EXIT_MEANINGS.items())
 
 
 class Output:

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..mission import MissionItem
+from ..items import MissionItem
 
 if TYPE_CHECKING:
     from pymavlink.dialects.v20 import common as mavlink2

@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 
 from ..errors import MissionFormatError
-from ..mission import MissionItem
+from ..items import MissionItem
 
 FIRMWARE = {"ardupilot": 3, "px4": 12}  # MAV_AUTOPILOT
 MAV_TYPE_FIXED_WING = 1

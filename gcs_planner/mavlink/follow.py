@@ -11,6 +11,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -32,7 +33,8 @@ from ..fly import (
     wind_from_ned,
     wind_xy_from_message,
 )
-from ..trajectory import shared_target_exemption
+from ..outcome import Crash
+from ..separation import shared_target_exemption
 from .link import Link, result_text
 
 MAV_CMD_DO_CHANGE_SPEED = 178
@@ -143,6 +145,20 @@ class FleetClock:
                 self.start, self.started_by = t, by
 
 
+class FollowState(StrEnum):
+    """Where a followed vehicle is: connecting, waiting for its release, released, arrived (or missed its
+    target), lost (no telemetry for the heartbeat timeout; may come back) or failed (nothing more is
+    commanded to it)."""
+
+    CONNECTING = "connecting"
+    WAITING = "waiting"
+    RELEASED = "released"
+    ARRIVED = "arrived"
+    MISSED = "missed"
+    LOST = "lost"
+    FAILED = "failed"
+
+
 @dataclass
 class VehicleFollow:
     """Everything the controller knows about one vehicle (read by the display, written by its thread)."""
@@ -150,7 +166,8 @@ class VehicleFollow:
     vid: str
     url: str
     track: PlannedTrack
-    status: str = "connecting"  # connecting, waiting, released, arrived, lost, failed
+    status: FollowState = FollowState.CONNECTING
+    crash: Crash | None = None  # the follower thread crashed (a bug): its traceback
     error: str = ""
     sysid: int | None = None
     xy: np.ndarray | None = None
@@ -216,21 +233,22 @@ class VehicleFollower(threading.Thread):
         try:
             self.link = Link(st.url, self.key, dialect="ardupilotmega")
         except LinkError as e:
-            st.status, st.error = "failed", str(e)
+            st.status, st.error = FollowState.FAILED, str(e)
             return
         try:
             try:
                 hb = self.link.heartbeat(self.hb_s, self.want_sysid)
             except LinkError as e:
-                st.status, st.error = "failed", str(e)
+                st.status, st.error = FollowState.FAILED, str(e)
                 return
             self.ts, self.tc = hb.get_srcSystem(), hb.get_srcComponent()
             st.sysid = self.ts
             st.airspeed_lag_s = AIRSPEED_RESPONSE_S.get(int(hb.autopilot), 0.0)
-            st.status = "waiting"
+            st.status = FollowState.WAITING
             self._loop()
         except Exception as e:  # noqa: BLE001 - a crashed follower is a failed vehicle, never silence
-            st.status, st.error = "failed", f"internal error: {type(e).__name__}: {e}"
+            st.crash = Crash.of(f"fly {st.vid}", e)
+            st.status, st.error = FollowState.FAILED, f"internal error: {st.crash.summary}"
         finally:
             self.link.close()
 
@@ -252,16 +270,17 @@ class VehicleFollower(threading.Thread):
             ours = [m for m in batch if m.get_srcSystem() == self.ts]
             if ours:
                 last_rx = time.monotonic()
-                if st.status == "lost":
-                    st.status = "released" if st.release_t is not None else "waiting"
+                if st.status == FollowState.LOST:
+                    st.status = FollowState.RELEASED if st.release_t is not None else FollowState.WAITING
             # every message in order, but the airspeed decided only on the newest fix of what was waiting: a
             # ground station that fell behind (a busy host, a fleet's worth of links) catches up at once instead
             # of deciding on stale fixes while COMMAND_ACKs wait behind them past their timeout
             newest = max((k for k, m in enumerate(ours) if m.get_type() == "GLOBAL_POSITION_INT"), default=-1)
             for k, m in enumerate(ours):
                 self._handle(m, decide=k == newest)
-            if time.monotonic() - last_rx > self.hb_s and st.status not in ("lost", "arrived", "missed"):
-                st.status = "lost"
+            if time.monotonic() - last_rx > self.hb_s and st.status not in (
+                    FollowState.LOST, FollowState.ARRIVED, FollowState.MISSED):
+                st.status = FollowState.LOST
                 st.link_lost += 1
                 st.error = f"no message for {self.hb_s:g} s"
             if self.pending and time.monotonic() - self.pending["host_t"] > ACK_TIMEOUT_S:
@@ -321,7 +340,7 @@ class VehicleFollower(threading.Thread):
                                      float(m.param_value) if side == "hi" else None)
                     st.window_eas = (self.cmdr.lo_eas, self.cmdr.hi_eas)
                 except ValueError as e:
-                    st.status, st.error = "failed", str(e)  # nothing will be commanded to this vehicle
+                    st.status, st.error = FollowState.FAILED, str(e)  # nothing will be commanded to this vehicle
 
     def _time(self, boot_ms: int) -> float:
         """A telemetry timestamp on the fleet clock: the vehicle's own clock, counted from its reading at the
@@ -391,7 +410,7 @@ class VehicleFollower(threading.Thread):
             rel = line_coords(xy, tr.release_xy, tr.release_angle)
             st.release_t = _crossing(self.prev_rel, t, rel, RELEASE_LATERAL_M)
             if st.release_t is not None:
-                st.status = "released"
+                st.status = FollowState.RELEASED
                 self.clock.try_start(st.release_t, f"release of {st.vid}")
                 self.force_next = True  # the mission's own DO_CHANGE_SPEED has just run: command again
             self.prev_rel = (t, rel[0])
@@ -411,17 +430,17 @@ class VehicleFollower(threading.Thread):
             if st.s >= tr.length_m - ARRIVAL_PROGRESS_M:
                 st.arrival_t = _crossing(self.prev_tgt, t, tg, ARRIVAL_LATERAL_M)
             if st.arrival_t is not None:
-                st.status = "arrived"
+                st.status = FollowState.ARRIVED
                 st.restore_pending = self.restore
             elif st.s >= tr.length_m - 1.0 and tg[0] > ARRIVAL_PROGRESS_M:
                 # at the end of its path and well past the target line, never across it near the target:
                 # it missed (commanding it on towards a time it can no longer make would only push it on)
-                st.status = "missed"
+                st.status = FollowState.MISSED
                 st.error = ("passed the end of its path without crossing its target line" if self.line_lateral is None
                             else f"crossed its target line {self.line_lateral:.0f} m from the target (an arrival "
                                  f"counts within {ARRIVAL_LATERAL_M:g} m)")
             self.prev_tgt = (t, tg[0])
-        if st.arrival_t is None and st.status != "missed":
+        if st.arrival_t is None and st.status != FollowState.MISSED:
             if decide:
                 self._control(t, xy)
         elif st.restore_pending and self.pending is None and t - self.cmdr.last_t >= self.cmdr.min_interval_s:
@@ -434,7 +453,7 @@ class VehicleFollower(threading.Thread):
         st = self.st
         tr = st.track
         start = self.clock.start
-        if start is None or st.status == "failed":
+        if start is None or st.status == FollowState.FAILED:
             return
         t_req = start + tr.required_s
         released = st.release_t is not None
@@ -491,7 +510,7 @@ def predicted_min_separation(states: dict[str, VehicleFollow], dsafe: float, hor
     planned path at its current ground speed (vehicles sharing a target point exempt near it)."""
     fut = {}
     for vid, st in states.items():
-        if st.xy is None or st.status in ("arrived", "missed", "failed"):
+        if st.xy is None or st.status in (FollowState.ARRIVED, FollowState.MISSED, FollowState.FAILED):
             continue
         tr = st.track
         taus = np.arange(0.0, horizon_s + 1e-9, dt)

@@ -14,7 +14,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ..errors import KeyFileError, LinkError, UsageError
-from ..mission import MissionItem
+from ..items import MissionItem
+from ..outcome import Crash
 from .encode import ARDUPILOT, GENERIC, PX4, compare_readback
 from .protocol import MissionClient, MissionTransferError, ProtocolConfig, ReadbackMismatch
 
@@ -174,6 +175,7 @@ class VehicleResult:
     retries: int = 0
     resent: int = 0
     extra: dict = field(default_factory=dict)
+    crash: Crash | None = None  # the worker crashed (a bug): its traceback; the command exits 1
 
     def as_dict(self) -> dict:
         return {"vehicle": self.vehicle_id, "url": self.url, "verified": self.ok, "stage": self.stage,
@@ -184,6 +186,15 @@ class VehicleResult:
 
 def home_item(home: tuple[float, float, float]) -> MissionItem:
     return MissionItem(command=16, frame=0, x=home[0], y=home[1], z=home[2])
+
+
+def verify_readback(sent: list[MissionItem], got: list[MissionItem], family: str) -> None:
+    """Raise ReadbackMismatch unless the vehicle holds exactly the items sent, compared as ``family``'s
+    autopilot stores them; ArduPilot's seq 0 is its own home, not compared. Both backends use this."""
+    skip = 1 if family == ARDUPILOT else 0
+    diff = compare_readback(sent[skip:], got[skip:], family)
+    if diff:
+        raise ReadbackMismatch("read-back differs: " + "; ".join(diff[:3]))
 
 
 def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tuple[float, float, float],
@@ -201,74 +212,91 @@ def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tupl
     try:
         hb = link.heartbeat(heartbeat_s, sysid)
         t_hb = time.monotonic()
-        t_ready = t_hb + ready_s
         hb = link.wait_ready(hb, ready_s, sysid, note)
         res.extra["ready_wait_s"] = round(time.monotonic() - t_hb, 2)
         res.sysid = hb.get_srcSystem()
         res.extra["autopilot"] = int(hb.autopilot)
-        comp = hb.get_srcComponent()
         family = autopilot_family(hb)
-        ardupilot = family == ARDUPILOT
         if family == PX4:
-            problem = px4_preflight(link, res.sysid, comp, items)
+            problem = px4_preflight(link, res.sysid, hb.get_srcComponent(), items)
             if problem:
-                res.stage = "preflight"
-                res.error = problem
+                res.stage, res.error = "preflight", problem
                 return res
-        sent = ([home_item(home)] if ardupilot else []) + list(items)
+        sent = ([home_item(home)] if family == ARDUPILOT else []) + list(items)
         res.items = len(sent)
-        last: Exception | None = None
-        a = 0
+        _Transfer(link, vid, res, cfg, hb.get_srcComponent(), family, progress, note,
+                  t_hb + ready_s, ready_s).run(sent, attempts)
+    except LinkError as e:
+        res.error = str(e)
+    return res
+
+
+@dataclass
+class _Transfer:
+    """The whole-transfer attempts of one vehicle's upload and read-back, recorded in ``res``."""
+
+    link: Link
+    vid: str
+    res: VehicleResult
+    cfg: ProtocolConfig
+    comp: int
+    family: str
+    progress: object
+    note: object
+    t_ready: float
+    ready_s: float
+
+    def run(self, sent: list[MissionItem], attempts: int) -> None:
+        res, last, a = self.res, None, 0
+        on_item = (lambda k, n: self.progress(self.vid, "upload", k, n)) if self.progress else None
         while a < attempts:
-            client = MissionClient(link.send, link.recv, res.sysid, comp, cfg,
-                                   progress=(lambda k, n: progress(vid, "upload", k, n)) if progress else None)
+            client = MissionClient(self.link.send, self.link.recv, res.sysid, self.comp, self.cfg, progress=on_item)
             try:
-                res.stage = "upload"
-                t_up = time.monotonic()
-                try:
-                    st = client.upload(sent)
-                    res.upload_s += st.seconds
-                except MissionTransferError as e:
-                    if not e.outcome_unknown:
-                        raise
-                    # every item went across but the verdict was lost: the read-back below decides, and
-                    # only a vehicle holding exactly the plan counts (never the ACK alone, never a guess)
-                    res.upload_s += time.monotonic() - t_up
-                    res.extra["final_ack_lost"] = res.extra.get("final_ack_lost", 0) + 1
-                res.stage = "read-back"
-                got = client.download()
-                res.readback_s += client.stats.seconds
-                res.retries += client.stats.retries
-                res.resent += client.stats.resent_items
-                cmp_sent, cmp_got = (sent[1:], got[1:]) if ardupilot else (sent, got)
-                diff = compare_readback(cmp_sent, cmp_got, family)
-                if diff:
-                    raise ReadbackMismatch("read-back differs: " + "; ".join(diff[:3]))
-                res.ok = True
-                res.stage = "verified"
+                self._attempt(client, sent)
+                res.ok, res.stage = True, "verified"
                 res.extra["transfer_attempts"] = a + 1
-                return res
+                return
             except MissionTransferError as e:
                 last = e
-                res.retries += client.stats.retries
-                res.resent += client.stats.resent_items
                 if e.code == MAV_MISSION_NO_SPACE and any("Only 0 items" in t for t in e.statustext):
-                    if time.monotonic() < t_ready:
-                        if note:
-                            note("vehicle is still starting (its mission store is not up yet): waiting")
-                        time.sleep(STILL_STARTING_RETRY_S)
-                        res.extra["ready_wait_s"] = round(res.extra["ready_wait_s"] + STILL_STARTING_RETRY_S, 2)
+                    if time.monotonic() < self.t_ready:
+                        self._still_starting()
                         continue  # not an attempt: the vehicle was not ready
                     last = MissionTransferError(f"{e} - the vehicle is still starting: no mission store after "
-                                                f"{ready_s:g} s", e.code)
+                                                f"{self.ready_s:g} s", e.code)
                     break
                 if not e.retryable:
                     break  # the vehicle refused the upload with a result code: retrying will not change it
                 a += 1
+            finally:  # the attempt's protocol retries and resent items, counted once whatever happened
+                res.retries += client.stats.retries
+                res.resent += client.stats.resent_items
         res.error = str(last)
-    except LinkError as e:
-        res.error = str(e)
-    return res
+
+    def _attempt(self, client: MissionClient, sent: list[MissionItem]) -> None:
+        """One upload and its read-back; raises MissionTransferError (ReadbackMismatch among them)."""
+        res = self.res
+        res.stage = "upload"
+        t_up = time.monotonic()
+        try:
+            res.upload_s += client.upload(sent).seconds
+        except MissionTransferError as e:
+            if not e.outcome_unknown:
+                raise
+            # every item went across but the verdict was lost: the read-back below decides, and
+            # only a vehicle holding exactly the plan counts (never the ACK alone, never a guess)
+            res.upload_s += time.monotonic() - t_up
+            res.extra["final_ack_lost"] = res.extra.get("final_ack_lost", 0) + 1
+        res.stage = "read-back"
+        got = client.download()
+        res.readback_s += client.stats.seconds
+        verify_readback(sent, got, self.family)
+
+    def _still_starting(self) -> None:
+        if self.note:
+            self.note("vehicle is still starting (its mission store is not up yet): waiting")
+        time.sleep(STILL_STARTING_RETRY_S)
+        self.res.extra["ready_wait_s"] = round(self.res.extra["ready_wait_s"] + STILL_STARTING_RETRY_S, 2)
 
 
 def fleet_upload(jobs: list[tuple[str, str, list[MissionItem], tuple[float, float, float]]], cfg: ProtocolConfig,
@@ -288,7 +316,8 @@ def fleet_upload(jobs: list[tuple[str, str, list[MissionItem], tuple[float, floa
             results[vid] = upload_and_verify(link, vid, items, home, cfg, sysids.get(vid), heartbeat_s, attempts,
                                              progress, ready_s)
         except Exception as e:  # noqa: BLE001 - a crashed worker is a failed vehicle, never a silent success
-            results[vid] = VehicleResult(vid, url, error=f"internal error: {type(e).__name__}: {e}")
+            crash = Crash.of(f"upload {vid}", e)
+            results[vid] = VehicleResult(vid, url, error=f"internal error: {crash.summary}", crash=crash)
         finally:
             link.close()
 

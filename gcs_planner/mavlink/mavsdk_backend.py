@@ -5,10 +5,9 @@ from __future__ import annotations
 import time
 
 from ..errors import LinkError
-from ..mission import MissionItem
-from .encode import ARDUPILOT, GENERIC, PX4, compare_readback, xy_from_int, xy_to_int
-from .link import VehicleResult, home_item
-from .protocol import ReadbackMismatch
+from ..items import MissionItem
+from .encode import ARDUPILOT, GENERIC, PX4, xy_from_int, xy_to_int
+from .link import VehicleResult, home_item, verify_readback
 
 
 def mavsdk_url(url: str) -> str:
@@ -81,10 +80,7 @@ def upload_mavsdk(vid: str, url: str, items: list[MissionItem], timeout_s: float
         t1 = time.monotonic()
         got = [from_mavsdk_item(m) for m in mr.download_mission()]
         res.readback_s = time.monotonic() - t1
-        skip = 1 if family == ARDUPILOT else 0
-        diff = compare_readback(sent[skip:], got[skip:], family)
-        if diff:
-            raise ReadbackMismatch("read-back differs: " + "; ".join(diff[:3]))
+        verify_readback(sent, got, family)
         res.ok = True
         res.stage = "verified"
     except MissionRawError as e:

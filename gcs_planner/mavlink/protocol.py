@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ..errors import LinkError
-from ..mission import MissionItem
+from ..items import MissionItem
 from .encode import item_to_msg, msg_to_item
 
 MAV_MISSION_ERROR = 1

@@ -11,7 +11,8 @@ upload:   ignore_count, ignore_first_count, no_request_1, wrong_seq_request, err
           lose_final_ack (store the mission, but the final ACK is lost; a repeated last item is then
           answered with MAV_MISSION_ERROR, as ArduPilot answers items after a transfer),
           cancel_first_upload / cancel_uploads (after item 1 of the first / of every upload, end the
-          transfer with MAV_MISSION_OPERATION_CANCELLED, as ArduPilot does when no item reached it for 8 s)
+          transfer with MAV_MISSION_OPERATION_CANCELLED, as ArduPilot does when no item reached it for 8 s),
+          store_altered (accept the upload but store its last item 5 m higher: only a read-back shows it)
 booting:  ``booting_s`` > 0: for that long the heartbeat says MAV_STATE_CALIBRATING and a MISSION_COUNT is
           refused with MAV_MISSION_NO_SPACE and STATUSTEXT "Only 0 items are supported" (ArduPlane SITL's
           first second after its SERIAL0 connection); ``booting_status=False`` keeps the heartbeat ACTIVE
@@ -24,6 +25,7 @@ commands: refuse_speed (MAV_CMD_DO_CHANGE_SPEED answered MAV_RESULT_FAILED); oth
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
@@ -32,7 +34,7 @@ from collections.abc import Callable
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from ..mission import MissionItem
+from ..items import MissionItem
 from .encode import item_to_msg, msg_to_item
 from .link import force_mavlink2
 
@@ -222,6 +224,8 @@ class MissionServer:
         if "error_final_ack" in self.faults:
             self._ack(self.error_code)
             return
+        if "store_altered" in self.faults and items:
+            items[-1] = dataclasses.replace(items[-1], z=items[-1].z + 5.0)
         self.mission = items
         self.received_missions.append(items)
         if "lose_final_ack" not in self.faults:

@@ -13,8 +13,8 @@ from shapely.geometry import LineString, Point
 
 from ..checks import arrival_checks, clearance_m, min_separation, nearest_target, separation_failure
 from ..errors import MissionFormatError, UsageError
+from ..items import MissionItem, mission_legs
 from ..mavlink.files import read_mission_file
-from ..mission import MissionItem, mission_legs
 from ..scenario import Scenario, load_scenario, with_overrides
 from ..wind import Wind, local_wind_vector, wind_from_local
 from .model import AutopilotParams, FleetSim

@@ -17,7 +17,7 @@ from __future__ import annotations
 import dataclasses
 
 from ..errors import InfeasibleError
-from ..mission import MAV_CMD_DO_CHANGE_SPEED, VehicleMission
+from ..items import MAV_CMD_DO_CHANGE_SPEED, VehicleMission
 from ..scenario import Scenario
 from .flight import in_scenario_wind, simulate_missions
 from .model import AutopilotParams

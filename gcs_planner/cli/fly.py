@@ -1,0 +1,252 @@
+"""`gcs-planner fly`: time-on-target control of a fleet in flight."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+from ..errors import UsageError
+from ..outcome import CommandResult, Outcome
+from .links import (
+    add_transport_options,
+    links_of,
+    sysids_of,
+    write_atomic,
+    write_flown_page,
+)
+
+
+def _fly_row(st, start: float | None, frame) -> str:
+    if st.release_t is not None:
+        to_go = (st.track.length_m - st.s) / 1000.0
+    elif st.xy is not None:  # still on the way to the release point
+        to_go = (math.dist(st.track.release_xy, st.xy) + st.track.length_m) / 1000.0
+    else:
+        to_go = None
+    err = "" if st.predicted_error_s is None else f"{st.predicted_error_s:+7.2f}"
+    if st.arrival_t is not None and start is not None:
+        err = f"{st.arrival_t - start - st.track.required_s:+7.2f}*"
+    cmd = f"{st.cmd_eas:6.2f}" if st.cmd_eas is not None else "  plan"
+    auth = {"slowest": " (at min)", "fastest": " (at max)"}.get(st.authority or "", "")
+    wind = st.wind.describe(frame) if st.wind is not None else ""
+    return (f"{st.vid:<10} {st.status:<10} {'' if to_go is None else f'{to_go:7.2f}':>7} {err:>9} {cmd:>7}{auth:<9} "
+            f"{wind:<18} {st.error[:40]}")
+
+
+def cmd_fly(args, out) -> CommandResult:
+    import threading
+
+    # the controller's airspeed solve needs scipy.optimize (wind.py imports it on first use, which keeps
+    # it off `plan`'s start-up): import it before the follower threads start, or its 0.2-0.4 s under the
+    # GIL stalls every link just as the vehicle clocks are being measured (seen: vehicles seconds apart)
+    import scipy.optimize  # noqa: F401
+
+    from ..mavlink.follow import FleetClock, VehicleFollow, follower_threads
+    from ..mavlink.link import read_signing_key
+    from ..wind import local_wind_vector
+
+    d, sc, tracks, links = _fly_inputs(args, out)
+    key = read_signing_key(args.signing_key) if args.signing_key else None
+    clock = FleetClock(args.time_factor, args.start_time)
+    states = {vid: VehicleFollow(vid=vid, url=url, track=tracks[vid]) for vid, url in links.items()}
+    stop = threading.Event()
+    threads = follower_threads(states, clock, sc, sysids=sysids_of(args), signing_key=key,
+                               heartbeat_s=args.heartbeat_timeout, restore=args.restore, stop=stop,
+                               planned_wind_xy=local_wind_vector(sc.mission.wind, sc.frame))
+    for t in threads:
+        t.start()
+    mission_s = max(tr.required_s for tr in tracks.values())
+    timeout = args.timeout if args.timeout else 2.0 * mission_s + 600.0  # fleet seconds
+    interrupted, min_pred = False, [math.inf, None]  # kept up to date by _fly_watch, also on Ctrl-C
+    try:
+        _fly_watch(args, out, sc, states, clock, timeout, min_pred)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        stop.set()
+        for t in threads:
+            t.join(timeout=3)
+    doc, missed, lost = _fly_report(args, d, sc, states, clock, interrupted, min_pred)
+    write_atomic(d / "fly.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    if clock.start is not None:
+        import numpy as np
+
+        tracks = {v: np.array(st.flown) for v, st in states.items() if len(st.flown) > 1}
+        flown = {v: (a[:, 0] - clock.start, a[:, 1], a[:, 2]) for v, a in tracks.items()}
+        errors = {v: r["arrival_error_s"] for v, r in doc["vehicles"].items()}
+        write_flown_page(d, sc, flown, errors, "fly.html", "flown")
+    out.emit_json(doc)
+    out.text(f"{'vehicle':<10} {'required s':>10} {'arrived s':>10} {'error s':>8} {'commands':>8}  state")
+    for vid, r in doc["vehicles"].items():
+        arr = f"{r['measured_arrival_s']:>10.2f}" if r["measured_arrival_s"] is not None else f"{'-':>10}"
+        err = f"{r['arrival_error_s']:>+8.2f}" if r["arrival_error_s"] is not None else f"{'-':>8}"
+        out.text(f"{vid:<10} {r['required_arrival_s']:>10.2f} {arr} {err} {len(r['commands']):>8}  {r['status']}")
+    out.text(f"wrote {d / 'fly.json'}")
+    for vid, r in doc["vehicles"].items():
+        rate = r["clock_rate"]
+        if rate is not None and abs(rate / args.time_factor - 1.0) > CLOCK_RATE_WARN:
+            out.warn(f"{vid}'s clock ran {rate:.3g} times as fast as the host's (--time-factor {args.time_factor:g}): "
+                     "its times are on its own clock; the live table's mission clock was off by as much")
+    crashes = [st.crash for st in states.values()]
+    if interrupted:
+        print("interrupted: stopped commanding (the vehicles keep their last commanded airspeed)", file=sys.stderr)
+        return CommandResult.of(False, Outcome.INTERRUPTED, crashes)
+    for m in lost:
+        print(f"FAIL link: {m}", file=sys.stderr)
+    for m in missed:
+        print(f"FAIL {m} (tolerance {args.tolerance:g} s)", file=sys.stderr)
+    return CommandResult.of(not lost and not missed, Outcome.LINK if lost else Outcome.INFEASIBLE, crashes)
+
+
+def _fly_inputs(args, out):
+    """The plan directory, its scenario and tracks, and the links, every argument checked."""
+    from ..fly import load_tracks
+    from ..manifest import checked_dir
+    from ..scenario import load_scenario
+
+    d = Path(args.dir)
+    for name in ("scenario.geojson", "summary.json", "paths.geojson"):
+        if not (d / name).exists():
+            raise UsageError(f"{d}: no {name} (give a directory written by `gcs-planner plan`)")
+    links = links_of(args)
+    if not links:
+        raise UsageError("give at least one --link VEHICLE=URL")
+    if args.tolerance <= 0 or args.time_factor <= 0:
+        raise UsageError("--tolerance and --time-factor must be > 0")
+    checked_dir(d, "fly", vehicles=list(links), warn=out.warn)
+    sc = load_scenario(d / "scenario.geojson")
+    tracks = load_tracks(d, sc, json.loads((d / "summary.json").read_text()))
+    unknown = [v for v in links if v not in tracks]
+    if unknown:
+        raise UsageError(f"--link names vehicles the plan does not have: {', '.join(unknown)} "
+                         f"(the plan has {', '.join(tracks)})")
+    return d, sc, tracks, links
+
+
+def _fly_watch(args, out, sc, states: dict, clock, timeout: float, min_pred: list) -> None:
+    """Watch the followers until every vehicle arrived or is gone (or the timeout): warn about predicted
+    conflicts, show the live table; ``min_pred`` gets the closest predicted separation and its pair."""
+    from ..mavlink.follow import FollowState, predicted_min_separation
+
+    dsafe = sc.mission.safety_distance_m
+    t_begin = clock.now()
+    live = sys.stdout.isatty() and not args.quiet and not args.json
+    next_print = 0.0
+    warned: set = set()
+    while True:
+        time.sleep(0.05)
+        now = clock.now()
+        done = all((st.status == FollowState.ARRIVED and not st.restore_pending)
+                   or st.status in (FollowState.FAILED, FollowState.MISSED)
+                   or (st.status == FollowState.LOST and st.link_lost) for st in states.values())
+        if done or now - t_begin > timeout:
+            return
+        sep, pair = predicted_min_separation(states, dsafe)
+        if sep < min_pred[0]:
+            min_pred[:] = [sep, pair]
+        if pair and sep < dsafe and pair not in warned:
+            warned.add(pair)
+            out.warn(f"predicted: {pair[0]} and {pair[1]} {sep:.0f} m apart within 20 s (safety {dsafe:g} m)")
+        if time.monotonic() >= next_print and (live or args.verbose):
+            next_print = time.monotonic() + 1.0
+            text = _fly_table(sc, states, clock, now, sep, pair)
+            if live:
+                print("\x1b[H\x1b[J" + text, flush=True)
+            else:
+                print(text, file=sys.stderr, flush=True)
+
+
+def _fly_table(sc, states: dict, clock, now: float, sep: float, pair) -> str:
+    start = clock.start
+    head = "clock not started (waiting for the first release)" if start is None else \
+        f"mission clock {now - start:7.1f} s ({clock.started_by})"
+    lines = [head, f"{'vehicle':<10} {'state':<10} {'to go km':>7} {'err s':>9} {'cmd EAS':>7}"
+                   f"{'':<9} {'wind from/m/s':<18} note"]
+    lines += [_fly_row(st, start, sc.frame) for st in states.values()]
+    if pair:
+        lines.append(f"closest predicted pair: {pair[0]}-{pair[1]} {sep:.0f} m")
+    return "\n".join(lines)
+
+
+CLOCK_RATE_WARN = 0.03  # a vehicle clock this far off --time-factor is reported
+
+
+def _fly_vehicle_record(st, start: float | None, sc) -> dict:
+    def rel(t):
+        return None if t is None or start is None else round(t - start, 3)
+
+    rec = {"target": st.track.target_id, "sysid": st.sysid, "status": st.status, "error": st.error or None,
+           "required_arrival_s": st.track.required_s, "release_crossing_s": rel(st.release_t),
+           "measured_arrival_s": None, "arrival_error_s": None,
+           "commands": [{k: (round(v - start, 3) if k == "t_s" and start is not None else v)
+                         for k, v in c.items() if k != "host_t"} for c in st.commands],
+           "refusals": st.refusals, "link_lost": st.link_lost, "telemetry_samples": st.samples,
+           "window_eas_mps": [round(x, 3) for x in st.window_eas] if st.window_eas else None,
+           "clock_rate": None if st.clock_rate is None else round(st.clock_rate, 4),
+           "clock_windows": st.clock_windows,
+           "airspeed_lag_s": st.airspeed_lag_s,
+           "wind_estimate": st.wind.describe(sc.frame) if st.wind else None}
+    if st.arrival_t is not None and start is not None:
+        rec["measured_arrival_s"] = rel(st.arrival_t)
+        rec["arrival_error_s"] = round(st.arrival_t - start - st.track.required_s, 3)
+    return rec
+
+
+def _fly_report(args, d: Path, sc, states: dict, clock, interrupted: bool, min_pred: list):
+    """fly.json's content, and the vehicles that missed their time or lost their link."""
+    import numpy as np
+
+    from ..fly import measured_separation
+    from ..mavlink.follow import FollowState
+
+    start = clock.start
+    vehicles, missed, lost = {}, [], []
+    for vid, st in states.items():
+        rec = vehicles[vid] = _fly_vehicle_record(st, start, sc)
+        if rec["arrival_error_s"] is not None:
+            if abs(rec["arrival_error_s"]) > args.tolerance:
+                missed.append(f"{vid} {rec['arrival_error_s']:+.2f} s")
+        elif st.status in (FollowState.LOST, FollowState.FAILED):
+            lost.append(f"{vid}: {st.error or st.status}")
+        elif st.status == FollowState.MISSED:
+            missed.append(f"{vid} missed its target: {st.error}")
+        else:
+            missed.append(f"{vid} did not arrive")
+    sep, sep_pair, sep_t = measured_separation(
+        {v: np.array(st.flown) for v, st in states.items() if st.flown},
+        {v: st.arrival_t for v, st in states.items()}, {v: st.track.target_xy for v in states},
+        sc.mission.safety_distance_m)
+    doc = {"dir": str(d), "tolerance_s": args.tolerance, "time_factor": args.time_factor,
+           "clock": {"started_by": clock.started_by or None,
+                     "start_unix_s": None if start is None else round(clock.to_unix(start), 3),
+                     "zero_unix_s": round(clock.u0, 3)},
+           "interrupted": interrupted, "vehicles": vehicles,
+           "predicted_min_separation_m": None if not math.isfinite(min_pred[0]) else round(min_pred[0], 1),
+           "measured_min_separation_m": None if sep is None else round(sep, 1),
+           "measured_min_separation_pair": list(sep_pair) if sep_pair else None,
+           "measured_min_separation_at_s": None if sep_t is None or start is None else round(sep_t - start, 2),
+           "safety_distance_m": sc.mission.safety_distance_m,
+           "ok": not missed and not lost and not interrupted}
+    return doc, missed, lost
+
+
+def register(add) -> None:
+    sp = add("fly", "follow a fleet flying its missions and command each aircraft's airspeed so that it arrives "
+                    "at its planned time (time-on-target control); writes DIR/fly.json and DIR/fly.html", cmd_fly)
+    sp.add_argument("dir", metavar="DIR", help="the plan directory the vehicles are flying")
+    add_transport_options(sp, fleet=True, protocol=False)
+    sp.add_argument("--start-time", type=float, metavar="UNIX_S",
+                    help="the mission clock's start (host clock, Unix seconds); default: when the first vehicle "
+                         "crosses its release line")
+    sp.add_argument("--tolerance", type=float, default=1.0, metavar="S",
+                    help="allowed arrival error for exit 0 (default 1 s)")
+    sp.add_argument("--restore", action="store_true",
+                    help="once a vehicle has passed its target, command its planned airspeed again")
+    sp.add_argument("--timeout", type=float, metavar="S",
+                    help="give up after this long (default: twice the mission time + 600 s)")
+    sp.add_argument("--time-factor", type=float, default=1.0, metavar="K",
+                    help="the vehicles' clock runs K times the host clock (simulators faster than real time; "
+                         "1 for aircraft and SITL at speed-up 1)")

@@ -1,0 +1,110 @@
+"""`gcs-planner plan`: plan the mission and write the plan directory."""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from pathlib import Path
+
+from ..errors import UsageError
+from ..outcome import CommandResult
+from .common import Output, add_l1_options, add_wind_option, load_scenario_of, wind_arg
+
+
+def _print_plan_table(out: Output, plan, summary: dict) -> None:
+    out.text(f"{plan.scenario.mission.name}: {plan.arrival} arrival, mission time {plan.mission_time_s:.2f} s, "
+             f"min separation {plan.min_separation_m:.0f} m (safety {plan.scenario.mission.safety_distance_m:.0f} m), "
+             f"{len(plan.attempts)} attempt(s), {summary['timings_s']['total']:.2f} s")
+    out.text(f"{'vehicle':<10} {'target':<10} {'length m':>10} {'dev m':>8} {'speed m/s':>10} {'cmd EAS':>8} "
+             f"{'arrival s':>10}")
+    for vid, v in summary["vehicles"].items():
+        mark = " *" if v["critical"] else ""
+        out.text(f"{vid:<10} {v['target']:<10} {v['length_m']:>10.1f} {v['deviation_m']:>8.2f} {v['speed_mps']:>10.3f} "
+                 f"{v['commanded_speed_mps']:>8.3f} {v['arrival_time_s']:>10.2f}{mark}")
+    out.text("(* critical path; dev = length deviation before speed adaptation)")
+
+
+def cmd_plan(args, out: Output) -> CommandResult:
+    t0 = time.perf_counter()
+    sc, wind = _plan_scenario(args)
+    from ..painter import Painter
+
+    # the pictures' process is forked before the planning, so that it prepares the map while the
+    # mission is planned
+    with Painter(sc) if not (args.no_plots or args.network_in_map) else contextlib.nullcontext() as painter:
+        return _plan_and_write(args, out, painter, t0, sc, wind)
+
+
+def _plan_scenario(args):
+    """The scenario as planned (with the command line's overrides) and the --wind given, if any."""
+    from ..scenario import with_overrides
+
+    margin = args.tracking_margin
+    if margin is not None and not (0 <= margin <= 1000):
+        raise UsageError(f"--tracking-margin {margin:g}: must be in [0, 1000] m")
+    sc = load_scenario_of(args)
+    if margin is None and args.timing_model == "arduplane" and sc.mission.tracking_margin_m == 0:
+        from ..sim.timing import ARDUPLANE_TRACKING_MARGIN_M
+
+        margin = ARDUPLANE_TRACKING_MARGIN_M
+    wind = wind_arg(args.wind)
+    return with_overrides(sc, lines=args.lines, seed=args.seed, tracking_margin_m=margin, wind=wind), wind
+
+
+def _plan_and_write(args, out: Output, painter, t0: float, sc, wind) -> CommandResult:
+    from ..coordinate import plan_mission
+    from ..export import ExportOptions, export_plan
+
+    if not sc.mission.wind.calm:
+        out.progress(f"planning in the {sc.mission.wind.describe()}")
+    plan = plan_mission(sc, fallback=not args.no_fallback, progress=out.progress)
+    out.progress("planned; writing files")
+    options = ExportOptions(firmware=args.firmware, speed_as_true=args.speed_as_true, xtrack_tol_m=args.xtrack_tol,
+                            exit_m=args.exit_distance, l1_period_s=args.l1_period, l1_damping=args.l1_damping,
+                            kml=args.kml, plots=not args.no_plots, network_in_map=args.network_in_map,
+                            scenario_file=Path(args.scenario), fence_file=Path(args.fence) if args.fence else None,
+                            timing_model=args.timing_model, wp_radius_m=args.wp_radius,
+                            wind_override=wind is not None)
+    summary = export_plan(plan, args.out, options, painter=painter)
+    for w in summary.get("warnings", []):
+        out.warn(w)
+    summary["timings_s"]["command"] = round(time.perf_counter() - t0, 4)
+    out.emit_json(summary)
+    _print_plan_table(out, plan, summary)
+    out.text(f"wrote {args.out}/")
+    return CommandResult()
+
+
+def register(add) -> None:
+    sp = add("plan", "plan the mission and write per-vehicle .plan/.waypoints, summary.json, paths.geojson, "
+                     "map.png, timeline.png into DIR", cmd_plan)
+    sp.add_argument("scenario")
+    sp.add_argument("--out", required=True, metavar="DIR", help="output directory (created; files replaced "
+                                                                "only when everything succeeded)")
+    sp.add_argument("--lines", type=int, help="random lines (default: the scenario's network.lines)")
+    sp.add_argument("--seed", type=int, help="random seed (default: the scenario's network.seed)")
+    sp.add_argument("--firmware", choices=["ardupilot", "px4"], default="ardupilot",
+                    help="firmwareType written into .plan files (default ardupilot)")
+    sp.add_argument("--speed-as-true", action="store_true",
+                    help="write DO_CHANGE_SPEED as the planned true airspeed instead of the equivalent airspeed")
+    sp.add_argument("--xtrack-tol", type=float, default=2.0, metavar="M",
+                    help="max distance of the waypoint polyline from the planned curves (default 2 m)")
+    sp.add_argument("--exit-distance", type=float, default=1000.0, metavar="M",
+                    help="exit waypoint distance past the target along the approach heading (default 1000 m)")
+    add_l1_options(sp)
+    sp.add_argument("--timing-model", choices=["geometric", "arduplane"], default="geometric",
+                    help="how flight time is predicted when setting each vehicle's speed: geometric (polyline "
+                         "length / airspeed, the default) or arduplane (fly the items in the fixed-wing model "
+                         "calibrated against ArduPlane SITL, which flies turns wide and slower, and scale each "
+                         "speed until it arrives on time; also a 10 m tracking margin)")
+    sp.add_argument("--wp-radius", type=float, default=90.0, metavar="M",
+                    help="the autopilot's WP_RADIUS for --timing-model arduplane (default 90, ArduPlane's)")
+    add_wind_option(sp, "plan for")
+    sp.add_argument("--tracking-margin", type=float, metavar="M",
+                    help="plan paths safety_distance + 2 M apart (default: the scenario's "
+                         "mission.tracking_margin_m)")
+    sp.add_argument("--fence", metavar="FILE.plan", help="add a QGC plan's geofence exclusions as obstacles/threats")
+    sp.add_argument("--no-plots", action="store_true", help="do not write map.png, timeline.png and mission.html")
+    sp.add_argument("--network-in-map", action="store_true", help="draw the straight network edges faintly")
+    sp.add_argument("--kml", action="store_true", help="also write fleet.kml (KML 2.2)")
+    sp.add_argument("--no-fallback", action="store_true", help="try only the first network and assignment")

@@ -1,0 +1,80 @@
+"""`gcs-planner upload`: upload a fleet's missions concurrently, each read back and compared."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..errors import UsageError
+from ..outcome import CommandResult, Crash, Outcome
+from .links import (
+    TransferProgress,
+    add_transport_options,
+    fleet_jobs,
+    links_of,
+    sysids_of,
+)
+
+
+def cmd_upload(args, out) -> CommandResult:
+    from ..mavlink.link import fleet_upload, read_signing_key
+    from ..mavlink.protocol import ProtocolConfig
+
+    d = Path(args.dir)
+    links = links_of(args)
+    if not links:
+        raise UsageError("give at least one --link VEHICLE=URL")
+    jobs = fleet_jobs(d, links, out, args.allow_changed)
+    key = read_signing_key(args.signing_key) if args.signing_key else None
+    if args.backend == "mavsdk":
+        if key is not None:
+            raise UsageError("--signing-key is supported by the pymavlink backend only")
+        import threading
+
+        from ..mavlink.mavsdk_backend import upload_mavsdk
+
+        results: dict = {}
+        def run(j):
+            try:
+                results[j[0]] = upload_mavsdk(j[0], j[1], j[2], args.heartbeat_timeout, j[3])
+            except Exception as e:  # noqa: BLE001 - a crashed worker is a failed vehicle, never a silent success
+                from ..mavlink.link import VehicleResult
+
+                crash = Crash.of(f"upload {j[0]}", e)
+                results[j[0]] = VehicleResult(j[0], j[1], error=f"internal error: {crash.summary}", crash=crash)
+
+        ths = [threading.Thread(target=run, args=(j,)) for j in jobs]
+        for t in ths:
+            t.start()
+        for t in ths:
+            t.join()
+        res = [results[j[0]] for j in jobs]
+    else:
+        cfg = ProtocolConfig(ack_timeout_s=args.ack_timeout, item_timeout_s=args.item_timeout, retries=args.retries)
+        res = fleet_upload(jobs, cfg, sysids_of(args), key, args.heartbeat_timeout, args.attempts,
+                           progress=TransferProgress(out), ready_s=args.ready_timeout)
+    doc = {"backend": args.backend, "vehicles": [r.as_dict() for r in res], "ok": all(r.ok for r in res)}
+    out.emit_json(doc)
+    out.text(f"{'vehicle':<10} {'sysid':>5} {'items':>5} {'upload s':>9} {'read-back s':>11} {'retries':>7}  result")
+    for r in res:
+        out.text(f"{r.vehicle_id:<10} {r.sysid if r.sysid is not None else '-':>5} {r.items:>5} {r.upload_s:>9.2f} "
+                 f"{r.readback_s:>11.2f} {r.retries:>7}  {'verified' if r.ok else 'FAILED at ' + r.stage}")
+    for r in res:
+        if not r.ok:
+            print(f"FAIL {r.vehicle_id} ({r.url}): {r.error}", file=sys.stderr)
+    return CommandResult.of(doc["ok"], Outcome.LINK, [r.crash for r in res])
+
+
+def register(add) -> None:
+    sp = add("upload", "upload every vehicle's mission in DIR over its MAVLink link concurrently, read each back "
+                       "and compare item for item; exit 0 only if all are verified, else 4", cmd_upload)
+    sp.add_argument("dir", metavar="DIR")
+    add_transport_options(sp, fleet=True)
+    sp.add_argument("--backend", choices=["pymavlink", "mavsdk"], default="pymavlink",
+                    help="mission protocol implementation (default: the project's pymavlink client)")
+    sp.add_argument("--attempts", type=int, default=3,
+                    help="whole-transfer attempts per vehicle when a transfer breaks off or reads back wrong; a "
+                         "refusal with a result code is not retried (default 3)")
+    sp.add_argument("--allow-changed", action="store_true",
+                    help="upload mission files edited since `plan` wrote them (manifest.json's SHA-256 differs); "
+                         "without it such files are refused, since nothing verified them")

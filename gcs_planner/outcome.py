@@ -1,0 +1,70 @@
+"""How a command ended, and the one table from that to the process's exit code.
+
+Every command returns a :class:`CommandResult`; every error raised on purpose carries an
+:class:`Outcome` on its class (errors.py). :func:`exit_code` turns either into the exit code, so the
+codes live in :data:`EXIT_CODES` and nowhere else. A worker thread that crashed is recorded as a
+:class:`Crash` with its traceback; a result with a crash is an internal error (exit 1), whatever
+else it says.
+"""
+
+from __future__ import annotations
+
+import traceback
+from dataclasses import dataclass
+from enum import StrEnum
+
+
+class Outcome(StrEnum):
+    OK = "ok"
+    INTERNAL = "internal error"
+    INVALID_INPUT = "invalid input"
+    INFEASIBLE = "infeasible, or a check failed"
+    LINK = "link or transport failure"
+    INTERRUPTED = "interrupted"
+
+
+EXIT_CODES = {
+    Outcome.OK: 0,
+    Outcome.INTERNAL: 1,
+    Outcome.INVALID_INPUT: 2,
+    Outcome.INFEASIBLE: 3,
+    Outcome.LINK: 4,
+    Outcome.INTERRUPTED: 130,
+}
+
+
+@dataclass(frozen=True, slots=True)
+class Crash:
+    """An exception that escaped a worker (a vehicle's upload, start or follower): a bug, kept whole."""
+
+    where: str
+    summary: str
+    traceback: str
+
+    @classmethod
+    def of(cls, where: str, exc: BaseException) -> Crash:
+        return cls(where, f"{type(exc).__name__}: {exc}",
+                   "".join(traceback.format_exception(type(exc), exc, exc.__traceback__)))
+
+
+@dataclass(frozen=True, slots=True)
+class CommandResult:
+    """What a command ended with: its outcome and any crashed workers (which make it an internal error)."""
+
+    outcome: Outcome = Outcome.OK
+    crashes: tuple[Crash, ...] = ()
+
+    @classmethod
+    def of(cls, ok: bool, failure: Outcome, crashes=()) -> CommandResult:
+        """OK when ``ok``, else ``failure``; crashes given are kept (and decide the exit code)."""
+        return cls(Outcome.OK if ok else failure, tuple(c for c in crashes if c is not None))
+
+
+def exit_code(what: CommandResult | BaseException) -> int:
+    """The process exit code of a command's result or of the exception that ended it."""
+    if isinstance(what, CommandResult):
+        return EXIT_CODES[Outcome.INTERNAL if what.crashes else what.outcome]
+    if isinstance(what, KeyboardInterrupt):
+        return EXIT_CODES[Outcome.INTERRUPTED]
+    outcome = getattr(type(what), "outcome", None)  # errors.py's classes name theirs; anything else is a bug
+    return EXIT_CODES[outcome if isinstance(outcome, Outcome) else Outcome.INTERNAL]
