@@ -2,7 +2,7 @@
 """Wall time of the whole CLI on a bundled mission, as a user runs it, beside the import floor.
 
     python3 bench/bench_cli.py [--mission fig6] [--repeat 7] [--write]
-    python3 bench/bench_cli.py --mission bench/fleet12.geojson --repeat 5 --write   (issue 17's fleets)
+    python3 bench/bench_cli.py --mission bench/fleet12.geojson --repeat 5 --write   (the large fleets)
 
 Each row is the median (and min / max) of ``--repeat`` fresh processes, measured from outside:
 

@@ -34,6 +34,15 @@ def free_udp_port() -> int:
         return s.getsockname()[1]
 
 
+def _row(run: int, rc: int, took: float, equal: bool, doc: dict) -> dict:
+    """One fleet upload's figures from its exit code, wall time, clean read-back and `upload --json`."""
+    vs = doc["vehicles"]
+    return {"run": run + 1, "rc": rc, "s": took, "equal": equal, "retries": sum(v["retries"] for v in vs),
+            "upload_s": max(v["upload_s"] for v in vs), "readback_s": max(v["readback_s"] for v in vs),
+            "attempts": max(v.get("transfer_attempts", 0) for v in vs),
+            "errors": [v["error"] for v in vs if v["error"]]}
+
+
 def main() -> int:
     from gcs_planner.cli import main as cli
     from gcs_planner.mavlink.encode import ARDUPILOT, compare_readback
@@ -85,12 +94,7 @@ def main() -> int:
                     clean = []
                     for vid, p in zip(vids, fleet.planes):
                         clean.append(compare_readback(plans[vid], p.mission(), ARDUPILOT) == [])
-                    rows.append({"run": run + 1, "rc": rc, "s": took, "equal": all(clean),
-                                 "retries": sum(v["retries"] for v in doc["vehicles"]),
-                                 "upload_s": max(v["upload_s"] for v in doc["vehicles"]),
-                                 "readback_s": max(v["readback_s"] for v in doc["vehicles"]),
-                                 "attempts": max(v.get("transfer_attempts", 0) for v in doc["vehicles"]),
-                                 "errors": [v["error"] for v in doc["vehicles"] if v["error"]]})
+                    rows.append(_row(run, rc, took, all(clean), doc))
                     r = rows[-1]
                     say(f"run {r['run']:2d}: exit {rc}, {took:5.1f} s, read back equal through a clean link: "
                           f"{r['equal']}, slowest upload {r['upload_s']:.1f} s + read-back {r['readback_s']:.1f} s, "
@@ -114,16 +118,21 @@ def main() -> int:
             rc = cli(["upload", str(d), f"--link=p2=udpout:127.0.0.1:{port}"])
         say(f"dead link: exit {rc} after {time.monotonic() - t0:.1f} s")
     if a.write:
-        from sections import replace_section
-
-        head = (f"## Uploads through a lossy link to ArduPlane SITL (`bench/bench_lossy_link.py`)\n\n"
-                f"Default options{(' + ' + a.extra) if a.extra else ''}; three ArduPlane SITL instances behind "
-                f"MAVLink-frame fault proxies ({a.drop:.0%} of frames dropped each way, 5 % duplicated, 10 % "
-                "delayed 5–80 ms); after every fleet upload each vehicle is read back through a clean link.\n\n")
-        if a.section != "lossy-link":
-            head = head.replace("## Uploads", "### For comparison: uploads", 1)
-        replace_section(ROOT / "docs" / "results.md", a.section, head + "```\n" + "\n".join(lines) + "\n```\n")
+        _write(a, lines)
     return 0 if ok == len(rows) else 1
+
+
+def _write(a, lines: list[str]) -> None:
+    """docs/results.md's section: what was run, then the printed lines."""
+    from sections import replace_section
+
+    head = (f"## Uploads through a lossy link to ArduPlane SITL (`bench/bench_lossy_link.py`)\n\n"
+            f"Default options{(' + ' + a.extra) if a.extra else ''}; three ArduPlane SITL instances behind "
+            f"MAVLink-frame fault proxies ({a.drop:.0%} of frames dropped each way, 5 % duplicated, 10 % "
+            "delayed 5–80 ms); after every fleet upload each vehicle is read back through a clean link.\n\n")
+    if a.section != "lossy-link":
+        head = head.replace("## Uploads", "### For comparison: uploads", 1)
+    replace_section(ROOT / "docs" / "results.md", a.section, head + "```\n" + "\n".join(lines) + "\n```\n")
 
 
 if __name__ == "__main__":

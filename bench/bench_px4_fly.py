@@ -28,13 +28,37 @@ sys.path.insert(0, str(ROOT))
 SCENARIOS = ["uav25", "sitl3seq"]
 
 
+def _report_text(a, rows: list[str], notes: list[str]) -> str:
+    """docs/results.md's section: the title, what was flown, the table and the notes."""
+    from sitl_tests.px4_flight import FLY_SPEED_SCALE, FLY_STAGGER_S
+
+    title = "## `fly` against PX4 SITL (`bench/bench_px4_fly.py`)" if a.section == "px4-fly" else \
+        f"### The same at {a.speedup:g}× (`bench/bench_px4_fly.py --speedup {a.speedup:g}`)"
+    out = [title, "",
+           f"Three SIH airplanes (settings as in \"Flown in PX4 SITL\"), {a.speedup:g}× speed-up. Disturbances the "
+           "plan does not know: releases staggered by "
+           f"{', '.join(f'{x:+g}' for x in FLY_STAGGER_S)} s (vehicles in order; the harness paces each run-in, "
+           "from a common waypoint 1.5 km ahead of the common take-off point, to that) and the speed commanded at the "
+           f"release scaled by {', '.join(f'{x:g}' for x in FLY_SPEED_SCALE)}. *Release* is each vehicle's "
+           "release crossing after the first one's (the mission "
+           "clock's start), *error* its arrival against the plan on that clock: measured by the harness on each "
+           "instance's onboard link, and by `fly` itself (fly.json) on the ground-station link. Each SIH instance "
+           "keeps its own lockstep clock, running at the rate shown (host seconds → vehicle seconds); with `fly`, "
+           "both read the vehicles' clocks at `fly`'s zero (fly.json `clock.zero_unix_s`), each on its own link, "
+           "so the two columns differ by what that reading can resolve when a millisecond of host latency is "
+           "several of vehicle time (without `fly`, the harness reads them at its own instant). The harness's "
+           "closest approach counts from the first release; `fly`'s own counts from when it started following, "
+           "so it includes the harness's shared take-off point and common first waypoint.", "",
+           "| scenario | run | vehicle | release s | required s | error s (harness) | error s (fly.json) | "
+           "commands | clock rate |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |", *rows, "", *notes]
+    return "\n".join(out)
+
+
 def main() -> int:
     from sections import replace_section
 
     from sitl_tests.px4 import px4_binary
     from sitl_tests.px4_flight import (
-        FLY_SPEED_SCALE,
-        FLY_STAGGER_S,
         PACED_LEAD_IN_M,
         fly_with_controller,
         plan_near_px4_home,
@@ -85,26 +109,7 @@ def main() -> int:
                              f"approach at equal fleet times {sep} m (safety {res['fleet']['safety_distance_m']:g} m)"
                              f"{extra}; wall {res['wall_s']:.0f} s.")
                 print("\n".join(rows[-3:] + notes[-1:]), flush=True)
-    title = "## `fly` against PX4 SITL (`bench/bench_px4_fly.py`)" if a.section == "px4-fly" else \
-        f"### The same at {a.speedup:g}× (`bench/bench_px4_fly.py --speedup {a.speedup:g}`)"
-    out = [title, "",
-           f"Three SIH airplanes (settings as in \"Flown in PX4 SITL\"), {a.speedup:g}× speed-up. Disturbances the "
-           "plan does not know: releases staggered by "
-           f"{', '.join(f'{x:+g}' for x in FLY_STAGGER_S)} s (vehicles in order; the harness paces each run-in, "
-           "from a common waypoint 1.5 km ahead of the common take-off point, to that) and the speed commanded at the "
-           f"release scaled by {', '.join(f'{x:g}' for x in FLY_SPEED_SCALE)}. *Release* is each vehicle's "
-           "release crossing after the first one's (the mission "
-           "clock's start), *error* its arrival against the plan on that clock: measured by the harness on each "
-           "instance's onboard link, and by `fly` itself (fly.json) on the ground-station link. Each SIH instance "
-           "keeps its own lockstep clock, running at the rate shown (host seconds → vehicle seconds); with `fly`, "
-           "both read the vehicles' clocks at `fly`'s zero (fly.json `clock.zero_unix_s`), each on its own link, "
-           "so the two columns differ by what that reading can resolve when a millisecond of host latency is "
-           "several of vehicle time (without `fly`, the harness reads them at its own instant). The harness's "
-           "closest approach counts from the first release; `fly`'s own counts from when it started following, "
-           "so it includes the harness's shared take-off point and common first waypoint.", "",
-           "| scenario | run | vehicle | release s | required s | error s (harness) | error s (fly.json) | "
-           "commands | clock rate |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |", *rows, "", *notes]
-    text = "\n".join(out)
+    text = _report_text(a, rows, notes)
     print(text)
     if a.write:
         replace_section(ROOT / "docs" / "results.md", a.section, text)

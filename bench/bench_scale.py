@@ -17,8 +17,8 @@ coordinate over bare trees), peak RSS.
 
     python3 bench/bench_scale.py --goals [--repeat 3] [--write]
 
-Issue 17's two fleet goals only: 12 and 24 aircraft x 1000 lines over 80 x 16 km, and 12 over 80 x 24
-km (1.73 M vertices: the network size issue 17's 12-aircraft goal names), ``--repeat`` fresh processes each,
+The large-fleet goals only: 12 and 24 aircraft x 1000 lines over 80 x 16 km, and 12 over 80 x 24
+km (1.73 M vertices: the network size the 12-aircraft goal names), ``--repeat`` fresh processes each,
 interleaved with the same plans made without the compiled search (GCS_PLANNER_SSSP=scipy, the
 baseline in the same run); median / min / max plan seconds, peak RSS and the memory all processes held
 together (docs section "goals").
@@ -77,7 +77,7 @@ def goals(repeat: int, write: bool) -> int:
     import statistics
 
     got: dict[tuple[int, int, str], list[dict]] = {}
-    # issue 17's 12-aircraft goal is for a network of about 1.7 M vertices: 80 x 24 km gives 1.73 M
+    # the 12-aircraft goal is for a network of about 1.7 M vertices: 80 x 24 km gives 1.73 M
     layouts = ((12, 16), (12, 24), (24, 16))
     for k in range(repeat):  # interleaved, so that load changes touch both alike
         for n, height in layouts:
@@ -92,7 +92,7 @@ def goals(repeat: int, write: bool) -> int:
                 got.setdefault((n, height, mode), []).append(r)
                 print(n, height, mode, k, r["total_s"], file=sys.stderr, flush=True)
     limit = {12: (5.0, 2048), 24: (6.0, 3072)}
-    lines_out = ["## Issue 17's fleet goals (`python3 bench/bench_scale.py --goals`)", "",
+    lines_out = ["## Large-fleet goals (`python3 bench/bench_scale.py --goals`)", "",
                  f"{repeat} fresh processes per row, interleaved, on this machine (2 cores); planning only. "
                  "*scipy* is the same planner with `GCS_PLANNER_SSSP=scipy` (scipy's Dijkstra and numpy passes, "
                  "as before sssp.py), in the same run. *peak RSS*: the planning process's peak plus its "
@@ -184,7 +184,7 @@ def fallback() -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--write", action="store_true")
-    ap.add_argument("--goals", action="store_true", help="only issue 17's 12- and 24-aircraft goals, with baseline")
+    ap.add_argument("--goals", action="store_true", help="only the 12- and 24-aircraft goals, with baseline")
     ap.add_argument("--repeat", type=int, default=3, help="--goals: processes per row")
     ap.add_argument("--child", nargs="+", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--fallback-child", action="store_true", help=argparse.SUPPRESS)

@@ -2,7 +2,7 @@
 80 km x 16 km area (or taller: ``height_km``), N/2 targets inside its eastern half with two approach
 headings each from different sides, a few obstacles and threats between. ``python3 bench/scenarios.py``
 writes bench/fleet12.geojson, bench/fleet24.geojson and bench/fleet12-24km.geojson (12 aircraft over
-80 km x 24 km: 1.73 M vertices at 1000 lines, the size of issue 17's 12-aircraft network)."""
+80 km x 24 km: 1.73 M vertices at 1000 lines, the network size of the 12-aircraft goal)."""
 
 from __future__ import annotations
 

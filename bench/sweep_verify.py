@@ -43,6 +43,28 @@ def _speed_docs() -> dict[str, dict]:
     return out
 
 
+def _report(a, rows: list, failures: list[str], seconds: float) -> str:
+    """The table of every mission's counts, and each mission's first failure."""
+    ext = " | external verifier" if a.external_verifier else ""
+    lines = [f"Every plan `plan` wrote at seeds {a.seeds}, checked by `gcs-planner verify`"
+             + (" and by an external verifier" if ext else "") + f" ({seconds:.0f} s; "
+             "`python3 bench/sweep_verify.py`; small@V: the test layout at V m/s, turn radius 10 V; (TAS): the "
+             "scenario sets its own air temperature, which the external verifier does not read, so it checks the "
+             "same plan written with `--speed-as-true`).", "",
+             f"| mission | planned | refused (exit 3) | gcs-planner verify{ext} |",
+             "| --- | --- | --- | --- |" + (" --- |" if ext else "")]
+    for name, c in rows:
+        lines.append(f"| {name} | {c['planned']} | {c['refused']} | {c['ours']}/{c['planned']}"
+                     + (f" | {c['external']}/{c['planned']}" + (" (TAS)" if c.get("as_tas") else "")
+                        if ext else "") + " |")
+    firsts = {}
+    for f in failures:
+        firsts.setdefault(f.split(" seed ")[0], f)
+    if firsts:
+        lines += ["", "First failure of each mission:", ""] + [f"- {f}" for f in firsts.values()]
+    return "\n".join(lines)
+
+
 def main() -> int:
     from gcs_planner.cli import main as cli
 
@@ -99,24 +121,7 @@ def main() -> int:
                         failures.append(f"{name} seed {seed}: external verifier exit {r.returncode}: {head}")
             rows.append((name, counts))
             print(f"{name}: {counts}", file=sys.stderr, flush=True)
-    ext = " | external verifier" if a.external_verifier else ""
-    lines = [f"Every plan `plan` wrote at seeds {a.seeds}, checked by `gcs-planner verify`"
-             + (" and by an external verifier" if ext else "") + f" ({time.perf_counter() - t0:.0f} s; "
-             "`python3 bench/sweep_verify.py`; small@V: the test layout at V m/s, turn radius 10 V; (TAS): the "
-             "scenario sets its own air temperature, which the external verifier does not read, so it checks the "
-             "same plan written with `--speed-as-true`).", "",
-             f"| mission | planned | refused (exit 3) | gcs-planner verify{ext} |",
-             "| --- | --- | --- | --- |" + (" --- |" if ext else "")]
-    for name, c in rows:
-        lines.append(f"| {name} | {c['planned']} | {c['refused']} | {c['ours']}/{c['planned']}"
-                     + (f" | {c['external']}/{c['planned']}" + (" (TAS)" if c.get("as_tas") else "")
-                        if ext else "") + " |")
-    firsts = {}
-    for f in failures:
-        firsts.setdefault(f.split(" seed ")[0], f)
-    if firsts:
-        lines += ["", "First failure of each mission:", ""] + [f"- {f}" for f in firsts.values()]
-    text = "\n".join(lines)
+    text = _report(a, rows, failures, time.perf_counter() - t0)
     print("\n" + text)
     for f in failures:
         print("FAIL " + f)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import threading
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -254,6 +254,108 @@ def _px4_log_tail(v, lines: int = 12) -> str:
     return " | ".join(v.output().strip().splitlines()[-lines:])
 
 
+def _px4_jobs(d: Path, sc, leads: dict, lead_m: float, lead_in_m: float, starts: dict,
+              speed_scale: dict[str, float] | None) -> tuple[list, dict]:
+    """Every vehicle's flown mission (px4_flown_mission, its plan's speeds scaled by ``speed_scale``) and its
+    route: (lon, lat) of its take-off waypoint and run-in waypoints (common, entry, far, near)."""
+    jobs, routes = [], {}
+    for v in sc.vehicles:
+        _, items, _ = read_plan(d / f"{v.id}.plan")
+        mission = px4_flown_mission(items, (v.lon_deg, v.lat_deg), v.heading_deg, v.altitude_m,
+                                    leads.get(v.id, lead_m), lead_in_m, starts[v.id])
+        routes[v.id] = [(it.y, it.x) for it in (mission[0], *mission[2:6])]
+        scale = (speed_scale or {}).get(v.id, 1.0)
+        if scale != 1.0:  # the plan's own speed commands, not the run-in's
+            k = len(mission) - len(items)
+            mission[k:] = [replace(it, param2=it.param2 * scale) if it.command == 178 else it for it in mission[k:]]
+        jobs.append((v.id, mission))
+    return jobs, routes
+
+
+def _upload_fleet(fleet, vids: list[str], todo: list, log) -> list:
+    """Upload and read back every vehicle's mission; the failed ones once more; raises if any still fails."""
+    up = fleet_upload(todo, ProtocolConfig(), {}, None, heartbeat_s=10)
+    bad = [r for r in up if not r.ok]
+    if bad:
+        # seen once in a CI rehearsal on a starved host (PX4 at 5x): MAV_MISSION_ERROR after 22 retries; the
+        # flight is what this harness measures (the upload has tests of its own), so once more, said aloud
+        log(f"upload failed for {[r.vehicle_id for r in bad]} ({bad[0].error}); once more")
+        again = {r.vehicle_id: r for r in fleet_upload([t for t in todo if t[0] in {r.vehicle_id for r in bad}],
+                                                    ProtocolConfig(), {}, None, heartbeat_s=10)}
+        up = [again.get(r.vehicle_id, r) for r in up]
+        bad = [r for r in up if not r.ok]
+    if bad:
+        said = {r.vehicle_id: _px4_log_tail(fleet.vehicles[vids.index(r.vehicle_id)]) for r in bad}
+        raise RuntimeError(f"upload failed: {[r.as_dict() for r in bad]}; PX4 said: {said}")
+    return up
+
+
+@dataclass
+class _Recorder:
+    """Each vehicle's onboard link, recorded until ``stop``: positions on the vehicle clock, VFR_HUD,
+    DO_CHANGE_SPEED ACKs and MISSION_CURRENT, into the dicts given (vehicle -> list / value)."""
+
+    stop: threading.Event
+    onboard: dict
+    samples: dict
+    hud: dict
+    rx: dict
+    acks: dict
+    current: dict
+
+    def run(self, vid, v) -> None:
+        link = Link(v.onboard_url(free_udp_port()), source_system=254)
+        self.onboard[vid] = link
+        try:
+            link.heartbeat(10, v.sysid)
+            for mid in SITL_ONBOARD_STREAMS.values():
+                link.send(_msg_interval(v.sysid, mid, 0.0))  # what the recorder does not read, off
+                time.sleep(0.01)
+            link.send(_msg_interval(v.sysid, GLOBAL_POSITION_INT_ID, 10.0))  # on the vehicle clock
+            link.send(_msg_interval(v.sysid, VFR_HUD_ID, 5.0))
+            link.send(_msg_interval(v.sysid, MISSION_CURRENT_ID, 5.0))
+            while not self.stop.is_set():
+                m = link.conn.recv_match(type=["GLOBAL_POSITION_INT", "VFR_HUD", "COMMAND_ACK", "MISSION_CURRENT"],
+                                         blocking=True, timeout=0.2)
+                if m is not None and m.get_srcSystem() == v.sysid:
+                    self._take(vid, m)
+        finally:
+            link.close()
+
+    def _take(self, vid, m) -> None:
+        if m.get_type() == "MISSION_CURRENT":
+            self.current[vid] = int(m.seq)
+        elif m.get_type() == "COMMAND_ACK":
+            if m.command == MAV_CMD_DO_CHANGE_SPEED:
+                self.acks[vid].append(int(m.result))
+        elif m.get_type() == "GLOBAL_POSITION_INT":
+            self.rx[vid].append((time.monotonic(), m.time_boot_ms / 1000.0))
+            self.samples[vid].append((m.time_boot_ms / 1000.0, m.lat / 1e7, m.lon / 1e7, m.relative_alt / 1e3))
+        elif self.samples[vid]:
+            self.hud[vid].append((self.samples[vid][-1][0], float(m.airspeed), float(m.groundspeed)))
+
+
+def _ground_links(fleet, vids: list[str], params) -> tuple[dict, dict, dict]:
+    """Every vehicle's ground-station URL, its parameters set (and confirmed), the path parameters read
+    from the first, and the streams the harness does not read switched off."""
+    gcs = {vid: v.url(free_udp_port()) for vid, v in zip(vids, fleet.vehicles)}
+    confirmed = {vid: set_params(gcs[vid], v.sysid, params or PX4_PARAMS) for vid, v in zip(vids, fleet.vehicles)}
+    path_params = get_params(gcs[vids[0]], fleet.vehicles[0].sysid, PATH_PARAMS)
+    for vid, v in zip(vids, fleet.vehicles):
+        quiet_streams(gcs[vid], v.sysid)
+    return gcs, confirmed, path_params
+
+
+def _start_pacer(sc, summary, routes, jobs, stagger_s, rec, epochs, fleet, vids):
+    """The run-in pacer of a staggered release (RunInPacer), started in its own thread until ``rec.stop``."""
+    speeds = {vid: next(it for it in m if it.command == MAV_CMD_DO_CHANGE_SPEED) for vid, m in jobs}
+    sysids = {vid: v.sysid for vid, v in zip(vids, fleet.vehicles)}
+    pacer = RunInPacer(sc, summary, routes, speeds, stagger_s, rec.samples, rec.current, epochs, rec.onboard, sysids)
+    pacing = threading.Thread(target=pacer.run, args=(rec.stop,), daemon=True)
+    pacing.start()
+    return pacer, pacing
+
+
 def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m: float = 1000.0,
                 params: dict[str, int | float] | None = None, first_instance: int = 0, timeout_s: float = 600.0,
                 log=print, stagger_s: dict[str, float] | None = None, speed_scale: dict[str, float] | None = None,
@@ -275,22 +377,11 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
     sc = load_scenario(d / "scenario.geojson")
     summary = json.loads((d / "summary.json").read_text())
     vids = [v.id for v in sc.vehicles]
-    jobs = []
     # with a stagger, routes of equal length from the common waypoint, paced to the stagger (RunInPacer)
     starts = ({v.id: own_start((v.lon_deg, v.lat_deg), v.heading_deg, lead_m) for v in sc.vehicles} if own_starts
               else {v.id: PX4_HOME[:2] for v in sc.vehicles})
     leads = equal_run_ins(sc, summary, lead_m, lead_in_m, starts) if stagger_s is not None else {}
-    routes = {}  # vehicle -> (lon, lat) of its take-off waypoint and run-in waypoints: common, entry, far, near
-    for v in sc.vehicles:
-        _, items, _ = read_plan(d / f"{v.id}.plan")
-        mission = px4_flown_mission(items, (v.lon_deg, v.lat_deg), v.heading_deg, v.altitude_m,
-                                    leads.get(v.id, lead_m), lead_in_m, starts[v.id])
-        routes[v.id] = [(it.y, it.x) for it in (mission[0], *mission[2:6])]
-        scale = (speed_scale or {}).get(v.id, 1.0)
-        if scale != 1.0:  # the plan's own speed commands, not the run-in's
-            k = len(mission) - len(items)
-            mission[k:] = [replace(it, param2=it.param2 * scale) if it.command == 178 else it for it in mission[k:]]
-        jobs.append((v.id, mission))
+    jobs, routes = _px4_jobs(d, sc, leads, lead_m, lead_in_m, starts, speed_scale)
     samples: dict[str, list] = {vid: [] for vid in vids}
     hud: dict[str, list] = {vid: [] for vid in vids}
     rx: dict[str, list] = {vid: [] for vid in vids}  # (host monotonic s, vehicle clock s) per position message
@@ -300,63 +391,19 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
     stop = threading.Event()
     homes = [(*starts[vid], PX4_HOME[2]) for vid in vids]
     with PX4Fleet(len(vids), first=first_instance, speedup=speedup, homes=homes if own_starts else None) as fleet:
-        gcs = {vid: v.url(free_udp_port()) for vid, v in zip(vids, fleet.vehicles)}
-        confirmed = {vid: set_params(gcs[vid], v.sysid, params or PX4_PARAMS) for vid, v in zip(vids, fleet.vehicles)}
-        path_params = get_params(gcs[vids[0]], fleet.vehicles[0].sysid, PATH_PARAMS)
-        for vid, v in zip(vids, fleet.vehicles):
-            quiet_streams(gcs[vid], v.sysid)
+        gcs, confirmed, path_params = _ground_links(fleet, vids, params)
         t0 = time.monotonic()
         todo = [(vid, gcs[vid], items, (home[1], home[0], home[2])) for (vid, items), home in zip(jobs, homes)]
-        up = fleet_upload(todo, ProtocolConfig(), {}, None, heartbeat_s=10)
-        bad = [r for r in up if not r.ok]
-        if bad:
-            # seen once in a CI rehearsal on a starved host (PX4 at 5x): MAV_MISSION_ERROR after 22 retries; the
-            # flight is what this harness measures (the upload has tests of its own), so once more, said aloud
-            log(f"upload failed for {[r.vehicle_id for r in bad]} ({bad[0].error}); once more")
-            again = {r.vehicle_id: r for r in fleet_upload([t for t in todo if t[0] in {r.vehicle_id for r in bad}],
-                                                        ProtocolConfig(), {}, None, heartbeat_s=10)}
-            up = [again.get(r.vehicle_id, r) for r in up]
-            bad = [r for r in up if not r.ok]
-        if bad:
-            said = {r.vehicle_id: _px4_log_tail(fleet.vehicles[vids.index(r.vehicle_id)]) for r in bad}
-            raise RuntimeError(f"upload failed: {[r.as_dict() for r in bad]}; PX4 said: {said}")
+        up = _upload_fleet(fleet, vids, todo, log)
         log(f"uploaded and read back {sum(r.items for r in up)} items in {time.monotonic() - t0:.1f} s")
-
-        def record(vid, v):
-            link = Link(v.onboard_url(free_udp_port()), source_system=254)
-            onboard[vid] = link
-            try:
-                link.heartbeat(10, v.sysid)
-                for mid in SITL_ONBOARD_STREAMS.values():
-                    link.send(_msg_interval(v.sysid, mid, 0.0))  # what the recorder does not read, off
-                    time.sleep(0.01)
-                link.send(_msg_interval(v.sysid, GLOBAL_POSITION_INT_ID, 10.0))  # on the vehicle clock
-                link.send(_msg_interval(v.sysid, VFR_HUD_ID, 5.0))
-                link.send(_msg_interval(v.sysid, MISSION_CURRENT_ID, 5.0))
-                while not stop.is_set():
-                    m = link.conn.recv_match(type=["GLOBAL_POSITION_INT", "VFR_HUD", "COMMAND_ACK", "MISSION_CURRENT"],
-                                             blocking=True, timeout=0.2)
-                    if m is None or m.get_srcSystem() != v.sysid:
-                        continue
-                    if m.get_type() == "MISSION_CURRENT":
-                        current[vid] = int(m.seq)
-                    elif m.get_type() == "COMMAND_ACK":
-                        if m.command == MAV_CMD_DO_CHANGE_SPEED:
-                            acks[vid].append(int(m.result))
-                    elif m.get_type() == "GLOBAL_POSITION_INT":
-                        rx[vid].append((time.monotonic(), m.time_boot_ms / 1000.0))
-                        samples[vid].append((m.time_boot_ms / 1000.0, m.lat / 1e7, m.lon / 1e7, m.relative_alt / 1e3))
-                    elif samples[vid]:
-                        hud[vid].append((samples[vid][-1][0], float(m.airspeed), float(m.groundspeed)))
-            finally:
-                link.close()
+        rec = _Recorder(stop, onboard, samples, hud, rx, acks, current)
 
         starts = start_all({vid: (gcs[vid], v.sysid) for vid, v in zip(vids, fleet.vehicles)})
         log(f"started: {starts}")
         # recording starts after the start: its parsing would delay the start links past their COMMAND_ACKs
         # (at 5x the ground-station link alone brings ~1,700 messages a second per vehicle); the release
         # points are minutes of flight away
-        recorders = [threading.Thread(target=record, args=a, daemon=True) for a in zip(vids, fleet.vehicles)]
+        recorders = [threading.Thread(target=rec.run, args=a, daemon=True) for a in zip(vids, fleet.vehicles)]
         for t in recorders:
             t.start()
         side, epochs, rates = None, None, None
@@ -365,15 +412,11 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
             log(f"vehicle clocks run {', '.join(f'{r:.3f}' for r in rates.values())} x host time")
             side = threading.Thread(target=during, args=(fleet, gcs, sum(rates.values()) / len(rates)), daemon=True)
             side.start()
-        pacing = None
+        pacing = pacer = None
         if stagger_s is not None:
             if epochs is None:
                 epochs, rates = _clock_epochs(rx)
-            speeds = {vid: next(it for it in m if it.command == MAV_CMD_DO_CHANGE_SPEED) for vid, m in jobs}
-            sysids = {vid: v.sysid for vid, v in zip(vids, fleet.vehicles)}
-            pacer = RunInPacer(sc, summary, routes, speeds, stagger_s, samples, current, epochs, onboard, sysids)
-            pacing = threading.Thread(target=pacer.run, args=(stop,), daemon=True)
-            pacing.start()
+            pacer, pacing = _start_pacer(sc, summary, routes, jobs, stagger_s, rec, epochs, fleet, vids)
         end = time.monotonic() + timeout_s
         wait_for_arrivals(sc, summary, samples, timeout_s)
         if side is not None:
