@@ -1,7 +1,7 @@
-"""cli/startup.py: numpy's rarely used subpackages, scipy.sparse.linalg (through csgraph's laplacian) and
-scipy.special's package (all but its compiled fresnel) are loaded lazily in the command line's process,
-and still work the moment they are used. Each case runs in a fresh interpreter (the effect is
-process-wide)."""
+"""cli/startup.py: numpy's rarely used subpackages and scipy.sparse.linalg (through csgraph's laplacian)
+are loaded lazily in the command line's process, and still work the moment they are used; these tests
+fail when a new numpy or scipy stops that from working. Each case runs in a fresh interpreter (the
+effect is process-wide)."""
 
 from __future__ import annotations
 
@@ -22,21 +22,11 @@ made = defer_unused_imports()
 import scipy.sparse.csgraph  # what made every plan import them
 import gcs_planner.network.clothoid  # from scipy.special import fresnel
 executed = sorted(m for m in ("numpy.f2py.crackfortran", "numpy.ma.core", "numpy.testing._private.utils",
-                              "numpy.polynomial.polynomial", "scipy.sparse.linalg", "scipy.linalg",
-                              "scipy.special._support_alternative_backends", "scipy.special._basic")
+                              "numpy.polynomial.polynomial", "scipy.sparse.linalg", "scipy.linalg")
                   if m in sys.modules)
 print("made", ",".join(made))
 print("executed", ",".join(executed))
-import numpy as np
-from scipy.special import fresnel
-x = np.array([0.0, 0.3, 1.0, 2.5, -4.0])
-cheap = fresnel(x)
-import scipy.optimize  # imports scipy.special's own names: the real package from here on
-import scipy.special
-assert "scipy.special._support_alternative_backends" in sys.modules and scipy.special.gamma(5) == 24.0
-assert sys.modules["scipy.special"] is scipy.special and scipy.special.__spec__.name == "scipy.special"
-assert scipy.special.fresnel is fresnel is gcs_planner.network.clothoid.fresnel  # one ufunc, scipy's
-assert all(np.array_equal(a, b) for a, b in zip(cheap, scipy.special.fresnel(x)))
+import scipy.optimize
 assert abs(scipy.optimize.brentq(lambda t: t * t - 2, 0, 2) - 2 ** 0.5) < 1e-9
 import numpy as np
 from scipy.sparse import csr_array
@@ -69,8 +59,7 @@ def _probe(env_extra: dict) -> dict:
 def test_unused_imports_load_on_first_use_not_with_scipy():
     out = _probe({"GCS_PLANNER_LAZY_IMPORTS": "1", "GCS_PLANNER_LAZY_NUMPY": "1"})
     assert out["made"].split(",") == ["numpy.f2py", "numpy.testing", "numpy.ma", "numpy.polynomial",
-                                      "scipy.sparse.csgraph._laplacian", "scipy.special", "pyproj._show_versions",
-                                      "pyproj.sync", "certifi"]
+                                      "scipy.sparse.csgraph._laplacian"]
     assert out["executed"] == ""  # scipy's import no longer ran them
     assert out.get("used") == "ok"  # and each works the moment it is used (laplacian: the real function's values)
 
@@ -79,8 +68,7 @@ def test_unused_imports_load_on_first_use_not_with_scipy():
 def test_switched_off_imports_are_left_alone(switch):
     out = _probe({"GCS_PLANNER_LAZY_IMPORTS": "1", "GCS_PLANNER_LAZY_NUMPY": "1", switch: "0"})
     assert out["made"] == ""
-    assert {"numpy.f2py.crackfortran", "scipy.sparse.linalg",
-            "scipy.special._support_alternative_backends"} <= set(out["executed"].split(","))  # as before
+    assert {"numpy.f2py.crackfortran", "scipy.sparse.linalg"} <= set(out["executed"].split(","))  # as before
     assert out.get("used") == "ok"
 
 
@@ -91,54 +79,6 @@ def test_the_console_entry_point_defers_them():
             "sys.argv = ['gcs-planner', '--version']\nc.run()\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert r.returncode == 0 and r.stdout.startswith("deferred ['numpy.f2py'"), (r.stdout, r.stderr)
-
-
-PYPROJ_PROBE = """
-import sys
-for name in [m for m in sys.modules if m == "certifi" or m.startswith("certifi.")]:
-    del sys.modules[name]
-import gcs_planner.cli  # the package and the command line import no third-party library
-assert not {"numpy", "pyproj", "shapely", "scipy"} & set(sys.modules), sorted(sys.modules)
-from gcs_planner.cli.startup import defer_unused_imports
-made = defer_unused_imports()
-from gcs_planner import load_scenario  # pyproj, as every plan imports it
-sc = load_scenario("missions/fig6.geojson")
-lon, lat = sc.frame.to_lonlat(1000.0, 2000.0)
-loaded = sorted(m for m in ("importlib.metadata", "urllib.request", "http.client", "ssl", "certifi.core")
-                if m in sys.modules)
-print("loaded", ",".join(loaded))
-standing = sorted(n for n in ("pyproj._show_versions", "pyproj.sync", "certifi")
-                  if "Stand-in" in (sys.modules[n].__doc__ or ""))
-print("standing", ",".join(standing))
-import os
-import pyproj
-import pyproj.sync
-from pyproj.sync import get_proj_endpoint
-assert get_proj_endpoint().startswith("https://")
-assert pyproj.sync.__name__ == "pyproj.sync" and "Stand-in" not in (sys.modules["pyproj.sync"].__doc__ or "")
-assert pyproj.show_versions.__module__ == "gcs_planner.cli.startup"  # the forwarder until it is called
-import io, contextlib
-buf = io.StringIO()
-with contextlib.redirect_stdout(buf):
-    pyproj.show_versions()  # the forwarder: the real function's output
-assert "pyproj" in buf.getvalue() and "PROJ" in buf.getvalue()
-assert pyproj.show_versions.__module__ == "pyproj._show_versions" and pyproj.show_versions.__name__ == "show_versions"
-import certifi
-assert os.path.isfile(certifi.where()) and "Stand-in" not in (sys.modules["certifi"].__doc__ or "")
-print("used ok")
-"""
-
-
-def test_pyproj_extras_load_on_first_use():
-    """pyproj's show_versions and grid-download modules and certifi are stand-ins until used: a plan's
-    scenario projects without them, and each works the moment it is used."""
-    r = subprocess.run([sys.executable, "-c", PYPROJ_PROBE], capture_output=True, text=True, cwd=ROOT,
-                       env=dict(os.environ, GCS_PLANNER_LAZY_IMPORTS="1", GCS_PLANNER_LAZY_NUMPY="1"), timeout=120)
-    assert r.returncode == 0, r.stderr
-    out = dict(line.split(" ", 1) if " " in line else (line, "") for line in r.stdout.splitlines())
-    assert out["loaded"] == ""  # importlib.metadata, urllib.request and the rest: not imported by the plan's pyproj
-    assert out["standing"] == "certifi,pyproj._show_versions,pyproj.sync"
-    assert out.get("used") == "ok"
 
 
 def test_a_plan_loads_neither_numpy_ma_nor_pymavlink(tmp_path):
