@@ -64,7 +64,9 @@ class ArduPlane:
     """One ArduPlane SITL process (instance ``instance``) in its own working directory."""
 
     def __init__(self, instance: int, home: tuple[float, float, float, float], sysid: int = 1,
-                 speedup: float = 1.0, params: dict[str, float] | None = None) -> None:
+                 speedup: float = 1.0, params: dict[str, float] | None = None, serial1: str | None = None) -> None:
+        """``serial1``: SITL's SERIAL1 device instead of its TCP port, e.g. ``udpclient:127.0.0.1:P``: the
+        instance then sends to the ground station's UDP port P (several instances: a fleet on one port)."""
         binary = sitl_binary()
         if binary is None:
             raise RuntimeError(SKIP_REASON)
@@ -80,6 +82,8 @@ class ArduPlane:
         lat, lon, alt, hdg = home
         self.cmd = [binary, "--model", "plane", "--speedup", f"{speedup:g}", "-I", str(instance), "-w",
                     "--sysid", str(sysid), "--defaults", ",".join(defaults), "--home", f"{lat},{lon},{alt},{hdg}"]
+        if serial1:
+            self.cmd += ["--serial1", serial1]
         self.proc: subprocess.Popen | None = None
         self.monitor = None
         self.statustext: list[str] = []
@@ -191,8 +195,8 @@ class ArduPlaneFleet:
     """Several instances started together (instance numbers ``first``..), stopped together."""
 
     def __init__(self, homes: list[tuple[float, float, float, float]], first: int = 0, sysid0: int = 1,
-                 speedup: float = 1.0, params: dict[str, float] | None = None) -> None:
-        self.planes = [ArduPlane(first + k, h, sysid0 + k, speedup, params) for k, h in enumerate(homes)]
+                 speedup: float = 1.0, params: dict[str, float] | None = None, serial1: str | None = None) -> None:
+        self.planes = [ArduPlane(first + k, h, sysid0 + k, speedup, params, serial1) for k, h in enumerate(homes)]
 
     def __enter__(self) -> ArduPlaneFleet:
         try:

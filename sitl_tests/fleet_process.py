@@ -31,8 +31,11 @@ class FleetProcess:
     def __init__(self, scenario: Path, ports: dict[str, int], sysids: dict[str, int], time_factor: float,
                  wind: tuple[float, float] = (0.0, 0.0), telemetry_hz: float = 50.0, duration_s: float = 600.0,
                  airspeed_limits: tuple[float, float] | None = None, faults: dict[str, set] | None = None,
-                 hold: bool = False) -> None:
-        cfg = {"hold": hold, "scenario": str(scenario), "ports": ports, "sysids": sysids, "time_factor": time_factor,
+                 hold: bool = False, shared_port: int | None = None) -> None:
+        """``shared_port``: every vehicle also behind that one UDP port (mavlink/router.py, as
+        `practice --shared-port` puts them)."""
+        cfg = {"hold": hold, "shared_port": shared_port,
+               "scenario": str(scenario), "ports": ports, "sysids": sysids, "time_factor": time_factor,
                "wind": list(wind), "telemetry_hz": telemetry_hz, "duration_s": duration_s,
                "airspeed_limits": list(airspeed_limits) if airspeed_limits else None,
                "faults": {v: sorted(f) for v, f in (faults or {}).items()}}
@@ -99,6 +102,11 @@ def _child(cfg: dict) -> None:
     fleet = LiveFleet(sc, cfg["ports"], cfg["sysids"], time_factor=cfg["time_factor"], params=params,
                       telemetry_hz=cfg["telemetry_hz"], duration_s=cfg["duration_s"], airspeed_limits=limits,
                       faults={v: set(f) for v, f in cfg["faults"].items()}, hold=cfg["hold"]).start()
+    router = None
+    if cfg.get("shared_port"):
+        from gcs_planner.mavlink.router import UdpRouter
+
+        router = UdpRouter(cfg["shared_port"], list(cfg["ports"].values())).start()
 
     def report_t0() -> None:
         while fleet.t0_unix is None:
@@ -116,6 +124,8 @@ def _child(cfg: dict) -> None:
                 fleet.go(float(arg))
     finally:
         fleet.stop()
+        if router is not None:
+            router.stop()
 
 
 if __name__ == "__main__":

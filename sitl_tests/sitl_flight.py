@@ -51,6 +51,30 @@ def flown_mission(items: list[MissionItem], release: tuple[float, float], headin
             speed, MissionItem(command=16, frame=3, x=float(lat), y=float(lon), z=alt_m), *items]
 
 
+def record(vid, plane, stop: threading.Event, samples: dict, airspeed: dict, baro: dict) -> None:
+    """GLOBAL_POSITION_INT at 10 Hz and VFR_HUD (with the barometer's reading) on the plane's SERIAL2, on
+    the vehicle's own clock, until ``stop``."""
+    link = Link(plane.url(2), source_system=254)
+    try:
+        hb = link.heartbeat(10)
+        link.send(_msg_interval(hb.get_srcSystem(), GLOBAL_POSITION_INT_ID, 10.0))
+        link.send(_msg_interval(hb.get_srcSystem(), 74, 5.0))  # VFR_HUD
+        while not stop.is_set():
+            m = link.conn.recv_match(type=["GLOBAL_POSITION_INT", "VFR_HUD", "SCALED_PRESSURE"],
+                                     blocking=True, timeout=0.2)
+            if m is None:
+                continue
+            if m.get_type() == "GLOBAL_POSITION_INT":
+                samples[vid].append((m.time_boot_ms / 1000.0, m.lat / 1e7, m.lon / 1e7, m.relative_alt / 1e3))
+            elif m.get_type() == "SCALED_PRESSURE":
+                baro[vid] = (float(m.press_abs), m.temperature / 100.0)
+            elif samples[vid]:
+                airspeed[vid].append((samples[vid][-1][0], float(m.airspeed), float(m.groundspeed),
+                                      *baro.get(vid, (math.nan, math.nan))))
+    finally:
+        link.close()
+
+
 def fly_dir(d: Path, speedup: float = 10.0, lead_m: float = 2500.0, lead_in_m: float = 1200.0,
             params: dict[str, float] | None = None, first_instance: int = 0, timeout_s: float = 300.0,
             log=print, during=None) -> dict:
@@ -83,28 +107,8 @@ def fly_dir(d: Path, speedup: float = 10.0, lead_m: float = 2500.0, lead_in_m: f
             raise RuntimeError(f"upload failed: {[r.as_dict() for r in bad]}")
         log(f"uploaded and read back {sum(r.items for r in up)} items in {time.monotonic() - t0:.1f} s")
 
-        def record(vid, plane):
-            link = Link(plane.url(2), source_system=254)
-            try:
-                hb = link.heartbeat(10)
-                link.send(_msg_interval(hb.get_srcSystem(), GLOBAL_POSITION_INT_ID, 10.0))
-                link.send(_msg_interval(hb.get_srcSystem(), 74, 5.0))  # VFR_HUD
-                while not stop.is_set():
-                    m = link.conn.recv_match(type=["GLOBAL_POSITION_INT", "VFR_HUD", "SCALED_PRESSURE"],
-                                             blocking=True, timeout=0.2)
-                    if m is None:
-                        continue
-                    if m.get_type() == "GLOBAL_POSITION_INT":
-                        samples[vid].append((m.time_boot_ms / 1000.0, m.lat / 1e7, m.lon / 1e7, m.relative_alt / 1e3))
-                    elif m.get_type() == "SCALED_PRESSURE":
-                        baro[vid] = (float(m.press_abs), m.temperature / 100.0)
-                    elif samples[vid]:
-                        airspeed[vid].append((samples[vid][-1][0], float(m.airspeed), float(m.groundspeed),
-                                              *baro.get(vid, (math.nan, math.nan))))
-            finally:
-                link.close()
-
-        recorders = [threading.Thread(target=record, args=(vid, p), daemon=True) for vid, p in zip(vids, fleet.planes)]
+        recorders = [threading.Thread(target=record, args=(vid, p, stop, samples, airspeed, baro), daemon=True)
+                     for vid, p in zip(vids, fleet.planes)]
         for t in recorders:
             t.start()
         try:
@@ -127,6 +131,88 @@ def fly_dir(d: Path, speedup: float = 10.0, lead_m: float = 2500.0, lead_in_m: f
         wall = time.monotonic() - t0
     res = measure(sc, summary, planned_paths_of(d, sc), samples, airspeed)
     return res | {"wall_s": round(wall, 1), "speedup": speedup, "tracks": samples, "hud": airspeed}
+
+
+def flown_dir(d: Path, out: Path, lead_m: float = 2500.0, lead_in_m: float = 1200.0) -> list[tuple]:
+    """A copy of the plan directory ``d`` in ``out`` whose mission files are the ones flown (take-off
+    ``lead_m`` behind the release point, a lead-in, then the plan's items; flown_mission), with a manifest of
+    its own, so that the CLI uploads, starts and follows them. Returns each vehicle's take-off home
+    (lat, lon, heading) in the scenario's order."""
+    import shutil
+
+    from gcs_planner.manifest import write_manifest
+    from gcs_planner.mavlink.files import write_plan, write_waypoints
+
+    shutil.copytree(d, out)
+    sc = load_scenario(out / "scenario.geojson")
+    homes = []
+    for v in sc.vehicles:
+        lon, lat, _ = GEOD.fwd(v.lon_deg, v.lat_deg, v.heading_deg + 180.0, lead_m)
+        home = (float(lat), float(lon), sc.mission.home_alt_amsl_m)
+        _, items, _ = read_plan(d / f"{v.id}.plan")
+        items = flown_mission(items, (v.lon_deg, v.lat_deg), v.heading_deg, v.altitude_m, lead_in_m)
+        write_plan(out / f"{v.id}.plan", items, home, cruise_speed=v.type.speed_mps)
+        write_waypoints(out / f"{v.id}.waypoints", items, home)
+        homes.append((home[0], home[1], home[2], v.heading_deg))
+    write_manifest(out, [v.id for v in sc.vehicles])
+    return homes
+
+
+def fly_one_port(d: Path, work: Path, port: int, speedup: float = 10.0, params: dict[str, float] | None = None,
+                 first_instance: int = 0, timeout_s: float = 300.0, log=print) -> dict:
+    """The whole fleet on one ground-station UDP port: every instance's SERIAL1 sends to ``port``
+    (``--serial1 udpclient:127.0.0.1:PORT``), and `gcs-planner upload`, `start --arm` and `fly` each talk to
+    all of them over ``udpin:127.0.0.1:PORT``, every vehicle known by its --sysid. The missions are
+    flown_dir's; the harness records each aircraft on its SERIAL2 (TCP) as fly_dir does. Returns fly_dir's
+    measurement plus fly's exit code and fly.json."""
+    import subprocess
+    import sys
+
+    from gcs_planner.cli import main
+
+    from .conftest import ROOT
+
+    d = Path(d)
+    flown = Path(work) / "flown"
+    homes = flown_dir(d, flown)
+    sc = load_scenario(flown / "scenario.geojson")
+    summary = json.loads((flown / "summary.json").read_text())
+    vids = [v.id for v in sc.vehicles]
+    sysids = {vid: 31 + k for k, vid in enumerate(vids)}
+    links = [f"--link={v}=udpin:127.0.0.1:{port}" for v in vids] + [f"--sysid={v}={n}" for v, n in sysids.items()]
+    samples: dict[str, list] = {vid: [] for vid in vids}
+    airspeed: dict[str, list] = {vid: [] for vid in vids}
+    baro: dict = {}
+    stop = threading.Event()
+    with ArduPlaneFleet(homes, first=first_instance, sysid0=31, speedup=speedup, params=params,
+                        serial1=f"udpclient:127.0.0.1:{port}") as fleet:
+        fleet.boot(gps=True, timeout_s=120)
+        t0 = time.monotonic()
+        assert main(["upload", str(flown), *links]) == 0, "upload over the one port failed"
+        log(f"uploaded and read back over one port in {time.monotonic() - t0:.1f} s")
+        recorders = [threading.Thread(target=record, args=(vid, p, stop, samples, airspeed, baro), daemon=True)
+                     for vid, p in zip(vids, fleet.planes)]
+        for t in recorders:
+            t.start()
+        assert main(["start", str(flown), "--arm", *links, "-q"]) == 0, "start over the one port failed"
+        fly = subprocess.Popen([sys.executable, "-m", "gcs_planner", "fly", str(flown), *links, "--time-factor",
+                                f"{speedup:g}", "--heartbeat-timeout", "10", "--timeout", f"{timeout_s * speedup:g}",
+                                "-q"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        wait_for_arrivals(sc, summary, samples, timeout_s)
+        try:
+            _, err = fly.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            fly.kill()
+            _, err = fly.communicate()
+        log(err)
+        stop.set()
+        for t in recorders:
+            t.join(timeout=2)
+        wall = time.monotonic() - t0
+    res = measure(sc, summary, planned_paths_of(flown, sc), samples, airspeed)
+    doc = json.loads((flown / "fly.json").read_text()) if (flown / "fly.json").exists() else None
+    return res | {"wall_s": round(wall, 1), "speedup": speedup, "fly_rc": fly.returncode, "fly": doc,
+                  "fly_stderr": err}
 
 
 def start_all(links: dict[str, tuple[str, int | None]]) -> dict[str, dict]:

@@ -51,20 +51,24 @@ def _with_lead_in(plan_dir, out_dir, stagger_s: dict[str, float]):
 GO_S = 5.0  # host seconds from launching `fly` to the fleet's first move: fly's start-up (1-3 s) and its clocks
 
 
-def _fly(d, sc, wind: Wind, faults=None, extra=(), drop=None):
+def _fly(d, sc, wind: Wind, faults=None, extra=(), drop=None, shared: bool = False):
     """Upload and start the simulated fleet (its own process), launch `fly` (its own process, as an operator
     runs it), and let the fleet fly GO_S later, so that fly is connected and has measured the clocks before
     the lead-in begins. Returns (fly's exit code, fly.json). ``drop`` = (vehicle, host seconds after the
-    fleet's first move): that vehicle's link goes silent then."""
+    fleet's first move): that vehicle's link goes silent then. ``shared``: every command talks to the fleet
+    through one UDP port (a router in the fleet's process), each vehicle known by its --sysid."""
     import subprocess
     import sys
 
     vids = [v.id for v in sc.vehicles]
     ports = {v: free_udp_port() for v in vids}
-    links = [f"--link={v}=udpout:127.0.0.1:{ports[v]}" for v in vids]
-    with FleetProcess(d / "scenario.geojson", ports, {v: 70 + k for k, v in enumerate(vids)}, FACTOR,
+    sysids = {v: 70 + k for k, v in enumerate(vids)}
+    shared_port = free_udp_port() if shared else None
+    links = ([f"--link={v}=udpout:127.0.0.1:{shared_port}" for v in vids] + [f"--sysid={v}={sysids[v]}" for v in vids]
+             if shared else [f"--link={v}=udpout:127.0.0.1:{ports[v]}" for v in vids])
+    with FleetProcess(d / "scenario.geojson", ports, sysids, FACTOR,
                       wind=(wind.from_deg, wind.speed_mps), telemetry_hz=100.0, duration_s=900.0,
-                      airspeed_limits=(60.0, 140.0), faults=faults, hold=True) as fleet:
+                      airspeed_limits=(60.0, 140.0), faults=faults, hold=True, shared_port=shared_port) as fleet:
         assert main(["upload", str(d), *links, "-q"]) == 0
         assert main(["start", str(d), *links, "-q"]) == 0  # every vehicle started: they hold until "go"
         go = time.time() + GO_S
@@ -103,12 +107,16 @@ def _model_arrivals(d, sc, wind, stagger):
 CASES = {
     "fig6": (Wind(0.0, 8.0), {"uav1": 5.0, "uav2": -3.0, "uav3": -3.0, "uav4": 4.0}),
     "fig11": (Wind(180.0, 8.0), {"uav1": 5.0, "uav2": -4.0, "uav3": 2.0}),
+    "fig6-one-port": (Wind(0.0, 8.0), {"uav1": 5.0, "uav2": -3.0, "uav3": -3.0, "uav4": 4.0}),
 }
 
 
-@pytest.mark.parametrize("name", sorted(CASES))
-def test_fly_brings_every_arrival_within_half_a_second(name, tmp_path):
-    wind, stagger = CASES[name]
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_fly_brings_every_arrival_within_half_a_second(case, tmp_path):
+    """... also with the whole fleet behind one UDP port (``-one-port``: upload, start and fly each one
+    connection, the vehicles told apart by system id)."""
+    wind, stagger = CASES[case]
+    name, shared = case.split("-")[0], case.endswith("-one-port")
     plan = tmp_path / "plan"
     assert main(["plan", str(ROOT / "missions" / f"{name}.geojson"), "--out", str(plan), "--no-plots", "-q"]) == 0
     d = tmp_path / "flown"
@@ -116,7 +124,7 @@ def test_fly_brings_every_arrival_within_half_a_second(name, tmp_path):
     without = _model_arrivals(d, sc, wind, stagger)
     assert max(abs(e) for e in without.values()) > 3.0, without  # the wind and the staggered releases show
     restore = name == "fig11"
-    rc, doc = _fly(d, sc, wind, extra=("--restore",) if restore else ())
+    rc, doc = _fly(d, sc, wind, extra=("--restore",) if restore else (), shared=shared)
     errs = {v: r["arrival_error_s"] for v, r in doc["vehicles"].items()}
     print(f"{name}: without fly {without}, with fly {errs}, measured separation {doc['measured_min_separation_m']}")
     assert rc == 0, doc

@@ -238,6 +238,7 @@ def test_plans_with_trees_on_two_cores_equal_serial_plans(seed, monkeypatch):
         assert np.array_equal(va.trajectory.x, vb.trajectory.x) and va.speed_mps == vb.speed_mps
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [3, 21])
 def test_plans_with_the_network_built_in_a_child_equal_plans_built_here(seed, monkeypatch):
     """Large networks are built in a forked child while this process warms the compiled search up

@@ -53,6 +53,7 @@ def doc_vehicles():
         e.stop()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("doc", ["cli.md", "mavlink.md"])
 def test_every_documented_command_runs(doc, workdir, doc_vehicles):
     text = (ROOT / "docs" / doc).read_text()

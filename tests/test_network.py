@@ -128,6 +128,7 @@ def test_random_paths_are_flyable(seed):
             assert np.hypot(x1 - x0, y1 - y0) < 1e-6
 
 
+@pytest.mark.slow
 def test_no_surviving_edge_comes_closer_than_the_clearance(small_net):
     sc, net = small_net
     clr = sc.mission.clearance_m

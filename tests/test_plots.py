@@ -21,6 +21,7 @@ def _check_png(path, min_w=600, min_h=300):
     assert len(np.unique((rgb.reshape(-1, 3) * 16).astype(int), axis=0)) > 12
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", MISSIONS, ids=[p.stem for p in MISSIONS])
 def test_plan_and_simulate_pictures(path, tmp_path, monkeypatch):
     import json

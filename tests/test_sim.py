@@ -112,6 +112,7 @@ def flown(tmp_path_factory):
     return res
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", [p.stem for p in MISSIONS])
 def test_every_mission_flies_on_time_and_apart(flown, name):
     d, doc = flown[name]
@@ -131,6 +132,7 @@ def test_every_mission_flies_on_time_and_apart(flown, name):
         assert fl["arrival_spread_s"] <= 1.0
 
 
+@pytest.mark.slow
 def test_simulate_exit_3_when_timing_is_broken(flown, tmp_path, capsys):
     d, _ = flown["fig6"]
     t = tmp_path / "slow"
@@ -143,6 +145,7 @@ def test_simulate_exit_3_when_timing_is_broken(flown, tmp_path, capsys):
     assert "uav1" in err and "off the plan" in err
 
 
+@pytest.mark.slow
 def test_simulate_writes_flight_png(flown, tmp_path):
     d, _ = flown["fig8"]
     t = tmp_path / "png"
@@ -151,6 +154,7 @@ def test_simulate_writes_flight_png(flown, tmp_path):
     assert (t / "flight.png").stat().st_size > 20_000
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("extra,want", [([], (17.0, 0.75, 90.0, 0.5)),
                                         (["--autopilot", "px4"], (12.0, 0.7, 10.0, 0.25)),
                                         (["--autopilot", "px4", "--wp-radius", "30", "--l1-period", "14"],

@@ -12,6 +12,7 @@ from ..errors import UsageError
 from ..outcome import CommandResult, Outcome
 from .links import (
     add_transport_options,
+    fleet_jobs,
     links_of,
     sysids_of,
     write_atomic,
@@ -46,16 +47,20 @@ def cmd_fly(args, out) -> CommandResult:
 
     from ..mavlink.follow import FleetClock, VehicleFollow, follower_threads
     from ..mavlink.link import read_signing_key
+    from ..mavlink.shared import LinkPool
     from ..wind import local_wind_vector
 
     d, sc, tracks, links = _fly_inputs(args, out)
     key = read_signing_key(args.signing_key) if args.signing_key else None
+    pool = LinkPool(links, sysids_of(args), key, dialect="ardupilotmega")
+    expect = {vid: items for vid, _, items, _ in fleet_jobs(d, links, None, allow_changed=True, command="fly")}
     clock = FleetClock(args.time_factor, args.start_time)
     states = {vid: VehicleFollow(vid=vid, url=url, track=tracks[vid]) for vid, url in links.items()}
     stop = threading.Event()
     threads = follower_threads(states, clock, sc, sysids=sysids_of(args), signing_key=key,
                                heartbeat_s=args.heartbeat_timeout, restore=args.restore, stop=stop,
-                               planned_wind_xy=local_wind_vector(sc.mission.wind, sc.frame))
+                               planned_wind_xy=local_wind_vector(sc.mission.wind, sc.frame), open_link=pool.open,
+                               expect=expect)
     for t in threads:
         t.start()
     mission_s = max(tr.required_s for tr in tracks.values())
@@ -69,6 +74,7 @@ def cmd_fly(args, out) -> CommandResult:
         stop.set()
         for t in threads:
             t.join(timeout=3)
+        pool.close()
     doc, missed, lost = _fly_report(args, d, sc, states, clock, interrupted, min_pred)
     write_atomic(d / "fly.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
     if clock.start is not None:
@@ -183,6 +189,7 @@ def _fly_vehicle_record(st, start: float | None, sc) -> dict:
            "measured_arrival_s": None, "arrival_error_s": None,
            "commands": [{k: (round(v - start, 3) if k == "t_s" and start is not None else v)
                          for k, v in c.items() if k != "host_t"} for c in st.commands],
+           "mission_check": st.mission_check,
            "refusals": st.refusals, "link_lost": st.link_lost, "telemetry_samples": st.samples,
            "window_eas_mps": [round(x, 3) for x in st.window_eas] if st.window_eas else None,
            "clock_rate": None if st.clock_rate is None else round(st.clock_rate, 4),

@@ -29,7 +29,9 @@ def sysids_of(args) -> dict[str, int]:
     return out
 
 
-def fleet_jobs(d: Path, links: dict[str, str], out=None, allow_changed: bool = False):
+def fleet_jobs(d: Path, links: dict[str, str], out=None, allow_changed: bool = False, command: str = "upload"):
+    """(vehicle, URL, items, home) of every linked vehicle's mission file in DIR, the directory checked
+    against its manifest first (files edited since `plan` refused unless ``allow_changed``)."""
     from ..manifest import checked_dir
     from ..mavlink.files import read_mission_file
 
@@ -41,7 +43,7 @@ def fleet_jobs(d: Path, links: dict[str, str], out=None, allow_changed: bool = F
         if not f.exists():
             f = d / f"{vid}.waypoints"
         files[vid] = f
-    checked_dir(d, "upload", vehicles=list(links), warn=out.warn if out is not None else None,
+    checked_dir(d, command, vehicles=list(links), warn=out.warn if out is not None else None,
                 refuse_changed=() if allow_changed else tuple(f.name for f in files.values()))
     jobs = []
     for vid, url in links.items():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from ..errors import UsageError
+from ..errors import LinkError, UsageError
 from ..outcome import CommandResult
 
 
@@ -22,19 +22,34 @@ def cmd_practice(args, out) -> CommandResult:
     vids = [v.id for v in sc.vehicles]
     ports = {v: args.port + k for k, v in enumerate(vids)}
     sysids = {v: args.sysid + k for k, v in enumerate(vids)}
+    router = None
+    if args.shared_port is not None:
+        from ..mavlink.router import UdpRouter
+
+        if args.shared_port in ports.values():
+            raise UsageError(f"--shared-port {args.shared_port} is one of the vehicles' own ports "
+                             f"{args.port}..{args.port + len(vids) - 1} (--port)")
+        try:
+            router = UdpRouter(args.shared_port, list(ports.values()))
+        except OSError as e:
+            raise LinkError(f"cannot open --shared-port {args.shared_port}: {e}") from None
     try:
         fleet = LiveFleet(sc, ports, sysids, time_factor=args.time_factor, duration_s=args.duration or 3600.0)
     except OSError as e:
-        from ..errors import LinkError
-
+        if router is not None:
+            router.sock.close()
         raise LinkError(f"cannot open the practice vehicles' UDP ports {args.port}..{args.port + len(vids) - 1}: "
                         f"{e}") from None
+    if router is not None:
+        router.start()
     fleet.start()
-    links = " ".join(f"--link {v}=udpout:127.0.0.1:{p}" for v, p in ports.items())
-    out.emit_json({"vehicles": {v: {"url": f"udpout:127.0.0.1:{p}", "sysid": sysids[v]} for v, p in ports.items()},
-                   "time_factor": args.time_factor})
+    urls = {v: f"udpout:127.0.0.1:{args.shared_port if router else p}" for v, p in ports.items()}
+    links = " ".join(f"--link {v}={urls[v]}" + (f" --sysid {v}={sysids[v]}" if router else "") for v in vids)
+    out.emit_json({"vehicles": {v: {"url": urls[v], "sysid": sysids[v]} for v in vids},
+                   "shared_port": args.shared_port, "time_factor": args.time_factor})
     out.text(f"{len(vids)} simulated aircraft listening (system ids {args.sysid}..{args.sysid + len(vids) - 1}, "
-             f"time x{args.time_factor:g}); in another terminal:")
+             f"time x{args.time_factor:g}" + (f", all behind UDP port {args.shared_port}" if router else "")
+             + "); in another terminal:")
     out.text(f"  gcs-planner upload {d} {links}")
     out.text(f"  gcs-planner start {d} {links}")
     out.text("They fly the missions they received once every one of them has been started. Ctrl-C stops them.")
@@ -46,6 +61,8 @@ def cmd_practice(args, out) -> CommandResult:
         pass
     finally:
         fleet.stop()
+        if router is not None:
+            router.stop()
     return CommandResult()
 
 
@@ -61,3 +78,7 @@ def register(add) -> None:
     sp.add_argument("--time-factor", type=float, default=1.0, metavar="K",
                     help="simulated seconds per real second (default 1: real time)")
     sp.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: at Ctrl-C)")
+    sp.add_argument("--shared-port", type=int, metavar="P",
+                    help="put every vehicle behind the one UDP port P (as a router or a multipoint radio does): "
+                         "connect with --link VEHICLE=udpout:127.0.0.1:P --sysid VEHICLE=N for each; several "
+                         "commands (start, fly) may be connected at once")

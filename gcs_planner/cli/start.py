@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from ..errors import UsageError
 from ..outcome import CommandResult, Crash, Outcome
 from .links import (
     add_transport_options,
+    fleet_jobs,
     links_of,
     sysids_of,
 )
@@ -17,42 +19,52 @@ def cmd_start(args, out) -> CommandResult:
     import threading
 
     from ..errors import LinkError
-    from ..mavlink.link import Link, read_signing_key, start_mission
+    from ..mavlink.link import read_signing_key, start_mission
+    from ..mavlink.shared import LinkPool
 
     links = links_of(args)
     if not links:
         raise UsageError("give at least one --link VEHICLE=URL")
     key = read_signing_key(args.signing_key) if args.signing_key else None
     sysids = sysids_of(args)
+    pool = LinkPool(links, sysids, key, dialect="common")
+    expect = _planned_missions(args, links, out)
+    checked = threading.Barrier(len(links))  # every vehicle's mission checked before any is armed
     barrier = threading.Barrier(len(links))
     results: dict = {}
     crashes: dict[str, Crash] = {}
 
+    def fail(vid, text):
+        results[vid] = {"ok": False, "error": text}
+        checked.abort()
+        barrier.abort()
+
     def run(vid, url):
         try:
-            link = Link(url, key)
+            link = pool.open(vid)
         except LinkError as e:
-            results[vid] = {"ok": False, "error": str(e)}
-            barrier.abort()
+            fail(vid, str(e))
             return
         try:
             results[vid] = start_mission(link, sysids.get(vid), args.heartbeat_timeout, barrier, args.arm,
-                                         args.ready_timeout)
+                                         args.ready_timeout, expect=expect.get(vid) if expect else None,
+                                         checked=checked)
         except (LinkError, threading.BrokenBarrierError) as e:
-            results[vid] = {"ok": False, "error": str(e) or "not started: another vehicle failed before the start"}
-            barrier.abort()
+            fail(vid, str(e) or "not started: another vehicle failed before the start")
         except Exception as e:  # noqa: BLE001 - a crashed worker is a failed vehicle, never a silent success
             crashes[vid] = Crash.of(f"start {vid}", e)
-            results[vid] = {"ok": False, "error": f"internal error: {crashes[vid].summary}"}
-            barrier.abort()
+            fail(vid, f"internal error: {crashes[vid].summary}")
         finally:
             link.close()
 
     ths = [threading.Thread(target=run, args=(v, u)) for v, u in links.items()]
-    for t in ths:
-        t.start()
-    for t in ths:
-        t.join()
+    try:
+        for t in ths:
+            t.start()
+        for t in ths:
+            t.join()
+    finally:
+        pool.close()
     for vid in links:
         results.setdefault(vid, {"ok": False, "error": "no result (worker did not finish)"})
     out.emit_json(results)
@@ -64,11 +76,24 @@ def cmd_start(args, out) -> CommandResult:
     return CommandResult.of(all(r.get("ok") for r in results.values()), Outcome.LINK, crashes.values())
 
 
+def _planned_missions(args, links: dict[str, str], out) -> dict | None:
+    """Every vehicle's mission in DIR (checked against what it holds before anything is started), or None
+    without DIR (then nothing is checked, and a warning says so)."""
+    if not args.dir:
+        out.warn("no DIR given: the missions on board are not checked against a plan before the start")
+        return None
+    jobs = fleet_jobs(Path(args.dir), links, out, allow_changed=True, command="start")
+    return {vid: items for vid, _, items, _ in jobs}
+
+
 def register(add) -> None:
     sp = add("start", "start all missions together: every vehicle ready (and armed, with --arm) first, then all at "
                       "once ArduPilot: mode AUTO and MAV_CMD_MISSION_START; others: MAV_CMD_MISSION_START. Reports "
                       "each acknowledgement; if any vehicle fails before the start, none is started", cmd_start)
-    sp.add_argument("dir", metavar="DIR", nargs="?", help="mission directory (only for the record)")
+    sp.add_argument("dir", metavar="DIR", nargs="?",
+                    help="the plan directory: before anything is started, every vehicle's mission is downloaded and "
+                         "compared with DIR's; a vehicle holding another mission stops the start of all (exit 4). "
+                         "Without DIR nothing is checked")
     sp.add_argument("--arm", action="store_true",
                     help="arm disarmed vehicles (retrying pre-arm refusals for up to 30 s); without it a disarmed "
                          "vehicle is an error and nothing is started")

@@ -15,7 +15,7 @@ numpy or scipy stops them from working.
   ``laplacian`` is a forwarder that loads the real module from its own file on its first call (and puts
   the real function in csgraph's place); any other attribute loads it at once.
 
-Measured together they save 12-13 % of ``plan missions/fig6.geojson`` (each alone: 6-10 % and 1-3 %);
+Measured together they save 10-13 % of ``plan missions/fig6.geojson`` (each alone: 6-11 % and 1-10 %);
 scipy.special's package and pyproj's extras, deferred once as well, were worth 3-7 % each and are
 imported as usual. Only the console entry point (``cli.run``) does this, never an import of the library;
 ``GCS_PLANNER_LAZY_IMPORTS=0`` (or the older ``GCS_PLANNER_LAZY_NUMPY=0``) switches both off.

@@ -26,9 +26,15 @@ def cmd_upload(args, out) -> CommandResult:
         raise UsageError("give at least one --link VEHICLE=URL")
     jobs = fleet_jobs(d, links, out, args.allow_changed)
     key = read_signing_key(args.signing_key) if args.signing_key else None
+    from ..mavlink.shared import LinkPool
+
+    pool = LinkPool(links, sysids_of(args), key, dialect="common")
     if args.backend == "mavsdk":
         if key is not None:
             raise UsageError("--signing-key is supported by the pymavlink backend only")
+        if pool.shared_urls:
+            raise UsageError("--backend mavsdk takes one URL per vehicle; vehicles sharing a link: use the "
+                             "pymavlink backend (the default)")
         import threading
 
         from ..mavlink.mavsdk_backend import upload_mavsdk
@@ -51,8 +57,11 @@ def cmd_upload(args, out) -> CommandResult:
         res = [results[j[0]] for j in jobs]
     else:
         cfg = ProtocolConfig(ack_timeout_s=args.ack_timeout, item_timeout_s=args.item_timeout, retries=args.retries)
-        res = fleet_upload(jobs, cfg, sysids_of(args), key, args.heartbeat_timeout, args.attempts,
-                           progress=TransferProgress(out), ready_s=args.ready_timeout)
+        try:
+            res = fleet_upload(jobs, cfg, sysids_of(args), key, args.heartbeat_timeout, args.attempts,
+                               progress=TransferProgress(out), ready_s=args.ready_timeout, open_link=pool.open)
+        finally:
+            pool.close()
     doc = {"backend": args.backend, "vehicles": [r.as_dict() for r in res], "ok": all(r.ok for r in res)}
     out.emit_json(doc)
     out.text(f"{'vehicle':<10} {'sysid':>5} {'items':>5} {'upload s':>9} {'read-back s':>11} {'retries':>7}  result")

@@ -35,7 +35,7 @@ from ..fly import (
 )
 from ..outcome import Crash
 from ..separation import shared_target_exemption
-from .link import Link, result_text
+from .link import Link, autopilot_family, onboard_mission_problem, result_text
 
 MAV_CMD_DO_CHANGE_SPEED = 178
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
@@ -168,6 +168,7 @@ class VehicleFollow:
     track: PlannedTrack
     status: FollowState = FollowState.CONNECTING
     crash: Crash | None = None  # the follower thread crashed (a bug): its traceback
+    mission_check: str | None = None  # what the check of the onboard mission found (None: not checked)
     error: str = ""
     sysid: int | None = None
     xy: np.ndarray | None = None
@@ -196,8 +197,10 @@ class VehicleFollow:
 class VehicleFollower(threading.Thread):
     def __init__(self, st: VehicleFollow, clock: FleetClock, sc, atmosphere, *, sysid: int | None,
                  signing_key: bytes | None, heartbeat_s: float, restore: bool, stop: threading.Event,
-                 planned_wind_xy: np.ndarray) -> None:
+                 planned_wind_xy: np.ndarray, open_link=None, expect: list | None = None) -> None:
         super().__init__(daemon=True, name=f"fly-{st.vid}")
+        self.open_link = open_link
+        self.expect = expect  # the plan's mission items: checked on board before anything is commanded
         self.st = st
         self.clock = clock
         self.sc = sc
@@ -231,7 +234,8 @@ class VehicleFollower(threading.Thread):
     def run(self) -> None:
         st = self.st
         try:
-            self.link = Link(st.url, self.key, dialect="ardupilotmega")
+            self.link = (self.open_link(st.vid) if self.open_link is not None
+                         else Link(st.url, self.key, dialect="ardupilotmega"))
         except LinkError as e:
             st.status, st.error = FollowState.FAILED, str(e)
             return
@@ -244,6 +248,8 @@ class VehicleFollower(threading.Thread):
             self.ts, self.tc = hb.get_srcSystem(), hb.get_srcComponent()
             st.sysid = self.ts
             st.airspeed_lag_s = AIRSPEED_RESPONSE_S.get(int(hb.autopilot), 0.0)
+            if self.expect is not None and not self._holds_the_plan(hb):
+                return
             st.status = FollowState.WAITING
             self._loop()
         except Exception as e:  # noqa: BLE001 - a crashed follower is a failed vehicle, never silence
@@ -251,6 +257,18 @@ class VehicleFollower(threading.Thread):
             st.status, st.error = FollowState.FAILED, f"internal error: {st.crash.summary}"
         finally:
             self.link.close()
+
+    def _holds_the_plan(self, hb) -> bool:
+        """Whether the vehicle holds the plan's mission; if not, it is failed and never commanded."""
+        st = self.st
+        try:
+            problem = onboard_mission_problem(self.link, self.ts, self.tc, autopilot_family(hb), self.expect)
+        except LinkError as e:
+            problem = f"its mission could not be read ({e})"
+        st.mission_check = problem or "holds the plan's mission"
+        if problem:
+            st.status, st.error = FollowState.FAILED, f"not commanded: {problem}"
+        return problem is None
 
     def _loop(self) -> None:
         st = self.st
@@ -498,9 +516,12 @@ def _crossing(prev: tuple[float, float] | None, t: float, now: tuple[float, floa
 
 def follower_threads(states: dict[str, VehicleFollow], clock: FleetClock, sc, *, sysids: dict[str, int],
                      signing_key: bytes | None, heartbeat_s: float, restore: bool, stop: threading.Event,
-                     planned_wind_xy) -> list[VehicleFollower]:
+                     planned_wind_xy, open_link=None, expect: dict | None = None) -> list[VehicleFollower]:
+    """One follower per vehicle; ``expect`` (vehicle -> the plan's items): each checks its vehicle holds them
+    before it commands anything."""
     return [VehicleFollower(st, clock, sc, sc.mission.atmosphere, sysid=sysids.get(vid), signing_key=signing_key,
-                            heartbeat_s=heartbeat_s, restore=restore, stop=stop, planned_wind_xy=planned_wind_xy)
+                            heartbeat_s=heartbeat_s, restore=restore, stop=stop, planned_wind_xy=planned_wind_xy,
+                            open_link=open_link, expect=None if expect is None else expect.get(vid))
             for vid, st in states.items()]
 
 

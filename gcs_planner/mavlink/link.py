@@ -79,6 +79,34 @@ def force_mavlink2(conn) -> None:
         conn.auto_mavlink_version(b"\xfd")
 
 
+def vehicle_heartbeat(link, timeout_s: float, sysid: int | None = None, seen: dict | None = None) -> object:
+    """Wait on ``link`` (a Link or a shared link's view) for a vehicle heartbeat (not a GCS's), of system
+    ``sysid`` when given, sending our own GCS heartbeat meanwhile (so that udpin peers and proxies learn
+    our address). ``seen``: the system ids heard on a shared connection, named when none answers."""
+    end = time.monotonic() + timeout_s
+    hb = mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+    next_hb = 0.0
+    while time.monotonic() < end:
+        if time.monotonic() >= next_hb:
+            link.send(hb)
+            next_hb = time.monotonic() + 0.25
+        m = link._recv_heartbeat(0.2)
+        if m is None or m.type == mavlink2.MAV_TYPE_GCS:
+            continue
+        if sysid is not None and m.get_srcSystem() != sysid:
+            continue
+        return m
+    sig = link.conn.mav.signing
+    if sig.secret_key is not None and sig.badsig_count:
+        raise LinkError(f"{link.url}: {sig.badsig_count} messages with a bad signature and no valid heartbeat "
+                        f"within {timeout_s:g} s: wrong --signing-key?")
+    if seen:
+        heard = ", ".join(str(k) for k in sorted(seen) if k != GCS_SYSID)
+        raise LinkError(f"{link.url}: no heartbeat of system {sysid} within {timeout_s:g} s (heard on this link: "
+                        f"{heard or 'no vehicle'}; check --sysid)")
+    raise LinkError(f"{link.url}: no vehicle heartbeat within {timeout_s:g} s")
+
+
 class Link:
     """One pymavlink connection with a receive function suitable for MissionClient."""
 
@@ -118,24 +146,10 @@ class Link:
 
     def heartbeat(self, timeout_s: float, sysid: int | None = None) -> object:
         """Wait for a vehicle heartbeat (not a GCS's); returns the message."""
-        end = time.monotonic() + timeout_s
-        hb = mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
-        next_hb = 0.0
-        while time.monotonic() < end:
-            if time.monotonic() >= next_hb:
-                self.send(hb)  # lets udpin peers (and proxies) learn our address
-                next_hb = time.monotonic() + 0.25
-            m = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
-            if m is None or m.type == mavlink2.MAV_TYPE_GCS:
-                continue
-            if sysid is not None and m.get_srcSystem() != sysid:
-                continue
-            return m
-        sig = self.conn.mav.signing
-        if sig.secret_key is not None and sig.badsig_count:
-            raise LinkError(f"{self.url}: {sig.badsig_count} messages with a bad signature and no valid heartbeat "
-                            f"within {timeout_s:g} s: wrong --signing-key?")
-        raise LinkError(f"{self.url}: no vehicle heartbeat within {timeout_s:g} s")
+        return vehicle_heartbeat(self, timeout_s, sysid)
+
+    def _recv_heartbeat(self, timeout: float) -> object | None:
+        return self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=timeout)
 
     def wait_ready(self, hb, timeout_s: float, sysid: int | None = None, progress=None) -> object:
         """Heartbeats until the vehicle has finished booting (system_status not BOOT/CALIBRATING).
@@ -195,6 +209,27 @@ def verify_readback(sent: list[MissionItem], got: list[MissionItem], family: str
     diff = compare_readback(sent[skip:], got[skip:], family)
     if diff:
         raise ReadbackMismatch("read-back differs: " + "; ".join(diff[:3]))
+
+
+def onboard_mission_problem(link: Link, ts: int, tc: int, family: str, expected: list[MissionItem],
+                            cfg: ProtocolConfig | None = None) -> str | None:
+    """Whether the vehicle holds the plan's mission: None when it does, else what it holds instead.
+
+    The mission is downloaded and compared item for item as ``family``'s autopilot stores items (ArduPilot's
+    home at seq 0 aside). It holds the plan when its items are the plan's, or end with the plan's after
+    items of its own before them (a take-off and a transit added for the flight). A download that fails
+    raises LinkError."""
+    client = MissionClient(link.send, link.recv, ts, tc, cfg or ProtocolConfig())
+    got = client.download()
+    if family == ARDUPILOT:
+        got = got[1:]
+    n = len(expected)
+    if len(got) < n:
+        return f"it holds another mission ({len(got)} items; the plan has {n})"
+    diff = compare_readback(list(expected), got[len(got) - n:], family)
+    if diff:
+        return f"it holds another mission ({len(got)} items): " + "; ".join(diff[:2])
+    return None
 
 
 def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tuple[float, float, float],
@@ -301,14 +336,15 @@ class _Transfer:
 
 def fleet_upload(jobs: list[tuple[str, str, list[MissionItem], tuple[float, float, float]]], cfg: ProtocolConfig,
                  sysids: dict[str, int], signing_key: bytes | None, heartbeat_s: float = 8.0,
-                 attempts: int = DEFAULT_ATTEMPTS,
-                 progress=None, ready_s: float = DEFAULT_READY_TIMEOUT_S) -> list[VehicleResult]:
-    """Upload every vehicle's mission concurrently (one thread per link)."""
+                 attempts: int = DEFAULT_ATTEMPTS, progress=None, ready_s: float = DEFAULT_READY_TIMEOUT_S,
+                 open_link=None) -> list[VehicleResult]:
+    """Upload every vehicle's mission concurrently (one thread per vehicle). ``open_link(vid)``: its link
+    (shared.LinkPool.open for vehicles behind one connection); by default a Link of its own to its URL."""
     results: dict[str, VehicleResult] = {}
 
     def run(vid, url, items, home):
         try:
-            link = Link(url, signing_key)
+            link = open_link(vid) if open_link is not None else Link(url, signing_key)
         except LinkError as e:
             results[vid] = VehicleResult(vid, url, error=str(e))
             return
@@ -399,8 +435,8 @@ def send_command(link: Link, ts: int, tc: int, cmd: int, params: list[float], tr
         link.send(mavlink2.MAVLink_command_long_message(ts, tc, cmd, 0, *params))
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
-            m = link.conn.recv_match(type=["COMMAND_ACK", "STATUSTEXT"], blocking=True, timeout=0.2)
-            if m is None or m.get_srcSystem() != ts:
+            m = link.recv(min(0.2, max(end - time.monotonic(), 0.001)))
+            if m is None or m.get_srcSystem() != ts or m.get_type() not in ("COMMAND_ACK", "STATUSTEXT"):
                 continue
             if m.get_type() == "STATUSTEXT":
                 said.append(str(m.text))
@@ -416,15 +452,29 @@ def result_text(code: int | None) -> str:
     return e.name if e is not None else f"MAV_RESULT {code}"
 
 
+class WrongMission(LinkError):
+    """The vehicle holds another mission than the plan directory's (exit 4, nothing started)."""
+
+    retryable = False
+
+
 class StartPrep:
     """Phase one of a fleet start on one link: heartbeat, ready, armed (``arm``)."""
 
     def __init__(self, link: Link, sysid: int | None, heartbeat_s: float, arm: bool, arm_timeout_s: float = 30.0,
-                 ready_s: float = DEFAULT_READY_TIMEOUT_S) -> None:
+                 ready_s: float = DEFAULT_READY_TIMEOUT_S, expect: list[MissionItem] | None = None,
+                 checked: threading.Barrier | None = None) -> None:
         self.link = link
         hb = link.heartbeat(heartbeat_s, sysid)
         hb = link.wait_ready(hb, ready_s, sysid)
         self.ts, self.tc = hb.get_srcSystem(), hb.get_srcComponent()
+        if expect is not None:  # the plan's mission on board, on every vehicle, before anything is armed
+            problem = onboard_mission_problem(link, self.ts, self.tc, autopilot_family(hb), expect)
+            if problem:
+                raise WrongMission(f"{link.url}: vehicle {self.ts} does not hold the plan's mission: {problem}; "
+                                   "nothing was started (upload this directory first)")
+        if checked is not None:
+            checked.wait(timeout=heartbeat_s + ready_s + 60)
         self.ardupilot = int(hb.autopilot) == MAV_AUTOPILOT_ARDUPILOTMEGA
         self.acks: dict[str, str] = {}
         self.said: list[str] = []
@@ -467,10 +517,12 @@ class StartPrep:
 
 
 def start_mission(link: Link, sysid: int | None, heartbeat_s: float, barrier: threading.Barrier | None,
-                  arm: bool = False, ready_s: float = DEFAULT_READY_TIMEOUT_S) -> dict:
-    """Ready (and with ``arm``, armed) on every link first; then, all together, AUTO (ArduPilot) and
-    MAV_CMD_MISSION_START; reports each COMMAND_ACK."""
-    prep = StartPrep(link, sysid, heartbeat_s, arm, ready_s=ready_s)
+                  arm: bool = False, ready_s: float = DEFAULT_READY_TIMEOUT_S, expect: list[MissionItem] | None = None,
+                  checked: threading.Barrier | None = None) -> dict:
+    """Ready, holding the plan's mission (``expect``, when given) and with ``arm`` armed on every link
+    first (``checked``: every vehicle's mission checked before any is armed); then, all together, AUTO
+    (ArduPilot) and MAV_CMD_MISSION_START; reports each COMMAND_ACK."""
+    prep = StartPrep(link, sysid, heartbeat_s, arm, ready_s=ready_s, expect=expect, checked=checked)
     if barrier is not None:
         barrier.wait(timeout=heartbeat_s + ready_s + 35)
     return prep.go()
