@@ -160,7 +160,7 @@ def test_other_mission_types_and_systems_are_ignored():
     assert c.stats.ignored == 1  # the fence request; the other system's ACK is not even looked at
 
 
-# ---------------------------------------------------------------- ArduPilot's ways (issue 12)
+# ---------------------------------------------------------------- ArduPilot's ways
 def test_invalid_sequence_ack_is_not_final():
     """ArduPilot answers a repeated item with MISSION_ACK INVALID_SEQUENCE and keeps the transfer open."""
     link, c = rig({"invalid_seq_ack", "repeat_request_1"})

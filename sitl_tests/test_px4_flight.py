@@ -1,4 +1,4 @@
-"""Issue 19: a 25 m/s plan made with ``--firmware px4`` flown in PX4 SITL (SIH airplane) arrives on time,
+"""A 25 m/s plan made with ``--firmware px4`` flown in PX4 SITL (SIH airplane) arrives on time,
 apart and on track, and the project's fixed-wing model predicts the same flight."""
 
 from __future__ import annotations

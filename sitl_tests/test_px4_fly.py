@@ -1,4 +1,4 @@
-"""Issue 19: `gcs-planner fly` against three PX4 SITL instances (SIH airplane, 3x speed-up) brings a
+"""`gcs-planner fly` against three PX4 SITL instances (SIH airplane, 3x speed-up) brings a
 25 m/s plan made with ``--firmware px4`` to its targets on time and apart, although the releases are
 staggered and one aircraft is commanded 5 % too fast at its release (disturbances the plan does not know;
 SIH has no wind).

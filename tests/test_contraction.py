@@ -1,4 +1,4 @@
-"""Issue 17: trees over the contracted network equal scipy's Dijkstra on the full one, and so do plans."""
+"""Trees over the contracted network equal scipy's Dijkstra on the full one, and so do plans."""
 
 from __future__ import annotations
 
@@ -103,7 +103,7 @@ def test_trees_in_two_processes_equal_one(monkeypatch):
 
 
 def test_predecessors_derived_on_demand_give_the_same_paths():
-    """Issue 17 (memory): on very large networks the trees keep only distances; the paths read from them
+    """Memory: on very large networks the trees keep only distances; the paths read from them
     are those of stored predecessors."""
     sc = parse_scenario(_doc(8, 150))
     net = build_network(sc, sc.vehicles[0].type, np.random.default_rng(8), n_lines=150)

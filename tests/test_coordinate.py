@@ -346,7 +346,7 @@ def _fit_tuple(*args, **kw):
 
 
 def test_threads_planning_different_networks_get_their_own_trees(small_trees):
-    """Issue 16: the trees once went through a module dict, and two threads got each other's trees."""
+    """The trees once went through a module dict, and two threads got each other's trees."""
     import threading
 
     sc, net_a, tr_a = small_trees
@@ -627,7 +627,7 @@ def test_heterogeneous_fleet_plans(tmp_path):
 
 @pytest.mark.parametrize("seed", range(30))
 def test_candidate_order_with_a_limit_is_the_start_of_the_full_order(seed):
-    """Issue 17: the partial ordering (only vertices near the goal sorted) gives exactly the first
+    """The partial ordering (only vertices near the goal sorted) gives exactly the first
     ``limit`` candidates of the full one, duplicates and lengths on the 1e-6 rounding edge included."""
     rng = np.random.default_rng(seed)
     n = int(rng.integers(3000, 20000))

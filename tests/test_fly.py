@@ -196,7 +196,7 @@ def test_live_table_rows_for_every_state():
 @pytest.mark.parametrize("north,east,from_deg,speed", [(-5.0, 0.0, 0.0, 5.0), (0.0, -4.0, 90.0, 4.0),
                                                         (3.0, 0.0, 180.0, 3.0), (2.0, 2.0, 225.0, 2.0 ** 1.5)])
 def test_px4_wind_cov_is_read_as_where_the_wind_comes_from(north, east, from_deg, speed):
-    """Issue 19: PX4 reports its wind estimate as the air's velocity (WIND_COV wind_x north, wind_y east)."""
+    """PX4 reports its wind estimate as the air's velocity (WIND_COV wind_x north, wind_y east)."""
     got = wind_from_ned(north, east)
     assert got[0] == pytest.approx(from_deg) and got[1] == pytest.approx(speed)
     assert wind_from_ned(float("nan"), 1.0) is None

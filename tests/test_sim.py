@@ -160,7 +160,7 @@ def test_simulate_writes_flight_png(flown, tmp_path):
                                         (["--autopilot", "px4", "--wp-radius", "30", "--l1-period", "14"],
                                          (14.0, 0.7, 30.0, 0.25))])
 def test_simulate_autopilot_presets(flown, tmp_path, extra, want, monkeypatch):
-    """Issue 19: `simulate --autopilot px4` flies with the settings fitted to PX4 SITL; explicit options win."""
+    """`simulate --autopilot px4` flies with the settings fitted to PX4 SITL; explicit options win."""
     from gcs_planner.sim import flight
 
     seen = {}

@@ -1,4 +1,4 @@
-"""Issue 17: the numba paths (sssp.py's bucketed search, _kernels.py's per-tree passes) give bitwise what
+"""The numba paths (sssp.py's bucketed search, _kernels.py's per-tree passes) give bitwise what
 scipy's Dijkstra and the numpy passes give, so switching them on cannot change a plan."""
 
 from __future__ import annotations
