@@ -272,6 +272,20 @@ def _px4_jobs(d: Path, sc, leads: dict, lead_m: float, lead_in_m: float, starts:
     return jobs, routes
 
 
+def _write_flown(d: Path, sc, jobs: list, starts: dict) -> None:
+    """The missions as flown (take-off, run-in, the plan's items, a scaled speed) as DIR's mission files, with
+    a manifest of their own: what the vehicles then hold is what DIR says, as `fly` requires."""
+    from gcs_planner.manifest import write_manifest
+    from gcs_planner.mavlink.files import write_plan, write_waypoints
+
+    speeds = {v.id: v.type.speed_mps for v in sc.vehicles}
+    for vid, mission in jobs:
+        home = (starts[vid][1], starts[vid][0], PX4_HOME[2])
+        write_plan(d / f"{vid}.plan", mission, home, cruise_speed=speeds[vid], firmware="px4")
+        write_waypoints(d / f"{vid}.waypoints", mission, home)
+    write_manifest(d, [vid for vid, _ in jobs])
+
+
 def _upload_fleet(fleet, vids: list[str], todo: list, log) -> list:
     """Upload and read back every vehicle's mission; the failed ones once more; raises if any still fails."""
     up = fleet_upload(todo, ProtocolConfig(), {}, None, heartbeat_s=10)
@@ -382,6 +396,8 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
               else {v.id: PX4_HOME[:2] for v in sc.vehicles})
     leads = equal_run_ins(sc, summary, lead_m, lead_in_m, starts) if stagger_s is not None else {}
     jobs, routes = _px4_jobs(d, sc, leads, lead_m, lead_in_m, starts, speed_scale)
+    if during is not None:  # `fly` checks each vehicle holds DIR's mission: DIR's files become the flown ones
+        _write_flown(d, sc, jobs, starts)
     samples: dict[str, list] = {vid: [] for vid in vids}
     hud: dict[str, list] = {vid: [] for vid in vids}
     rx: dict[str, list] = {vid: [] for vid in vids}  # (host monotonic s, vehicle clock s) per position message

@@ -170,7 +170,7 @@ def test_start_arms_and_switches_every_vehicle_to_auto(plan_dir, fleet, capsys):
     rc, doc, err = run_json(capsys, ["upload", str(plan_dir), *links_for(fleet, vids)])
     assert rc == 0, err
     rc, doc, err = run_json(capsys, ["start", str(plan_dir), *links_for(fleet, vids)])
-    assert rc == 4 and all("disarmed" in doc[v]["error"] for v in vids)  # nothing armed without --arm
+    assert rc == 4 and all("disarmed" in doc[v]["error"] for v in vids), doc  # nothing armed without --arm
     rc, doc, err = run_json(capsys, ["start", str(plan_dir), *links_for(fleet, vids), "--arm"])
     assert rc == 0, (doc, err)
     for v in vids:

@@ -183,6 +183,7 @@ def test_ctrl_c_stops_commanding_and_writes_fly_json(fig6_flown_dir, tmp_path):
     fleet = LiveFleet(sc, ports, {v: 90 + k for k, v in enumerate(vids)}, time_factor=FACTOR).start()
     try:
         links = [f"--link={v}=udpout:127.0.0.1:{ports[v]}" for v in vids]
+        assert main(["upload", str(fig6_flown_dir), *links, "-q"]) == 0  # fly commands only a vehicle holding the plan
         p = subprocess.Popen([sys.executable, "-m", "gcs_planner", "fly", str(fig6_flown_dir), *links, "-q"],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         time.sleep(3.0)  # connected, waiting for a release that never comes (nothing was started)
@@ -193,6 +194,7 @@ def test_ctrl_c_stops_commanding_and_writes_fly_json(fig6_flown_dir, tmp_path):
     assert p.returncode == 130, (out, err)
     doc = json.loads((fig6_flown_dir / "fly.json").read_text())
     assert doc["interrupted"] and not doc["ok"]
-    assert all(r["status"] == "waiting" and r["commands"] == [] for r in doc["vehicles"].values()), doc
+    assert all(r["status"] == "waiting" and r["commands"] == [] and r["mission_check"] == "holds the plan's mission"
+               for r in doc["vehicles"].values()), doc
     assert "stopped commanding" in err
     assert not any(n.startswith(".fly") for n in os.listdir(fig6_flown_dir))

@@ -22,9 +22,9 @@ from .conftest import ROOT, free_udp_port
 
 pytestmark = requires_sitl
 
-HOMES = [(47.40, 8.20, 500.0, 90.0), (47.41, 8.20, 500.0, 90.0), (47.42, 8.20, 500.0, 90.0)]
-VIDS = ["p1", "p2", "p3"]
-SYSIDS = {"p1": 41, "p2": 42, "p3": 43}
+HOMES = [(47.40 + 0.01 * k, 8.20, 500.0, 90.0) for k in range(4)]
+VIDS = ["p1", "p2", "p3", "p4"]
+SYSIDS = {v: 41 + k for k, v in enumerate(VIDS)}
 
 
 def _plan(out, *extra) -> None:
@@ -108,7 +108,7 @@ def test_the_wrong_directory_is_refused_before_anything_starts(plans, fleet, cap
     rc = main(["upload", str(plans[0]), *[f"--link={v}={p.url(1)}" for v, p in zip(VIDS, fleet.planes)], "-q"])
     assert rc == 0
     rc = main(["start", str(plans[1]), "--arm", *[f"--link={v}={p.url(1)}" for v, p in zip(VIDS, fleet.planes)],
-               "--sysid=p1=41", "--sysid=p2=42", "--sysid=p3=43", "--json"])
+               *[f"--sysid={v}={n}" for v, n in SYSIDS.items()], "--json"])
     out = capsys.readouterr()
     results = json.loads(out.out)
     assert rc == 4, out

@@ -29,14 +29,16 @@ def cmd_start(args, out) -> CommandResult:
     sysids = sysids_of(args)
     pool = LinkPool(links, sysids, key, dialect="common")
     expect = _planned_missions(args, links, out)
-    checked = threading.Barrier(len(links))  # every vehicle's mission checked before any is armed
+    all_checked = threading.Event()  # set once, by the last vehicle through the barrier, before any goes on
+    checked = threading.Barrier(len(links), action=all_checked.set)  # every mission checked before any is armed
     barrier = threading.Barrier(len(links))
     results: dict = {}
     crashes: dict[str, Crash] = {}
 
     def fail(vid, text):
         results[vid] = {"ok": False, "error": text}
-        checked.abort()
+        if not all_checked.is_set():  # once every vehicle is through, breaking it would stop the others there
+            checked.abort()
         barrier.abort()
 
     def run(vid, url):

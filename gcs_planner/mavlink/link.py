@@ -8,6 +8,7 @@ import struct
 import threading
 import time
 from dataclasses import dataclass, field
+from enum import StrEnum
 from pathlib import Path
 
 from pymavlink import mavutil
@@ -175,12 +176,22 @@ class Link:
             pass
 
 
+class Stage(StrEnum):
+    """How far a vehicle's upload got (``VehicleResult.stage``): where it failed, or verified."""
+
+    CONNECT = "connect"
+    PREFLIGHT = "preflight"
+    UPLOAD = "upload"
+    READ_BACK = "read-back"
+    VERIFIED = "verified"
+
+
 @dataclass
 class VehicleResult:
     vehicle_id: str
     url: str
     ok: bool = False
-    stage: str = "connect"
+    stage: Stage = Stage.CONNECT
     error: str = ""
     sysid: int | None = None
     items: int = 0
@@ -255,7 +266,7 @@ def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tupl
         if family == PX4:
             problem = px4_preflight(link, res.sysid, hb.get_srcComponent(), items)
             if problem:
-                res.stage, res.error = "preflight", problem
+                res.stage, res.error = Stage.PREFLIGHT, problem
                 return res
         sent = ([home_item(home)] if family == ARDUPILOT else []) + list(items)
         res.items = len(sent)
@@ -288,7 +299,7 @@ class _Transfer:
             client = MissionClient(self.link.send, self.link.recv, res.sysid, self.comp, self.cfg, progress=on_item)
             try:
                 self._attempt(client, sent)
-                res.ok, res.stage = True, "verified"
+                res.ok, res.stage = True, Stage.VERIFIED
                 res.extra["transfer_attempts"] = a + 1
                 return
             except MissionTransferError as e:
@@ -311,7 +322,7 @@ class _Transfer:
     def _attempt(self, client: MissionClient, sent: list[MissionItem]) -> None:
         """One upload and its read-back; raises MissionTransferError (ReadbackMismatch among them)."""
         res = self.res
-        res.stage = "upload"
+        res.stage = Stage.UPLOAD
         t_up = time.monotonic()
         try:
             res.upload_s += client.upload(sent).seconds
@@ -322,7 +333,7 @@ class _Transfer:
             # only a vehicle holding exactly the plan counts (never the ACK alone, never a guess)
             res.upload_s += time.monotonic() - t_up
             res.extra["final_ack_lost"] = res.extra.get("final_ack_lost", 0) + 1
-        res.stage = "read-back"
+        res.stage = Stage.READ_BACK
         got = client.download()
         res.readback_s += client.stats.seconds
         verify_readback(sent, got, self.family)

@@ -7,7 +7,7 @@ import time
 from ..errors import LinkError
 from ..items import MissionItem
 from .encode import ARDUPILOT, GENERIC, PX4, xy_from_int, xy_to_int
-from .link import VehicleResult, home_item, verify_readback
+from .link import Stage, VehicleResult, home_item, verify_readback
 
 
 def mavsdk_url(url: str) -> str:
@@ -73,16 +73,16 @@ def upload_mavsdk(vid: str, url: str, items: list[MissionItem], timeout_s: float
         sent = ([home_item(home or (items[1].x, items[1].y, 0.0))] if family == ARDUPILOT else []) + list(items)
         res.items = len(sent)
         t0 = time.monotonic()
-        res.stage = "upload"
+        res.stage = Stage.UPLOAD
         mr.upload_mission(_to_mavsdk(sent))
         res.upload_s = time.monotonic() - t0
-        res.stage = "read-back"
+        res.stage = Stage.READ_BACK
         t1 = time.monotonic()
         got = [from_mavsdk_item(m) for m in mr.download_mission()]
         res.readback_s = time.monotonic() - t1
         verify_readback(sent, got, family)
         res.ok = True
-        res.stage = "verified"
+        res.stage = Stage.VERIFIED
     except MissionRawError as e:
         res.error = f"MAVSDK: {e}"
     except LinkError as e:
