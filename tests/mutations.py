@@ -59,7 +59,8 @@ MUTATIONS = (
     Mutation("read-back skips a real item", "gcs_planner/mavlink/link.py",
              "skip = 1 if family == ARDUPILOT else 0", "skip = 1", ("tests/test_readback.py", BITE)),
     Mutation("read-back count not compared", "gcs_planner/mavlink/encode.py",
-             "    if len(sent) != len(got):\n", "    if False:\n", ("tests/test_readback.py",)),
+             "    if len(sent) != len(got):\n        return [f\"the vehicle holds",
+             "    if False:\n        return [f\"the vehicle holds", ("tests/test_readback.py", BITE)),
     # fly's command rule
     Mutation("force skips the command interval", "gcs_planner/fly.py",
              "if t - self.last_t < self.min_interval_s:", "if not force and t - self.last_t < self.min_interval_s:",

@@ -157,3 +157,15 @@ def test_upload_is_verified_only_when_the_read_back_equals_what_was_sent(faults,
     else:
         assert res.stage == "read-back" and "read-back differs" in res.error and "item 2" in res.error
         assert res.extra.get("transfer_attempts") is None  # both attempts read back wrong
+
+
+def test_every_mutation_of_tests_mutations_still_applies():
+    """tests/mutations.py names pieces of the current source: each must stand there exactly once, or the
+    script would stop (a developer runs it: `python3 tests/mutations.py`)."""
+    from pathlib import Path
+
+    from .mutations import MUTATIONS, ROOT
+
+    for m in MUTATIONS:
+        assert (ROOT / m.file).read_text().count(m.old) == 1, m.name
+        assert all(Path(ROOT / t).exists() for t in m.tests), m.name
