@@ -184,6 +184,7 @@ def test_ctrl_c_stops_commanding_and_writes_fly_json(fig6_flown_dir, tmp_path):
     try:
         links = [f"--link={v}=udpout:127.0.0.1:{ports[v]}" for v in vids]
         assert main(["upload", str(fig6_flown_dir), *links, "-q"]) == 0  # fly commands only a vehicle holding the plan
+        (fig6_flown_dir / "fly.html").write_text("the page of an earlier run")
         p = subprocess.Popen([sys.executable, "-m", "gcs_planner", "fly", str(fig6_flown_dir), *links, "-q"],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         time.sleep(3.0)  # connected, waiting for a release that never comes (nothing was started)
@@ -197,4 +198,5 @@ def test_ctrl_c_stops_commanding_and_writes_fly_json(fig6_flown_dir, tmp_path):
     assert all(r["status"] == "waiting" and r["commands"] == [] and r["mission_check"] == "holds the plan's mission"
                for r in doc["vehicles"].values()), doc
     assert "stopped commanding" in err
+    assert not (fig6_flown_dir / "fly.html").exists()  # nothing flown: no page, and not an earlier run's either
     assert not any(n.startswith(".fly") for n in os.listdir(fig6_flown_dir))

@@ -163,7 +163,9 @@ def test_fly_does_not_command_a_vehicle_holding_another_mission(plans, one_port,
     assert main(["upload", str(plans["A"]), *_links(port), "-q"]) == 0
     links_b = [f"--link=b=udpout:127.0.0.1:{port}", "--sysid=b=22"]
     assert main(["upload", str(plans["B"]), *links_b, "-q"]) == 0
+    (plans["A"] / "fly.html").write_text("the page of an earlier run")
     rc = main(["fly", str(plans["A"]), *_links(port), "--timeout", "3", "--heartbeat-timeout", "3", "-q"])
+    assert not (plans["A"] / "fly.html").exists()  # no release, no flown page: the earlier run's is gone
     doc = json.loads((plans["A"] / "fly.json").read_text())
     assert rc == 4, doc  # b failed (a link-side failure), a did not arrive within the timeout
     b, a = doc["vehicles"]["b"], doc["vehicles"]["a"]

@@ -105,3 +105,17 @@ def test_an_internal_error_while_loading_is_exit_1_not_invalid_input(tmp_path, c
     assert _run(tmp_path, small_doc()) == 1
     err = capsys.readouterr().err
     assert "boom inside the frame" in err and "internal error" in err and "malformed scenario" not in err
+
+
+def test_plan_repeats_validates_warnings_before_it_plans(tmp_path, capsys):
+    """Headings that look like radians: `plan` says so first (as `validate` does), whatever the planning then
+    makes of them; a scenario without such mistakes gets no warning."""
+    p = tmp_path / "r.geojson"
+    p.write_text(json.dumps(_radians(small_doc())))
+    main(["plan", str(p), "--out", str(tmp_path / "r"), "--no-plots", "--no-fallback"])
+    err = capsys.readouterr().err
+    assert "warning: every heading is at most 1.57: were they given in radians?" in err
+    p = tmp_path / "ok.geojson"
+    p.write_text(json.dumps(small_doc()))
+    assert main(["plan", str(p), "--out", str(tmp_path / "ok"), "--no-plots"]) == 0
+    assert "warning" not in capsys.readouterr().err

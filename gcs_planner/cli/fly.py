@@ -84,6 +84,8 @@ def cmd_fly(args, out) -> CommandResult:
         flown = {v: (a[:, 0] - clock.start, a[:, 1], a[:, 2]) for v, a in tracks.items()}
         errors = {v: r["arrival_error_s"] for v, r in doc["vehicles"].items()}
         write_flown_page(d, sc, flown, errors, "fly.html", "flown")
+    elif (d / "fly.html").exists():  # an earlier run's page beside this run's fly.json would pass for this run's
+        (d / "fly.html").unlink()
     out.emit_json(doc)
     out.text(f"{'vehicle':<10} {'required s':>10} {'arrived s':>10} {'error s':>8} {'commands':>8}  state")
     for vid, r in doc["vehicles"].items():

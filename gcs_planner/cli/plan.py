@@ -28,6 +28,10 @@ def cmd_plan(args, out: Output) -> CommandResult:
     t0 = time.perf_counter()
     sc, wind = _plan_scenario(args)
     from ..painter import Painter
+    from ..scenario import warnings
+
+    for w in warnings(sc):  # what `validate` warns about, before the planning that such a mistake would sink
+        out.warn(w)
 
     # the pictures' process is forked before the planning, so that it prepares the map while the
     # mission is planned
