@@ -12,8 +12,8 @@ from ..errors import UsageError
 from ..outcome import CommandResult, Outcome
 from .links import (
     add_transport_options,
-    fleet_jobs,
     links_of,
+    missions_of,
     sysids_of,
     write_atomic,
     write_flown_page,
@@ -53,7 +53,7 @@ def cmd_fly(args, out) -> CommandResult:
     d, sc, tracks, links = _fly_inputs(args, out)
     key = read_signing_key(args.signing_key) if args.signing_key else None
     pool = LinkPool(links, sysids_of(args), key, dialect="ardupilotmega")
-    expect = {vid: items for vid, _, items, _ in fleet_jobs(d, links, None, allow_changed=True, command="fly")}
+    expect = {vid: items for vid, _, items, _ in missions_of(d, links)}  # DIR checked by _fly_inputs
     clock = FleetClock(args.time_factor, args.start_time)
     states = {vid: VehicleFollow(vid=vid, url=url, track=tracks[vid]) for vid, url in links.items()}
     stop = threading.Event()

@@ -33,18 +33,25 @@ def fleet_jobs(d: Path, links: dict[str, str], out=None, allow_changed: bool = F
     """(vehicle, URL, items, home) of every linked vehicle's mission file in DIR, the directory checked
     against its manifest first (files edited since `plan` refused unless ``allow_changed``)."""
     from ..manifest import checked_dir
-    from ..mavlink.files import read_mission_file
 
     if not d.is_dir():
         raise UsageError(f"{d} is not a directory")
-    files = {}
-    for vid in links:
-        f = d / f"{vid}.plan"
-        if not f.exists():
-            f = d / f"{vid}.waypoints"
-        files[vid] = f
+    files = _mission_files(d, links)
     checked_dir(d, command, vehicles=list(links), warn=out.warn if out is not None else None,
                 refuse_changed=() if allow_changed else tuple(f.name for f in files.values()))
+    return missions_of(d, links, files)
+
+
+def _mission_files(d: Path, links: dict[str, str]) -> dict[str, Path]:
+    return {vid: d / f"{vid}.plan" if (d / f"{vid}.plan").exists() else d / f"{vid}.waypoints" for vid in links}
+
+
+def missions_of(d: Path, links: dict[str, str], files: dict[str, Path] | None = None) -> list:
+    """(vehicle, URL, items, home) of every linked vehicle's mission file in DIR (no manifest check: for a
+    command that has made it already)."""
+    from ..mavlink.files import read_mission_file
+
+    files = files or _mission_files(d, links)
     jobs = []
     for vid, url in links.items():
         f = files[vid]

@@ -108,7 +108,28 @@ def vehicle_heartbeat(link, timeout_s: float, sysid: int | None = None, seen: di
     raise LinkError(f"{link.url}: no vehicle heartbeat within {timeout_s:g} s")
 
 
-class Link:
+class WaitsReady:
+    """What a Link and a shared link's view (shared.LinkView) share on top of their ``heartbeat``."""
+
+    def wait_ready(self, hb, timeout_s: float, sysid: int | None = None, progress=None) -> object:
+        """Heartbeats until the vehicle has finished booting (system_status not BOOT/CALIBRATING).
+
+        ArduPlane answers a mission upload while it is still starting with MAV_MISSION_NO_SPACE
+        ("Only 0 items are supported"); its heartbeat says MAV_STATE_CALIBRATING until it is ready.
+        """
+        end = time.monotonic() + timeout_s
+        while int(hb.system_status) in NOT_READY_STATES:
+            if progress:
+                progress(f"vehicle {hb.get_srcSystem()} is still starting ({NOT_READY_STATES[int(hb.system_status)]})")
+            left = end - time.monotonic()
+            if left <= 0:
+                raise LinkError(f"{self.url}: vehicle {hb.get_srcSystem()} is still starting "
+                                f"({NOT_READY_STATES[int(hb.system_status)]}) after {timeout_s:g} s")
+            hb = self.heartbeat(min(left, 5.0), hb.get_srcSystem() if sysid is None else sysid)
+        return hb
+
+
+class Link(WaitsReady):
     """One pymavlink connection with a receive function suitable for MissionClient."""
 
     def __init__(self, url: str, signing_key: bytes | None = None, source_system: int = GCS_SYSID,
@@ -151,23 +172,6 @@ class Link:
 
     def _recv_heartbeat(self, timeout: float) -> object | None:
         return self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=timeout)
-
-    def wait_ready(self, hb, timeout_s: float, sysid: int | None = None, progress=None) -> object:
-        """Heartbeats until the vehicle has finished booting (system_status not BOOT/CALIBRATING).
-
-        ArduPlane answers a mission upload while it is still starting with MAV_MISSION_NO_SPACE
-        ("Only 0 items are supported"); its heartbeat says MAV_STATE_CALIBRATING until it is ready.
-        """
-        end = time.monotonic() + timeout_s
-        while int(hb.system_status) in NOT_READY_STATES:
-            if progress:
-                progress(f"vehicle {hb.get_srcSystem()} is still starting ({NOT_READY_STATES[int(hb.system_status)]})")
-            left = end - time.monotonic()
-            if left <= 0:
-                raise LinkError(f"{self.url}: vehicle {hb.get_srcSystem()} is still starting "
-                                f"({NOT_READY_STATES[int(hb.system_status)]}) after {timeout_s:g} s")
-            hb = self.heartbeat(min(left, 5.0), hb.get_srcSystem() if sysid is None else sysid)
-        return hb
 
     def close(self) -> None:
         try:

@@ -21,7 +21,7 @@ import time
 from collections import deque
 
 from ..errors import LinkError, UsageError
-from .link import GCS_SYSID, Link, vehicle_heartbeat
+from .link import GCS_SYSID, Link, WaitsReady, vehicle_heartbeat
 
 QUEUE_MAX = 20_000  # messages kept for a view that is not reading (a vehicle's telemetry for a minute or so)
 
@@ -90,7 +90,7 @@ class SharedLink:
         self.link.close()
 
 
-class LinkView:
+class LinkView(WaitsReady):
     """One vehicle's side of a SharedLink: what its system sent, and a way to send to it."""
 
     def __init__(self, hub: SharedLink, sysid: int) -> None:
@@ -140,9 +140,6 @@ class LinkView:
             if m is not None and m.get_type() == "HEARTBEAT":
                 return m
         return None
-
-    def wait_ready(self, hb, timeout_s: float, sysid: int | None = None, progress=None) -> object:
-        return Link.wait_ready(self, hb, timeout_s, sysid, progress)
 
     def close(self) -> None:
         with self._cond:
