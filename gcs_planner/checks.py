@@ -9,7 +9,7 @@ import numpy as np
 from shapely.geometry import LineString, Point
 
 from .scenario import Scenario, Target
-from .separation import approach_lower_bounds, chunk_boxes, closest_approach, shared_target_exemption, stack_boxes
+from .separation import SeparationRule, approach_lower_bounds, chunk_boxes, closest_approach, stack_boxes
 
 
 def clearance_m(sc: Scenario, line: LineString) -> float | None:
@@ -29,17 +29,23 @@ def nearest_target(sc: Scenario, xy: np.ndarray) -> tuple[int, Target]:
     return int(k), sc.targets[int(j)]
 
 
-def min_separation(tracks: dict[str, tuple[np.ndarray, np.ndarray]], dsafe: float
-                   ) -> tuple[float, tuple[str, str] | None]:
-    """Closest approach over every pair of time-synchronous tracks: vehicle -> ((K, 2) positions sampled
-    on one clock from t = 0 at one step, each until it arrives; its target point). Vehicles converging
-    on one target point are exempt while both are inside its safety radius. (inf, None) for < 2 tracks."""
-    best, pair, _ = min_separation_at(tracks, dsafe)
+def min_separation(tracks: dict[str, tuple], rule: SeparationRule) -> tuple[float, tuple[str, str] | None]:
+    """Closest horizontal approach over every pair of time-synchronous tracks that ``rule`` does not call
+    separated otherwise: vehicle -> ((K, 2) positions sampled on one clock from t = 0 at one step, each
+    until it arrives; its target point[; its (K,) altitudes]). Where both altitudes are known, steps over
+    which the pair stays the rule's vertical spacing apart do not count; vehicles converging on one target
+    are left out near it only when the rule says so. (inf, None) for < 2 tracks."""
+    best, pair, _ = min_separation_at(tracks, rule)
     return best, pair
 
 
-def min_separation_at(tracks: dict[str, tuple[np.ndarray, np.ndarray]], dsafe: float
-                      ) -> tuple[float, tuple[str, str] | None, int]:
+def _exemption(rule: SeparationRule, ta: tuple, tb: tuple):
+    za = ta[2] if len(ta) > 2 else None
+    zb = tb[2] if len(tb) > 2 else None
+    return rule.exemption(ta[0], tb[0], ta[1], tb[1], za, zb)
+
+
+def min_separation_at(tracks: dict[str, tuple], rule: SeparationRule) -> tuple[float, tuple[str, str] | None, int]:
     """``min_separation`` and the sample step at which it happens (-1 for < 2 tracks).
 
     A pair whose time-aligned chunk boxes (separation.approach_lower_bounds) keep it further apart than
@@ -53,17 +59,21 @@ def min_separation_at(tracks: dict[str, tuple[np.ndarray, np.ndarray]], dsafe: f
         for b in range(a + 1, len(ids)):
             if bounds[b - a - 1] > best:
                 continue
-            (pa, ta), (pb, tb) = tracks[ids[a]], tracks[ids[b]]
-            d, k = closest_approach(pa, pb, shared_target_exemption(pa, pb, ta, tb, dsafe))
+            d, k = closest_approach(tracks[ids[a]][0], tracks[ids[b]][0],
+                                    _exemption(rule, tracks[ids[a]], tracks[ids[b]]))
             if d < best:
                 best, pair, when = d, (ids[a], ids[b]), k
     return best, pair, when
 
 
-def separation_failure(dmin: float, pair: tuple[str, str] | None, dsafe: float) -> str | None:
+def separation_failure(dmin: float, pair: tuple[str, str] | None, dsafe: float,
+                       rule: SeparationRule | None = None) -> str | None:
+    """The failure of a closest pair (min_separation) against the safety distance, in words; None when it holds."""
     if pair is None or not np.isfinite(dmin) or dmin >= dsafe:
         return None
-    return f"{pair[0]} and {pair[1]} come {dmin:.0f} m apart (safety {dsafe:g} m)"
+    vert = "" if rule is None or not np.isfinite(rule.vertical_m) else \
+        f" with less than the {rule.vertical_m:g} m vertical spacing between them"
+    return f"{pair[0]} and {pair[1]} come {dmin:.0f} m apart horizontally (safety {dsafe:g} m){vert}"
 
 
 def arrival_checks(sc: Scenario, arrivals: dict[str, float], tol_s: float, *, spread_tol_s: float | None = None,

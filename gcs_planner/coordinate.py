@@ -25,10 +25,12 @@ import numpy as np
 from .assign import Assignment, bottleneck_assignment, cut_off
 from .checks import min_separation
 from .errors import InfeasibleError
+from .layers import AltitudeProfile, altitude_samples, assign_layers
 from .network import Network, build_network, path_points, prefetch_curves
 from .scenario import Scenario, VehicleType
 from .search import Trees, shortest_path_trees, warm_beside_build, while_the_network_is_built
 from .separation import approach_lower_bounds, chunk_boxes, closest_approach, shared_target_exemption, stack_boxes
+from .trajectory import SAFETY_DT_S as SAFETY_DT
 from .trajectory import Trajectory, make_trajectory
 from .wind import PathTiming, segment_headings
 
@@ -60,6 +62,7 @@ class VehiclePlan:
     vertices: np.ndarray
     critical: bool
     equivalent_length_m: float | None = None  # in wind: nominal airspeed x flight time at it (None: still air)
+    altitude: AltitudeProfile | None = None  # a layer over a shared target (None: the vehicle's altitude throughout)
 
     @property
     def length_m(self) -> float:
@@ -442,8 +445,10 @@ def _prolongation_compiled(fast, sc: Scenario, trees_of: dict[str, Trees], cols:
 
 
 def _min_separation(sc: Scenario, plans: list[VehiclePlan]) -> tuple[float, tuple[str, str] | None]:
-    return min_separation({p.vehicle_id: (p.trajectory.sample(), np.asarray(sc.target(p.target_id).xy)) for p in plans},
-                          sc.mission.safety_distance_m)
+    """The plan's closest pair by the scenario's separation rule (altitude layers counted)."""
+    return min_separation({p.vehicle_id: (p.trajectory.sample(), np.asarray(sc.target(p.target_id).xy),
+                                          altitude_samples(p, sc.vehicle(p.vehicle_id).altitude_m, SAFETY_DT))
+                           for p in plans}, sc.mission.separation_rule)
 
 
 def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, vtype: VehicleType,
@@ -763,10 +768,11 @@ def plan_mission(sc: Scenario, *, lines: int | None = None, seed: int | None = N
                     break  # every column is the same target: a new network is needed
                 continue
             rec.status, rec.stats = AttemptStatus.OK, res.stats
-            dmin, pair = _min_separation(sc, res.plans)
+            plans = assign_layers(sc, res.plans, [r.as_dict() for r in attempts])
+            dmin, pair = _min_separation(sc, plans)
             timings["total_planning"] = time.perf_counter() - t_start
             return FleetPlan(scenario=sc, arrival=sc.mission.arrival, mission_time_s=float(res.mission_time_s),
-                             vehicles=tuple(res.plans), min_separation_m=float(dmin), min_separation_pair=pair,
+                             vehicles=tuple(plans), min_separation_m=float(dmin), min_separation_pair=pair,
                              networks=tuple(nets.values()), attempts=tuple(r.as_dict() for r in attempts),
                              timings_s={k: round(v, 4) for k, v in timings.items()}, lines=lines_k, seed=seed_k)
     dicts = [r.as_dict() for r in attempts]

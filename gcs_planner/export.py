@@ -14,6 +14,7 @@ import numpy as np
 
 from .coordinate import FleetPlan
 from .items import VehicleMission
+from .layers import layer_summary
 from .mission import fleet_missions
 from .rounding import rounded
 
@@ -77,6 +78,9 @@ def summary_dict(plan: FleetPlan, missions: list[VehicleMission], export_s: floa
         "network": net,
         "attempts": list(plan.attempts),
     }
+    shared = layer_summary(sc, list(plan.vehicles))
+    if shared is not None:
+        out["shared_targets"] = shared
     if plan.arrival == "sequential":
         order = sorted(plan.vehicles, key=lambda v: v.arrival_time_s)
         out["sequence"] = {
@@ -108,7 +112,10 @@ def paths_geojson(plan: FleetPlan) -> dict:
                                      "length_m": _round(vp.length_m, 3), "speed_mps": _round(vp.speed_mps, 5),
                                      "arrival_time_s": _round(vp.arrival_time_s, 4), "critical": vp.critical,
                                      # planned time over every coordinate (in the scenario's wind)
-                                     "times_s": rounded(tr.t, 3)}})
+                                     "times_s": rounded(tr.t, 3),
+                                     # a climb to a layer over a shared target: altitude over every coordinate
+                                     **({} if vp.altitude is None else
+                                        {"altitudes_m": rounded(vp.altitude.at(tr.s), 2)})}})
     return {"type": "FeatureCollection", "features": feats}
 
 

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .scenario import Scenario
-from .separation import shared_target_exemption
+from .separation import SeparationRule
 from .wind import PathTiming, Wind, local_wind_vector, wind_from_local
 
 COMMAND_INTERVAL_S = 2.0
@@ -56,6 +56,14 @@ class PlannedTrack:
     alt_amsl_m: float
     target_id: str
     times: np.ndarray | None = None  # (N,) planned time over every point, from the release (paths.geojson)
+    z: np.ndarray | None = None  # (N,) planned altitude above home over every point (None: alt_amsl_m throughout)
+    base_alt_m: float = 0.0  # the vehicle's altitude above home where ``z`` is not given
+
+    def altitude_at(self, s) -> np.ndarray | float:
+        """Planned altitude above home at arc length(s) ``s``."""
+        if self.z is None:
+            return np.full(np.shape(s), self.base_alt_m) if np.ndim(s) else self.base_alt_m
+        return np.interp(s, self.s, self.z)
 
     @property
     def length_m(self) -> float:
@@ -83,6 +91,8 @@ def load_tracks(d: Path, sc: Scenario, summary: dict) -> dict[str, PlannedTrack]
         xy = xy[keep]
         times = f["properties"].get("times_s")
         times = np.asarray(times, float)[keep] if times is not None and len(times) == len(keep) else None
+        alts = f["properties"].get("altitudes_m")
+        alts = np.asarray(alts, float)[keep] if alts is not None and len(alts) == len(keep) else None
         seg = np.diff(xy, axis=0)
         s = np.concatenate([[0.0], np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))])
         course = np.arctan2(seg[:, 1], seg[:, 0])
@@ -95,7 +105,8 @@ def load_tracks(d: Path, sc: Scenario, summary: dict) -> dict[str, PlannedTrack]
             required_s=float(info["arrival_time_s"]), planned_eas=float(info["commanded_speed_mps"]),
             vmin_tas=veh.type.min_speed_mps, vmax_tas=veh.type.max_speed_mps,
             alt_amsl_m=sc.mission.home_alt_amsl_m + veh.altitude_m, target_id=tgt.id,
-            times=times if times is not None else s / s[-1] * float(info["arrival_time_s"]))
+            times=times if times is not None else s / s[-1] * float(info["arrival_time_s"]), z=alts,
+            base_alt_m=veh.altitude_m)
     return out
 
 
@@ -302,10 +313,11 @@ def wind_xy_from_message(direction_deg: float, speed: float, frame) -> np.ndarra
 
 
 def measured_separation(tracks: dict[str, np.ndarray], arrivals: dict[str, float | None],
-                        targets: dict[str, np.ndarray], dsafe: float, dt: float = 0.25
+                        targets: dict[str, np.ndarray], rule: SeparationRule, dt: float = 0.25
                         ) -> tuple[float | None, tuple[str, str] | None, float | None]:
-    """Closest approach of the flown tracks ``(K, 3)`` arrays of (t, x, y) on one clock, each vehicle until
-    it arrives; vehicles converging on one target point are exempt while both are within ``dsafe`` of it.
+    """Closest horizontal approach of the flown tracks, ``(K, 4)`` arrays of (t, x, y, altitude) on one clock
+    (or ``(K, 3)`` without altitudes), each vehicle until it arrives, at the instants ``rule`` does not call
+    them separated otherwise (a vertical spacing held; near a shared target only when the rule exempts it).
     Returns (distance, pair, time)."""
     ids = [v for v, a in tracks.items() if len(a) > 1]
     if len(ids) < 2:
@@ -313,10 +325,11 @@ def measured_separation(tracks: dict[str, np.ndarray], arrivals: dict[str, float
     t0 = max(float(tracks[v][0, 0]) for v in ids)
     t1 = max(float(tracks[v][-1, 0]) for v in ids)
     grid = np.arange(t0, t1 + 1e-9, dt)
-    pos, alive = {}, {}
+    pos, alt, alive = {}, {}, {}
     for v in ids:
         a = tracks[v]
         pos[v] = np.column_stack([np.interp(grid, a[:, 0], a[:, 1]), np.interp(grid, a[:, 0], a[:, 2])])
+        alt[v] = np.interp(grid, a[:, 0], a[:, 3]) if a.shape[1] > 3 else None
         end = arrivals.get(v)
         alive[v] = (grid <= (a[-1, 0] if end is None else end)) & (grid >= a[0, 0])
     best, pair, when = math.inf, None, None
@@ -324,7 +337,7 @@ def measured_separation(tracks: dict[str, np.ndarray], arrivals: dict[str, float
         for b in ids[i + 1:]:
             d = np.hypot(*(pos[a] - pos[b]).T)
             ok = alive[a] & alive[b]
-            ex = shared_target_exemption(pos[a], pos[b], targets[a], targets[b], dsafe)
+            ex = rule.exemption(pos[a], pos[b], targets[a], targets[b], alt[a], alt[b])
             if ex is not None:
                 ok &= ~ex
             if ok.any():
@@ -332,3 +345,25 @@ def measured_separation(tracks: dict[str, np.ndarray], arrivals: dict[str, float
                 if d[k] < best:
                     best, pair, when = float(d[k]), (a, b), float(grid[k])
     return (None, None, None) if pair is None else (best, pair, when)
+
+
+def measured_distance_3d(tracks: dict[str, np.ndarray], arrivals: dict[str, float | None], dt: float = 0.25
+                         ) -> tuple[float | None, tuple[str, str] | None]:
+    """The least straight-line distance between two flown aircraft at one instant (tracks of (t, x, y,
+    altitude), each until it arrives); (None, None) without two tracks that have altitudes."""
+    ids = [v for v, a in tracks.items() if len(a) > 1 and a.shape[1] > 3]
+    best, pair = math.inf, None
+    for i, a in enumerate(ids):
+        for b in ids[i + 1:]:
+            ta, tb = tracks[a], tracks[b]
+            lo = max(ta[0, 0], tb[0, 0])
+            hi = min(ta[-1, 0] if arrivals.get(a) is None else arrivals[a],
+                     tb[-1, 0] if arrivals.get(b) is None else arrivals[b])
+            if hi <= lo:
+                continue
+            g = np.arange(lo, hi + 1e-9, dt)
+            d = np.sqrt(sum((np.interp(g, ta[:, 0], ta[:, c]) - np.interp(g, tb[:, 0], tb[:, c])) ** 2
+                            for c in (1, 2, 3)))
+            if np.isfinite(d).any() and float(np.nanmin(d)) < best:
+                best, pair = float(np.nanmin(d)), (a, b)
+    return (None, None) if pair is None else (best, pair)

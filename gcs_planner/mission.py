@@ -26,7 +26,7 @@ from .items import (
     MissionItem,
     VehicleMission,
 )
-from .wind import PathTiming
+from .wind import PathTiming, ground_speed_true
 
 DEFAULT_XTRACK_TOL_M = 2.0
 MAX_TURN_PER_WAYPOINT_DEG = 10.0
@@ -125,6 +125,8 @@ def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = D
     tgt = sc.target(vp.target_id)
     tr = vp.trajectory
     s = sample_curve_points(tr.s, tr.curvature, xtrack_tol_m, tr.heading)
+    if vp.altitude is not None:  # the climb to a layer begins and ends on a waypoint
+        s = _with_points(s, (vp.altitude.climb_from_s, vp.altitude.climb_to_s))
     px = np.interp(s, tr.s, tr.x)
     py = np.interp(s, tr.s, tr.y)
     lon, lat = sc.frame.to_lonlat(px, py)
@@ -144,7 +146,12 @@ def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = D
             t_arr, wind.speed_mps * 1.0001 + 1e-3, 10.0 * veh.type.speed_mps)
     alt = veh.altitude_m
     alt_amsl = sc.mission.home_alt_amsl_m + alt
-    v_cmd = v_true if speed_as_true else sc.mission.atmosphere.tas_to_eas(v_true, alt_amsl)
+    z = np.full(len(s), float(alt)) if vp.altitude is None else vp.altitude.at(s)
+    if vp.altitude is None:
+        v_cmd = v_true if speed_as_true else sc.mission.atmosphere.tas_to_eas(v_true, alt_amsl)
+    else:
+        v_true, v_cmd, poly_len = _layered_speed(sc, np.asarray(seg), np.asarray(az), z, t_arr, speed_as_true,
+                                                 veh.type.speed_mps)
     exit_used, exit_note = fit_exit_leg(sc, tgt, vp.approach_heading_deg, exit_m)
     elon, elat, _ = GEOD.fwd(tgt.lon_deg, tgt.lat_deg, vp.approach_heading_deg, exit_used)
     items = [MissionItem(command=MAV_CMD_DO_CHANGE_SPEED, frame=MAV_FRAME_MISSION, param1=0.0, param2=v_cmd,
@@ -153,14 +160,14 @@ def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = D
     on_curve = k_at > 0
     on_curve[0] = on_curve[-1] = False
     rho = anticipation_radius(v_true, l1_period_s, l1_damping) if anticipation_m is None else anticipation_m
-    for la, lo, c in zip(lat, lon, on_curve):
+    for la, lo, c, zk in zip(lat, lon, on_curve, z):
         items.append(MissionItem(command=MAV_CMD_NAV_WAYPOINT, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT, param1=0.0,
                                  param2=rho if c else ACCEPT_RADIUS_M, param3=0.0, param4=NAN, x=float(la),
-                                 y=float(lo), z=float(alt)))
+                                 y=float(lo), z=float(zk)))
     target_index = len(items) - 1
     items.append(MissionItem(command=MAV_CMD_NAV_WAYPOINT, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT, param1=0.0,
                              param2=ACCEPT_RADIUS_M, param3=0.0, param4=NAN, x=float(elat), y=float(elon),
-                             z=float(alt)))
+                             z=float(z[-1])))
     warnings = [f"{vp.vehicle_id}: {exit_note}"] if exit_note else []
     if not AIRSPEED_WARN_RANGE[0] <= v_cmd <= AIRSPEED_WARN_RANGE[1]:
         warnings.append(f"{vp.vehicle_id}: commanded airspeed {v_cmd:.1f} m/s is outside the usual autopilot "
@@ -170,6 +177,42 @@ def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = D
                           items=tuple(items), planned_speed_mps=vp.speed_mps, commanded_true_speed_mps=v_true,
                           commanded_speed_mps=v_cmd, polyline_length_m=poly_len, planned_length_m=vp.length_m,
                           arrival_time_s=t_arr, altitude_m=alt, target_index=target_index, warnings=tuple(warnings))
+
+
+def _with_points(s: np.ndarray, extra: tuple[float, ...]) -> np.ndarray:
+    """Waypoint arc lengths ``s`` with the points ``extra`` added (a near-duplicate is moved onto it)."""
+    s = np.array(s, float)
+    for e in extra:
+        k = int(np.argmin(np.abs(s - e)))
+        if abs(s[k] - e) <= MIN_WAYPOINT_SPACING_M:
+            if 0 < k < len(s) - 1:
+                s[k] = e
+        else:
+            s = np.sort(np.append(s, e))
+    return s
+
+
+def _layered_speed(sc, seg: np.ndarray, az: np.ndarray, z: np.ndarray, t_arr: float, speed_as_true: bool,
+                   v_nominal: float) -> tuple[float, float, float]:
+    """(true airspeed at the mission altitude, commanded speed, flown length) of a path that climbs to a layer:
+    the one commanded speed with which the legs, read as the autopilot and `verify` read them (their slant
+    length; equivalent airspeed flown as the true airspeed of each leg's end altitude), take ``t_arr``."""
+    from scipy.optimize import brentq
+
+    slant = np.hypot(seg, np.diff(z))
+    air = sc.mission.atmosphere
+    ratio = np.ones(len(slant)) if speed_as_true else \
+        np.array([air.eas_to_tas(1.0, sc.mission.home_alt_amsl_m + zk) for zk in z[1:]])
+    wind = sc.mission.wind
+
+    def flight_time(cmd: float) -> float:
+        tas = cmd * ratio
+        gs = tas if wind.calm else ground_speed_true(tas, az, wind)
+        return float(np.sum(slant / gs))
+
+    lo = (wind.speed_mps * 1.0001 + 1e-3) / float(ratio.min())
+    cmd = brentq(lambda c: flight_time(c) - t_arr, lo, 10.0 * v_nominal, xtol=1e-9)
+    return float(cmd * ratio[0]), float(cmd), float(slant.sum())
 
 
 EXIT_FRACTIONS = (1.0, 0.75, 0.5, 0.35, 0.25, 0.15, 0.1)

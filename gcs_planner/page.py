@@ -58,17 +58,17 @@ def _geometry(sc: Scenario) -> dict:
 
 
 def _separation_low(sc: Scenario, paths: dict, targets: dict, T: float) -> dict | None:
-    """The fleet's minimum separation over the planned paths (vehicle -> (t, x, y), local metres) and when it
-    happens (each until it arrives; vehicles converging on one target exempt inside its safety radius, as
-    in `verify`)."""
+    """The fleet's closest pair over the planned paths (vehicle -> (t, x, y, z), local metres) and when it
+    happens, by the scenario's separation rule as in `verify` (each until it arrives; pairs held a layer
+    apart do not count)."""
     if len(paths) < 2:
         return None
     grid = np.arange(0.0, T + 1e-9, SEPARATION_DT_S)
-    pos = {}
-    for vid, (t, x, y) in paths.items():
+    tracks = {}
+    for vid, (t, x, y, z) in paths.items():
         g = grid[grid <= t[-1] + 1e-9]
-        pos[vid] = np.column_stack([np.interp(g, t, x), np.interp(g, t, y)])
-    d, pair, k = min_separation_at({v: (p, targets[v]) for v, p in pos.items()}, sc.mission.safety_distance_m)
+        tracks[vid] = (np.column_stack([np.interp(g, t, x), np.interp(g, t, y)]), targets[vid], np.interp(g, t, z))
+    d, pair, k = min_separation_at(tracks, sc.mission.separation_rule)
     if pair is None or not math.isfinite(d):
         return None
     return {"m": round(d, 1), "pair": list(pair), "t_s": round(float(grid[max(k, 0)]), 2)}
@@ -97,7 +97,8 @@ def page_data(d: Path, flown: dict | None = None, flown_label: str = "", sc: Sce
         tgt = sc.target(info["target"])
         targets_xy[v.id] = np.asarray(tgt.xy)
         x, y = sc.frame.to_xy(c[:, 0], c[:, 1])
-        paths[v.id] = (t, x, y)  # local metres, for the fleet's separation
+        z = np.asarray(f["properties"].get("altitudes_m") or np.full(len(t), v.altitude_m), float)
+        paths[v.id] = (t, x, y, z)  # local metres, for the fleet's separation
         # distance to the target over time, for the small chart
         dist = np.hypot(x - tgt.xy[0], y - tgt.xy[1])
         step = max(1, len(t) // MAX_CHART_POINTS)
@@ -111,7 +112,11 @@ def page_data(d: Path, flown: dict | None = None, flown_label: str = "", sc: Sce
             "slot": (order.index(v.id) + 1) if v.id in order else None,
             "t": rounded(t, 3), "lon": rounded(c[:, 0], 6), "lat": rounded(c[:, 1], 6),
             "chart": {"t": rounded(t[keep], 2), "km": rounded(dist[keep] / 1000, 3)},
+            "alt_chart": {"t": rounded(t[keep], 2), "m": rounded(z[keep], 1)},
         })
+    if all(np.all(p[3] == vehicles[0]["alt_chart"]["m"][0]) for p in paths.values()):
+        for rec in vehicles:  # one altitude for the whole fleet: no altitude strip
+            del rec["alt_chart"]
     lons, lats = np.asarray(sc.area_lonlat)[:, 0], np.asarray(sc.area_lonlat)[:, 1]
     lon0, lat0 = (float(lons.min()) + float(lons.max())) / 2, (float(lats.min()) + float(lats.max())) / 2
     wind = sc.mission.wind
@@ -123,6 +128,7 @@ def page_data(d: Path, flown: dict | None = None, flown_label: str = "", sc: Sce
         "view": {"lon0": _r(lon0, 7), "lat0": _r(lat0, 7), "coslat": _r(math.cos(math.radians(lat0)), 9)},
         **_geometry(sc), "vehicles": vehicles,
         "fleet_min_separation": _separation_low(sc, paths, targets_xy, T),
+        **({"shared_targets": summary["shared_targets"]} if summary.get("shared_targets") else {}),
         "flown": flown or {}, "flown_label": flown_label,
     }
 

@@ -23,6 +23,7 @@ from shapely.validation import explain_validity
 
 from .errors import ScenarioError
 from .geodesy import Atmosphere, LocalFrame, densify_lonlat
+from .separation import SeparationRule
 from .wind import CALM, Wind
 
 ID_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
@@ -36,6 +37,7 @@ VEHICLE_DEFAULTS: dict[str, Any] = {
     "max_lateral_accel_mps2": 10.0,
     "maneuver_lateral_accels_mps2": [10.0, 5.0],
     "roll_rate_dps": 10.0,
+    "climb_rate_mps": 2.5,
 }
 NETWORK_DEFAULTS: dict[str, Any] = {"lines": 300, "seed": 1, "clearance_m": 25.0, "max_turn_deg": 150.0}
 MISSION_DEFAULTS: dict[str, Any] = {
@@ -49,6 +51,8 @@ MISSION_DEFAULTS: dict[str, Any] = {
     "air_temperature_c": None,
     "tracking_margin_m": 0.0,
     "wind": None,
+    "shared_target_separation": "layers",
+    "vertical_spacing_m": 30.0,
     "vehicle": VEHICLE_DEFAULTS,
     "network": NETWORK_DEFAULTS,
 }
@@ -143,6 +147,18 @@ class Mission:
     air_temperature_c: float | None = None  # at home; None: ISA
     tracking_margin_m: float = 0.0  # how far an autopilot may fly off the planned track
     wind: Wind = CALM  # constant wind over the area (meteorological: the direction it blows from)
+    # aircraft converging on one target at one instant: "layers" (each its own altitude over it) or "none"
+    # (converging at one altitude is intended: exempt from the separation check near the target)
+    shared_target_separation: str = "layers"
+    vertical_spacing_m: float = 30.0  # two aircraft this far apart vertically are separated
+    climb_rate_mps: float = 2.5  # the climb rate the layers' altitude changes are planned with
+
+    @property
+    def separation_rule(self) -> SeparationRule:
+        """When two aircraft count as separated: the safety distance apart horizontally, or the vertical spacing
+        apart; near a shared target also at one altitude when the scenario says that is intended."""
+        return SeparationRule(horizontal_m=self.safety_distance_m, vertical_m=self.vertical_spacing_m,
+                              shared_target_exempt=self.shared_target_separation == "none")
 
     @property
     def required_separation_m(self) -> float:
@@ -362,6 +378,14 @@ def _mission(c: _Collector, m: Any) -> dict | None:
     out["air_temperature_c"] = None if temp is None else _check_number(c, where, "mission.air_temperature_c", temp,
                                                                        lo=-60, hi=60)
     out["wind"] = _wind(c, where, m.get("wind", d["wind"]))
+    out["shared_target_separation"] = m.get("shared_target_separation", d["shared_target_separation"])
+    if out["shared_target_separation"] not in ("layers", "none"):
+        c.add(where, "field 'mission.shared_target_separation' must be 'layers' (each aircraft converging on a "
+                     "shared target gets its own altitude over it) or 'none' (converging at one altitude is "
+                     f"intended), got {out['shared_target_separation']!r}")
+    out["vertical_spacing_m"] = _check_number(c, where, "mission.vertical_spacing_m",
+                                              m.get("vertical_spacing_m", d["vertical_spacing_m"]), lo=0,
+                                              lo_open=True, hi=1000)
     out |= _vehicle_settings(c, m.get("vehicle", {}))
     out |= _network_settings(c, m.get("network", {}))
     return out
@@ -396,7 +420,9 @@ def _vehicle_settings(c: _Collector, veh: Any) -> dict[str, Any]:
         "max_lateral_accel_mps2": _check_number(c, where, "mission.vehicle.max_lateral_accel_mps2",
                                                 vd["max_lateral_accel_mps2"], lo=0, lo_open=True, hi=100),
         "roll_rate_dps": _check_number(c, where, "mission.vehicle.roll_rate_dps", vd["roll_rate_dps"], lo=0,
-                                       lo_open=True, hi=360)}
+                                       lo_open=True, hi=360),
+        "climb_rate_mps": _check_number(c, where, "mission.vehicle.climb_rate_mps", vd["climb_rate_mps"], lo=0,
+                                        lo_open=True, hi=50)}
     man = vd["maneuver_lateral_accels_mps2"]
     mv: list[float] = []
     if not isinstance(man, list) or not man:
@@ -853,7 +879,9 @@ def _build(doc: Any, source: str) -> Scenario:
                       altitude_m=m["altitude_m"], home_alt_amsl_m=m["home_alt_amsl_m"], vehicle=vtype,
                       lines=int(m["lines"]), seed=int(m["seed"]), clearance_m=m["clearance_m"],
                       max_turn_deg=m["max_turn_deg"], air_temperature_c=m["air_temperature_c"],
-                      tracking_margin_m=m["tracking_margin_m"], wind=m["wind"])
+                      tracking_margin_m=m["tracking_margin_m"], wind=m["wind"],
+                      shared_target_separation=m["shared_target_separation"],
+                      vertical_spacing_m=m["vertical_spacing_m"], climb_rate_mps=m["climb_rate_mps"])
     return Scenario(source=source, mission=mission, frame=frame, vehicles=tuple(vehicles), targets=tuple(targets),
                     obstacles=tuple(obstacles), threats=tuple(threats), area=area, area_lonlat=area_ll,
                     area_given=area_given)

@@ -1,10 +1,14 @@
 """Separation of time-synchronous sample tracks: closest approach, chunk bounding boxes for pruning,
-and the samples where two vehicles converging on one target are both inside its safety radius.
+the rule of when two aircraft count as separated (horizontally, or vertically), and the steps that rule
+leaves out of the horizontal check.
 
 Pure numpy, below both the planner (coordinate.py, checks.py) and live control (fly.py, mavlink/follow.py).
 """
 
 from __future__ import annotations
+
+import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -87,3 +91,40 @@ def shared_target_exemption(a: np.ndarray, b: np.ndarray, ta: np.ndarray, tb: np
     na = np.hypot(*(a[:k] - ta).T) < dsafe
     nb = np.hypot(*(b[:k] - tb).T) < dsafe
     return na & nb
+
+
+def vertical_exemption(za: np.ndarray, zb: np.ndarray, spacing_m: float) -> np.ndarray:
+    """Steps (as closest_approach numbers them) over which two altitude tracks stay at least ``spacing_m``
+    apart, one above the other all the way: at both ends of the step, on the same side."""
+    k = min(len(za), len(zb))
+    dz = np.asarray(za[:k], float) - np.asarray(zb[:k], float)
+    apart = np.abs(dz) >= spacing_m
+    out = apart.copy()
+    if k > 1:
+        out[:-1] = apart[:-1] & apart[1:] & (np.sign(dz[:-1]) == np.sign(dz[1:]))
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class SeparationRule:
+    """Two aircraft are separated when they are ``horizontal_m`` apart horizontally or ``vertical_m`` apart
+    vertically. ``shared_target_exempt``: aircraft converging on one target point are not checked while both
+    are inside its ``horizontal_m`` radius (a scenario's explicit shared_target_separation "none")."""
+
+    horizontal_m: float
+    vertical_m: float = math.inf
+    shared_target_exempt: bool = False
+
+    def exemption(self, a: np.ndarray, b: np.ndarray, ta, tb, za: np.ndarray | None = None,
+                  zb: np.ndarray | None = None) -> np.ndarray | None:
+        """The steps of two horizontal tracks ``a``, ``b`` (targets ``ta``, ``tb``; altitudes ``za``, ``zb``
+        when known) the horizontal check leaves out; None: none."""
+        ex = shared_target_exemption(a, b, ta, tb, self.horizontal_m) if self.shared_target_exempt else None
+        if za is not None and zb is not None and math.isfinite(self.vertical_m):
+            v = vertical_exemption(za, zb, self.vertical_m)
+            if ex is None:
+                ex = v
+            else:
+                k = min(len(ex), len(v))
+                ex = ex[:k] | v[:k]
+        return ex

@@ -13,7 +13,7 @@ from shapely.geometry import LineString
 from .checks import arrival_checks, clearance_m, leg_conflict, min_separation, nearest_target, separation_failure
 from .errors import MissionFormatError
 from .geodesy import GEOD, Atmosphere
-from .items import mission_legs
+from .items import MAV_CMD_NAV_WAYPOINT, mission_legs
 from .mavlink.encode import compare_missions
 from .mavlink.files import read_plan, read_waypoints
 from .scenario import Scenario
@@ -128,6 +128,10 @@ def _check_vehicle(sc: Scenario, veh, items: list, ctx: _Context, rec: dict, fai
     else:
         tgt, ti = sc.target(info["target"]), len(ll) - 2
     az, _, seg = GEOD.inv(ll[:ti, 0], ll[:ti, 1], ll[1:ti + 1, 0], ll[1:ti + 1, 1])
+    z = np.array([it.z for it in items if it.command == MAV_CMD_NAV_WAYPOINT])
+    dz = np.diff(z[: ti + 1])
+    if np.any(dz != 0.0):  # a climb to a layer: the legs' slant lengths are flown
+        seg = np.hypot(seg, dz)
     v = speeds[:ti]
     # a timing model scaled the commanded speed so that the autopilot's corners take the planned time:
     # the geometric timing of the files is that of the geometric speed it started from
@@ -154,7 +158,7 @@ def _check_vehicle(sc: Scenario, veh, items: list, ctx: _Context, rec: dict, fai
             fail(f"{vid}: the exit leg past {tgt.id} leaves the operating area")
         elif problem is not None:
             fail(f"{vid}: the exit leg past {tgt.id} enters an obstacle or threat ({problem})")
-    return t_arr, (np.concatenate([[0.0], np.cumsum(seg / gs)]), xy, np.asarray(tgt.xy))
+    return t_arr, (np.concatenate([[0.0], np.cumsum(seg / gs)]), xy, np.asarray(tgt.xy), z[: ti + 1])
 
 
 def _check_ends(veh, tgt, ll: np.ndarray, ti: int, rec: dict, fail) -> None:
@@ -217,12 +221,13 @@ def _separation(sc: Scenario, tracks: dict, res: dict) -> None:
         return
     dt = 0.25
     smp = {}
-    for vid, (ct, pts, txy) in tracks.items():
+    for vid, (ct, pts, txy, z) in tracks.items():
         t = np.arange(0.0, ct[-1] + 1e-9, dt)
-        smp[vid] = (np.column_stack([np.interp(t, ct, pts[:, 0]), np.interp(t, ct, pts[:, 1])]), txy)
+        smp[vid] = (np.column_stack([np.interp(t, ct, pts[:, 0]), np.interp(t, ct, pts[:, 1])]), txy,
+                    np.interp(t, ct, z))
     dsafe = sc.mission.safety_distance_m
-    dmin, worst = min_separation(smp, dsafe)
+    dmin, worst = min_separation(smp, sc.mission.separation_rule)
     res["figures"]["min_separation_m"] = round(dmin, 2)
-    problem = separation_failure(dmin, worst, dsafe)
+    problem = separation_failure(dmin, worst, dsafe, sc.mission.separation_rule)
     if problem:
         res["failures"].append(problem)

@@ -31,7 +31,7 @@ from gcs_planner.mavlink.files import read_plan
 from gcs_planner.mavlink.link import Link, fleet_upload, start_mission
 from gcs_planner.mavlink.protocol import ProtocolConfig
 from gcs_planner.scenario import load_scenario
-from gcs_planner.separation import shared_target_exemption
+from gcs_planner.separation import SeparationRule
 from gcs_planner.sim.flight import planned_paths_of
 from gcs_planner.sim.live import crossing_time
 
@@ -311,8 +311,10 @@ def measure(sc, summary, paths, samples, airspeed=None) -> dict:
 
 
 def _aligned_separation(tracks, targets: dict | None = None, dsafe: float = 0.0) -> tuple[float | None, list[str]]:
-    """Closest approach of the tracks aligned at their release crossings; two vehicles converging on one
-    target point are exempt while both are within ``dsafe`` of it (the planner's rule)."""
+    """Closest horizontal approach of the tracks aligned at their release crossings. These tracks have no
+    altitudes: two vehicles converging on one target point are left out while both are within ``dsafe`` of
+    it (a shared target's layers are measured by `fly`, whose tracks have altitudes)."""
+    rule = SeparationRule(dsafe, shared_target_exempt=True)
     vids = list(tracks)
     if len(vids) < 2 or len(vids) != len(tracks):
         return None, []
@@ -327,7 +329,7 @@ def _aligned_separation(tracks, targets: dict | None = None, dsafe: float = 0.0)
     for i, a in enumerate(vids):
         for b in vids[i + 1:]:
             dd = np.hypot(*(pos[a] - pos[b]).T)
-            ex = shared_target_exemption(pos[a], pos[b], targets[a], targets[b], dsafe) if targets else None
+            ex = rule.exemption(pos[a], pos[b], targets[a], targets[b]) if targets else None
             if ex is not None:
                 dd = np.where(ex, np.nan, dd)
             if np.all(np.isnan(dd)):

@@ -13,12 +13,14 @@ from gcs_planner.fly import (
     Progress,
     SpeedCommander,
     WindEstimate,
+    measured_distance_3d,
     measured_separation,
     needed_airspeed,
     remaining_timing,
     wind_from_ned,
 )
 from gcs_planner.geodesy import LocalFrame
+from gcs_planner.separation import SeparationRule
 from gcs_planner.wind import Wind, ground_speed, local_wind_vector
 
 from .conftest import ROOT
@@ -123,12 +125,31 @@ def test_measured_separation_exempts_a_shared_target_only_near_it():
     a = np.column_stack([t, 1000.0 - 20.0 * t, np.zeros_like(t)])  # towards the target at (0, 0) from the east
     b = np.column_stack([t, np.zeros_like(t), 1000.0 - 20.0 * t])  # from the north
     tgt = {"a": np.zeros(2), "b": np.zeros(2)}
-    d, pair, when = measured_separation({"a": a, "b": b}, {"a": 50.0, "b": 50.0}, tgt, dsafe=200.0)
+    rule = SeparationRule(200.0, shared_target_exempt=True)
+    d, pair, when = measured_separation({"a": a, "b": b}, {"a": 50.0, "b": 50.0}, tgt, rule)
     # closest outside the shared target's 200 m circle: both 200 m out
     assert pair == ("a", "b") and d == pytest.approx(200.0 * math.sqrt(2), rel=1e-3) and when == pytest.approx(40.0)
     tgt2 = {"a": np.zeros(2), "b": np.array([5.0, 0.0])}  # different target points: no exemption
-    d2, _, _ = measured_separation({"a": a, "b": b}, {"a": 50.0, "b": 50.0}, tgt2, dsafe=200.0)
+    d2, _, _ = measured_separation({"a": a, "b": b}, {"a": 50.0, "b": 50.0}, tgt2, rule)
     assert d2 < 5.0
+
+
+def test_measured_separation_counts_a_shared_target_at_one_altitude_unless_exempt():
+    """Without the scenario's explicit exemption two aircraft meeting over one target at one altitude are a
+    separation failure; 40 m apart vertically (30 m spacing) they are separated; the 3D distance is measured."""
+    t = np.arange(0.0, 60.0, 0.5)
+    a = np.column_stack([t, 1000.0 - 20.0 * t, np.zeros_like(t), np.full_like(t, 120.0)])
+    b = np.column_stack([t, np.zeros_like(t), 1000.0 - 20.0 * t, np.full_like(t, 120.0)])
+    tgt = {"a": np.zeros(2), "b": np.zeros(2)}
+    rule = SeparationRule(200.0, vertical_m=30.0)
+    d, pair, when = measured_separation({"a": a, "b": b}, {"a": 50.0, "b": 50.0}, tgt, rule)
+    assert pair == ("a", "b") and d < 1.0 and when == pytest.approx(50.0)
+    b_up = b.copy()
+    b_up[:, 3] = 160.0
+    d_up, pair_up, _ = measured_separation({"a": a, "b": b_up}, {"a": 50.0, "b": 50.0}, tgt, rule)
+    assert pair_up is None  # vertically separated at every instant: no pair left to measure
+    d3, pair3 = measured_distance_3d({"a": a, "b": b_up}, {"a": 50.0, "b": 50.0})
+    assert pair3 == ("a", "b") and d3 == pytest.approx(40.0, abs=1e-6)
 
 
 # ---------------------------------------------------------------- on recorded ArduPlane SITL telemetry

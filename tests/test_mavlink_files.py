@@ -76,8 +76,14 @@ def test_item_structure(exported, name):
         assert items[0].param1 == 0 and items[0].param3 == -1 and items[0].param2 > 0
         navs = [it for it in items if it.command == MAV_CMD_NAV_WAYPOINT]
         assert len(navs) == len(items) - 1  # loiter-free: one speed item, the rest are plain waypoints
+        base = sc.vehicle(vp.vehicle_id).altitude_m
+        top = base if vp.altitude is None else vp.altitude.top_m
+        z = [it.z for it in navs]
+        # the mission altitude, or a climb to a layer over a shared target, held from there to the exit waypoint
+        assert z[0] == base and z[vm.target_index - 1:] == [top] * (len(z) - vm.target_index + 1)
+        assert all(b >= a for a, b in zip(z, z[1:]))
         for it in navs:
-            assert it.frame == 3 and it.z == sc.vehicle(vp.vehicle_id).altitude_m
+            assert it.frame == 3
             assert all(not math.isnan(p) for p in (it.param1, it.param2, it.param3))
             assert math.isnan(it.param4)  # yaw: the only NaN MAVLink allows
         veh, tgt = sc.vehicle(vp.vehicle_id), sc.target(vp.target_id)
@@ -108,12 +114,17 @@ def test_polyline_follows_the_curves(exported, name):
         turn = np.degrees(np.abs((np.diff(hd) + np.pi) % (2 * np.pi) - np.pi))
         assert turn.max() <= 10.0 + 1e-6
         assert abs(vm.polyline_length_m - vp.length_m) / vp.length_m <= 1e-3
-        # the commanded speed makes the polyline take exactly the planned time
-        alt = sc.mission.home_alt_amsl_m + vm.altitude_m
-        v_true = sc.mission.atmosphere.eas_to_tas(vm.items[0].param2, alt)
-        assert vm.polyline_length_m / v_true == pytest.approx(vp.arrival_time_s, abs=1e-3)
+        # the commanded speed makes the polyline take exactly the planned time: each leg's slant length at the
+        # true airspeed of its end altitude (one altitude but for a climb to a layer)
+        _, _, seg = GEOD.inv(lon[:-1], lat[:-1], lon[1:], lat[1:])
+        z = np.array([it.z for it in navs])
+        slant = np.hypot(seg, np.diff(z))
+        air, home = sc.mission.atmosphere, sc.mission.home_alt_amsl_m
+        tas = np.array([air.eas_to_tas(vm.items[0].param2, home + zk) for zk in z[1:]])
+        assert float(np.sum(slant / tas)) == pytest.approx(vp.arrival_time_s, abs=1e-3)
+        assert (vp.altitude is None) == bool(np.all(z == z[0]))
         vt = sc.vehicle(vp.vehicle_id).type
-        assert vt.min_speed_mps <= v_true <= vt.max_speed_mps
+        assert vt.min_speed_mps <= tas.min() and tas.max() <= vt.max_speed_mps
 
 
 def test_plan_file_keys_and_nulls(exported):

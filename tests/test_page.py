@@ -167,3 +167,34 @@ def test_holes_names_colours_and_wind(tmp_path, browser):
         got = browser.eval(f"document.getElementById('path-{v.id}').getAttribute('stroke')")
         assert got == vehicle_color(sc, v.id)
     assert browser.eval("document.getElementById('windlabel').textContent") == "wind 250° 6.0 m/s"
+
+
+def test_fig10_page_shows_the_altitude_strip_and_the_layers(fig10_dir, browser):
+    """fig10's pairs on one target fly layers: the page draws every aircraft's altitude over time, names the
+    layers, and its live closest pair leaves out a pair one layer apart (the rule `verify` applies)."""
+    browser.open(fig10_dir / "mission.html")
+    assert browser.problems() == []
+    summary = json.loads((fig10_dir / "summary.json").read_text())
+    assert browser.eval("document.getElementById('altstrip').hidden") is False
+    assert browser.eval("document.querySelectorAll('#altchart polyline').length") == 6
+    text = browser.eval("document.getElementById('layers').textContent")
+    assert text.startswith("altitude layers (30 m vertical spacing)")
+    for tid, vs in summary["shared_targets"]["targets"].items():
+        for vid, r in vs.items():
+            assert f"{vid} {r['altitude_m']:.0f} m" in text and tid in text
+    # at the mission time every pair sharing a target is over it, 40 m apart vertically: not the closest pair
+    browser.eval(f"gcsPage.setTime({summary['mission_time_s']} - 0.01)")
+    now = browser.eval("document.getElementById('closest').dataset.metres")
+    assert now == "" or float(now) >= summary["safety_distance_m"]
+    info_alt = summary["shared_targets"]["targets"]["t1"]["uav2"]["altitude_m"]
+    browser.eval("document.getElementById('path-uav2').dispatchEvent(new Event('mouseenter'))")
+    assert f"over the target at {info_alt:.0f} m" in browser.eval("document.getElementById('info').textContent")
+
+
+def test_a_page_without_altitude_changes_has_no_strip(tmp_path, browser):
+    d = tmp_path / "fig6"
+    assert main(["plan", str(ROOT / "missions" / "fig6.geojson"), "--out", str(d), "-q"]) == 0
+    browser.open(d / "mission.html")
+    assert browser.problems() == []
+    assert browser.eval("document.getElementById('altstrip').hidden") is True
+    assert browser.eval("document.getElementById('layers').textContent") == ""

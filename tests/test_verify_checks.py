@@ -127,7 +127,7 @@ def test_min_separation_skipping_far_pairs_gives_every_pair_measured(seed, monke
     so far: the same distance, pair and step as measuring every pair, with tracks of different lengths,
     vehicles sharing targets (the exemption) and near misses."""
     from gcs_planner.checks import min_separation_at
-    from gcs_planner.separation import closest_approach, shared_target_exemption
+    from gcs_planner.separation import SeparationRule, closest_approach, shared_target_exemption
 
     rng = np.random.default_rng(seed)
     targets = rng.uniform(-2000, 2000, (3, 2))
@@ -151,5 +151,5 @@ def test_min_separation_skipping_far_pairs_gives_every_pair_measured(seed, monke
 
     measured = []
     monkeypatch.setattr(checks, "closest_approach", lambda *a: measured.append(1) or closest_approach(*a))
-    assert min_separation_at(tracks, 500.0) == want
+    assert min_separation_at(tracks, SeparationRule(500.0, shared_target_exempt=True)) == want
     assert np.isfinite(want[0]) and 0 < len(measured) < len(ids) * (len(ids) - 1) // 2  # some pairs were left out

@@ -33,7 +33,9 @@ def _plan_figures(d) -> dict:
 @pytest.mark.parametrize("name", sorted(PINS))
 def test_still_air_plans_are_what_they_were_before_wind(name, tmp_path):
     """Figures recorded with the planner before it knew about wind (same assignment, lengths, speeds,
-    commanded EAS, arrival times, item counts): a still-air plan must not move."""
+    commanded EAS, arrival times, item counts): a still-air plan must not move. Only aircraft that converge
+    on a shared target at one time differ (fig8, fig10): they fly altitude layers, two more waypoints (the
+    climb) and the lower equivalent airspeed of the same true airspeed higher up."""
     d = tmp_path / name
     assert main(["plan", str(ROOT / "missions" / f"{name}.geojson"), "--out", str(d), "--no-plots", "-q"]) == 0
     assert _plan_figures(d) == PINS[name]

@@ -106,7 +106,10 @@ def cmd_fly(args, out) -> CommandResult:
         print(f"FAIL link: {m}", file=sys.stderr)
     for m in missed:
         print(f"FAIL {m} (tolerance {args.tolerance:g} s)", file=sys.stderr)
-    return CommandResult.of(not lost and not missed, Outcome.LINK if lost else Outcome.INFEASIBLE, crashes)
+    if doc["separation_failure"]:
+        print(f"FAIL separation: {doc['separation_failure']}", file=sys.stderr)
+    ok = not lost and not missed and not doc["separation_failure"]
+    return CommandResult.of(ok, Outcome.LINK if lost else Outcome.INFEASIBLE, crashes)
 
 
 def _fly_inputs(args, out):
@@ -140,6 +143,7 @@ def _fly_watch(args, out, sc, states: dict, clock, timeout: float, min_pred: lis
     from ..mavlink.follow import FollowState, predicted_min_separation
 
     dsafe = sc.mission.safety_distance_m
+    rule = sc.mission.separation_rule
     t_begin = clock.now()
     live = sys.stdout.isatty() and not args.quiet and not args.json
     next_print = 0.0
@@ -152,7 +156,7 @@ def _fly_watch(args, out, sc, states: dict, clock, timeout: float, min_pred: lis
                    or (st.status == FollowState.LOST and st.link_lost) for st in states.values())
         if done or now - t_begin > timeout:
             return
-        sep, pair = predicted_min_separation(states, dsafe)
+        sep, pair = predicted_min_separation(states, rule)
         if sep < min_pred[0]:
             min_pred[:] = [sep, pair]
         if pair and sep < dsafe and pair not in warned:
@@ -208,7 +212,7 @@ def _fly_report(args, d: Path, sc, states: dict, clock, interrupted: bool, min_p
     """fly.json's content, and the vehicles that missed their time or lost their link."""
     import numpy as np
 
-    from ..fly import measured_separation
+    from ..fly import measured_distance_3d, measured_separation
     from ..mavlink.follow import FollowState
 
     start = clock.start
@@ -224,10 +228,16 @@ def _fly_report(args, d: Path, sc, states: dict, clock, interrupted: bool, min_p
             missed.append(f"{vid} missed its target: {st.error}")
         else:
             missed.append(f"{vid} did not arrive")
-    sep, sep_pair, sep_t = measured_separation(
-        {v: np.array(st.flown) for v, st in states.items() if st.flown},
-        {v: st.arrival_t for v, st in states.items()}, {v: st.track.target_xy for v in states},
-        sc.mission.safety_distance_m)
+    flown = {v: np.array(st.flown) for v, st in states.items() if st.flown}
+    arrivals = {v: st.arrival_t for v, st in states.items()}
+    rule = sc.mission.separation_rule
+    sep, sep_pair, sep_t = measured_separation(flown, arrivals, {v: st.track.target_xy for v, st in states.items()},
+                                               rule)
+    d3, d3_pair = measured_distance_3d(flown, arrivals)
+    conflict = None
+    if sep is not None and sep < rule.horizontal_m:
+        conflict = (f"{sep_pair[0]} and {sep_pair[1]} came {sep:.0f} m apart horizontally with less than the "
+                    f"{rule.vertical_m:g} m vertical spacing between them (safety distance {rule.horizontal_m:g} m)")
     doc = {"dir": str(d), "tolerance_s": args.tolerance, "time_factor": args.time_factor,
            "clock": {"started_by": clock.started_by or None,
                      "start_unix_s": None if start is None else round(clock.to_unix(start), 3),
@@ -237,8 +247,13 @@ def _fly_report(args, d: Path, sc, states: dict, clock, interrupted: bool, min_p
            "measured_min_separation_m": None if sep is None else round(sep, 1),
            "measured_min_separation_pair": list(sep_pair) if sep_pair else None,
            "measured_min_separation_at_s": None if sep_t is None or start is None else round(sep_t - start, 2),
+           "measured_min_distance_3d_m": None if d3 is None else round(d3, 1),
+           "measured_min_distance_3d_pair": list(d3_pair) if d3_pair else None,
+           "vertical_spacing_m": rule.vertical_m,
+           "shared_target_separation": sc.mission.shared_target_separation,
            "safety_distance_m": sc.mission.safety_distance_m,
-           "ok": not missed and not lost and not interrupted}
+           "separation_failure": conflict,
+           "ok": not missed and not lost and not interrupted and conflict is None}
     return doc, missed, lost
 
 

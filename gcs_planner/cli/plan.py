@@ -58,6 +58,7 @@ def _plan_scenario(args):
 def _plan_and_write(args, out: Output, painter, t0: float, sc, wind) -> CommandResult:
     from ..coordinate import plan_mission
     from ..export import ExportOptions, export_plan
+    from ..layers import describe as describe_layers
 
     if not sc.mission.wind.calm:
         out.progress(f"planning in the {sc.mission.wind.describe()}")
@@ -75,6 +76,9 @@ def _plan_and_write(args, out: Output, painter, t0: float, sc, wind) -> CommandR
     summary["timings_s"]["command"] = round(time.perf_counter() - t0, 4)
     out.emit_json(summary)
     _print_plan_table(out, plan, summary)
+    shared = describe_layers(summary.get("shared_targets"))
+    if shared:
+        out.text(shared)
     out.text(f"wrote {args.out}/")
     return CommandResult()
 

@@ -34,7 +34,7 @@ from ..fly import (
     wind_xy_from_message,
 )
 from ..outcome import Crash
-from ..separation import shared_target_exemption
+from ..separation import SeparationRule
 from .link import Link, autopilot_family, onboard_mission_problem, result_text
 
 MAV_CMD_DO_CHANGE_SPEED = 178
@@ -187,7 +187,7 @@ class VehicleFollow:
     samples: int = 0
     airspeed_lag_s: float = 0.0  # the lag the controller allows for (AIRSPEED_RESPONSE_S, by autopilot)
     restore_pending: bool = False  # --restore: the planned airspeed is still to be commanded after the arrival
-    flown: list = field(default_factory=list)  # (t, x, y) every 0.25 s of fleet time
+    flown: list = field(default_factory=list)  # (t, x, y, altitude above home) every 0.25 s of fleet time
     window_eas: tuple[float, float] | None = None
     wind: WindEstimate | None = None
     clock_rate: float | None = None  # vehicle clock seconds per host second, measured
@@ -437,7 +437,7 @@ class VehicleFollower(threading.Thread):
             st.s = self.prog.s
         st.xy, st.t = xy, t
         if not st.flown or t - st.flown[-1][0] >= 0.25:
-            st.flown.append((t, float(xy[0]), float(xy[1])))
+            st.flown.append((t, float(xy[0]), float(xy[1]), float(getattr(m, "relative_alt", math.nan)) / 1000.0))
         # arrival: the target line crossed, the fix after it near the end of the path. The fix before it is
         # whichever came last, however far back: a starved ground station or a lossy link can leave seconds
         # between fixes, and one from before the last ARRIVAL_PROGRESS_M must still count (PX4 SITL, CI)
@@ -525,11 +525,12 @@ def follower_threads(states: dict[str, VehicleFollow], clock: FleetClock, sc, *,
             for vid, st in states.items()]
 
 
-def predicted_min_separation(states: dict[str, VehicleFollow], dsafe: float, horizon_s: float = 20.0,
+def predicted_min_separation(states: dict[str, VehicleFollow], rule: SeparationRule, horizon_s: float = 20.0,
                              dt: float = 1.0) -> tuple[float, tuple[str, str] | None]:
-    """Closest approach of every pair over the next ``horizon_s``, each vehicle moving along its remaining
-    planned path at its current ground speed (vehicles sharing a target point exempt near it)."""
-    fut = {}
+    """Closest horizontal approach of every pair over the next ``horizon_s`` that ``rule`` does not call
+    separated otherwise, each vehicle moving along its remaining planned path at its current ground speed
+    and at the plan's altitude there (a layer over a shared target held)."""
+    fut, alt = {}, {}
     for vid, st in states.items():
         if st.xy is None or st.status in (FollowState.ARRIVED, FollowState.MISSED, FollowState.FAILED):
             continue
@@ -541,16 +542,18 @@ def predicted_min_separation(states: dict[str, VehicleFollow], dsafe: float, hor
             u = d / max(dist, 1e-9)
             along = np.minimum(taus * st.gs, dist)
             p = st.xy + along[:, None] * u
+            z = np.full(len(taus), tr.altitude_at(0.0))
         else:
             s = np.minimum(st.s + taus * st.gs, tr.length_m)
             p = np.column_stack([np.interp(s, tr.s, tr.xy[:, 0]), np.interp(s, tr.s, tr.xy[:, 1])])
-        fut[vid] = p
+            z = tr.altitude_at(s)
+        fut[vid], alt[vid] = p, z
     best, pair = math.inf, None
     ids = list(fut)
     for i, a in enumerate(ids):
         for b in ids[i + 1:]:
             d = np.hypot(*(fut[a] - fut[b]).T)
-            ex = shared_target_exemption(fut[a], fut[b], states[a].track.target_xy, states[b].track.target_xy, dsafe)
+            ex = rule.exemption(fut[a], fut[b], states[a].track.target_xy, states[b].track.target_xy, alt[a], alt[b])
             if ex is not None:
                 d = np.where(ex, np.inf, d)
             m = float(d.min())

@@ -41,7 +41,7 @@ def fleet_sim_for(sc: Scenario, missions: dict[str, list[MissionItem]], params: 
                   ) -> tuple[FleetSim, list[str], list[np.ndarray], list[np.ndarray]]:
     """A FleetSim of every vehicle's mission items (waypoints projected into the scenario's frame)."""
     vids = [v.id for v in sc.vehicles if v.id in missions]
-    wps_xy, speeds, alts, headings, amax, accept = [], [], [], [], [], []
+    wps_xy, speeds, alts, headings, amax, accept, wp_alt = [], [], [], [], [], [], []
     for vid in vids:
         veh = sc.vehicle(vid)
         wps, sp = mission_legs(missions[vid])
@@ -54,6 +54,7 @@ def fleet_sim_for(sc: Scenario, missions: dict[str, list[MissionItem]], params: 
         accept.append(np.array([w[3] for w in wps]))
         speeds.append(np.array(sp))
         alts.append(sc.mission.home_alt_amsl_m + wps[0][2])
+        wp_alt.append(np.array([w[2] for w in wps]))
         headings.append(veh.angle_rad)
         amax.append(veh.type.max_lateral_accel_mps2)
     headings = np.array(headings)
@@ -63,7 +64,7 @@ def fleet_sim_for(sc: Scenario, missions: dict[str, list[MissionItem]], params: 
         cross = -w[0] * np.sin(headings) + w[1] * np.cos(headings)
         headings = headings - np.arcsin(np.clip(cross / tas, -1.0, 1.0))
     sim = FleetSim(wps_xy, speeds, np.array(alts), headings, np.array(amax), params, accept,
-                   sc.mission.atmosphere)
+                   sc.mission.atmosphere, wp_alt)
     return sim, vids, wps_xy, speeds
 
 
@@ -83,7 +84,7 @@ def _fly_until_arrived(sim: FleetSim, wps_xy: list, speeds: list, tgt_xy: np.nda
     arrival = np.full(n, np.nan)
     prev_along = ((sim.pos - tgt_xy) * app).sum(1)
     rec_every = max(1, int(round(RECORD_DT_S / params.dt_s)))
-    t_rec, p_rec = [0.0], [sim.pos.copy()]
+    t_rec, p_rec, z_rec = [0.0], [sim.pos.copy()], [sim.z.copy()]
     t_max = 4.0 * max(float(np.sum(np.hypot(*np.diff(w, axis=0).T)) / np.min(s)) for w, s in zip(wps_xy, speeds)) \
         + 60.0
     k = 0
@@ -100,9 +101,10 @@ def _fly_until_arrived(sim: FleetSim, wps_xy: list, speeds: list, tgt_xy: np.nda
         if k % rec_every == 0:
             t_rec.append(sim.t)
             p_rec.append(sim.pos.copy())
+            z_rec.append(sim.z.copy())
         if np.all(~np.isnan(arrival)) and sim.t > np.nanmax(arrival) + 5.0:
             break
-    return arrival, np.array(t_rec), np.array(p_rec)  # p_rec: (T, n, 2)
+    return arrival, np.array(t_rec), np.array(p_rec), np.array(z_rec)  # p_rec: (T, n, 2), z_rec: (T, n)
 
 
 def _vehicle_figures(sc: Scenario, vid: str, target: str, arrival: float, t_rec: np.ndarray, pos: np.ndarray,
@@ -132,6 +134,18 @@ def _vehicle_figures(sc: Scenario, vid: str, target: str, arrival: float, t_rec:
     return rec
 
 
+def _min_distance_3d(p_rec: np.ndarray, z_rec: np.ndarray, until: dict, vids: list[str]) -> float:
+    """The least straight-line (3D) distance between two aircraft at one recorded instant, each until it arrives."""
+    best = math.inf
+    for a in range(len(vids)):
+        for b in range(a + 1, len(vids)):
+            k = min(until[vids[a]], until[vids[b]])
+            if k:
+                d = np.sqrt(((p_rec[:k, a] - p_rec[:k, b]) ** 2).sum(1) + (z_rec[:k, a] - z_rec[:k, b]) ** 2)
+                best = min(best, float(d.min()))
+    return best
+
+
 def simulate_missions(sc: Scenario, missions: dict[str, list[MissionItem]], assigned: dict[str, str],
                       params: AutopilotParams | None = None, planned: dict | None = None,
                       planned_paths: dict | None = None, arrival_tol_s: float = 1.0) -> FlightResult:
@@ -143,7 +157,7 @@ def simulate_missions(sc: Scenario, missions: dict[str, list[MissionItem]], assi
     params = params or AutopilotParams()
     sim, vids, wps_xy, speeds = fleet_sim_for(sc, missions, params)
     tgt_xy = np.array([sc.target(assigned[v]).xy for v in vids])
-    arrival, t_rec, p_rec = _fly_until_arrived(sim, wps_xy, speeds, tgt_xy, params)
+    arrival, t_rec, p_rec, z_rec = _fly_until_arrived(sim, wps_xy, speeds, tgt_xy, params)
     per, failures = {}, []
     for i, vid in enumerate(vids):
         per[vid] = _vehicle_figures(sc, vid, assigned[vid], arrival[i], t_rec, p_rec[:, i], planned, planned_paths,
@@ -152,10 +166,14 @@ def simulate_missions(sc: Scenario, missions: dict[str, list[MissionItem]], assi
     n = len(vids)
     until = {vids[i]: int(np.searchsorted(t_rec, arrival[i] if not np.isnan(arrival[i]) else t_rec[-1], "right"))
              for i in range(n)}
-    dmin, pair = min_separation({v: (p_rec[:until[v], i], tgt_xy[i]) for i, v in enumerate(vids)}, dsafe)
+    rule = sc.mission.separation_rule
+    dmin, pair = min_separation({v: (p_rec[:until[v], i], tgt_xy[i], z_rec[:until[v], i]) for i, v in enumerate(vids)},
+                                rule)
     fleet: dict = {"min_separation_m": round(dmin, 2) if np.isfinite(dmin) else None,
                    "min_separation_pair": list(pair) if pair else None, "safety_distance_m": dsafe}
-    problem = separation_failure(dmin, pair, dsafe)
+    if len(vids) > 1:
+        fleet["min_distance_3d_m"] = round(_min_distance_3d(p_rec, z_rec, until, vids), 2)
+    problem = separation_failure(dmin, pair, dsafe, rule)
     if problem:
         failures.append(problem)
     arr = {v: per[v]["flown_arrival_s"] for v in vids if per[v]["flown_arrival_s"] is not None}

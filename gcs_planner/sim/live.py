@@ -68,12 +68,15 @@ class LiveFleet:
                 x, y = self.sim.pos[i]
                 psi = self.sim.psi[i]
                 tas = float(self.sim.v[i])
-                eas = tas / float(self.sim.tas_factor[i])
+                leg = min(int(self.sim.leg[i]), int(self.sim.count[i]) - 1)
+                eas = tas / float(self.sim.leg_tas[i, leg])
+                z = float(self.sim.z[i])
+                vh = tas * float(self.sim.cos_slope[i, leg])
             w = self.params.wind_mps
-            ve, vn = tas * math.cos(psi) + w[0], tas * math.sin(psi) + w[1]
+            ve, vn = vh * math.cos(psi) + w[0], vh * math.sin(psi) + w[1]
             lon, lat = self.sc.frame.to_lonlat(x, y)
             hdg = float(self.sc.frame.angle_to_heading(x, y, psi))
-            return float(lat), float(lon), self.sc.vehicle(vid).altitude_m, hdg, vn, ve, eas
+            return float(lat), float(lon), z, hdg, vn, ve, eas
         return pos
 
     def _speed_fn(self, vid: str):

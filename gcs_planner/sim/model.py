@@ -42,7 +42,8 @@ class FleetSim:
 
     def __init__(self, waypoints: list[np.ndarray], speeds_eas: list[np.ndarray], alt_amsl: np.ndarray,
                  start_heading: np.ndarray, max_lat_accel: np.ndarray, params: AutopilotParams,
-                 accept_radius: list[np.ndarray] | None = None, atmosphere: Atmosphere | None = None) -> None:
+                 accept_radius: list[np.ndarray] | None = None, atmosphere: Atmosphere | None = None,
+                 wp_alt: list[np.ndarray] | None = None) -> None:
         """``waypoints[i]``: (K_i, 2) local positions of vehicle i's NAV waypoints (the first is the start);
         ``speeds_eas[i][k]``: commanded equivalent airspeed in force on leg k (from waypoint k to k+1);
         ``accept_radius[i][k]``: NAV_WAYPOINT param2 (> 0 replaces the turn-scaled radius, as in ArduPlane)."""
@@ -57,6 +58,25 @@ class FleetSim:
             self.wp[i, : len(w)] = w
             self.spd[i, : len(s)] = s
         self.tas_factor = 1.0 / np.sqrt((atmosphere or Atmosphere()).density_ratio(alt_amsl))
+        # altitudes (relative to home) of the waypoints, flown as a straight slope along each leg (ArduPlane's
+        # glide slope between waypoints); a leg's true airspeed is that of its end altitude
+        self.alt = np.zeros((n, kmax))
+        self.leg_tas = np.repeat(self.tas_factor[:, None], kmax, axis=1)
+        if wp_alt is not None:
+            air = atmosphere or Atmosphere()
+            rel0 = np.array([float(z[0]) for z in wp_alt])
+            for i, z in enumerate(wp_alt):
+                self.alt[i, : len(z)] = z
+                self.alt[i, len(z):] = z[-1]
+                if np.any(z != z[0]):
+                    amsl = alt_amsl[i] - rel0[i] + np.asarray(z, float)
+                    self.leg_tas[i, : len(z)] = 1.0 / np.sqrt(air.density_ratio(amsl))
+        self.z = self.alt[:, 0].copy()
+        # on a climbing or descending leg the airspeed is along the slope: the horizontal speed is v cos(gamma)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            run = np.hypot(*np.moveaxis(np.diff(self.wp, axis=1), -1, 0))
+            self.cos_slope = np.ones((n, kmax))
+            self.cos_slope[:, 1:] = np.nan_to_num(np.cos(np.arctan2(np.diff(self.alt, axis=1), run)), nan=1.0)
         self.pos = self.wp[:, 0].copy()
         self.psi = np.asarray(start_heading, float).copy()
         self.bank = np.zeros(n)
@@ -92,7 +112,7 @@ class FleetSim:
         leg = np.minimum(self.leg, self.count - 1)
         a = self.wp[ar, leg - 1]
         b = self.wp[ar, leg]
-        v_cmd = self.spd[ar, leg - 1] * self.tas_factor
+        v_cmd = self.spd[ar, leg - 1] * self.leg_tas[ar, leg]
         if p.turn_speed_loss:
             v_cmd = v_cmd * (1.0 - p.turn_speed_loss * (1.0 / np.cos(self.bank) - 1.0))
         # airspeed: first-order lag
@@ -106,6 +126,8 @@ class FleetSim:
         u = ab / lab[:, None]
         rel = self.pos - a
         along = (rel * u).sum(1)
+        frac = np.clip(along / lab, 0.0, 1.0)
+        self.z = self.alt[ar, leg - 1] + (self.alt[ar, leg] - self.alt[ar, leg - 1]) * frac
         xtrack = rel[:, 0] * u[:, 1] - rel[:, 1] * u[:, 0]  # > 0: right of the leg
         l1 = p.l1_damping * p.l1_period_s * gs / math.pi
         ahead = np.sqrt(np.maximum(l1**2 - xtrack**2, 0.0))
@@ -124,7 +146,8 @@ class FleetSim:
         self.bank = np.clip(self.bank + rate * dt, -self.max_bank, self.max_bank)
         # coordinated turn, then move
         self.psi = self.psi + G * np.tan(self.bank) / np.maximum(self.v, 1.0) * dt
-        vel = self.v[:, None] * np.column_stack([np.cos(self.psi), np.sin(self.psi)]) + wind
+        vh = self.v * self.cos_slope[ar, leg]
+        vel = vh[:, None] * np.column_stack([np.cos(self.psi), np.sin(self.psi)]) + wind
         self.pos = self.pos + vel * dt
         self.t += dt
         # waypoint acceptance: radius scaled with the turn angle, or past the line through the waypoint
