@@ -146,7 +146,9 @@ def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = D
             t_arr, wind.speed_mps * 1.0001 + 1e-3, 10.0 * veh.type.speed_mps)
     alt = veh.altitude_m
     alt_amsl = sc.mission.home_alt_amsl_m + alt
-    z = np.full(len(s), float(alt)) if vp.altitude is None else vp.altitude.at(s)
+    # a climb's waypoints at whole metres: ArduPilot stores altitudes in whole centimetres, cutting off what
+    # a float's tenths and hundredths leave below them (129.85 m is held as 129.84 m)
+    z = np.full(len(s), float(alt)) if vp.altitude is None else np.round(vp.altitude.at(s))
     if vp.altitude is None:
         v_cmd = v_true if speed_as_true else sc.mission.atmosphere.tas_to_eas(v_true, alt_amsl)
     else:

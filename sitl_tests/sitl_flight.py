@@ -212,7 +212,7 @@ def fly_one_port(d: Path, work: Path, port: int, speedup: float = 10.0, params: 
     res = measure(sc, summary, planned_paths_of(flown, sc), samples, airspeed)
     doc = json.loads((flown / "fly.json").read_text()) if (flown / "fly.json").exists() else None
     return res | {"wall_s": round(wall, 1), "speedup": speedup, "fly_rc": fly.returncode, "fly": doc,
-                  "fly_stderr": err}
+                  "fly_stderr": err, "tracks": samples}
 
 
 def start_all(links: dict[str, tuple[str, int | None]]) -> dict[str, dict]:

@@ -51,7 +51,7 @@ def _with_lead_in(plan_dir, out_dir, stagger_s: dict[str, float]):
 GO_S = 5.0  # host seconds from launching `fly` to the fleet's first move: fly's start-up (1-3 s) and its clocks
 
 
-def _fly(d, sc, wind: Wind, faults=None, extra=(), drop=None, shared: bool = False):
+def _fly(d, sc, wind: Wind, faults=None, extra=(), drop=None, shared: bool = False, airspeed_limits=(60.0, 140.0)):
     """Upload and start the simulated fleet (its own process), launch `fly` (its own process, as an operator
     runs it), and let the fleet fly GO_S later, so that fly is connected and has measured the clocks before
     the lead-in begins. Returns (fly's exit code, fly.json). ``drop`` = (vehicle, host seconds after the
@@ -68,7 +68,7 @@ def _fly(d, sc, wind: Wind, faults=None, extra=(), drop=None, shared: bool = Fal
              if shared else [f"--link={v}=udpout:127.0.0.1:{ports[v]}" for v in vids])
     with FleetProcess(d / "scenario.geojson", ports, sysids, FACTOR,
                       wind=(wind.from_deg, wind.speed_mps), telemetry_hz=100.0, duration_s=900.0,
-                      airspeed_limits=(60.0, 140.0), faults=faults, hold=True, shared_port=shared_port) as fleet:
+                      airspeed_limits=airspeed_limits, faults=faults, hold=True, shared_port=shared_port) as fleet:
         assert main(["upload", str(d), *links, "-q"]) == 0
         assert main(["start", str(d), *links, "-q"]) == 0  # every vehicle started: they hold until "go"
         go = time.time() + GO_S
@@ -200,3 +200,29 @@ def test_ctrl_c_stops_commanding_and_writes_fly_json(fig6_flown_dir, tmp_path):
     assert "stopped commanding" in err
     assert not (fig6_flown_dir / "fly.html").exists()  # nothing flown: no page, and not an earlier run's either
     assert not any(n.startswith(".fly") for n in os.listdir(fig6_flown_dir))
+
+
+def test_fly_reports_aircraft_meeting_over_a_shared_target_at_one_altitude(tmp_path):
+    """uav25's a1 and a3 share a target. Planned as if converging at one altitude were intended
+    (shared_target_separation "none"), then flown with the scenario that does not say so (the default, the
+    exemption off): fly measures them meeting over the target at one altitude and fails the flight (exit 3),
+    naming the pair; the arrivals themselves are on time."""
+    doc = json.loads((ROOT / "missions" / "uav25.geojson").read_text())
+    doc["mission"]["shared_target_separation"] = "none"
+    src = tmp_path / "uav25-none.geojson"
+    src.write_text(json.dumps(doc))
+    plan = tmp_path / "plan"
+    assert main(["plan", str(src), "--out", str(plan), "--no-plots", "-q"]) == 0
+    d = tmp_path / "flown"
+    sc = _with_lead_in(plan, d, {v: 0.0 for v in ("a1", "a2", "a3")})
+    del doc["mission"]["shared_target_separation"]
+    (d / "scenario.geojson").write_text(json.dumps(doc))
+    write_manifest(d, [v.id for v in sc.vehicles])
+    rc, fly = _fly(d, sc, Wind(0.0, 0.0), airspeed_limits=(15.0, 35.0))
+    print(f"one altitude over a shared target: exit {rc}, {fly['separation_failure']}, "
+          f"3D {fly['measured_min_distance_3d_m']} m")
+    assert rc == 3
+    assert fly["separation_failure"].startswith("a1 and a3 came ") and fly["ok"] is False
+    assert fly["measured_min_separation_pair"] == ["a1", "a3"]
+    assert fly["measured_min_separation_m"] < sc.mission.safety_distance_m
+    assert all(abs(r["arrival_error_s"]) <= 0.5 for r in fly["vehicles"].values())

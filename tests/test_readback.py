@@ -68,3 +68,13 @@ def test_item_count_differs():
 def test_nan_sent_must_come_back_as_nan_on_px4():
     got = [dataclasses.replace(it, param4=0.0) if it.command == 16 else it for it in SENT]
     assert compare_readback(SENT, got, PX4) != []
+
+
+def test_ardupilot_keeps_whole_centimetres_cut_off():
+    """Measured in ArduPlane SITL: 129.85 m sent was held (and read back) as 129.84 m: ArduPilot cuts the
+    float's product with 100 off to whole centimetres. One centimetre down is the same altitude to it; two
+    are not (test_real_differences_fail)."""
+    wp = dataclasses.replace(WPS[1], z=129.85)
+    assert compare_readback([wp], [dataclasses.replace(wp, z=129.84)], ARDUPILOT) == []
+    assert compare_readback([wp], [dataclasses.replace(wp, z=129.83)], ARDUPILOT) != []
+    assert compare_readback([wp], [dataclasses.replace(wp, z=129.84)], GENERIC) != []

@@ -168,6 +168,8 @@ def compare_readback(sent: list[MissionItem], got: list[MissionItem], autopilot:
     out = []
     for k, (a, b) in enumerate(zip(sent, got)):
         wa, wb = wire_form(a, autopilot), wire_form(b, autopilot)
+        if wa != wb and autopilot == ARDUPILOT and wa[:-1] == wb[:-1] and abs(wa[-1] - wb[-1]) <= 1:
+            continue  # ArduPilot keeps whole centimetres and cuts off the float's last digits: 129.85 m -> 12984 cm
         if wa != wb:
             bad = ", ".join(f"{n} {u!r} != {v!r}" for n, u, v in zip(_FIELDS, wa, wb) if u != v)
             out.append(f"item {k} (command {a.command}) differs: {bad} (sent != read back)")
