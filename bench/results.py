@@ -84,7 +84,8 @@ def main() -> None:
     a = ap.parse_args()
     rows, flown, nets = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
-        for p in sorted((ROOT / "missions").glob("fig*.geojson"), key=lambda q: int(q.stem[3:])):
+        papers = [q for q in (ROOT / "missions").glob("fig*.geojson") if q.stem[3:].isdigit()]  # the paper's figures
+        for p in sorted(papers, key=lambda q: int(q.stem[3:])):
             sc = load_scenario(p)
             times = []
             for _ in range(a.repeat):
