@@ -107,8 +107,8 @@ def leg_conflict(sc, leg) -> str | None:
         return "leaves the operating area"
     for o in sc.obstacles:
         if leg.intersects(o.polygon):
-            return f"crosses obstacle {o.id!r}" if o.id else f"crosses obstacle feature {o.feature_index}"
+            return f"crosses {o.label}"
     for t in sc.threats:
         if leg.distance(Point(t.xy)) < t.radius_m:
-            return f"enters threat {t.id!r}" if t.id else f"enters threat feature {t.feature_index}"
+            return f"enters {t.label}"
     return None

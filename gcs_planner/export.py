@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .coordinate import FleetPlan
+from .geofence import DEFAULT_FENCE_MARGIN_M, scenario_fence
 from .items import VehicleMission
 from .layers import layer_summary
 from .mission import fleet_missions
@@ -143,17 +144,6 @@ def fleet_kml(plan: FleetPlan) -> str:
     return "\n".join(parts) + "\n"
 
 
-def fence_lists(plan: FleetPlan) -> tuple[list[list[tuple[float, float]]], list[tuple[float, float, float]]]:
-    sc = plan.scenario
-    polys = []
-    for o in sc.obstacles:
-        for rings in o.rings_lonlat:
-            ext = np.asarray(rings[0])[:-1]
-            polys.append([(float(lat), float(lon)) for lon, lat in ext])
-    circles = [(t.lat_deg, t.lon_deg, t.radius_m) for t in sc.threats]
-    return polys, circles
-
-
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ExportOptions:
     """How a plan is written (`plan`'s options): the files' form, the timing model, what else to write.
@@ -175,6 +165,7 @@ class ExportOptions:
     timing_model: str = "geometric"
     wp_radius_m: float = 90.0
     wind_override: bool = False
+    fence_margin_m: float = DEFAULT_FENCE_MARGIN_M  # the .plan geofence's exclusions grown by this much
 
 
 def export_plan(plan: FleetPlan, out_dir: str | Path, options: ExportOptions = ExportOptions(), *,
@@ -233,10 +224,12 @@ def _write_files(plan: FleetPlan, tmp: Path, opts: ExportOptions, t0: float, dra
     timing = None
     if opts.timing_model == "arduplane":
         missions, timing = _arduplane_timed(plan, missions, opts.l1_period_s, opts.l1_damping, opts.wp_radius_m)
-    polys, circles = fence_lists(plan)
+    fence = scenario_fence(plan.scenario, opts.fence_margin_m)
     for vm in missions:
         write_plan(tmp / f"{vm.vehicle_id}.plan", list(vm.items), vm.home, cruise_speed=vm.planned_speed_mps,
-                   firmware=opts.firmware, fence_polygons=polys, fence_circles=circles)
+                   firmware=opts.firmware, fence_polygons=list(fence.exclusion), fence_circles=list(fence.circles),
+                   fence_inclusion=list(fence.inclusion),
+                   rally=[(r.lat_deg, r.lon_deg, r.altitude_m) for r in plan.scenario.rally_points])
         write_waypoints(tmp / f"{vm.vehicle_id}.waypoints", list(vm.items), vm.home)
     if opts.scenario_file is not None:
         _write_scenario_copy(plan, tmp / "scenario.geojson", opts.scenario_file, opts.fence_file, opts.wind_override)
@@ -250,7 +243,7 @@ def _write_files(plan: FleetPlan, tmp: Path, opts: ExportOptions, t0: float, dra
     summary["timing_model"] = timing or {"model": "geometric"}
     summary["export"] = {"firmware": opts.firmware, "speed_as_true": opts.speed_as_true,
                          "xtrack_tol_m": opts.xtrack_tol_m, "exit_m": opts.exit_m, "l1_period_s": opts.l1_period_s,
-                         "l1_damping": opts.l1_damping,
+                         "l1_damping": opts.l1_damping, "fence_margin_m": opts.fence_margin_m,
                          "curve_accept_radius_m": {vm.vehicle_id: next((it.param2 for it in vm.items
                                                                         if it.param2 > 0 and it.command == 16), 0.0)
                                                    for vm in missions}}

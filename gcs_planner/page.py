@@ -47,9 +47,9 @@ def _geometry(sc: Scenario) -> dict:
     """Area, obstacles (every polygon with its holes), threat circles, targets, release points."""
     return {
         "area": _ring(sc.area_lonlat),
-        "obstacles": [{"name": o.id or f"obstacle {o.feature_index}",
+        "obstacles": [{"name": o.id or o.name or f"obstacle {o.feature_index}",
                        "polygons": [[_ring(r) for r in poly] for poly in o.rings_lonlat]} for o in sc.obstacles],
-        "threats": [{"name": t.id or f"threat {t.feature_index}", "radius_m": t.radius_m,
+        "threats": [{"name": t.id or t.name or f"threat {t.feature_index}", "radius_m": t.radius_m,
                      "centre": [_r(t.lon_deg), _r(t.lat_deg)], "ring": _circle_lonlat(sc, t.xy, t.radius_m)}
                     for t in sc.threats],
         "targets": [{"id": t.id, "lonlat": [_r(t.lon_deg), _r(t.lat_deg)],

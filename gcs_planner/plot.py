@@ -20,6 +20,11 @@ THREAT_FILL, THREAT_EDGE, WIND_BLUE = "#f4a3a3", "#cc4444", "#1f77b4"
 LABEL_BOX = ("white", 0.6, 1.0)  # the scene's names: white rounded box, 60 % opaque, 1 pt around
 
 
+
+def _shown(kind: str, f) -> str:
+    """An obstacle's or threat's label on the map: its id, else its name, else its feature index."""
+    return f.id or f.name or f"{kind} feature {f.feature_index}"
+
 def _km(a):
     return np.asarray(a, float) / 1000.0
 
@@ -43,19 +48,19 @@ def _scene(ax: raster.Axes, sc) -> None:
     ex = np.asarray(sc.area.exterior.coords)
     ax.plot(_km(ex[:, 0]), _km(ex[:, 1]), "0.4", 1.0, label="area")
     for o in sc.obstacles:
-        name = o.id or f"obstacle feature {o.feature_index}"
+        name = _shown("obstacle", o)
         for part in shapely.get_parts(o.polygon):
             c.fill(_rings(ax, part), "0.55", 0.8, label=name)
     for t in sc.threats:
         cx, cy, r = ax.tx(_km(t.xy[0])), ax.ty(_km(t.xy[1])), _km(t.radius_m) * ax.scale()
-        c.disc(float(cx), float(cy), float(r), THREAT_FILL, 0.6, label=t.id or f"threat feature {t.feature_index}")
+        c.disc(float(cx), float(cy), float(r), THREAT_FILL, 0.6, label=_shown("threat", t))
         c.ring(float(cx), float(cy), float(r), THREAT_EDGE, 0.6)
     for o in sc.obstacles:
         p = o.polygon.representative_point()
-        c.text(float(ax.tx(_km(p.x))), float(ax.ty(_km(p.y))), o.id or f"obstacle feature {o.feature_index}", 7,
+        c.text(float(ax.tx(_km(p.x))), float(ax.ty(_km(p.y))), _shown("obstacle", o), 7,
                "0.15", box=LABEL_BOX)
     for t in sc.threats:
-        c.text(float(ax.tx(_km(t.xy[0]))), float(ax.ty(_km(t.xy[1]))), t.id or f"threat feature {t.feature_index}",
+        c.text(float(ax.tx(_km(t.xy[0]))), float(ax.ty(_km(t.xy[1]))), _shown("threat", t),
                7, "0.15", box=LABEL_BOX)
 
 

@@ -27,7 +27,7 @@ from .separation import SeparationRule
 from .wind import CALM, Wind
 
 ID_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
-KINDS = ("vehicle", "target", "obstacle", "threat", "area")
+KINDS = ("vehicle", "target", "obstacle", "threat", "area", "rally")
 MAX_ABS_LAT = 80.0
 DEFAULT_AREA_MARGIN_M = 5000.0
 
@@ -61,6 +61,7 @@ TARGET_PROPS = {"kind", "id", "approach_heading_deg", "vehicles", "name"}
 OBSTACLE_PROPS = {"kind", "id", "name"}
 THREAT_PROPS = {"kind", "id", "radius_m", "name"}
 AREA_PROPS = {"kind", "id", "name"}
+RALLY_PROPS = {"kind", "id", "name", "altitude_m"}
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -120,6 +121,24 @@ class Threat:
     lat_deg: float
     radius_m: float
     xy: tuple[float, float]
+    name: str | None = None  # the feature's 'name' property
+
+    @property
+    def label(self) -> str:
+        return feature_label("threat", self)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RallyPoint:
+    """A rally point (kind "rally"): uploaded with the mission; ArduPilot's and PX4's RTL may head for the
+    nearest one instead of home."""
+
+    feature_index: int
+    id: str | None
+    lon_deg: float
+    lat_deg: float
+    altitude_m: float  # above home
+    xy: tuple[float, float]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -128,6 +147,18 @@ class Obstacle:
     id: str | None
     rings_lonlat: tuple[tuple[np.ndarray, ...], ...]  # per polygon: exterior, holes (lon, lat)
     polygon: shapely.Geometry  # local frame, Polygon or MultiPolygon
+    name: str | None = None  # the feature's 'name' property
+
+    @property
+    def label(self) -> str:
+        return feature_label("obstacle", self)
+
+
+def feature_label(kind: str, f) -> str:
+    """How messages name an obstacle or threat: by its id, else by its name, else by its feature index."""
+    if f.id:
+        return f"{kind} {f.id!r}"
+    return f"{kind} {f.name!r}" if f.name else f"{kind} feature {f.feature_index}"
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -182,6 +213,7 @@ class Scenario:
     area: Polygon  # local frame
     area_lonlat: np.ndarray = field(repr=False)  # (N, 2) exterior ring lon/lat
     area_given: bool = True
+    rally_points: tuple[RallyPoint, ...] = ()  # where an aircraft returning (RTL) may go instead of home
 
     def vehicle(self, vid: str) -> Vehicle:
         for v in self.vehicles:
@@ -517,6 +549,7 @@ class _RawThreat:
     where: str
     lonlat: tuple[float, float]
     radius_m: float
+    name: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -525,6 +558,7 @@ class _RawPolygon:  # an obstacle or the area
     id: str | None
     where: str
     rings: list  # per polygon: [exterior, holes...] as (n, 2) lon/lat arrays
+    name: str | None = None
 
 
 @dataclass
@@ -534,10 +568,12 @@ class _Features:
     threat: list[_RawThreat] = field(default_factory=list)
     obstacle: list[_RawPolygon] = field(default_factory=list)
     area: list[_RawPolygon] = field(default_factory=list)
+    rally: list[_RawThreat] = field(default_factory=list)  # radius_m holds the altitude (None: the mission's)
     claimed: set[str] = field(default_factory=set)  # kinds some feature had, valid or not
     unknown_kind: bool = False                       # a feature whose kind was missing or wrong
 
     def lonlat_points(self) -> np.ndarray:
+        # rally points do not move the planning frame: adding one changes no plan
         pts = [np.array([r.lonlat for r in recs]).reshape(-1, 2) for recs in (self.vehicle, self.target, self.threat)]
         for p in self.obstacle + self.area:
             pts += [r for poly in p.rings for r in poly]
@@ -545,7 +581,7 @@ class _Features:
 
 
 PROPS = {"vehicle": VEHICLE_PROPS, "target": TARGET_PROPS, "obstacle": OBSTACLE_PROPS, "threat": THREAT_PROPS,
-         "area": AREA_PROPS}
+         "area": AREA_PROPS, "rally": RALLY_PROPS}
 
 
 def _feature_head(c: _Collector, i: int, f: Any, ids: dict[str, int], out: _Features):
@@ -655,7 +691,17 @@ def _parse_threat(c: _Collector, i: int, fid, where: str, props: dict, pos) -> _
         c.add(where, "field 'properties.radius_m' is missing")
         return None
     r = _check_number(c, where, "properties.radius_m", props["radius_m"], lo=0, lo_open=True, hi=1e6)
-    return None if r is None else _RawThreat(i, fid, where, pos, r)
+    name = props.get("name") if isinstance(props.get("name"), str) else None
+    return None if r is None else _RawThreat(i, fid, where, pos, r, name)
+
+
+def _parse_rally(c: _Collector, i: int, fid, where: str, props: dict, pos) -> _RawThreat | None:
+    alt = props.get("altitude_m")
+    if alt is not None:
+        alt = _check_number(c, where, "properties.altitude_m", alt, lo=0, lo_open=True, hi=10000)
+        if alt is None:
+            return None
+    return _RawThreat(i, fid, where, pos, alt)
 
 
 def _features(c: _Collector, feats: list) -> _Features:
@@ -667,17 +713,19 @@ def _features(c: _Collector, feats: list) -> _Features:
         if head is None:
             continue
         kind, fid, props, geom, where = head
-        if kind in ("threat", "obstacle", "area") and not isinstance(fid, str):
+        if kind in ("threat", "obstacle", "area", "rally") and not isinstance(fid, str):
             fid = None  # an optional id that is not a string names nothing
-        if kind in ("vehicle", "target", "threat"):
+        if kind in ("vehicle", "target", "threat", "rally"):
             pos = _point(c, where, kind, geom)
             if pos is None:
                 continue
-            parse = {"vehicle": _parse_vehicle, "target": _parse_target, "threat": _parse_threat}[kind]
+            parse = {"vehicle": _parse_vehicle, "target": _parse_target, "threat": _parse_threat,
+                     "rally": _parse_rally}[kind]
             rec = parse(c, i, fid, where, props, pos)
         else:
             rings = _polygon_rings(c, where, geom, allow_multi=kind == "obstacle")
-            rec = None if rings is None else _RawPolygon(i, fid, where, rings)
+            name = props.get("name") if isinstance(props.get("name"), str) else None
+            rec = None if rings is None else _RawPolygon(i, fid, where, rings, name)
             if rec is not None and kind == "area" and out.area:
                 c.add(where, "only one 'area' feature is allowed")
                 rec = None
@@ -716,7 +764,7 @@ def _obstacles(c: _Collector, frame: LocalFrame, raw: list[_RawPolygon]) -> list
         if not geom.is_valid:
             c.add(r.where, f"field 'geometry' is not a valid multipolygon ({explain_validity(geom)})")
             continue
-        out.append(Obstacle(feature_index=r.index, id=r.id, polygon=geom,
+        out.append(Obstacle(feature_index=r.index, id=r.id, polygon=geom, name=r.name,
                             rings_lonlat=tuple(tuple(ring for ring in poly) for poly in r.rings)))
     return out
 
@@ -726,7 +774,7 @@ def _threats(frame: LocalFrame, raw: list[_RawThreat]) -> list[Threat]:
     for r in raw:
         x, y = frame.to_xy(*r.lonlat)
         out.append(Threat(feature_index=r.index, id=r.id, lon_deg=r.lonlat[0], lat_deg=r.lonlat[1],
-                          radius_m=r.radius_m, xy=(float(x), float(y))))
+                          radius_m=r.radius_m, xy=(float(x), float(y)), name=r.name))
     return out
 
 
@@ -809,15 +857,35 @@ def _placement(c: _Collector, area, obstacles, threats, vehicles, targets) -> No
             c.add(where, f"{what} lies outside the operating area")
         for o in obstacles:
             if o.polygon.intersects(p):
-                c.add(where, f"{what} lies inside obstacle feature {o.feature_index}")
+                c.add(where, f"{what} lies inside {o.label}")
         for t in threats:
             if p.distance(Point(t.xy)) <= t.radius_m:
-                c.add(where, f"{what} lies inside threat feature {t.feature_index}")
+                c.add(where, f"{what} lies inside {t.label}")
 
     for v in vehicles:
         place(f"feature {v.feature_index} (id {v.id!r})", "release point", v.xy)
     for t in targets:
         place(f"feature {t.feature_index} (id {t.id!r})", "target", t.xy)
+
+
+def _rally_points(c: _Collector, frame: LocalFrame, altitude_m: float, raw: list, area, obstacles, threats) -> list:
+    """Rally points: inside the area, outside every obstacle and threat; at the mission altitude unless given."""
+    out = []
+    for r in raw:
+        x, y = frame.to_xy(*r.lonlat)
+        p = RallyPoint(feature_index=r.index, id=r.id, lon_deg=r.lonlat[0], lat_deg=r.lonlat[1],
+                       altitude_m=altitude_m if r.radius_m is None else r.radius_m, xy=(float(x), float(y)))
+        pt = Point(p.xy)
+        if not area.contains(pt):
+            c.add(r.where, "the rally point lies outside the area")
+        for o in obstacles:
+            if o.polygon.contains(pt):
+                c.add(r.where, f"the rally point lies inside {o.label}")
+        for t in threats:
+            if pt.distance(Point(t.xy)) < t.radius_m:
+                c.add(r.where, f"the rally point lies inside {t.label}")
+        out.append(p)
+    return out
 
 
 def _fleet_rules(c: _Collector, m: dict, vehicles: list[Vehicle], targets: list[Target],
@@ -871,6 +939,7 @@ def _build(doc: Any, source: str) -> Scenario:
     area, area_ll, area_given = _area(c, frame, raw.area, vehicles, targets, threats, obstacles)
     _placement(c, area, obstacles, threats, vehicles, targets)
     targets = _fleet_rules(c, m, vehicles, targets, raw.target)
+    rally = _rally_points(c, frame, m["altitude_m"], raw.rally, area, obstacles, threats)
     if c.problems:
         raise ScenarioError(c.problems, source)
 
@@ -883,6 +952,7 @@ def _build(doc: Any, source: str) -> Scenario:
                       shared_target_separation=m["shared_target_separation"],
                       vertical_spacing_m=m["vertical_spacing_m"], climb_rate_mps=m["climb_rate_mps"])
     return Scenario(source=source, mission=mission, frame=frame, vehicles=tuple(vehicles), targets=tuple(targets),
+                    rally_points=tuple(rally),
                     obstacles=tuple(obstacles), threats=tuple(threats), area=area, area_lonlat=area_ll,
                     area_given=area_given)
 
@@ -971,7 +1041,7 @@ def warnings(sc: Scenario) -> list[str]:
         p = Point(xy)
         radius = 1.0 / vt.max_curvature
         for o in sc.obstacles:
-            name = f"obstacle {o.id!r}" if o.id else f"obstacle feature {o.feature_index}"
+            name = o.label
             polys = list(getattr(o.polygon, "geoms", [o.polygon]))
             if any(Polygon(pg.exterior).contains(p) for pg in polys) and (what, name) not in seen:
                 seen.add((what, name))

@@ -13,8 +13,10 @@ from shapely.geometry import LineString
 from .checks import arrival_checks, clearance_m, leg_conflict, min_separation, nearest_target, separation_failure
 from .errors import MissionFormatError
 from .geodesy import GEOD, Atmosphere
+from .geofence import fence_problem
 from .items import MAV_CMD_NAV_WAYPOINT, mission_legs
 from .mavlink.encode import compare_missions
+from .mavlink.fencing import plan_fence
 from .mavlink.files import read_plan, read_waypoints
 from .scenario import Scenario
 from .wind import ground_speed_true
@@ -80,10 +82,11 @@ def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -
     for veh in sc.vehicles:
         rec: dict = {}
         res["vehicles"][veh.id] = rec
-        items = _read_files(out_dir, veh.id, fail)
-        if items is None:
+        read = _read_files(out_dir, veh.id, fail)
+        if read is None:
             continue
-        got = _check_vehicle(sc, veh, items, ctx, rec, fail, time_tol_s)
+        items, doc = read
+        got = _check_vehicle(sc, veh, items, ctx, rec, fail, time_tol_s, plan_fence(doc))
         if got is not None:
             arrivals[veh.id], tracks[veh.id] = got
     figs, fails = arrival_checks(sc, arrivals, 2 * time_tol_s, spread_tol_s=2 * time_tol_s, decimals=3)
@@ -93,10 +96,10 @@ def verify_dir(sc: Scenario, out_dir: str | Path, *, time_tol_s: float = 0.05) -
     return res
 
 
-def _read_files(out_dir: Path, vid: str, fail) -> list | None:
-    """The vehicle's items from its .plan, which its .waypoints must match."""
+def _read_files(out_dir: Path, vid: str, fail) -> tuple[list, dict] | None:
+    """The vehicle's items from its .plan, which its .waypoints must match, and the .plan document."""
     try:
-        _, items, _ = read_plan(out_dir / f"{vid}.plan")
+        _, items, doc = read_plan(out_dir / f"{vid}.plan")
         _, items_w = read_waypoints(out_dir / f"{vid}.waypoints")
     except MissionFormatError as e:
         fail(str(e))
@@ -107,10 +110,11 @@ def _read_files(out_dir: Path, vid: str, fail) -> list | None:
     diff = compare_missions(items, items_w)
     if diff:
         fail(f"{vid}: .plan and .waypoints differ: {diff[0]}")
-    return items
+    return items, doc
 
 
-def _check_vehicle(sc: Scenario, veh, items: list, ctx: _Context, rec: dict, fail, time_tol_s: float):
+def _check_vehicle(sc: Scenario, veh, items: list, ctx: _Context, rec: dict, fail, time_tol_s: float,
+                   fence=None):
     """Every check of one vehicle's flight; returns (arrival time, track for the separation check) or None."""
     vid = veh.id
     wps, speeds, bad = flight_of(items, sc.mission.atmosphere, ctx.speed_as_true)
@@ -152,6 +156,11 @@ def _check_vehicle(sc: Scenario, veh, items: list, ctx: _Context, rec: dict, fai
     xy = fr.points_xy(ll[: ti + 1])
     _check_turns(vid, vt, xy, gs, rec, fail)
     _check_clearance(sc, vid, LineString(xy), ctx.xtrack_tol_m, rec, fail)
+    if fence is not None:  # the .plan's own geofence: the whole flight (exit leg too) inside it
+        problem = fence_problem(sc, fence, fr.points_xy(ll))
+        rec["inside_fence"] = problem is None
+        if problem:
+            fail(f"{vid}: the flight {problem} of its .plan file")
     if len(ll) > ti + 1:  # the exit leg past the target (to the last waypoint)
         problem = leg_conflict(sc, LineString(fr.points_xy(ll[ti:])))
         if problem == "leaves the operating area":

@@ -30,8 +30,15 @@ HOMES = [(47.40, 8.20, 500.0, 90.0), (47.41, 8.20, 500.0, 90.0), (47.42, 8.20, 5
 
 @pytest.fixture(scope="module")
 def plan_dir(tmp_path_factory):
-    d = tmp_path_factory.mktemp("sitl4") / "out"
-    assert main(["plan", str(ROOT / "missions" / "sitl4.geojson"), "--out", str(d), "--no-plots", "-q",
+    """sitl4 with two rally points (they change no path): its .plan files carry mission, fence and rally."""
+    base = tmp_path_factory.mktemp("sitl4")
+    doc = json.loads((ROOT / "missions" / "sitl4.geojson").read_text())
+    doc["features"] += [{"type": "Feature", "properties": {"kind": "rally", "id": f"r{k}", "altitude_m": 120 + 10 * k},
+                         "geometry": {"type": "Point", "coordinates": xy}}
+                        for k, xy in enumerate([[8.215, 47.39], [8.29, 47.425]])]
+    (base / "sitl4.geojson").write_text(json.dumps(doc))
+    d = base / "out"
+    assert main(["plan", str(base / "sitl4.geojson"), "--out", str(d), "--no-plots", "-q",
                  "--l1-period", "15", "--wp-radius", "50", "--timing-model", "arduplane"]) == 0
     return d
 
@@ -123,6 +130,25 @@ def test_fleet_upload_readback_and_download(plan_dir, fleet, tmp_path, capsys):
     assert rc == 0, err
     assert [v["sysid"] for v in doc["vehicles"]] == [11, 12, 13]
     assert all(v["verified"] and v["autopilot"] == 3 for v in doc["vehicles"])
+    # the geofence and the rally points went up after each mission and were read back equal
+    from gcs_planner.mavlink.fencing import compare_geofence, fence_items, plan_fence, plan_rally_items
+    from gcs_planner.mavlink.link import Link
+    from gcs_planner.mavlink.protocol import MissionClient, ProtocolConfig
+
+    _, _, pdoc = read_plan(plan_dir / "p1.plan")
+    fence, rally = fence_items(plan_fence(pdoc)), plan_rally_items(pdoc)
+    assert len(rally) == 2 and {i.command for i in fence} == {5001, 5002, 5004}
+    assert all(v["fence"] == f"verified ({len(fence)} items)" and v["rally"] == "verified (2 items)"
+               for v in doc["vehicles"])
+    link = Link(fleet.planes[0].url(2))  # and read once more, through another port, by a client of its own
+    try:
+        hb = link.heartbeat(10)
+        for mtype, want in ((1, fence), (2, rally)):
+            got = MissionClient(link.send, link.recv, hb.get_srcSystem(), hb.get_srcComponent(),
+                                ProtocolConfig(mission_type=mtype)).download()
+            assert compare_geofence(want, got) == [], mtype
+    finally:
+        link.close()
     for vid, p in zip(vids, fleet.planes):
         out = tmp_path / f"{vid}.waypoints"
         assert main(["download", "--link", p.url(2), "--out", str(out), "-q"]) == 0

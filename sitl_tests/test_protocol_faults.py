@@ -131,6 +131,20 @@ def test_download_item_1_dropped_once_recovers():
     assert c.stats.retries == 1
 
 
+def test_download_given_up_by_the_vehicle_starts_again_from_the_request_list():
+    """The vehicle answers items 0 only, then nothing until a new MISSION_REQUEST_LIST (MAVSDK's mission
+    server after loss): after DOWNLOAD_RESTART_AFTER timeouts the download asks for the list again and goes
+    on at item 1 — where repeating the one request would have failed after R retries."""
+    from gcs_planner.mavlink.protocol import DOWNLOAD_RESTART_AFTER
+
+    link, c = rig({"abandon_download_at_1"}, mission=ITEMS)
+    got = c.download()
+    assert compare_missions(ITEMS, got) == []
+    assert c.stats.restarts == 1 and c.stats.retries == DOWNLOAD_RESTART_AFTER
+    assert link.sent_by_client.count("MISSION_REQUEST_LIST") == 2
+    assert link.now == pytest.approx(DOWNLOAD_RESTART_AFTER * TI)
+
+
 def test_download_item_with_wrong_sequence_fails():
     link, c = rig({"wrong_seq_item"}, mission=ITEMS)
     with pytest.raises(MissionTransferError, match=f"no item 0 after {R} retries"):

@@ -28,6 +28,9 @@ def px4_plan(tmp_path_factory):
     for f in doc["features"]:
         f["geometry"]["coordinates"] = _shift(f["geometry"]["coordinates"], PX4_HOME[0] + 0.01 - lon0,
                                               PX4_HOME[1] - lat0)
+    # a rally point (it changes no path): the .plan files carry mission, fence and rally
+    doc["features"].append({"type": "Feature", "properties": {"kind": "rally", "id": "r0"},
+                            "geometry": {"type": "Point", "coordinates": [PX4_HOME[0] + 0.02, PX4_HOME[1]]}})
     d = tmp_path_factory.mktemp("px4")
     src = d / "uav25-px4.geojson"
     src.write_text(json.dumps(doc))
@@ -77,6 +80,12 @@ def test_fleet_upload_readback_download_and_start(px4_plan, px4_fleet, local_por
     assert rc == 0, err
     assert [r["sysid"] for r in doc["vehicles"]] == [1, 2, 3]
     assert all(r["verified"] and r["autopilot"] == 12 for r in doc["vehicles"])
+    from gcs_planner.mavlink.fencing import fence_items, plan_fence
+
+    n_fence = len(fence_items(plan_fence(json.loads((px4_plan / "a1.plan").read_text()))))
+    # PX4 took the geofence and the rally point after each mission, read back equal
+    assert all(r["fence"] == f"verified ({n_fence} items)" and r["rally"] == "verified (1 item)"
+               for r in doc["vehicles"]), doc["vehicles"]
     for vid, url in zip(vids, urls):
         # PX4 has no home item; it stores waypoints in frame 6 where frame 3 was sent: equal as PX4 stores them
         _, sent = read_mission_file(px4_plan / f"{vid}.plan")

@@ -13,11 +13,11 @@ from gcs_planner.cli import main
 from gcs_planner.items import MissionItem
 from gcs_planner.mavlink.encode import compare_missions
 from gcs_planner.mavlink.files import read_plan
-from gcs_planner.mavlink.mavsdk_backend import from_mavsdk_item
 from gcs_planner.mavlink.vehicle import VehicleEndpoint
 
 from .conftest import ROOT, free_udp_port
 from .harness import LossyProxy
+from .mavsdk_rig import MavsdkAutopilot, lossy_fleet_upload
 
 
 @pytest.fixture(scope="module")
@@ -41,28 +41,6 @@ def small_dir(tmp_path_factory):
 
 def vehicles_of(d):
     return sorted(p.stem for p in d.glob("*.plan"))
-
-
-class MavsdkAutopilot:
-    """MAVSDK 4 acting as an autopilot (ComponentType.AUTOPILOT) with a MissionRawServer."""
-
-    def __init__(self, sysid: int, port: int) -> None:
-        from mavsdk import ComponentType, Configuration, Mavsdk
-        from mavsdk.plugins.mission_raw_server import MissionRawServer
-
-        cfg = Configuration.create_with_component_type(ComponentType.AUTOPILOT)
-        cfg.system_id = sysid
-        self.sdk = Mavsdk(cfg)
-        assert int(self.sdk.add_any_connection(f"udpin://127.0.0.1:{port}")) == 0
-        self.server = MissionRawServer(self.sdk.server_component(0))
-        self.received: list[list[MissionItem]] = []
-        self.server.subscribe_incoming_mission(self._incoming)
-
-    def _incoming(self, result, plan, *_):
-        self.received.append([from_mavsdk_item(m) for m in plan.mission_items])
-
-    def close(self) -> None:
-        self.sdk.destroy()
 
 
 @pytest.fixture
@@ -245,6 +223,36 @@ def test_download_and_start(small_dir, tmp_path, capsys):
         assert doc["a"]["acks"]["MISSION_START"] == "MAV_RESULT_ACCEPTED" and v.server.started
 
 
+def test_geofence_and_rally_points_follow_the_mission_and_are_read_back(small_dir, capsys):
+    """The .plan's geofence (area inclusion, obstacle exclusions, threat circles) goes up as MAV_MISSION_TYPE_FENCE
+    after the mission and is read back; the rally list (none in this scenario) clears the vehicle's. A fence the
+    vehicle holds otherwise fails the upload at the fence stage; --no-fence sends the mission only."""
+    from gcs_planner.mavlink.fencing import fence_items, plan_fence
+
+    _, items, doc = read_plan(small_dir / "a.plan")
+    fence = fence_items(plan_fence(doc))
+    port = free_udp_port()
+    ap = 3  # the project's vehicle says it is ArduPilot: fences go to ArduPilot and PX4 only
+    with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 36, autopilot=ap) as v:
+        v.server.stores[2] = [MissionItem(command=5100, frame=3, x=47.4, y=8.3, z=80.0)]  # an earlier mission's
+        assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--json"]) == 0
+        res = json.loads(capsys.readouterr().out)["vehicles"][0]
+        assert res["fence"] == f"verified ({len(fence)} items)" and res["rally"] == "verified (0 items)"
+        assert compare_missions(fence, v.server.stores[1]) == [] and v.server.stores[2] == []
+        assert compare_missions(items, v.server.mission[1:]) == []  # after ArduPilot's home item
+    with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 36) as v:  # MAV_AUTOPILOT_GENERIC: said, not sent
+        assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--json"]) == 0
+        res = json.loads(capsys.readouterr().out)["vehicles"][0]
+        assert res["fence"].startswith("not sent: the autopilot (MAV_AUTOPILOT 0)") and v.server.stores[1] == []
+    with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 36, faults={"fence_altered"}, autopilot=ap) as v:
+        assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--json", "--attempts", "2"]) == 4
+        res = json.loads(capsys.readouterr().out)["vehicles"][0]
+        assert res["stage"] == "fence" and not res["verified"] and "fence: read-back differs: item 0" in res["error"]
+    with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 36, autopilot=ap) as v:
+        assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--no-fence", "--json"]) == 0
+        assert "fence" not in json.loads(capsys.readouterr().out)["vehicles"][0] and v.server.stores[1] == []
+
+
 def test_lost_final_ack_decided_by_read_back(small_dir, capsys):
     """The vehicle stored the mission but its ACCEPTED was lost: the read-back proves it holds the plan."""
     port = free_udp_port()
@@ -290,38 +298,26 @@ def test_practice_vehicles_take_upload_download_and_start(small_dir, tmp_path, c
     th.join(timeout=20)
 
 
+MAVSDK_ROUNDS = 10
+
+
 def test_lossy_link_to_mavsdk_autopilots_with_default_options(fleet_dir):
-    """10 % of datagrams dropped each way (5 % duplicated, 10 % reordered) between the CLI and three MAVSDK
-    mission servers (fig10's first three vehicles): a fleet upload with the *default* options verifies
-    (with the old defaults of 1.5 s / 5 retries / 1 attempt the read-back gave up: 'no item 23 after 5
-    retries')."""
-    vids = vehicles_of(fleet_dir)[:3]
-    aps, proxies, links = [], [], []
-    try:
-        for k, vid in enumerate(vids):
-            sport, pport = free_udp_port(), free_udp_port()
-            aps.append(MavsdkAutopilot(60 + k, sport))
-            proxies.append(LossyProxy(pport, sport, drop=0.1, dup=0.05, reorder=0.1, seed=50 + k).start())
-            links.append(f"--link={vid}=udpout:127.0.0.1:{pport}")
-        out = io.StringIO()
-        t0 = time.monotonic()
-        with contextlib.redirect_stdout(out):
-            rc = main(["upload", str(fleet_dir), *links, "--json"])
-        assert rc == 0, out.getvalue()
-        doc = json.loads(out.getvalue())
-        print(f"10 % loss to {len(vids)} MAVSDK autopilots: {time.monotonic() - t0:.1f} s; upload/read-back s "
-              "per vehicle "
-              f"{[(v['upload_s'], v['readback_s'], v['retries']) for v in doc['vehicles']]}")
-        time.sleep(0.3)
-        for ap, vid in zip(aps, vids):
-            _, items, _ = read_plan(fleet_dir / f"{vid}.plan")
-            assert ap.received and compare_missions(items, ap.received[-1]) == []
-        assert all(p.stats["dropped"] > 0 for p in proxies)
-    finally:
-        for p in proxies:
-            p.stop()
-        for ap in aps:
-            ap.close()
+    """10 % of datagrams dropped each way (5 % duplicated, 10 % reordered) between the CLI and fig10's six
+    MAVSDK mission servers: every one of MAVSDK_ROUNDS fleet uploads with the *default* options verifies
+    (MAVSDK's server gives a download up under loss and then answers no item request: the read-back starts
+    again from MISSION_REQUEST_LIST; before it did, 2 rounds of 4 failed 'no item 23 after 15 retries')."""
+    vids = vehicles_of(fleet_dir)
+    plans = {vid: read_plan(fleet_dir / f"{vid}.plan")[1] for vid in vids}
+    rows = []
+    for r in range(MAVSDK_ROUNDS):
+        res = lossy_fleet_upload(fleet_dir, vids, seed=r)
+        doc = res["doc"]
+        assert res["rc"] == 0, (r, doc)
+        assert all(compare_missions(plans[v], res["received"][v]) == [] for v in vids), r
+        assert all(n > 0 for n in res["dropped"])
+        rows.append((res["s"], sum(v["retries"] for v in doc["vehicles"])))
+    print(f"{MAVSDK_ROUNDS}/{MAVSDK_ROUNDS} fleet uploads of {len(vids)} vehicles to MAVSDK autopilots through "
+          f"10 % loss verified; wall s and client retries per round: {rows}")
 
 
 @pytest.mark.parametrize("status", [True, False])

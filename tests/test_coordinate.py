@@ -540,8 +540,9 @@ def test_every_mission_plans(plans, name):
 
 
 def test_deviation_figures(plans):
-    # the paper's layouts at default settings (the sitl* missions are small 120-line networks for SITL)
-    for name, plan in ((n, p) for n, p in plans.items() if n.startswith("fig")):
+    # the paper's layouts at default settings (the sitl* missions and fig8q, fig8 at a quarter scale, are small
+    # 120-line networks for SITL)
+    for name, plan in ((n, p) for n, p in plans.items() if n.startswith("fig") and n[3:].isdigit()):
         dev = max(abs(v.deviation_m) / v.goal_length_m for v in plan.vehicles)
         if plan.arrival == "sequential":
             assert max(abs(v.deviation_m) for v in plan.vehicles) <= 3.0, name

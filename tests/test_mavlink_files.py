@@ -16,6 +16,7 @@ from gcs_planner.export import ExportOptions, export_plan
 from gcs_planner.geodesy import GEOD
 from gcs_planner.items import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_WAYPOINT
 from gcs_planner.mavlink.encode import compare_missions, deg_to_int, pack_items, parse_items
+from gcs_planner.mavlink.fencing import fence_items, plan_fence
 from gcs_planner.mavlink.files import read_plan, read_waypoints
 from gcs_planner.mavlink.mavsdk_backend import from_mavsdk_item
 from gcs_planner.mission import fleet_missions
@@ -139,9 +140,10 @@ def test_plan_file_keys_and_nulls(exported):
     assert m["version"] == 2 and m["firmwareType"] == 3 and m["vehicleType"] == 1
     assert doc["geoFence"]["version"] == 2 and doc["rallyPoints"] == {"points": [], "version": 2}
     sc = load_scenario(ROOT / "missions" / "fig6.geojson")
-    assert len(doc["geoFence"]["polygons"]) == len(sc.obstacles)
+    # the area as the one inclusion polygon, then one exclusion polygon per (hole-free) obstacle
+    assert len(doc["geoFence"]["polygons"]) == 1 + len(sc.obstacles)
     assert len(doc["geoFence"]["circles"]) == len(sc.threats)
-    assert all(not p["inclusion"] for p in doc["geoFence"]["polygons"])
+    assert [p["inclusion"] for p in doc["geoFence"]["polygons"]] == [True] + [False] * len(sc.obstacles)
     for it in m["items"]:
         assert it["type"] == "SimpleItem" and len(it["params"]) == 7
         if it["command"] == 16:
@@ -209,7 +211,11 @@ def test_mavsdk_importers_read_both_files(exported, mavsdk_ground):
             got = [from_mavsdk_item(m) for m in q.mission_items]
             assert compare_missions(list(vm.items), got) == [], name
             plan_doc = json.loads((d / f"{vm.vehicle_id}.plan").read_text())
-            assert len(q.geofence_items) > 0 or not plan_doc["geoFence"]["polygons"]
+            # MAVSDK reads the geofence (the area an inclusion polygon, obstacles hole-free exclusion polygons,
+            # threats exclusion circles) as the fence items the project would upload
+            fence = [from_mavsdk_item(m) for m in q.geofence_items]
+            assert fence and compare_missions(fence_items(plan_fence(plan_doc)), fence) == [], name
+            assert fence[0].command == 5001 and {f.command for f in fence} <= {5001, 5002, 5004}
             w = mr.import_mission_planner_mission(str(d / f"{vm.vehicle_id}.waypoints"))
             assert len(w.mission_items) == len(vm.items) + 1
             got_w = [from_mavsdk_item(m) for m in w.mission_items[1:]]

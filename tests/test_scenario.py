@@ -275,3 +275,29 @@ def test_fuzz_loader_raises_only_scenario_error(mutations):
     else:
         assert len(sc.vehicles) >= 1
         assert all(math.isfinite(v.xy[0]) for v in sc.vehicles)
+
+
+def test_obstacles_and_threats_are_named_by_their_name_when_they_have_no_id():
+    """A file's 'name' names an obstacle or threat in messages (id first, the feature index only when
+    neither is given)."""
+    from shapely.geometry import LineString
+
+    from gcs_planner.checks import leg_conflict
+
+    doc = copy.deepcopy(small_doc())
+    for f in doc["features"]:
+        if f["properties"]["kind"] in ("obstacle", "threat"):
+            f["properties"]["name"] = f["properties"].pop("id").capitalize() + " north"
+    sc = parse_scenario(doc)
+    hill, sam = sc.obstacles[0], sc.threats[0]
+    assert hill.label == "obstacle 'Hill north'" and sam.label == "threat 'Sam north'"
+    c = hill.polygon.centroid
+    assert leg_conflict(sc, LineString([(c.x - 1e4, c.y), (c.x + 1e4, c.y)])) is not None
+    across = LineString([(c.x, c.y - 1.0), (c.x, c.y + 1.0)])
+    assert leg_conflict(sc, across) == "crosses obstacle 'Hill north'"
+    assert leg_conflict(sc, LineString([sam.xy, (sam.xy[0] + 1.0, sam.xy[1])])) == "enters threat 'Sam north'"
+    # a release point inside the named obstacle is reported with the name
+    b = next(f for f in doc["features"] if f["properties"].get("id") == "b")
+    b["geometry"]["coordinates"] = [float(v) for v in sc.frame.to_lonlat(c.x, c.y)]
+    with pytest.raises(ScenarioError, match="lies inside obstacle 'Hill north'"):
+        parse_scenario(doc)

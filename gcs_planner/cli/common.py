@@ -49,6 +49,11 @@ class Output:
             print(f"warning: {msg}", file=sys.stderr)
 
 
+def column_width(names, minimum: int = 10) -> int:
+    """Width of a table's name column: its longest name, at least ``minimum`` (ids may be 64 characters)."""
+    return max([minimum, *(len(str(n)) for n in names)])
+
+
 def load_scenario_of(args):
     """The command's scenario, with --fence's exclusions merged when given."""
     from ..scenario import load_scenario, parse_scenario

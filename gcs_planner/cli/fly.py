@@ -10,6 +10,7 @@ from pathlib import Path
 
 from ..errors import UsageError
 from ..outcome import CommandResult, Outcome
+from .common import column_width
 from .links import (
     add_transport_options,
     links_of,
@@ -20,7 +21,7 @@ from .links import (
 )
 
 
-def _fly_row(st, start: float | None, frame) -> str:
+def _fly_row(st, start: float | None, frame, w: int = 10) -> str:
     if st.release_t is not None:
         to_go = (st.track.length_m - st.s) / 1000.0
     elif st.xy is not None:  # still on the way to the release point
@@ -33,7 +34,7 @@ def _fly_row(st, start: float | None, frame) -> str:
     cmd = f"{st.cmd_eas:6.2f}" if st.cmd_eas is not None else "  plan"
     auth = {"slowest": " (at min)", "fastest": " (at max)"}.get(st.authority or "", "")
     wind = st.wind.describe(frame) if st.wind is not None else ""
-    return (f"{st.vid:<10} {st.status:<10} {'' if to_go is None else f'{to_go:7.2f}':>7} {err:>9} {cmd:>7}{auth:<9} "
+    return (f"{st.vid:<{w}} {st.status:<10} {'' if to_go is None else f'{to_go:7.2f}':>7} {err:>9} {cmd:>7}{auth:<9} "
             f"{wind:<18} {st.error[:40]}")
 
 
@@ -87,11 +88,12 @@ def cmd_fly(args, out) -> CommandResult:
     elif (d / "fly.html").exists():  # an earlier run's page beside this run's fly.json would pass for this run's
         (d / "fly.html").unlink()
     out.emit_json(doc)
-    out.text(f"{'vehicle':<10} {'required s':>10} {'arrived s':>10} {'error s':>8} {'commands':>8}  state")
+    w = column_width(doc["vehicles"])
+    out.text(f"{'vehicle':<{w}} {'required s':>10} {'arrived s':>10} {'error s':>8} {'commands':>8}  state")
     for vid, r in doc["vehicles"].items():
         arr = f"{r['measured_arrival_s']:>10.2f}" if r["measured_arrival_s"] is not None else f"{'-':>10}"
         err = f"{r['arrival_error_s']:>+8.2f}" if r["arrival_error_s"] is not None else f"{'-':>8}"
-        out.text(f"{vid:<10} {r['required_arrival_s']:>10.2f} {arr} {err} {len(r['commands']):>8}  {r['status']}")
+        out.text(f"{vid:<{w}} {r['required_arrival_s']:>10.2f} {arr} {err} {len(r['commands']):>8}  {r['status']}")
     out.text(f"wrote {d / 'fly.json'}")
     for vid, r in doc["vehicles"].items():
         rate = r["clock_rate"]
@@ -175,9 +177,10 @@ def _fly_table(sc, states: dict, clock, now: float, sep: float, pair) -> str:
     start = clock.start
     head = "clock not started (waiting for the first release)" if start is None else \
         f"mission clock {now - start:7.1f} s ({clock.started_by})"
-    lines = [head, f"{'vehicle':<10} {'state':<10} {'to go km':>7} {'err s':>9} {'cmd EAS':>7}"
+    w = column_width(states)
+    lines = [head, f"{'vehicle':<{w}} {'state':<10} {'to go km':>7} {'err s':>9} {'cmd EAS':>7}"
                    f"{'':<9} {'wind from/m/s':<18} note"]
-    lines += [_fly_row(st, start, sc.frame) for st in states.values()]
+    lines += [_fly_row(st, start, sc.frame, w) for st in states.values()]
     if pair:
         lines.append(f"closest predicted pair: {pair[0]}-{pair[1]} {sep:.0f} m")
     return "\n".join(lines)

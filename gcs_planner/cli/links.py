@@ -62,6 +62,28 @@ def missions_of(d: Path, links: dict[str, str], files: dict[str, Path] | None = 
     return jobs
 
 
+def geofence_of(d: Path, vid: str) -> dict[int, list]:
+    """The fence and rally items of a vehicle's .plan in DIR, by mission type ({} for a .waypoints file);
+    the rally points' list may be empty: an upload of none clears what an earlier mission left."""
+    from ..mavlink.fencing import (
+        MAV_MISSION_TYPE_FENCE,
+        MAV_MISSION_TYPE_RALLY,
+        fence_items,
+        plan_fence,
+        plan_rally_items,
+    )
+    from ..mavlink.files import read_plan
+
+    p = d / f"{vid}.plan"
+    if not p.exists():
+        return {}
+    _, _, doc = read_plan(p)
+    fence = plan_fence(doc)
+    out = {} if fence is None else {MAV_MISSION_TYPE_FENCE: fence_items(fence)}
+    out[MAV_MISSION_TYPE_RALLY] = plan_rally_items(doc)
+    return out
+
+
 class TransferProgress:
     def __init__(self, out) -> None:
         self.out = out
@@ -104,13 +126,13 @@ def add_transport_options(sp, fleet: bool, protocol: bool = True) -> None:
                     help="consecutive timeouts of one protocol step before it fails (default 15)")
 
 
-def write_flown_page(d: Path, sc, tracks: dict, errors: dict, name: str, label: str) -> None:
-    """DIR/flight.html or DIR/fly.html: the mission page with what was flown beside the plan."""
+def write_flown_page(d: Path, sc, tracks: dict, errors: dict, name: str, label: str, into: Path | None = None) -> None:
+    """DIR/flight.html or DIR/fly.html (or ``into``/name): the mission page with what was flown beside the plan."""
     if not all((d / f).exists() for f in ("scenario.geojson", "summary.json", "paths.geojson")):
         return
     from ..page import flown_tracks, page_data, render
 
-    write_atomic(d / name, render(page_data(d, flown_tracks(sc, tracks, errors), label, sc)))
+    write_atomic((into or d) / name, render(page_data(d, flown_tracks(sc, tracks, errors), label, sc)))
 
 
 def write_atomic(path: Path, text: str) -> None:

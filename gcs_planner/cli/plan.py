@@ -8,19 +8,21 @@ from pathlib import Path
 
 from ..errors import UsageError
 from ..outcome import CommandResult
-from .common import Output, add_l1_options, add_wind_option, load_scenario_of, wind_arg
+from .common import Output, add_l1_options, add_wind_option, column_width, load_scenario_of, wind_arg
 
 
 def _print_plan_table(out: Output, plan, summary: dict) -> None:
     out.text(f"{plan.scenario.mission.name}: {plan.arrival} arrival, mission time {plan.mission_time_s:.2f} s, "
              f"min separation {plan.min_separation_m:.0f} m (safety {plan.scenario.mission.safety_distance_m:.0f} m), "
              f"{len(plan.attempts)} attempt(s), {summary['timings_s']['total']:.2f} s")
-    out.text(f"{'vehicle':<10} {'target':<10} {'length m':>10} {'dev m':>8} {'speed m/s':>10} {'cmd EAS':>8} "
+    w = column_width(summary["vehicles"])
+    wt = column_width(v["target"] for v in summary["vehicles"].values())
+    out.text(f"{'vehicle':<{w}} {'target':<{wt}} {'length m':>10} {'dev m':>8} {'speed m/s':>10} {'cmd EAS':>8} "
              f"{'arrival s':>10}")
     for vid, v in summary["vehicles"].items():
         mark = " *" if v["critical"] else ""
-        out.text(f"{vid:<10} {v['target']:<10} {v['length_m']:>10.1f} {v['deviation_m']:>8.2f} {v['speed_mps']:>10.3f} "
-                 f"{v['commanded_speed_mps']:>8.3f} {v['arrival_time_s']:>10.2f}{mark}")
+        out.text(f"{vid:<{w}} {v['target']:<{wt}} {v['length_m']:>10.1f} {v['deviation_m']:>8.2f} "
+                 f"{v['speed_mps']:>10.3f} {v['commanded_speed_mps']:>8.3f} {v['arrival_time_s']:>10.2f}{mark}")
     out.text("(* critical path; dev = length deviation before speed adaptation)")
 
 
@@ -62,6 +64,11 @@ def _plan_and_write(args, out: Output, painter, t0: float, sc, wind) -> CommandR
 
     if not sc.mission.wind.calm:
         out.progress(f"planning in the {sc.mission.wind.describe()}")
+    room = sc.mission.clearance_m - args.xtrack_tol
+    if not 0.0 <= args.fence_margin < room:
+        raise UsageError(f"--fence-margin {args.fence_margin:g} m: the geofence must stay between the obstacles and "
+                         f"the paths, which keep network.clearance_m = {sc.mission.clearance_m:g} m less the "
+                         f"{args.xtrack_tol:g} m cross-track tolerance from them: give 0 <= M < {room:g}")
     plan = plan_mission(sc, fallback=not args.no_fallback, progress=out.progress)
     out.progress("planned; writing files")
     options = ExportOptions(firmware=args.firmware, speed_as_true=args.speed_as_true, xtrack_tol_m=args.xtrack_tol,
@@ -69,7 +76,7 @@ def _plan_and_write(args, out: Output, painter, t0: float, sc, wind) -> CommandR
                             kml=args.kml, plots=not args.no_plots, network_in_map=args.network_in_map,
                             scenario_file=Path(args.scenario), fence_file=Path(args.fence) if args.fence else None,
                             timing_model=args.timing_model, wp_radius_m=args.wp_radius,
-                            wind_override=wind is not None)
+                            wind_override=wind is not None, fence_margin_m=args.fence_margin)
     summary = export_plan(plan, args.out, options, painter=painter)
     for w in summary.get("warnings", []):
         out.warn(w)
@@ -112,6 +119,10 @@ def register(add) -> None:
                     help="plan paths safety_distance + 2 M apart (default: the scenario's "
                          "mission.tracking_margin_m)")
     sp.add_argument("--fence", metavar="FILE.plan", help="add a QGC plan's geofence exclusions as obstacles/threats")
+    sp.add_argument("--fence-margin", type=float, default=5.0, metavar="M",
+                    help="the geofence written into the .plan files keeps every obstacle and threat grown by M "
+                         "(default 5 m; less than the network's clearance_m, so the paths stay outside it) and "
+                         "the area as its inclusion polygon")
     sp.add_argument("--no-plots", action="store_true", help="do not write map.png, timeline.png and mission.html")
     sp.add_argument("--network-in-map", action="store_true", help="draw the straight network edges faintly")
     sp.add_argument("--kml", action="store_true", help="also write fleet.kml (KML 2.2)")

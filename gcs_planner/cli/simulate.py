@@ -8,10 +8,8 @@ import sys
 from pathlib import Path
 
 from ..outcome import CommandResult, Outcome
-from .common import add_l1_options, add_wind_option, wind_arg
-from .links import (
-    write_flown_page,
-)
+from .common import add_l1_options, add_wind_option, column_width, wind_arg
+from .links import write_atomic, write_flown_page
 
 
 def cmd_simulate(args, out) -> CommandResult:
@@ -28,21 +26,25 @@ def cmd_simulate(args, out) -> CommandResult:
 
         checked_dir(d, "simulate", warn=out.warn)
     res, sc = simulate_dir(d, args.scenario, params, args.arrival_tol, args.format, wind=wind_arg(args.wind))
-    (d / "flight.json").write_text(json.dumps(res.doc, indent=2, allow_nan=False) + "\n")
+    into = d if args.out is None else Path(args.out)
+    into.mkdir(parents=True, exist_ok=True)
+    write_atomic(into / "flight.json", json.dumps(res.doc, indent=2, allow_nan=False) + "\n")
     if not args.no_plots:
         from ..plot import plot_flight
         from ..sim.flight import planned_paths_of
 
-        plot_flight(sc, planned_paths_of(d, sc), res.doc, res.tracks, d / "flight.png")
+        plot_flight(sc, planned_paths_of(d, sc), res.doc, res.tracks, into / "flight.png")
         write_flown_page(d, sc, res.tracks, {v: r["error_s"] for v, r in res.doc["vehicles"].items()}, "flight.html",
-                    "simulated")
+                         "simulated", into)
     out.emit_json(res.doc)
-    out.text(f"{'vehicle':<10} {'target':<10} {'planned s':>10} {'flown s':>10} {'error s':>8} {'xtrack m':>9} "
+    w = column_width(res.doc["vehicles"])
+    wt = column_width(v["target"] for v in res.doc["vehicles"].values())
+    out.text(f"{'vehicle':<{w}} {'target':<{wt}} {'planned s':>10} {'flown s':>10} {'error s':>8} {'xtrack m':>9} "
              f"{'clearance m':>12}")
     for vid, v in res.doc["vehicles"].items():
         def f(x, w, p):
             return f"{x:>{w}.{p}f}" if x is not None else f"{'-':>{w}}"
-        out.text(f"{vid:<10} {v['target']:<10} {f(v['planned_arrival_s'], 10, 2)} {f(v['flown_arrival_s'], 10, 2)} "
+        out.text(f"{vid:<{w}} {v['target']:<{wt}} {f(v['planned_arrival_s'], 10, 2)} {f(v['flown_arrival_s'], 10, 2)} "
                  f"{f(v['error_s'], 8, 2)} {f(v['max_cross_track_m'], 9, 1)} {f(v['min_clearance_m'], 12, 1)}")
     fl = res.doc["fleet"]
     if "arrival_spread_s" in fl:
@@ -52,7 +54,7 @@ def cmd_simulate(args, out) -> CommandResult:
                  f"min separation {fl['min_separation_m']:.0f} m")
     for fmsg in res.doc["failures"]:
         print(f"FAIL {fmsg}", file=sys.stderr)
-    out.text(f"wrote {d / 'flight.json'}")
+    out.text(f"wrote {into / 'flight.json'}")
     return CommandResult.of(res.ok, Outcome.INFEASIBLE)
 
 
@@ -77,3 +79,6 @@ def register(add) -> None:
 
     add_wind_option(sp, "fly in")
     sp.add_argument("--no-plots", action="store_true", help="do not write flight.png and flight.html")
+    sp.add_argument("--out", metavar="RUN_DIR",
+                    help="write flight.json, flight.png and flight.html into RUN_DIR (created) instead of DIR, "
+                         "so that runs in other winds or settings do not replace each other; DIR is not changed")

@@ -7,10 +7,12 @@ from pathlib import Path
 
 from ..errors import UsageError
 from ..outcome import CommandResult, Crash, Outcome
+from .common import column_width
 from .links import (
     TransferProgress,
     add_transport_options,
     fleet_jobs,
+    geofence_of,
     links_of,
     sysids_of,
 )
@@ -57,6 +59,8 @@ def cmd_upload(args, out) -> CommandResult:
         res = [results[j[0]] for j in jobs]
     else:
         cfg = ProtocolConfig(ack_timeout_s=args.ack_timeout, item_timeout_s=args.item_timeout, retries=args.retries)
+        if not args.no_fence:
+            jobs = [(*j, geofence_of(d, j[0])) for j in jobs]
         try:
             res = fleet_upload(jobs, cfg, sysids_of(args), key, args.heartbeat_timeout, args.attempts,
                                progress=TransferProgress(out), ready_s=args.ready_timeout, open_link=pool.open)
@@ -64,10 +68,12 @@ def cmd_upload(args, out) -> CommandResult:
             pool.close()
     doc = {"backend": args.backend, "vehicles": [r.as_dict() for r in res], "ok": all(r.ok for r in res)}
     out.emit_json(doc)
-    out.text(f"{'vehicle':<10} {'sysid':>5} {'items':>5} {'upload s':>9} {'read-back s':>11} {'retries':>7}  result")
+    w = column_width(r.vehicle_id for r in res)
+    out.text(f"{'vehicle':<{w}} {'sysid':>5} {'items':>5} {'upload s':>9} {'read-back s':>11} {'retries':>7}  result")
     for r in res:
-        out.text(f"{r.vehicle_id:<10} {r.sysid if r.sysid is not None else '-':>5} {r.items:>5} {r.upload_s:>9.2f} "
-                 f"{r.readback_s:>11.2f} {r.retries:>7}  {'verified' if r.ok else 'FAILED at ' + r.stage}")
+        extra = "".join(f", {k} {r.extra[k]}" for k in ("fence", "rally") if k in r.extra)
+        out.text(f"{r.vehicle_id:<{w}} {r.sysid if r.sysid is not None else '-':>5} {r.items:>5} {r.upload_s:>9.2f} "
+                 f"{r.readback_s:>11.2f} {r.retries:>7}  {'verified' if r.ok else 'FAILED at ' + r.stage}{extra}")
     for r in res:
         if not r.ok:
             print(f"FAIL {r.vehicle_id} ({r.url}): {r.error}", file=sys.stderr)
@@ -84,6 +90,9 @@ def register(add) -> None:
     sp.add_argument("--attempts", type=int, default=3,
                     help="whole-transfer attempts per vehicle when a transfer breaks off or reads back wrong; a "
                          "refusal with a result code is not retried (default 3)")
+    sp.add_argument("--no-fence", action="store_true",
+                    help="upload the mission only: not the geofence and rally points of each .plan (by default "
+                         "they follow the mission to ArduPilot and PX4 autopilots, each read back and compared)")
     sp.add_argument("--allow-changed", action="store_true",
                     help="upload mission files edited since `plan` wrote them (manifest.json's SHA-256 differs); "
                          "without it such files are refused, since nothing verified them")

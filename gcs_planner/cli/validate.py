@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from ..errors import UsageError
 from ..outcome import CommandResult
-from .common import Output, load_scenario_of
+from .common import Output, column_width, load_scenario_of
 
 
 def cmd_validate(args, out: Output) -> CommandResult:
@@ -19,11 +19,12 @@ def cmd_validate(args, out: Output) -> CommandResult:
              f"area {s['area_km'][0]} x {s['area_km'][1]} km centred at {abs(lat):.5f}°{'N' if lat >= 0 else 'S'} "
              f"{abs(lon):.5f}°{'E' if lon >= 0 else 'W'}, {s['arrival']} arrival"
              + ("" if sc.mission.wind.calm else f", {sc.mission.wind.describe()}"))
+    w = column_width([v["id"] for v in s["vehicle_list"]] + [t["id"] for t in s["target_list"]])
     for v in s["vehicle_list"]:
-        out.text(f"  vehicle {v['id']:<10} {v['lat_lon_deg'][0]:.6f}, {v['lat_lon_deg'][1]:.6f}  heading "
+        out.text(f"  vehicle {v['id']:<{w}} {v['lat_lon_deg'][0]:.6f}, {v['lat_lon_deg'][1]:.6f}  heading "
                  f"{v['heading_deg']:g}°  {v['speed_mps']:g} m/s")
     for t in s["target_list"]:
-        out.text(f"  target  {t['id']:<10} {t['lat_lon_deg'][0]:.6f}, {t['lat_lon_deg'][1]:.6f}  approach "
+        out.text(f"  target  {t['id']:<{w}} {t['lat_lon_deg'][0]:.6f}, {t['lat_lon_deg'][1]:.6f}  approach "
                  + ", ".join(f"{h:g}°" for h in t["approach_headings_deg"])
                  + ("" if t["vehicles"] == 1 else f"  ({t['vehicles']} vehicles)"))
     for w in s["warnings"]:

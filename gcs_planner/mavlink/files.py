@@ -20,8 +20,11 @@ def _param(v: float) -> float | None:
 
 def plan_document(items: list[MissionItem], home: tuple[float, float, float], *, cruise_speed: float,
                   firmware: str = "ardupilot", fence_polygons: list[list[tuple[float, float]]] | None = None,
-                  fence_circles: list[tuple[float, float, float]] | None = None) -> dict:
-    """A QGroundControl plan (dict). ``home`` is (lat, lon, alt AMSL); fences are (lat, lon) lists."""
+                  fence_circles: list[tuple[float, float, float]] | None = None,
+                  fence_inclusion: list[list[tuple[float, float]]] | None = None,
+                  rally: list[tuple[float, float, float]] | None = None) -> dict:
+    """A QGroundControl plan (dict). ``home`` is (lat, lon, alt AMSL); fences are (lat, lon) lists: exclusion
+    polygons, exclusion circles (lat, lon, radius) and inclusion polygons."""
     out_items = []
     for k, it in enumerate(items):
         out_items.append({
@@ -32,8 +35,10 @@ def plan_document(items: list[MissionItem], home: tuple[float, float, float], *,
             "params": [_param(p) for p in it.params],
             "type": "SimpleItem",
         })
-    polygons = [{"inclusion": False, "polygon": [[float(a), float(b)] for a, b in poly], "version": 1}
-                for poly in fence_polygons or []]
+    polygons = [{"inclusion": True, "polygon": [[float(a), float(b)] for a, b in poly], "version": 1}
+                for poly in fence_inclusion or []]
+    polygons += [{"inclusion": False, "polygon": [[float(a), float(b)] for a, b in poly], "version": 1}
+                 for poly in fence_polygons or []]
     circles = [{"circle": {"center": [float(a), float(b)], "radius": float(r)}, "inclusion": False, "version": 1}
                for a, b, r in fence_circles or []]
     return {
@@ -49,7 +54,7 @@ def plan_document(items: list[MissionItem], home: tuple[float, float, float], *,
             "vehicleType": MAV_TYPE_FIXED_WING,
             "version": 2,
         },
-        "rallyPoints": {"points": [], "version": 2},
+        "rallyPoints": {"points": [[float(a), float(b), float(c)] for a, b, c in rally or []], "version": 2},
         "version": 1,
     }
 

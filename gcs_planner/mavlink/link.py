@@ -187,6 +187,8 @@ class Stage(StrEnum):
     PREFLIGHT = "preflight"
     UPLOAD = "upload"
     READ_BACK = "read-back"
+    FENCE = "fence"  # the geofence's upload and read-back (after the mission's)
+    RALLY = "rally"  # the rally points' upload and read-back
     VERIFIED = "verified"
 
 
@@ -249,7 +251,8 @@ def onboard_mission_problem(link: Link, ts: int, tc: int, family: str, expected:
 
 def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tuple[float, float, float],
                       cfg: ProtocolConfig, sysid: int | None, heartbeat_s: float, attempts: int,
-                      progress=None, ready_s: float = DEFAULT_READY_TIMEOUT_S) -> VehicleResult:
+                      progress=None, ready_s: float = DEFAULT_READY_TIMEOUT_S,
+                      extras: dict[int, list[MissionItem]] | None = None) -> VehicleResult:
     """Upload one vehicle's mission, read it back and compare item for item.
 
     Waits (at most ``ready_s``) for a vehicle that is still starting, and retries its "no space yet"
@@ -276,9 +279,49 @@ def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tupl
         res.items = len(sent)
         _Transfer(link, vid, res, cfg, hb.get_srcComponent(), family, progress, note,
                   t_hb + ready_s, ready_s).run(sent, attempts)
+        if res.ok and extras:
+            _upload_extras(link, res, cfg, hb.get_srcComponent(), family, extras, attempts)
     except LinkError as e:
         res.error = str(e)
     return res
+
+
+def _upload_extras(link: Link, res: VehicleResult, cfg: ProtocolConfig, comp: int, family: str,
+                   extras: dict[int, list[MissionItem]], attempts: int) -> None:
+    """The geofence and the rally points after the mission, each uploaded and read back (compare_geofence)
+    within ``attempts`` whole transfers; a failure fails the vehicle at Stage.FENCE / Stage.RALLY. Only
+    ArduPilot and PX4 are sent them: another autopilot is reported as not sent."""
+    import dataclasses
+
+    from .fencing import MAV_MISSION_TYPE_FENCE, compare_geofence
+
+    for mtype, items in extras.items():
+        name, stage = ("fence", Stage.FENCE) if mtype == MAV_MISSION_TYPE_FENCE else ("rally", Stage.RALLY)
+        if family not in (ARDUPILOT, PX4):
+            res.extra[name] = (f"not sent: the autopilot (MAV_AUTOPILOT {res.extra.get('autopilot')}) is neither "
+                               "ArduPilot nor PX4")
+            continue
+        c2 = dataclasses.replace(cfg, mission_type=mtype)
+        last: MissionTransferError | None = None
+        for _ in range(attempts):
+            client = MissionClient(link.send, link.recv, res.sysid, comp, c2)
+            try:
+                client.upload(items)
+                diff = compare_geofence(items, client.download())
+                if diff:
+                    raise ReadbackMismatch(f"read-back differs: {'; '.join(diff[:3])}")
+                res.extra[name] = f"verified ({len(items)} item{'' if len(items) == 1 else 's'})"
+                last = None
+                break
+            except MissionTransferError as e:
+                last = e
+                if not e.retryable:
+                    break
+            finally:
+                res.retries += client.stats.retries
+        if last is not None:
+            res.ok, res.stage, res.error = False, stage, f"{name}: {last}"
+            return
 
 
 @dataclass
@@ -321,6 +364,8 @@ class _Transfer:
             finally:  # the attempt's protocol retries and resent items, counted once whatever happened
                 res.retries += client.stats.retries
                 res.resent += client.stats.resent_items
+                if client.stats.restarts:
+                    res.extra["download_restarts"] = res.extra.get("download_restarts", 0) + client.stats.restarts
         res.error = str(last)
 
     def _attempt(self, client: MissionClient, sent: list[MissionItem]) -> None:
@@ -357,7 +402,7 @@ def fleet_upload(jobs: list[tuple[str, str, list[MissionItem], tuple[float, floa
     (shared.LinkPool.open for vehicles behind one connection); by default a Link of its own to its URL."""
     results: dict[str, VehicleResult] = {}
 
-    def run(vid, url, items, home):
+    def run(vid, url, items, home, extras=None):
         try:
             link = open_link(vid) if open_link is not None else Link(url, signing_key)
         except LinkError as e:
@@ -365,7 +410,7 @@ def fleet_upload(jobs: list[tuple[str, str, list[MissionItem], tuple[float, floa
             return
         try:
             results[vid] = upload_and_verify(link, vid, items, home, cfg, sysids.get(vid), heartbeat_s, attempts,
-                                             progress, ready_s)
+                                             progress, ready_s, extras)
         except Exception as e:  # noqa: BLE001 - a crashed worker is a failed vehicle, never a silent success
             crash = Crash.of(f"upload {vid}", e)
             results[vid] = VehicleResult(vid, url, error=f"internal error: {crash.summary}", crash=crash)

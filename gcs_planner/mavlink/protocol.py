@@ -53,6 +53,12 @@ class ReadbackMismatch(MissionTransferError):
     """The mission read back from the vehicle differs from the one sent (another attempt may fix it)."""
 
 
+# consecutive item timeouts of a download (1 s at the default item timeout) after which it starts again from
+# MISSION_REQUEST_LIST: an autopilot that has given a download up (MAVSDK's mission server through a lossy
+# link) answers no further item request, however often it is repeated
+DOWNLOAD_RESTART_AFTER = 4
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ProtocolConfig:
     # Defaults chosen from measurements against ArduPlane SITL through a 30 %-loss link (docs/results.md):
@@ -69,6 +75,7 @@ class TransferStats:
     resent_items: int = 0
     ignored: int = 0
     nonfinal_acks: int = 0
+    restarts: int = 0  # downloads started again from MISSION_REQUEST_LIST
     seconds: float = 0.0
     log: list[str] = field(default_factory=list)
     statustext: list[str] = field(default_factory=list)
@@ -185,6 +192,19 @@ class MissionClient:
     def download(self) -> list[MissionItem]:
         t0 = self.clock()
         cfg = self.cfg
+        n = self._request_count()
+        items: list[MissionItem] = []
+        for seq in range(n):
+            items.append(self._download_item(seq, n))
+            if self.progress:
+                self.progress(seq + 1, n)
+        self.send(mavlink2.MAVLink_mission_ack_message(self.ts, self.tc, 0, cfg.mission_type))
+        self.stats.seconds = self.clock() - t0
+        return items
+
+    def _request_count(self) -> int:
+        """MISSION_REQUEST_LIST until the vehicle answers with MISSION_COUNT; the count."""
+        cfg = self.cfg
         req_list = mavlink2.MAVLink_mission_request_list_message(self.ts, self.tc, cfg.mission_type)
         self.send(req_list)
         tries = 0
@@ -202,8 +222,7 @@ class MissionClient:
                 self.send(req_list)
                 continue
             if msg is not None and msg.get_type() == "MISSION_COUNT":
-                n = int(msg.count)
-                break
+                return int(msg.count)
             tries += 1
             self.stats.retries += 1
             if tries > cfg.retries:
@@ -211,42 +230,47 @@ class MissionClient:
                 raise MissionTransferError(f"download failed: no MISSION_COUNT after {cfg.retries} retries{said}",
                                            last_ack)
             self.send(req_list)
-        items: list[MissionItem] = []
-        for seq in range(n):
-            req = mavlink2.MAVLink_mission_request_int_message(self.ts, self.tc, seq, cfg.mission_type)
-            self.send(req)
-            tries = 0
-            item_ack: int | None = None
-            while True:
-                msg = self._wait(("MISSION_ITEM_INT", "MISSION_ACK", "MISSION_COUNT"), cfg.item_timeout_s)
-                if msg is not None and msg.get_type() == "MISSION_ACK" and int(msg.type) != 0:
-                    code = int(msg.type)
-                    if item_ack == code:  # the same refusal twice in a row: not a stale message
-                        raise MissionTransferError(f"download aborted by the vehicle at item {seq}: "
-                                                   f"{result_name(code)} ({code})", code)
-                    item_ack = code
-                    self.send(req)
-                    continue
-                if msg is not None and msg.get_type() == "MISSION_ITEM_INT":
-                    if int(msg.seq) == seq:
-                        items.append(msg_to_item(msg))
-                        break
-                    self.stats.ignored += 1
-                    self.stats.log.append(f"item {int(msg.seq)} received while waiting for {seq}")
-                    continue
-                if msg is not None:
-                    continue  # a repeated MISSION_COUNT: keep waiting for the item
-                tries += 1
-                self.stats.retries += 1
-                if tries > cfg.retries:
-                    raise MissionTransferError(f"download failed: no item {seq} after {cfg.retries} retries "
-                                               f"({cfg.item_timeout_s:g} s each)")
+
+    def _download_item(self, seq: int, n: int) -> MissionItem:
+        """Item ``seq`` of ``n``. Every DOWNLOAD_RESTART_AFTER timeouts in a row the transfer starts again from
+        MISSION_REQUEST_LIST (a vehicle that gave the download up answers nothing else) and goes on at ``seq``."""
+        cfg = self.cfg
+        req = mavlink2.MAVLink_mission_request_int_message(self.ts, self.tc, seq, cfg.mission_type)
+        self.send(req)
+        tries = 0
+        item_ack: int | None = None
+        while True:
+            msg = self._wait(("MISSION_ITEM_INT", "MISSION_ACK", "MISSION_COUNT"), cfg.item_timeout_s)
+            if msg is not None and msg.get_type() == "MISSION_ACK" and int(msg.type) != 0:
+                code = int(msg.type)
+                if item_ack == code:  # the same refusal twice in a row: not a stale message
+                    raise MissionTransferError(f"download aborted by the vehicle at item {seq}: "
+                                               f"{result_name(code)} ({code})", code)
+                item_ack = code
                 self.send(req)
-            if self.progress:
-                self.progress(seq + 1, n)
-        self.send(mavlink2.MAVLink_mission_ack_message(self.ts, self.tc, 0, cfg.mission_type))
-        self.stats.seconds = self.clock() - t0
-        return items
+                continue
+            if msg is not None and msg.get_type() == "MISSION_ITEM_INT":
+                if int(msg.seq) == seq:
+                    return msg_to_item(msg)
+                self.stats.ignored += 1
+                self.stats.log.append(f"item {int(msg.seq)} received while waiting for {seq}")
+                continue
+            if msg is not None:
+                continue  # a repeated MISSION_COUNT: keep waiting for the item
+            tries += 1
+            self.stats.retries += 1
+            if tries > cfg.retries:
+                again = f"; {self.stats.restarts} restarts from MISSION_REQUEST_LIST" if self.stats.restarts else ""
+                raise MissionTransferError(f"download failed: no item {seq} after {cfg.retries} retries "
+                                           f"({cfg.item_timeout_s:g} s each{again})")
+            if tries % DOWNLOAD_RESTART_AFTER == 0:
+                self.stats.restarts += 1
+                self.stats.log.append(f"no item {seq} after {tries} requests: download started again")
+                count = self._request_count()
+                if count != n:
+                    raise MissionTransferError(f"download failed: the vehicle's mission changed during the "
+                                               f"download ({count} items, {n} before)")
+            self.send(req)
 
     def clear_all(self) -> None:
         msg = mavlink2.MAVLink_mission_clear_all_message(self.ts, self.tc, self.cfg.mission_type)

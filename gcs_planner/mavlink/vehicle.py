@@ -12,12 +12,14 @@ upload:   ignore_count, ignore_first_count, no_request_1, wrong_seq_request, err
           answered with MAV_MISSION_ERROR, as ArduPilot answers items after a transfer),
           cancel_first_upload / cancel_uploads (after item 1 of the first / of every upload, end the
           transfer with MAV_MISSION_OPERATION_CANCELLED, as ArduPilot does when no item reached it for 8 s),
-          store_altered (accept the upload but store its last item 5 m higher: only a read-back shows it)
+          store_altered (accept the upload but store its last item 5 m higher: only a read-back shows it),
+          fence_altered (store the geofence with its first vertex 11 m north of where it was sent)
 booting:  ``booting_s`` > 0: for that long the heartbeat says MAV_STATE_CALIBRATING and a MISSION_COUNT is
           refused with MAV_MISSION_NO_SPACE and STATUSTEXT "Only 0 items are supported" (ArduPlane SITL's
           first second after its SERIAL0 connection); ``booting_status=False`` keeps the heartbeat ACTIVE
 download: ignore_request_list, ignore_first_request_list, no_item_0, no_item_1, drop_item_1_once,
-          wrong_seq_item, error_ack_on_list
+          wrong_seq_item, error_ack_on_list, abandon_download_at_1 (from item 1 on, answer no item request
+          until a new MISSION_REQUEST_LIST: a server that gave the transfer up)
 commands: refuse_speed (MAV_CMD_DO_CHANGE_SPEED answered MAV_RESULT_FAILED); otherwise DO_CHANGE_SPEED is
           accepted once the mission runs, for an airspeed inside AIRSPEED_MIN..AIRSPEED_MAX when those
           are in ``params`` (as ArduPlane does), and handed to ``on_speed``
@@ -59,6 +61,8 @@ class MissionServer:
         self.error_code = error_code
         self.clock = clock
         self.mission: list[MissionItem] = []
+        self.stores: dict[int, list[MissionItem]] = {1: [], 2: []}  # the fence and the rally points
+        self.incoming_type = 0  # the mission type of the upload in progress
         self.incoming: list[MissionItem | None] | None = None
         self.expect = 0
         self.peer = (255, 190)
@@ -67,6 +71,7 @@ class MissionServer:
         self.counts_seen = 0
         self.lists_seen = 0
         self.dropped_item_1 = False
+        self.abandoned = False  # abandon_download_at_1: the download given up, until the next request list
         self.uploads_cancelled = 0
         self.received_missions: list[list[MissionItem]] = []
         self.current = 0
@@ -83,7 +88,7 @@ class MissionServer:
     def _request(self, seq: int) -> None:
         if "wrong_seq_request" in self.faults:
             seq = len(self.incoming or []) + 3
-        self.send(mavlink2.MAVLink_mission_request_int_message(self.peer[0], self.peer[1], seq, 0))
+        self.send(mavlink2.MAVLink_mission_request_int_message(self.peer[0], self.peer[1], seq, self.incoming_type))
         self.last_request = self.clock()
 
     def handle(self, msg) -> None:
@@ -112,6 +117,10 @@ class MissionServer:
             self._ack(self.error_code)
             return
         n = int(msg.count)
+        self.incoming_type = int(getattr(msg, "mission_type", 0))
+        if self.incoming_type not in (0, *self.stores):
+            self._ack(3, self.incoming_type)  # MAV_MISSION_UNSUPPORTED
+            return
         if "stale_ack_on_count" in self.faults:
             self._ack(0)
         self.incoming = [None] * n
@@ -157,8 +166,17 @@ class MissionServer:
         else:
             self.last_request = float("inf")
 
+    def _store(self, msg) -> list[MissionItem]:
+        t = int(getattr(msg, "mission_type", 0))
+        return self.mission if t == 0 else self.stores.get(t, [])
+
     def _on_request_list(self, msg) -> None:
+        t = int(getattr(msg, "mission_type", 0))
+        if t != 0:  # the fence or the rally points: no scripted faults
+            self.send(mavlink2.MAVLink_mission_count_message(self.peer[0], self.peer[1], len(self._store(msg)), t))
+            return
         self.lists_seen += 1
+        self.abandoned = False
         if "ignore_request_list" in self.faults or ("ignore_first_request_list" in self.faults
                                                      and self.lists_seen == 1):
             return
@@ -169,10 +187,22 @@ class MissionServer:
 
     def _on_request(self, msg) -> None:
         seq = int(msg.seq)
+        t = int(getattr(msg, "mission_type", 0))
+        if t != 0:
+            store = self._store(msg)
+            if seq >= len(store):
+                self._ack(13, t)
+            else:
+                self.send(item_to_msg(store[seq], seq, self.peer[0], self.peer[1], mission_type=t))
+            return
         if seq >= len(self.mission):
             self._ack(13)
             return
         if ("no_item_0" in self.faults and seq == 0) or ("no_item_1" in self.faults and seq == 1):
+            return
+        if "abandon_download_at_1" in self.faults and seq >= 1 and self.lists_seen == 1:
+            self.abandoned = True
+        if self.abandoned:
             return
         if "drop_item_1_once" in self.faults and seq == 1 and not self.dropped_item_1:
             self.dropped_item_1 = True
@@ -181,8 +211,12 @@ class MissionServer:
         self.send(item_to_msg(self.mission[out], out, self.peer[0], self.peer[1]))
 
     def _on_clear(self, msg) -> None:
-        self.mission = []
-        self._ack(0)
+        t = int(getattr(msg, "mission_type", 0))
+        if t == 0:
+            self.mission = []
+        elif t in self.stores:
+            self.stores[t] = []
+        self._ack(0, t)
 
     def _on_param_request(self, msg) -> None:
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
@@ -219,6 +253,12 @@ class MissionServer:
     def _finish_upload(self) -> None:
         items = list(self.incoming or [])
         self.incoming = None
+        if self.incoming_type != 0:  # the fence or the rally points: stored as sent
+            if "fence_altered" in self.faults and self.incoming_type == 1 and items:
+                items[0] = dataclasses.replace(items[0], x=items[0].x + 1e-4)
+            self.stores[self.incoming_type] = items
+            self._ack(0, self.incoming_type)
+            return
         if "no_final_ack" in self.faults:
             return
         if "error_final_ack" in self.faults:
