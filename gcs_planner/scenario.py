@@ -53,6 +53,7 @@ MISSION_DEFAULTS: dict[str, Any] = {
     "wind": None,
     "shared_target_separation": "layers",
     "vertical_spacing_m": 30.0,
+    "fence_action": "rtl",
     "vehicle": VEHICLE_DEFAULTS,
     "network": NETWORK_DEFAULTS,
 }
@@ -183,6 +184,7 @@ class Mission:
     shared_target_separation: str = "layers"
     vertical_spacing_m: float = 30.0  # two aircraft this far apart vertically are separated
     climb_rate_mps: float = 2.5  # the climb rate the layers' altitude changes are planned with
+    fence_action: str = "rtl"  # what the autopilot does on a geofence breach: "rtl" or "report"
 
     @property
     def separation_rule(self) -> SeparationRule:
@@ -415,6 +417,10 @@ def _mission(c: _Collector, m: Any) -> dict | None:
         c.add(where, "field 'mission.shared_target_separation' must be 'layers' (each aircraft converging on a "
                      "shared target gets its own altitude over it) or 'none' (converging at one altitude is "
                      f"intended), got {out['shared_target_separation']!r}")
+    out["fence_action"] = m.get("fence_action", d["fence_action"])
+    if out["fence_action"] not in ("rtl", "report"):
+        c.add(where, "field 'mission.fence_action' must be 'rtl' (return on a geofence breach) or 'report' (only "
+                     f"report it), got {out['fence_action']!r}")
     out["vertical_spacing_m"] = _check_number(c, where, "mission.vertical_spacing_m",
                                               m.get("vertical_spacing_m", d["vertical_spacing_m"]), lo=0,
                                               lo_open=True, hi=1000)
@@ -950,7 +956,8 @@ def _build(doc: Any, source: str) -> Scenario:
                       max_turn_deg=m["max_turn_deg"], air_temperature_c=m["air_temperature_c"],
                       tracking_margin_m=m["tracking_margin_m"], wind=m["wind"],
                       shared_target_separation=m["shared_target_separation"],
-                      vertical_spacing_m=m["vertical_spacing_m"], climb_rate_mps=m["climb_rate_mps"])
+                      vertical_spacing_m=m["vertical_spacing_m"], climb_rate_mps=m["climb_rate_mps"],
+                      fence_action=m["fence_action"])
     return Scenario(source=source, mission=mission, frame=frame, vehicles=tuple(vehicles), targets=tuple(targets),
                     rally_points=tuple(rally),
                     obstacles=tuple(obstacles), threats=tuple(threats), area=area, area_lonlat=area_ll,

@@ -4,9 +4,9 @@ bench/bench_mavsdk_loss.py."""
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -44,8 +44,6 @@ def lossy_fleet_upload(d: Path, vids: list[str], seed: int, drop: float = 0.1, s
     ``drop`` of the datagrams each way (5 % duplicated, 10 % reordered; seeded from ``seed``), with the CLI's
     default options. Returns {"rc", "s", "doc" (the upload's JSON), "received" (each autopilot's last
     mission), "dropped" (datagrams per proxy)}."""
-    from gcs_planner.cli import main
-
     aps, proxies, links = [], [], []
     try:
         for k, vid in enumerate(vids):
@@ -53,13 +51,13 @@ def lossy_fleet_upload(d: Path, vids: list[str], seed: int, drop: float = 0.1, s
             aps.append(MavsdkAutopilot(sysid0 + k, sport))
             proxies.append(LossyProxy(pport, sport, drop=drop, dup=0.05, reorder=0.1, seed=seed * 100 + k).start())
             links.append(f"--link={vid}=udpout:127.0.0.1:{pport}")
-        out = io.StringIO()
         t0 = time.monotonic()
-        with contextlib.redirect_stdout(out):
-            rc = main(["upload", str(d), *links, "--json", "-q"])
+        # the CLI in a process of its own, as an operator runs it (and so that rounds can run side by side)
+        r = subprocess.run([sys.executable, "-m", "gcs_planner", "upload", str(d), *links, "--json", "-q"],
+                           capture_output=True, text=True, timeout=600, cwd=Path(__file__).resolve().parent.parent)
+        rc, text = r.returncode, r.stdout
         took = time.monotonic() - t0
         time.sleep(0.3)
-        text = out.getvalue()
         return {"rc": rc, "s": round(took, 2), "doc": json.loads(text) if text.strip() else None,
                 "received": {vid: (ap.received[-1] if ap.received else None) for vid, ap in zip(vids, aps)},
                 "dropped": [p.stats["dropped"] for p in proxies]}

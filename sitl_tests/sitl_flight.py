@@ -141,7 +141,7 @@ def flown_dir(d: Path, out: Path, lead_m: float = 2500.0, lead_in_m: float = 120
     import shutil
 
     from gcs_planner.manifest import write_manifest
-    from gcs_planner.mavlink.files import write_plan, write_waypoints
+    from gcs_planner.mavlink.files import plan_document, plan_text, write_waypoints
 
     shutil.copytree(d, out)
     sc = load_scenario(out / "scenario.geojson")
@@ -149,9 +149,11 @@ def flown_dir(d: Path, out: Path, lead_m: float = 2500.0, lead_in_m: float = 120
     for v in sc.vehicles:
         lon, lat, _ = GEOD.fwd(v.lon_deg, v.lat_deg, v.heading_deg + 180.0, lead_m)
         home = (float(lat), float(lon), sc.mission.home_alt_amsl_m)
-        _, items, _ = read_plan(d / f"{v.id}.plan")
+        _, items, orig = read_plan(d / f"{v.id}.plan")
         items = flown_mission(items, (v.lon_deg, v.lat_deg), v.heading_deg, v.altitude_m, lead_in_m)
-        write_plan(out / f"{v.id}.plan", items, home, cruise_speed=v.type.speed_mps)
+        doc = plan_document(items, home, cruise_speed=v.type.speed_mps)
+        doc["geoFence"], doc["rallyPoints"] = orig["geoFence"], orig["rallyPoints"]  # the plan's fence and rally
+        (out / f"{v.id}.plan").write_text(plan_text(doc))
         write_waypoints(out / f"{v.id}.waypoints", items, home)
         homes.append((home[0], home[1], home[2], v.heading_deg))
     write_manifest(out, [v.id for v in sc.vehicles])

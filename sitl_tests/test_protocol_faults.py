@@ -118,10 +118,15 @@ def test_download_first_request_list_ignored_recovers():
 
 @pytest.mark.parametrize("fault,seq", [("no_item_0", 0), ("no_item_1", 1)])
 def test_download_missing_item_fails_after_retries(fault, seq):
+    """An item never sent: the download starts over DOWNLOAD_RESTARTS times (after DOWNLOAD_RESTART_AFTER
+    timeouts each), then the step's R retries run out."""
+    from gcs_planner.mavlink.protocol import DOWNLOAD_RESTART_AFTER, DOWNLOAD_RESTARTS
+
     link, c = rig({fault}, mission=ITEMS)
     with pytest.raises(MissionTransferError, match=f"no item {seq} after {R} retries"):
         c.download()
-    assert link.now == pytest.approx((R + 1) * TI)
+    assert link.now == pytest.approx((DOWNLOAD_RESTARTS * DOWNLOAD_RESTART_AFTER + R + 1) * TI)
+    assert c.stats.restarts == DOWNLOAD_RESTARTS
 
 
 def test_download_item_1_dropped_once_recovers():
@@ -146,11 +151,14 @@ def test_download_given_up_by_the_vehicle_starts_again_from_the_request_list():
 
 
 def test_download_item_with_wrong_sequence_fails():
+    from gcs_planner.mavlink.protocol import DOWNLOAD_RESTART_AFTER, DOWNLOAD_RESTARTS
+
     link, c = rig({"wrong_seq_item"}, mission=ITEMS)
     with pytest.raises(MissionTransferError, match=f"no item 0 after {R} retries"):
         c.download()
-    assert link.now == pytest.approx((R + 1) * TI)
-    assert c.stats.ignored == R + 1
+    tries = DOWNLOAD_RESTARTS * DOWNLOAD_RESTART_AFTER + R + 1
+    assert link.now == pytest.approx(tries * TI)
+    assert c.stats.ignored == tries
 
 
 def test_download_error_ack():

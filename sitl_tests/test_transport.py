@@ -306,11 +306,16 @@ def test_lossy_link_to_mavsdk_autopilots_with_default_options(fleet_dir):
     MAVSDK mission servers: every one of MAVSDK_ROUNDS fleet uploads with the *default* options verifies
     (MAVSDK's server gives a download up under loss and then answers no item request: the read-back starts
     again from MISSION_REQUEST_LIST; before it did, 2 rounds of 4 failed 'no item 23 after 15 retries')."""
+    from concurrent.futures import ThreadPoolExecutor
+
     vids = vehicles_of(fleet_dir)
     plans = {vid: read_plan(fleet_dir / f"{vid}.plan")[1] for vid in vids}
     rows = []
-    for r in range(MAVSDK_ROUNDS):
-        res = lossy_fleet_upload(fleet_dir, vids, seed=r)
+    # the rounds run five at a time, each its own CLI process, autopilots and proxies (the links wait on loss)
+    with ThreadPoolExecutor(5) as pool:
+        results = list(pool.map(lambda r: lossy_fleet_upload(fleet_dir, vids, seed=r, sysid0=100 + 6 * r),
+                                range(MAVSDK_ROUNDS)))
+    for r, res in enumerate(results):
         doc = res["doc"]
         assert res["rc"] == 0, (r, doc)
         assert all(compare_missions(plans[v], res["received"][v]) == [] for v in vids), r

@@ -29,6 +29,7 @@ def cmd_start(args, out) -> CommandResult:
     sysids = sysids_of(args)
     pool = LinkPool(links, sysids, key, dialect="common")
     expect = _planned_missions(args, links, out)
+    fence = _fence_checks(args, links)
     all_checked = threading.Event()  # set once, by the last vehicle through the barrier, before any goes on
     checked = threading.Barrier(len(links), action=all_checked.set)  # every mission checked before any is armed
     barrier = threading.Barrier(len(links))
@@ -50,7 +51,7 @@ def cmd_start(args, out) -> CommandResult:
         try:
             results[vid] = start_mission(link, sysids.get(vid), args.heartbeat_timeout, barrier, args.arm,
                                          args.ready_timeout, expect=expect.get(vid) if expect else None,
-                                         checked=checked)
+                                         checked=checked, fence=fence.get(vid))
         except (LinkError, threading.BrokenBarrierError) as e:
             fail(vid, str(e) or "not started: another vehicle failed before the start")
         except Exception as e:  # noqa: BLE001 - a crashed worker is a failed vehicle, never a silent success
@@ -71,7 +72,10 @@ def cmd_start(args, out) -> CommandResult:
         results.setdefault(vid, {"ok": False, "error": "no result (worker did not finish)"})
     out.emit_json(results)
     for vid, r in results.items():
-        out.text(f"{vid}: " + (", ".join(f"{k}: {v}" for k, v in r.get("acks", {}).items()) or r.get("error", "")))
+        out.text(f"{vid}: " + (", ".join(f"{k}: {v}" for k, v in r.get("acks", {}).items()) or r.get("error", ""))
+                 + (f"; fence {r['fence']}" if r.get("fence") else ""))
+        if str(r.get("fence", "")).startswith("NOT enabled"):
+            out.warn(f"{vid}: fence {r['fence']}")
     for vid, r in results.items():
         if not r.get("ok"):
             print(f"FAIL {vid}: {r.get('error') or r.get('acks')}", file=sys.stderr)
@@ -88,6 +92,27 @@ def _planned_missions(args, links: dict[str, str], out) -> dict | None:
     return {vid: items for vid, _, items, _ in jobs}
 
 
+def _fence_checks(args, links: dict[str, str]) -> dict[str, tuple[str, bool]]:
+    """Per vehicle whose .plan in DIR has a geofence: (the scenario's breach action, --enable-fence)."""
+    if not args.dir or args.no_fence:
+        return {}
+    import json
+
+    from ..mavlink.fencing import plan_fence
+    from ..mavlink.files import read_plan
+
+    d = Path(args.dir)
+    action = "rtl"
+    if (d / "scenario.geojson").exists():
+        action = (json.loads((d / "scenario.geojson").read_text()).get("mission") or {}).get("fence_action", "rtl")
+    out = {}
+    for vid in links:
+        p = d / f"{vid}.plan"
+        if p.exists() and plan_fence(read_plan(p)[2]) is not None:
+            out[vid] = (action, args.enable_fence)
+    return out
+
+
 def register(add) -> None:
     sp = add("start", "start all missions together: every vehicle ready (and armed, with --arm) first, then all at "
                       "once ArduPilot: mode AUTO and MAV_CMD_MISSION_START; others: MAV_CMD_MISSION_START. Reports "
@@ -99,4 +124,9 @@ def register(add) -> None:
     sp.add_argument("--arm", action="store_true",
                     help="arm disarmed vehicles (retrying pre-arm refusals for up to 30 s); without it a disarmed "
                          "vehicle is an error and nothing is started")
+    sp.add_argument("--enable-fence", action="store_true",
+                    help="set the autopilot's fence parameters so that it acts on a breach of the uploaded geofence "
+                         "with the scenario's mission.fence_action (ArduPlane FENCE_ENABLE 1, FENCE_TYPE polygon bit, "
+                         "FENCE_ACTION; PX4 GF_ACTION); without it start reports whether the fence is enabled")
+    sp.add_argument("--no-fence", action="store_true", help="do not check the fence parameters")
     add_transport_options(sp, fleet=True)

@@ -456,6 +456,57 @@ def read_param(link: Link, ts: int, tc: int, name: str, tries: int = 3, timeout_
 
 
 MAV_CMD_NAV_LAND = 21
+# the autopilot's action on a fence breach, by the scenario's mission.fence_action: ArduPlane FENCE_ACTION
+# (0 report only, 1 RTL), PX4 GF_ACTION (1 warning, 3 return)
+FENCE_ACTION_VALUES = {"rtl": {ARDUPILOT: 1, PX4: 3}, "report": {ARDUPILOT: 0, PX4: 1}}
+ARDUPILOT_FENCE_POLYGON = 4  # FENCE_TYPE bit: inclusion/exclusion polygons and circles (the uploaded fence)
+
+
+def set_param(link: Link, ts: int, tc: int, name: str, value: float, bytewise_int: bool = False,
+              tries: int = 3, timeout_s: float = 1.0) -> float | None:
+    """PARAM_SET until the vehicle's PARAM_VALUE echoes it; the value it reports (None: no answer).
+    ``bytewise_int``: an INT32 parameter of an autopilot that sends integers byte-wise (PX4)."""
+    if bytewise_int:
+        raw, kind = struct.unpack("<f", struct.pack("<i", int(value)))[0], mavlink2.MAV_PARAM_TYPE_INT32
+    else:
+        raw, kind = float(value), mavlink2.MAV_PARAM_TYPE_REAL32
+    for _ in range(tries):
+        link.send(mavlink2.MAVLink_param_set_message(ts, tc, name.encode(), raw, kind))
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            m = link.recv(end - time.monotonic())
+            if m is None or m.get_type() != "PARAM_VALUE" or m.get_srcSystem() != ts:
+                continue
+            got = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
+            if got.rstrip("\x00") == name:
+                return param_value(m, bytewise_int)
+    return None
+
+
+def fence_state(link: Link, ts: int, tc: int, family: str, action: str, enable: bool) -> str:
+    """Whether the autopilot will act on a breach of the uploaded fence with ``action`` ("rtl", "report"); with
+    ``enable`` it is set so first. Returns what to report; raises LinkError when setting it failed."""
+    want = FENCE_ACTION_VALUES[action][family]
+    px4 = family == PX4
+    names = {"GF_ACTION": want} if px4 else {"FENCE_ENABLE": 1, "FENCE_ACTION": want}
+    now = {n: read_param(link, ts, tc, n, bytewise=px4) for n in names}
+    ftype = None if px4 else read_param(link, ts, tc, "FENCE_TYPE")
+    wrong = {n: v for n, v in now.items() if v is None or int(v) != names[n]}
+    if ftype is not None and not int(ftype) & ARDUPILOT_FENCE_POLYGON:
+        wrong["FENCE_TYPE"] = ftype
+    if wrong and enable:
+        for n in wrong:
+            value = (int(ftype or 0) | ARDUPILOT_FENCE_POLYGON) if n == "FENCE_TYPE" else names[n]
+            got = set_param(link, ts, tc, n, value, bytewise_int=px4)
+            if got is None or int(got) != int(value):
+                raise LinkError(f"{link.url}: vehicle {ts} did not take {n} = {value} (it says {got})")
+        return f"enabled by start, breach action {action.upper()} ({', '.join(f'{n} {names[n]}' for n in names)})"
+    if wrong:
+        return ("NOT enabled: " + ", ".join(f"{n} {'unknown' if v is None else int(v)}" for n, v in wrong.items())
+                + f" (breach action {action.upper()} needs " + ", ".join(f"{n} {v}" for n, v in names.items())
+                + (f", FENCE_TYPE with bit {ARDUPILOT_FENCE_POLYGON}" if not px4 else "")
+                + "): the autopilot will not act on a breach; --enable-fence sets it")
+    return f"enabled, breach action {action.upper()}"
 
 
 def px4_preflight(link: Link, ts: int, tc: int, items: list[MissionItem]) -> str | None:
@@ -523,7 +574,7 @@ class StartPrep:
 
     def __init__(self, link: Link, sysid: int | None, heartbeat_s: float, arm: bool, arm_timeout_s: float = 30.0,
                  ready_s: float = DEFAULT_READY_TIMEOUT_S, expect: list[MissionItem] | None = None,
-                 checked: threading.Barrier | None = None) -> None:
+                 checked: threading.Barrier | None = None, fence: tuple[str, bool] | None = None) -> None:
         self.link = link
         hb = link.heartbeat(heartbeat_s, sysid)
         hb = link.wait_ready(hb, ready_s, sysid)
@@ -543,6 +594,12 @@ class StartPrep:
             if req in LANDING_REQUIRED:
                 raise LinkError(f"{link.url}: PX4's MIS_TKO_LAND_REQ is {req}: it refuses to start a mission "
                                 "without a landing; set it to 0 on the vehicle first")
+        self.fence = None
+        if fence is not None:  # the plan's fence uploaded: will the autopilot act on a breach? (before arming)
+            if autopilot_family(hb) in (ARDUPILOT, PX4):
+                self.fence = fence_state(link, self.ts, self.tc, autopilot_family(hb), *fence)
+            else:
+                self.fence = f"not checked: the autopilot (MAV_AUTOPILOT {int(hb.autopilot)}) takes no fence"
         armed = bool(int(hb.base_mode) & MAV_MODE_FLAG_SAFETY_ARMED)
         if armed:
             return
@@ -573,16 +630,16 @@ class StartPrep:
             self.said += said
             self.acks[name] = result_text(res)
         return {"sysid": self.ts, "acks": self.acks, "ok": all(v == "MAV_RESULT_ACCEPTED" for v in self.acks.values()),
-                "statustext": self.said[-5:]}
+                "statustext": self.said[-5:], **({} if self.fence is None else {"fence": self.fence})}
 
 
 def start_mission(link: Link, sysid: int | None, heartbeat_s: float, barrier: threading.Barrier | None,
                   arm: bool = False, ready_s: float = DEFAULT_READY_TIMEOUT_S, expect: list[MissionItem] | None = None,
-                  checked: threading.Barrier | None = None) -> dict:
+                  checked: threading.Barrier | None = None, fence: tuple[str, bool] | None = None) -> dict:
     """Ready, holding the plan's mission (``expect``, when given) and with ``arm`` armed on every link
     first (``checked``: every vehicle's mission checked before any is armed); then, all together, AUTO
     (ArduPilot) and MAV_CMD_MISSION_START; reports each COMMAND_ACK."""
-    prep = StartPrep(link, sysid, heartbeat_s, arm, ready_s=ready_s, expect=expect, checked=checked)
+    prep = StartPrep(link, sysid, heartbeat_s, arm, ready_s=ready_s, expect=expect, checked=checked, fence=fence)
     if barrier is not None:
         barrier.wait(timeout=heartbeat_s + ready_s + 35)
     return prep.go()

@@ -57,6 +57,15 @@ class ReadbackMismatch(MissionTransferError):
 # MISSION_REQUEST_LIST: an autopilot that has given a download up (MAVSDK's mission server through a lossy
 # link) answers no further item request, however often it is repeated
 DOWNLOAD_RESTART_AFTER = 4
+DOWNLOAD_RESTARTS = 5  # at most this many fresh starts of one download
+
+
+class _Stalled(Exception):
+    """A download's item went unanswered DOWNLOAD_RESTART_AFTER times: start the transfer over."""
+
+    def __init__(self, seq: int) -> None:
+        super().__init__(seq)
+        self.seq = seq
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -192,12 +201,19 @@ class MissionClient:
     def download(self) -> list[MissionItem]:
         t0 = self.clock()
         cfg = self.cfg
-        n = self._request_count()
-        items: list[MissionItem] = []
-        for seq in range(n):
-            items.append(self._download_item(seq, n))
-            if self.progress:
-                self.progress(seq + 1, n)
+        while True:  # a transfer the vehicle gave up starts over from the list: its server may insist on seq 0 first
+            n = self._request_count()
+            items: list[MissionItem] = []
+            try:
+                for seq in range(n):
+                    items.append(self._download_item(seq))
+                    if self.progress:
+                        self.progress(seq + 1, n)
+                break
+            except _Stalled as e:
+                self.stats.restarts += 1
+                self.stats.log.append(f"no item {e.seq} after {DOWNLOAD_RESTART_AFTER} requests: download started "
+                                      "again")
         self.send(mavlink2.MAVLink_mission_ack_message(self.ts, self.tc, 0, cfg.mission_type))
         self.stats.seconds = self.clock() - t0
         return items
@@ -231,9 +247,10 @@ class MissionClient:
                                            last_ack)
             self.send(req_list)
 
-    def _download_item(self, seq: int, n: int) -> MissionItem:
-        """Item ``seq`` of ``n``. Every DOWNLOAD_RESTART_AFTER timeouts in a row the transfer starts again from
-        MISSION_REQUEST_LIST (a vehicle that gave the download up answers nothing else) and goes on at ``seq``."""
+    def _download_item(self, seq: int) -> MissionItem:
+        """Item ``seq``. After DOWNLOAD_RESTART_AFTER timeouts in a row, while the download has started again
+        fewer than DOWNLOAD_RESTARTS times, raises _Stalled (the download starts over from MISSION_REQUEST_LIST:
+        a vehicle that gave it up answers no item request); then on to the step's retries."""
         cfg = self.cfg
         req = mavlink2.MAVLink_mission_request_int_message(self.ts, self.tc, seq, cfg.mission_type)
         self.send(req)
@@ -263,13 +280,8 @@ class MissionClient:
                 again = f"; {self.stats.restarts} restarts from MISSION_REQUEST_LIST" if self.stats.restarts else ""
                 raise MissionTransferError(f"download failed: no item {seq} after {cfg.retries} retries "
                                            f"({cfg.item_timeout_s:g} s each{again})")
-            if tries % DOWNLOAD_RESTART_AFTER == 0:
-                self.stats.restarts += 1
-                self.stats.log.append(f"no item {seq} after {tries} requests: download started again")
-                count = self._request_count()
-                if count != n:
-                    raise MissionTransferError(f"download failed: the vehicle's mission changed during the "
-                                               f"download ({count} items, {n} before)")
+            if tries == DOWNLOAD_RESTART_AFTER and self.stats.restarts < DOWNLOAD_RESTARTS:
+                raise _Stalled(seq)
             self.send(req)
 
     def clear_all(self) -> None:
