@@ -1,8 +1,8 @@
-"""The uploaded geofence acting in a real autopilot: ArduPlane SITL flies its plan (sitl4's p2 planned with 40 m
-of clearance and a 30 m fence margin, take-off on the release line), `start --arm --enable-fence` sets FENCE_ENABLE / FENCE_TYPE / FENCE_ACTION, then the test
-(and only the test) sends the aircraft towards the middle of the obstacle "ridge". The autopilot must take
-the breach action (RTL, seen in its HEARTBEAT) before the aircraft is inside the obstacle itself: the fence
-lies --fence-margin outside it.
+"""The uploaded geofence acting in a real autopilot. ArduPlane SITL flies its plan: sitl4's p2, planned with
+40 m of clearance and a 30 m fence margin, taking off on its release line. `start --arm --enable-fence` sets
+FENCE_ENABLE / FENCE_TYPE / FENCE_ACTION; then the test (and only the test) sends the aircraft across the
+obstacle "ridge". The autopilot must take the breach action (RTL, seen in its HEARTBEAT) before the aircraft
+is inside the obstacle itself: the fence lies --fence-margin outside it.
 
 Skipped with a reason unless ARDUPILOT_SITL names the binary (.ci/run sets it). Instance 18.
 """
