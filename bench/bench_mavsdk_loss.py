@@ -1,11 +1,12 @@
 #!/usr/bin/env python3
 """Fleet uploads with read-back to MAVSDK autopilots through a lossy link, with the CLI's default options.
 
-    python3 bench/bench_mavsdk_loss.py [--rounds 20] [--drop 0.1]
+    python3 bench/bench_mavsdk_loss.py [--rounds 20] [--drop 0.1] [--side-by-side 5]
 
 fig10's six vehicles, each a MAVSDK 4 MissionRawServer (ComponentType.AUTOPILOT, in the wheel) behind a
 UDP proxy that drops ``--drop`` of the datagrams each way, duplicates 5 % and reorders 10 %
-(sitl_tests/harness.py LossyProxy, seeded per round). Every round is one `gcs-planner upload`; a round
+(sitl_tests/harness.py LossyProxy, seeded per round). Every round is one `gcs-planner upload` in a process
+of its own, five rounds at a time; a round
 counts as verified when the CLI exits 0 and every autopilot's last received mission equals the plan.
 Prints one row per round and the totals (verified rounds, wall time, client retries, downloads started
 again from MISSION_REQUEST_LIST).
@@ -27,11 +28,11 @@ def main() -> int:
     from gcs_planner.cli import main as cli
     from gcs_planner.mavlink.encode import compare_missions
     from gcs_planner.mavlink.files import read_plan
-    from sitl_tests.mavsdk_rig import lossy_fleet_upload
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=20)
     ap.add_argument("--drop", type=float, default=0.1)
+    ap.add_argument("--side-by-side", type=int, default=5, help="rounds run at once (default 5)")
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp) / "fig10"
@@ -41,8 +42,22 @@ def main() -> int:
         ok, times, retries, restarts = 0, [], [], []
         print(f"{len(vids)} MAVSDK autopilots, {a.drop:.0%} loss each way, default options")
         print(f"{'round':>5} {'exit':>4} {'wall s':>7} {'retries':>7} {'restarts':>8}  verified")
-        for r in range(a.rounds):
-            res = lossy_fleet_upload(d, vids, seed=1000 + r, drop=a.drop)
+        from concurrent.futures import ThreadPoolExecutor
+
+        from sitl_tests.mavsdk_rig import LossyRound
+
+        rows = []
+        for first in range(0, a.rounds, a.side_by_side):  # rounds side by side, each its own CLI process
+            rounds = [LossyRound(vids, seed=1000 + r, drop=a.drop, sysid0=100 + 6 * (r % a.side_by_side))
+                      for r in range(first, min(first + a.side_by_side, a.rounds))]
+            try:
+                with ThreadPoolExecutor(len(rounds)) as pool:
+                    ups = list(pool.map(lambda rnd: rnd.upload(d), rounds))
+                rows += [u | rnd.results() for u, rnd in zip(ups, rounds)]
+            finally:
+                for rnd in rounds:
+                    rnd.close()
+        for r, res in enumerate(rows):
             vs = (res["doc"] or {}).get("vehicles", [])
             good = res["rc"] == 0 and all(res["received"][v] is not None
                                           and compare_missions(plans[v], res["received"][v]) == [] for v in vids)

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .coordinate import FleetPlan
-from .geofence import DEFAULT_FENCE_MARGIN_M, scenario_fence
+from .geofence import fence_margin_for, scenario_fence
 from .items import VehicleMission
 from .layers import layer_summary
 from .mission import fleet_missions
@@ -68,7 +68,8 @@ def summary_dict(plan: FleetPlan, missions: list[VehicleMission], export_s: floa
         "critical_length_m": _round(plan.critical.length_m, 3),
         "max_deviation_m": _round(max(abs(v.deviation_m) for v in plan.vehicles), 3),
         "max_deviation_pct": _round(max(abs(v.deviation_m) / v.goal_length_m for v in plan.vehicles) * 100, 5),
-        "min_separation_m": _round(plan.min_separation_m, 2),
+        # None for a single aircraft: no pair to measure
+        "min_separation_m": _round(plan.min_separation_m, 2) if np.isfinite(plan.min_separation_m) else None,
         "min_separation_pair": list(plan.min_separation_pair) if plan.min_separation_pair else None,
         "safety_distance_m": sc.mission.safety_distance_m,
         "tracking_margin_m": sc.mission.tracking_margin_m,
@@ -165,7 +166,7 @@ class ExportOptions:
     timing_model: str = "geometric"
     wp_radius_m: float = 90.0
     wind_override: bool = False
-    fence_margin_m: float = DEFAULT_FENCE_MARGIN_M  # the .plan geofence's exclusions grown by this much
+    fence_margin_m: float | None = None  # the .plan geofence's exclusions grown by this much (None: fence_margin_for)
 
 
 def export_plan(plan: FleetPlan, out_dir: str | Path, options: ExportOptions = ExportOptions(), *,
@@ -224,7 +225,10 @@ def _write_files(plan: FleetPlan, tmp: Path, opts: ExportOptions, t0: float, dra
     timing = None
     if opts.timing_model == "arduplane":
         missions, timing = _arduplane_timed(plan, missions, opts.l1_period_s, opts.l1_damping, opts.wp_radius_m)
-    fence = scenario_fence(plan.scenario, opts.fence_margin_m)
+    margin = opts.fence_margin_m
+    if margin is None:
+        margin = fence_margin_for(plan.scenario, opts.xtrack_tol_m)[0]
+    fence = scenario_fence(plan.scenario, margin)
     for vm in missions:
         write_plan(tmp / f"{vm.vehicle_id}.plan", list(vm.items), vm.home, cruise_speed=vm.planned_speed_mps,
                    firmware=opts.firmware, fence_polygons=list(fence.exclusion), fence_circles=list(fence.circles),
@@ -243,7 +247,7 @@ def _write_files(plan: FleetPlan, tmp: Path, opts: ExportOptions, t0: float, dra
     summary["timing_model"] = timing or {"model": "geometric"}
     summary["export"] = {"firmware": opts.firmware, "speed_as_true": opts.speed_as_true,
                          "xtrack_tol_m": opts.xtrack_tol_m, "exit_m": opts.exit_m, "l1_period_s": opts.l1_period_s,
-                         "l1_damping": opts.l1_damping, "fence_margin_m": opts.fence_margin_m,
+                         "l1_damping": opts.l1_damping, "fence_margin_m": fence.margin_m,
                          "curve_accept_radius_m": {vm.vehicle_id: next((it.param2 for it in vm.items
                                                                         if it.param2 > 0 and it.command == 16), 0.0)
                                                    for vm in missions}}

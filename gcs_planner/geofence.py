@@ -16,7 +16,22 @@ from shapely.ops import split
 
 from .mavlink.fencing import Geofence
 
-DEFAULT_FENCE_MARGIN_M = 5.0
+DEFAULT_FENCE_MARGIN_M = 5.0  # without a scenario to size it (fence_margin_for does)
+REACTION_S = 0.5  # ArduPlane SITL said "fence breached" 5-11 m past the fence line at 25 m/s (docs/results.md)
+
+
+def fence_margin_for(sc, xtrack_tol_m: float) -> tuple[float, str | None]:
+    """The default fence margin: half a second of flight at the fastest vehicle's top speed, as far as the
+    paths' clearance allows (1 m inside clearance_m less the waypoints' cross-track tolerance), and a note
+    when that is less than the half second."""
+    want = REACTION_S * max(vt.max_speed_mps for vt in sc.vehicle_types())
+    room = sc.mission.clearance_m - xtrack_tol_m - 1.0
+    margin = round(max(0.0, min(want, room)), 1)
+    if margin < want:
+        return margin, (f"geofence: {margin:g} m outside the obstacles and threats, as far as network.clearance_m "
+                        f"({sc.mission.clearance_m:g} m) allows; half a second of flight is {want:.0f} m, and an "
+                        "autopilot may begin its breach action that late (raise clearance_m for more)")
+    return margin, None
 SIMPLIFY_M = 0.5  # grown polygons are simplified by this much (fewer fence items, within the margin's rounding)
 
 

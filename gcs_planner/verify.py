@@ -236,7 +236,7 @@ def _separation(sc: Scenario, tracks: dict, res: dict) -> None:
                     np.interp(t, ct, z))
     dsafe = sc.mission.safety_distance_m
     dmin, worst = min_separation(smp, sc.mission.separation_rule)
-    res["figures"]["min_separation_m"] = round(dmin, 2)
+    res["figures"]["min_separation_m"] = round(dmin, 2) if np.isfinite(dmin) else None
     problem = separation_failure(dmin, worst, dsafe, sc.mission.separation_rule)
     if problem:
         res["failures"].append(problem)

@@ -13,8 +13,7 @@ from pathlib import Path
 from gcs_planner.items import MissionItem
 from gcs_planner.mavlink.mavsdk_backend import from_mavsdk_item
 
-from .conftest import free_udp_port
-from .harness import LossyProxy
+ROOT = Path(__file__).resolve().parent.parent
 
 
 class MavsdkAutopilot:
@@ -39,30 +38,58 @@ class MavsdkAutopilot:
         self.sdk.destroy()
 
 
-def lossy_fleet_upload(d: Path, vids: list[str], seed: int, drop: float = 0.1, sysid0: int = 60) -> dict:
-    """One `gcs-planner upload --json` of DIR's ``vids`` to MAVSDK autopilots, each behind a proxy dropping
-    ``drop`` of the datagrams each way (5 % duplicated, 10 % reordered; seeded from ``seed``), with the CLI's
-    default options. Returns {"rc", "s", "doc" (the upload's JSON), "received" (each autopilot's last
-    mission), "dropped" (datagrams per proxy)}."""
-    aps, proxies, links = [], [], []
-    try:
-        for k, vid in enumerate(vids):
-            sport, pport = free_udp_port(), free_udp_port()
-            aps.append(MavsdkAutopilot(sysid0 + k, sport))
-            proxies.append(LossyProxy(pport, sport, drop=drop, dup=0.05, reorder=0.1, seed=seed * 100 + k).start())
-            links.append(f"--link={vid}=udpout:127.0.0.1:{pport}")
+class LossyRound:
+    """One round's MAVSDK autopilots, each behind a proxy dropping ``drop`` of the datagrams each way (5 %
+    duplicated, 10 % reordered; seeded from ``seed``), in a process of their own (sitl_tests/mavsdk_round.py:
+    MAVSDK's teardown can crash a process at exit, and that must not be the test runner)."""
+
+    def __init__(self, vids: list[str], seed: int, drop: float = 0.1, sysid0: int = 60) -> None:
+        self.vids = vids
+        self.proc = subprocess.Popen([sys.executable, "-m", "sitl_tests.mavsdk_round", str(seed), str(drop),
+                                      str(sysid0), *vids], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=subprocess.DEVNULL, text=True, cwd=ROOT)
+        line = self.proc.stdout.readline()
+        if not line:
+            self.close()
+            raise RuntimeError("the MAVSDK autopilots' process did not start")
+        self.links = json.loads(line)["links"]
+        self._results: dict | None = None
+
+    def upload(self, d: Path) -> dict:
+        """`gcs-planner upload --json` in a process of its own (rounds may run side by side): {"rc", "s", "doc"}."""
         t0 = time.monotonic()
-        # the CLI in a process of its own, as an operator runs it (and so that rounds can run side by side)
-        r = subprocess.run([sys.executable, "-m", "gcs_planner", "upload", str(d), *links, "--json", "-q"],
-                           capture_output=True, text=True, timeout=600, cwd=Path(__file__).resolve().parent.parent)
-        rc, text = r.returncode, r.stdout
-        took = time.monotonic() - t0
-        time.sleep(0.3)
-        return {"rc": rc, "s": round(took, 2), "doc": json.loads(text) if text.strip() else None,
-                "received": {vid: (ap.received[-1] if ap.received else None) for vid, ap in zip(vids, aps)},
-                "dropped": [p.stats["dropped"] for p in proxies]}
+        r = subprocess.run([sys.executable, "-m", "gcs_planner", "upload", str(d), *self.links, "--json", "-q"],
+                           capture_output=True, text=True, timeout=600, cwd=ROOT)
+        return {"rc": r.returncode, "s": round(time.monotonic() - t0, 2),
+                "doc": json.loads(r.stdout) if r.stdout.strip() else None}
+
+    def results(self) -> dict:
+        """Each autopilot's last received mission (MissionItems) and the datagrams each proxy dropped."""
+        if self._results is None:
+            self.proc.stdin.write("done\n")
+            self.proc.stdin.flush()
+            doc = json.loads(self.proc.stdout.readline())
+            self._results = {"received": {v: None if items is None else [MissionItem(**it) for it in items]
+                                          for v, items in doc["received"].items()}, "dropped": doc["dropped"]}
+        return self._results
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            try:
+                self.proc.stdin.close()
+            except OSError:
+                pass
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+def lossy_fleet_upload(d: Path, vids: list[str], seed: int, drop: float = 0.1, sysid0: int = 60) -> dict:
+    """One round (LossyRound) on the caller's thread: {"rc", "s", "doc", "received", "dropped"}."""
+    rnd = LossyRound(vids, seed, drop, sysid0)
+    try:
+        return rnd.upload(d) | rnd.results()
     finally:
-        for p in proxies:
-            p.stop()
-        for ap in aps:
-            ap.close()
+        rnd.close()

@@ -17,7 +17,7 @@ from gcs_planner.mavlink.vehicle import VehicleEndpoint
 
 from .conftest import ROOT, free_udp_port
 from .harness import LossyProxy
-from .mavsdk_rig import MavsdkAutopilot, lossy_fleet_upload
+from .mavsdk_rig import LossyRound, MavsdkAutopilot
 
 
 @pytest.fixture(scope="module")
@@ -311,10 +311,18 @@ def test_lossy_link_to_mavsdk_autopilots_with_default_options(fleet_dir):
     vids = vehicles_of(fleet_dir)
     plans = {vid: read_plan(fleet_dir / f"{vid}.plan")[1] for vid in vids}
     rows = []
-    # the rounds run five at a time, each its own CLI process, autopilots and proxies (the links wait on loss)
-    with ThreadPoolExecutor(5) as pool:
-        results = list(pool.map(lambda r: lossy_fleet_upload(fleet_dir, vids, seed=r, sysid0=100 + 6 * r),
-                                range(MAVSDK_ROUNDS)))
+    # five rounds at a time, each its own CLI process, autopilots and proxies (the links mostly wait on loss);
+    # MAVSDK's instances made and closed on this thread
+    results = []
+    for first in range(0, MAVSDK_ROUNDS, 5):
+        rounds = [LossyRound(vids, seed=r, sysid0=100 + 6 * r) for r in range(first, min(first + 5, MAVSDK_ROUNDS))]
+        try:
+            with ThreadPoolExecutor(len(rounds)) as pool:
+                ups = list(pool.map(lambda rnd: rnd.upload(fleet_dir), rounds))
+            results += [u | rnd.results() for u, rnd in zip(ups, rounds)]
+        finally:
+            for rnd in rounds:
+                rnd.close()
     for r, res in enumerate(results):
         doc = res["doc"]
         assert res["rc"] == 0, (r, doc)

@@ -62,3 +62,18 @@ def test_simulate_out_writes_a_run_of_its_own_and_leaves_dir_alone(tmp_path, cap
     calm = json.loads((tmp_path / "calm" / "flight.json").read_text())
     windy = json.loads((tmp_path / "windy" / "flight.json").read_text())
     assert calm["settings"]["wind"] != windy["settings"]["wind"]  # two runs side by side, neither replaced
+
+
+def test_a_single_aircraft_is_planned_written_and_verified(tmp_path, capsys):
+    """One aircraft has no pair to measure: summary.json's min_separation_m is null (it was infinity, which is
+    not JSON, and the plan failed as an internal error)."""
+    doc = copy.deepcopy(small_doc())
+    doc["features"] = [f for f in doc["features"] if f["properties"].get("id") not in ("b", "t2")]
+    p = tmp_path / "one.geojson"
+    p.write_text(json.dumps(doc))
+    d = tmp_path / "out"
+    assert main(["plan", str(p), "--out", str(d)]) == 0
+    assert "one aircraft" in capsys.readouterr().out
+    assert json.loads((d / "summary.json").read_text())["min_separation_m"] is None
+    assert main(["verify", str(d), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["figures"].get("min_separation_m") is None

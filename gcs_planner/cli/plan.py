@@ -12,9 +12,10 @@ from .common import Output, add_l1_options, add_wind_option, column_width, load_
 
 
 def _print_plan_table(out: Output, plan, summary: dict) -> None:
+    sep = (f"min separation {plan.min_separation_m:.0f} m (safety {plan.scenario.mission.safety_distance_m:.0f} m)"
+           if len(plan.vehicles) > 1 else "one aircraft")
     out.text(f"{plan.scenario.mission.name}: {plan.arrival} arrival, mission time {plan.mission_time_s:.2f} s, "
-             f"min separation {plan.min_separation_m:.0f} m (safety {plan.scenario.mission.safety_distance_m:.0f} m), "
-             f"{len(plan.attempts)} attempt(s), {summary['timings_s']['total']:.2f} s")
+             f"{sep}, {len(plan.attempts)} attempt(s), {summary['timings_s']['total']:.2f} s")
     w = column_width(summary["vehicles"])
     wt = column_width(v["target"] for v in summary["vehicles"].values())
     out.text(f"{'vehicle':<{w}} {'target':<{wt}} {'length m':>10} {'dev m':>8} {'speed m/s':>10} {'cmd EAS':>8} "
@@ -65,6 +66,10 @@ def _plan_and_write(args, out: Output, painter, t0: float, sc, wind) -> CommandR
     if not sc.mission.wind.calm:
         out.progress(f"planning in the {sc.mission.wind.describe()}")
     room = sc.mission.clearance_m - args.xtrack_tol
+    if args.fence_margin is None:
+        from ..geofence import fence_margin_for
+
+        args.fence_margin, args.fence_note = fence_margin_for(sc, args.xtrack_tol)
     if not 0.0 <= args.fence_margin < room:
         raise UsageError(f"--fence-margin {args.fence_margin:g} m: the geofence must stay between the obstacles and "
                          f"the paths, which keep network.clearance_m = {sc.mission.clearance_m:g} m less the "
@@ -86,6 +91,8 @@ def _plan_and_write(args, out: Output, painter, t0: float, sc, wind) -> CommandR
     shared = describe_layers(summary.get("shared_targets"))
     if shared:
         out.text(shared)
+    if getattr(args, "fence_note", None):
+        out.text(args.fence_note)
     out.text(f"wrote {args.out}/")
     return CommandResult()
 
@@ -119,10 +126,10 @@ def register(add) -> None:
                     help="plan paths safety_distance + 2 M apart (default: the scenario's "
                          "mission.tracking_margin_m)")
     sp.add_argument("--fence", metavar="FILE.plan", help="add a QGC plan's geofence exclusions as obstacles/threats")
-    sp.add_argument("--fence-margin", type=float, default=5.0, metavar="M",
-                    help="the geofence written into the .plan files keeps every obstacle and threat grown by M "
-                         "(default 5 m; less than the network's clearance_m, so the paths stay outside it) and "
-                         "the area as its inclusion polygon")
+    sp.add_argument("--fence-margin", type=float, metavar="M",
+                    help="the geofence written into the .plan files fences off every obstacle and threat grown by M "
+                         "and keeps the area as its inclusion polygon (default: half a second of flight at the top "
+                         "speed, as far as network.clearance_m allows: the paths must stay outside the fence)")
     sp.add_argument("--no-plots", action="store_true", help="do not write map.png, timeline.png and mission.html")
     sp.add_argument("--network-in-map", action="store_true", help="draw the straight network edges faintly")
     sp.add_argument("--kml", action="store_true", help="also write fleet.kml (KML 2.2)")
