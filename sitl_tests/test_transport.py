@@ -253,6 +253,30 @@ def test_geofence_and_rally_points_follow_the_mission_and_are_read_back(small_di
         assert "fence" not in json.loads(capsys.readouterr().out)["vehicles"][0] and v.server.stores[1] == []
 
 
+def test_start_reports_a_fence_the_autopilot_will_not_act_on_and_enable_fence_sets_it(small_dir, capsys):
+    """The project's vehicle as ArduPilot with its fence off: start --arm says so (and warns) and still starts;
+    with --enable-fence it sets FENCE_ENABLE, the polygon bit of FENCE_TYPE and FENCE_ACTION (RTL) first."""
+    port = free_udp_port()
+    link = f"--link=a=udpout:127.0.0.1:{port}"
+    with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 37, autopilot=3) as v:
+        v.server.params.update(FENCE_ENABLE=0.0, FENCE_TYPE=2.0, FENCE_ACTION=0.0)
+        assert main(["upload", str(small_dir), link, "-q"]) == 0
+        capsys.readouterr()
+        assert main(["start", str(small_dir), link, "--arm", "--json"]) == 0
+        out = capsys.readouterr()
+        fence = json.loads(out.out)["a"]["fence"]
+        assert fence.startswith("NOT enabled: FENCE_ENABLE 0, FENCE_ACTION 0, FENCE_TYPE 2")
+        assert "--enable-fence" in fence
+        assert "a: fence NOT enabled" in out.err
+    with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 37, autopilot=3) as v:
+        v.server.params.update(FENCE_ENABLE=0.0, FENCE_TYPE=2.0, FENCE_ACTION=0.0)
+        assert main(["upload", str(small_dir), link, "-q"]) == 0
+        assert main(["start", str(small_dir), link, "--arm", "--enable-fence", "--json"]) == 0
+        fence = json.loads(capsys.readouterr().out)["a"]["fence"]
+        assert fence == "enabled by start, breach action RTL (FENCE_ENABLE 1, FENCE_ACTION 1)"
+        assert v.server.params == {"FENCE_ENABLE": 1.0, "FENCE_TYPE": 6.0, "FENCE_ACTION": 1.0}
+
+
 def test_lost_final_ack_decided_by_read_back(small_dir, capsys):
     """The vehicle stored the mission but its ACCEPTED was lost: the read-back proves it holds the plan."""
     port = free_udp_port()

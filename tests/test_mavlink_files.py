@@ -376,3 +376,25 @@ def test_plan_text_refuses_what_json_refuses_and_keeps_unusual_items():
     doc["mission"]["items"][0]["params"][2] = 1
     doc["mission"]["items"][0]["extra"] = {"note": "kept"}  # not the layout plan_document makes
     assert plan_text(doc) == json.dumps(doc, indent=2, allow_nan=False) + "\n"
+
+
+def test_a_qgroundcontrol_geofence_fixture_is_read_by_the_project_and_by_mavsdk(mavsdk_ground):
+    """tests/data/qgc_geofence.plan is laid out as QGroundControl writes a plan (its documented geoFence and
+    rallyPoints: an inclusion polygon, an exclusion triangle, an exclusion circle, two rally points). The
+    project reads the fence and rally items it would upload; MAVSDK's importer reads the same items."""
+    from gcs_planner.mavlink.fencing import plan_rally_items
+
+    path = ROOT / "tests" / "data" / "qgc_geofence.plan"
+    _, items, doc = read_plan(path)
+    fence = plan_fence(doc)
+    assert len(fence.inclusion) == 1 and len(fence.exclusion) == 1 and len(fence.exclusion[0]) == 3
+    assert fence.circles == ((47.3859, 8.5441, 250.0),)
+    ours = fence_items(fence)
+    assert [(i.command, i.param1) for i in ours] == [(5001, 4.0)] * 4 + [(5002, 3.0)] * 3 + [(5004, 250.0)]
+    rally = plan_rally_items(doc)
+    assert [(r.command, r.x, r.y, r.z) for r in rally] == [(5100, 47.395, 8.55, 120.0), (5100, 47.383, 8.555, 80.0)]
+    q = mavsdk_ground.import_qgroundcontrol_mission(str(path))
+    assert compare_missions(ours, [from_mavsdk_item(m) for m in q.geofence_items]) == []
+    theirs = [from_mavsdk_item(m) for m in q.rally_items]
+    assert [(r.command, round(r.x, 7), round(r.y, 7), r.z) for r in theirs] == \
+        [(r.command, r.x, r.y, r.z) for r in rally]

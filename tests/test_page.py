@@ -198,3 +198,17 @@ def test_a_page_without_altitude_changes_has_no_strip(tmp_path, browser):
     assert browser.problems() == []
     assert browser.eval("document.getElementById('altstrip').hidden") is True
     assert browser.eval("document.getElementById('layers').textContent") == ""
+
+
+def test_graticule_labels_carry_their_hemisphere(tmp_path, browser):
+    """uav25 lies west of Greenwich: its page's longitude labels end in W, its latitude labels in N; none is
+    a bare number of degrees."""
+    d = tmp_path / "uav25"
+    assert main(["plan", str(ROOT / "missions" / "uav25.geojson"), "--out", str(d), "-q"]) == 0
+    browser.open(d / "mission.html")
+    assert browser.problems() == []
+    labels = browser.eval("[...document.querySelectorAll('#map text')].map(t => t.textContent)"
+                          ".filter(s => s.includes('°') && /^[0-9.]+°/.test(s))")
+    assert labels and all(s[-1] in "NSEW" for s in labels), labels
+    assert any(s.endswith("W") for s in labels) and any(s.endswith("N") for s in labels)
+    assert not any(s.endswith("E") or s.endswith("S") for s in labels)

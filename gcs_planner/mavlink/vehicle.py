@@ -101,7 +101,8 @@ class MissionServer:
         on = {"MISSION_COUNT": self._on_count, "MISSION_ITEM_INT": self._on_item, "MISSION_ITEM": self._on_item,
               "MISSION_REQUEST_LIST": self._on_request_list, "MISSION_REQUEST_INT": self._on_request,
               "MISSION_REQUEST": self._on_request, "MISSION_CLEAR_ALL": self._on_clear,
-              "PARAM_REQUEST_READ": self._on_param_request, "COMMAND_LONG": self._on_command}.get(t)
+              "PARAM_REQUEST_READ": self._on_param_request, "PARAM_SET": self._on_param_set,
+              "COMMAND_LONG": self._on_command}.get(t)
         if on is not None:
             on(msg)
 
@@ -225,6 +226,13 @@ class MissionServer:
             names = sorted(self.params)
             self.send(mavlink2.MAVLink_param_value_message(name.encode(), float(self.params[name]), 9,
                                                            len(names), names.index(name)))
+
+    def _on_param_set(self, msg) -> None:
+        """PARAM_SET of a parameter it has: stored (as ArduPilot stores a float) and echoed in PARAM_VALUE."""
+        name = (msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()).rstrip("\x00")
+        if name in self.params:
+            self.params[name] = float(msg.param_value)
+            self._on_param_request(msg)
 
     def _on_command(self, msg) -> None:
         cmd = int(msg.command)
