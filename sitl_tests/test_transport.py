@@ -248,6 +248,11 @@ def test_geofence_and_rally_points_follow_the_mission_and_are_read_back(small_di
         assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--json", "--attempts", "2"]) == 4
         res = json.loads(capsys.readouterr().out)["vehicles"][0]
         assert res["stage"] == "fence" and not res["verified"] and "fence: read-back differs: item 0" in res["error"]
+    with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 36, faults={"fence_error_once"}, autopilot=ap) as v:
+        # MAV_MISSION_ERROR (ArduPlane's answer when 30 % loss broke a fence transfer up, seen in CI): tried again
+        assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--json"]) == 0
+        res = json.loads(capsys.readouterr().out)["vehicles"][0]
+        assert v.server.fence_failed and res["fence"] == f"verified ({len(fence)} items)"
     with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 36, autopilot=ap) as v:
         assert main(["upload", str(small_dir), f"--link=a=udpout:127.0.0.1:{port}", "--no-fence", "--json"]) == 0
         assert "fence" not in json.loads(capsys.readouterr().out)["vehicles"][0] and v.server.stores[1] == []

@@ -286,6 +286,11 @@ def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tupl
     return res
 
 
+# fence / rally upload refusals another attempt cannot change: MAV_MISSION_UNSUPPORTED, _NO_SPACE. Any other
+# (ArduPilot's MAV_MISSION_ERROR when a lossy link breaks the transfer up) costs one of the attempts
+FENCE_FINAL_CODES = frozenset({3, 4})
+
+
 def _upload_extras(link: Link, res: VehicleResult, cfg: ProtocolConfig, comp: int, family: str,
                    extras: dict[int, list[MissionItem]], attempts: int) -> None:
     """The geofence and the rally points after the mission, each uploaded and read back (compare_geofence)
@@ -306,7 +311,13 @@ def _upload_extras(link: Link, res: VehicleResult, cfg: ProtocolConfig, comp: in
         for _ in range(attempts):
             client = MissionClient(link.send, link.recv, res.sysid, comp, c2)
             try:
-                client.upload(items)
+                try:
+                    client.upload(items)
+                except MissionTransferError as e:
+                    if not e.outcome_unknown:
+                        raise
+                    # every item went across but the verdict was lost (ArduPilot answers a repeated last item
+                    # with MAV_MISSION_ERROR): the read-back decides, as for the mission
                 diff = compare_geofence(items, client.download())
                 if diff:
                     raise ReadbackMismatch(f"read-back differs: {'; '.join(diff[:3])}")
@@ -315,8 +326,8 @@ def _upload_extras(link: Link, res: VehicleResult, cfg: ProtocolConfig, comp: in
                 break
             except MissionTransferError as e:
                 last = e
-                if not e.retryable:
-                    break
+                if e.code in FENCE_FINAL_CODES:
+                    break  # the vehicle cannot take this fence at all: another attempt will not change that
             finally:
                 res.retries += client.stats.retries
         if last is not None:

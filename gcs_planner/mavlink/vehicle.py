@@ -13,7 +13,8 @@ upload:   ignore_count, ignore_first_count, no_request_1, wrong_seq_request, err
           cancel_first_upload / cancel_uploads (after item 1 of the first / of every upload, end the
           transfer with MAV_MISSION_OPERATION_CANCELLED, as ArduPilot does when no item reached it for 8 s),
           store_altered (accept the upload but store its last item 5 m higher: only a read-back shows it),
-          fence_altered (store the geofence with its first vertex 11 m north of where it was sent)
+          fence_altered (store the geofence with its first vertex 11 m north of where it was sent),
+          fence_error_once (answer the first fence upload with MAV_MISSION_ERROR)
 booting:  ``booting_s`` > 0: for that long the heartbeat says MAV_STATE_CALIBRATING and a MISSION_COUNT is
           refused with MAV_MISSION_NO_SPACE and STATUSTEXT "Only 0 items are supported" (ArduPlane SITL's
           first second after its SERIAL0 connection); ``booting_status=False`` keeps the heartbeat ACTIVE
@@ -63,6 +64,7 @@ class MissionServer:
         self.mission: list[MissionItem] = []
         self.stores: dict[int, list[MissionItem]] = {1: [], 2: []}  # the fence and the rally points
         self.incoming_type = 0  # the mission type of the upload in progress
+        self.fence_failed = False  # fence_error_once: the first fence upload was answered with an error
         self.incoming: list[MissionItem | None] | None = None
         self.expect = 0
         self.peer = (255, 190)
@@ -262,6 +264,10 @@ class MissionServer:
         items = list(self.incoming or [])
         self.incoming = None
         if self.incoming_type != 0:  # the fence or the rally points: stored as sent
+            if "fence_error_once" in self.faults and self.incoming_type == 1 and not self.fence_failed:
+                self.fence_failed = True  # ArduPilot's MAV_MISSION_ERROR when a lossy link broke the transfer up
+                self._ack(1, 1)
+                return
             if "fence_altered" in self.faults and self.incoming_type == 1 and items:
                 items[0] = dataclasses.replace(items[0], x=items[0].x + 1e-4)
             self.stores[self.incoming_type] = items
