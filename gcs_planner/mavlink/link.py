@@ -449,12 +449,12 @@ def param_value(m, bytewise: bool) -> float:
     return float(struct.unpack(fmt, raw[:struct.calcsize(fmt)])[0])
 
 
-def read_param(link: Link, ts: int, tc: int, name: str, tries: int = 3, timeout_s: float = 1.0,
-               bytewise: bool = False) -> float | None:
-    """One parameter by name (PARAM_REQUEST_READ until its PARAM_VALUE); None when it never comes.
-    ``bytewise``: the autopilot encodes integer parameters byte-wise (PX4)."""
+def _param_exchange(link: Link, ts: int, msg, name: str, tries: int, timeout_s: float,
+                    bytewise: bool) -> float | None:
+    """Send ``msg`` (a PARAM_REQUEST_READ or PARAM_SET) until vehicle ``ts`` answers with PARAM_VALUE ``name``;
+    the value it reports (None when it never comes)."""
     for _ in range(tries):
-        link.send(mavlink2.MAVLink_param_request_read_message(ts, tc, name.encode(), -1))
+        link.send(msg)
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
             m = link.recv(end - time.monotonic())
@@ -465,6 +465,13 @@ def read_param(link: Link, ts: int, tc: int, name: str, tries: int = 3, timeout_
                 return param_value(m, bytewise)
     return None
 
+
+def read_param(link: Link, ts: int, tc: int, name: str, tries: int = 3, timeout_s: float = 1.0,
+               bytewise: bool = False) -> float | None:
+    """One parameter by name (PARAM_REQUEST_READ until its PARAM_VALUE); None when it never comes.
+    ``bytewise``: the autopilot encodes integer parameters byte-wise (PX4)."""
+    msg = mavlink2.MAVLink_param_request_read_message(ts, tc, name.encode(), -1)
+    return _param_exchange(link, ts, msg, name, tries, timeout_s, bytewise)
 
 MAV_CMD_NAV_LAND = 21
 # the autopilot's action on a fence breach, by the scenario's mission.fence_action: ArduPlane FENCE_ACTION
@@ -481,17 +488,8 @@ def set_param(link: Link, ts: int, tc: int, name: str, value: float, bytewise_in
         raw, kind = struct.unpack("<f", struct.pack("<i", int(value)))[0], mavlink2.MAV_PARAM_TYPE_INT32
     else:
         raw, kind = float(value), mavlink2.MAV_PARAM_TYPE_REAL32
-    for _ in range(tries):
-        link.send(mavlink2.MAVLink_param_set_message(ts, tc, name.encode(), raw, kind))
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            m = link.recv(end - time.monotonic())
-            if m is None or m.get_type() != "PARAM_VALUE" or m.get_srcSystem() != ts:
-                continue
-            got = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
-            if got.rstrip("\x00") == name:
-                return param_value(m, bytewise_int)
-    return None
+    msg = mavlink2.MAVLink_param_set_message(ts, tc, name.encode(), raw, kind)
+    return _param_exchange(link, ts, msg, name, tries, timeout_s, bytewise_int)
 
 
 def fence_state(link: Link, ts: int, tc: int, family: str, action: str, enable: bool) -> str:
