@@ -42,7 +42,16 @@ def min_separation(tracks: dict[str, tuple], rule: SeparationRule) -> tuple[floa
 def _exemption(rule: SeparationRule, ta: tuple, tb: tuple):
     za = ta[2] if len(ta) > 2 else None
     zb = tb[2] if len(tb) > 2 else None
-    return rule.exemption(ta[0], tb[0], ta[1], tb[1], za, zb)
+    ex = rule.exemption(ta[0], tb[0], ta[1], tb[1], za, zb)
+    if len(ta) > 3 or len(tb) > 3:  # airborne masks (a runway's flights): a step with either on the ground is left out
+        k = min(len(ta[0]), len(tb[0]))
+        air = np.ones(k, bool)
+        for tr in (ta, tb):
+            if len(tr) > 3:
+                air &= np.asarray(tr[3][:k], bool)
+        steps = air & np.concatenate([air[1:], air[-1:]])
+        ex = ~steps if ex is None else (np.asarray(ex[:k], bool) | ~steps)
+    return ex
 
 
 def min_separation_at(tracks: dict[str, tuple], rule: SeparationRule) -> tuple[float, tuple[str, str] | None, int]:

@@ -22,6 +22,7 @@ from functools import partial
 
 import numpy as np
 
+from . import runway
 from .assign import Assignment, bottleneck_assignment, cut_off
 from .checks import min_separation
 from .errors import InfeasibleError
@@ -63,6 +64,20 @@ class VehiclePlan:
     critical: bool
     equivalent_length_m: float | None = None  # in wind: nominal airspeed x flight time at it (None: still air)
     altitude: AltitudeProfile | None = None  # a layer over a shared target (None: the vehicle's altitude throughout)
+    # from a runway (runway.py): take-off to release, and target to touchdown; None: airborne over the release
+    # point at t = 0, the mission ending past the target
+    departure: object | None = None  # runway.Departure
+    recovery: object | None = None  # runway.Recovery
+
+    @property
+    def release_time_s(self) -> float:
+        """Mission clock of the release (0 without a departure)."""
+        return 0.0 if self.departure is None else float(self.departure.release_time_s)
+
+    @property
+    def arrival_clock_s(self) -> float:
+        """Mission clock of the arrival over the target: the release time plus the timed flight."""
+        return self.release_time_s + self.arrival_time_s
 
     @property
     def length_m(self) -> float:
@@ -74,6 +89,7 @@ class VehiclePlan:
 
     @property
     def arrival_time_s(self) -> float:
+        """Flight time of the timed path (release to target)."""
         return self.trajectory.arrival_time_s
 
     @property
@@ -116,6 +132,7 @@ class _Fixed:
     target_xy: np.ndarray
     boxes: np.ndarray = field(default=None)  # separation.chunk_boxes of the samples
     via: int | None = None  # the network vertex its path was prolonged through (None: not from the network)
+    ground: int = 0  # the first samples, on the runway before its take-off (not counted for separation)
 
     def __post_init__(self) -> None:
         if self.boxes is None:
@@ -381,13 +398,14 @@ def _closest_values(fwd: np.ndarray, rev: np.ndarray, rows: np.ndarray, best_k: 
 
 
 def prolongation_matrix(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, int, str]],
-                        cost: np.ndarray, tau: float, ok: np.ndarray) -> np.ndarray:
+                        cost: np.ndarray, tau: float, ok: np.ndarray, release: np.ndarray | None = None) -> np.ndarray:
     """Prolongation time of every allowed pair when all arrive at ``tau`` (simultaneous missions).
 
     For pair (vehicle i, replica j) it is (L* - shortest) / v0 with L* the length of the closest
     prolonged path the network offers (the first candidate of the prolongation step, before the
     safety check). A pair with no path in its speed window gets a large penalty, so it is used only
-    when nothing else is bottleneck-optimal (its vehicle then reports the missing path).
+    when nothing else is bottleneck-optimal (its vehicle then reports the missing path). ``release``: each
+    vehicle's release time (from a runway): it flies for ``tau`` less it; ``cost`` stays the flight times.
     The vehicles' rows run on two threads (numpy releases the GIL on these array operations).
     """
     from .sssp import kernels
@@ -395,7 +413,7 @@ def prolongation_matrix(sc: Scenario, trees_of: dict[str, Trees], cols: list[tup
     out = np.zeros(cost.shape)
     fast = kernels()  # loaded for large networks: all pairs of a half of the fleet in one compiled pass
     if fast is not None:
-        return _prolongation_compiled(fast, sc, trees_of, cols, cost, tau, ok, out)
+        return _prolongation_compiled(fast, sc, trees_of, cols, cost, tau, ok, out, release)
 
     def row(i: int) -> None:
         veh = sc.vehicles[i]
@@ -403,7 +421,8 @@ def prolongation_matrix(sc: Scenario, trees_of: dict[str, Trees], cols: list[tup
         fwd = trees.fwd_dist[trees.source_index(veh.id)]
         js = np.nonzero(ok[i])[0]
         rows = [trees.sink_index(cols[j][2]) for j in js]
-        best = _closest_row(fwd, trees.rev_dist, rows, *_window(tau, veh.type, sc.mission.wind.speed_mps))
+        tau_i = tau if release is None else tau - float(release[i])
+        best = _closest_row(fwd, trees.rev_dist, rows, *_window(tau_i, veh.type, sc.mission.wind.speed_mps))
         for j, b in zip(js, best):
             out[i, j] = NO_PATH_PENALTY_S if np.isnan(b) else b / veh.type.speed_mps - cost[i, j]
 
@@ -413,7 +432,8 @@ def prolongation_matrix(sc: Scenario, trees_of: dict[str, Trees], cols: list[tup
 
 
 def _prolongation_compiled(fast, sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, int, str]],
-                           cost: np.ndarray, tau: float, ok: np.ndarray, out: np.ndarray) -> np.ndarray:
+                           cost: np.ndarray, tau: float, ok: np.ndarray, out: np.ndarray,
+                           release: np.ndarray | None = None) -> np.ndarray:
     """prolongation_matrix with _kernels.closest: the vehicles sharing a network in two halves, one per
     thread; the same closest vertex per pair as _closest_row, then the same values."""
     by_trees: dict[int, list[int]] = {}
@@ -426,7 +446,8 @@ def _prolongation_compiled(fast, sc: Scenario, trees_of: dict[str, Trees], cols:
 
     def part(members: list[int]) -> None:
         trees = trees_of[sc.vehicles[members[0]].id]
-        windows = [_window(tau, sc.vehicles[i].type, sc.mission.wind.speed_mps) for i in members]
+        windows = [_window(tau if release is None else tau - float(release[i]), sc.vehicles[i].type,
+                           sc.mission.wind.speed_mps) for i in members]
         frows = np.array([trees.source_index(sc.vehicles[i].id) for i in members], np.intp)
         crows = np.array([trees.sink_index(c[2]) for c in cols], np.intp)
         best_k = np.zeros((len(members), len(cols)), np.intp)
@@ -445,7 +466,11 @@ def _prolongation_compiled(fast, sc: Scenario, trees_of: dict[str, Trees], cols:
 
 
 def _min_separation(sc: Scenario, plans: list[VehiclePlan]) -> tuple[float, tuple[str, str] | None]:
-    """The plan's closest pair by the scenario's separation rule (altitude layers counted)."""
+    """The plan's closest pair by the scenario's separation rule (altitude layers counted); from runways over
+    the whole flight, first take-off to last touchdown, aircraft on the ground left out."""
+    if plans and plans[0].departure is not None:
+        d, pair, _ = runway.whole_flight_separation(sc, plans)
+        return d, pair
     return min_separation({p.vehicle_id: (p.trajectory.sample(), np.asarray(sc.target(p.target_id).xy),
                                           altitude_samples(p, sc.vehicle(p.vehicle_id).altitude_m, SAFETY_DT))
                            for p in plans}, sc.mission.separation_rule)
@@ -453,11 +478,13 @@ def _min_separation(sc: Scenario, plans: list[VehiclePlan]) -> tuple[float, tupl
 
 def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, vtype: VehicleType,
                  fixed: list[_Fixed], target_xy: np.ndarray, budget: int = MAX_CANDIDATES,
-                 memo: dict | None = None) -> Fit | Conflict:
+                 memo: dict | None = None, pre: tuple[np.ndarray, int] | None = None) -> Fit | Conflict:
     """The closest safe prolongation of vehicle ``vid`` arriving at ``t_req``, or why there is none.
     ``memo``: what _try_orders's earlier orders of the same assignment made for this vehicle, by its
     inputs: the candidate list (it depends on the trees and the window alone, never on the vehicles
-    fixed), each candidate's track, and its closest approach to each vehicle fixed on a given path."""
+    fixed), each candidate's track, and its closest approach to each vehicle fixed on a given path.
+    ``pre``: from a runway, the samples before the release on the mission clock (on the runway, then the
+    departure) and how many of them are on the ground: the tracks compared are on the mission clock."""
     i = trees.source_index(vid)
     j = trees.sink_index(key)
     wind = sc.mission.wind
@@ -490,8 +517,10 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
     others = stack_boxes([f.boxes for f in fixed])
     clear = dreq + BOUND_MARGIN_M
     out_of_window = 0
+    ground = 0 if pre is None else pre[1]
     for n_tried, p, verts, pts, v, traj, smp, boxes in _candidate_tracks(trees, vid, key, cands[:budget], t_req,
-                                                                         (va_lo, va_hi), tracks):
+                                                                         (va_lo, va_hi), tracks,
+                                                                         None if pre is None else pre[0]):
         if traj is None:  # in wind: its airspeed would fall outside the window
             out_of_window += 1
             continue
@@ -504,6 +533,8 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
             d = approaches.get(pair) if f.via is not None else None
             if d is None:
                 ex = shared_target_exemption(smp, f.samples, target_xy, f.target_xy, dsafe)
+                if ground or f.ground:
+                    ex = _on_ground(ex, min(len(smp), len(f.samples)), max(ground, f.ground))
                 d, _ = closest_approach(smp, f.samples, ex)
                 if f.via is not None:
                     approaches[pair] = d
@@ -531,11 +562,19 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
                         advice)
 
 
+def _on_ground(ex: np.ndarray | None, k: int, ground: int) -> np.ndarray:
+    """An exemption with the steps where one of two aircraft is still on its runway added."""
+    g = np.zeros(k, bool)
+    g[:ground] = True
+    return g if ex is None else (ex[:k] | g)
+
+
 def _candidate_tracks(trees: Trees, vid: str, key: str, cands: np.ndarray, t_req: float, airspeeds: tuple,
-                      known: list):
+                      known: list, pre: np.ndarray | None = None):
     """(index, vertex, path, points, airspeed, trajectory, samples, chunk boxes) of each candidate in order;
     trajectory, samples and boxes None for a path whose airspeed in the wind falls outside ``airspeeds``.
-    ``known``: the first candidates' entries, from an earlier order (extended here as more are made)."""
+    ``known``: the first candidates' entries, from an earlier order (extended here as more are made).
+    ``pre``: samples before the release (a runway's departure), put in front of every candidate's."""
     w_xy = trees.net.wind_xy
     yield from known
     for _, p, verts in _candidate_paths(trees, vid, key, cands[len(known):]):
@@ -547,6 +586,8 @@ def _candidate_tracks(trees: Trees, vid: str, key: str, cands: np.ndarray, t_req
             v = path_timing(pts, w_xy).airspeed_for(t_req, *airspeeds)
             traj = make_trajectory(pts, v, w_xy) if np.isfinite(v) else None
         smp = None if traj is None else traj.sample()
+        if smp is not None and pre is not None:
+            smp = np.vstack([pre, smp])
         entry = (len(known), p, verts, pts, v, traj, smp, None if smp is None else chunk_boxes(smp))
         known.append(entry)
         yield entry
@@ -618,9 +659,11 @@ def _wind_miss(vid: str, key: str, t_req: float, vtype: VehicleType, wind, trees
 
 def _coordinate(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, int, str]], asg: Assignment,
                 cost: np.ndarray, promote: tuple[int, ...] = (), budget: int = MAX_CANDIDATES,
-                memo: dict | None = None) -> Coordinated | Conflict:
+                memo: dict | None = None, launch: dict | None = None) -> Coordinated | Conflict:
     """Fix every vehicle of one assignment; ``promote`` lists vehicles to fix right after the first;
-    ``memo``: see _fit_vehicle (valid while ``trees_of``'s trees live)."""
+    ``memo``: see _fit_vehicle (valid while ``trees_of``'s trees live). ``launch``: from runways, each
+    vehicle's runway.Departure by id; ``cost`` then holds arrival times on the mission clock (release time +
+    shortest flight), and each vehicle flies its required arrival less its release time."""
     vids = [v.id for v in sc.vehicles]
     shortest_t = [float(cost[i, asg.cols[i]]) for i in range(len(vids))]
     if sc.mission.arrival == "simultaneous":
@@ -639,6 +682,7 @@ def _coordinate(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, 
     fixed: list[_Fixed] = []
     plans: dict[int, VehiclePlan] = {}
     stats = {"candidates_tried": {}}
+    rel = {i: 0.0 if launch is None else launch[vids[i]].release_time_s for i in range(len(vids))}
     for i in order:
         vid = vids[i]
         veh = sc.vehicles[i]
@@ -646,7 +690,8 @@ def _coordinate(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, 
         tgt = sc.target(tid)
         txy = np.asarray(tgt.xy)
         trees = trees_of[vid]
-        fit = _fit_vehicle(sc, trees, vid, key, t_req[i], veh.type, fixed, txy, budget, memo)
+        pre = None if launch is None else _before_release(launch[vid])
+        fit = _fit_vehicle(sc, trees, vid, key, t_req[i] - rel[i], veh.type, fixed, txy, budget, memo, pre)
         if isinstance(fit, Conflict):
             return dataclasses.replace(fit, vehicle_index=i, pair=(i, asg.cols[i]))
         p, verts, pts, traj = fit.via, fit.vertices, fit.points, fit.trajectory
@@ -654,13 +699,40 @@ def _coordinate(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, 
         stats["order"] = [vids[o] for o in order]
         w_xy = trees.net.wind_xy
         eq = None if w_xy is None else veh.type.speed_mps * path_timing(pts, w_xy).time(veh.type.speed_mps)
-        fixed.append(_Fixed(vid, fit.samples, txy, fit.boxes, via=p))
+        fixed.append(_Fixed(vid, fit.samples, txy, fit.boxes, via=p, ground=0 if pre is None else pre[1]))
         plans[i] = VehiclePlan(vehicle_id=vid, target_id=tid, approach_index=k,
                                approach_heading_deg=tgt.approach_headings_deg[k], trajectory=traj,
-                               shortest_length_m=shortest_t[i] * veh.type.speed_mps,
-                               goal_length_m=t_req[i] * veh.type.speed_mps, via_vertex=p, vertices=verts,
-                               critical=(i == crit), equivalent_length_m=eq)
+                               shortest_length_m=(shortest_t[i] - rel[i]) * veh.type.speed_mps,
+                               goal_length_m=(t_req[i] - rel[i]) * veh.type.speed_mps, via_vertex=p, vertices=verts,
+                               critical=(i == crit), equivalent_length_m=eq,
+                               departure=None if launch is None else launch[vid])
     return Coordinated([plans[i] for i in range(len(vids))], T, stats)
+
+
+def _before_release(dep) -> tuple[np.ndarray, int]:
+    """A departure's samples on the mission clock before its release (t = 0, dt, ... < release: on the runway
+    until the take-off, then flying), and how many of them are on the ground."""
+    k = int(round(dep.release_time_s / SAFETY_DT))
+    t = np.arange(k) * SAFETY_DT
+    xy, _ = dep.leg.at(t - dep.takeoff_time_s)
+    ground = int(np.count_nonzero(t < dep.takeoff_time_s))
+    xy[:ground] = dep.leg.xy()[0]
+    return xy, ground
+
+
+def _launch_schedule(sc: Scenario, deps: dict, cost: np.ndarray) -> dict:
+    """The take-off schedule for one network's flight times: vehicles with the longest flight (departure +
+    the flight to the target the bottleneck assignment of arrivals gives them, all taking off at once) first."""
+    d = np.array([deps[v.id][0].duration_s for v in sc.vehicles])
+    asg = bottleneck_assignment(cost + d[:, None], set(), None)
+    tails = {v.id: float(cost[i, asg.cols[i]] if asg is not None else cost[i].min()) for i, v in enumerate(sc.vehicles)}
+    return runway.takeoff_schedule(sc, deps, tails)
+
+
+def _exit_lengths(sc: Scenario, plans: list) -> dict[str, float]:
+    """Each vehicle's exit leg past its target, as the mission files will fly it."""
+    return {p.vehicle_id: runway.fit_exit_leg(sc, sc.target(p.target_id), p.approach_heading_deg,
+                                              runway.DEFAULT_EXIT_M)[0] for p in plans}
 
 
 def _trees_for(sc: Scenario, cols: list, rng, lines: int, progress, timings: dict) -> tuple[dict, dict]:
@@ -693,7 +765,7 @@ def _trees_for(sc: Scenario, cols: list, rng, lines: int, progress, timings: dic
 
 
 def _try_orders(sc: Scenario, trees_of: dict, cols: list, asg: Assignment, cost: np.ndarray, rec: Attempt,
-                progress) -> Coordinated | Conflict:
+                progress, launch: dict | None = None) -> Coordinated | Conflict:
     """Coordinate one assignment; when a vehicle finds no room, fix it earlier (before the ones it ran
     into) and try again; reordered tries look at the closest candidates only, the last gets the full budget."""
     vids = [v.id for v in sc.vehicles]
@@ -702,7 +774,7 @@ def _try_orders(sc: Scenario, trees_of: dict, cols: list, asg: Assignment, cost:
     memo: dict = {}  # each vehicle's candidates, made once for all the orders tried
     for o_k in range(ORDERS_PER_ASSIGNMENT):
         budget = MAX_CANDIDATES if full or o_k == ORDERS_PER_ASSIGNMENT - 1 else CANDIDATES_BEFORE_REORDER
-        res = _coordinate(sc, trees_of, cols, asg, cost, promote, budget, memo)
+        res = _coordinate(sc, trees_of, cols, asg, cost, promote, budget, memo, launch)
         if isinstance(res, Coordinated):
             return res
         rec.cause = res.as_cause()
@@ -731,6 +803,9 @@ def plan_mission(sc: Scenario, *, lines: int | None = None, seed: int | None = N
     attempts: list[Attempt] = []
     last_cut: tuple[list[str], list[str]] = ([], [])
     timings = {"network": 0.0, "search": 0.0, "assign": 0.0, "coordinate": 0.0}
+    deps = runway.departures(sc)  # from runways: every vehicle's departure (None: airborne at its release)
+    if deps is not None:
+        runway.check_intervals(sc)
     for a_no, (seed_k, lines_k) in enumerate(schedule):
         if progress and a_no:
             progress(f"attempt {a_no + 1}: seed {seed_k}, {lines_k} lines")
@@ -741,10 +816,16 @@ def plan_mission(sc: Scenario, *, lines: int | None = None, seed: int | None = N
             forked.give_back_freed_memory()
         nets, trees_of = _trees_for(sc, cols, np.random.default_rng(seed_k), lines_k, progress, timings)
         cost = np.array([[trees_of[v.id].length(v.id, c[2]) / v.type.speed_mps for c in cols] for v in sc.vehicles])
+        launch, release, flight_cost = None, None, cost
+        if deps is not None:  # the assignment and the critical path compare arrivals on the mission clock
+            launch = _launch_schedule(sc, deps, cost)
+            release = np.array([launch[v.id].release_time_s for v in sc.vehicles])
+            cost = cost + release[:, None]
         forbidden: set[tuple[int, int]] = set()
         # simultaneous: the tie rule weighs each pair by its closest prolonged path (sequential
         # missions have one target, so every assignment is the same)
-        tie = partial(prolongation_matrix, sc, trees_of, cols, cost) if sc.mission.arrival == "simultaneous" else None
+        tie = partial(prolongation_matrix, sc, trees_of, cols, flight_cost, release=release) \
+            if sc.mission.arrival == "simultaneous" else None
         for a_k in range(ASSIGNMENTS_PER_NETWORK if fallback else 1):
             t0 = time.perf_counter()
             asg = bottleneck_assignment(cost, forbidden, tie)
@@ -759,7 +840,7 @@ def plan_mission(sc: Scenario, *, lines: int | None = None, seed: int | None = N
                 break
             rec.assigned = {vids[i]: cols[c][2] for i, c in enumerate(asg.cols)}
             t0 = time.perf_counter()
-            res = _try_orders(sc, trees_of, cols, asg, cost, rec, progress)
+            res = _try_orders(sc, trees_of, cols, asg, cost, rec, progress, launch)
             timings["coordinate"] += time.perf_counter() - t0
             if isinstance(res, Conflict):
                 rec.status, rec.reason = AttemptStatus.CONFLICT, res.reason
@@ -769,6 +850,8 @@ def plan_mission(sc: Scenario, *, lines: int | None = None, seed: int | None = N
                 continue
             rec.status, rec.stats = AttemptStatus.OK, res.stats
             plans = assign_layers(sc, res.plans, [r.as_dict() for r in attempts])
+            if launch is not None:
+                plans = runway.plan_recoveries(sc, plans, _exit_lengths(sc, plans), [r.as_dict() for r in attempts])
             dmin, pair = _min_separation(sc, plans)
             timings["total_planning"] = time.perf_counter() - t_start
             return FleetPlan(scenario=sc, arrival=sc.mission.arrival, mission_time_s=float(res.mission_time_s),

@@ -37,7 +37,7 @@ def summary_dict(plan: FleetPlan, missions: list[VehicleMission], export_s: floa
             "deviation_m": _round(vp.deviation_m, 3),
             "deviation_pct": _round(100 * vp.deviation_m / vp.goal_length_m, 5),
             "speed_mps": _round(vp.speed_mps, 5),
-            "arrival_time_s": _round(vp.arrival_time_s, 4),
+            "arrival_time_s": _round(vp.arrival_clock_s, 4),
             "critical": vp.critical,
             "polyline_length_m": _round(vm.polyline_length_m, 3),
             "commanded_speed_mps": _round(vm.commanded_speed_mps, 5),
@@ -51,6 +51,8 @@ def summary_dict(plan: FleetPlan, missions: list[VehicleMission], export_s: floa
         })
         if not sc.mission.wind.calm:
             vehicles[vp.vehicle_id]["equivalent_length_m"] = _round(vp.equivalent_length_m, 3)
+        if vp.departure is not None:
+            vehicles[vp.vehicle_id].update(launch_summary(sc, vp))
     nets = plan.networks
     net = {
         "lines": int(sum(n.stats["lines"] for n in nets)),
@@ -80,15 +82,17 @@ def summary_dict(plan: FleetPlan, missions: list[VehicleMission], export_s: floa
         "network": net,
         "attempts": list(plan.attempts),
     }
+    if plan.vehicles[0].departure is not None:
+        out["schedule"] = schedule_summary(sc, list(plan.vehicles))
     shared = layer_summary(sc, list(plan.vehicles))
     if shared is not None:
         out["shared_targets"] = shared
     if plan.arrival == "sequential":
-        order = sorted(plan.vehicles, key=lambda v: v.arrival_time_s)
+        order = sorted(plan.vehicles, key=lambda v: v.arrival_clock_s)
         out["sequence"] = {
             "order": [v.vehicle_id for v in order],
-            "arrival_times_s": [_round(v.arrival_time_s, 4) for v in order],
-            "gaps_s": [_round(b.arrival_time_s - a.arrival_time_s, 4) for a, b in zip(order[:-1], order[1:])],
+            "arrival_times_s": [_round(v.arrival_clock_s, 4) for v in order],
+            "gaps_s": [_round(b.arrival_clock_s - a.arrival_clock_s, 4) for a, b in zip(order[:-1], order[1:])],
             "delays_s": list(sc.mission.delays_s),
             "delay_mode": sc.mission.delay_mode,
         }
@@ -101,24 +105,77 @@ def summary_dict(plan: FleetPlan, missions: list[VehicleMission], export_s: floa
     return out
 
 
+def launch_summary(sc, vp) -> dict:
+    """What summary.json says of a vehicle flying from a runway (all times on the mission clock)."""
+    dep, rec = vp.departure, vp.recovery
+    la = sc.vehicle(vp.vehicle_id).launch
+    out = {"runway": la.runway, "takeoff_time_s": _round(dep.takeoff_time_s, 3),
+           "release_time_s": _round(dep.release_time_s, 3), "flight_time_s": _round(vp.arrival_time_s, 4),
+           "departure_length_m": _round(dep.leg.length_m, 1)}
+    if rec is not None:
+        out.update({"recovery": la.recovery, "landing_time_s": _round(rec.landing_time_s, 3),
+                    "landing_slot": rec.landing_slot + 1, "return_altitude_m": rec.return_alt_m,
+                    "recovery_length_m": _round(rec.leg.length_m, 1)})
+    return out
+
+
+def schedule_summary(sc, plans: list) -> dict:
+    """The take-off and landing order of every runway, with their times."""
+    out: dict = {"clock": "mission clock: 0 is the schedule's start; the first take-off at its first_takeoff_s",
+                 "runways": {}}
+    for p in plans:
+        la = sc.vehicle(p.vehicle_id).launch
+        r = out["runways"].setdefault(la.runway, {
+            "threshold_lon_lat_deg": [round(la.lon_deg, 7), round(la.lat_deg, 7)], "heading_deg": la.heading_deg,
+            "landing_heading_deg": la.landing_heading_deg, "takeoff_interval_s": la.takeoff_interval_s,
+            "landing_interval_s": la.landing_interval_s, "takeoffs": [], "landings": []})
+        r["takeoffs"].append({"vehicle": p.vehicle_id, "time_s": _round(p.departure.takeoff_time_s, 3)})
+        if p.recovery is not None:
+            r["landings"].append({"vehicle": p.vehicle_id, "time_s": _round(p.recovery.landing_time_s, 3)})
+    for r in out["runways"].values():
+        r["takeoffs"].sort(key=lambda e: e["time_s"])
+        r["landings"].sort(key=lambda e: e["time_s"])
+    starts = [p.departure.takeoff_time_s for p in plans]
+    ends = [p.recovery.landing_time_s for p in plans if p.recovery is not None]
+    out["first_takeoff_s"] = _round(min(starts), 3)
+    out["last_landing_s"] = _round(max(ends), 3) if ends else None
+    return out
+
+
+def _leg_feature(sc, vp, leg, kind: str, t0: float) -> dict:
+    lon, lat = sc.frame.to_lonlat(leg.x, leg.y)
+    return {"type": "Feature", "geometry": {"type": "LineString",
+                                            "coordinates": rounded(np.column_stack([lon, lat]), 8)},
+            "properties": {"vehicle": vp.vehicle_id, "leg": kind, "length_m": _round(leg.length_m, 3),
+                           "times_s": rounded(t0 + leg.t, 3), "altitudes_m": rounded(leg.z, 2)}}
+
+
 def paths_geojson(plan: FleetPlan) -> dict:
+    """Every vehicle's timed path (release to target: ``times_s`` on the mission clock) and, from a runway,
+    its departure and recovery as features of their own (``leg``: "departure", "recovery")."""
     sc = plan.scenario
     feats = []
+    extra = []
     for vp in plan.vehicles:
         tr = vp.trajectory
+        if vp.departure is not None:
+            extra.append(_leg_feature(sc, vp, vp.departure.leg, "departure", vp.departure.takeoff_time_s))
+            if vp.recovery is not None:
+                extra.append(_leg_feature(sc, vp, vp.recovery.leg, "recovery", vp.recovery.start_time_s))
         # straight pieces are exact between their end points; keep the curve samples
         lon, lat = sc.frame.to_lonlat(tr.x, tr.y)
         coords = rounded(np.column_stack([lon, lat]), 8)
         feats.append({"type": "Feature", "geometry": {"type": "LineString", "coordinates": coords},
                       "properties": {"vehicle": vp.vehicle_id, "target": vp.target_id,
                                      "length_m": _round(vp.length_m, 3), "speed_mps": _round(vp.speed_mps, 5),
-                                     "arrival_time_s": _round(vp.arrival_time_s, 4), "critical": vp.critical,
+                                     "arrival_time_s": _round(vp.arrival_clock_s, 4), "critical": vp.critical,
                                      # planned time over every coordinate (in the scenario's wind)
-                                     "times_s": rounded(tr.t, 3),
+                                     "times_s": rounded(tr.t if vp.departure is None else
+                                                        vp.release_time_s + tr.t, 3),
                                      # a climb to a layer over a shared target: altitude over every coordinate
                                      **({} if vp.altitude is None else
                                         {"altitudes_m": rounded(vp.altitude.at(tr.s), 2)})}})
-    return {"type": "FeatureCollection", "features": feats}
+    return {"type": "FeatureCollection", "features": feats + extra}
 
 
 def escape(text: str) -> str:

@@ -83,6 +83,8 @@ def load_tracks(d: Path, sc: Scenario, summary: dict) -> dict[str, PlannedTrack]
     doc = json.loads((Path(d) / "paths.geojson").read_text())
     out = {}
     for f in doc["features"]:
+        if f["properties"].get("leg") is not None:  # a runway's departure or recovery
+            continue
         vid = f["properties"]["vehicle"]
         c = np.asarray(f["geometry"]["coordinates"], float)
         x, y = sc.frame.to_xy(c[:, 0], c[:, 1])

@@ -11,6 +11,9 @@ import math
 from dataclasses import dataclass
 
 MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_LAND_START = 189
 MAV_CMD_DO_CHANGE_SPEED = 178
 MAV_FRAME_GLOBAL = 0
 MAV_FRAME_MISSION = 2
@@ -52,15 +55,18 @@ class VehicleMission:
     altitude_m: float
     target_index: int  # index in items of the target waypoint
     warnings: tuple[str, ...] = ()
+    release_index: int = 1  # index in items of the release waypoint (after a take-off and departure: later)
 
 
 def mission_legs(items: list[MissionItem]) -> tuple[list[tuple[float, float, float, float]], list[float]]:
-    """NAV waypoints (lat, lon, alt, acceptance radius) and the commanded airspeed on every leg after each one."""
+    """NAV waypoints (lat, lon, alt, acceptance radius) and the commanded airspeed on every leg after each one.
+    A landing's NAV_LAND counts as the last waypoint (its touchdown point); a NAV_TAKEOFF does not (where it
+    ends is the autopilot's: the next waypoint is where the flight is planned from)."""
     wps, leg_speed, speed = [], [], math.nan
     for it in items:
         if it.command == MAV_CMD_DO_CHANGE_SPEED and it.param2 > 0:
             speed = it.param2
-        elif it.command == MAV_CMD_NAV_WAYPOINT:
+        elif it.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND):
             if wps:
                 leg_speed.append(speed)
             wps.append((it.x, it.y, it.z, it.param2))

@@ -56,13 +56,25 @@ def altitude_samples(vp, base_m: float, dt: float) -> np.ndarray:
 def _conflicts(sc, plans: list, dreq: float) -> dict[int, set[int]]:
     """Pairs bound for one target point whose horizontal tracks come closer than ``dreq``."""
     out: dict[int, set[int]] = {i: set() for i in range(len(plans))}
-    smp = [p.trajectory.sample() for p in plans]
+    if plans and plans[0].departure is not None:  # from runways: on the mission clock, airborne only
+        from .runway import clock_track
+
+        tracks = [clock_track(p, sc) for p in plans]
+        smp = [t[0] for t in tracks]
+        air = [t[2] for t in tracks]
+    else:
+        smp = [p.trajectory.sample() for p in plans]
+        air = None
     txy = [np.asarray(sc.target(p.target_id).xy) for p in plans]
     for a in range(len(plans)):
         for b in range(a + 1, len(plans)):
             if np.hypot(*(txy[a] - txy[b])) >= 1.0:
                 continue
-            d, _ = closest_approach(smp[a], smp[b])
+            ex = None
+            if air is not None:
+                k = min(len(smp[a]), len(smp[b]))
+                ex = ~(air[a][:k] & air[b][:k])
+            d, _ = closest_approach(smp[a], smp[b], ex)
             if d < dreq:
                 out[a].add(b)
                 out[b].add(a)

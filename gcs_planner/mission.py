@@ -14,11 +14,13 @@ import math
 
 import numpy as np
 
-from .checks import leg_conflict
 from .coordinate import FleetPlan, VehiclePlan
 from .geodesy import GEOD
 from .items import (
     MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_DO_LAND_START,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_TAKEOFF,
     MAV_CMD_NAV_WAYPOINT,
     MAV_FRAME_GLOBAL_RELATIVE_ALT,
     MAV_FRAME_MISSION,
@@ -26,6 +28,7 @@ from .items import (
     MissionItem,
     VehicleMission,
 )
+from .runway import DEFAULT_EXIT_M, exit_leg_clear, fit_exit_leg  # noqa: F401 (exit_leg_clear: part of the API)
 from .wind import PathTiming, ground_speed_true
 
 DEFAULT_XTRACK_TOL_M = 2.0
@@ -34,7 +37,6 @@ MAX_TURN_PER_WAYPOINT_DEG = 10.0
 # the exact target point and the lon/lat rounding can add a few hundredths of a degree, and a file
 # turning 10.03 deg at one waypoint fails `verify` (seen at 25 m/s)
 SAMPLING_TURN_DEG = 9.5
-DEFAULT_EXIT_M = 1000.0
 ACCEPT_RADIUS_M = 0.0  # p2 = 0 on straight-leg waypoints: the autopilot's own WP_RADIUS / turn scaling applies
 MIN_WAYPOINT_SPACING_M = 1.0
 # Turn anticipation: ArduPlane's L1 controller steers at a point on the *current* leg's line, so on a
@@ -46,6 +48,7 @@ ANTICIPATION_FACTOR = 0.7
 MAX_ACCEPT_RADIUS_M = 255.0
 DEFAULT_L1_PERIOD_S = 17.0  # ArduPlane NAVL1_PERIOD default
 DEFAULT_L1_DAMPING = 0.75  # ArduPlane NAVL1_DAMPING default
+TAKEOFF_PITCH_DEG = 10.0  # NAV_TAKEOFF param1: ArduPlane's minimum pitch while it climbs out
 
 
 def anticipation_radius(speed_mps: float, l1_period_s: float = DEFAULT_L1_PERIOD_S,
@@ -154,7 +157,10 @@ def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = D
     else:
         v_true, v_cmd, poly_len = _layered_speed(sc, np.asarray(seg), np.asarray(az), z, t_arr, speed_as_true,
                                                  veh.type.speed_mps)
-    exit_used, exit_note = fit_exit_leg(sc, tgt, vp.approach_heading_deg, exit_m)
+    if vp.recovery is not None:  # from a runway: the exit leg the recovery was planned with
+        exit_used, exit_note = vp.recovery.exit_m, None
+    else:
+        exit_used, exit_note = fit_exit_leg(sc, tgt, vp.approach_heading_deg, exit_m)
     elon, elat, _ = GEOD.fwd(tgt.lon_deg, tgt.lat_deg, vp.approach_heading_deg, exit_used)
     items = [MissionItem(command=MAV_CMD_DO_CHANGE_SPEED, frame=MAV_FRAME_MISSION, param1=0.0, param2=v_cmd,
                          param3=-1.0)]
@@ -170,15 +176,88 @@ def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = D
     items.append(MissionItem(command=MAV_CMD_NAV_WAYPOINT, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT, param1=0.0,
                              param2=ACCEPT_RADIUS_M, param3=0.0, param4=NAN, x=float(elat), y=float(elon),
                              z=float(z[-1])))
+    release_index = 1
+    if vp.departure is not None:  # from a runway: take-off, departure, the timed path, recovery
+        head = _departure_items(sc, vp, xtrack_tol_m, l1_period_s, l1_damping, anticipation_m)
+        timed = items[1:]
+        speed = items[0]
+        # the timed speed from the release point on: after its waypoint
+        items = head + timed[:1] + [speed] + timed[1:]
+        release_index = len(head)
+        target_index += len(head)
+        items.insert(target_index + 1, _nominal_speed_item(sc, veh))  # the exit and the return at the nominal speed
+        items += _recovery_items(sc, vp, xtrack_tol_m, l1_period_s, l1_damping, anticipation_m, target_index)
     warnings = [f"{vp.vehicle_id}: {exit_note}"] if exit_note else []
     if not AIRSPEED_WARN_RANGE[0] <= v_cmd <= AIRSPEED_WARN_RANGE[1]:
         warnings.append(f"{vp.vehicle_id}: commanded airspeed {v_cmd:.1f} m/s is outside the usual autopilot "
                         f"airspeed window {AIRSPEED_WARN_RANGE[0]:g}..{AIRSPEED_WARN_RANGE[1]:g} m/s "
                         "(check AIRSPEED_MIN/MAX or FW_AIRSPD_MIN/MAX)")
-    return VehicleMission(vehicle_id=vp.vehicle_id, home=(veh.lat_deg, veh.lon_deg, sc.mission.home_alt_amsl_m),
+    home = (veh.lat_deg, veh.lon_deg) if veh.launch is None else (veh.launch.lat_deg, veh.launch.lon_deg)
+    return VehicleMission(vehicle_id=vp.vehicle_id, home=(*home, sc.mission.home_alt_amsl_m),
                           items=tuple(items), planned_speed_mps=vp.speed_mps, commanded_true_speed_mps=v_true,
                           commanded_speed_mps=v_cmd, polyline_length_m=poly_len, planned_length_m=vp.length_m,
-                          arrival_time_s=t_arr, altitude_m=alt, target_index=target_index, warnings=tuple(warnings))
+                          arrival_time_s=t_arr, altitude_m=alt, target_index=target_index, warnings=tuple(warnings),
+                          release_index=release_index)
+
+
+def _leg_waypoints(sc, leg, a: int, b: int, tol: float, rho: float, zs=None) -> list[MissionItem]:
+    """NAV_WAYPOINTs along the dense runway leg ``leg`` from dense point ``a`` to ``b`` (both included)."""
+    s = sample_curve_points(leg.s[a:b + 1], leg.curvature[a:b + 1], tol, leg.angle[a:b + 1])
+    x = np.interp(s, leg.s, leg.x)
+    y = np.interp(s, leg.s, leg.y)
+    z = np.round(np.interp(s, leg.s, leg.z)) if zs is None else np.full(len(s), float(zs))
+    lon, lat = sc.frame.to_lonlat(x, y)
+    k_at = np.abs(np.interp(s, leg.s, leg.curvature))
+    out = []
+    for la, lo, zk, kk in zip(np.atleast_1d(lat), np.atleast_1d(lon), z, k_at):
+        out.append(MissionItem(command=MAV_CMD_NAV_WAYPOINT, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT, param1=0.0,
+                               param2=rho if kk > 0 else ACCEPT_RADIUS_M, param3=0.0, param4=NAN, x=float(la),
+                               y=float(lo), z=float(zk)))
+    return out
+
+
+def _nominal_speed_item(sc, veh) -> MissionItem:
+    """DO_CHANGE_SPEED to the vehicle's nominal airspeed (the departure and the recovery are flown at it)."""
+    v = veh.type.speed_mps
+    eas = sc.mission.atmosphere.tas_to_eas(v, sc.mission.home_alt_amsl_m + veh.altitude_m)
+    return MissionItem(command=MAV_CMD_DO_CHANGE_SPEED, frame=MAV_FRAME_MISSION, param1=0.0, param2=float(eas),
+                       param3=-1.0)
+
+
+def _departure_items(sc, vp, tol: float, l1_period_s: float, l1_damping: float, anticipation_m) -> list[MissionItem]:
+    """NAV_TAKEOFF (to the mission altitude, towards the climb-out's end), the nominal speed, and the
+    departure's waypoints from the climb-out's end up to (not including) the release point."""
+    veh = sc.vehicle(vp.vehicle_id)
+    dep = vp.departure
+    leg = dep.leg
+    ci = dep.climb_end_index
+    rho = anticipation_radius(veh.type.speed_mps, l1_period_s, l1_damping) if anticipation_m is None \
+        else anticipation_m
+    wps = _leg_waypoints(sc, leg, ci, len(leg.s) - 1, tol, rho, zs=veh.altitude_m)[:-1]
+    c = wps[0]
+    takeoff = MissionItem(command=MAV_CMD_NAV_TAKEOFF, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT, param1=TAKEOFF_PITCH_DEG,
+                          param4=NAN, x=c.x, y=c.y, z=float(veh.altitude_m))
+    return [takeoff, _nominal_speed_item(sc, veh)] + wps
+
+
+def _recovery_items(sc, vp, tol: float, l1_period_s: float, l1_damping: float, anticipation_m,
+                    target_index: int) -> list[MissionItem]:
+    """After the exit waypoint: the return on the vehicle's own altitude to the final approach's gate,
+    DO_LAND_START, the gate, and NAV_LAND on the runway (the nominal speed from the target on: inserted
+    after the target waypoint by the caller's list)."""
+    veh = sc.vehicle(vp.vehicle_id)
+    rec = vp.recovery
+    leg = rec.leg
+    rho = anticipation_radius(veh.type.speed_mps, l1_period_s, l1_damping) if anticipation_m is None \
+        else anticipation_m
+    wps = _leg_waypoints(sc, leg, rec.exit_index, rec.gate_index, tol, rho)[1:]
+    gate = wps[-1]
+    lon, lat = sc.frame.to_lonlat(leg.x[-1], leg.y[-1])
+    land_start = MissionItem(command=MAV_CMD_DO_LAND_START, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT, x=gate.x, y=gate.y,
+                             z=0.0)
+    land = MissionItem(command=MAV_CMD_NAV_LAND, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT, param4=NAN, x=float(lat),
+                       y=float(lon), z=0.0)
+    return wps[:-1] + [land_start, gate, land]
 
 
 def _with_points(s: np.ndarray, extra: tuple[float, ...]) -> np.ndarray:
@@ -215,33 +294,6 @@ def _layered_speed(sc, seg: np.ndarray, az: np.ndarray, z: np.ndarray, t_arr: fl
     lo = (wind.speed_mps * 1.0001 + 1e-3) / float(ratio.min())
     cmd = brentq(lambda c: flight_time(c) - t_arr, lo, 10.0 * v_nominal, xtol=1e-9)
     return float(cmd * ratio[0]), float(cmd), float(slant.sum())
-
-
-EXIT_FRACTIONS = (1.0, 0.75, 0.5, 0.35, 0.25, 0.15, 0.1)
-
-
-def exit_leg_clear(sc, tgt, heading_deg: float, dist_m: float) -> str | None:
-    """What the straight exit leg past the target runs into (see leg_conflict)."""
-    from shapely.geometry import LineString
-
-    elon, elat, _ = GEOD.fwd(tgt.lon_deg, tgt.lat_deg, heading_deg, dist_m)
-    ex, ey = sc.frame.to_xy(elon, elat)
-    return leg_conflict(sc, LineString([tgt.xy, (float(ex), float(ey))]))
-
-
-def fit_exit_leg(sc, tgt, heading_deg: float, exit_m: float) -> tuple[float, str | None]:
-    """The exit distance to use: ``exit_m``, or the longest of a few shorter ones whose leg is clear.
-
-    Returns (distance, note for the operator or None)."""
-    first = exit_leg_clear(sc, tgt, heading_deg, exit_m)
-    if first is None:
-        return exit_m, None
-    for f in EXIT_FRACTIONS[1:]:
-        if exit_leg_clear(sc, tgt, heading_deg, exit_m * f) is None:
-            return exit_m * f, (f"the exit leg of {exit_m:g} m past {tgt.id} {first}: shortened to "
-                                f"{exit_m * f:.0f} m")
-    short = exit_m * EXIT_FRACTIONS[-1]
-    return short, f"the exit leg past {tgt.id} {first} even at {short:.0f} m: fly it with care (see --exit-distance)"
 
 
 def fleet_missions(plan: FleetPlan, **kwargs) -> list[VehicleMission]:

@@ -82,7 +82,8 @@ def page_data(d: Path, flown: dict | None = None, flown_label: str = "", sc: Sce
     d = Path(d)
     sc = sc if sc is not None else load_scenario(d / "scenario.geojson")
     summary = json.loads((d / "summary.json").read_text())
-    feats = {f["properties"]["vehicle"]: f for f in json.loads((d / "paths.geojson").read_text())["features"]}
+    feats = {f["properties"]["vehicle"]: f for f in json.loads((d / "paths.geojson").read_text())["features"]
+             if f["properties"].get("leg") is None}  # the timed paths (a runway's legs: below)
     seq = summary.get("sequence") or {}
     order = seq.get("order") or []
     vehicles, paths, targets_xy = [], {}, {}

@@ -54,10 +54,25 @@ MISSION_DEFAULTS: dict[str, Any] = {
     "shared_target_separation": "layers",
     "vertical_spacing_m": 30.0,
     "fence_action": "rtl",
+    "airfield": None,
     "vehicle": VEHICLE_DEFAULTS,
     "network": NETWORK_DEFAULTS,
 }
-VEHICLE_PROPS = {"kind", "id", "heading_deg", "speed_mps", "max_lateral_accel_mps2", "altitude_m", "name"}
+VEHICLE_PROPS = {"kind", "id", "heading_deg", "speed_mps", "max_lateral_accel_mps2", "altitude_m", "name", "launch"}
+# a runway (mission.airfield, or a vehicle's own launch): where and how the aircraft take off and land
+AIRFIELD_DEFAULTS: dict[str, Any] = {
+    "threshold": None,  # [lon, lat] of the runway threshold: take-off starts and landing ends here (required)
+    "heading_deg": None,  # runway heading: take-off along it (required)
+    "landing_heading_deg": None,  # landing along it, onto the threshold (None: the runway heading)
+    "takeoff_interval_s": 30.0,  # least time between two take-offs from this runway
+    "first_takeoff_s": 0.0,  # mission clock of the first take-off
+    "climb_out_m": None,  # straight climb-out along the runway heading (None: from the climb rate and altitude)
+    "recovery": "land",  # what each aircraft does after its exit leg: "land" back on the runway
+    "landing_interval_s": 60.0,  # least time between two touchdowns on this runway
+    "approach_m": None,  # final approach from its gate to the threshold (None: a 4 deg glide from the return altitude)
+}
+LAUNCH_PROPS = {"threshold", "heading_deg", "takeoff_time_s", "climb_out_m"}
+RECOVERIES = ("land",)
 TARGET_PROPS = {"kind", "id", "approach_heading_deg", "vehicles", "name"}
 OBSTACLE_PROPS = {"kind", "id", "name"}
 THREAT_PROPS = {"kind", "id", "radius_m", "name"}
@@ -90,6 +105,27 @@ class VehicleType:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class Launch:
+    """Where and how a vehicle takes off and lands: a runway threshold and heading (local frame too)."""
+
+    runway: str  # "airfield" (mission.airfield, shared) or "vehicle ID" (a runway of its own)
+    lon_deg: float
+    lat_deg: float
+    xy: tuple[float, float]
+    heading_deg: float
+    angle_rad: float  # runway heading in the local frame (CCW from +x)
+    landing_heading_deg: float
+    landing_angle_rad: float
+    takeoff_time_s: float | None  # fixed on the mission clock; None: the take-off schedule decides
+    takeoff_interval_s: float
+    first_takeoff_s: float
+    climb_out_m: float | None
+    recovery: str
+    landing_interval_s: float
+    approach_m: float | None
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Vehicle:
     id: str
     feature_index: int
@@ -100,6 +136,7 @@ class Vehicle:
     type: VehicleType
     xy: tuple[float, float]
     angle_rad: float  # release heading in the local frame (CCW from +x)
+    launch: Launch | None = None  # None: airborne over the release point at t = 0
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -426,6 +463,50 @@ def _mission(c: _Collector, m: Any) -> dict | None:
                                               lo_open=True, hi=1000)
     out |= _vehicle_settings(c, m.get("vehicle", {}))
     out |= _network_settings(c, m.get("network", {}))
+    out["airfield"] = _airfield(c, where, "mission.airfield", m.get("airfield"), required=True)
+    return out
+
+
+def _airfield(c: _Collector, where: str, name: str, a: Any, *, required: bool) -> dict | None:
+    """A runway object (mission.airfield, or a vehicle's launch with ``required`` False: threshold and
+    heading then both given or both left to the airfield); None when absent."""
+    if a is None:
+        return None
+    if not isinstance(a, dict):
+        c.add(where, f"field '{name}' must be an object")
+        return None
+    allowed = AIRFIELD_DEFAULTS if required else LAUNCH_PROPS
+    _unknown_keys(c, where, a, allowed)
+    out: dict[str, Any] = {}
+    has = [k for k in ("threshold", "heading_deg") if a.get(k) is not None]
+    if required or has:
+        for k in ("threshold", "heading_deg"):
+            if a.get(k) is None:
+                c.add(where, f"field '{name}.{k}' is missing" + ("" if required else
+                                                                 " (give threshold and heading_deg together)"))
+    thr = a.get("threshold")
+    if thr is not None:
+        if not isinstance(thr, list) or len(thr) not in (2, 3):
+            c.add(where, f"field '{name}.threshold' must be [lon, lat]")
+        else:
+            lon = _check_number(c, where, f"{name}.threshold[0] (longitude)", thr[0], lo=-180, hi=180)
+            lat = _check_number(c, where, f"{name}.threshold[1] (latitude)", thr[1], lo=-MAX_ABS_LAT, hi=MAX_ABS_LAT)
+            if lon is not None and lat is not None:
+                out["threshold"] = (lon, lat)
+    for k in ("heading_deg", "landing_heading_deg"):
+        if a.get(k) is not None and k in allowed:
+            out[k] = _check_number(c, where, f"{name}.{k}", a[k], lo=0, hi=360, hi_open=True)
+    d = AIRFIELD_DEFAULTS
+    for k, lo, hi, lo_open in (("takeoff_interval_s", 0, 3600, False), ("first_takeoff_s", 0, 86400, False),
+                               ("landing_interval_s", 0, 3600, False), ("climb_out_m", 0, 100000, True),
+                               ("approach_m", 0, 100000, True), ("takeoff_time_s", 0, 86400, False)):
+        if k in allowed and a.get(k, d.get(k)) is not None:
+            out[k] = _check_number(c, where, f"{name}.{k}", a.get(k, d.get(k)), lo=lo, hi=hi, lo_open=lo_open)
+    if required:
+        out["recovery"] = a.get("recovery", d["recovery"])
+        if out["recovery"] not in RECOVERIES:
+            c.add(where, f"field '{name}.recovery' must be 'land' (back onto the runway, each aircraft in its own "
+                         f"landing slot), got {out['recovery']!r}")
     return out
 
 
@@ -647,6 +728,11 @@ def _parse_vehicle(c: _Collector, i: int, fid: str, where: str, props: dict, pos
     for key, lo, hi in (("speed_mps", 1, 400), ("max_lateral_accel_mps2", 0, 100), ("altitude_m", 0, 10000)):
         if key in props:
             ov[key] = _check_number(c, where, f"properties.{key}", props[key], lo=lo, hi=hi, lo_open=True)
+    if "launch" in props:
+        launch = _airfield(c, where, "properties.launch", props["launch"], required=False)
+        if launch is None:
+            return None
+        ov["launch"] = launch
     if hdg is None or None in ov.values():
         return None
     return _RawVehicle(i, fid, where, pos, hdg, ov)
@@ -784,7 +870,30 @@ def _threats(frame: LocalFrame, raw: list[_RawThreat]) -> list[Threat]:
     return out
 
 
-def _vehicles(frame: LocalFrame, vtype: VehicleType, altitude_m: float, raw: list[_RawVehicle]) -> list[Vehicle]:
+def _launch(frame: LocalFrame, r: _RawVehicle, airfield: dict | None) -> Launch | None:
+    """The vehicle's launch: its own runway, or mission.airfield's (a launch may only fix its take-off time)."""
+    own = r.overrides.get("launch")
+    if own is None and airfield is None:
+        return None
+    own = own or {}
+    base = AIRFIELD_DEFAULTS | (airfield or {})
+    mine = "threshold" in own
+    lon, lat = own["threshold"] if mine else base["threshold"]
+    hdg = own["heading_deg"] if mine else base["heading_deg"]
+    x, y = frame.to_xy(lon, lat)
+    land = base["landing_heading_deg"] if not mine and base["landing_heading_deg"] is not None else hdg
+    return Launch(runway=f"vehicle {r.id}" if mine else "airfield", lon_deg=float(lon), lat_deg=float(lat),
+                  xy=(float(x), float(y)), heading_deg=float(hdg),
+                  angle_rad=float(frame.heading_to_angle(lon, lat, hdg)), landing_heading_deg=float(land),
+                  landing_angle_rad=float(frame.heading_to_angle(lon, lat, land)),
+                  takeoff_time_s=own.get("takeoff_time_s"),
+                  takeoff_interval_s=float(base["takeoff_interval_s"]), first_takeoff_s=float(base["first_takeoff_s"]),
+                  climb_out_m=own.get("climb_out_m", base["climb_out_m"]), recovery=base["recovery"],
+                  landing_interval_s=float(base["landing_interval_s"]), approach_m=base["approach_m"])
+
+
+def _vehicles(frame: LocalFrame, vtype: VehicleType, altitude_m: float, raw: list[_RawVehicle],
+              airfield: dict | None = None) -> list[Vehicle]:
     out = []
     for r in raw:
         t, ov = vtype, r.overrides
@@ -797,7 +906,8 @@ def _vehicles(frame: LocalFrame, vtype: VehicleType, altitude_m: float, raw: lis
         x, y = frame.to_xy(lon, lat)
         out.append(Vehicle(id=r.id, feature_index=r.index, lon_deg=lon, lat_deg=lat, heading_deg=r.heading_deg,
                            altitude_m=ov.get("altitude_m", altitude_m), type=t, xy=(float(x), float(y)),
-                           angle_rad=float(frame.heading_to_angle(lon, lat, r.heading_deg))))
+                           angle_rad=float(frame.heading_to_angle(lon, lat, r.heading_deg)),
+                           launch=_launch(frame, r, airfield)))
     return out
 
 
@@ -870,6 +980,9 @@ def _placement(c: _Collector, area, obstacles, threats, vehicles, targets) -> No
 
     for v in vehicles:
         place(f"feature {v.feature_index} (id {v.id!r})", "release point", v.xy)
+        if v.launch is not None:
+            place(f"feature {v.feature_index} (id {v.id!r})", f"the runway threshold of its launch ({v.launch.runway})",
+                  v.launch.xy)
     for t in targets:
         place(f"feature {t.feature_index} (id {t.id!r})", "target", t.xy)
 
@@ -938,7 +1051,14 @@ def _build(doc: Any, source: str) -> Scenario:
                          f"max_lateral_accel_mps2 = {vtype.max_lateral_accel_mps2:g}")
     obstacles = _obstacles(c, frame, raw.obstacle)
     threats = _threats(frame, raw.threat)
-    vehicles = _vehicles(frame, vtype, m["altitude_m"], raw.vehicle)
+    for r in raw.vehicle:
+        own = r.overrides.get("launch")
+        if own is not None and "threshold" not in own and m["airfield"] is None:
+            c.add(r.where, "field 'properties.launch' gives no runway (threshold and heading_deg) and the mission "
+                           "has no 'airfield'")
+    if c.problems:
+        raise ScenarioError(c.problems, source)
+    vehicles = _vehicles(frame, vtype, m["altitude_m"], raw.vehicle, m["airfield"])
     for where_v, text in wind_problems(vehicles, m["wind"]):
         c.add(where_v, text)
     targets = _targets(c, frame, m["arrival"], raw.target)

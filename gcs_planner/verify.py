@@ -14,7 +14,7 @@ from .checks import arrival_checks, clearance_m, leg_conflict, min_separation, n
 from .errors import MissionFormatError
 from .geodesy import GEOD, Atmosphere
 from .geofence import fence_problem
-from .items import MAV_CMD_NAV_WAYPOINT, mission_legs
+from .items import MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT, mission_legs
 from .mavlink.encode import compare_missions
 from .mavlink.fencing import plan_fence
 from .mavlink.files import read_plan, read_waypoints
@@ -125,18 +125,32 @@ def _check_vehicle(sc: Scenario, veh, items: list, ctx: _Context, rec: dict, fai
         return None
     ll = np.array(wps)
     fr = sc.frame
-    # target: the waypoint on the assigned target (last but one: the last is the exit waypoint)
     info = ctx.info(vid)
+    z_all = np.array([it.z for it in items if it.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND)])
+    launched = any(it.command == MAV_CMD_NAV_TAKEOFF for it in items)
+    # the release: the first waypoint on the vehicle's point (after a take-off and departure: not the first)
+    ri = 0
+    if launched:
+        _, _, d_rel = GEOD.inv(ll[:, 0], ll[:, 1], np.full(len(ll), veh.lon_deg), np.full(len(ll), veh.lat_deg))
+        near = np.nonzero(np.asarray(d_rel) <= RELEASE_MATCH_M)[0]
+        ri = int(near[0]) if len(near) else 0
+    # target: the waypoint on the assigned target (last but one: the last is the exit waypoint; from a runway
+    # the first on the target after the release)
     if info.get("target") is None:
         ti, tgt = nearest_target(sc, fr.points_xy(ll))
+    elif launched:
+        tgt = sc.target(info["target"])
+        _, _, d_t = GEOD.inv(ll[ri:, 0], ll[ri:, 1], np.full(len(ll) - ri, tgt.lon_deg),
+                             np.full(len(ll) - ri, tgt.lat_deg))
+        ti = ri + int(np.argmin(d_t))
     else:
         tgt, ti = sc.target(info["target"]), len(ll) - 2
-    az, _, seg = GEOD.inv(ll[:ti, 0], ll[:ti, 1], ll[1:ti + 1, 0], ll[1:ti + 1, 1])
-    z = np.array([it.z for it in items if it.command == MAV_CMD_NAV_WAYPOINT])
-    dz = np.diff(z[: ti + 1])
+    az, _, seg = GEOD.inv(ll[ri:ti, 0], ll[ri:ti, 1], ll[ri + 1:ti + 1, 0], ll[ri + 1:ti + 1, 1])
+    z = z_all[ri:]
+    dz = np.diff(z[: ti - ri + 1])
     if np.any(dz != 0.0):  # a climb to a layer: the legs' slant lengths are flown
         seg = np.hypot(seg, dz)
-    v = speeds[:ti]
+    v = speeds[ri:ti]
     # a timing model scaled the commanded speed so that the autopilot's corners take the planned time:
     # the geometric timing of the files is that of the geometric speed it started from
     vg = v * ctx.geo_factor.get(vid, 1.0)
@@ -144,18 +158,22 @@ def _check_vehicle(sc: Scenario, veh, items: list, ctx: _Context, rec: dict, fai
     wind = sc.mission.wind
     gs = vg if wind.calm else ground_speed_true(vg, np.asarray(az), wind)
     t_arr = float(np.sum(seg / gs))
-    _check_ends(veh, tgt, ll, ti, rec, fail)
+    release_s = float(info.get("release_time_s", 0.0)) if launched else 0.0
+    _check_ends(veh, tgt, ll[ri:], ti - ri, rec, fail)
     rec.update(polyline_length_m=round(float(seg.sum()), 3), arrival_s=round(t_arr, 4),
                speed_min=round(float(v.min()), 4), speed_max=round(float(v.max()), 4))
     vt = veh.type
     if not np.all(np.isfinite(v)) or v.min() < vt.min_speed_mps - 1e-6 or v.max() > vt.max_speed_mps + 1e-6:
         fail(f"{vid}: speed {v.min():.3f}..{v.max():.3f} m/s outside {vt.min_speed_mps:.2f}.."
              f"{vt.max_speed_mps:.2f}")
-    if info and abs(t_arr - info["arrival_time_s"]) > time_tol_s:
-        fail(f"{vid}: files give arrival {t_arr:.3f} s, the plan {info['arrival_time_s']:.3f} s")
-    xy = fr.points_xy(ll[: ti + 1])
+    if info and abs(release_s + t_arr - info["arrival_time_s"]) > time_tol_s:
+        fail(f"{vid}: files give arrival {release_s + t_arr:.3f} s, the plan {info['arrival_time_s']:.3f} s")
+    xy = fr.points_xy(ll[ri: ti + 1])
     _check_turns(vid, vt, xy, gs, rec, fail)
     _check_clearance(sc, vid, LineString(xy), ctx.xtrack_tol_m, rec, fail)
+    if launched:
+        return _check_runway_flight(sc, veh, items, ll, z_all, speeds, ri, ti, release_s, t_arr, tgt, ctx, rec,
+                                    fail, fence)
     if fence is not None:  # the .plan's own geofence: the whole flight (exit leg too) inside it
         problem = fence_problem(sc, fence, fr.points_xy(ll))
         rec["inside_fence"] = problem is None
@@ -168,6 +186,60 @@ def _check_vehicle(sc: Scenario, veh, items: list, ctx: _Context, rec: dict, fai
         elif problem is not None:
             fail(f"{vid}: the exit leg past {tgt.id} enters an obstacle or threat ({problem})")
     return t_arr, (np.concatenate([[0.0], np.cumsum(seg / gs)]), xy, np.asarray(tgt.xy), z[: ti + 1])
+
+
+RELEASE_MATCH_M = 5.0  # a waypoint this close to the vehicle's point is its release (as the shared checker reads it)
+
+
+def _check_runway_flight(sc, veh, items, ll, z_all, speeds, ri: int, ti: int, release_s: float, t_arr: float, tgt,
+                         ctx, rec: dict, fail, fence):
+    """A flight from a runway: the departure before the release and the recovery after the target, both
+    flown at the speeds the files command (not timed against the plan, but clear of obstacles, threats and
+    the area, inside the fence, within the turn limits), and the whole flight's track on the mission clock
+    for the separation check: on the runway until its take-off (the release less the departure's flight
+    time), on the ground again from its touchdown."""
+    vid = veh.id
+    fr = sc.frame
+    la = veh.launch
+    wind = sc.mission.wind
+    if items[-1].command != MAV_CMD_NAV_LAND:
+        fail(f"{vid}: the mission from a runway ends with command {items[-1].command}, not a landing (NAV_LAND)")
+    xy_all = fr.points_xy(ll)
+    # the take-off roll and climb-out: from the threshold along the runway to the first waypoint
+    pts = np.vstack([np.asarray(la.xy, float)[None, :], xy_all])
+    z = np.concatenate([[0.0], z_all])
+    lon = np.concatenate([[la.lon_deg], ll[:, 0]])
+    lat = np.concatenate([[la.lat_deg], ll[:, 1]])
+    az, _, seg = GEOD.inv(lon[:-1], lat[:-1], lon[1:], lat[1:])
+    seg = np.hypot(np.asarray(seg), np.diff(z))
+    v_leg = np.concatenate([[speeds[0] if len(speeds) else veh.type.speed_mps], speeds])
+    v_leg = np.where(np.isfinite(v_leg), v_leg, veh.type.speed_mps)
+    gs = v_leg if wind.calm else ground_speed_true(v_leg, np.asarray(az), wind)
+    dt = seg / gs
+    t = np.concatenate([[0.0], np.cumsum(dt)])
+    # the timed path keeps its planned timing: the clock is anchored at the release (point ri + 1 here)
+    t = t - t[ri + 1] + release_s
+    takeoff_s, land_s = float(t[0]), float(t[-1])
+    rec.update(takeoff_s=round(takeoff_s, 2), landing_s=round(land_s, 2))
+    planned = ctx.info(vid)
+    if planned.get("takeoff_time_s") is not None and abs(takeoff_s - planned["takeoff_time_s"]) > 1.0:
+        fail(f"{vid}: the files' departure takes off at {takeoff_s:.1f} s, the plan at "
+             f"{planned['takeoff_time_s']:.1f} s")
+    for part, a, b in (("departure", 0, ri + 1), ("recovery", ti + 1, len(pts))):
+        if b - a < 2:
+            continue
+        line = LineString(pts[a:b])
+        problem = leg_conflict(sc, line)
+        if problem is not None:
+            fail(f"{vid}: its {part} {problem}")
+        vt = veh.type
+        _check_turns(vid, vt, pts[a:b], gs[a:b - 1] if b - 1 > a else gs[a:b], {}, fail)
+    if fence is not None:
+        problem = fence_problem(sc, fence, pts[1:])
+        rec["inside_fence"] = problem is None
+        if problem:
+            fail(f"{vid}: the flight {problem} of its .plan file")
+    return release_s + t_arr, (t, pts, np.asarray(tgt.xy), z, (takeoff_s, land_s))
 
 
 def _check_ends(veh, tgt, ll: np.ndarray, ti: int, rec: dict, fail) -> None:
@@ -230,7 +302,15 @@ def _separation(sc: Scenario, tracks: dict, res: dict) -> None:
         return
     dt = 0.25
     smp = {}
-    for vid, (ct, pts, txy, z) in tracks.items():
+    end = max(tr[0][-1] for tr in tracks.values())
+    for vid, tr in tracks.items():
+        ct, pts, txy, z = tr[:4]
+        if len(tr) > 4:  # from a runway: the whole flight on the mission clock, airborne between its two times
+            t = np.arange(0.0, end + 1e-9, dt)
+            up, down = tr[4]
+            smp[vid] = (np.column_stack([np.interp(t, ct, pts[:, 0]), np.interp(t, ct, pts[:, 1])]), txy,
+                        np.interp(t, ct, z), (t >= up) & (t <= down))
+            continue
         t = np.arange(0.0, ct[-1] + 1e-9, dt)
         smp[vid] = (np.column_stack([np.interp(t, ct, pts[:, 0]), np.interp(t, ct, pts[:, 1])]), txy,
                     np.interp(t, ct, z))

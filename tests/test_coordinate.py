@@ -524,13 +524,13 @@ def test_every_mission_plans(plans, name):
         assert np.hypot(vp.trajectory.x[0] - sc.vehicle(vp.vehicle_id).xy[0],
                         vp.trajectory.y[0] - sc.vehicle(vp.vehicle_id).xy[1]) < 1e-6
     if plan.arrival == "simultaneous":
-        arr = [v.arrival_time_s for v in plan.vehicles]
+        arr = [v.arrival_clock_s for v in plan.vehicles]
         assert max(arr) - min(arr) < 1e-6
         assert sum(v.critical for v in plan.vehicles) == 1
         # each replica (target, approach) exactly once
         assert len({(v.target_id, v.approach_index) for v in plan.vehicles}) == len(plan.vehicles)
     else:
-        arr = sorted(v.arrival_time_s for v in plan.vehicles)
+        arr = sorted(v.arrival_clock_s for v in plan.vehicles)
         gaps = np.diff(arr)
         for g, d in zip(gaps, sc.mission.delays_s):
             if sc.mission.delay_mode == "tight":

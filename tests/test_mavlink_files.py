@@ -40,6 +40,18 @@ def exported(tmp_path_factory):
 NAMES = [p.stem for p in MISSIONS]
 
 
+def timed_part(vm) -> tuple[list, int]:
+    """The items of the timed flight as a mission without a runway has them: the timed speed, the release to
+    the exit waypoint; and the target's index in it. From a runway the mission has more around it (take-off,
+    departure, the speed after the release waypoint, the nominal speed after the target, the recovery):
+    tests/test_runway.py checks those."""
+    items = list(vm.items)
+    if vm.release_index == 1:
+        return items, vm.target_index
+    ri, ti = vm.release_index, vm.target_index
+    return [items[ri + 1], items[ri]] + items[ri + 2:ti + 1] + [items[ti + 2]], ti - ri
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_items_survive_mavlink2_bytes(exported, name):
     _, _, missions = exported[name]
@@ -72,7 +84,7 @@ def test_item_structure(exported, name):
     plan, _, missions = exported[name]
     sc = plan.scenario
     for vm, vp in zip(missions, plan.vehicles):
-        items = list(vm.items)
+        items, target_index = timed_part(vm)
         assert items[0].command == MAV_CMD_DO_CHANGE_SPEED and items[0].frame == 2
         assert items[0].param1 == 0 and items[0].param3 == -1 and items[0].param2 > 0
         navs = [it for it in items if it.command == MAV_CMD_NAV_WAYPOINT]
@@ -81,7 +93,7 @@ def test_item_structure(exported, name):
         top = base if vp.altitude is None else vp.altitude.top_m
         z = [it.z for it in navs]
         # the mission altitude, or a climb to a layer over a shared target, held from there to the exit waypoint
-        assert z[0] == base and z[vm.target_index - 1:] == [top] * (len(z) - vm.target_index + 1)
+        assert z[0] == base and z[target_index - 1:] == [top] * (len(z) - target_index + 1)
         assert all(b >= a for a, b in zip(z, z[1:]))
         for it in navs:
             assert it.frame == 3
@@ -89,7 +101,7 @@ def test_item_structure(exported, name):
             assert math.isnan(it.param4)  # yaw: the only NaN MAVLink allows
         veh, tgt = sc.vehicle(vp.vehicle_id), sc.target(vp.target_id)
         assert (navs[0].x, navs[0].y) == (veh.lat_deg, veh.lon_deg)
-        t_item = items[vm.target_index]
+        t_item = items[target_index]
         assert (t_item.x, t_item.y) == (tgt.lat_deg, tgt.lon_deg)
         # exit waypoint along the approach heading, 1 km on
         az, _, dist = GEOD.inv(t_item.y, t_item.x, items[-1].y, items[-1].x)
@@ -102,7 +114,8 @@ def test_polyline_follows_the_curves(exported, name):
     plan, _, missions = exported[name]
     sc = plan.scenario
     for vm, vp in zip(missions, plan.vehicles):
-        navs = [it for it in vm.items if it.command == MAV_CMD_NAV_WAYPOINT][:vm.target_index]
+        items, target_index = timed_part(vm)
+        navs = [it for it in items if it.command == MAV_CMD_NAV_WAYPOINT][:target_index]
         lat = np.array([it.x for it in navs])
         lon = np.array([it.y for it in navs])
         x, y = sc.frame.to_xy(lon, lat)
@@ -121,7 +134,7 @@ def test_polyline_follows_the_curves(exported, name):
         z = np.array([it.z for it in navs])
         slant = np.hypot(seg, np.diff(z))
         air, home = sc.mission.atmosphere, sc.mission.home_alt_amsl_m
-        tas = np.array([air.eas_to_tas(vm.items[0].param2, home + zk) for zk in z[1:]])
+        tas = np.array([air.eas_to_tas(items[0].param2, home + zk) for zk in z[1:]])
         assert float(np.sum(slant / tas)) == pytest.approx(vp.arrival_time_s, abs=1e-3)
         assert (vp.altitude is None) == bool(np.all(z == z[0]))
         vt = sc.vehicle(vp.vehicle_id).type

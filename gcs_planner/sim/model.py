@@ -92,6 +92,14 @@ class FleetSim:
         self.p2 = np.zeros((n, kmax))
         for i, r in enumerate(accept_radius or []):
             self.p2[i, : len(r)] = r
+        # when each aircraft starts (a take-off time; 0: at once): until then it waits on its first waypoint
+        self.start_s = np.zeros(n)
+        self.done_at = np.full(n, np.nan)  # when each reached its last waypoint (a landing's touchdown)
+
+    @property
+    def airborne(self) -> np.ndarray:
+        """Started and not yet at its last waypoint."""
+        return (self.t >= self.start_s) & ~self.done
 
     def _turn_scale(self) -> np.ndarray:
         """Turn angle at every waypoint / 90 deg (the last waypoint counts as 90 deg), clipped to 1."""
@@ -106,6 +114,18 @@ class FleetSim:
         return out
 
     def step(self) -> None:
+        waiting = self.t < self.start_s - 1e-9
+        if waiting.any():
+            keep = (self.pos[waiting].copy(), self.psi[waiting].copy(), self.v[waiting].copy(),
+                    self.bank[waiting].copy(), self.leg[waiting].copy())
+        self._step()
+        if waiting.any():
+            self.pos[waiting], self.psi[waiting], self.v[waiting], self.bank[waiting], self.leg[waiting] = keep
+            self.z[waiting] = self.alt[waiting, 0]
+            self.done = self.leg >= self.count
+        self.done_at = np.where(self.done & np.isnan(self.done_at), self.t, self.done_at)
+
+    def _step(self) -> None:
         p = self.p
         dt = p.dt_s
         ar = np.arange(self.n)
