@@ -18,6 +18,7 @@ The pieces, each testable on recorded telemetry:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
@@ -58,6 +59,13 @@ class PlannedTrack:
     times: np.ndarray | None = None  # (N,) planned time over every point, from the release (paths.geojson)
     z: np.ndarray | None = None  # (N,) planned altitude above home over every point (None: alt_amsl_m throughout)
     base_alt_m: float = 0.0  # the vehicle's altitude above home where ``z`` is not given
+    # from a runway: the planned departure (threshold to release point; paths.geojson's "departure" leg)
+    lead_xy: np.ndarray | None = None
+    lead_s: np.ndarray | None = None
+
+    @property
+    def from_runway(self) -> bool:
+        return self.lead_xy is not None
 
     def altitude_at(self, s) -> np.ndarray | float:
         """Planned altitude above home at arc length(s) ``s``."""
@@ -82,6 +90,16 @@ def load_tracks(d: Path, sc: Scenario, summary: dict) -> dict[str, PlannedTrack]
     """Every vehicle's planned track from a plan directory (paths.geojson + summary.json)."""
     doc = json.loads((Path(d) / "paths.geojson").read_text())
     out = {}
+    leads = {}
+    for f in doc["features"]:
+        if f["properties"].get("leg") == "departure":
+            c = np.asarray(f["geometry"]["coordinates"], float)
+            x, y = sc.frame.to_xy(c[:, 0], c[:, 1])
+            xy = np.column_stack([x, y])
+            keep = np.concatenate([[True], np.hypot(*np.diff(xy, axis=0).T) > 1e-6])
+            xy = xy[keep]
+            leads[f["properties"]["vehicle"]] = (xy, np.concatenate([[0.0], np.cumsum(np.hypot(
+                *np.diff(xy, axis=0).T))]))
     for f in doc["features"]:
         if f["properties"].get("leg") is not None:  # a runway's departure or recovery
             continue
@@ -109,7 +127,32 @@ def load_tracks(d: Path, sc: Scenario, summary: dict) -> dict[str, PlannedTrack]
             alt_amsl_m=sc.mission.home_alt_amsl_m + veh.altitude_m, target_id=tgt.id,
             times=times if times is not None else s / s[-1] * float(info["arrival_time_s"]), z=alts,
             base_alt_m=veh.altitude_m)
+    for vid, (xy, s) in leads.items():
+        if vid in out:
+            out[vid] = dataclasses.replace(out[vid], lead_xy=xy, lead_s=s)
     return out
+
+
+LEAD_WINDOW_M = (30.0, 600.0)  # progress along a departure: projected this far behind / ahead of the last
+
+
+def lead_progress(tr: PlannedTrack, xy, prev_s: float) -> float:
+    """Progress (arc length) along the planned departure: the nearest point of the part from
+    LEAD_WINDOW_M[0] behind to LEAD_WINDOW_M[1] ahead of ``prev_s``, never backwards."""
+    pts, s = tr.lead_xy, tr.lead_s
+    lo, hi = prev_s - LEAD_WINDOW_M[0], prev_s + LEAD_WINDOW_M[1]
+    k0 = max(int(np.searchsorted(s, lo, "right")) - 1, 0)
+    k1 = min(int(np.searchsorted(s, hi, "left")) + 1, len(s) - 1)
+    a, b = pts[k0:k1], pts[k0 + 1:k1 + 1]
+    if len(a) == 0:
+        return prev_s
+    ab = b - a
+    L2 = np.maximum((ab * ab).sum(1), 1e-12)
+    u = np.clip(((np.asarray(xy, float) - a) * ab).sum(1) / L2, 0.0, 1.0)
+    q = a + ab * u[:, None]
+    d = np.hypot(*(q - np.asarray(xy, float)).T)
+    i = int(np.argmin(d))
+    return max(prev_s, float(s[k0 + i] + u[i] * np.sqrt(L2[i])))
 
 
 def schedule_goal(tr: PlannedTrack, t_mission: float, horizon_s: float = SCHEDULE_HORIZON_S) -> tuple[float, float]:
@@ -164,13 +207,23 @@ class Progress:
 
 
 def remaining_timing(tr: PlannedTrack, s: float, xy, released: bool, w: np.ndarray,
-                     s_end: float | None = None) -> PathTiming:
+                     s_end: float | None = None, lead_s: float | None = None) -> PathTiming:
     """The rest of the flight from position ``xy`` (progress ``s``) to the target (or to arc length
     ``s_end``), as a PathTiming.
 
-    Not yet released: the straight leg to the release point, then the planned path."""
+    Not yet released: the straight leg to the release point, then the planned path; from a runway (progress
+    ``lead_s`` along the departure) the rest of the planned departure first."""
     ds, course = [], []
-    if not released:
+    if not released and tr.from_runway and lead_s is not None:
+        k = min(max(int(np.searchsorted(tr.lead_s, lead_s, "right")) - 1, 0), len(tr.lead_s) - 2)
+        seg = np.diff(tr.lead_xy, axis=0)
+        for j in range(k, len(seg)):
+            a = max(lead_s, float(tr.lead_s[j]))
+            if tr.lead_s[j + 1] > a:
+                ds.append(float(tr.lead_s[j + 1]) - a)
+                course.append(math.atan2(seg[j][1], seg[j][0]))
+        s = 0.0
+    elif not released:
         d = tr.release_xy - np.asarray(xy, float)
         dist = float(np.hypot(*d))
         if dist > 1e-6:
@@ -213,6 +266,8 @@ def blended_airspeed(tr: PlannedTrack, t_mission: float, s: float, xy, released:
     controller flies for the arrival alone.
     """
     va_arr, _ = needed_airspeed(timing, t_left, lo, hi)
+    if tr.from_runway and not released:  # on the departure: for the arrival alone
+        return float(va_arr)
     s_goal, dt_goal = schedule_goal(tr, t_mission)
     if released and s_goal <= s:
         va_sched = lo  # ahead of where the plan will be even after the horizon
@@ -314,12 +369,17 @@ def wind_xy_from_message(direction_deg: float, speed: float, frame) -> np.ndarra
     return local_wind_vector(Wind(float(direction_deg) % 360.0, max(float(speed), 0.0)), frame)
 
 
+GROUND_ALT_M = 5.0  # from a runway: an aircraft below this height above home is on the ground (not counted)
+
+
 def measured_separation(tracks: dict[str, np.ndarray], arrivals: dict[str, float | None],
-                        targets: dict[str, np.ndarray], rule: SeparationRule, dt: float = 0.25
+                        targets: dict[str, np.ndarray], rule: SeparationRule, dt: float = 0.25,
+                        ground_below_m: float | None = None
                         ) -> tuple[float | None, tuple[str, str] | None, float | None]:
     """Closest horizontal approach of the flown tracks, ``(K, 4)`` arrays of (t, x, y, altitude) on one clock
     (or ``(K, 3)`` without altitudes), each vehicle until it arrives, at the instants ``rule`` does not call
     them separated otherwise (a vertical spacing held; near a shared target only when the rule exempts it).
+    ``ground_below_m`` (flights from a runway): instants where either is lower than that are left out.
     Returns (distance, pair, time)."""
     ids = [v for v, a in tracks.items() if len(a) > 1]
     if len(ids) < 2:
@@ -334,6 +394,8 @@ def measured_separation(tracks: dict[str, np.ndarray], arrivals: dict[str, float
         alt[v] = np.interp(grid, a[:, 0], a[:, 3]) if a.shape[1] > 3 else None
         end = arrivals.get(v)
         alive[v] = (grid <= (a[-1, 0] if end is None else end)) & (grid >= a[0, 0])
+        if ground_below_m is not None and alt[v] is not None:
+            alive[v] &= alt[v] >= ground_below_m
     best, pair, when = math.inf, None, None
     for i, a in enumerate(ids):
         for b in ids[i + 1:]:
@@ -349,10 +411,11 @@ def measured_separation(tracks: dict[str, np.ndarray], arrivals: dict[str, float
     return (None, None, None) if pair is None else (best, pair, when)
 
 
-def measured_distance_3d(tracks: dict[str, np.ndarray], arrivals: dict[str, float | None], dt: float = 0.25
-                         ) -> tuple[float | None, tuple[str, str] | None]:
+def measured_distance_3d(tracks: dict[str, np.ndarray], arrivals: dict[str, float | None], dt: float = 0.25,
+                         ground_below_m: float | None = None) -> tuple[float | None, tuple[str, str] | None]:
     """The least straight-line distance between two flown aircraft at one instant (tracks of (t, x, y,
-    altitude), each until it arrives); (None, None) without two tracks that have altitudes."""
+    altitude), each until it arrives; ``ground_below_m``: both higher than that); (None, None) without two
+    tracks that have altitudes."""
     ids = [v for v, a in tracks.items() if len(a) > 1 and a.shape[1] > 3]
     best, pair = math.inf, None
     for i, a in enumerate(ids):
@@ -366,6 +429,10 @@ def measured_distance_3d(tracks: dict[str, np.ndarray], arrivals: dict[str, floa
             g = np.arange(lo, hi + 1e-9, dt)
             d = np.sqrt(sum((np.interp(g, ta[:, 0], ta[:, c]) - np.interp(g, tb[:, 0], tb[:, c])) ** 2
                             for c in (1, 2, 3)))
-            if np.isfinite(d).any() and float(np.nanmin(d)) < best:
+            if ground_below_m is not None:
+                up = (np.interp(g, ta[:, 0], ta[:, 3]) >= ground_below_m) & \
+                    (np.interp(g, tb[:, 0], tb[:, 3]) >= ground_below_m)
+                d = np.where(up, d, np.inf)
+            if np.isfinite(d).any() and float(np.nanmin(d[np.isfinite(d)])) < best:
                 best, pair = float(np.nanmin(d)), (a, b)
     return (None, None) if pair is None else (best, pair)

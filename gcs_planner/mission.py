@@ -185,7 +185,9 @@ def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = D
         items = head + timed[:1] + [speed] + timed[1:]
         release_index = len(head)
         target_index += len(head)
-        items.insert(target_index + 1, _nominal_speed_item(sc, veh))  # the exit and the return at the nominal speed
+        # the exit and the return at the recovery's speed (the nominal one, or a little off it to keep apart)
+        items.insert(target_index + 1, _nominal_speed_item(sc, veh, None if vp.recovery is None
+                                                           else vp.recovery.speed_mps))
         items += _recovery_items(sc, vp, xtrack_tol_m, l1_period_s, l1_damping, anticipation_m, target_index)
     warnings = [f"{vp.vehicle_id}: {exit_note}"] if exit_note else []
     if not AIRSPEED_WARN_RANGE[0] <= v_cmd <= AIRSPEED_WARN_RANGE[1]:
@@ -216,9 +218,10 @@ def _leg_waypoints(sc, leg, a: int, b: int, tol: float, rho: float, zs=None) -> 
     return out
 
 
-def _nominal_speed_item(sc, veh) -> MissionItem:
-    """DO_CHANGE_SPEED to the vehicle's nominal airspeed (the departure and the recovery are flown at it)."""
-    v = veh.type.speed_mps
+def _nominal_speed_item(sc, veh, v: float | None = None) -> MissionItem:
+    """DO_CHANGE_SPEED to the vehicle's nominal airspeed (the departure is flown at it), or to the true airspeed
+    ``v`` (a recovery's)."""
+    v = veh.type.speed_mps if v is None else v
     eas = sc.mission.atmosphere.tas_to_eas(v, sc.mission.home_alt_amsl_m + veh.altitude_m)
     return MissionItem(command=MAV_CMD_DO_CHANGE_SPEED, frame=MAV_FRAME_MISSION, param1=0.0, param2=float(eas),
                        param3=-1.0)
@@ -243,8 +246,8 @@ def _departure_items(sc, vp, tol: float, l1_period_s: float, l1_damping: float, 
 def _recovery_items(sc, vp, tol: float, l1_period_s: float, l1_damping: float, anticipation_m,
                     target_index: int) -> list[MissionItem]:
     """After the exit waypoint: the return on the vehicle's own altitude to the final approach's gate,
-    DO_LAND_START, the gate, and NAV_LAND on the runway (the nominal speed from the target on: inserted
-    after the target waypoint by the caller's list)."""
+    DO_LAND_START (when the airfield asks for it), the gate, and NAV_LAND on the runway (the nominal speed
+    from the target on is inserted after the target waypoint by the caller)."""
     veh = sc.vehicle(vp.vehicle_id)
     rec = vp.recovery
     leg = rec.leg
@@ -257,7 +260,7 @@ def _recovery_items(sc, vp, tol: float, l1_period_s: float, l1_damping: float, a
                              z=0.0)
     land = MissionItem(command=MAV_CMD_NAV_LAND, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT, param4=NAN, x=float(lat),
                        y=float(lon), z=0.0)
-    return wps[:-1] + [land_start, gate, land]
+    return wps[:-1] + ([land_start] if veh.launch.land_start else []) + [gate, land]
 
 
 def _with_points(s: np.ndarray, extra: tuple[float, ...]) -> np.ndarray:

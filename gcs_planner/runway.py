@@ -85,6 +85,7 @@ class Recovery:
     return_alt_m: float
     landing_slot: int  # 0: first to land on its runway
     exit_m: float  # the exit leg's length
+    speed_mps: float  # the true airspeed it is flown at (the nominal speed, or a little off it to keep apart)
 
 
 # --------------------------------------------------------------------------- geometry
@@ -426,11 +427,12 @@ def _gate(la, d: float) -> np.ndarray:
 
 
 def _return_leg(sc, vp, exit_m: float, z0: float, ret_alt: float, gate_m: float,
-                pattern: tuple[int, float] | None = None) -> tuple[Leg, int, int]:
+                pattern: tuple[int, float] | None = None, speed: float | None = None) -> tuple[Leg, int, int]:
     """The recovery from the target: exit leg, return, final approach from the gate ``gate_m`` before the
     threshold. ``pattern`` (side, d0): instead of flying to the gate directly, join a downwind leg abeam the
     gate at ``d0`` (two turn radii to the ``side``: +1 left of the landing direction), fly it out to abeam the
-    gate at ``gate_m``, and turn onto the final there: 2 m of flight for every metre ``gate_m`` exceeds ``d0``."""
+    gate at ``gate_m``, and turn onto the final there: 2 m of flight for every metre ``gate_m`` exceeds ``d0``.
+    ``speed``: the true airspeed it is flown at (None: the nominal speed)."""
     veh = sc.vehicle(vp.vehicle_id)
     la = veh.launch
     tgt = sc.target(vp.target_id)
@@ -465,7 +467,7 @@ def _return_leg(sc, vp, exit_m: float, z0: float, ret_alt: float, gate_m: float,
     glide = s >= s_gate
     z[glide] = ret_alt * (1.0 - (s[glide] - s_gate) / final)
     z[-1] = 0.0
-    leg = _timed(x, y, ang, k, s, z, veh.type.speed_mps, w_xy)
+    leg = _timed(x, y, ang, k, s, z, veh.type.speed_mps if speed is None else speed, w_xy)
     return leg, ei, gi
 
 
@@ -488,7 +490,7 @@ def plan_recoveries(sc, plans: list, exit_m: dict[str, float], attempts=None) ->
     dreq = sc.mission.required_separation_m
     flat = SeparationRule(horizontal_m=sc.mission.safety_distance_m)
     members = natural[runways[0]]
-    best, best_d = first, None
+    best, best_d, best_order = first, None, None
     for n_try, order in enumerate(itertools.permutations(members)):
         if n_try >= MAX_ORDERS_TRIED:
             break
@@ -498,12 +500,39 @@ def plan_recoveries(sc, plans: list, exit_m: dict[str, float], attempts=None) ->
             return cand
         d_rule, _, _ = whole_flight_separation(sc, cand)
         if d_rule >= dreq and (best_d is None or d_flat > best_d):
-            best, best_d = cand, d_flat
+            best, best_d, best_order = cand, d_flat, list(order)
+    if best_order is None:
+        return best
+    # still closer than that horizontally (apart only by altitude): fly the later of the closest pair's
+    # returns a little slower or faster, which moves it in time along all of its return
+    speeds: dict[str, float] = {}
+    for _ in range(MAX_SPEED_TRIES):
+        _, pair, _ = whole_flight_separation(sc, best, flat)
+        if pair is None:
+            break
+        land = {p.vehicle_id: p.recovery.landing_time_s for p in best}
+        later = max(pair, key=lambda v: land[v])
+        vt = sc.vehicle(later).type
+        lo, hi = vt.min_speed_mps * 1.02, vt.max_speed_mps * 0.98
+        improved = None
+        for f in RETURN_SPEED_FACTORS:
+            trial = dict(speeds)
+            trial[later] = min(max(vt.speed_mps * f, lo), hi)
+            cand = recoveries_in_order(sc, plans, exit_m, attempts, best_order, trial)[0]
+            d_flat, _, _ = whole_flight_separation(sc, cand, flat)
+            d_rule, _, _ = whole_flight_separation(sc, cand)
+            if d_rule >= dreq and d_flat > best_d + 1.0 and (improved is None or d_flat > improved[0]):
+                improved = (d_flat, cand, trial)
+        if improved is None:
+            break
+        best_d, best, speeds = improved
+        if best_d >= dreq:
+            break
     return best
 
 
-def recoveries_in_order(sc, plans: list, exit_m: dict[str, float], attempts=None, order: list[int] | None = None
-                        ) -> tuple[list, dict[str, list[int]]]:
+def recoveries_in_order(sc, plans: list, exit_m: dict[str, float], attempts=None, order: list[int] | None = None,
+                        speeds: dict[str, float] | None = None) -> tuple[list, dict[str, list[int]]]:
     """``plans`` with a Recovery each, and each runway's natural landing order (by the touchdown times without
     slots). Landing order on each runway: ``order`` (plan indices; one runway) or the natural one; return
     altitude rises with the landing slot (the first to land flies lowest, so no aircraft descends through
@@ -534,7 +563,8 @@ def recoveries_in_order(sc, plans: list, exit_m: dict[str, float], attempts=None
         natural = {}
         for i in members:
             p = plans[i]
-            leg, _, _ = _return_leg(sc, p, exit_m[p.vehicle_id], z_end(p), sc.vehicle(p.vehicle_id).altitude_m, d0)
+            leg, _, _ = _return_leg(sc, p, exit_m[p.vehicle_id], z_end(p), sc.vehicle(p.vehicle_id).altitude_m, d0,
+                                  speed=(speeds or {}).get(p.vehicle_id))
             natural[i] = start_of(p) + leg.duration_s
         nat_order = sorted(members, key=lambda i: (natural[i], plans[i].vehicle_id))
         orders[rw] = nat_order
@@ -546,7 +576,8 @@ def recoveries_in_order(sc, plans: list, exit_m: dict[str, float], attempts=None
             want = max(natural[i], last + la.landing_interval_s)
 
             def touchdown(d: float, p=p, ret=ret) -> float:
-                return start_of(p) + _return_leg(sc, p, exit_m[p.vehicle_id], z_end(p), ret, d)[0].duration_s
+                return start_of(p) + _return_leg(sc, p, exit_m[p.vehicle_id], z_end(p), ret, d,
+                                                 speed=(speeds or {}).get(p.vehicle_id))[0].duration_s
 
             d, pat = d0, None
             if touchdown(d0) < want - 1e-6:  # later than it would land: a downwind leg out to a farther gate
@@ -558,12 +589,13 @@ def recoveries_in_order(sc, plans: list, exit_m: dict[str, float], attempts=None
 
                 def touchdown(d: float, p=p, ret=ret, pat=pat) -> float:
                     return start_of(p) + _return_leg(sc, p, exit_m[p.vehicle_id], z_end(p), ret, d,
-                                                     pat)[0].duration_s
+                                                     pat, (speeds or {}).get(p.vehicle_id))[0].duration_s
 
                 if touchdown(d0) < want:
                     hi = d0 + (want - touchdown(d0)) * veh.type.speed_mps + 1000.0
                     d = brentq(lambda x, w=want: touchdown(x) - w, d0, hi, xtol=0.01)
-            leg, ei, gi = _return_leg(sc, p, exit_m[p.vehicle_id], z_end(p), ret, d, pat)
+            leg, ei, gi = _return_leg(sc, p, exit_m[p.vehicle_id], z_end(p), ret, d, pat,
+                                      (speeds or {}).get(p.vehicle_id))
             problem = _conflict(sc, leg.xy())
             if problem:
                 raise InfeasibleError(f"{p.vehicle_id}: its return to the runway ({veh.launch.runway}) {problem}: "
@@ -572,8 +604,17 @@ def recoveries_in_order(sc, plans: list, exit_m: dict[str, float], attempts=None
             last = t0 + leg.duration_s
             out[i] = dataclasses.replace(p, recovery=Recovery(start_time_s=t0, landing_time_s=last, leg=leg,
                                                               exit_index=ei, gate_index=gi, return_alt_m=ret,
-                                                              landing_slot=slot, exit_m=exit_m[p.vehicle_id]))
+                                                              landing_slot=slot, exit_m=exit_m[p.vehicle_id],
+                                                              speed_mps=leg_speed(sc, p, speeds)))
     return out, orders
+
+
+def leg_speed(sc, p, speeds: dict | None) -> float:
+    return float((speeds or {}).get(p.vehicle_id, sc.vehicle(p.vehicle_id).type.speed_mps))
+
+
+RETURN_SPEED_FACTORS = (0.92, 1.06, 0.96, 1.03)  # tried on the return of an aircraft coming too close
+MAX_SPEED_TRIES = 6
 
 
 def whole_flight_separation(sc, plans: list, rule=None) -> tuple[float, tuple[str, str] | None, float]:

@@ -70,6 +70,9 @@ AIRFIELD_DEFAULTS: dict[str, Any] = {
     "recovery": "land",  # what each aircraft does after its exit leg: "land" back on the runway
     "landing_interval_s": 60.0,  # least time between two touchdowns on this runway
     "approach_m": None,  # final approach from its gate to the threshold (None: a 4 deg glide from the return altitude)
+    # mark the landing with DO_LAND_START (an RTL may then land by it; ArduPlane refuses to arm with one unless
+    # RTL_AUTOLAND is set)
+    "land_start": False,
 }
 LAUNCH_PROPS = {"threshold", "heading_deg", "takeoff_time_s", "climb_out_m"}
 RECOVERIES = ("land",)
@@ -123,6 +126,7 @@ class Launch:
     recovery: str
     landing_interval_s: float
     approach_m: float | None
+    land_start: bool = False  # DO_LAND_START before the final approach
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -503,6 +507,9 @@ def _airfield(c: _Collector, where: str, name: str, a: Any, *, required: bool) -
         if k in allowed and a.get(k, d.get(k)) is not None:
             out[k] = _check_number(c, where, f"{name}.{k}", a.get(k, d.get(k)), lo=lo, hi=hi, lo_open=lo_open)
     if required:
+        out["land_start"] = a.get("land_start", d["land_start"])
+        if not isinstance(out["land_start"], bool):
+            c.add(where, f"field '{name}.land_start' must be true or false")
         out["recovery"] = a.get("recovery", d["recovery"])
         if out["recovery"] not in RECOVERIES:
             c.add(where, f"field '{name}.recovery' must be 'land' (back onto the runway, each aircraft in its own "
@@ -889,7 +896,8 @@ def _launch(frame: LocalFrame, r: _RawVehicle, airfield: dict | None) -> Launch 
                   takeoff_time_s=own.get("takeoff_time_s"),
                   takeoff_interval_s=float(base["takeoff_interval_s"]), first_takeoff_s=float(base["first_takeoff_s"]),
                   climb_out_m=own.get("climb_out_m", base["climb_out_m"]), recovery=base["recovery"],
-                  landing_interval_s=float(base["landing_interval_s"]), approach_m=base["approach_m"])
+                  landing_interval_s=float(base["landing_interval_s"]), approach_m=base["approach_m"],
+                  land_start=bool(base["land_start"]))
 
 
 def _vehicles(frame: LocalFrame, vtype: VehicleType, altitude_m: float, raw: list[_RawVehicle],

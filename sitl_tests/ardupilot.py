@@ -89,6 +89,7 @@ class ArduPlane:
         self.statustext: list[str] = []
         self.last_hb = None
         self.last_gps = None
+        self.positions: list | None = None  # GLOBAL_POSITION_INT on SERIAL0, once record_positions() is called
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -147,6 +148,16 @@ class ArduPlane:
                 self.statustext.append(str(m.text))
             elif t == "GPS_RAW_INT":
                 self.last_gps = m
+            elif t == "GLOBAL_POSITION_INT" and self.positions is not None:
+                self.positions.append((m.time_boot_ms / 1000.0, m.lat / 1e7, m.lon / 1e7, m.relative_alt / 1000.0,
+                                       time.time()))
+
+    def record_positions(self, hz: float = 10.0) -> list:
+        """GLOBAL_POSITION_INT on SERIAL0 at ``hz`` from now on, kept in ``positions`` as (vehicle time s, lat,
+        lon, altitude above home m, host Unix time)."""
+        self.positions = []
+        self.monitor.mav.command_long_send(self.sysid, 1, 511, 0, 33, 1e6 / hz, 0, 0, 0, 0, 0)
+        return self.positions
 
     def wait_ready(self, timeout_s: float = 60.0, gps: bool = True) -> ArduPlane:
         """Until the heartbeat says STANDBY (mission store up) and, with ``gps``, the EKF uses GPS."""

@@ -38,6 +38,56 @@ def _fly_row(st, start: float | None, frame, w: int = 10) -> str:
             f"{wind:<18} {st.error[:40]}")
 
 
+START_RECORD_SLACK_S = 300.0  # a start.json whose flight ended (its last landing) longer ago is not this flight's
+
+
+def _start_time(args, d: Path, out, quiet: bool = False) -> float | None:
+    """The mission clock's start: --start-time, else (a plan from a runway) the one `start` recorded in
+    DIR/start.json, else None (the first release crossing starts it; from a runway `fly` waits for
+    start.json instead, see _watch_start_record)."""
+    if args.start_time is not None:
+        return args.start_time
+    rec = d / "start.json"
+    if not rec.exists():
+        return None
+    try:
+        zero = float(json.loads(rec.read_text())["mission_clock_zero_unix_s"])
+    except (ValueError, KeyError, TypeError):
+        out.warn(f"{rec} is unreadable: the mission clock starts at the first release crossing")
+        return None
+    try:
+        sched = json.loads((d / "summary.json").read_text()).get("schedule") or {}
+        last = float(sched.get("last_landing_s") or 0.0)
+    except (OSError, ValueError):
+        last = 0.0
+    factor = float(args.time_factor)
+    if time.time() - zero > (last + START_RECORD_SLACK_S) / factor:
+        if quiet:
+            return None
+        out.warn(f"{rec} records a mission clock started {time.time() - zero:.0f} s ago, whose flight would be over: "
+                 "not this flight's, ignored (give --start-time to set the clock)")
+        return None
+    out.text(f"mission clock from {rec.name}: T+0 at Unix {zero:.3f} (the take-off schedule's start)")
+    return zero
+
+
+def _watch_start_record(args, d: Path, out, clock, stop) -> None:
+    """A plan from a runway without its mission clock yet: wait for `start` to write DIR/start.json (nothing
+    is commanded until then), polling twice a second."""
+    import threading
+
+    def watch() -> None:
+        while not stop.wait(0.5):
+            zero = _start_time(args, d, out, quiet=True)
+            if zero is not None:
+                clock.try_start((zero - clock.u0) * clock.factor, "start.json")
+                return
+
+    out.text(f"waiting for `start` to record the mission clock in {d / 'start.json'} (nothing is commanded "
+             "before it)")
+    threading.Thread(target=watch, daemon=True, name="fly-start-record").start()
+
+
 def cmd_fly(args, out) -> CommandResult:
     import threading
 
@@ -55,13 +105,16 @@ def cmd_fly(args, out) -> CommandResult:
     key = read_signing_key(args.signing_key) if args.signing_key else None
     pool = LinkPool(links, sysids_of(args), key, dialect="ardupilotmega")
     expect = {vid: items for vid, _, items, _ in missions_of(d, links)}  # DIR checked by _fly_inputs
-    clock = FleetClock(args.time_factor, args.start_time)
+    zero = _start_time(args, d, out)
+    clock = FleetClock(args.time_factor, zero, "--start-time" if args.start_time is not None else "start.json")
     states = {vid: VehicleFollow(vid=vid, url=url, track=tracks[vid]) for vid, url in links.items()}
     stop = threading.Event()
     threads = follower_threads(states, clock, sc, sysids=sysids_of(args), signing_key=key,
                                heartbeat_s=args.heartbeat_timeout, restore=args.restore, stop=stop,
                                planned_wind_xy=local_wind_vector(sc.mission.wind, sc.frame), open_link=pool.open,
                                expect=expect)
+    if zero is None and any(tr.from_runway for tr in tracks.values()):
+        _watch_start_record(args, d, out, clock, stop)
     for t in threads:
         t.start()
     mission_s = max(tr.required_s for tr in tracks.values())
@@ -215,7 +268,7 @@ def _fly_report(args, d: Path, sc, states: dict, clock, interrupted: bool, min_p
     """fly.json's content, and the vehicles that missed their time or lost their link."""
     import numpy as np
 
-    from ..fly import measured_distance_3d, measured_separation
+    from ..fly import GROUND_ALT_M, measured_distance_3d, measured_separation
     from ..mavlink.follow import FollowState
 
     start = clock.start
@@ -234,9 +287,10 @@ def _fly_report(args, d: Path, sc, states: dict, clock, interrupted: bool, min_p
     flown = {v: np.array(st.flown) for v, st in states.items() if st.flown}
     arrivals = {v: st.arrival_t for v, st in states.items()}
     rule = sc.mission.separation_rule
+    ground = GROUND_ALT_M if any(st.track.from_runway for st in states.values()) else None
     sep, sep_pair, sep_t = measured_separation(flown, arrivals, {v: st.track.target_xy for v, st in states.items()},
-                                               rule)
-    d3, d3_pair = measured_distance_3d(flown, arrivals)
+                                               rule, ground_below_m=ground)
+    d3, d3_pair = measured_distance_3d(flown, arrivals, ground_below_m=ground)
     conflict = None
     if sep is not None and sep < rule.horizontal_m:
         conflict = (f"{sep_pair[0]} and {sep_pair[1]} came {sep:.0f} m apart horizontally with less than the "
@@ -266,8 +320,9 @@ def register(add) -> None:
     sp.add_argument("dir", metavar="DIR", help="the plan directory the vehicles are flying")
     add_transport_options(sp, fleet=True, protocol=False)
     sp.add_argument("--start-time", type=float, metavar="UNIX_S",
-                    help="the mission clock's start (host clock, Unix seconds); default: when the first vehicle "
-                         "crosses its release line")
+                    help="the mission clock's start (host clock, Unix seconds); default: the one `start` recorded "
+                         "in DIR/start.json for a plan from a runway, else when the first vehicle crosses its "
+                         "release line")
     sp.add_argument("--tolerance", type=float, default=1.0, metavar="S",
                     help="allowed arrival error for exit 0 (default 1 s)")
     sp.add_argument("--restore", action="store_true",

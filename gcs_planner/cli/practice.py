@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
 from ..errors import LinkError, UsageError
 from ..outcome import CommandResult
+from .common import wind_arg
 
 
 def cmd_practice(args, out) -> CommandResult:
@@ -33,8 +35,22 @@ def cmd_practice(args, out) -> CommandResult:
             router = UdpRouter(args.shared_port, list(ports.values()))
         except OSError as e:
             raise LinkError(f"cannot open --shared-port {args.shared_port}: {e}") from None
+    params = None
+    wind = wind_arg(args.wind)
+    if wind is not None:
+        import dataclasses
+
+        from ..sim.model import AutopilotParams
+        from ..wind import local_wind_vector
+
+        params = dataclasses.replace(AutopilotParams(), wind_mps=tuple(float(x) for x in
+                                                                      local_wind_vector(wind, sc.frame)))
+    late = _late_of(args, vids)
     try:
-        fleet = LiveFleet(sc, ports, sysids, time_factor=args.time_factor, duration_s=args.duration or 3600.0)
+        # --duration is host seconds; the fleet counts simulated ones
+        fleet = LiveFleet(sc, ports, sysids, time_factor=args.time_factor,
+                          duration_s=(args.duration or 3600.0) * args.time_factor,
+                          params=params, late_s=late)
     except OSError as e:
         if router is not None:
             router.sock.close()
@@ -52,7 +68,11 @@ def cmd_practice(args, out) -> CommandResult:
              + "); in another terminal:")
     out.text(f"  gcs-planner upload {d} {links}")
     out.text(f"  gcs-planner start {d} {links}")
-    out.text("They fly the missions they received once every one of them has been started. Ctrl-C stops them.")
+    if fleet.ground:
+        out.text("They sit disarmed on their runways; each takes off when it is started (`start --arm` starts them "
+                 "on the plan's take-off schedule), flies the mission it received and lands. Ctrl-C stops them.")
+    else:
+        out.text("They fly the missions they received once every one of them has been started. Ctrl-C stops them.")
     t_end = time.monotonic() + args.duration if args.duration else float("inf")
     try:
         while time.monotonic() < t_end:
@@ -66,18 +86,41 @@ def cmd_practice(args, out) -> CommandResult:
     return CommandResult()
 
 
+def _late_of(args, vids: list[str]) -> dict[str, float]:
+    """--late VEHICLE=S: that vehicle takes off S simulated seconds after it is started."""
+    out = {}
+    for spec in args.late or []:
+        vid, sep, val = spec.partition("=")
+        try:
+            s = float(val)
+        except ValueError:
+            s = math.nan
+        if not sep or vid not in vids or not math.isfinite(s) or s < 0:
+            raise UsageError(f"--late {spec!r}: use VEHICLE=S with a vehicle of the plan ({', '.join(vids)}) and "
+                             "S >= 0 seconds")
+        out[vid] = s
+    return out
+
+
 def register(add) -> None:
     sp = add("practice", "start simulated aircraft behind MAVLink endpoints, one per vehicle of a planned DIR "
-                         "(UDP ports PORT, PORT+1, ... on 127.0.0.1), to try upload, download and start without "
-                         "hardware; they are airborne (armed) at their release points, accept missions, and once "
-                         "all are started fly what they received with the project's fixed-wing model, streaming "
-                         "GLOBAL_POSITION_INT", cmd_practice)
+                         "(UDP ports PORT, PORT+1, ... on 127.0.0.1), to try upload, download, start and fly without "
+                         "hardware; they accept missions and fly what they received with the project's fixed-wing "
+                         "model, streaming GLOBAL_POSITION_INT. A plan from a runway: they sit disarmed on their "
+                         "runway, each takes off (NAV_TAKEOFF) when started and lands (NAV_LAND); otherwise they are "
+                         "airborne (armed) at their release points and fly once all are started", cmd_practice)
     sp.add_argument("dir", metavar="DIR")
     sp.add_argument("--port", type=int, default=14561, help="UDP port of the first vehicle (default 14561)")
     sp.add_argument("--sysid", type=int, default=1, help="system id of the first vehicle (default 1)")
     sp.add_argument("--time-factor", type=float, default=1.0, metavar="K",
                     help="simulated seconds per real second (default 1: real time)")
     sp.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: at Ctrl-C)")
+    sp.add_argument("--wind", type=float, nargs=2, metavar=("FROM_DEG", "SPEED"),
+                    help="the air the aircraft fly in: a constant wind blowing FROM_DEG (true direction it comes "
+                         "from) at SPEED m/s, whatever the plan assumed (default: still air)")
+    sp.add_argument("--late", action="append", metavar="VEHICLE=S",
+                    help="that vehicle takes off S (simulated) seconds after it is started: a late release to "
+                         "rehearse (repeatable)")
     sp.add_argument("--shared-port", type=int, metavar="P",
                     help="put every vehicle behind the one UDP port P (as a router or a multipoint radio does): "
                          "connect with --link VEHICLE=udpout:127.0.0.1:P --sysid VEHICLE=N for each; several "

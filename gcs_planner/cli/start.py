@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 from ..errors import UsageError
@@ -30,9 +31,24 @@ def cmd_start(args, out) -> CommandResult:
     pool = LinkPool(links, sysids, key, dialect="common")
     expect = _planned_missions(args, links, out)
     fence = _fence_checks(args, links)
+    schedule = _takeoff_schedule(args, links, out)
     all_checked = threading.Event()  # set once, by the last vehicle through the barrier, before any goes on
     checked = threading.Barrier(len(links), action=all_checked.set)  # every mission checked before any is armed
-    barrier = threading.Barrier(len(links))
+    clock: dict = {}  # the mission clock's zero, set once every vehicle is ready (and armed)
+
+    def zero() -> None:
+        clock["mono"] = time.monotonic() + (args.countdown if schedule else 0.0)
+        clock["unix"] = time.time() + (args.countdown if schedule else 0.0)
+        if schedule:  # at once, so that `fly` has the mission clock before the first take-off
+            _write_start_record(Path(args.dir), clock["unix"], args.time_factor, schedule, {})
+
+    barrier = threading.Barrier(len(links), action=zero)
+    abort = threading.Event()
+
+    def when(vid):
+        if not schedule:
+            return None
+        return lambda: clock["mono"] + schedule[vid] / args.time_factor
     results: dict = {}
     crashes: dict[str, Crash] = {}
 
@@ -51,7 +67,7 @@ def cmd_start(args, out) -> CommandResult:
         try:
             results[vid] = start_mission(link, sysids.get(vid), args.heartbeat_timeout, barrier, args.arm,
                                          args.ready_timeout, expect=expect.get(vid) if expect else None,
-                                         checked=checked, fence=fence.get(vid))
+                                         checked=checked, fence=fence.get(vid), when=when(vid), abort=abort)
         except (LinkError, threading.BrokenBarrierError) as e:
             fail(vid, str(e) or "not started: another vehicle failed before the start")
         except Exception as e:  # noqa: BLE001 - a crashed worker is a failed vehicle, never a silent success
@@ -61,13 +77,20 @@ def cmd_start(args, out) -> CommandResult:
             link.close()
 
     ths = [threading.Thread(target=run, args=(v, u)) for v, u in links.items()]
+    interrupted = False
     try:
         for t in ths:
             t.start()
+        _count_down(ths, schedule, clock, args.time_factor, results, out)
+    except KeyboardInterrupt:  # what has not taken off yet is not started; say which are on their way
+        interrupted = True
+        abort.set()
         for t in ths:
             t.join()
     finally:
         pool.close()
+    if schedule and "unix" in clock:
+        _write_start_record(Path(args.dir), clock["unix"], args.time_factor, schedule, results)
     for vid in links:
         results.setdefault(vid, {"ok": False, "error": "no result (worker did not finish)"})
     out.emit_json(results)
@@ -79,7 +102,67 @@ def cmd_start(args, out) -> CommandResult:
     for vid, r in results.items():
         if not r.get("ok"):
             print(f"FAIL {vid}: {r.get('error') or r.get('acks')}", file=sys.stderr)
+    if interrupted:
+        up = [v for v, r in results.items() if r.get("started")]
+        print("interrupted: " + (f"started (taking off or airborne): {', '.join(up)}; " if up else "")
+              + "not started: " + (", ".join(v for v in results if v not in up) or "none"), file=sys.stderr)
+        raise KeyboardInterrupt
     return CommandResult.of(all(r.get("ok") for r in results.values()), Outcome.LINK, crashes.values())
+
+
+def _takeoff_schedule(args, links: dict[str, str], out) -> dict[str, float]:
+    """Each vehicle's take-off time (mission clock, s) from DIR's summary.json when the plan flies from a
+    runway; empty otherwise (then every vehicle starts at once)."""
+    import json
+
+    if not args.dir or not (Path(args.dir) / "summary.json").exists():
+        return {}
+    summary = json.loads((Path(args.dir) / "summary.json").read_text())
+    if "schedule" not in summary:
+        return {}
+    times = {vid: summary["vehicles"][vid]["takeoff_time_s"] for vid in links if vid in summary["vehicles"]}
+    if args.countdown < 0:
+        raise UsageError(f"--countdown {args.countdown:g}: give a number of seconds >= 0")
+    if args.time_factor <= 0:
+        raise UsageError(f"--time-factor {args.time_factor:g}: give a factor > 0")
+    out.text("take-off schedule (mission clock): " + ", ".join(f"{v} T+{t:.1f} s" for v, t in
+                                                                sorted(times.items(), key=lambda kv: kv[1])))
+    return times
+
+
+def _count_down(ths, schedule: dict, clock: dict, factor: float, results: dict, out) -> None:
+    """Wait for the workers; with a schedule, say once a second how long to the next take-off and each start."""
+    said: set[str] = set()
+    last = None
+    while any(t.is_alive() for t in ths):
+        for t in ths:
+            t.join(timeout=0.25)
+        if not schedule or "mono" not in clock:
+            continue
+        now = (time.monotonic() - clock["mono"]) * factor
+        for vid, r in list(results.items()):
+            if r.get("started") and vid not in said:
+                said.add(vid)
+                out.text(f"T{now:+.1f} s: {vid} started (take-off planned at T+{schedule[vid]:.1f} s)")
+        waiting = sorted((t, v) for v, t in schedule.items() if v not in results)
+        if waiting and (last is None or now - last >= 1.0):
+            last = now
+            t_next, v_next = waiting[0]
+            out.progress(f"mission clock T{now:+.0f} s: next take-off {v_next} at T+{t_next:.1f} s "
+                         f"({len(waiting)} to go; Ctrl-C stops those not started)")
+
+
+def _write_start_record(d: Path, zero_unix: float, factor: float, schedule: dict, results: dict) -> None:
+    """DIR/start.json: when the mission clock started (Unix s; `fly` reads it) and each vehicle's start."""
+    import json
+
+    from .links import write_atomic
+
+    doc = {"mission_clock_zero_unix_s": round(zero_unix, 3), "time_factor": factor,
+           "vehicles": {v: {"takeoff_time_s": schedule.get(v), "started": bool(results.get(v, {}).get("started")),
+                            "started_unix_s": results.get(v, {}).get("started_unix_s"),
+                            "ok": bool(results.get(v, {}).get("ok"))} for v in schedule}}
+    write_atomic(d / "start.json", json.dumps(doc, indent=2) + "\n")
 
 
 def _planned_missions(args, links: dict[str, str], out) -> dict | None:
@@ -115,8 +198,10 @@ def _fence_checks(args, links: dict[str, str]) -> dict[str, tuple[str, bool]]:
 
 def register(add) -> None:
     sp = add("start", "start all missions together: every vehicle ready (and armed, with --arm) first, then all at "
-                      "once ArduPilot: mode AUTO and MAV_CMD_MISSION_START; others: MAV_CMD_MISSION_START. Reports "
-                      "each acknowledgement; if any vehicle fails before the start, none is started", cmd_start)
+                      "once ArduPilot: mode AUTO and MAV_CMD_MISSION_START; others: MAV_CMD_MISSION_START. A plan "
+                      "from a runway starts each vehicle at its take-off time (a countdown is shown; Ctrl-C stops "
+                      "the vehicles not started yet and names those on their way). Reports each acknowledgement; if "
+                      "any vehicle fails before the start, none is started", cmd_start)
     sp.add_argument("dir", metavar="DIR", nargs="?",
                     help="the plan directory: before anything is started, every vehicle's mission is downloaded and "
                          "compared with DIR's; a vehicle holding another mission stops the start of all (exit 4). "
@@ -129,4 +214,11 @@ def register(add) -> None:
                          "with the scenario's mission.fence_action (ArduPlane FENCE_ENABLE 1, FENCE_TYPE polygon bit, "
                          "FENCE_ACTION; PX4 GF_ACTION); without it start reports whether the fence is enabled")
     sp.add_argument("--no-fence", action="store_true", help="do not check the fence parameters")
+    sp.add_argument("--countdown", type=float, default=10.0, metavar="S",
+                    help="a plan from a runway: the mission clock starts this long after every vehicle is ready "
+                         "(and armed); each vehicle is then started at its take-off time of DIR's schedule, and "
+                         "DIR/start.json records the clock for `fly` (default 10 s)")
+    sp.add_argument("--time-factor", type=float, default=1.0, metavar="K",
+                    help="the vehicles' clocks run K times faster than the host's (simulators): the schedule's "
+                         "seconds are divided by K (default 1)")
     add_transport_options(sp, fleet=True)

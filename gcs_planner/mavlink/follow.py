@@ -21,12 +21,14 @@ from ..fly import (
     AIRSPEED_RESPONSE_S,
     ARRIVAL_LATERAL_M,
     ARRIVAL_PROGRESS_M,
+    GROUND_ALT_M,
     PlannedTrack,
     Progress,
     SpeedCommander,
     WindEstimate,
     blended_airspeed,
     lag_compensated,
+    lead_progress,
     line_coords,
     needed_airspeed,
     remaining_timing,
@@ -51,6 +53,8 @@ OFFSET_AGREE_S = 0.02  # host seconds: the lines of a window's two halves meet t
 OFFSET_WINDOWS = 4  # ... or the clock is measured again over the next window, this many at most
 NOMINAL_RATE_TOL = 0.02  # a clock within this of --time-factor runs at it: placed by its least delayed timestamp
 RELEASE_LATERAL_M = 500.0
+RUN_IN_M = 800.0  # from a runway: a release crossing counts only this close to the end of the departure
+AIRBORNE_FRACTION = 0.8  # from a runway: commanded once this high (share of its planned altitude)
 MAX_BATCH = 500  # messages read at once from a link that has fallen behind (VehicleFollower._batch)
 
 
@@ -122,7 +126,7 @@ class FleetClock:
     """Fleet time in seconds: host monotonic time x ``time_factor`` (1 for real aircraft and SITL at
     speed-up 1). ``start`` is the fleet-clock time at which the mission clock starts."""
 
-    def __init__(self, time_factor: float = 1.0, start_unix: float | None = None) -> None:
+    def __init__(self, time_factor: float = 1.0, start_unix: float | None = None, by: str = "--start-time") -> None:
         self.factor = float(time_factor)
         self.m0 = time.monotonic()
         self.u0 = time.time()
@@ -131,7 +135,7 @@ class FleetClock:
         self.started_by = ""
         if start_unix is not None:
             self.start = (float(start_unix) - self.u0) * self.factor
-            self.started_by = "--start-time"
+            self.started_by = by
 
     def now(self) -> float:
         return (time.monotonic() - self.m0) * self.factor
@@ -192,6 +196,8 @@ class VehicleFollow:
     wind: WindEstimate | None = None
     clock_rate: float | None = None  # vehicle clock seconds per host second, measured
     clock_windows: int = 1  # OFFSET_WINDOW_S windows the clock was measured over (more: it was not steady)
+    lead_s: float = 0.0  # from a runway: progress along the planned departure
+    alt_m: float | None = None  # altitude above home (GLOBAL_POSITION_INT.relative_alt)
 
 
 class VehicleFollower(threading.Thread):
@@ -423,13 +429,21 @@ class VehicleFollower(threading.Thread):
         if self.tas is not None and m.hdg != 65535:
             ang = float(self.sc.frame.heading_to_angle(lon, lat, m.hdg / 100.0))
             st.wind.from_velocity(vg, self.tas, ang, t)
-        # release crossing: the line through the release point across the release heading
+        if getattr(m, "relative_alt", None) is not None:
+            st.alt_m = m.relative_alt / 1000.0
+        if tr.from_runway and st.release_t is None:
+            st.lead_s = lead_progress(tr, xy, st.lead_s)
+        # release crossing: the line through the release point across the release heading (from a runway only
+        # on the departure's run-in: its turns may cross that line before)
         if st.release_t is None:
             rel = line_coords(xy, tr.release_xy, tr.release_angle)
             st.release_t = _crossing(self.prev_rel, t, rel, RELEASE_LATERAL_M)
+            if st.release_t is not None and tr.from_runway and st.lead_s < tr.lead_s[-1] - RUN_IN_M:
+                st.release_t = None
             if st.release_t is not None:
                 st.status = FollowState.RELEASED
-                self.clock.try_start(st.release_t, f"release of {st.vid}")
+                if not tr.from_runway:  # from a runway the take-off schedule's clock (start.json) is the mission's
+                    self.clock.try_start(st.release_t, f"release of {st.vid}")
                 self.force_next = True  # the mission's own DO_CHANGE_SPEED has just run: command again
             self.prev_rel = (t, rel[0])
         if st.release_t is not None:
@@ -475,7 +489,9 @@ class VehicleFollower(threading.Thread):
             return
         t_req = start + tr.required_s
         released = st.release_t is not None
-        timing = remaining_timing(tr, st.s, xy, released, st.wind.w)
+        if tr.from_runway and not released and (st.alt_m is None or st.alt_m < AIRBORNE_FRACTION * tr.base_alt_m):
+            return  # on the runway or climbing out: the take-off is the autopilot's
+        timing = remaining_timing(tr, st.s, xy, released, st.wind.w, lead_s=st.lead_s if tr.from_runway else None)
         cur_eas = st.cmd_eas if st.cmd_eas is not None else tr.planned_eas
         cur_tas = self.air.eas_to_tas(cur_eas, tr.alt_amsl_m)
         st.predicted_error_s = t + timing.time(cur_tas) - t_req
@@ -536,7 +552,13 @@ def predicted_min_separation(states: dict[str, VehicleFollow], rule: SeparationR
             continue
         tr = st.track
         taus = np.arange(0.0, horizon_s + 1e-9, dt)
-        if st.release_t is None:
+        if tr.from_runway and st.release_t is None:  # on the departure (on the runway: not counted)
+            if st.alt_m is None or st.alt_m < GROUND_ALT_M:
+                continue
+            s = np.minimum(st.lead_s + taus * st.gs, tr.lead_s[-1])
+            p = np.column_stack([np.interp(s, tr.lead_s, tr.lead_xy[:, 0]), np.interp(s, tr.lead_s, tr.lead_xy[:, 1])])
+            z = np.full(len(taus), float(st.alt_m))
+        elif st.release_t is None:
             d = tr.release_xy - st.xy
             dist = float(np.hypot(*d))
             u = d / max(dist, 1e-9)

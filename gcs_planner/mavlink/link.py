@@ -598,7 +598,8 @@ class StartPrep:
         self.ardupilot = int(hb.autopilot) == MAV_AUTOPILOT_ARDUPILOTMEGA
         self.acks: dict[str, str] = {}
         self.said: list[str] = []
-        if autopilot_family(hb) == PX4:  # its landing requirement, before anything is armed
+        lands = expect is not None and any(it.command == MAV_CMD_NAV_LAND for it in expect)
+        if autopilot_family(hb) == PX4 and not lands:  # its landing requirement, before anything is armed
             req = px4_landing_requirement(link, self.ts, self.tc)
             if req in LANDING_REQUIRED:
                 raise LinkError(f"{link.url}: PX4's MIS_TKO_LAND_REQ is {req}: it refuses to start a mission "
@@ -644,11 +645,24 @@ class StartPrep:
 
 def start_mission(link: Link, sysid: int | None, heartbeat_s: float, barrier: threading.Barrier | None,
                   arm: bool = False, ready_s: float = DEFAULT_READY_TIMEOUT_S, expect: list[MissionItem] | None = None,
-                  checked: threading.Barrier | None = None, fence: tuple[str, bool] | None = None) -> dict:
+                  checked: threading.Barrier | None = None, fence: tuple[str, bool] | None = None,
+                  when=None, abort: threading.Event | None = None) -> dict:
     """Ready, holding the plan's mission (``expect``, when given) and with ``arm`` armed on every link
     first (``checked``: every vehicle's mission checked before any is armed); then, all together, AUTO
-    (ArduPilot) and MAV_CMD_MISSION_START; reports each COMMAND_ACK."""
+    (ArduPilot) and MAV_CMD_MISSION_START; reports each COMMAND_ACK. ``when``: a function giving the
+    time.monotonic() instant to start at once every vehicle is through (a take-off schedule), waited for
+    unless ``abort`` is set first (then nothing is sent: {"ok": False, "started": False})."""
     prep = StartPrep(link, sysid, heartbeat_s, arm, ready_s=ready_s, expect=expect, checked=checked, fence=fence)
     if barrier is not None:
         barrier.wait(timeout=heartbeat_s + ready_s + 35)
-    return prep.go()
+    if when is not None:
+        at = when()
+        while time.monotonic() < at:  # the link read meanwhile (its backlog would delay the start's ACKs)
+            if abort is not None and abort.is_set():
+                return {"sysid": prep.ts, "ok": False, "started": False, "acks": prep.acks,
+                        "error": "not started: the start was aborted before its take-off time"}
+            link.recv(min(0.2, max(at - time.monotonic(), 0.001)))
+    res = prep.go()
+    res["started"] = True
+    res["started_unix_s"] = round(time.time(), 3)
+    return res

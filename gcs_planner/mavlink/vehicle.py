@@ -313,8 +313,11 @@ class VehicleEndpoint:
                  autopilot: int = mavlink2.MAV_AUTOPILOT_GENERIC, position: Callable | None = None,
                  telemetry_hz: float = 10.0, error_code: int = 6, item_timeout_s: float = ITEM_TIMEOUT_S,
                  item_retries: int = ITEM_RETRIES, time_fn: Callable[[], float] | None = None,
-                 armed: bool = False, booting_s: float = 0.0, booting_status: bool = True) -> None:
+                 armed: bool = False, booting_s: float = 0.0, booting_status: bool = True,
+                 stream_before_start: bool = False) -> None:
+        """``stream_before_start``: telemetry from the start (an aircraft on its runway), not only once started."""
         self.time_fn = time_fn
+        self.stream_before_start = stream_before_start
         self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=1, dialect="common")
         force_mavlink2(self.conn)
         self.conn.mav.robust_parsing = True
@@ -370,7 +373,7 @@ class VehicleEndpoint:
                 self._send(mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_FIXED_WING, self.autopilot, base_mode,
                                                               0, status, 3))
                 next_hb = now + 1.0
-            if self.position is not None and now >= next_pos and self.server.started:
+            if self.position is not None and now >= next_pos and (self.server.started or self.stream_before_start):
                 p = self.position()
                 lat, lon, alt, hdg = p[:4]
                 vn, ve = (p[4], p[5]) if len(p) > 4 else (0.0, 0.0)

@@ -13,7 +13,7 @@ from shapely.geometry import LineString, Point
 
 from ..checks import arrival_checks, clearance_m, min_separation, nearest_target, separation_failure
 from ..errors import MissionFormatError, UsageError
-from ..items import MAV_CMD_NAV_TAKEOFF, MissionItem, mission_legs
+from ..items import MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF, MissionItem, mission_legs
 from ..mavlink.files import read_mission_file
 from ..scenario import Scenario, load_scenario, with_overrides
 from ..wind import Wind, local_wind_vector, wind_from_local
@@ -81,6 +81,7 @@ def fleet_sim_for(sc: Scenario, missions: dict[str, list[MissionItem]], params: 
     sim = FleetSim(wps_xy, speeds, np.array(alts), headings, np.array(amax), params, accept,
                    sc.mission.atmosphere, wp_alt)
     sim.start_s = starts
+    sim.lands = np.array([bool(missions[v]) and missions[v][-1].command == MAV_CMD_NAV_LAND for v in vids])
     return sim, vids, wps_xy, speeds
 
 

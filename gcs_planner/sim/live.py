@@ -24,15 +24,22 @@ class LiveFleet:
     def __init__(self, sc: Scenario, ports: dict[str, int], sysids: dict[str, int], time_factor: float = 40.0,
                  params: AutopilotParams | None = None, telemetry_hz: float = 50.0, duration_s: float = 600.0,
                  airspeed_limits: tuple[float, float] | None = None, faults: dict[str, set] | None = None,
-                 hold: bool = False) -> None:
+                 hold: bool = False, late_s: dict[str, float] | None = None) -> None:
         """``params.wind_mps`` is the wind the aircraft really fly in (local frame); ``airspeed_limits``
         (EAS) are the vehicles' AIRSPEED_MIN/MAX, answered to parameter reads and enforced on
         DO_CHANGE_SPEED commands, which set the airspeed of the rest of the mission.
 
         ``hold``: once every vehicle has been started, wait at the missions' first position until
         ``go(unix_s)`` says when to fly; the vehicles' clocks run from ``start()`` on, as an autopilot's
-        does from its boot (without it they read 0 until the flight begins, then the flight's time)."""
+        does from its boot (without it they read 0 until the flight begins, then the flight's time).
+
+        From runways (every vehicle of the scenario has a launch): the aircraft sit disarmed on their runway
+        thresholds and stream their position from the start; each takes off when it is started
+        (MAV_CMD_MISSION_START; ``late_s``: that many simulated seconds later), flies the mission it received
+        and stops on its touchdown point, where it disarms. Their clocks run from ``start()`` on."""
         self.sc = sc
+        self.ground = bool(sc.vehicles) and all(v.launch is not None for v in sc.vehicles)
+        self.late = dict(late_s or {})
         self.factor = time_factor
         self.params = params or AutopilotParams()
         self.duration = duration_s
@@ -48,8 +55,8 @@ class LiveFleet:
         self.lock = threading.Lock()
         self.endpoints = {
             vid: VehicleEndpoint(f"udpin:127.0.0.1:{ports[vid]}", sysids[vid], position=self._pos_fn(vid),
-                                 telemetry_hz=telemetry_hz, time_fn=self._clock, armed=True,
-                                 faults=(faults or {}).get(vid))
+                                 telemetry_hz=telemetry_hz, time_fn=self._clock, armed=not self.ground,
+                                 faults=(faults or {}).get(vid), stream_before_start=self.ground)
             for vid in ports}
         for vid, ep in self.endpoints.items():
             ep.server.on_speed = self._speed_fn(vid)
@@ -63,8 +70,16 @@ class LiveFleet:
             with self.lock:
                 if self.sim is None:
                     v = self.sc.vehicle(vid)
+                    if self.ground:
+                        la = v.launch
+                        return la.lat_deg, la.lon_deg, 0.0, la.heading_deg, 0.0, 0.0, 0.0
                     return v.lat_deg, v.lon_deg, v.altitude_m, v.heading_deg
                 i = self.vids.index(vid)
+                if self.ground and not bool(self.sim.airborne[i]):  # on its runway, or landed
+                    x, y = self.sim.pos[i]
+                    lon, lat = self.sc.frame.to_lonlat(x, y)
+                    hdg = float(self.sc.frame.angle_to_heading(x, y, self.sim.psi[i]))
+                    return float(lat), float(lon), 0.0, hdg, 0.0, 0.0, 0.0
                 x, y = self.sim.pos[i]
                 psi = self.sim.psi[i]
                 tas = float(self.sim.v[i])
@@ -91,6 +106,8 @@ class LiveFleet:
 
     def _clock(self) -> float:
         """The vehicles' clock (simulated seconds)."""
+        if self.ground:
+            return (time.monotonic() - self._boot) * self.factor if self._boot is not None else 0.0
         if not self.hold:
             return self.sim_t
         if self._pre_s is None:
@@ -116,6 +133,9 @@ class LiveFleet:
             ep.stop()
 
     def _run(self) -> None:
+        if self.ground:
+            self._run_from_runways()
+            return
         while not self._stop.is_set():
             if all(ep.server.started for ep in self.endpoints.values()):
                 break
@@ -141,6 +161,35 @@ class LiveFleet:
                 while self.sim_t < target:
                     self.sim.step()
                     self.sim_t += dt
+            time.sleep(0.002)
+
+
+    def _run_from_runways(self) -> None:
+        """The fleet's simulation from the first start on, on the vehicles' clock (simulated seconds since
+        start()); each vehicle held on its runway until it is started (plus its ``late_s``)."""
+        while not self._stop.is_set() and not any(ep.server.started for ep in self.endpoints.values()):
+            time.sleep(0.01)
+        if self._stop.is_set():
+            return
+        missions = {vid: ep.server.mission for vid, ep in self.endpoints.items()}
+        with self.lock:
+            sim, vids, _, _ = fleet_sim_for(self.sc, missions, self.params)
+            sim.start_s[:] = math.inf
+            sim.t = self._clock()
+            self.sim, self.vids = sim, vids
+        self.t0_unix = time.time() - self._clock() / self.factor  # host clock at the vehicles' clock 0
+        while not self._stop.is_set() and self.sim.t < self.duration:
+            target = self._clock()
+            with self.lock:
+                for i, vid in enumerate(self.vids):
+                    ep = self.endpoints[vid]
+                    if ep.server.started and math.isinf(self.sim.start_s[i]):
+                        self.sim.start_s[i] = self.sim.t + self.late.get(vid, 0.0)
+                    if self.sim.done[i] and self.sim.lands[i]:
+                        ep.server.armed = False  # touched down: disarmed, as an autopilot does after a landing
+                while self.sim.t < target:
+                    self.sim.step()
+                self.sim_t = self.sim.t
             time.sleep(0.002)
 
 

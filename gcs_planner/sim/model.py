@@ -95,6 +95,7 @@ class FleetSim:
         # when each aircraft starts (a take-off time; 0: at once): until then it waits on its first waypoint
         self.start_s = np.zeros(n)
         self.done_at = np.full(n, np.nan)  # when each reached its last waypoint (a landing's touchdown)
+        self.lands = np.zeros(n, bool)  # its last waypoint is a landing: it stops there, on the ground
 
     @property
     def airborne(self) -> np.ndarray:
@@ -114,14 +115,14 @@ class FleetSim:
         return out
 
     def step(self) -> None:
-        waiting = self.t < self.start_s - 1e-9
+        waiting = (self.t < self.start_s - 1e-9) | (self.done & self.lands)
         if waiting.any():
             keep = (self.pos[waiting].copy(), self.psi[waiting].copy(), self.v[waiting].copy(),
                     self.bank[waiting].copy(), self.leg[waiting].copy())
         self._step()
         if waiting.any():
             self.pos[waiting], self.psi[waiting], self.v[waiting], self.bank[waiting], self.leg[waiting] = keep
-            self.z[waiting] = self.alt[waiting, 0]
+            self.z[waiting] = np.where(self.done[waiting], 0.0, self.alt[waiting, 0])
             self.done = self.leg >= self.count
         self.done_at = np.where(self.done & np.isnan(self.done_at), self.t, self.done_at)
 
