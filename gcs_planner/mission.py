@@ -49,6 +49,10 @@ MAX_ACCEPT_RADIUS_M = 255.0
 DEFAULT_L1_PERIOD_S = 17.0  # ArduPlane NAVL1_PERIOD default
 DEFAULT_L1_DAMPING = 0.75  # ArduPlane NAVL1_DAMPING default
 TAKEOFF_PITCH_DEG = 10.0  # NAV_TAKEOFF param1: ArduPlane's minimum pitch while it climbs out
+# the landing itself (NAV_LAND's leg) begins on the glide path at this height: PX4 aborts a landing whose terrain
+# estimate it does not have within a timeout, and the SIH airplane's range finder does not see the ground from
+# 130 m (measured: the aircraft returning at 130 and 160 m held "above landing waypoint", the one at 100 m landed)
+FINAL_FIX_ALT_M = 40.0
 
 
 def anticipation_radius(speed_mps: float, l1_period_s: float = DEFAULT_L1_PERIOD_S,
@@ -246,7 +250,8 @@ def _departure_items(sc, vp, tol: float, l1_period_s: float, l1_damping: float, 
 def _recovery_items(sc, vp, tol: float, l1_period_s: float, l1_damping: float, anticipation_m,
                     target_index: int) -> list[MissionItem]:
     """After the exit waypoint: the return on the vehicle's own altitude to the final approach's gate,
-    DO_LAND_START (when the airfield asks for it), the gate, and NAV_LAND on the runway (the nominal speed
+    DO_LAND_START (when the airfield asks for it), the gate, the final fix on the glide path FINAL_FIX_ALT_M
+    high, and NAV_LAND on the runway (the nominal speed
     from the target on is inserted after the target waypoint by the caller)."""
     veh = sc.vehicle(vp.vehicle_id)
     rec = vp.recovery
@@ -255,12 +260,21 @@ def _recovery_items(sc, vp, tol: float, l1_period_s: float, l1_damping: float, a
         else anticipation_m
     wps = _leg_waypoints(sc, leg, rec.exit_index, rec.gate_index, tol, rho)[1:]
     gate = wps[-1]
+    final = []
+    if rec.return_alt_m > FINAL_FIX_ALT_M:  # on the glide path where it is FINAL_FIX_ALT_M high
+        f = (rec.return_alt_m - FINAL_FIX_ALT_M) / rec.return_alt_m
+        g, t = np.array([leg.x[rec.gate_index], leg.y[rec.gate_index]]), np.array([leg.x[-1], leg.y[-1]])
+        fx, fy = g + f * (t - g)
+        flon, flat = sc.frame.to_lonlat(fx, fy)
+        final = [MissionItem(command=MAV_CMD_NAV_WAYPOINT, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT, param1=0.0,
+                             param2=ACCEPT_RADIUS_M, param3=0.0, param4=NAN, x=float(flat), y=float(flon),
+                             z=float(FINAL_FIX_ALT_M))]
     lon, lat = sc.frame.to_lonlat(leg.x[-1], leg.y[-1])
     land_start = MissionItem(command=MAV_CMD_DO_LAND_START, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT, x=gate.x, y=gate.y,
                              z=0.0)
     land = MissionItem(command=MAV_CMD_NAV_LAND, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT, param4=NAN, x=float(lat),
                        y=float(lon), z=0.0)
-    return wps[:-1] + ([land_start] if veh.launch.land_start else []) + [gate, land]
+    return wps[:-1] + ([land_start] if veh.launch.land_start else []) + [gate] + final + [land]
 
 
 def _with_points(s: np.ndarray, extra: tuple[float, ...]) -> np.ndarray:

@@ -82,8 +82,16 @@ def page_data(d: Path, flown: dict | None = None, flown_label: str = "", sc: Sce
     d = Path(d)
     sc = sc if sc is not None else load_scenario(d / "scenario.geojson")
     summary = json.loads((d / "summary.json").read_text())
-    feats = {f["properties"]["vehicle"]: f for f in json.loads((d / "paths.geojson").read_text())["features"]
+    all_feats = json.loads((d / "paths.geojson").read_text())["features"]
+    feats = {f["properties"]["vehicle"]: f for f in all_feats
              if f["properties"].get("leg") is None}  # the timed paths (a runway's legs: below)
+    legs: dict[str, list] = {}
+    for f in all_feats:  # from a runway: the departure and the recovery, drawn beside the timed path
+        if f["properties"].get("leg") is not None:
+            c = np.asarray(f["geometry"]["coordinates"], float)
+            keep = unique(np.r_[np.arange(0, len(c), max(1, len(c) // MAX_CHART_POINTS)), len(c) - 1])
+            legs.setdefault(f["properties"]["vehicle"], []).append(
+                {"leg": f["properties"]["leg"], "lon": rounded(c[keep, 0], 6), "lat": rounded(c[keep, 1], 6)})
     seq = summary.get("sequence") or {}
     order = seq.get("order") or []
     vehicles, paths, targets_xy = [], {}, {}
@@ -114,6 +122,7 @@ def page_data(d: Path, flown: dict | None = None, flown_label: str = "", sc: Sce
             "t": rounded(t, 3), "lon": rounded(c[:, 0], 6), "lat": rounded(c[:, 1], 6),
             "chart": {"t": rounded(t[keep], 2), "km": rounded(dist[keep] / 1000, 3)},
             "alt_chart": {"t": rounded(t[keep], 2), "m": rounded(z[keep], 1)},
+            **({"legs": legs[v.id]} if v.id in legs else {}),
         })
     if all(np.all(p[3] == vehicles[0]["alt_chart"]["m"][0]) for p in paths.values()):
         for rec in vehicles:  # one altitude for the whole fleet: no altitude strip
@@ -130,6 +139,7 @@ def page_data(d: Path, flown: dict | None = None, flown_label: str = "", sc: Sce
         **_geometry(sc), "vehicles": vehicles,
         "fleet_min_separation": _separation_low(sc, paths, targets_xy, T),
         **({"shared_targets": summary["shared_targets"]} if summary.get("shared_targets") else {}),
+        **({"schedule": summary["schedule"]} if summary.get("schedule") else {}),
         "flown": flown or {}, "flown_label": flown_label,
     }
 

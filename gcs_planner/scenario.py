@@ -1067,6 +1067,11 @@ def _build(doc: Any, source: str) -> Scenario:
     if c.problems:
         raise ScenarioError(c.problems, source)
     vehicles = _vehicles(frame, vtype, m["altitude_m"], raw.vehicle, m["airfield"])
+    launched = [v for v in vehicles if v.launch is not None]
+    if launched and len(launched) != len(vehicles):
+        c.add("", f"{len(launched)} of {len(vehicles)} vehicles have a launch ("
+                  + ", ".join(v.id for v in launched[:5]) + "): either every vehicle flies from a runway "
+                  "(mission.airfield, or a launch with a threshold for each) or none does")
     for where_v, text in wind_problems(vehicles, m["wind"]):
         c.add(where_v, text)
     targets = _targets(c, frame, m["arrival"], raw.target)

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import os
 import socket
+import subprocess
+import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -23,3 +27,45 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if here in Path(str(item.path)).resolve().parents:
             item.add_marker(pytest.mark.sitl)
+
+
+# Whole flight days (take-off to landing, minutes of real time) run beside the rest of the suite: started in
+# processes of their own as soon as the tests are collected, their results read by the tests that asked for
+# them (sitl_tests/test_runway_day.py). Each job: (test file, environment variable it needs, command).
+BACKGROUND_DAYS = {
+    "arduplane": ("test_runway_day.py", "ARDUPILOT_SITL",
+                  ["-m", "sitl_tests.runway_day", str(ROOT / "missions" / "sitl4-runway.geojson"), "{out}",
+                   "--speedup", "1", "--first-instance", "24", "--wind", "200", "2"]),
+    "px4": ("test_runway_day.py", "PX4_SITL", ["-m", "sitl_tests.px4_runway_day", "{out}", "--speedup", "5",
+                                               "--first-instance", "8"]),
+}
+_days: dict[str, tuple[subprocess.Popen, Path]] = {}
+
+
+def pytest_collection_finish(session):
+    files = {Path(str(item.path)).name for item in session.items}
+    for name, (test_file, env, cmd) in BACKGROUND_DAYS.items():
+        if test_file not in files or not os.environ.get(env):
+            continue
+        out = Path(tempfile.mkdtemp(prefix=f"gcs-day-{name}-"))
+        log = open(out / "log.txt", "w")  # noqa: SIM115 - closed with the process (pytest_sessionfinish)
+        proc = subprocess.Popen([sys.executable, *(c.format(out=out) for c in cmd)], cwd=ROOT, stdout=log,
+                                stderr=subprocess.STDOUT, start_new_session=True)
+        _days[name] = (proc, out)
+
+
+def background_day(name: str):
+    """(process, output directory) of a day started at collection, or None when it was not started."""
+    return _days.get(name)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    import signal
+
+    for proc, _ in _days.values():
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGTERM)
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)

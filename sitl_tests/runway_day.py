@@ -183,6 +183,9 @@ def main() -> int:
     ap.add_argument("--first-instance", type=int, default=20)
     ap.add_argument("--wind", type=float, nargs=2, default=(200.0, 2.0), metavar=("FROM_DEG", "SPEED"))
     a = ap.parse_args()
+    import signal
+
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stopped: the SITL instances are stopped too
     try:
         res = fly_day(a.scenario, a.out, a.speedup, a.first_instance, tuple(a.wind))
     except Exception as e:  # noqa: BLE001 - the waiting test reads the reason

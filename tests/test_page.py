@@ -212,3 +212,17 @@ def test_graticule_labels_carry_their_hemisphere(tmp_path, browser):
     assert labels and all(s[-1] in "NSEW" for s in labels), labels
     assert any(s.endswith("W") for s in labels) and any(s.endswith("N") for s in labels)
     assert not any(s.endswith("E") or s.endswith("S") for s in labels)
+
+
+def test_a_page_from_the_runway_shows_the_legs_and_the_schedule(tmp_path, browser):
+    d = tmp_path / "runway"
+    assert main(["plan", str(ROOT / "missions" / "sitl4-runway.geojson"), "--out", str(d), "-q"]) == 0
+    browser.open(d / "mission.html")
+    assert browser.problems() == []
+    summary = json.loads((d / "summary.json").read_text())
+    text = browser.eval("document.getElementById('schedule').textContent")
+    first = summary["schedule"]["runways"]["airfield"]["takeoffs"][0]
+    assert text.startswith(f"airfield: take-offs {first['vehicle']} T+{first['time_s']:.1f} s"), text
+    assert "; landings " in text
+    legs = browser.eval("[...document.querySelectorAll('#paths .leg')].map(e => e.id).sort()")
+    assert legs == sorted(f"{k}-{v}" for k in ("departure", "recovery") for v in summary["vehicles"])

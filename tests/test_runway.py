@@ -87,6 +87,11 @@ def test_airfield_errors_name_the_field():
     with pytest.raises(ScenarioError, match="gives no runway .* and the mission has no 'airfield'"):
         parse_scenario(bad)
     bad = doc()
+    del bad["mission"]["airfield"]
+    bad["features"][1]["properties"]["launch"] = {"threshold": [8.21, 47.40], "heading_deg": 90}
+    with pytest.raises(ScenarioError, match="1 of 4 vehicles have a launch .p1.: either every vehicle"):
+        parse_scenario(bad)
+    bad = doc()
     bad["mission"]["airfield"]["threshold"] = [8.5, 47.40]  # outside the area
     with pytest.raises(ScenarioError, match="runway threshold of its launch .* lies outside the operating area"):
         parse_scenario(bad)
@@ -168,7 +173,12 @@ def test_items_from_the_runway_and_back(plan):
         assert items[ti + 1].command == MAV_CMD_DO_CHANGE_SPEED  # the recovery's speed from the target on
         assert items[-1].command == MAV_CMD_NAV_LAND and items[-1].z == 0.0
         assert not any(it.command == MAV_CMD_DO_LAND_START for it in items)  # not asked for: ArduPlane's pre-arm
-        assert items[-2].command == MAV_CMD_NAV_WAYPOINT and items[-2].z == vp.recovery.return_alt_m
+        # the gate at the return altitude, the final fix 40 m high on the glide path, the landing
+        assert items[-3].command == MAV_CMD_NAV_WAYPOINT and items[-3].z == vp.recovery.return_alt_m
+        assert items[-2].command == MAV_CMD_NAV_WAYPOINT and items[-2].z == 40.0
+        gate_to_land = GEOD.inv(items[-3].y, items[-3].x, items[-1].y, items[-1].x)[2]
+        fix_to_land = GEOD.inv(items[-2].y, items[-2].x, items[-1].y, items[-1].x)[2]
+        assert fix_to_land == pytest.approx(gate_to_land * 40.0 / vp.recovery.return_alt_m, rel=1e-3)
         # the departure at the mission altitude, the return at its own
         navs = [it for it in items if it.command == MAV_CMD_NAV_WAYPOINT]
         assert navs[0].z == veh.altitude_m
@@ -181,7 +191,7 @@ def test_land_start_when_asked():
     plan = plan_mission(parse_scenario(d))
     for vm in fleet_missions(plan):
         cmds = [it.command for it in vm.items]
-        assert cmds[-3:] == [MAV_CMD_DO_LAND_START, MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND]
+        assert cmds[-4:] == [MAV_CMD_DO_LAND_START, MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND]
 
 
 def test_arduplane_nav_land_param4_read_back_as_a_sign(plan):

@@ -152,6 +152,8 @@ def wire_form(item: MissionItem, autopilot: str = GENERIC) -> tuple:
             params.append(_f32(v))
     if autopilot == ARDUPILOT and item.command == 21:  # NAV_LAND: ArduPlane keeps only param4's sign (loiter direction)
         params[3] = -1.0 if params[3] < 0 else 1.0
+    if autopilot == PX4 and item.command == 22:  # NAV_TAKEOFF: PX4 keeps no minimum pitch (param1 read back 0)
+        params[0] = 0.0
     if nav and is_global(item):
         x, y = deg_to_int(item.x), deg_to_int(item.y)
     else:
