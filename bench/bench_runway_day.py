@@ -38,14 +38,22 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--write", action="store_true")
     ap.add_argument("--skip-px4", action="store_true")
+    ap.add_argument("--from-json", nargs=2, type=Path, metavar=("RUNWAY_DAY_JSON", "PX4_RUNWAY_DAY_JSON"),
+                    help="format the figures of days already flown (sitl_tests/runway_day.py's and "
+                         "sitl_tests/px4_runway_day.py's output, e.g. from a test run) instead of flying them")
     a = ap.parse_args()
-    if sitl_binary() is None:
+    if a.from_json is None and sitl_binary() is None:
         print("set ARDUPILOT_SITL to the arduplane SITL binary", file=sys.stderr)
         return 2
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
-        res = fly_day(ROOT / "missions" / "sitl4-runway.geojson", Path(tmp) / "ardu", speedup=1.0, first=24,
-                      wind=(200.0, 2.0), log=lambda *x: None)
+        if a.from_json is not None:
+            import json
+
+            res = json.loads(a.from_json[0].read_text())
+        else:
+            res = fly_day(ROOT / "missions" / "sitl4-runway.geojson", Path(tmp) / "ardu", speedup=1.0, first=24,
+                          wind=(200.0, 2.0), log=lambda *x: None)
         rows = []
         for vid, v in res["vehicles"].items():
             rows.append(f"| {vid} | {v['planned_takeoff_s']:.1f} | {_fmt(v['takeoff_s'], '.1f')} | "
@@ -67,8 +75,12 @@ def main() -> int:
         ok = ok and res["min_distance_3d_m"] >= res["safety_distance_m"]
         print(ardu, flush=True)
         px4 = ""
-        if not a.skip_px4 and px4_binary() is not None:
+        pres = None
+        if a.from_json is not None:
+            pres = json.loads(a.from_json[1].read_text())
+        elif not a.skip_px4 and px4_binary() is not None:
             pres = fly_px4_day(Path(tmp) / "px4", speedup=5.0, first=8, log=lambda *x: None)
+        if pres is not None:
             prow = []
             for vid, v in pres["vehicles"].items():
                 prow.append(f"| {vid} | {v.get('planned_takeoff_s', 0):.1f} | {_fmt(v.get('takeoff_s'), '.1f')} | "
@@ -79,6 +91,8 @@ def main() -> int:
                              "touchdown s | landed | stopped from the threshold m |",
                              "| --- | --- | --- | --- | --- | --- | --- |", *prow])
             print(px4, flush=True)
+    lates = [v["touchdown_s"] - v["planned_touchdown_s"] for v in res["vehicles"].values() if v["touchdown_s"]]
+    late = f"{min(lates):.0f}–{max(lates):.0f} s" if lates else "(no touchdown measured)"
     if a.write:
         text = f"""## From runway to runway in SITL (`bench/bench_runway_day.py`)
 
@@ -87,14 +101,16 @@ apart, the four targets at one instant, landing slots 45 s apart. ArduPlane SITL
 parameters but the SITL file, in 2 m/s from 200° the plan does not know: `plan` → `upload` → `start --arm`
 (each aircraft started at its take-off time) → `fly` (the mission clock from `start`'s DIR/start.json), until
 all have landed and disarmed. Times are the mission clock's; arrivals and distances from the test's own
-telemetry (GLOBAL_POSITION_INT at 10 Hz on each SERIAL0). The touchdowns come 25–55 s after the plan's:
-the plan flies the final approach at the cruise speed, ArduPlane slows to its landing speed.
+telemetry (GLOBAL_POSITION_INT at 10 Hz on each SERIAL0). The touchdowns come {late} after the plan's: the
+plan flies the final approach at the cruise speed, ArduPlane slows to its landing speed.
 
 {ardu}
 
 PX4 SITL (SIH airplane, speed-up 5), every parameter as shipped — `MIS_TKO_LAND_REQ` at its default, which
-refuses a mission without a landing: three of the aircraft at the SIH airplane's trim speed (15 m/s), open
-loop. The missions are accepted and started on the schedule; each takes off, crosses its target and lands.
+refuses a mission without a landing: three of the aircraft at the SIH airplane's trim speed (15 m/s), the
+layout drawn in towards the runway (0.6 scale), open loop (no `fly`: the arrival errors are what PX4 flies of
+the plan's speeds by itself). The missions are accepted and started on the schedule; each takes off, crosses
+its target and lands.
 
 {px4 or "(not run)"}
 """

@@ -853,6 +853,13 @@ def plan_mission(sc: Scenario, *, lines: int | None = None, seed: int | None = N
             if launch is not None:
                 plans = runway.plan_recoveries(sc, plans, _exit_lengths(sc, plans), [r.as_dict() for r in attempts])
             dmin, pair = _min_separation(sc, plans)
+            if launch is not None and pair is not None and dmin < sc.mission.required_separation_m:
+                d_, _, when = runway.whole_flight_separation(sc, plans)
+                raise InfeasibleError(
+                    f"{pair[0]} and {pair[1]} come {dmin:.0f} m apart (safety {sc.mission.safety_distance_m:g} m, "
+                    f"without the vertical spacing) at {when:.0f} s on the mission clock, on the way from the runway "
+                    "or back to it: raise mission.airfield.takeoff_interval_s or landing_interval_s, move the runway "
+                    "or the release points, or lengthen the exit legs apart", [r.as_dict() for r in attempts])
             timings["total_planning"] = time.perf_counter() - t_start
             return FleetPlan(scenario=sc, arrival=sc.mission.arrival, mission_time_s=float(res.mission_time_s),
                              vehicles=tuple(plans), min_separation_m=float(dmin), min_separation_pair=pair,

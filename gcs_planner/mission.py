@@ -10,6 +10,7 @@ flown (its length over the planned arrival time), so the planned arrival time ho
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -191,7 +192,11 @@ def vehicle_mission(plan: FleetPlan, vp: VehiclePlan, *, xtrack_tol_m: float = D
         target_index += len(head)
         # the exit and the return at the recovery's speed (the nominal one, or a little off it to keep apart)
         items.insert(target_index + 1, _nominal_speed_item(sc, veh, None if vp.recovery is None
-                                                           else vp.recovery.speed_mps))
+                                                           else vp.recovery.speed_mps,
+                                                           None if vp.recovery is None else vp.recovery.return_alt_m))
+        if vp.recovery is not None:  # the climb (or descent) to the return altitude begins at the target
+            items[target_index + 2] = dataclasses.replace(
+                items[target_index + 2], z=float(np.round(vp.recovery.leg.z[vp.recovery.exit_index])))
         items += _recovery_items(sc, vp, xtrack_tol_m, l1_period_s, l1_damping, anticipation_m, target_index)
     warnings = [f"{vp.vehicle_id}: {exit_note}"] if exit_note else []
     if not AIRSPEED_WARN_RANGE[0] <= v_cmd <= AIRSPEED_WARN_RANGE[1]:
@@ -222,11 +227,12 @@ def _leg_waypoints(sc, leg, a: int, b: int, tol: float, rho: float, zs=None) -> 
     return out
 
 
-def _nominal_speed_item(sc, veh, v: float | None = None) -> MissionItem:
+def _nominal_speed_item(sc, veh, v: float | None = None, alt_m: float | None = None) -> MissionItem:
     """DO_CHANGE_SPEED to the vehicle's nominal airspeed (the departure is flown at it), or to the true airspeed
-    ``v`` (a recovery's)."""
+    ``v`` (a recovery's) at ``alt_m`` above home (its return altitude; default the vehicle's)."""
     v = veh.type.speed_mps if v is None else v
-    eas = sc.mission.atmosphere.tas_to_eas(v, sc.mission.home_alt_amsl_m + veh.altitude_m)
+    alt = veh.altitude_m if alt_m is None else alt_m
+    eas = sc.mission.atmosphere.tas_to_eas(v, sc.mission.home_alt_amsl_m + alt)
     return MissionItem(command=MAV_CMD_DO_CHANGE_SPEED, frame=MAV_FRAME_MISSION, param1=0.0, param2=float(eas),
                        param3=-1.0)
 

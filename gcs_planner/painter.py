@@ -41,8 +41,9 @@ class VehicleSketch:
     vehicle_id: str
     target_id: str
     critical: bool
-    arrival_time_s: float
+    arrival_time_s: float  # the timed flight's (release to target), as VehiclePlan's
     trajectory: object  # trajectory.Trajectory
+    release_time_s: float = 0.0  # mission clock of the release (from a runway; else 0)
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -61,7 +62,7 @@ class Sketch:
         return cls(scenario=plan.scenario if scenario else None, arrival=plan.arrival,
                    mission_time_s=plan.mission_time_s, min_separation_m=plan.min_separation_m,
                    vehicles=tuple(VehicleSketch(v.vehicle_id, v.target_id, v.critical, v.arrival_time_s,
-                                                v.trajectory) for v in plan.vehicles))
+                                                v.trajectory, v.release_time_s) for v in plan.vehicles))
 
 
 class Painter:

@@ -274,18 +274,22 @@ def finish_timeline(sheet: TimelineSheet, plan, path: str | Path) -> raster.Canv
     finished once), written as ``path``; returns the canvas."""
     sc, c = plan.scenario, sheet.canvas
     curves = []
+    rel = {vp.vehicle_id: float(getattr(vp, "release_time_s", 0.0)) for vp in plan.vehicles}
+    launched = any(rel.values())  # from a runway: the timed paths on the mission clock, each from its release
+    arr = {vp.vehicle_id: rel[vp.vehicle_id] + vp.arrival_time_s for vp in plan.vehicles}
     for vp in plan.vehicles:
         t = np.linspace(0, vp.arrival_time_s, 400)
         pos = vp.trajectory.position_at(t)
         tx, ty = sc.target(vp.target_id).xy
-        curves.append((t, np.hypot(pos[:, 0] - tx, pos[:, 1] - ty) / 1000))
+        curves.append((t + rel[vp.vehicle_id] if launched else t, np.hypot(pos[:, 0] - tx, pos[:, 1] - ty) / 1000))
     tmax = max(float(t[-1]) for t, _ in curves)
     dmax = max(float(d.max()) for _, d in curves)
     ax = raster.Axes(c, sheet.box, (0.0, 1.05 * tmax), (0.0, 1.05 * dmax))
-    ax.decorate("time since release [s]", "straight-line distance to target [km]", grid=True)
+    ax.decorate("mission time [s] (the timed paths, from each release)" if launched else "time since release [s]",
+                "straight-line distance to target [km]", grid=True)
     if plan.arrival == "sequential":
-        order = sorted(plan.vehicles, key=lambda v: v.arrival_time_s)
-        marks = [v.arrival_time_s for v in order]
+        order = sorted(plan.vehicles, key=lambda v: arr[v.vehicle_id])
+        marks = [arr[v.vehicle_id] for v in order]
     else:
         order, marks = [], [plan.mission_time_s]
     for m in marks:
@@ -301,10 +305,10 @@ def finish_timeline(sheet: TimelineSheet, plan, path: str | Path) -> raster.Canv
                            v.trajectory.y[0] - sc.target(v.target_id).xy[1]) for v in plan.vehicles) / 1000
         for k, (a, b, d) in enumerate(zip(order[:-1], order[1:], sc.mission.delays_s)):
             y = float(ax.ty(top * (0.12 + 0.08 * (k % 2))))
-            c.arrow(float(ax.tx(a.arrival_time_s)), y, float(ax.tx(b.arrival_time_s)), y, "black", 1.0, both=True,
+            c.arrow(float(ax.tx(arr[a.vehicle_id])), y, float(ax.tx(arr[b.vehicle_id])), y, "black", 1.0, both=True,
                     label="delay")
-            c.text(float(ax.tx(0.5 * (a.arrival_time_s + b.arrival_time_s))), y - c.px(3),
-                   f"{b.arrival_time_s - a.arrival_time_s:.1f} s (asked {d:g})", 8, va="bottom")
+            c.text(float(ax.tx(0.5 * (arr[a.vehicle_id] + arr[b.vehicle_id]))), y - c.px(3),
+                   f"{arr[b.vehicle_id] - arr[a.vehicle_id]:.1f} s (asked {d:g})", 8, va="bottom")
     kind = "" if plan.arrival == "simultaneous" else f", {sc.mission.delay_mode} delays"
     if not sc.mission.wind.calm:
         kind += f", {sc.mission.wind.describe()}"

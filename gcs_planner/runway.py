@@ -25,7 +25,10 @@ from .trajectory import SAFETY_DT_S
 from .wind import ground_speed, local_wind_vector
 
 ARC_STEP_RAD = math.radians(2.0)  # dense sampling of the arcs
-GLIDE_DEG = 4.0  # steepest final approach the default gate distance allows
+GLIDE_DEG = 4.0  # the final approach's glide from the highest return altitude when approach_m is not given
+# the steepest it may be in any case: PX4's mission check refuses a landing steeper than FW_LND_ANG (5 deg as
+# shipped; measured in PX4 SITL: "the landing glide slope is steeper than the vehicle setting of 5.0 degrees")
+MAX_GLIDE_DEG = 5.0
 TOUCHDOWN_M = 150.0  # touchdown point beyond the threshold, along the runway heading
 LEAD_IN_S = 15.0  # straight run-in onto the release heading before the release point (at the nominal speed)
 MIN_LEAD_IN_M = 300.0
@@ -457,13 +460,10 @@ def _return_leg(sc, vp, exit_m: float, z0: float, ret_alt: float, gate_m: float,
     ei = int(np.argmin(np.abs(s - exit_m)))
     gi = len(s) - 2  # the gate: the last point but one (the final approach is one straight piece)
     s_gate = float(s[gi])
-    # altitude: the layer's over the exit leg, then to the return altitude at the climb rate, held to the gate,
-    # then the glide to the touchdown
+    # altitude: from the layer's over the target to the return altitude at the climb rate (along the exit leg
+    # and on), held to the gate, then the glide to the touchdown
     rate = sc.mission.climb_rate_mps / veh.type.speed_mps  # metres of altitude per metre flown
-    z = np.empty(len(s))
-    after = np.maximum(s - exit_m, 0.0)
-    z[:] = np.where(ret_alt >= z0, np.minimum(z0 + after * rate, ret_alt), np.maximum(z0 - after * rate, ret_alt))
-    z[s <= exit_m] = z0
+    z = np.where(ret_alt >= z0, np.minimum(z0 + s * rate, ret_alt), np.maximum(z0 - s * rate, ret_alt))
     glide = s >= s_gate
     z[glide] = ret_alt * (1.0 - (s[glide] - s_gate) / final)
     z[-1] = 0.0
@@ -551,7 +551,10 @@ def recoveries_in_order(sc, plans: list, exit_m: dict[str, float], attempts=None
         veh0 = sc.vehicle(plans[members[0]].vehicle_id)
         la = veh0.launch
         top = max(sc.vehicle(plans[i].vehicle_id).altitude_m for i in members) + (n - 1) * step
-        d0 = la.approach_m if la.approach_m is not None else top / math.tan(math.radians(GLIDE_DEG))
+        # never steeper than MAX_GLIDE_DEG from the highest return altitude to the touchdown
+        steepest = top / math.tan(math.radians(MAX_GLIDE_DEG)) - TOUCHDOWN_M
+        d0 = max(la.approach_m, steepest) if la.approach_m is not None else \
+            top / math.tan(math.radians(GLIDE_DEG))
 
         def start_of(p) -> float:
             return p.departure.release_time_s + p.trajectory.arrival_time_s

@@ -1136,7 +1136,20 @@ def summary(sc: Scenario) -> dict[str, Any]:
                          "approach_headings_deg": list(t.approach_headings_deg), "vehicles": t.vehicles}
                         for t in sc.targets],
         "warnings": warnings(sc),
+        **({"runways": _runways(sc)} if any(v.launch is not None for v in sc.vehicles) else {}),
     }
+
+
+def _runways(sc: Scenario) -> list[dict]:
+    """Every runway of the scenario's launches and the vehicles flying from it."""
+    out: dict[str, dict] = {}
+    for v in sc.vehicles:
+        la = v.launch
+        r = out.setdefault(la.runway, {"runway": la.runway, "lat_lon_deg": [round(la.lat_deg, 6), round(la.lon_deg, 6)],
+                                       "heading_deg": la.heading_deg, "landing_heading_deg": la.landing_heading_deg,
+                                       "vehicles": []})
+        r["vehicles"].append(v.id)
+    return list(out.values())
 
 
 def _centre_lat_lon(sc: Scenario) -> tuple[float, float]:

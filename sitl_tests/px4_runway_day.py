@@ -3,8 +3,8 @@ its default too: `plan` -> `upload` -> `start --arm` on the take-off schedule, t
 missions open loop (no `fly`), recorded on PX4's onboard MAVLink link until each has landed.
 
 The scenario is missions/sitl4-runway.geojson with three of its aircraft at the SIH airplane's own speed
-(its trim airspeed, 15 m/s, inside its FW_AIRSPD_MIN..MAX as shipped) and in the standard atmosphere SIH
-flies in; home (SIH's start point) on the runway threshold.
+(its trim airspeed, 15 m/s, inside its FW_AIRSPD_MIN..MAX as shipped), the layout drawn in towards the
+runway (0.6 scale), in the standard atmosphere SIH flies in; home (SIH's start point) on the runway threshold.
 
 Run as ``python -m sitl_tests.px4_runway_day OUT_DIR [--speedup K] [--first-instance N]``: writes
 OUT_DIR/px4_runway_day.json.
@@ -34,16 +34,30 @@ GLOBAL_POSITION_INT_ID = 33
 SPEED_MPS = 15.0  # the SIH airplane's FW_AIRSPD_TRIM as shipped
 
 
+SCALE = 0.6  # the layout drawn in towards the runway: the day at 15 m/s is as long as the 25 m/s one
+
+
+def _scaled(obj, origin: tuple[float, float], k: float):
+    if isinstance(obj, list) and obj and isinstance(obj[0], (int, float)):
+        return [round(origin[0] + (obj[0] - origin[0]) * k, 7), round(origin[1] + (obj[1] - origin[1]) * k, 7)]
+    return [_scaled(o, origin, k) for o in obj]
+
+
 def px4_runway_doc() -> dict:
     doc = json.loads((ROOT / "missions" / "sitl4-runway.geojson").read_text())
     doc["features"] = [f for f in doc["features"] if f["properties"].get("id") not in ("p4", "t4")]
     m = doc["mission"]
-    m["name"] = "sitl4-runway, three aircraft at the PX4 SIH airplane's trim speed"
+    m["name"] = "sitl4-runway, three aircraft at the PX4 SIH airplane's trim speed, the layout at 0.6 scale"
     m["vehicle"]["speed_mps"] = SPEED_MPS
-    # the turns of the 25 m/s mission's radii at 15 m/s
-    m["vehicle"]["max_lateral_accel_mps2"] = 1.0
-    m["vehicle"]["maneuver_lateral_accels_mps2"] = [1.0, 0.5]
+    m["vehicle"]["max_lateral_accel_mps2"] = 1.2
+    m["vehicle"]["maneuver_lateral_accels_mps2"] = [1.2, 0.6]
     m.pop("air_temperature_c", None)
+    af = m["airfield"]
+    origin = tuple(af["threshold"])
+    for f in doc["features"]:
+        f["geometry"]["coordinates"] = _scaled(f["geometry"]["coordinates"], origin, SCALE)
+    af["climb_out_m"] = af["climb_out_m"] * SCALE
+    af["approach_m"] = af["approach_m"] * SCALE
     return doc
 
 

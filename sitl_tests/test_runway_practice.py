@@ -13,7 +13,7 @@ import pytest
 
 from .conftest import ROOT
 
-FACTOR = 10.0
+FACTOR = 20.0
 PORT0 = 14761
 
 
@@ -62,3 +62,42 @@ def test_practice_day_from_the_runway_with_a_late_release(tmp_path):
     # nothing commanded before the take-off schedule began
     assert all(c["t_s"] >= first for r in doc["vehicles"].values() for c in r["commands"])
     assert doc["separation_failure"] is None
+
+
+def test_start_ctrl_c_stops_the_aircraft_not_yet_started_and_names_them(tmp_path):
+    """SIGINT after the first take-off: exit 130, the first aircraft started, the others not (nothing sent to
+    them), and start.json says so."""
+    import signal
+
+    d = tmp_path / "day"
+    r = subprocess.run([sys.executable, "-m", "gcs_planner", "plan", str(ROOT / "missions" / "sitl4-runway.geojson"),
+                        "--out", str(d), "-q"], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((d / "summary.json").read_text())
+    order = [e["vehicle"] for e in summary["schedule"]["runways"]["airfield"]["takeoffs"]]
+    vids = ["p1", "p2", "p3", "p4"]
+    port0 = PORT0 + 10
+    links = [a for k, v in enumerate(vids) for a in ("--link", f"{v}=udpout:127.0.0.1:{port0 + k}")]
+    practice = _cli("practice", str(d), "--port", str(port0), "--duration", "120")
+    try:
+        time.sleep(2.0)
+        up = subprocess.run([sys.executable, "-m", "gcs_planner", "upload", str(d), *links, "-q"], cwd=ROOT,
+                            capture_output=True, text=True, timeout=120)
+        assert up.returncode == 0, up.stdout + up.stderr
+        start = _cli("start", str(d), "--arm", "--countdown", "1", *links)
+        deadline = time.time() + 60
+        while time.time() < deadline and not (d / "start.json").exists():
+            time.sleep(0.1)
+        zero = json.loads((d / "start.json").read_text())["mission_clock_zero_unix_s"]
+        time.sleep(max(zero + 5.0 - time.time(), 0.0))  # the first take-off (T+0.2 s) is 5 s past
+        start.send_signal(signal.SIGINT)
+        out, _ = start.communicate(timeout=20)
+    finally:
+        practice.terminate()
+        practice.communicate(timeout=20)
+    assert start.returncode == 130, out
+    assert f"started (taking off or airborne): {order[0]};" in out, out
+    assert "not started: " + ", ".join(order[1:]) in out, out
+    rec = json.loads((d / "start.json").read_text())
+    assert rec["vehicles"][order[0]]["started"] is True
+    assert all(rec["vehicles"][v]["started"] is False for v in order[1:])

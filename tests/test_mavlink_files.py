@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -49,7 +50,10 @@ def timed_part(vm) -> tuple[list, int]:
     if vm.release_index == 1:
         return items, vm.target_index
     ri, ti = vm.release_index, vm.target_index
-    return [items[ri + 1], items[ri]] + items[ri + 2:ti + 1] + [items[ti + 2]], ti - ri
+    # the exit waypoint at the target's altitude: from a runway the climb to the return altitude begins at the
+    # target (tests/test_runway.py checks it)
+    exit_wp = dataclasses.replace(items[ti + 2], z=items[ti].z)
+    return [items[ri + 1], items[ri]] + items[ri + 2:ti + 1] + [exit_wp], ti - ri
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -171,6 +171,10 @@ def test_items_from_the_runway_and_back(plan):
         tgt = sc.target(vp.target_id)
         assert (items[ti].x, items[ti].y) == (tgt.lat_deg, tgt.lon_deg)
         assert items[ti + 1].command == MAV_CMD_DO_CHANGE_SPEED  # the recovery's speed from the target on
+        # the exit waypoint on the climb (or descent) from the target's altitude to the return altitude
+        rate = plan.scenario.mission.climb_rate_mps / veh.type.speed_mps
+        climb = min(abs(vp.recovery.return_alt_m - items[ti].z), vp.recovery.exit_m * rate)
+        assert abs(items[ti + 2].z - items[ti].z) == pytest.approx(climb, abs=0.5)
         assert items[-1].command == MAV_CMD_NAV_LAND and items[-1].z == 0.0
         assert not any(it.command == MAV_CMD_DO_LAND_START for it in items)  # not asked for: ArduPlane's pre-arm
         # the gate at the return altitude, the final fix 40 m high on the glide path, the landing
@@ -179,6 +183,8 @@ def test_items_from_the_runway_and_back(plan):
         gate_to_land = GEOD.inv(items[-3].y, items[-3].x, items[-1].y, items[-1].x)[2]
         fix_to_land = GEOD.inv(items[-2].y, items[-2].x, items[-1].y, items[-1].x)[2]
         assert fix_to_land == pytest.approx(gate_to_land * 40.0 / vp.recovery.return_alt_m, rel=1e-3)
+        # no steeper than 5 deg: PX4 refuses a landing steeper than its FW_LND_ANG (5 deg as shipped)
+        assert math.degrees(math.atan2(items[-3].z, gate_to_land)) <= 5.0 + 1e-6
         # the departure at the mission altitude, the return at its own
         navs = [it for it in items if it.command == MAV_CMD_NAV_WAYPOINT]
         assert navs[0].z == veh.altitude_m

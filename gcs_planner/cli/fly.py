@@ -88,7 +88,41 @@ def _watch_start_record(args, d: Path, out, clock, stop) -> None:
     threading.Thread(target=watch, daemon=True, name="fly-start-record").start()
 
 
+SIGINT_GRACE_S = 10.0  # after Ctrl-C the process ends within this long, whatever it is waiting for
+
+
+def _sigint_with_a_deadline():
+    """Ctrl-C raises KeyboardInterrupt as usual (fly stops commanding and writes fly.json), and ends the process
+    SIGINT_GRACE_S later should that shutdown be stuck (a CI run once saw fly not exit within 20 s)."""
+    import os
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def on_sigint(signum, frame):
+        t = threading.Timer(SIGINT_GRACE_S, lambda: os._exit(130))
+        t.daemon = True
+        t.start()
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        raise KeyboardInterrupt
+
+    return signal.signal(signal.SIGINT, on_sigint)
+
+
 def cmd_fly(args, out) -> CommandResult:
+    import signal
+
+    prev = _sigint_with_a_deadline()
+    try:
+        return _fly(args, out)
+    finally:
+        if prev is not None:
+            signal.signal(signal.SIGINT, prev)
+
+
+def _fly(args, out) -> CommandResult:
     import threading
 
     # the controller's airspeed solve needs scipy.optimize (wind.py imports it on first use, which keeps

@@ -91,6 +91,10 @@ def _plan_and_write(args, out: Output, painter, t0: float, sc, wind) -> CommandR
     shared = describe_layers(summary.get("shared_targets"))
     if shared:
         out.text(shared)
+    for rw, r in (summary.get("schedule") or {}).get("runways", {}).items():
+        out.text(f"runway {rw}: take-offs " + ", ".join(f"{e['vehicle']} T+{e['time_s']:.1f} s" for e in r["takeoffs"])
+                 + "; landings " + ", ".join(f"{e['vehicle']} T+{e['time_s']:.0f} s" for e in r["landings"])
+                 + " (arrival times above on the same mission clock)")
     if getattr(args, "fence_note", None):
         out.text(args.fence_note)
     out.text(f"wrote {args.out}/")

@@ -103,9 +103,10 @@ def cmd_start(args, out) -> CommandResult:
         if not r.get("ok"):
             print(f"FAIL {vid}: {r.get('error') or r.get('acks')}", file=sys.stderr)
     if interrupted:
-        up = [v for v, r in results.items() if r.get("started")]
+        order = sorted(results, key=lambda v: (schedule.get(v, 0.0), v))
+        up = [v for v in order if results[v].get("started")]
         print("interrupted: " + (f"started (taking off or airborne): {', '.join(up)}; " if up else "")
-              + "not started: " + (", ".join(v for v in results if v not in up) or "none"), file=sys.stderr)
+              + "not started: " + (", ".join(v for v in order if v not in up) or "none"), file=sys.stderr)
         raise KeyboardInterrupt
     return CommandResult.of(all(r.get("ok") for r in results.values()), Outcome.LINK, crashes.values())
 

@@ -27,6 +27,9 @@ def cmd_validate(args, out: Output) -> CommandResult:
         out.text(f"  target  {t['id']:<{w}} {t['lat_lon_deg'][0]:.6f}, {t['lat_lon_deg'][1]:.6f}  approach "
                  + ", ".join(f"{h:g}°" for h in t["approach_headings_deg"])
                  + ("" if t["vehicles"] == 1 else f"  ({t['vehicles']} vehicles)"))
+    for r in s.get("runways", []):
+        out.text(f"  runway  {r['runway']:<{w}} {r['lat_lon_deg'][0]:.6f}, {r['lat_lon_deg'][1]:.6f}  take-off "
+                 f"{r['heading_deg']:g}°, landing {r['landing_heading_deg']:g}°  ({', '.join(r['vehicles'])})")
     for w in s["warnings"]:
         out.warn(w)
     if s["warnings"] and args.strict:
