@@ -32,6 +32,7 @@ from .sitl_flight import _msg_interval
 
 GLOBAL_POSITION_INT_ID = 33
 SPEED_MPS = 15.0  # the SIH airplane's FW_AIRSPD_TRIM as shipped
+HOST_CAP_S = 1200.0  # the longest a day may take on the host clock
 
 
 SCALE = 0.6  # the layout drawn in towards the runway: the day at 15 m/s is as long as the 25 m/s one
@@ -114,15 +115,19 @@ def fly_px4_day(out: Path, speedup: float = 5.0, first: int = 8, log=print) -> d
                              str(speedup), "--countdown", "3", *links, *sysids], cwd=ROOT, capture_output=True,
                             text=True, timeout=600)
         log(f"start exited {st.returncode}: {st.stdout[-1500:]} {st.stderr[-800:]}")
-        deadline = time.time() + (summary["schedule"]["last_landing_s"] + 300.0) / speedup + 60.0
+        # waited for on the vehicles' own clocks: a lockstep simulator starved of CPU (the rest of the suite
+        # beside it) runs slower than its speed-up, and a host-time deadline once ended a day before the take-offs
         t_arr = summary["mission_time_s"]
+        enough = summary["schedule"]["last_landing_s"] + 300.0  # vehicle seconds after recording began
+        deadline = time.time() + HOST_CAP_S
         while time.time() < deadline and st.returncode == 0:
             time.sleep(1.0)
             done = 0
             for v in vids:
                 r_ = rec[v]
-                if len(r_) > 20 and r_[-1][0] - r_[0][0] > t_arr and max(x[3] for x in r_) > 20.0 \
-                        and all(x[3] < 1.0 and x[5] < 1.0 for x in r_[-20:]):
+                if len(r_) > 20 and (r_[-1][0] - r_[0][0] > enough or (
+                        r_[-1][0] - r_[0][0] > t_arr and max(x[3] for x in r_) > 20.0
+                        and all(x[3] < 1.0 and x[5] < 1.0 for x in r_[-20:]))):
                     done += 1
             if done == len(vids):
                 break

@@ -76,7 +76,7 @@ def cmd_start(args, out) -> CommandResult:
         finally:
             link.close()
 
-    ths = [threading.Thread(target=run, args=(v, u)) for v, u in links.items()]
+    ths = [threading.Thread(target=run, args=(v, u), daemon=True) for v, u in links.items()]
     interrupted = False
     try:
         for t in ths:
@@ -85,8 +85,7 @@ def cmd_start(args, out) -> CommandResult:
     except KeyboardInterrupt:  # what has not taken off yet is not started; say which are on their way
         interrupted = True
         abort.set()
-        for t in ths:
-            t.join()
+        _wait_alive(ths, ABORT_WAIT_S)
     finally:
         pool.close()
     if schedule and "unix" in clock:
@@ -131,13 +130,21 @@ def _takeoff_schedule(args, links: dict[str, str], out) -> dict[str, float]:
     return times
 
 
+ABORT_WAIT_S = 15.0  # after Ctrl-C, how long the workers get to stop (each checks the abort every 0.2 s)
+
+
+def _wait_alive(ths, limit_s: float) -> None:
+    end = time.monotonic() + limit_s
+    while any(t.is_alive() for t in ths) and time.monotonic() < end:
+        time.sleep(0.05)
+
+
 def _count_down(ths, schedule: dict, clock: dict, factor: float, results: dict, out) -> None:
     """Wait for the workers; with a schedule, say once a second how long to the next take-off and each start."""
     said: set[str] = set()
     last = None
     while any(t.is_alive() for t in ths):
-        for t in ths:
-            t.join(timeout=0.25)
+        time.sleep(0.25)  # not Thread.join: a Ctrl-C inside a join can leave the thread's lock held (a join hangs)
         if not schedule or "mono" not in clock:
             continue
         now = (time.monotonic() - clock["mono"]) * factor
