@@ -41,6 +41,8 @@ def main() -> int:
     ap.add_argument("--from-json", nargs=2, type=Path, metavar=("RUNWAY_DAY_JSON", "PX4_RUNWAY_DAY_JSON"),
                     help="format the figures of days already flown (sitl_tests/runway_day.py's and "
                          "sitl_tests/px4_runway_day.py's output, e.g. from a test run) instead of flying them")
+    ap.add_argument("--source", default="days flown before", help="with --from-json: where those days were flown "
+                                                                   "(written beside the figures)")
     a = ap.parse_args()
     if a.from_json is None and sitl_binary() is None:
         print("set ARDUPILOT_SITL to the arduplane SITL binary", file=sys.stderr)
@@ -93,6 +95,7 @@ def main() -> int:
             print(px4, flush=True)
     lates = [v["touchdown_s"] - v["planned_touchdown_s"] for v in res["vehicles"].values() if v["touchdown_s"]]
     late = f"{min(lates):.0f}–{max(lates):.0f} s" if lates else "(no touchdown measured)"
+    source = "" if a.from_json is None else f"\nThese figures: {a.source}, formatted with `--from-json`.\n"
     if a.write:
         text = f"""## From runway to runway in SITL (`bench/bench_runway_day.py`)
 
@@ -105,7 +108,7 @@ telemetry (GLOBAL_POSITION_INT at 10 Hz on each SERIAL0). The touchdowns come {l
 plan flies the final approach at the cruise speed, ArduPlane slows to its landing speed.
 
 {ardu}
-
+{source}
 PX4 SITL (SIH airplane, speed-up 5), every parameter as shipped — `MIS_TKO_LAND_REQ` at its default, which
 refuses a mission without a landing: three of the aircraft at the SIH airplane's trim speed (15 m/s), the
 layout drawn in towards the runway (0.6 scale), open loop (no `fly`: the arrival errors are what PX4 flies of
