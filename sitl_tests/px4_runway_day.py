@@ -33,6 +33,9 @@ from .sitl_flight import _msg_interval
 GLOBAL_POSITION_INT_ID = 33
 SPEED_MPS = 15.0  # the SIH airplane's FW_AIRSPD_TRIM as shipped
 HOST_CAP_S = 1200.0  # the longest a day may take on the host clock
+# start's check of the missions on board (a download) once timed out on a PX4 starved of CPU beside the suite
+# ("no item 0 after 15 retries"), before anything was started
+START_TRIES = 3
 
 
 SCALE = 0.6  # the layout drawn in towards the runway: the day at 15 m/s is as long as the 25 m/s one
@@ -111,10 +114,13 @@ def fly_px4_day(out: Path, speedup: float = 5.0, first: int = 8, log=print) -> d
         ths = [threading.Thread(target=_record, args=(stop, p, rec[v]), daemon=True) for v, p in planes.items()]
         for t in ths:
             t.start()
-        st = subprocess.run([sys.executable, "-m", "gcs_planner", "start", str(d), "--arm", "--time-factor",
-                             str(speedup), "--countdown", "3", *links, *sysids], cwd=ROOT, capture_output=True,
-                            text=True, timeout=600)
-        log(f"start exited {st.returncode}: {st.stdout[-1500:]} {st.stderr[-800:]}")
+        for _ in range(START_TRIES):  # a start that failed before any take-off (nothing sent) may be tried again
+            st = subprocess.run([sys.executable, "-m", "gcs_planner", "start", str(d), "--arm", "--time-factor",
+                                 str(speedup), "--countdown", "3", *links, *sysids], cwd=ROOT, capture_output=True,
+                                text=True, timeout=600)
+            log(f"start exited {st.returncode}: {st.stdout[-1500:]} {st.stderr[-800:]}")
+            if st.returncode == 0 or "started (take-off planned" in st.stdout:
+                break
         # waited for on the vehicles' own clocks: a lockstep simulator starved of CPU (the rest of the suite
         # beside it) runs slower than its speed-up, and a host-time deadline once ended a day before the take-offs
         t_arr = summary["mission_time_s"]
