@@ -495,10 +495,11 @@ def plan_recoveries(sc, plans: list, exit_m: dict[str, float], attempts=None) ->
         if n_try >= MAX_ORDERS_TRIED:
             break
         cand = first if n_try == 0 else recoveries_in_order(sc, plans, exit_m, attempts, list(order))[0]
-        d_flat, _, _ = whole_flight_separation(sc, cand, flat)
+        tracks = flight_tracks(sc, cand)
+        d_flat, _, _ = whole_flight_separation(sc, cand, flat, tracks)
         if d_flat >= dreq:
             return cand
-        d_rule, _, _ = whole_flight_separation(sc, cand)
+        d_rule, _, _ = whole_flight_separation(sc, cand, None, tracks)
         if d_rule >= dreq and (best_d is None or d_flat > best_d):
             best, best_d, best_order = cand, d_flat, list(order)
     if best_order is None:
@@ -519,8 +520,9 @@ def plan_recoveries(sc, plans: list, exit_m: dict[str, float], attempts=None) ->
             trial = dict(speeds)
             trial[later] = min(max(vt.speed_mps * f, lo), hi)
             cand = recoveries_in_order(sc, plans, exit_m, attempts, best_order, trial)[0]
-            d_flat, _, _ = whole_flight_separation(sc, cand, flat)
-            d_rule, _, _ = whole_flight_separation(sc, cand)
+            tracks = flight_tracks(sc, cand)
+            d_flat, _, _ = whole_flight_separation(sc, cand, flat, tracks)
+            d_rule, _, _ = whole_flight_separation(sc, cand, None, tracks)
             if d_rule >= dreq and d_flat > best_d + 1.0 and (improved is None or d_flat > improved[0]):
                 improved = (d_flat, cand, trial)
         if improved is None:
@@ -620,34 +622,24 @@ RETURN_SPEED_FACTORS = (0.92, 1.06, 0.96, 1.03)  # tried on the return of an air
 MAX_SPEED_TRIES = 6
 
 
-def whole_flight_separation(sc, plans: list, rule=None) -> tuple[float, tuple[str, str] | None, float]:
-    """The closest pair from the first take-off to the last touchdown by the scenario's separation rule (or
-    ``rule``), both airborne: (distance, pair, mission time)."""
-    from .separation import closest_approach
-
-    dt = SAFETY_DT_S
+def flight_tracks(sc, plans: list) -> dict:
+    """Every vehicle's whole flight on the mission clock for checks.min_separation: vehicle -> (positions,
+    target point, altitudes, airborne), first take-off to last touchdown."""
     end = max((p.recovery.landing_time_s if p.recovery else p.departure.release_time_s + p.trajectory.arrival_time_s)
               for p in plans)
-    tracks = {p.vehicle_id: clock_track(p, sc, dt, until=end) for p in plans}
-    rule = sc.mission.separation_rule if rule is None else rule
-    best, pair, when = math.inf, None, math.nan
-    ids = list(tracks)
-    for a in range(len(ids)):
-        for b in range(a + 1, len(ids)):
-            xa, za, aa = tracks[ids[a]]
-            xb, zb, ab = tracks[ids[b]]
-            k = min(len(xa), len(xb))
-            ta = np.asarray(sc.target(sc_target(plans, ids[a])).xy)
-            tb = np.asarray(sc.target(sc_target(plans, ids[b])).xy)
-            ex = rule.exemption(xa[:k], xb[:k], ta, tb, za[:k], zb[:k])
-            both = aa[:k] & ab[:k]
-            ground = ~(both & np.concatenate([both[1:], [both[-1]]]))
-            ex = ground if ex is None else (ex[:k] | ground)
-            d, i = closest_approach(xa[:k], xb[:k], ex)
-            if d < best:
-                best, pair, when = d, (ids[a], ids[b]), i * dt
-    return best, pair, when
+    out = {}
+    for p in plans:
+        xy, z, air = clock_track(p, sc, SAFETY_DT_S, until=end)
+        out[p.vehicle_id] = (xy, np.asarray(sc.target(p.target_id).xy), z, air)
+    return out
 
 
-def sc_target(plans: list, vid: str) -> str:
-    return next(p.target_id for p in plans if p.vehicle_id == vid)
+def whole_flight_separation(sc, plans: list, rule=None, tracks: dict | None = None
+                            ) -> tuple[float, tuple[str, str] | None, float]:
+    """The closest pair from the first take-off to the last touchdown by the scenario's separation rule (or
+    ``rule``), both airborne: (distance, pair, mission time). ``tracks``: flight_tracks(sc, plans), when made."""
+    from .checks import min_separation_at
+
+    tracks = flight_tracks(sc, plans) if tracks is None else tracks
+    best, pair, k = min_separation_at(tracks, sc.mission.separation_rule if rule is None else rule)
+    return best, pair, (k * SAFETY_DT_S if k >= 0 else math.nan)
