@@ -21,6 +21,7 @@ class Outcome(StrEnum):
     INFEASIBLE = "infeasible, or a check failed"
     LINK = "link or transport failure"
     INTERRUPTED = "interrupted"
+    TERMINATED = "terminated"
 
 
 EXIT_CODES = {
@@ -30,7 +31,14 @@ EXIT_CODES = {
     Outcome.INFEASIBLE: 3,
     Outcome.LINK: 4,
     Outcome.INTERRUPTED: 130,
+    Outcome.TERMINATED: 143,
 }
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, where a command turns it into an orderly stop as it does Ctrl-C (exit 143 instead of 130)."""
+
+    outcome = Outcome.TERMINATED
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,6 +72,8 @@ def exit_code(what: CommandResult | BaseException) -> int:
     """The process exit code of a command's result or of the exception that ended it."""
     if isinstance(what, CommandResult):
         return EXIT_CODES[Outcome.INTERNAL if what.crashes else what.outcome]
+    if isinstance(what, Terminated):
+        return EXIT_CODES[Outcome.TERMINATED]
     if isinstance(what, KeyboardInterrupt):
         return EXIT_CODES[Outcome.INTERRUPTED]
     outcome = getattr(type(what), "outcome", None)  # errors.py's classes name theirs; anything else is a bug

@@ -88,109 +88,150 @@ def _watch_start_record(args, d: Path, out, clock, stop) -> None:
     threading.Thread(target=watch, daemon=True, name="fly-start-record").start()
 
 
-SIGINT_GRACE_S = 10.0  # after Ctrl-C the process ends within this long, whatever it is waiting for
+SHUTDOWN_DEADLINE_S = 1.9  # after SIGINT or SIGTERM the process ends within this long, whatever it waits for
+JOURNAL = "fly.journal"
 
 
-def _sigint_with_a_deadline():
-    """Ctrl-C raises KeyboardInterrupt as usual (fly stops commanding and writes fly.json), and ends the process
-    SIGINT_GRACE_S later should that shutdown be stuck (a CI run once saw fly not exit within 20 s)."""
+def _orderly_signals():
+    """SIGINT raises KeyboardInterrupt and SIGTERM outcome.Terminated in the main thread, at any moment: `fly`
+    stops commanding, journals the end, writes fly.json and exits 130 / 143. Further signals are ignored, and
+    should that shutdown be stuck, the process ends SHUTDOWN_DEADLINE_S after the first one regardless."""
     import os
     import signal
     import threading
 
+    from ..outcome import Terminated
+
     if threading.current_thread() is not threading.main_thread():
         return None
 
-    def on_sigint(signum, frame):
-        t = threading.Timer(SIGINT_GRACE_S, lambda: os._exit(130))
+    def on_signal(signum, frame):
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        code = 143 if signum == signal.SIGTERM else 130
+        t = threading.Timer(SHUTDOWN_DEADLINE_S, lambda: os._exit(code))
         t.daemon = True
         t.start()
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-        raise KeyboardInterrupt
+        raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
 
-    return signal.signal(signal.SIGINT, on_sigint)
+    return {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
 
 
 def cmd_fly(args, out) -> CommandResult:
     import signal
 
-    prev = _sigint_with_a_deadline()
+    if args.report:
+        return _report_only(args, out)
+    prev = _orderly_signals()
     try:
         return _fly(args, out)
     finally:
-        if prev is not None:
-            signal.signal(signal.SIGINT, prev)
+        for sig, h in (prev or {}).items():
+            signal.signal(sig, h)
+
+
+def _pid_alive(pid) -> bool:
+    import os
+
+    try:
+        os.kill(int(pid), 0)
+    except (OSError, TypeError, ValueError):
+        return False
+    try:
+        cmd = Path(f"/proc/{int(pid)}/cmdline").read_bytes()
+    except OSError:
+        return True
+    return b"fly" in cmd or b"gcs" in cmd
+
+
+def _journal_choice(args, d: Path, out, mission_s: float):
+    """The journal's records when this run goes on with a killed one (--resume), else None; refuses to guess
+    when the journal holds an unfinished run whose flight may still be going."""
+    from ..journal import read_journal, unfinished
+
+    jp = d / JOURNAL
+    try:
+        recs = read_journal(jp) if jp.exists() else []
+    except (OSError, ValueError) as e:
+        if args.resume:
+            raise UsageError(f"--resume: {e}") from None
+        out.warn(f"{e}: kept as {JOURNAL}.1, a new record begins")
+        return None
+    unf = unfinished(recs) if recs else None
+    if unf is not None and _pid_alive(unf.get("pid")):
+        raise UsageError(f"{jp}: run {unf['run']} is still going (process {unf['pid']}): one `fly` per plan directory")
+    if args.resume:
+        if unf is None:
+            raise UsageError(f"--resume: {jp} holds no unfinished run (nothing was killed mid-flight)"
+                             if recs else f"--resume: no {jp} to resume from")
+        out.text(f"resuming run {unf['run']} of {jp}: started {time.time() - unf['u']:.0f} s ago by process "
+                 f"{unf['pid']}, which ended without its end record (killed)")
+        return recs
+    if unf is not None and not args.new:
+        over = time.time() - unf["u"] > (2.0 * mission_s + 600.0) / float(unf.get("factor") or 1.0)
+        if not over:
+            raise UsageError(
+                f"{jp}: run {unf['run']}, started {time.time() - unf['u']:.0f} s ago by process {unf['pid']}, "
+                "ended without its end record (killed?) and its flight may still be going: give --resume to go "
+                f"on with it, or --new to begin a new record (the old journal is kept as {JOURNAL}.1)")
+        out.warn(f"{jp}: run {unf['run']} was killed {time.time() - unf['u']:.0f} s ago and its flight is over: "
+                 f"kept as {JOURNAL}.1, a new record begins")
+    return None
+
+
+def _new_record(d: Path) -> None:
+    """A new flight's record: the old journal kept as fly.journal.1, the old run's fly.json and fly.html gone
+    (a crash of this run must not leave them looking like its result)."""
+    import os
+
+    jp = d / JOURNAL
+    if jp.exists():
+        os.replace(jp, d / f"{JOURNAL}.1")
+    for name in ("fly.json", "fly.html"):
+        (d / name).unlink(missing_ok=True)
 
 
 def _fly(args, out) -> CommandResult:
+    import os
     import threading
 
-    # the controller's airspeed solve needs scipy.optimize (wind.py imports it on first use, which keeps
-    # it off `plan`'s start-up): import it before the follower threads start, or its 0.2-0.4 s under the
-    # GIL stalls every link just as the vehicle clocks are being measured (seen: vehicles seconds apart)
-    import scipy.optimize  # noqa: F401
-
-    from ..mavlink.follow import FleetClock, VehicleFollow, follower_threads
-    from ..mavlink.link import read_signing_key
-    from ..mavlink.shared import LinkPool
-    from ..wind import local_wind_vector
+    from ..journal import Journal
+    from ..mavlink.follow import FleetClock
+    from ..outcome import Terminated
 
     d, sc, tracks, links = _fly_inputs(args, out)
-    key = read_signing_key(args.signing_key) if args.signing_key else None
-    pool = LinkPool(links, sysids_of(args), key, dialect="ardupilotmega")
-    expect = {vid: items for vid, _, items, _ in missions_of(d, links)}  # DIR checked by _fly_inputs
-    zero = _start_time(args, d, out)
-    clock = FleetClock(args.time_factor, zero, "--start-time" if args.start_time is not None else "start.json")
-    states = {vid: VehicleFollow(vid=vid, url=url, track=tracks[vid]) for vid, url in links.items()}
-    stop = threading.Event()
-    threads = follower_threads(states, clock, sc, sysids=sysids_of(args), signing_key=key,
-                               heartbeat_s=args.heartbeat_timeout, restore=args.restore, stop=stop,
-                               planned_wind_xy=local_wind_vector(sc.mission.wind, sc.frame), open_link=pool.open,
-                               expect=expect)
-    if zero is None and any(tr.from_runway for tr in tracks.values()):
-        _watch_start_record(args, d, out, clock, stop)
-    for t in threads:
-        t.start()
     mission_s = max(tr.required_s for tr in tracks.values())
-    timeout = args.timeout if args.timeout else 2.0 * mission_s + 600.0  # fleet seconds
-    interrupted, min_pred = False, [math.inf, None]  # kept up to date by _fly_watch, also on Ctrl-C
+    prior = _journal_choice(args, d, out, mission_s)
+    if prior is None:
+        _new_record(d)
+    journal = Journal(d / JOURNAL)
+    clock = FleetClock(args.time_factor, journal=journal)
+    run = 1 + max((r["run"] for r in prior or () if r.get("k") == "run"), default=0)
+    journal.write("run", run=run, u0=clock.u0, factor=clock.factor, pid=os.getpid(),
+                  resume=run - 1 if prior is not None else None, vehicles=links, tolerance=args.tolerance)
+    states: dict = {}
+    crashes: list = []
+    interrupted: BaseException | None = None
     try:
-        _fly_watch(args, out, sc, states, clock, timeout, min_pred)
-    except KeyboardInterrupt:
-        interrupted = True
+        _fly_live(args, out, d, sc, tracks, links, journal, clock, prior, states)
+    except KeyboardInterrupt as e:  # also outcome.Terminated (SIGTERM)
+        interrupted = e
     finally:
-        stop.set()
-        for t in threads:
-            t.join(timeout=3)
-        pool.close()
-    doc, missed, lost = _fly_report(args, d, sc, states, clock, interrupted, min_pred)
-    write_atomic(d / "fly.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
-    if clock.start is not None:
-        import numpy as np
-
-        tracks = {v: np.array(st.flown) for v, st in states.items() if len(st.flown) > 1}
-        flown = {v: (a[:, 0] - clock.start, a[:, 1], a[:, 2]) for v, a in tracks.items()}
-        errors = {v: r["arrival_error_s"] for v, r in doc["vehicles"].items()}
-        write_flown_page(d, sc, flown, errors, "fly.html", "flown")
-    elif (d / "fly.html").exists():  # an earlier run's page beside this run's fly.json would pass for this run's
-        (d / "fly.html").unlink()
-    out.emit_json(doc)
-    w = column_width(doc["vehicles"])
-    out.text(f"{'vehicle':<{w}} {'required s':>10} {'arrived s':>10} {'error s':>8} {'commands':>8}  state")
-    for vid, r in doc["vehicles"].items():
-        arr = f"{r['measured_arrival_s']:>10.2f}" if r["measured_arrival_s"] is not None else f"{'-':>10}"
-        err = f"{r['arrival_error_s']:>+8.2f}" if r["arrival_error_s"] is not None else f"{'-':>8}"
-        out.text(f"{vid:<{w}} {r['required_arrival_s']:>10.2f} {arr} {err} {len(r['commands']):>8}  {r['status']}")
-    out.text(f"wrote {d / 'fly.json'}")
-    for vid, r in doc["vehicles"].items():
-        rate = r["clock_rate"]
-        if rate is not None and abs(rate / args.time_factor - 1.0) > CLOCK_RATE_WARN:
-            out.warn(f"{vid}'s clock ran {rate:.3g} times as fast as the host's (--time-factor {args.time_factor:g}): "
-                     "its times are on its own clock; the live table's mission clock was off by as much")
-    crashes = [st.crash for st in states.values()]
-    if interrupted:
-        print("interrupted: stopped commanding (the vehicles keep their last commanded airspeed)", file=sys.stderr)
-        return CommandResult.of(False, Outcome.INTERRUPTED, crashes)
+        reason = ("terminated (SIGTERM)" if isinstance(interrupted, Terminated) else
+                  "interrupted (SIGINT)" if interrupted is not None else "done")
+        journal.write("end", reason=reason)
+        journal.close()
+        crashes = [st.crash for st in states.values()]
+    doc, missed, lost = _write_report(d, sc, tracks, interrupted is not None)
+    _print_report(args, out, doc)
+    if interrupted is not None:
+        print(f"{'terminated' if isinstance(interrupted, Terminated) else 'interrupted'}: stopped commanding (the "
+              "vehicles keep their last commanded airspeed); the journal and fly.json are written", file=sys.stderr)
+        if threading.active_count() > 1:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        return CommandResult.of(False, Outcome.TERMINATED if isinstance(interrupted, Terminated)
+                                else Outcome.INTERRUPTED, crashes)
     for m in lost:
         print(f"FAIL link: {m}", file=sys.stderr)
     for m in missed:
@@ -199,6 +240,142 @@ def _fly(args, out) -> CommandResult:
         print(f"FAIL separation: {doc['separation_failure']}", file=sys.stderr)
     ok = not lost and not missed and not doc["separation_failure"]
     return CommandResult.of(ok, Outcome.LINK if lost else Outcome.INFEASIBLE, crashes)
+
+
+def _fly_live(args, out, d: Path, sc, tracks, links, journal, clock, prior, states: dict) -> None:
+    """Connect, follow and command until every vehicle arrived or is gone; ``states`` filled in as it goes."""
+    import threading
+
+    # the controller's airspeed solve needs scipy.optimize (wind.py imports it on first use, which keeps
+    # it off `plan`'s start-up): import it before the follower threads start, or its 0.2-0.4 s under the
+    # GIL stalls every link just as the vehicle clocks are being measured (seen: vehicles seconds apart)
+    import scipy.optimize  # noqa: F401
+
+    from ..mavlink.follow import VehicleFollow, follower_threads, resumed_status
+    from ..mavlink.link import read_signing_key
+    from ..mavlink.replay import rebase, replay
+    from ..mavlink.shared import LinkPool
+    from ..wind import local_wind_vector
+
+    wind_xy = local_wind_vector(sc.mission.wind, sc.frame)
+    resume = None
+    if prior is not None:
+        rp = replay(prior, tracks, wind_xy)
+        rebase(rp, clock.u0)
+        for vid in links:
+            st = rp.states[vid]
+            st.url, st.error, st.status = links[vid], "", resumed_status(st)
+            states[vid] = st
+        resume = rp.resume
+        if rp.clock.start is not None:
+            clock.try_start(rp.clock.start, f"the journal ({rp.clock.started_by})")
+        for note in rp.notes:
+            out.text(f"journal: {note}")
+    else:
+        states.update({vid: VehicleFollow(vid=vid, url=url, track=tracks[vid]) for vid, url in links.items()})
+    for st in states.values():
+        st.journal = journal
+    key = read_signing_key(args.signing_key) if args.signing_key else None
+    pool = LinkPool(links, sysids_of(args), key, dialect="ardupilotmega")
+    expect = {vid: items for vid, _, items, _ in missions_of(d, links)}  # DIR checked by _fly_inputs
+    if clock.start is None:
+        zero = _start_time(args, d, out)
+        if zero is not None:
+            clock.try_start((zero - clock.u0) * clock.factor, "--start-time" if args.start_time is not None
+                            else "start.json")
+    stop = threading.Event()
+    threads = follower_threads(states, clock, sc, sysids=sysids_of(args), signing_key=key,
+                               heartbeat_s=args.heartbeat_timeout, restore=args.restore, stop=stop,
+                               planned_wind_xy=wind_xy, open_link=pool.open, expect=expect, journal=journal,
+                               resume=resume)
+    if clock.start is None and any(tr.from_runway for tr in tracks.values()):
+        _watch_start_record(args, d, out, clock, stop)
+    for t in threads:
+        t.start()
+    mission_s = max(tr.required_s for tr in tracks.values())
+    timeout = args.timeout if args.timeout else 2.0 * mission_s + 600.0  # fleet seconds
+    try:
+        _fly_watch(args, out, sc, states, clock, timeout, journal)
+    finally:
+        stop.set()
+        deadline = time.monotonic() + 0.5  # polled, never joined: a follower stuck in a read must not hold the exit
+        while any(t.is_alive() for t in threads) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        pool.close()
+
+
+def _write_report(d: Path, sc, tracks, interrupted: bool):
+    """fly.json and fly.html from the journal (every run of this flight): (doc, missed, lost)."""
+    import numpy as np
+
+    from ..journal import read_journal
+    from ..mavlink.replay import replay
+    from ..wind import local_wind_vector
+
+    recs = read_journal(d / JOURNAL)
+    rp = replay(recs, tracks, local_wind_vector(sc.mission.wind, sc.frame))
+    head = recs[0]
+    tol = float(head.get("tolerance") or 1.0)
+    doc, missed, lost = _fly_report(tol, float(head["factor"]), d, sc, rp.states, rp.clock, interrupted,
+                                    rp.min_pred)
+    start = rp.clock.start
+
+    def rel(t):
+        return None if start is None else round(t - start, 3)
+
+    doc["journal"] = str(d / JOURNAL)
+    doc["runs"] = [{"run": r["run"], "resume_of": r["resume"], "pid": r["pid"], "from_s": rel(r["from_fleet_s"]),
+                    "to_s": rel(r["to_fleet_s"]), "end": r["end"]} for r in rp.runs]
+    doc["gaps"] = [{"from_s": rel(g["from_fleet_s"]), "to_s": rel(g["to_fleet_s"]), "length_s": g["length_s"]}
+                   for g in rp.gaps]
+    doc["operator"] = rp.ops
+    doc["journal_notes"] = rp.notes
+    if any(r["end"] != "done" for r in rp.runs[:-1]) or len(rp.runs) > 1:
+        doc["ok"] = doc["ok"] and all(r["end"] == "done" for r in rp.runs[-1:])
+    write_atomic(d / "fly.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    if start is not None:
+        arrays = {v: np.array(st.flown) for v, st in rp.states.items() if len(st.flown) > 1}
+        flown = {v: (a[:, 0] - start, a[:, 1], a[:, 2]) for v, a in arrays.items()}
+        errors = {v: r["arrival_error_s"] for v, r in doc["vehicles"].items()}
+        write_flown_page(d, sc, flown, errors, "fly.html", "flown")
+    return doc, missed, lost
+
+
+def _print_report(args, out, doc: dict) -> None:
+    out.emit_json(doc)
+    w = column_width(doc["vehicles"])
+    out.text(f"{'vehicle':<{w}} {'required s':>10} {'arrived s':>10} {'error s':>8} {'commands':>8}  state")
+    for vid, r in doc["vehicles"].items():
+        arr = f"{r['measured_arrival_s']:>10.2f}" if r["measured_arrival_s"] is not None else f"{'-':>10}"
+        err = f"{r['arrival_error_s']:>+8.2f}" if r["arrival_error_s"] is not None else f"{'-':>8}"
+        out.text(f"{vid:<{w}} {r['required_arrival_s']:>10.2f} {arr} {err} {len(r['commands']):>8}  {r['status']}")
+    for g in doc.get("gaps") or ():
+        out.text(f"gap in the record: {g['length_s']:.1f} s from mission time {g['from_s']} s (no `fly` running)")
+    out.text(f"wrote {Path(doc['dir']) / 'fly.json'}")
+    factor = doc["time_factor"]
+    for vid, r in doc["vehicles"].items():
+        rate = r["clock_rate"]
+        if rate is not None and abs(rate / factor - 1.0) > CLOCK_RATE_WARN:
+            out.warn(f"{vid}'s clock ran {rate:.3g} times as fast as the host's (--time-factor {factor:g}): "
+                     "its times are on its own clock; the live table's mission clock was off by as much")
+
+
+def _report_only(args, out) -> CommandResult:
+    """`fly --report DIR`: fly.json and fly.html rebuilt from DIR/fly.journal."""
+    from ..fly import load_tracks
+    from ..scenario import load_scenario
+
+    d = Path(args.dir)
+    if not (d / JOURNAL).exists():
+        raise UsageError(f"{d}: no {JOURNAL} (`fly` writes it while it runs)")
+    sc = load_scenario(d / "scenario.geojson")
+    tracks = load_tracks(d, sc, json.loads((d / "summary.json").read_text()))
+    try:
+        doc, missed, lost = _write_report(d, sc, tracks, interrupted=False)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    _print_report(args, out, doc)
+    return CommandResult.of(doc["ok"], Outcome.LINK if lost else Outcome.INFEASIBLE)
 
 
 def _fly_inputs(args, out):
@@ -226,10 +403,10 @@ def _fly_inputs(args, out):
     return d, sc, tracks, links
 
 
-def _fly_watch(args, out, sc, states: dict, clock, timeout: float, min_pred: list) -> None:
+def _fly_watch(args, out, sc, states: dict, clock, timeout: float, journal) -> None:
     """Watch the followers until every vehicle arrived or is gone (or the timeout): warn about predicted
-    conflicts, show the live table; ``min_pred`` gets the closest predicted separation and its pair."""
-    from ..mavlink.follow import FollowState, predicted_min_separation
+    conflicts, show the live table; the closest predicted pair is journalled ("pred") as it gets closer."""
+    from ..mavlink.follow import DONE_STATES, FollowState, predicted_min_separation
 
     dsafe = sc.mission.safety_distance_m
     rule = sc.mission.separation_rule
@@ -237,17 +414,19 @@ def _fly_watch(args, out, sc, states: dict, clock, timeout: float, min_pred: lis
     live = sys.stdout.isatty() and not args.quiet and not args.json
     next_print = 0.0
     warned: set = set()
+    closest = math.inf
     while True:
         time.sleep(0.05)
         now = clock.now()
         done = all((st.status == FollowState.ARRIVED and not st.restore_pending)
-                   or st.status in (FollowState.FAILED, FollowState.MISSED)
+                   or st.status in DONE_STATES
                    or (st.status == FollowState.LOST and st.link_lost) for st in states.values())
         if done or now - t_begin > timeout:
             return
         sep, pair = predicted_min_separation(states, rule)
-        if sep < min_pred[0]:
-            min_pred[:] = [sep, pair]
+        if sep < closest - 0.5:
+            closest = sep
+            journal.write("pred", sep=sep, pair=list(pair) if pair else None)
         if pair and sep < dsafe and pair not in warned:
             warned.add(pair)
             out.warn(f"predicted: {pair[0]} and {pair[1]} {sep:.0f} m apart within 20 s (safety {dsafe:g} m)")
@@ -298,7 +477,8 @@ def _fly_vehicle_record(st, start: float | None, sc) -> dict:
     return rec
 
 
-def _fly_report(args, d: Path, sc, states: dict, clock, interrupted: bool, min_pred: list):
+def _fly_report(tolerance: float, time_factor: float, d: Path, sc, states: dict, clock, interrupted: bool,
+                min_pred: list):
     """fly.json's content, and the vehicles that missed their time or lost their link."""
     import numpy as np
 
@@ -310,12 +490,14 @@ def _fly_report(args, d: Path, sc, states: dict, clock, interrupted: bool, min_p
     for vid, st in states.items():
         rec = vehicles[vid] = _fly_vehicle_record(st, start, sc)
         if rec["arrival_error_s"] is not None:
-            if abs(rec["arrival_error_s"]) > args.tolerance:
+            if abs(rec["arrival_error_s"]) > tolerance:
                 missed.append(f"{vid} {rec['arrival_error_s']:+.2f} s")
         elif st.status in (FollowState.LOST, FollowState.FAILED):
             lost.append(f"{vid}: {st.error or st.status}")
         elif st.status == FollowState.MISSED:
             missed.append(f"{vid} missed its target: {st.error}")
+        elif st.status in (FollowState.ABORTED, FollowState.HANDED_BACK):
+            missed.append(f"{vid} did not arrive: {st.status.value} by the operator")
         else:
             missed.append(f"{vid} did not arrive")
     flown = {v: np.array(st.flown) for v, st in states.items() if st.flown}
@@ -329,7 +511,7 @@ def _fly_report(args, d: Path, sc, states: dict, clock, interrupted: bool, min_p
     if sep is not None and sep < rule.horizontal_m:
         conflict = (f"{sep_pair[0]} and {sep_pair[1]} came {sep:.0f} m apart horizontally with less than the "
                     f"{rule.vertical_m:g} m vertical spacing between them (safety distance {rule.horizontal_m:g} m)")
-    doc = {"dir": str(d), "tolerance_s": args.tolerance, "time_factor": args.time_factor,
+    doc = {"dir": str(d), "tolerance_s": tolerance, "time_factor": time_factor,
            "clock": {"started_by": clock.started_by or None,
                      "start_unix_s": None if start is None else round(clock.to_unix(start), 3),
                      "zero_unix_s": round(clock.u0, 3)},
@@ -366,3 +548,12 @@ def register(add) -> None:
     sp.add_argument("--time-factor", type=float, default=1.0, metavar="K",
                     help="the vehicles' clock runs K times the host clock (simulators faster than real time; "
                          "1 for aircraft and SITL at speed-up 1)")
+    sp.add_argument("--resume", action="store_true",
+                    help="go on with the run DIR/fly.journal shows was killed mid-flight: its mission clock, each "
+                         "vehicle's clock (checked against the vehicle's own; a rebooted one is measured again) "
+                         "and state; nothing is commanded to a vehicle before its clock is established")
+    sp.add_argument("--new", action="store_true",
+                    help="begin a new flight record although DIR/fly.journal holds an unfinished run (kept as "
+                         "fly.journal.1)")
+    sp.add_argument("--report", action="store_true",
+                    help="only rebuild DIR/fly.json and DIR/fly.html from DIR/fly.journal; no link is opened")

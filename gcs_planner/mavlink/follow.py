@@ -40,6 +40,9 @@ from ..separation import SeparationRule
 from .link import Link, autopilot_family, onboard_mission_problem, result_text
 
 MAV_CMD_DO_CHANGE_SPEED = 178
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+REBOOT_DROP_HOST_S = 2.0  # a time_boot this many host seconds (x --time-factor) back: the vehicle rebooted
+OP_ACK_TIMEOUT_S = 3.0  # host seconds for the answer to an operator's command
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 STREAMS_HZ = {33: 10.0, 74: 4.0, 168: 1.0, 231: 1.0}  # GLOBAL_POSITION_INT, VFR_HUD, WIND (ArduPilot), WIND_COV (PX4)
 AIRSPEED_PARAMS = {"AIRSPEED_MIN": "lo", "AIRSPEED_MAX": "hi", "ARSPD_FBW_MIN": "lo", "ARSPD_FBW_MAX": "hi",
@@ -126,16 +129,23 @@ class FleetClock:
     """Fleet time in seconds: host monotonic time x ``time_factor`` (1 for real aircraft and SITL at
     speed-up 1). ``start`` is the fleet-clock time at which the mission clock starts."""
 
-    def __init__(self, time_factor: float = 1.0, start_unix: float | None = None, by: str = "--start-time") -> None:
+    def __init__(self, time_factor: float = 1.0, start_unix: float | None = None, by: str = "--start-time",
+                 journal=None) -> None:
         self.factor = float(time_factor)
         self.m0 = time.monotonic()
         self.u0 = time.time()
         self.lock = threading.Lock()
         self.start: float | None = None
         self.started_by = ""
+        self.journal = journal  # gets a "clock" record when the mission clock starts
         if start_unix is not None:
             self.start = (float(start_unix) - self.u0) * self.factor
             self.started_by = by
+            self._journal_start()
+
+    def _journal_start(self) -> None:
+        if self.journal is not None:
+            self.journal.write("clock", start_unix=self.to_unix(self.start), by=self.started_by)
 
     def now(self) -> float:
         return (time.monotonic() - self.m0) * self.factor
@@ -147,6 +157,7 @@ class FleetClock:
         with self.lock:
             if self.start is None:
                 self.start, self.started_by = t, by
+                self._journal_start()
 
 
 class FollowState(StrEnum):
@@ -161,6 +172,15 @@ class FollowState(StrEnum):
     MISSED = "missed"
     LOST = "lost"
     FAILED = "failed"
+    ABORTED = "aborted"  # the operator sent it home (RTL): nothing more is commanded to it
+    HANDED_BACK = "handed back"  # the operator took it back: its planned airspeed restored, nothing more commanded
+
+
+DONE_STATES = (FollowState.MISSED, FollowState.FAILED, FollowState.ABORTED, FollowState.HANDED_BACK)
+# a VehicleFollow's fields journalled on every change ("set" records); those holding fleet-clock times marked
+JOURNALLED = frozenset({"status", "error", "release_t", "arrival_t", "mission_check", "sysid", "window_eas",
+                        "airspeed_lag_s", "refusals", "link_lost", "cmd_eas", "authority"})
+TIME_FIELDS = frozenset({"release_t", "arrival_t"})
 
 
 @dataclass
@@ -198,13 +218,30 @@ class VehicleFollow:
     clock_windows: int = 1  # OFFSET_WINDOW_S windows the clock was measured over (more: it was not steady)
     lead_s: float = 0.0  # from a runway: progress along the planned departure
     alt_m: float | None = None  # altitude above home (GLOBAL_POSITION_INT.relative_alt)
+    requests: list = field(default_factory=list)  # operator actions waiting for the follower ("rtl", "hand_back")
+    op_results: list = field(default_factory=list)  # their outcomes: {"action", "result", "code"}
+    mode: str | None = None  # the autopilot's flight mode, from its heartbeat
+    journal: object = field(default=None, repr=False, compare=False)  # journal.Journal: every change recorded
+
+    def __setattr__(self, name, value) -> None:
+        j = self.__dict__.get("journal")
+        if j is not None and name in JOURNALLED:
+            old = self.__dict__.get(name)
+            object.__setattr__(self, name, value)
+            if value != old:
+                j.write("set", v=self.vid, f=name, val=value.value if isinstance(value, FollowState) else value)
+            return
+        object.__setattr__(self, name, value)
 
 
 class VehicleFollower(threading.Thread):
     def __init__(self, st: VehicleFollow, clock: FleetClock, sc, atmosphere, *, sysid: int | None,
                  signing_key: bytes | None, heartbeat_s: float, restore: bool, stop: threading.Event,
-                 planned_wind_xy: np.ndarray, open_link=None, expect: list | None = None) -> None:
+                 planned_wind_xy: np.ndarray, open_link=None, expect: list | None = None, journal=None,
+                 resume: dict | None = None) -> None:
         super().__init__(daemon=True, name=f"fly-{st.vid}")
+        self.journal = journal
+        self.resume = resume  # what the journal of a killed run knew of this vehicle (replay.resume_point)
         self.open_link = open_link
         self.expect = expect  # the plan's mission items: checked on board before anything is commanded
         self.st = st
@@ -232,7 +269,30 @@ class VehicleFollower(threading.Thread):
         self.heading: float | None = None
         self.pending: dict | None = None
         self.force_next = False
+        self.clock_ok = False  # its clock is established (measured, or resumed from the journal and checked)
+        self.last_tv: float | None = None  # its last time_boot seconds (one that goes back: it rebooted)
+        self.rx_host = 0.0  # host monotonic s when the batch being handled arrived (a command's latency)
+        self.next_wind = 0.0
+        self.pending_op: dict | None = None
+        if resume:
+            self._seed(resume)
 
+    def _seed(self, r: dict) -> None:
+        """Go on from a killed run: the vehicle's progress and crossings as the journal left them."""
+        st, tr = self.st, self.st.track
+        self.prog.s = st.s
+        self.prog.t = r["t"]
+        if r.get("xy") is not None:
+            xy = np.asarray(r["xy"], float)
+            self.prev_rel = (r["t"], line_coords(xy, tr.release_xy, tr.release_angle)[0])
+            if st.release_t is not None:
+                self.prev_tgt = (r["t"], line_coords(xy, tr.target_xy, tr.target_angle)[0])
+        if st.cmd_eas is not None:
+            self.cmdr.last_eas, self.cmdr.last_t = st.cmd_eas, r["t"]
+
+    def _write(self, kind: str, **fields) -> None:
+        if self.journal is not None:
+            self.journal.write(kind, v=self.st.vid, **fields)
     # ---------------------------------------------------------------- plumbing
     def _send_cmd(self, cmd: int, params: list[float]) -> None:
         self.link.send(mav.MAVLink_command_long_message(self.ts, self.tc, cmd, 0, *params))
@@ -256,7 +316,8 @@ class VehicleFollower(threading.Thread):
             st.airspeed_lag_s = AIRSPEED_RESPONSE_S.get(int(hb.autopilot), 0.0)
             if self.expect is not None and not self._holds_the_plan(hb):
                 return
-            st.status = FollowState.WAITING
+            if st.status not in DONE_STATES and st.arrival_t is None:
+                st.status = FollowState.RELEASED if st.release_t is not None else FollowState.WAITING
             self._loop()
         except Exception as e:  # noqa: BLE001 - a crashed follower is a failed vehicle, never silence
             st.crash = Crash.of(f"fly {st.vid}", e)
@@ -291,6 +352,7 @@ class VehicleFollower(threading.Thread):
                 self.link.send(gcs_hb)
                 next_hb = now + 1.0
             batch = self._batch()
+            self.rx_host = time.monotonic()
             ours = [m for m in batch if m.get_srcSystem() == self.ts]
             if ours:
                 last_rx = time.monotonic()
@@ -309,8 +371,11 @@ class VehicleFollower(threading.Thread):
                 st.error = f"no message for {self.hb_s:g} s"
             if self.pending and time.monotonic() - self.pending["host_t"] > ACK_TIMEOUT_S:
                 self.pending["result"] = "no ACK"
+                self._write("ack", i=self.st.commands.index(self.pending), cmd=MAV_CMD_DO_CHANGE_SPEED,
+                            result="no ACK", code=None)
                 self.pending = None
                 self.cmdr.last_eas = None  # send it again at the next chance
+            self._operator()
 
     def _batch(self) -> list:
         """The next message (waiting up to 50 ms for it) and every one already waiting behind it."""
@@ -338,6 +403,8 @@ class VehicleFollower(threading.Thread):
             w = wind_from_ned(float(m.wind_x), float(m.wind_y))
             if w is not None:
                 st.wind.from_wind_message(wind_xy_from_message(*w, self.sc.frame))
+        elif t == "COMMAND_ACK" and self.pending_op is not None and int(m.command) == self.pending_op["cmd"]:
+            self._op_done(result_text(int(m.result)), int(m.result))
         elif t == "COMMAND_ACK" and int(m.command) == MAV_CMD_DO_CHANGE_SPEED:
             rec, late = self.pending, self.pending is None
             if late:  # after ACK_TIMEOUT_S (a busy link or ground station): it answers the last command, if
@@ -348,6 +415,8 @@ class VehicleFollower(threading.Thread):
                 rec["result"], rec["result_code"] = result_text(code), code
                 if late:
                     rec["late"] = True
+                self._write("ack", i=st.commands.index(rec), cmd=MAV_CMD_DO_CHANGE_SPEED, result=rec["result"],
+                            code=code, late=late)
                 if code != 0:
                     st.refusals += 1
                     st.error = f"DO_CHANGE_SPEED {rec['eas_mps']:.2f} m/s refused: {result_text(code)} ({code})"
@@ -355,6 +424,11 @@ class VehicleFollower(threading.Thread):
                 else:  # the vehicle flies that speed
                     st.cmd_eas = self.cmdr.last_eas = rec["eas_mps"]
                 self.pending = None
+        elif t == "HEARTBEAT" and m.get_srcComponent() == self.tc:
+            mode = mode_name(m)
+            if mode != st.mode:
+                st.mode = mode
+                self._write("mode", mode=mode)
         elif t == "PARAM_VALUE":
             name = m.param_id.rstrip("\x00") if isinstance(m.param_id, str) else m.param_id.decode().rstrip("\x00")
             side = AIRSPEED_PARAMS.get(name)
@@ -382,6 +456,11 @@ class VehicleFollower(threading.Thread):
         clock) keeps its own clock, on which its flight is consistent; the rate is recorded."""
         tv = boot_ms / 1000.0
         host = time.monotonic()
+        if self.last_tv is not None and tv < self.last_tv - REBOOT_DROP_HOST_S * self.clock.factor:
+            self._rebooted(self.last_tv, tv)
+        self.last_tv = tv
+        if self.resume is not None:
+            self._resume_clock(tv)
         if self.first_rx is None:
             self.first_rx = (host, tv)
         if self.window is not None:
@@ -397,6 +476,12 @@ class VehicleFollower(threading.Thread):
         return tv + self.offset
 
     def _fix_offset(self) -> None:
+        self._measure_offset()
+        if self.window is None:  # established: commands may follow
+            self.clock_ok = True
+            self._write("vclock", off=self.offset, rate=self.st.clock_rate, windows=self.st.clock_windows)
+
+    def _measure_offset(self) -> None:
         a = np.array(self.window)
         if len(a) < 5 or a[-1, 0] - a[0, 0] < 1.0:
             self.window = None
@@ -415,6 +500,31 @@ class VehicleFollower(threading.Thread):
         self.window = None
         if steady:  # a clock of its own rate: its reading at the fleet clock's zero -> 0
             self.offset = -reading
+
+    def _rebooted(self, before: float, after: float) -> None:
+        """Its time_boot went back: it rebooted. Nothing is commanded until its clock is measured again."""
+        self._write("reboot", tv_before=before, tv_after=after)
+        self.st.error = f"rebooted (its clock went from {before:.1f} s back to {after:.1f} s): clock measured again"
+        self.first_rx, self.window, self.offset, self.clock_ok = None, [], None, False
+        self.st.clock_windows = 1
+
+    def _resume_clock(self, tv: float) -> None:
+        """The first timestamp after a resume: the journal's clock of this vehicle holds if its time_boot has run
+        on since the journal's last fix as its clock runs (same boot); otherwise it rebooted in between and
+        its clock is measured afresh."""
+        r, self.resume = self.resume, None
+        if r.get("off") is None or r.get("tv") is None:
+            return  # the killed run had not established it: measured as in any run
+        gap_host = max(time.time() - r["u"], 0.0)
+        rate = r.get("rate") or self.clock.factor
+        expected = r["tv"] + gap_host * rate
+        if abs(tv - expected) <= 0.5 * self.clock.factor + 0.02 * gap_host * rate:
+            self.offset, self.window, self.first_rx = r["off"], None, (time.monotonic(), tv)
+            self.clock_ok = True
+            self._write("vclock", off=self.offset, rate=rate, windows=self.st.clock_windows, resumed=True)
+        else:
+            self._rebooted(r["tv"], tv)
+            self._write("note", text=f"its clock read {tv:.1f} s where the journal's clock expects {expected:.1f} s")
 
     def _position(self, m, decide: bool = True) -> None:
         st = self.st
@@ -450,6 +560,12 @@ class VehicleFollower(threading.Thread):
             self.prog.update(xy, t, tr.vmax_tas + float(np.hypot(*st.wind.w)) + 5.0)
             st.s = self.prog.s
         st.xy, st.t = xy, t
+        if self.journal is not None:
+            self._write("fix", t=t, tv=m.time_boot_ms / 1000.0, x=float(xy[0]), y=float(xy[1]), z=st.alt_m,
+                        s=st.s, gs=st.gs, eas=st.eas, ok=self.clock_ok)
+            if t >= self.next_wind:
+                self.next_wind = t + 5.0
+                self._write("wind", t=t, w=[float(st.wind.w[0]), float(st.wind.w[1])], src=st.wind.source)
         if not st.flown or t - st.flown[-1][0] >= 0.25:
             st.flown.append((t, float(xy[0]), float(xy[1]), float(getattr(m, "relative_alt", math.nan)) / 1000.0))
         # arrival: the target line crossed, the fix after it near the end of the path. The fix before it is
@@ -485,7 +601,7 @@ class VehicleFollower(threading.Thread):
         st = self.st
         tr = st.track
         start = self.clock.start
-        if start is None or st.status == FollowState.FAILED:
+        if start is None or not self.clock_ok or st.status in DONE_STATES:
             return
         t_req = start + tr.required_s
         released = st.release_t is not None
@@ -518,6 +634,54 @@ class VehicleFollower(threading.Thread):
         self.st.commands.append(rec)
         self.pending = rec
         self._send_cmd(MAV_CMD_DO_CHANGE_SPEED, [0.0, float(eas), -1.0, 0.0, 0.0, 0.0, 0.0])
+        self._write("cmd", i=len(self.st.commands) - 1, t=t, cmd=MAV_CMD_DO_CHANGE_SPEED, eas=rec["eas_mps"],
+                    tas=rec["tas_mps"], note=note or None, lat_ms=(rec["host_t"] - self.rx_host) * 1000.0)
+
+    # ---------------------------------------------------------------- the operator
+    def _operator(self) -> None:
+        """An operator's action waiting for this vehicle: "rtl" (MAV_CMD_NAV_RETURN_TO_LAUNCH: it flies home and
+        nothing more is commanded) or "hand_back" (its planned airspeed commanded once, then nothing more)."""
+        st = self.st
+        if self.pending_op is not None:
+            if time.monotonic() - self.pending_op["host_t"] > OP_ACK_TIMEOUT_S:
+                self._op_done("no ACK", None)
+            return
+        if not st.requests or not hasattr(self, "ts"):
+            return
+        action = st.requests.pop(0)
+        if action == "rtl":
+            st.status = FollowState.ABORTED
+            self.pending_op = {"action": action, "cmd": MAV_CMD_NAV_RETURN_TO_LAUNCH, "host_t": time.monotonic()}
+            self._send_cmd(MAV_CMD_NAV_RETURN_TO_LAUNCH, [0.0] * 7)
+        elif action == "hand_back":
+            st.status = FollowState.HANDED_BACK
+            self.pending_op = {"action": action, "cmd": MAV_CMD_DO_CHANGE_SPEED, "host_t": time.monotonic()}
+            self.pending = None
+            self._send_cmd(MAV_CMD_DO_CHANGE_SPEED, [0.0, float(st.track.planned_eas), -1.0, 0.0, 0.0, 0.0, 0.0])
+        self._write("op_sent", action=action, cmd=self.pending_op["cmd"] if self.pending_op else None)
+
+    def _op_done(self, result: str, code: int | None) -> None:
+        op, self.pending_op = self.pending_op, None
+        self.st.op_results.append({"action": op["action"], "result": result, "code": code})
+        self._write("op_ack", action=op["action"], result=result, code=code)
+
+
+def resumed_status(st: VehicleFollow) -> FollowState:
+    """Where a vehicle of a killed run stands when `fly --resume` reconnects: the operator's decisions and a
+    missed target stay; otherwise arrived, released or waiting, by the crossings the journal holds (a link
+    or vehicle that had failed is tried again)."""
+    if st.status in (FollowState.ABORTED, FollowState.HANDED_BACK, FollowState.MISSED):
+        return st.status
+    if st.arrival_t is not None:
+        return FollowState.ARRIVED
+    return FollowState.CONNECTING
+
+
+def mode_name(hb) -> str:
+    """The flight mode a HEARTBEAT reports, by its autopilot's names (ArduPilot's custom modes, PX4's)."""
+    from pymavlink import mavutil
+
+    return mavutil.mode_string_v10(hb)
 
 
 def _crossing(prev: tuple[float, float] | None, t: float, now: tuple[float, float], max_lateral_m: float
@@ -532,12 +696,15 @@ def _crossing(prev: tuple[float, float] | None, t: float, now: tuple[float, floa
 
 def follower_threads(states: dict[str, VehicleFollow], clock: FleetClock, sc, *, sysids: dict[str, int],
                      signing_key: bytes | None, heartbeat_s: float, restore: bool, stop: threading.Event,
-                     planned_wind_xy, open_link=None, expect: dict | None = None) -> list[VehicleFollower]:
+                     planned_wind_xy, open_link=None, expect: dict | None = None, journal=None,
+                     resume: dict | None = None) -> list[VehicleFollower]:
     """One follower per vehicle; ``expect`` (vehicle -> the plan's items): each checks its vehicle holds them
-    before it commands anything."""
+    before it commands anything. ``journal``: every fix, command and change recorded; ``resume`` (vehicle ->
+    replay.resume_point): go on from where a killed run's journal left each vehicle."""
     return [VehicleFollower(st, clock, sc, sc.mission.atmosphere, sysid=sysids.get(vid), signing_key=signing_key,
                             heartbeat_s=heartbeat_s, restore=restore, stop=stop, planned_wind_xy=planned_wind_xy,
-                            open_link=open_link, expect=None if expect is None else expect.get(vid))
+                            open_link=open_link, expect=None if expect is None else expect.get(vid),
+                            journal=journal, resume=(resume or {}).get(vid))
             for vid, st in states.items()]
 
 
