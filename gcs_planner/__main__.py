@@ -1,3 +1,18 @@
-from .cli import run
+import signal
+import sys
+
+from .outcome import EXIT_CODES, Outcome, Terminated
+
+
+def _terminated(signum, frame):
+    raise Terminated()
+
+
+# SIGTERM is a stop like Ctrl-C from the first moment on (exit 143): also while the commands' modules load
+signal.signal(signal.SIGTERM, _terminated)
+try:
+    from .cli import run
+except KeyboardInterrupt as e:
+    sys.exit(EXIT_CODES[Outcome.TERMINATED if isinstance(e, Terminated) else Outcome.INTERRUPTED])
 
 run()

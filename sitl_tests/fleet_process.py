@@ -7,8 +7,9 @@ to the child over a pipe:
 
 - the child prints ``ready`` once every endpoint listens, then ``t0 UNIX`` when every vehicle has been
   started (the host time at simulated time 0);
-- the parent writes ``go UNIX`` (with ``hold``: when to begin the flight, see LiveFleet) and ``drop
-  VEHICLE`` to silence that vehicle's link, and closes stdin to stop the fleet.
+- the parent writes ``go UNIX`` (with ``hold``: when to begin the flight, see LiveFleet), ``drop
+  VEHICLE`` to silence that vehicle's link, ``reboot VEHICLE`` to reboot it (LiveFleet.reboot), and closes
+  stdin to stop the fleet.
 
 Run as ``python -m sitl_tests.fleet_process CONFIG_JSON``.
 """
@@ -68,6 +69,9 @@ class FleetProcess:
     def drop(self, vid: str) -> None:
         self._say(f"drop {vid}")
 
+    def reboot(self, vid: str) -> None:
+        self._say(f"reboot {vid}")
+
     def go(self, unix_s: float) -> None:
         self._say(f"go {unix_s:.6f}")
 
@@ -122,6 +126,8 @@ def _child(cfg: dict) -> None:
                 fleet.endpoints[arg].stop()
             elif word == "go":
                 fleet.go(float(arg))
+            elif word == "reboot":
+                fleet.reboot(arg)
     finally:
         fleet.stop()
         if router is not None:

@@ -64,10 +64,26 @@ def run() -> None:
     command exits normally. Before anything, imports no command uses (numpy's
     rarely used subpackages, scipy.sparse.linalg) are deferred to their first use (startup.py: about
     0.2 s of every start)."""
+    import signal
+
+    from ..outcome import Terminated
     from .startup import defer_unused_imports
 
-    defer_unused_imports()  # before numpy's and scipy's importers run (see startup.py)
-    rc = main(_fast_exit=True)
+    def terminated(signum, frame):
+        raise Terminated()
+
+    signal.signal(signal.SIGTERM, terminated)  # a stop like Ctrl-C (exit 143): commands end as they do on Ctrl-C
+    rc = None
+    while True:  # a signal before or after the command ran (its own end has its exit code) ends it too
+        try:
+            if rc is None:
+                defer_unused_imports()  # before numpy's and scipy's importers run (see startup.py)
+                rc = main(_fast_exit=True)
+            for sig in (signal.SIGINT, signal.SIGTERM):  # the outcome is decided: a late signal must not change it
+                signal.signal(sig, signal.SIG_IGN)
+            break
+        except KeyboardInterrupt as e:
+            rc = exit_code(e) if rc is None else rc
     sys.exit(rc)
 
 

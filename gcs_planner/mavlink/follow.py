@@ -52,6 +52,10 @@ ACK_TIMEOUT_S = 1.5  # host seconds; an ACK after it is still taken for the last
 # offset is fixed after them, so that the vehicle's times run on its own clock (VehicleFollower._time)
 OFFSET_SETTLE_S = 1.0  # host seconds after the first message before the clock is measured ...
 OFFSET_WINDOW_S = 3.0  # ... over this long
+# a clock measured again (a vehicle that rebooted): its rate is known by then, only its reading is new, from the
+# least delayed timestamp of a short window; every host second without a clock is a second not commanded
+REMEASURE_SETTLE_S = 0.2
+REMEASURE_WINDOW_S = 0.6
 OFFSET_AGREE_S = 0.02  # host seconds: the lines of a window's two halves meet this close (steady_line) ...
 OFFSET_WINDOWS = 4  # ... or the clock is measured again over the next window, this many at most
 NOMINAL_RATE_TOL = 0.02  # a clock within this of --time-factor runs at it: placed by its least delayed timestamp
@@ -269,6 +273,7 @@ class VehicleFollower(threading.Thread):
         self.heading: float | None = None
         self.pending: dict | None = None
         self.force_next = False
+        self.remeasure = False  # its clock is being measured again (after a reboot): a short window
         self.clock_ok = False  # its clock is established (measured, or resumed from the journal and checked)
         self.last_tv: float | None = None  # its last time_boot seconds (one that goes back: it rebooted)
         self.rx_host = 0.0  # host monotonic s when the batch being handled arrived (a command's latency)
@@ -464,12 +469,14 @@ class VehicleFollower(threading.Thread):
         if self.first_rx is None:
             self.first_rx = (host, tv)
         if self.window is not None:
-            if host - self.first_rx[0] > OFFSET_SETTLE_S:  # not the first messages: often read late
+            settle, window = (REMEASURE_SETTLE_S, REMEASURE_WINDOW_S) if self.remeasure else (OFFSET_SETTLE_S,
+                                                                                            OFFSET_WINDOW_S)
+            if host - self.first_rx[0] > settle:  # not the first messages: often read late
                 self.window.append((host, tv))
             off = self.clock.now() - tv
             if self.offset is None or off < self.offset:
                 self.offset = off
-            if host - self.first_rx[0] > OFFSET_SETTLE_S + self.st.clock_windows * OFFSET_WINDOW_S:
+            if host - self.first_rx[0] > settle + self.st.clock_windows * window:
                 self._fix_offset()
         if host - self.first_rx[0] > 1.0:
             self.st.clock_rate = (tv - self.first_rx[1]) / (host - self.first_rx[0])
@@ -507,6 +514,7 @@ class VehicleFollower(threading.Thread):
         self.st.error = f"rebooted (its clock went from {before:.1f} s back to {after:.1f} s): clock measured again"
         self.first_rx, self.window, self.offset, self.clock_ok = None, [], None, False
         self.st.clock_windows = 1
+        self.remeasure = True
 
     def _resume_clock(self, tv: float) -> None:
         """The first timestamp after a resume: the journal's clock of this vehicle holds if its time_boot has run

@@ -45,6 +45,14 @@ ITEM_TIMEOUT_S = 0.5
 ITEM_RETRIES = 10
 
 
+class ArduPlaneMode:
+    """The custom modes the simulated vehicle reports in its heartbeat, by ArduPlane's numbers."""
+
+    MANUAL = 0
+    AUTO = 10
+    RTL = 11
+
+
 class MissionServer:
     """Vehicle-side mission protocol state machine on an injected ``send``."""
 
@@ -53,6 +61,8 @@ class MissionServer:
                  item_timeout_s: float = ITEM_TIMEOUT_S, item_retries: int = ITEM_RETRIES,
                  booting_s: float = 0.0) -> None:
         self.booting_until = clock() + booting_s
+        self.mode = ArduPlaneMode.MANUAL
+        self.on_rtl: Callable[[], None] | None = None
         self.item_timeout_s = item_timeout_s
         self.item_retries = item_retries
         self.send = send
@@ -247,6 +257,11 @@ class MissionServer:
             self.speeds.append((eas, result))
             if ok and self.on_speed is not None:
                 self.on_speed(eas)
+        elif cmd == mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self.mode = ArduPlaneMode.RTL  # reported in the heartbeat; the simulated aircraft is told by on_rtl
+            result = 0
+            if self.on_rtl is not None:
+                self.on_rtl()
         else:
             ok = cmd in (mavlink2.MAV_CMD_MISSION_START, mavlink2.MAV_CMD_DO_SET_MODE,
                          mavlink2.MAV_CMD_COMPONENT_ARM_DISARM)
@@ -254,6 +269,7 @@ class MissionServer:
                 self.armed = bool(msg.param1)
             if cmd == mavlink2.MAV_CMD_MISSION_START:
                 self.started = True
+                self.mode = ArduPlaneMode.AUTO
             result = 0 if ok else 3
         self.send(mavlink2.MAVLink_command_ack_message(cmd, result, 0, 0, self.peer[0], self.peer[1]))
 
@@ -335,6 +351,7 @@ class VehicleEndpoint:
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._lock = threading.Lock()
         self.boot = time.monotonic()
+        self.silent_until = 0.0  # host monotonic s: nothing is sent before it (a vehicle rebooting)
 
     def _unsigned(self, mav, msg_id) -> bool:
         self.rejected += 1
@@ -368,12 +385,15 @@ class VehicleEndpoint:
         while not self._stop.is_set():
             now = time.monotonic()
             if now >= next_hb:
-                base_mode = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.server.armed else 0
+                base_mode = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+                    mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.server.armed else 0)
                 status = 2 if self.booting_status and self.server.booting() else 4  # CALIBRATING / ACTIVE
-                self._send(mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_FIXED_WING, self.autopilot, base_mode,
-                                                              0, status, 3))
+                if now >= self.silent_until:
+                    self._send(mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_FIXED_WING, self.autopilot,
+                                                                  base_mode, self.server.mode, status, 3))
                 next_hb = now + 1.0
-            if self.position is not None and now >= next_pos and (self.server.started or self.stream_before_start):
+            if self.position is not None and now >= next_pos and now >= self.silent_until and (
+                    self.server.started or self.stream_before_start):
                 p = self.position()
                 lat, lon, alt, hdg = p[:4]
                 vn, ve = (p[4], p[5]) if len(p) > 4 else (0.0, 0.0)

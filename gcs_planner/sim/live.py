@@ -19,12 +19,15 @@ from ..scenario import Scenario
 from .flight import fleet_sim_for
 from .model import AutopilotParams
 
+REBOOT_SILENT_S = 1.0  # host seconds a rebooting simulated vehicle sends nothing
+
 
 class LiveFleet:
     def __init__(self, sc: Scenario, ports: dict[str, int], sysids: dict[str, int], time_factor: float = 40.0,
                  params: AutopilotParams | None = None, telemetry_hz: float = 50.0, duration_s: float = 600.0,
                  airspeed_limits: tuple[float, float] | None = None, faults: dict[str, set] | None = None,
-                 hold: bool = False, late_s: dict[str, float] | None = None) -> None:
+                 hold: bool = False, late_s: dict[str, float] | None = None,
+                 reboot_s: dict[str, float] | None = None) -> None:
         """``params.wind_mps`` is the wind the aircraft really fly in (local frame); ``airspeed_limits``
         (EAS) are the vehicles' AIRSPEED_MIN/MAX, answered to parameter reads and enforced on
         DO_CHANGE_SPEED commands, which set the airspeed of the rest of the mission.
@@ -36,7 +39,13 @@ class LiveFleet:
         From runways (every vehicle of the scenario has a launch): the aircraft sit disarmed on their runway
         thresholds and stream their position from the start; each takes off when it is started
         (MAV_CMD_MISSION_START; ``late_s``: that many simulated seconds later), flies the mission it received
-        and stops on its touchdown point, where it disarms. Their clocks run from ``start()`` on."""
+        and stops on its touchdown point, where it disarms. Their clocks run from ``start()`` on.
+
+        ``reboot_s``: at that simulated time the vehicle reboots as far as its ground station can tell: silent
+        for REBOOT_SILENT_S, then its clock (time_boot_ms) counts again from 0; the simulated aircraft flies
+        on (a real autopilot rebooting in flight would not; this rehearses the ground station's side).
+        ``reboot(vid)`` does the same at once. MAV_CMD_NAV_RETURN_TO_LAUNCH switches a vehicle's reported mode to
+        RTL; the simulated aircraft flies on along its mission (the mode change is what is rehearsed)."""
         self.sc = sc
         self.ground = bool(sc.vehicles) and all(v.launch is not None for v in sc.vehicles)
         self.late = dict(late_s or {})
@@ -53,9 +62,11 @@ class LiveFleet:
         self._boot: float | None = None  # host monotonic s at start() (hold: the vehicle clocks' zero)
         self._pre_s: float | None = None  # hold: simulated seconds from start() to the flight's begin
         self.lock = threading.Lock()
+        self.reboot_s = dict(reboot_s or {})
+        self._reboot_at: dict[str, float] = {}  # vehicle -> simulated time its clock restarted
         self.endpoints = {
             vid: VehicleEndpoint(f"udpin:127.0.0.1:{ports[vid]}", sysids[vid], position=self._pos_fn(vid),
-                                 telemetry_hz=telemetry_hz, time_fn=self._clock, armed=not self.ground,
+                                 telemetry_hz=telemetry_hz, time_fn=self._clock_of(vid), armed=not self.ground,
                                  faults=(faults or {}).get(vid), stream_before_start=self.ground)
             for vid in ports}
         for vid, ep in self.endpoints.items():
@@ -114,6 +125,25 @@ class LiveFleet:
             return (time.monotonic() - self._boot) * self.factor if self._boot is not None else 0.0
         return self._pre_s + self.sim_t
 
+    def _clock_of(self, vid: str):
+        def clock() -> float:
+            return self._clock() - self._reboot_at.get(vid, 0.0)
+        return clock
+
+    def reboot(self, vid: str) -> None:
+        """The vehicle reboots: silent for REBOOT_SILENT_S host seconds, its clock from 0 again."""
+        ep = self.endpoints[vid]
+        ep.silent_until = time.monotonic() + REBOOT_SILENT_S
+        self._reboot_at[vid] = self._clock() + REBOOT_SILENT_S * self.factor
+
+    def _reboots(self) -> None:
+        todo = dict(self.reboot_s)
+        while todo and not self._stop.wait(0.005):
+            for vid, at in list(todo.items()):
+                if self.t0_unix is not None and self.sim_t >= at:
+                    self.reboot(vid)
+                    del todo[vid]
+
     def go(self, unix_s: float) -> None:
         """hold: begin the flight at host time ``unix_s`` (at once if that has passed)."""
         self._go_unix = unix_s
@@ -124,6 +154,8 @@ class LiveFleet:
         for ep in self.endpoints.values():
             ep.start()
         self._thread.start()
+        if self.reboot_s:
+            threading.Thread(target=self._reboots, daemon=True).start()
         return self
 
     def stop(self) -> None:
