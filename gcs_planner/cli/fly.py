@@ -212,16 +212,25 @@ def _fly(args, out) -> CommandResult:
     states: dict = {}
     crashes: list = []
     interrupted: BaseException | None = None
+    error: Exception | None = None
     try:
         _fly_live(args, out, d, sc, tracks, links, journal, clock, prior, states)
     except KeyboardInterrupt as e:  # also outcome.Terminated (SIGTERM)
         interrupted = e
+    except Exception as e:  # noqa: BLE001 - journalled, the report written, then raised again
+        error = e
     finally:
         reason = ("terminated (SIGTERM)" if isinstance(interrupted, Terminated) else
-                  "interrupted (SIGINT)" if interrupted is not None else "done")
+                  "interrupted (SIGINT)" if interrupted is not None else
+                  f"internal error: {type(error).__name__}: {error}" if error is not None else "done")
         journal.write("end", reason=reason)
         journal.close()
         crashes = [st.crash for st in states.values()]
+    if error is not None:
+        try:
+            _write_report(d, sc, tracks, True)
+        finally:
+            raise error
     doc, missed, lost = _write_report(d, sc, tracks, interrupted is not None)
     _print_report(args, out, doc)
     if interrupted is not None:
@@ -290,13 +299,32 @@ def _fly_live(args, out, d: Path, sc, tracks, links, journal, clock, prior, stat
                                resume=resume)
     if clock.start is None and any(tr.from_runway for tr in tracks.values()):
         _watch_start_record(args, d, out, clock, stop)
+    from .fly_live import LiveServer, Operator, live_page_html, parse_serve, snapshot, terminal_controls
+
+    op = Operator(states, journal, say=out.text)
+    closest = [(math.inf, None)]
+    server = None
+    if args.serve:
+        host, port = parse_serve(args.serve)
+        server = LiveServer(host, port, live_page_html(d, sc), lambda: snapshot(sc, states, clock, closest[0]), op)
+        journal.write("serve", host=server.host, port=server.port)
+        # printed even with -q: without the token the page's controls cannot be used
+        print(f"live page: {server.url} (its controls need the token in that address)", file=sys.stderr, flush=True)
+        if host not in ("127.0.0.1", "localhost", "::1"):
+            out.warn(f"--serve {args.serve}: the live page listens beyond this machine; its controls still need "
+                     "the token")
     for t in threads:
         t.start()
+    if server is not None:
+        server.start()
+    terminal_controls(op, stop)
     mission_s = max(tr.required_s for tr in tracks.values())
     timeout = args.timeout if args.timeout else 2.0 * mission_s + 600.0  # fleet seconds
     try:
-        _fly_watch(args, out, sc, states, clock, timeout, journal)
+        _fly_watch(args, out, sc, states, clock, timeout, journal, op, closest)
     finally:
+        if server is not None:
+            server.close()
         stop.set()
         deadline = time.monotonic() + 0.5  # polled, never joined: a follower stuck in a read must not hold the exit
         while any(t.is_alive() for t in threads) and time.monotonic() < deadline:
@@ -403,7 +431,7 @@ def _fly_inputs(args, out):
     return d, sc, tracks, links
 
 
-def _fly_watch(args, out, sc, states: dict, clock, timeout: float, journal) -> None:
+def _fly_watch(args, out, sc, states: dict, clock, timeout: float, journal, op=None, closest=None) -> None:
     """Watch the followers until every vehicle arrived or is gone (or the timeout): warn about predicted
     conflicts, show the live table; the closest predicted pair is journalled ("pred") as it gets closer."""
     from ..mavlink.follow import DONE_STATES, FollowState, predicted_min_separation
@@ -414,18 +442,24 @@ def _fly_watch(args, out, sc, states: dict, clock, timeout: float, journal) -> N
     live = sys.stdout.isatty() and not args.quiet and not args.json
     next_print = 0.0
     warned: set = set()
-    closest = math.inf
+    journalled = math.inf
     while True:
         time.sleep(0.05)
         now = clock.now()
-        done = all((st.status == FollowState.ARRIVED and not st.restore_pending)
-                   or st.status in DONE_STATES
-                   or (st.status == FollowState.LOST and st.link_lost) for st in states.values())
+        if op is not None:
+            for line in op.answers():
+                out.text(line)
+        done = all(((st.status == FollowState.ARRIVED and not st.restore_pending)
+                    or st.status in DONE_STATES
+                    or (st.status == FollowState.LOST and st.link_lost)) and not st.requests and not st.op_waiting
+                   for st in states.values())
         if done or now - t_begin > timeout:
             return
         sep, pair = predicted_min_separation(states, rule)
-        if sep < closest - 0.5:
-            closest = sep
+        if closest is not None:
+            closest[0] = (sep, pair)
+        if sep < journalled - 0.5:
+            journalled = sep
             journal.write("pred", sep=sep, pair=list(pair) if pair else None)
         if pair and sep < dsafe and pair not in warned:
             warned.add(pair)
@@ -489,15 +523,17 @@ def _fly_report(tolerance: float, time_factor: float, d: Path, sc, states: dict,
     vehicles, missed, lost = {}, [], []
     for vid, st in states.items():
         rec = vehicles[vid] = _fly_vehicle_record(st, start, sc)
-        if rec["arrival_error_s"] is not None:
+        if st.status == FollowState.ABORTED:
+            missed.append(f"{vid} did not arrive: aborted by the operator")
+        elif rec["arrival_error_s"] is not None:
             if abs(rec["arrival_error_s"]) > tolerance:
                 missed.append(f"{vid} {rec['arrival_error_s']:+.2f} s")
         elif st.status in (FollowState.LOST, FollowState.FAILED):
             lost.append(f"{vid}: {st.error or st.status}")
         elif st.status == FollowState.MISSED:
             missed.append(f"{vid} missed its target: {st.error}")
-        elif st.status in (FollowState.ABORTED, FollowState.HANDED_BACK):
-            missed.append(f"{vid} did not arrive: {st.status.value} by the operator")
+        elif st.status == FollowState.HANDED_BACK:
+            missed.append(f"{vid} did not arrive: handed back by the operator")
         else:
             missed.append(f"{vid} did not arrive")
     flown = {v: np.array(st.flown) for v, st in states.items() if st.flown}
@@ -557,3 +593,7 @@ def register(add) -> None:
                          "fly.journal.1)")
     sp.add_argument("--report", action="store_true",
                     help="only rebuild DIR/fly.json and DIR/fly.html from DIR/fly.journal; no link is opened")
+    sp.add_argument("--serve", metavar="[HOST:]PORT",
+                    help="serve the live page (the mission page with the aircraft's live positions, errors, commanded "
+                         "airspeeds and the controls) on this port, on loopback unless HOST is given; its address "
+                         "with the controls' token is printed on stderr")

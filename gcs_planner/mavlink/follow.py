@@ -180,6 +180,7 @@ class FollowState(StrEnum):
     HANDED_BACK = "handed back"  # the operator took it back: its planned airspeed restored, nothing more commanded
 
 
+OPERATOR_STATES = (FollowState.ABORTED, FollowState.HANDED_BACK)
 DONE_STATES = (FollowState.MISSED, FollowState.FAILED, FollowState.ABORTED, FollowState.HANDED_BACK)
 # a VehicleFollow's fields journalled on every change ("set" records); those holding fleet-clock times marked
 JOURNALLED = frozenset({"status", "error", "release_t", "arrival_t", "mission_check", "sysid", "window_eas",
@@ -224,10 +225,13 @@ class VehicleFollow:
     alt_m: float | None = None  # altitude above home (GLOBAL_POSITION_INT.relative_alt)
     requests: list = field(default_factory=list)  # operator actions waiting for the follower ("rtl", "hand_back")
     op_results: list = field(default_factory=list)  # their outcomes: {"action", "result", "code"}
+    op_waiting: bool = False  # an operator's command sent, its answer not yet in
     mode: str | None = None  # the autopilot's flight mode, from its heartbeat
     journal: object = field(default=None, repr=False, compare=False)  # journal.Journal: every change recorded
 
     def __setattr__(self, name, value) -> None:
+        if name == "status" and self.__dict__.get("status") in OPERATOR_STATES and value not in OPERATOR_STATES:
+            return  # the operator's decision stands: a crossing, a lost or regained link does not undo it
         j = self.__dict__.get("journal")
         if j is not None and name in JOURNALLED:
             old = self.__dict__.get(name)
@@ -585,10 +589,11 @@ class VehicleFollower(threading.Thread):
                 self.line_lateral = abs(tg[1])  # crossed the target line (anywhere): this far from the target
             if st.s >= tr.length_m - ARRIVAL_PROGRESS_M:
                 st.arrival_t = _crossing(self.prev_tgt, t, tg, ARRIVAL_LATERAL_M)
-            if st.arrival_t is not None:
+            operator = st.status in (FollowState.ABORTED, FollowState.HANDED_BACK)  # measured, its state kept
+            if st.arrival_t is not None and not operator:
                 st.status = FollowState.ARRIVED
                 st.restore_pending = self.restore
-            elif st.s >= tr.length_m - 1.0 and tg[0] > ARRIVAL_PROGRESS_M:
+            elif st.arrival_t is None and not operator and st.s >= tr.length_m - 1.0 and tg[0] > ARRIVAL_PROGRESS_M:
                 # at the end of its path and well past the target line, never across it near the target:
                 # it missed (commanding it on towards a time it can no longer make would only push it on)
                 st.status = FollowState.MISSED
@@ -657,6 +662,7 @@ class VehicleFollower(threading.Thread):
         if not st.requests or not hasattr(self, "ts"):
             return
         action = st.requests.pop(0)
+        st.op_waiting = True
         if action == "rtl":
             st.status = FollowState.ABORTED
             self.pending_op = {"action": action, "cmd": MAV_CMD_NAV_RETURN_TO_LAUNCH, "host_t": time.monotonic()}
@@ -670,6 +676,7 @@ class VehicleFollower(threading.Thread):
 
     def _op_done(self, result: str, code: int | None) -> None:
         op, self.pending_op = self.pending_op, None
+        self.st.op_waiting = False
         self.st.op_results.append({"action": op["action"], "result": result, "code": code})
         self._write("op_ack", action=op["action"], result=result, code=code)
 
