@@ -161,12 +161,15 @@ def flown_dir(d: Path, out: Path, lead_m: float = 2500.0, lead_in_m: float = 120
 
 
 def fly_one_port(d: Path, work: Path, port: int, speedup: float = 10.0, params: dict[str, float] | None = None,
-                 first_instance: int = 0, timeout_s: float = 300.0, log=print) -> dict:
+                 first_instance: int = 0, timeout_s: float = 300.0, log=print,
+                 kill_resume: tuple[float, float] | None = None) -> dict:
     """The whole fleet on one ground-station UDP port: every instance's SERIAL1 sends to ``port``
     (``--serial1 udpclient:127.0.0.1:PORT``), and `gcs-planner upload`, `start --arm` and `fly` each talk to
     all of them over ``udpin:127.0.0.1:PORT``, every vehicle known by its --sysid. The missions are
     flown_dir's; the harness records each aircraft on its SERIAL2 (TCP) as fly_dir does. Returns fly_dir's
-    measurement plus fly's exit code and fly.json."""
+    measurement plus fly's exit code and fly.json. ``kill_resume`` = (after_s, gap_s): `fly` is killed with
+    SIGKILL after_s vehicle seconds after the first release crossing its journal records, and started again
+    with --resume gap_s vehicle seconds later (the exit code and fly.json are then the resumed run's)."""
     import subprocess
     import sys
 
@@ -197,9 +200,11 @@ def fly_one_port(d: Path, work: Path, port: int, speedup: float = 10.0, params: 
         for t in recorders:
             t.start()
         assert main(["start", str(flown), "--arm", *links, "-q"]) == 0, "start over the one port failed"
-        fly = subprocess.Popen([sys.executable, "-m", "gcs_planner", "fly", str(flown), *links, "--time-factor",
-                                f"{speedup:g}", "--heartbeat-timeout", "10", "--timeout", f"{timeout_s * speedup:g}",
-                                "-q"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        fly_cmd = [sys.executable, "-m", "gcs_planner", "fly", str(flown), *links, "--time-factor", f"{speedup:g}",
+                   "--heartbeat-timeout", "10", "--timeout", f"{timeout_s * speedup:g}", "-q"]
+        fly = subprocess.Popen(fly_cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        if kill_resume is not None:
+            fly = _kill_and_resume(fly, fly_cmd, flown, speedup, *kill_resume, log)
         wait_for_arrivals(sc, summary, samples, timeout_s)
         try:
             _, err = fly.communicate(timeout=60)
@@ -215,6 +220,31 @@ def fly_one_port(d: Path, work: Path, port: int, speedup: float = 10.0, params: 
     doc = json.loads((flown / "fly.json").read_text()) if (flown / "fly.json").exists() else None
     return res | {"wall_s": round(wall, 1), "speedup": speedup, "fly_rc": fly.returncode, "fly": doc,
                   "fly_stderr": err, "tracks": samples}
+
+
+def _kill_and_resume(fly, cmd: list[str], d: Path, speedup: float, after_s: float, gap_s: float, log):
+    import signal
+    import subprocess
+
+    from gcs_planner.journal import read_journal
+
+    from .conftest import ROOT
+
+    end = time.monotonic() + 300.0
+    released = None
+    while released is None and time.monotonic() < end and fly.poll() is None:
+        time.sleep(0.05)
+        jp = d / "fly.journal"
+        recs = read_journal(jp) if jp.exists() else []
+        released = next((r["u"] for r in recs if r["k"] == "set" and r["f"] == "release_t"), None)
+    if released is None:
+        raise RuntimeError("no release crossing in fly's journal")
+    time.sleep(max(released + after_s / speedup - time.time(), 0.0))
+    fly.send_signal(signal.SIGKILL)
+    fly.communicate()
+    log(f"fly killed {time.time() - released:.1f} s after the first release")
+    time.sleep(gap_s / speedup)
+    return subprocess.Popen(cmd + ["--resume"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def start_all(links: dict[str, tuple[str, int | None]]) -> dict[str, dict]:

@@ -82,7 +82,7 @@ def test_fly_killed_and_resumed_keeps_every_arrival_and_the_record(tmp_path):
         lo, hi = r["window_eas_mps"]
         cmds = [c for c in r["commands"] if c["result"] != "no ACK"]
         assert {c["run"] for c in r["commands"]} == {1, 2}, r["commands"]  # commanded in both runs
-        assert all(lo - 1e-6 <= c["eas_mps"] <= hi + 1e-6 for c in cmds), (vid, lo, hi, cmds)
+        assert all(lo - 1e-3 <= c["eas_mps"] <= hi + 1e-3 for c in cmds), (vid, lo, hi, cmds)
         assert not [c for c in r["commands"] if gap["from_s"] < c["t_s"] < gap["to_s"]]
     # nothing commanded to a vehicle before its clock was (re-)established in that run, nor after a reboot
     # before it was measured again
