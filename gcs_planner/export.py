@@ -224,6 +224,7 @@ class ExportOptions:
     wp_radius_m: float = 90.0
     wind_override: bool = False
     fence_margin_m: float | None = None  # the .plan geofence's exclusions grown by this much (None: fence_margin_for)
+    autopilot: dict | None = None  # --params: what was taken from the parameter files (summary "autopilot_parameters")
 
 
 def export_plan(plan: FleetPlan, out_dir: str | Path, options: ExportOptions = ExportOptions(), *,
@@ -280,8 +281,10 @@ def _write_files(plan: FleetPlan, tmp: Path, opts: ExportOptions, t0: float, dra
                               speed_as_true=opts.speed_as_true, l1_period_s=opts.l1_period_s,
                               l1_damping=opts.l1_damping)
     timing = None
-    if opts.timing_model == "arduplane":
-        missions, timing = _arduplane_timed(plan, missions, opts.l1_period_s, opts.l1_damping, opts.wp_radius_m)
+    if opts.timing_model in ("arduplane", "px4"):
+        roll = (opts.autopilot or {}).get("roll_limit_deg")
+        missions, timing = _arduplane_timed(plan, missions, opts.l1_period_s, opts.l1_damping, opts.wp_radius_m,
+                                            model=opts.timing_model, roll_limit_deg=roll)
     margin = opts.fence_margin_m
     if margin is None:
         margin = fence_margin_for(plan.scenario, opts.xtrack_tol_m)[0]
@@ -302,6 +305,8 @@ def _write_files(plan: FleetPlan, tmp: Path, opts: ExportOptions, t0: float, dra
     summary = summary_dict(plan, missions, time.perf_counter() - t0)
     summary["warnings"] = [w for vm in missions for w in vm.warnings]
     summary["timing_model"] = timing or {"model": "geometric"}
+    if opts.autopilot is not None:
+        summary["autopilot_parameters"] = opts.autopilot
     summary["export"] = {"firmware": opts.firmware, "speed_as_true": opts.speed_as_true,
                          "xtrack_tol_m": opts.xtrack_tol_m, "exit_m": opts.exit_m, "l1_period_s": opts.l1_period_s,
                          "l1_damping": opts.l1_damping, "fence_margin_m": fence.margin_m,
@@ -362,18 +367,30 @@ def _draw(plan: FleetPlan, d: Path, network_in_map: bool) -> None:
     plot_timeline(plan, d / "timeline.png")
 
 
+PX4_PERIOD_FACTOR = 1.2  # sim/timing.px4_params: a 12 s model period for PX4's NPFG_PERIOD 10
+
+
 def _arduplane_timed(plan: FleetPlan, missions: list[VehicleMission], l1_period_s: float, l1_damping: float,
-                     wp_radius_m: float) -> tuple[list[VehicleMission], dict]:
-    """`--timing-model arduplane`: speeds scaled until the ArduPlane model arrives on time."""
+                     wp_radius_m: float, model: str = "arduplane", roll_limit_deg: float | None = None
+                     ) -> tuple[list[VehicleMission], dict]:
+    """`--timing-model arduplane` / `px4`: speeds scaled until that autopilot's model arrives on time."""
+    import dataclasses
+
     import numpy as np
 
-    from .sim.timing import arduplane_params, compensate
+    from .sim.timing import arduplane_params, compensate, px4_params
 
     paths = {vp.vehicle_id: np.column_stack([vp.trajectory.x, vp.trajectory.y]) for vp in plan.vehicles}
-    params = arduplane_params(l1_period_s, l1_damping, wp_radius_m)
+    if model == "px4":  # the model's guidance period was fitted as 1.2 x NPFG_PERIOD (12 s at PX4's 10)
+        params = dataclasses.replace(px4_params(), l1_period_s=PX4_PERIOD_FACTOR * l1_period_s, l1_damping=l1_damping,
+                                     wp_radius_m=wp_radius_m, roll_limit_deg=roll_limit_deg)
+    else:
+        params = arduplane_params(l1_period_s, l1_damping, wp_radius_m)
+        if roll_limit_deg is not None:
+            params = dataclasses.replace(params, roll_limit_deg=roll_limit_deg)
     missions, timing = compensate(plan.scenario, missions, {vp.vehicle_id: vp.target_id for vp in plan.vehicles},
                                   params, paths)
-    return missions, {"model": "arduplane", "l1_period_s": l1_period_s, "l1_damping": l1_damping,
+    return missions, {"model": model, "l1_period_s": l1_period_s, "l1_damping": l1_damping,
                       "wp_radius_m": wp_radius_m, "roll_time_constant_s": params.roll_time_constant_s,
                       "roll_limit_deg": params.roll_limit_deg, "turn_speed_loss": params.turn_speed_loss, **timing}
 

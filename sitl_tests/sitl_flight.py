@@ -162,14 +162,17 @@ def flown_dir(d: Path, out: Path, lead_m: float = 2500.0, lead_in_m: float = 120
 
 def fly_one_port(d: Path, work: Path, port: int, speedup: float = 10.0, params: dict[str, float] | None = None,
                  first_instance: int = 0, timeout_s: float = 300.0, log=print,
-                 kill_resume: tuple[float, float] | None = None) -> dict:
+                 kill_resume: tuple[float, float] | None = None, resume_extra: tuple[str, ...] = (),
+                 during_resume=None) -> dict:
     """The whole fleet on one ground-station UDP port: every instance's SERIAL1 sends to ``port``
     (``--serial1 udpclient:127.0.0.1:PORT``), and `gcs-planner upload`, `start --arm` and `fly` each talk to
     all of them over ``udpin:127.0.0.1:PORT``, every vehicle known by its --sysid. The missions are
     flown_dir's; the harness records each aircraft on its SERIAL2 (TCP) as fly_dir does. Returns fly_dir's
     measurement plus fly's exit code and fly.json. ``kill_resume`` = (after_s, gap_s): `fly` is killed with
     SIGKILL after_s vehicle seconds after the first release crossing its journal records, and started again
-    with --resume gap_s vehicle seconds later (the exit code and fly.json are then the resumed run's)."""
+    with --resume gap_s vehicle seconds later (the exit code and fly.json are then the resumed run's), with
+    ``resume_extra`` arguments; its stderr goes to WORK/fly-resumed.stderr, and ``during_resume(flown_dir,
+    stderr_path)`` runs in a thread beside it."""
     import subprocess
     import sys
 
@@ -203,14 +206,19 @@ def fly_one_port(d: Path, work: Path, port: int, speedup: float = 10.0, params: 
         fly_cmd = [sys.executable, "-m", "gcs_planner", "fly", str(flown), *links, "--time-factor", f"{speedup:g}",
                    "--heartbeat-timeout", "10", "--timeout", f"{timeout_s * speedup:g}", "-q"]
         fly = subprocess.Popen(fly_cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        err_path = Path(work) / "fly-resumed.stderr"
         if kill_resume is not None:
-            fly = _kill_and_resume(fly, fly_cmd, flown, speedup, *kill_resume, log)
+            fly = _kill_and_resume(fly, fly_cmd + list(resume_extra), flown, speedup, *kill_resume, log, err_path)
+            if during_resume is not None:
+                threading.Thread(target=during_resume, args=(flown, err_path), daemon=True).start()
         wait_for_arrivals(sc, summary, samples, timeout_s)
         try:
             _, err = fly.communicate(timeout=60)
         except subprocess.TimeoutExpired:
             fly.kill()
             _, err = fly.communicate()
+        if kill_resume is not None:
+            err = err_path.read_text()
         log(err)
         stop.set()
         for t in recorders:
@@ -222,7 +230,8 @@ def fly_one_port(d: Path, work: Path, port: int, speedup: float = 10.0, params: 
                   "fly_stderr": err, "tracks": samples}
 
 
-def _kill_and_resume(fly, cmd: list[str], d: Path, speedup: float, after_s: float, gap_s: float, log):
+def _kill_and_resume(fly, cmd: list[str], d: Path, speedup: float, after_s: float, gap_s: float, log,
+                     err_path: Path):
     import signal
     import subprocess
 
@@ -244,7 +253,8 @@ def _kill_and_resume(fly, cmd: list[str], d: Path, speedup: float, after_s: floa
     fly.communicate()
     log(f"fly killed {time.time() - released:.1f} s after the first release")
     time.sleep(gap_s / speedup)
-    return subprocess.Popen(cmd + ["--resume"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    with open(err_path, "w") as err:
+        return subprocess.Popen(cmd + ["--resume"], cwd=ROOT, stdout=subprocess.PIPE, stderr=err, text=True)
 
 
 def start_all(links: dict[str, tuple[str, int | None]]) -> dict[str, dict]:

@@ -18,10 +18,10 @@ import traceback
 from .. import __version__
 from ..errors import GcsPlannerError, UsageError
 from ..outcome import EXIT_CODES, CommandResult, Outcome, exit_code
-from . import download, fly, network, plan, practice, simulate, start, upload, validate, verify
+from . import download, fly, network, params, plan, practice, simulate, start, upload, validate, verify
 from .common import EXIT_CODES_HELP, Output
 
-COMMANDS = (validate, network, plan, verify, simulate, fly, upload, practice, download, start)  # --help's order
+COMMANDS = (validate, network, plan, verify, simulate, fly, upload, practice, download, start, params)  # --help's order
 
 __all__ = ["build_parser", "main", "run"]
 

@@ -18,6 +18,7 @@ EXIT_MEANINGS = {  # outcome.EXIT_CODES gives the number of each
     Outcome.INFEASIBLE: "infeasible mission, or a check failed (verify, simulate, fly)",
     Outcome.LINK: "link or transport failure (upload, download, start, fly)",
     Outcome.INTERRUPTED: "interrupted (Ctrl-C)",
+    Outcome.TERMINATED: "terminated (SIGTERM; commands stop as on Ctrl-C)",
 }
 EXIT_CODES_HELP = "exit codes:\n" + "".join(f"  {EXIT_CODES[o]:<3} {text}\n" for o, text in EXIT_MEANINGS.items())
 

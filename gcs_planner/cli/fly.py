@@ -523,7 +523,7 @@ def _fly_report(tolerance: float, time_factor: float, d: Path, sc, states: dict,
     vehicles, missed, lost = {}, [], []
     for vid, st in states.items():
         rec = vehicles[vid] = _fly_vehicle_record(st, start, sc)
-        if st.status == FollowState.ABORTED:
+        if st.status == FollowState.ABORTED and rec["arrival_error_s"] is None:  # sent home before its arrival
             missed.append(f"{vid} did not arrive: aborted by the operator")
         elif rec["arrival_error_s"] is not None:
             if abs(rec["arrival_error_s"]) > tolerance:

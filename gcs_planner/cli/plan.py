@@ -50,12 +50,56 @@ def _plan_scenario(args):
     if margin is not None and not (0 <= margin <= 1000):
         raise UsageError(f"--tracking-margin {margin:g}: must be in [0, 1000] m")
     sc = load_scenario_of(args)
-    if margin is None and args.timing_model == "arduplane" and sc.mission.tracking_margin_m == 0:
+    sc = _with_autopilot_parameters(args, sc)
+    if margin is None and args.timing_model in ("arduplane", "px4") and sc.mission.tracking_margin_m == 0:
         from ..sim.timing import ARDUPLANE_TRACKING_MARGIN_M
 
         margin = ARDUPLANE_TRACKING_MARGIN_M
     wind = wind_arg(args.wind)
     return with_overrides(sc, lines=args.lines, seed=args.seed, tracking_margin_m=margin, wind=wind), wind
+
+
+def _with_autopilot_parameters(args, sc):
+    """--params: the vehicles' parameter files. The timing model (ArduPlane's or PX4's, unless --timing-model is
+    given), its navigation period, damping, waypoint radius and roll limit come from them, the speed windows are
+    narrowed to the airspeed limits; args.autopilot gets what summary.json lists. Without: the defaults."""
+    args.autopilot = None
+    if not args.params:
+        args.timing_model = args.timing_model or "geometric"
+        if args.timing_model == "px4" and (args.l1_period, args.l1_damping, args.wp_radius) == (17.0, 0.75, 90.0):
+            # PX4 as shipped: NPFG_PERIOD, NPFG_DAMPING, NAV_ACC_RAD
+            args.l1_period, args.l1_damping, args.wp_radius = 10.0, 0.7, 10.0
+        return sc
+    from ..params import apply_to_scenario, parse_param_specs, settings_of
+
+    files = parse_param_specs(args.params, [v.id for v in sc.vehicles])
+    settings = {vid: settings_of(pf) for vid, pf in files.items()}
+    fws = {s.firmware for s in settings.values()}
+    if len(fws) > 1:
+        raise UsageError(f"--params: ArduPlane and PX4 parameter files in one fleet ({', '.join(sorted(fws))}): "
+                         "plan each firmware's aircraft apart")
+    fw = fws.pop()
+    for key in ("nav_period_s", "nav_damping", "wp_radius_m", "roll_limit_deg"):
+        vals = {vid: getattr(s, key) for vid, s in settings.items()}
+        if len(set(vals.values())) > 1:
+            name = next(s.taken[key]["parameter"] for s in settings.values() if key in s.taken)
+            raise UsageError(f"--params: {name} differs between the vehicles ("
+                             + ", ".join(f"{v} {x:g}" for v, x in vals.items())
+                             + "): the timing model flies the fleet with one value; plan them apart")
+    one = next(iter(settings.values()))
+    args.timing_model = args.timing_model or ("arduplane" if fw == "ardupilot" else "px4")
+    args.l1_period, args.l1_damping, args.wp_radius = one.nav_period_s, one.nav_damping, one.wp_radius_m
+    args.firmware = fw
+    sc, notes = apply_to_scenario(sc, settings)
+    args.autopilot = {"firmware": fw, "timing_model": args.timing_model, "roll_limit_deg": one.roll_limit_deg,
+                      "vehicles": {vid: {"file": str(files[vid].path), "format": files[vid].format,
+                                         "parameters": s.parameters(), "taken": s.taken}
+                                   for vid, s in settings.items()},
+                      "defaults_used": sorted({k for s in settings.values() for k in
+                                               ("nav_period_s", "nav_damping", "wp_radius_m", "roll_limit_deg")
+                                               if k not in s.taken}),
+                      "notes": notes}
+    return sc
 
 
 def _plan_and_write(args, out: Output, painter, t0: float, sc, wind) -> CommandResult:
@@ -81,6 +125,7 @@ def _plan_and_write(args, out: Output, painter, t0: float, sc, wind) -> CommandR
                             kml=args.kml, plots=not args.no_plots, network_in_map=args.network_in_map,
                             scenario_file=Path(args.scenario), fence_file=Path(args.fence) if args.fence else None,
                             timing_model=args.timing_model, wp_radius_m=args.wp_radius,
+                            autopilot=args.autopilot,
                             wind_override=wind is not None, fence_margin_m=args.fence_margin)
     summary = export_plan(plan, args.out, options, painter=painter)
     for w in summary.get("warnings", []):
@@ -118,11 +163,19 @@ def register(add) -> None:
     sp.add_argument("--exit-distance", type=float, default=1000.0, metavar="M",
                     help="exit waypoint distance past the target along the approach heading (default 1000 m)")
     add_l1_options(sp)
-    sp.add_argument("--timing-model", choices=["geometric", "arduplane"], default="geometric",
+    sp.add_argument("--timing-model", choices=["geometric", "arduplane", "px4"], default=None,
                     help="how flight time is predicted when setting each vehicle's speed: geometric (polyline "
-                         "length / airspeed, the default) or arduplane (fly the items in the fixed-wing model "
-                         "calibrated against ArduPlane SITL, which flies turns wide and slower, and scale each "
-                         "speed until it arrives on time; also a 10 m tracking margin)")
+                         "length / airspeed; the default without --params) or arduplane / px4 (fly the items in the "
+                         "fixed-wing model calibrated against that autopilot's SITL, which flies turns wide and "
+                         "slower, and scale each speed until it arrives on time; also a 10 m tracking margin; the "
+                         "default with --params is the files' autopilot's)")
+    sp.add_argument("--params", action="append", metavar="[VEHICLE=]FILE",
+                    help="the aircraft's parameter file (Mission Planner .param, QGroundControl .params, MAVProxy "
+                         "param save; ArduPlane or PX4): FILE for the fleet, VEHICLE=FILE for one vehicle. The "
+                         "timing model's navigation period, damping, waypoint radius and roll limit come from it "
+                         "(over --l1-period, --l1-damping, --wp-radius), the speed window is narrowed to its airspeed "
+                         "limits; summary.json lists what was taken from where, and `upload` checks the vehicles "
+                         "hold those values")
     sp.add_argument("--wp-radius", type=float, default=90.0, metavar="M",
                     help="the autopilot's WP_RADIUS for --timing-model arduplane (default 90, ArduPlane's)")
     add_wind_option(sp, "plan for")

@@ -46,11 +46,14 @@ def cmd_practice(args, out) -> CommandResult:
         params = dataclasses.replace(AutopilotParams(), wind_mps=tuple(float(x) for x in
                                                                       local_wind_vector(wind, sc.frame)))
     late = _late_of(args, vids)
+    reboots = _late_of(args, vids, "reboot")
+    if args.telemetry_hz <= 0:
+        raise UsageError("--telemetry-hz must be > 0")
     try:
         # --duration is host seconds; the fleet counts simulated ones
         fleet = LiveFleet(sc, ports, sysids, time_factor=args.time_factor,
                           duration_s=(args.duration or 3600.0) * args.time_factor,
-                          params=params, late_s=late)
+                          params=params, late_s=late, reboot_s=reboots, telemetry_hz=args.telemetry_hz)
     except OSError as e:
         if router is not None:
             router.sock.close()
@@ -86,17 +89,18 @@ def cmd_practice(args, out) -> CommandResult:
     return CommandResult()
 
 
-def _late_of(args, vids: list[str]) -> dict[str, float]:
-    """--late VEHICLE=S: that vehicle takes off S simulated seconds after it is started."""
+def _late_of(args, vids: list[str], option: str = "late") -> dict[str, float]:
+    """--late VEHICLE=S: that vehicle takes off S simulated seconds after it is started (--reboot VEHICLE=S: it
+    reboots at simulated time S)."""
     out = {}
-    for spec in args.late or []:
+    for spec in getattr(args, option) or []:
         vid, sep, val = spec.partition("=")
         try:
             s = float(val)
         except ValueError:
             s = math.nan
         if not sep or vid not in vids or not math.isfinite(s) or s < 0:
-            raise UsageError(f"--late {spec!r}: use VEHICLE=S with a vehicle of the plan ({', '.join(vids)}) and "
+            raise UsageError(f"--{option} {spec!r}: use VEHICLE=S with a vehicle of the plan ({', '.join(vids)}) and "
                              "S >= 0 seconds")
         out[vid] = s
     return out
@@ -125,3 +129,9 @@ def register(add) -> None:
                     help="put every vehicle behind the one UDP port P (as a router or a multipoint radio does): "
                          "connect with --link VEHICLE=udpout:127.0.0.1:P --sysid VEHICLE=N for each; several "
                          "commands (start, fly) may be connected at once")
+    sp.add_argument("--telemetry-hz", type=float, default=50.0, metavar="HZ",
+                    help="GLOBAL_POSITION_INT and VFR_HUD rate of each vehicle (default 50)")
+    sp.add_argument("--reboot", action="append", metavar="VEHICLE=S",
+                    help="that vehicle reboots at simulated second S of the flight: silent for a second, then its "
+                         "clock (time_boot_ms) counts from 0 again while it flies on (rehearses `fly` with an "
+                         "autopilot that rebooted)")

@@ -583,7 +583,8 @@ class VehicleFollower(threading.Thread):
         # arrival: the target line crossed, the fix after it near the end of the path. The fix before it is
         # whichever came last, however far back: a starved ground station or a lossy link can leave seconds
         # between fixes, and one from before the last ARRIVAL_PROGRESS_M must still count (PX4 SITL, CI)
-        if st.release_t is not None and st.arrival_t is None:
+        # (not for an aircraft the operator sent home: a crossing after that is no arrival)
+        if st.release_t is not None and st.arrival_t is None and st.status != FollowState.ABORTED:
             tg = line_coords(xy, tr.target_xy, tr.target_angle)
             if self.prev_tgt is not None and self.prev_tgt[1] < 0 <= tg[0]:
                 self.line_lateral = abs(tg[1])  # crossed the target line (anywhere): this far from the target

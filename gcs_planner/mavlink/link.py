@@ -666,3 +666,43 @@ def start_mission(link: Link, sysid: int | None, heartbeat_s: float, barrier: th
     res["started"] = True
     res["started_unix_s"] = round(time.time(), 3)
     return res
+
+
+def read_all_params(link: Link, ts: int, tc: int, bytewise: bool = False, timeout_s: float = 60.0,
+                    quiet_s: float = 1.0, progress=None) -> dict[str, tuple[float, int]]:
+    """Every parameter of vehicle ``ts``: PARAM_REQUEST_LIST, then each index still missing asked for by
+    PARAM_REQUEST_READ (by index), round after round, until all ``param_count`` are in or ``timeout_s`` passes.
+    A round ends when nothing new has come for ``quiet_s``; a lossy link only makes the rounds more. Returns
+    name -> (value, MAV_PARAM_TYPE); raises LinkError naming how many are missing."""
+    got: dict[int, tuple[str, float, int]] = {}
+    by_name: dict[str, tuple[float, int]] = {}
+    count: int | None = None
+    end = time.monotonic() + timeout_s
+    link.send(mavlink2.MAVLink_param_request_list_message(ts, tc))
+    rounds = 0
+    while time.monotonic() < end:
+        last_new = time.monotonic()
+        while time.monotonic() - last_new < quiet_s and time.monotonic() < end:
+            m = link.recv(0.1)
+            if m is None or m.get_type() != "PARAM_VALUE" or m.get_srcSystem() != ts:
+                continue
+            name = (m.param_id if isinstance(m.param_id, str) else m.param_id.decode()).rstrip("\x00")
+            count = int(m.param_count) if m.param_count else count
+            value = param_value(m, bytewise)
+            by_name[name] = (value, int(m.param_type))
+            idx = int(m.param_index)
+            if idx != 0xFFFF and idx not in got:
+                got[idx] = (name, value, int(m.param_type))
+                last_new = time.monotonic()
+                if progress is not None and count:
+                    progress(len(got), count)
+        if count is not None and len(got) >= count:
+            return by_name
+        rounds += 1
+        if count is None:  # not one answer yet: ask for the whole list again
+            link.send(mavlink2.MAVLink_param_request_list_message(ts, tc))
+            continue
+        for idx in [i for i in range(count) if i not in got][:50]:  # a batch of the missing, by index
+            link.send(mavlink2.MAVLink_param_request_read_message(ts, tc, b"", idx))
+    missing = "all" if count is None else f"{count - len(got)} of {count}"
+    raise LinkError(f"parameters of system {ts}: {missing} still missing after {timeout_s:g} s ({rounds} rounds)")

@@ -114,6 +114,7 @@ class MissionServer:
               "MISSION_REQUEST_LIST": self._on_request_list, "MISSION_REQUEST_INT": self._on_request,
               "MISSION_REQUEST": self._on_request, "MISSION_CLEAR_ALL": self._on_clear,
               "PARAM_REQUEST_READ": self._on_param_request, "PARAM_SET": self._on_param_set,
+              "PARAM_REQUEST_LIST": self._on_param_list,
               "COMMAND_LONG": self._on_command}.get(t)
         if on is not None:
             on(msg)
@@ -231,9 +232,16 @@ class MissionServer:
             self.stores[t] = []
         self._ack(0, t)
 
+    def _on_param_list(self, msg) -> None:
+        names = sorted(self.params)
+        for k, n in enumerate(names):
+            self.send(mavlink2.MAVLink_param_value_message(n.encode(), float(self.params[n]), 9, len(names), k))
+
     def _on_param_request(self, msg) -> None:
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
         name = name.rstrip("\x00")
+        if not name and 0 <= int(msg.param_index) < len(self.params):  # by index
+            name = sorted(self.params)[int(msg.param_index)]
         if name in self.params:
             names = sorted(self.params)
             self.send(mavlink2.MAVLink_param_value_message(name.encode(), float(self.params[name]), 9,

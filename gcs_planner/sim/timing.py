@@ -22,7 +22,7 @@ from ..scenario import Scenario
 from .flight import in_scenario_wind, simulate_missions
 from .model import AutopilotParams
 
-TIMING_MODELS = ("geometric", "arduplane")
+TIMING_MODELS = ("geometric", "arduplane", "px4")
 ARDUPLANE_ROLL_TIME_CONSTANT_S = 2.0
 ARDUPLANE_TURN_SPEED_LOSS = 0.35
 ARDUPLANE_ROLL_LIMIT_DEG = 65.0
