@@ -81,3 +81,67 @@ def test_params_command_reads_every_parameter_of_each_vehicle(tmp_path):
     finally:
         for ep in eps:
             ep.stop()
+
+
+def test_plan_takes_the_timing_from_the_parameters(tmp_path):
+    import json
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["plan", str(ROOT / "missions" / "sitl4.geojson"), "--out", str(a), "--no-plots", "-q",
+                 "--timing-model", "arduplane", "--l1-period", "15", "--wp-radius", "50"]) == 0
+    assert main(["plan", str(ROOT / "missions" / "sitl4.geojson"), "--out", str(b), "--no-plots", "-q",
+                 "--params", str(DATA / "arduplane-mission-planner.param")]) == 0
+    for f in ("p1.plan", "p3.waypoints", "paths.geojson"):  # the same plan as with the values given by hand
+        assert (a / f).read_bytes() == (b / f).read_bytes(), f
+    s = json.loads((b / "summary.json").read_text())
+    ap = s["autopilot_parameters"]
+    assert ap["timing_model"] == "arduplane" and s["timing_model"]["wp_radius_m"] == 50.0
+    assert ap["vehicles"]["p2"]["parameters"]["WP_RADIUS"] == 50.0
+    assert ap["vehicles"]["p2"]["taken"]["nav_period_s"] == {"parameter": "NAVL1_PERIOD", "value": 15.0,
+                                                            "file": str(DATA / "arduplane-mission-planner.param")}
+
+
+def test_plan_refuses_a_speed_outside_the_airspeed_limits_naming_the_parameter(tmp_path, capsys):
+    p = tmp_path / "slow.param"
+    write_params(p, ARDUPLANE | {"AIRSPEED_MAX": 20.0}, "mission-planner")
+    assert main(["plan", str(ROOT / "missions" / "sitl4.geojson"), "--out", str(tmp_path / "o"), "--no-plots",
+                 "--params", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert "above AIRSPEED_MAX = 20" in err and "slow.param" in err and not (tmp_path / "o").exists()
+
+
+def test_plan_narrows_the_speed_window_to_the_limits(tmp_path):
+    import json
+
+    p = tmp_path / "tight.param"
+    write_params(p, ARDUPLANE | {"AIRSPEED_MAX": 25.0}, "mission-planner")  # sitl4: 25 m/s TAS at 600 m, +-10 %
+    assert main(["plan", str(ROOT / "missions" / "sitl4.geojson"), "--out", str(tmp_path / "o"), "--no-plots", "-q",
+                 "--params", str(p)]) == 0
+    notes = json.loads((tmp_path / "o" / "summary.json").read_text())["autopilot_parameters"]["notes"]
+    assert notes and all("narrowed" in n and "AIRSPEED_MAX = 25" in n for n in notes), notes
+
+
+def test_upload_refuses_a_vehicle_whose_parameters_changed_after_planning(tmp_path, capsys):
+    from gcs_planner.mavlink.vehicle import VehicleEndpoint
+    from sitl_tests.conftest import free_udp_port
+
+    d = tmp_path / "plan"
+    assert main(["plan", str(ROOT / "missions" / "sitl4.geojson"), "--out", str(d), "--no-plots", "-q",
+                 "--params", str(DATA / "arduplane-mavproxy.parm")]) == 0
+    ports = {v: free_udp_port() for v in ("p1", "p2", "p3", "p4")}
+    eps = {v: VehicleEndpoint(f"udpin:127.0.0.1:{p}", 60 + k) for k, (v, p) in enumerate(ports.items())}
+    for v, ep in eps.items():
+        ep.server.params.update(ARDUPLANE | ({"WP_RADIUS": 90.0} if v == "p3" else {}))
+        ep.start()
+    links = [f"--link={v}=udpout:127.0.0.1:{p}" for v, p in ports.items()]
+    try:
+        assert main(["upload", str(d), *links, "-q", "--no-fence"]) == 4
+        err = capsys.readouterr().err
+        assert "FAIL p3" in err and "WP_RADIUS is 90 on the vehicle, the plan was made for 50" in err, err
+        assert "by the timing model it arrives" in err
+        assert not eps["p3"].server.received_missions and eps["p1"].server.received_missions  # p3: nothing sent
+        assert main(["upload", str(d), *links, "-q", "--no-fence", "--allow-param-change"]) == 0
+        assert eps["p3"].server.received_missions
+    finally:
+        for ep in eps.values():
+            ep.stop()

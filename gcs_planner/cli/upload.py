@@ -63,7 +63,8 @@ def cmd_upload(args, out) -> CommandResult:
             jobs = [(*j, geofence_of(d, j[0])) for j in jobs]
         try:
             res = fleet_upload(jobs, cfg, sysids_of(args), key, args.heartbeat_timeout, args.attempts,
-                               progress=TransferProgress(out), ready_s=args.ready_timeout, open_link=pool.open)
+                               progress=TransferProgress(out), ready_s=args.ready_timeout, open_link=pool.open,
+                               param_check=_param_check(args, d, out, {j[0]: j[2] for j in jobs}))
         finally:
             pool.close()
     doc = {"backend": args.backend, "vehicles": [r.as_dict() for r in res], "ok": all(r.ok for r in res)}
@@ -78,6 +79,43 @@ def cmd_upload(args, out) -> CommandResult:
         if not r.ok:
             print(f"FAIL {r.vehicle_id} ({r.url}): {r.error}", file=sys.stderr)
     return CommandResult.of(doc["ok"], Outcome.LINK, [r.crash for r in res])
+
+
+def _param_check(args, d: Path, out, items: dict):
+    """The check of the parameters `plan --params` made the timing for (None when the plan used none)."""
+    import json
+
+    try:
+        summary = json.loads((d / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+    planned = {v: r["parameters"] for v, r in ((summary.get("autopilot_parameters") or {}).get("vehicles") or
+                                              {}).items()}
+    if not planned:
+        return None
+    from ..param_check import arrival_change_s, check_vehicle
+    from ..scenario import load_scenario
+
+    sc = load_scenario(d / "scenario.geojson")
+
+    def check(vid: str, read) -> str | None:
+        if vid not in planned:
+            return None
+        bad = check_vehicle(read, planned[vid])
+        if not bad:
+            return None
+        unread = [n for n, (_, got) in bad.items() if got is None]
+        changed = {n: got for n, (_, got) in bad.items() if got is not None}
+        dt = arrival_change_s(sc, summary, vid, items[vid], changed) if changed else None
+        text = "; ".join(f"{n} is {got:g} on the vehicle, the plan was made for {want:g}" if got is not None
+                         else f"{n} could not be read (planned {want:g})" for n, (want, got) in bad.items())
+        if dt is not None:
+            text += f": by the timing model it arrives {abs(dt):.2f} s {'late' if dt > 0 else 'early'}"
+        if args.allow_param_change and not unread:
+            out.warn(f"{vid}: {text} (--allow-param-change: uploaded anyway)")
+            return None
+        return text + " (re-plan with `plan --params` from `gcs-planner params`, or give --allow-param-change)"
+    return check
 
 
 def register(add) -> None:
@@ -96,3 +134,7 @@ def register(add) -> None:
     sp.add_argument("--allow-changed", action="store_true",
                     help="upload mission files edited since `plan` wrote them (manifest.json's SHA-256 differs); "
                          "without it such files are refused, since nothing verified them")
+    sp.add_argument("--allow-param-change", action="store_true",
+                    help="upload although a vehicle's parameters that the plan's timing was made for (`plan "
+                         "--params`) differ (warned about, with the arrival error by the timing model); without it "
+                         "such a vehicle is refused (exit 4)")

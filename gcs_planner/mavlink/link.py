@@ -185,6 +185,7 @@ class Stage(StrEnum):
 
     CONNECT = "connect"
     PREFLIGHT = "preflight"
+    PARAMETERS = "parameters"  # the parameters the plan's timing was made for differ on the vehicle
     UPLOAD = "upload"
     READ_BACK = "read-back"
     FENCE = "fence"  # the geofence's upload and read-back (after the mission's)
@@ -252,13 +253,16 @@ def onboard_mission_problem(link: Link, ts: int, tc: int, family: str, expected:
 def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tuple[float, float, float],
                       cfg: ProtocolConfig, sysid: int | None, heartbeat_s: float, attempts: int,
                       progress=None, ready_s: float = DEFAULT_READY_TIMEOUT_S,
-                      extras: dict[int, list[MissionItem]] | None = None) -> VehicleResult:
+                      extras: dict[int, list[MissionItem]] | None = None, param_check=None) -> VehicleResult:
     """Upload one vehicle's mission, read it back and compare item for item.
 
     Waits (at most ``ready_s``) for a vehicle that is still starting, and retries its "no space yet"
     refusal within that time. ArduPilot keeps home at seq 0: the upload then starts with a home item
     and the read-back ignores what the vehicle reports at seq 0. Success needs MAV_MISSION_ACCEPTED
     *and* a read-back equal to what was sent (compared as the autopilot stores items).
+
+    ``param_check(vid, read) -> problem or None``, when given, runs before the transfer with ``read(name)``
+    reading one of the vehicle's parameters; a problem fails the vehicle at Stage.PARAMETERS, nothing sent.
     """
     res = VehicleResult(vid, link.url)
     note = (lambda text: progress.note(vid, text)) if progress is not None and hasattr(progress, "note") else None
@@ -270,6 +274,12 @@ def upload_and_verify(link: Link, vid: str, items: list[MissionItem], home: tupl
         res.sysid = hb.get_srcSystem()
         res.extra["autopilot"] = int(hb.autopilot)
         family = autopilot_family(hb)
+        if param_check is not None:
+            problem = param_check(vid, lambda name: read_param(link, res.sysid, hb.get_srcComponent(), name,
+                                                               bytewise=family == PX4))
+            if problem:
+                res.stage, res.error = Stage.PARAMETERS, problem
+                return res
         if family == PX4:
             problem = px4_preflight(link, res.sysid, hb.get_srcComponent(), items)
             if problem:
@@ -408,7 +418,7 @@ class _Transfer:
 def fleet_upload(jobs: list[tuple[str, str, list[MissionItem], tuple[float, float, float]]], cfg: ProtocolConfig,
                  sysids: dict[str, int], signing_key: bytes | None, heartbeat_s: float = 8.0,
                  attempts: int = DEFAULT_ATTEMPTS, progress=None, ready_s: float = DEFAULT_READY_TIMEOUT_S,
-                 open_link=None) -> list[VehicleResult]:
+                 open_link=None, param_check=None) -> list[VehicleResult]:
     """Upload every vehicle's mission concurrently (one thread per vehicle). ``open_link(vid)``: its link
     (shared.LinkPool.open for vehicles behind one connection); by default a Link of its own to its URL."""
     results: dict[str, VehicleResult] = {}
@@ -421,7 +431,7 @@ def fleet_upload(jobs: list[tuple[str, str, list[MissionItem], tuple[float, floa
             return
         try:
             results[vid] = upload_and_verify(link, vid, items, home, cfg, sysids.get(vid), heartbeat_s, attempts,
-                                             progress, ready_s, extras)
+                                             progress, ready_s, extras, param_check)
         except Exception as e:  # noqa: BLE001 - a crashed worker is a failed vehicle, never a silent success
             crash = Crash.of(f"upload {vid}", e)
             results[vid] = VehicleResult(vid, url, error=f"internal error: {crash.summary}", crash=crash)
