@@ -1,15 +1,9 @@
-import signal
 import sys
 
-from .outcome import EXIT_CODES, Outcome, Terminated
-
-
-def _terminated(signum, frame):
-    raise Terminated()
-
+from .outcome import EXIT_CODES, Outcome, Terminated, terminate_as_interrupt
 
 # SIGTERM is a stop like Ctrl-C from the first moment on (exit 143): also while the commands' modules load
-signal.signal(signal.SIGTERM, _terminated)
+terminate_as_interrupt()
 try:
     from .cli import run
 except KeyboardInterrupt as e:

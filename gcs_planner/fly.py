@@ -232,15 +232,18 @@ def remaining_timing(tr: PlannedTrack, s: float, xy, released: bool, w: np.ndarr
         s = 0.0
     end = tr.length_m if s_end is None else min(max(float(s_end), s), tr.length_m)
     k = min(max(int(np.searchsorted(tr.s, s, "right")) - 1, 0), len(tr.course) - 1)
-    while k < len(tr.course) and tr.s[k] < end:
-        a, b = max(s, float(tr.s[k])), min(end, float(tr.s[k + 1]))
-        if b > a:
-            ds.append(b - a)
-            course.append(float(tr.course[k]))
-        k += 1
-    if not ds:
-        ds, course = [0.0], [tr.target_angle]
-    return PathTiming(np.asarray(ds), np.asarray(course), w=np.asarray(w, float))
+    # the path's segments from k while they start before the end, each clipped to [s, end] (one numpy pass:
+    # a loop over a long path's segments took 3-4 ms a fix, the most of `fly`'s CPU with a fleet of 24)
+    k_end = max(k, min(int(np.searchsorted(tr.s, end, "left")), len(tr.course)))
+    ks = np.arange(k, k_end)
+    a = np.maximum(s, tr.s[ks])
+    b = np.minimum(end, tr.s[ks + 1])
+    keep = b > a
+    seg_ds, seg_course = (b - a)[keep], np.asarray(tr.course, float)[ks][keep]
+    if not ds and not len(seg_ds):
+        return PathTiming(np.array([0.0]), np.array([tr.target_angle]), w=np.asarray(w, float))
+    return PathTiming(np.concatenate([np.asarray(ds, float), seg_ds]),
+                      np.concatenate([np.asarray(course, float), seg_course]), w=np.asarray(w, float))
 
 
 def needed_airspeed(timing: PathTiming, t_left: float, lo: float, hi: float) -> tuple[float, str | None]:

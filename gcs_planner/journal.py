@@ -17,9 +17,9 @@ Every record has ``k`` (its kind) and ``u`` (host Unix seconds when it was writt
 - ``op``: an operator's action (action, v, by) and ``op_ack`` its outcome (action, v, result)
 - ``end``: how the run ended (reason)
 
-Written flushed at once, fsync'd at every command and answer, every state change, and at least once a second
-otherwise, so that a crash of the ground station loses at most its last second; :func:`read_journal`
-skips a torn last line.
+Written and flushed at once (a crash of the `fly` process loses nothing written), fsync'd by a thread of its own
+at once after every command and answer, every state change, and otherwise at least twice a second, so that a
+crash of the machine loses at most its last second; :func:`read_journal` skips a torn last line.
 """
 
 from __future__ import annotations
@@ -59,6 +59,7 @@ class Journal:
         self.last_sync = time.monotonic()
         self.closed = False
         self._stop = threading.Event()
+        self._now = threading.Event()
         self._syncer = threading.Thread(target=self._sync_loop, daemon=True, name="fly-journal")
         self._syncer.start()
 
@@ -69,25 +70,33 @@ class Journal:
             if self.closed:
                 return rec
             self.f.write(line)
-            self.f.flush()
+            self.f.flush()  # in the operating system's hands: a crash of this process loses nothing written
             self.dirty = True
-            if kind in SYNCED or time.monotonic() - self.last_sync >= FSYNC_S:
-                self._sync()
+        if kind in SYNCED:
+            self._now.set()  # fsync'd by the syncer thread at once, without holding up the writer
         return rec
 
     def _sync(self) -> None:
-        os.fsync(self.f.fileno())
-        self.dirty = False
+        with self.lock:
+            if self.closed or not self.dirty:
+                return
+            self.dirty = False
+            fd = self.f.fileno()
+        os.fsync(fd)  # outside the lock: a follower writing meanwhile is not held up by the disk
         self.last_sync = time.monotonic()
 
     def _sync_loop(self) -> None:
-        while not self._stop.wait(FSYNC_S / 2):
-            with self.lock:
-                if self.dirty and not self.closed:
-                    self._sync()
+        while not self._stop.is_set():
+            self._now.wait(FSYNC_S / 2)
+            self._now.clear()
+            try:
+                self._sync()
+            except (OSError, ValueError):  # closed under it
+                return
 
     def close(self) -> None:
         self._stop.set()
+        self._now.set()
         with self.lock:
             if self.closed:
                 return

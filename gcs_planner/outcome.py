@@ -41,6 +41,24 @@ class Terminated(KeyboardInterrupt):
     outcome = Outcome.TERMINATED
 
 
+def terminate_as_interrupt() -> None:
+    """From now on SIGTERM raises Terminated in this process's main thread. A process forked from it (a pool's
+    worker, the network's builder) keeps SIGTERM's default: it is ended at once, as its parent means."""
+    import os
+    import signal
+
+    owner = os.getpid()
+
+    def on_sigterm(signum, frame):
+        if os.getpid() != owner:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            os.kill(os.getpid(), signal.SIGTERM)
+            return
+        raise Terminated()
+
+    signal.signal(signal.SIGTERM, on_sigterm)
+
+
 @dataclass(frozen=True, slots=True)
 class Crash:
     """An exception that escaped a worker (a vehicle's upload, start or follower): a bug, kept whole."""

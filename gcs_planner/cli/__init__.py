@@ -66,13 +66,10 @@ def run() -> None:
     0.2 s of every start)."""
     import signal
 
-    from ..outcome import Terminated
+    from ..outcome import terminate_as_interrupt
     from .startup import defer_unused_imports
 
-    def terminated(signum, frame):
-        raise Terminated()
-
-    signal.signal(signal.SIGTERM, terminated)  # a stop like Ctrl-C (exit 143): commands end as they do on Ctrl-C
+    terminate_as_interrupt()  # a stop like Ctrl-C (exit 143): commands end as they do on Ctrl-C
     rc = None
     while True:  # a signal before or after the command ran (its own end has its exit code) ends it too
         try:

@@ -105,7 +105,13 @@ def _orderly_signals():
     if threading.current_thread() is not threading.main_thread():
         return None
 
+    owner = os.getpid()
+
     def on_signal(signum, frame):
+        if os.getpid() != owner:  # a forked process: the signal's default
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         code = 143 if signum == signal.SIGTERM else 130
@@ -431,6 +437,9 @@ def _fly_inputs(args, out):
     return d, sc, tracks, links
 
 
+PREDICT_EVERY_S = 0.25  # host seconds between predictions of the closest pair (20 s ahead, in 1 s steps)
+
+
 def _fly_watch(args, out, sc, states: dict, clock, timeout: float, journal, op=None, closest=None) -> None:
     """Watch the followers until every vehicle arrived or is gone (or the timeout): warn about predicted
     conflicts, show the live table; the closest predicted pair is journalled ("pred") as it gets closer."""
@@ -443,6 +452,7 @@ def _fly_watch(args, out, sc, states: dict, clock, timeout: float, journal, op=N
     next_print = 0.0
     warned: set = set()
     journalled = math.inf
+    next_pred = 0.0
     while True:
         time.sleep(0.05)
         now = clock.now()
@@ -455,6 +465,9 @@ def _fly_watch(args, out, sc, states: dict, clock, timeout: float, journal, op=N
                    for st in states.values())
         if done or now - t_begin > timeout:
             return
+        if time.monotonic() < next_pred:
+            continue
+        next_pred = time.monotonic() + PREDICT_EVERY_S
         sep, pair = predicted_min_separation(states, rule)
         if closest is not None:
             closest[0] = (sep, pair)

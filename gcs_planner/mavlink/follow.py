@@ -605,6 +605,8 @@ class VehicleFollower(threading.Thread):
         if st.arrival_t is None and st.status != FollowState.MISSED:
             if decide:
                 self._control(t, xy)
+                if self.journal is not None and self.clock_ok and self.clock.start is not None:
+                    self._write("decided", t=t, lat_ms=(time.monotonic() - self.rx_host) * 1000.0)
         elif st.restore_pending and self.pending is None and t - self.cmdr.last_t >= self.cmdr.min_interval_s:
             st.restore_pending = False  # once, and no sooner than the command interval allows
             self.cmdr.last_t = t
@@ -755,13 +757,24 @@ def predicted_min_separation(states: dict[str, VehicleFollow], rule: SeparationR
         fut[vid], alt[vid] = p, z
     best, pair = math.inf, None
     ids = list(fut)
-    for i, a in enumerate(ids):
-        for b in ids[i + 1:]:
-            d = np.hypot(*(fut[a] - fut[b]).T)
-            ex = rule.exemption(fut[a], fut[b], states[a].track.target_xy, states[b].track.target_xy, alt[a], alt[b])
-            if ex is not None:
-                d = np.where(ex, np.inf, d)
-            m = float(d.min())
-            if m < best:
-                best, pair = m, (a, b)
+    if len(ids) < 2:
+        return best, pair
+    # every pair's closest approach at once; the rule's exemptions (which only ever lengthen a distance) are
+    # applied pair by pair in order of that raw distance, until the next raw one is no closer than the best:
+    # a fleet of 24 took 24 ms a call pair by pair, most of `fly`'s CPU
+    P = np.stack([fut[v] for v in ids])  # (n, T, 2)
+    raw = np.hypot(P[:, None, :, 0] - P[None, :, :, 0], P[:, None, :, 1] - P[None, :, :, 1])  # (n, n, T)
+    ia, ib = np.triu_indices(len(ids), 1)
+    dmin = raw[ia, ib].min(axis=1)
+    for k in np.argsort(dmin, kind="stable"):
+        if dmin[k] >= best:
+            break
+        a, b = ids[ia[k]], ids[ib[k]]
+        d = raw[ia[k], ib[k]]
+        ex = rule.exemption(fut[a], fut[b], states[a].track.target_xy, states[b].track.target_xy, alt[a], alt[b])
+        if ex is not None:
+            d = np.where(ex, np.inf, d)
+        m = float(d.min())
+        if m < best:
+            best, pair = m, (a, b)
     return best, pair
