@@ -1,7 +1,8 @@
 """ArduPlane SITL: `fly` killed with SIGKILL 60 s after the first release and started again with --resume 10 s
 later, four aircraft in a wind the plan does not know (planned for 3.5 m/s from 220 deg, flown in SIM_WIND 5 m/s
 from 250 deg, as bench/bench_fly_sitl.py), the whole fleet on one ground-station port, speed-up 5. The resumed
-run serves the live page: once p1 has arrived, its RTL control (refused without the token) puts p1 in RTL."""
+run serves the live page and lingers 8 s after the arrivals: once p1 has arrived, the page's RTL control (refused
+without the token) puts p1 in RTL."""
 
 from __future__ import annotations
 
@@ -69,7 +70,7 @@ def test_fly_killed_and_resumed_in_arduplane_sitl(tmp_path):
                  "--timing-model", "arduplane", "--l1-period", "15", "--wp-radius", "50", "--wind", "220", "3.5"]) == 0
     res = fly_one_port(plan, tmp_path, free_udp_port(), speedup=5.0, first_instance=20,
                        params={"SIM_WIND_DIR": 250.0, "SIM_WIND_SPD": 5.0}, log=lambda *a: print(*a),
-                       kill_resume=(60.0, 10.0), resume_extra=("--serve", f"127.0.0.1:{http_port}"),
+                       kill_resume=(60.0, 10.0), resume_extra=("--serve", f"127.0.0.1:{http_port}", "--linger", "8"),
                        during_resume=_rtl_after_arrival(http_port, got))
     fly = res["fly"]
     assert fly is not None, res["fly_stderr"]

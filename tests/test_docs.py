@@ -109,12 +109,14 @@ def test_python_api_example_runs(workdir):
 def test_help_lists_exit_codes():
     r = subprocess.run([sys.executable, "-m", "gcs_planner", "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "exit codes" in r.stdout
-    codes = ((0, "ok"), (1, "internal"), (2, "invalid"), (3, "infeasible"), (4, "link"), (130, "interrupted"))
+    codes = ((0, "ok"), (1, "internal"), (2, "invalid"), (3, "infeasible"), (4, "link"), (130, "interrupted"),
+             (143, "terminated"))
     for code, word in codes:
         assert re.search(rf"^  {code} +{word}", r.stdout, re.M), code
     # the command list: one entry per command, "    NAME  what it does"
     listed = re.findall(r"^    ([a-z]+)  +\S", r.stdout, re.M)
-    every = ["validate", "network", "plan", "verify", "simulate", "fly", "upload", "practice", "download", "start"]
+    every = ["validate", "network", "plan", "verify", "simulate", "fly", "upload", "practice", "download", "start",
+             "params"]
     assert sorted(listed) == sorted(every)
     for cmd in every:
         r2 = subprocess.run([sys.executable, "-m", "gcs_planner", cmd, "--help"], capture_output=True, text=True)

@@ -453,6 +453,7 @@ def _fly_watch(args, out, sc, states: dict, clock, timeout: float, journal, op=N
     warned: set = set()
     journalled = math.inf
     next_pred = 0.0
+    done_at = None
     while True:
         time.sleep(0.05)
         now = clock.now()
@@ -463,7 +464,13 @@ def _fly_watch(args, out, sc, states: dict, clock, timeout: float, journal, op=N
                     or st.status in DONE_STATES
                     or (st.status == FollowState.LOST and st.link_lost)) and not st.requests and not st.op_waiting
                    for st in states.values())
-        if done or now - t_begin > timeout:
+        if done and done_at is None:
+            done_at = time.monotonic()
+            if args.linger > 0:
+                out.text(f"every aircraft arrived or is gone: following on for {args.linger:g} s (--linger)")
+        elif not done:
+            done_at = None
+        if (done and time.monotonic() - done_at >= args.linger) or now - t_begin > timeout:
             return
         if time.monotonic() < next_pred:
             continue
@@ -610,3 +617,6 @@ def register(add) -> None:
                     help="serve the live page (the mission page with the aircraft's live positions, errors, commanded "
                          "airspeeds and the controls) on this port, on loopback unless HOST is given; its address "
                          "with the controls' token is printed on stderr")
+    sp.add_argument("--linger", type=float, default=0.0, metavar="S",
+                    help="once every aircraft has arrived or is gone, follow (and serve the live page, take the "
+                         "operator's controls) for S more host seconds before writing fly.json (default 0)")
