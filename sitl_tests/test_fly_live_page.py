@@ -70,6 +70,7 @@ def test_live_page_follows_the_telemetry_and_its_controls_need_the_token(tmp_pat
             browser.open_url(url)
             _wait(lambda: browser.eval("Object.keys(gcsLive.markers).length") == len(vids), 30,
                   "a marker for every aircraft")
+            time.sleep(max(go + 0.5 - time.time(), 0.0))  # the fleet holds at its first positions until `go`
             samples = []
             for _ in range(4):
                 samples.append(browser.eval("Object.fromEntries(Object.entries(gcsLive.markers).map(([v, m]) => "

@@ -43,6 +43,7 @@ MAV_CMD_DO_CHANGE_SPEED = 178
 MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
 REBOOT_DROP_HOST_S = 2.0  # a time_boot this many host seconds (x --time-factor) back: the vehicle rebooted
 OP_ACK_TIMEOUT_S = 3.0  # host seconds for the answer to an operator's command
+MISSION_CHECK_ATTEMPTS = 3  # downloads of the onboard mission before a vehicle is failed as unreadable
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 STREAMS_HZ = {33: 10.0, 74: 4.0, 168: 1.0, 231: 1.0}  # GLOBAL_POSITION_INT, VFR_HUD, WIND (ArduPilot), WIND_COV (PX4)
 AIRSPEED_PARAMS = {"AIRSPEED_MIN": "lo", "AIRSPEED_MAX": "hi", "ARSPD_FBW_MIN": "lo", "ARSPD_FBW_MAX": "hi",
@@ -337,10 +338,14 @@ class VehicleFollower(threading.Thread):
     def _holds_the_plan(self, hb) -> bool:
         """Whether the vehicle holds the plan's mission; if not, it is failed and never commanded."""
         st = self.st
-        try:
-            problem = onboard_mission_problem(self.link, self.ts, self.tc, autopilot_family(hb), self.expect)
-        except LinkError as e:
-            problem = f"its mission could not be read ({e})"
+        for attempt in range(1, MISSION_CHECK_ATTEMPTS + 1):  # a busy link or autopilot: the download again
+            try:
+                problem = onboard_mission_problem(self.link, self.ts, self.tc, autopilot_family(hb), self.expect)
+                break
+            except LinkError as e:
+                problem = f"its mission could not be read ({e}; {attempt} attempts)"
+                if self.stop_ev.wait(1.0):
+                    break
         st.mission_check = problem or "holds the plan's mission"
         if problem:
             st.status, st.error = FollowState.FAILED, f"not commanded: {problem}"
