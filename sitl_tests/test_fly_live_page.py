@@ -59,7 +59,8 @@ def test_live_page_follows_the_telemetry_and_its_controls_need_the_token(tmp_pat
             go = time.time() + 4.0
             p = subprocess.Popen([sys.executable, "-m", "gcs_planner", "fly", str(d), *links, "--time-factor",
                                   str(FACTOR), "--start-time", f"{go + LEAD_S / FACTOR:.6f}", "-q",
-                                  "--serve", f"127.0.0.1:{http_port}"], cwd=ROOT, stdin=subprocess.PIPE,
+                                  "--serve", f"127.0.0.1:{http_port}", "--heartbeat-timeout", "20"], cwd=ROOT,
+                                 stdin=subprocess.PIPE,
                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             threading.Thread(target=lambda: lines.extend(p.stderr), daemon=True).start()
             fleet.go(go)
