@@ -18,8 +18,8 @@ Every record has ``k`` (its kind) and ``u`` (host Unix seconds when it was writt
 - ``end``: how the run ended (reason)
 
 Written and flushed at once (a crash of the `fly` process loses nothing written), fsync'd by a thread of its own
-at once after every command and answer, every state change, and otherwise at least twice a second, so that a
-crash of the machine loses at most its last second; :func:`read_journal` skips a torn last line.
+at once after every command, answer and operator action and the clocks, and otherwise at least twice a second,
+so that a crash of the machine loses at most its last second; :func:`read_journal` skips a torn last line.
 """
 
 from __future__ import annotations
@@ -32,7 +32,9 @@ import time
 from pathlib import Path
 
 FSYNC_S = 1.0  # at most this long between a record's write and its fsync
-SYNCED = frozenset({"run", "clock", "vclock", "reboot", "set", "cmd", "ack", "op", "op_ack", "end"})
+# fsync'd at once: the records a resumed run cannot do without (the clock, what was sent and answered); the rest
+# (fixes, state changes, decisions) within half a second: fewer disk flushes beside autopilots that write logs
+SYNCED = frozenset({"run", "clock", "reboot", "cmd", "ack", "op", "op_sent", "op_ack", "end"})
 
 
 def _plain(v):
