@@ -367,27 +367,16 @@ def _draw(plan: FleetPlan, d: Path, network_in_map: bool) -> None:
     plot_timeline(plan, d / "timeline.png")
 
 
-PX4_PERIOD_FACTOR = 1.2  # sim/timing.px4_params: a 12 s model period for PX4's NPFG_PERIOD 10
-
-
 def _arduplane_timed(plan: FleetPlan, missions: list[VehicleMission], l1_period_s: float, l1_damping: float,
                      wp_radius_m: float, model: str = "arduplane", roll_limit_deg: float | None = None
                      ) -> tuple[list[VehicleMission], dict]:
     """`--timing-model arduplane` / `px4`: speeds scaled until that autopilot's model arrives on time."""
-    import dataclasses
-
     import numpy as np
 
-    from .sim.timing import arduplane_params, compensate, px4_params
+    from .sim.timing import compensate, model_params
 
     paths = {vp.vehicle_id: np.column_stack([vp.trajectory.x, vp.trajectory.y]) for vp in plan.vehicles}
-    if model == "px4":  # the model's guidance period was fitted as 1.2 x NPFG_PERIOD (12 s at PX4's 10)
-        params = dataclasses.replace(px4_params(), l1_period_s=PX4_PERIOD_FACTOR * l1_period_s, l1_damping=l1_damping,
-                                     wp_radius_m=wp_radius_m, roll_limit_deg=roll_limit_deg)
-    else:
-        params = arduplane_params(l1_period_s, l1_damping, wp_radius_m)
-        if roll_limit_deg is not None:
-            params = dataclasses.replace(params, roll_limit_deg=roll_limit_deg)
+    params = model_params(model, l1_period_s, l1_damping, wp_radius_m, roll_limit_deg)
     missions, timing = compensate(plan.scenario, missions, {vp.vehicle_id: vp.target_id for vp in plan.vehicles},
                                   params, paths)
     return missions, {"model": model, "l1_period_s": l1_period_s, "l1_damping": l1_damping,

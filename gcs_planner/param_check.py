@@ -7,12 +7,13 @@ from __future__ import annotations
 import dataclasses
 
 from .items import MAV_CMD_DO_CHANGE_SPEED, MissionItem
+from .sim.timing import PX4_PERIOD_FACTOR
 
 # parameter -> (AutopilotParams field, factor from the parameter to the model's value)
 MODEL_FIELDS = {"NAVL1_PERIOD": ("l1_period_s", 1.0), "NAVL1_DAMPING": ("l1_damping", 1.0),
                 "WP_RADIUS": ("wp_radius_m", 1.0), "ROLL_LIMIT_DEG": ("roll_limit_deg", 1.0),
                 "LIM_ROLL_CD": ("roll_limit_deg", 0.01),
-                "NPFG_PERIOD": ("l1_period_s", 1.2), "NPFG_DAMPING": ("l1_damping", 1.0),
+                "NPFG_PERIOD": ("l1_period_s", PX4_PERIOD_FACTOR), "NPFG_DAMPING": ("l1_damping", 1.0),
                 "NAV_ACC_RAD": ("wp_radius_m", 1.0), "FW_R_LIM": ("roll_limit_deg", 1.0)}
 AIRSPEED_LIMITS = {"AIRSPEED_MIN": -1, "ARSPD_FBW_MIN": -1, "FW_AIRSPD_MIN": -1,
                    "AIRSPEED_MAX": 1, "ARSPD_FBW_MAX": 1, "FW_AIRSPD_MAX": 1}
@@ -25,19 +26,12 @@ def differs(planned: float, actual: float) -> bool:
 
 def model_params(summary: dict):
     """The timing model's AutopilotParams the plan was made with (summary.json timing_model)."""
-    from .sim.timing import arduplane_params, px4_params
+    from .sim.timing import model_params as params_of
 
     tm = summary.get("timing_model") or {}
-    model = tm.get("model")
-    if model == "px4":
-        p = dataclasses.replace(px4_params(), l1_period_s=1.2 * tm["l1_period_s"], l1_damping=tm["l1_damping"],
-                                wp_radius_m=tm["wp_radius_m"])
-    elif model == "arduplane":
-        p = arduplane_params(tm["l1_period_s"], tm["l1_damping"], tm["wp_radius_m"])
-    else:
+    if tm.get("model") not in ("arduplane", "px4"):
         return None
-    roll = tm.get("roll_limit_deg")
-    return dataclasses.replace(p, roll_limit_deg=roll) if roll is not None else p
+    return params_of(tm["model"], tm["l1_period_s"], tm["l1_damping"], tm["wp_radius_m"], tm.get("roll_limit_deg"))
 
 
 def arrival_change_s(sc, summary: dict, vid: str, items: list[MissionItem], changes: dict[str, float]) -> float | None:

@@ -47,6 +47,21 @@ def px4_params() -> AutopilotParams:
     return AutopilotParams(l1_period_s=12.0, l1_damping=0.7, wp_radius_m=10.0, roll_time_constant_s=0.25)
 
 
+PX4_PERIOD_FACTOR = 1.2  # px4_params: a 12 s model period for PX4's NPFG_PERIOD 10
+
+
+def model_params(model: str, nav_period_s: float, nav_damping: float, wp_radius_m: float,
+                 roll_limit_deg: float | None = None) -> AutopilotParams:
+    """The timing model ("arduplane" / "px4") with the autopilot's navigation period (NAVL1_PERIOD / NPFG_PERIOD),
+    damping, waypoint radius (WP_RADIUS / NAV_ACC_RAD) and, when given, roll limit."""
+    if model == "px4":
+        p = dataclasses.replace(px4_params(), l1_period_s=PX4_PERIOD_FACTOR * nav_period_s, l1_damping=nav_damping,
+                                wp_radius_m=wp_radius_m)
+    else:
+        p = arduplane_params(nav_period_s, nav_damping, wp_radius_m)
+    return dataclasses.replace(p, roll_limit_deg=roll_limit_deg) if roll_limit_deg is not None else p
+
+
 def _with_speed_factor(vm: VehicleMission, factor: float) -> VehicleMission:
     items = tuple(dataclasses.replace(it, param2=it.param2 * factor) if it.command == MAV_CMD_DO_CHANGE_SPEED else it
                   for it in vm.items)
