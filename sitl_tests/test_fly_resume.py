@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -26,6 +28,24 @@ from .test_fly_closed_loop import FACTOR, GO_S, LEAD_S, _with_lead_in
 
 KILL_AFTER_S = 60.0  # mission seconds after the first release
 GAP_S = 10.0  # mission seconds without `fly`
+
+
+def _catching_signals(p, timeout_s=20.0) -> float:
+    """Waits until the process catches SIGINT and SIGTERM (its /proc status): the moment from which a stop is
+    orderly. Before it (the interpreter starting, for tens of milliseconds) a signal takes its default
+    action, as for any program. Returns how long that took after the launch."""
+    t0 = time.monotonic()
+    want = (1 << (signal.SIGINT - 1)) | (1 << (signal.SIGTERM - 1))
+    while time.monotonic() - t0 < timeout_s:
+        try:
+            status = Path(f"/proc/{p.pid}/status").read_text()
+        except FileNotFoundError:
+            break
+        m = re.search(r"^SigCgt:\s*([0-9a-f]+)", status, re.M)
+        if m and int(m.group(1), 16) & want == want:
+            return time.monotonic() - t0
+        time.sleep(0.002)
+    raise AssertionError(f"fly did not catch SIGINT and SIGTERM within {timeout_s} s of its launch")
 
 
 def _fly_cmd(d, links, *extra):
@@ -132,15 +152,17 @@ def test_fly_stops_within_two_seconds_of_a_signal_at_any_moment(sig, code, tmp_p
             assert main(["upload", str(d), *links, "-q"]) == 0
             assert main(["start", str(d), *links, "-q"]) == 0
             fleet.go(time.time() + 1.0)
-            for after in (0.3, 0.8, 1.5, 3.0, 6.0):
+            for after in (0.0, 0.3, 0.8, 1.5, 3.0, 6.0):
                 p = subprocess.Popen(_fly_cmd(d, links, "--start-time", f"{time.time() + 2.0:.3f}", "--new"),
                                      cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                caught = _catching_signals(p)
                 time.sleep(after)
                 os.kill(p.pid, sig)
                 t = time.monotonic()
                 p.communicate(timeout=30)
                 took = time.monotonic() - t
-                print(f"signal {sig.name} {after} s after the launch: exit {p.returncode} in {took:.2f} s")
+                print(f"signal {sig.name} {after} s after fly caught signals ({caught:.3f} s after its launch): "
+                      f"exit {p.returncode} in {took:.2f} s")
                 assert p.returncode == code and took <= 2.0, (after, p.returncode, took)
                 jp = d / "fly.journal"
                 recs = read_journal(jp) if jp.exists() else []
