@@ -223,6 +223,7 @@ class ExportOptions:
     timing_model: str = "geometric"
     wp_radius_m: float = 90.0
     wind_override: bool = False
+    air: dict | None = None  # --air: the air of the day and where it came from (summary "air", recorded in the copy)
     fence_margin_m: float | None = None  # the .plan geofence's exclusions grown by this much (None: fence_margin_for)
     autopilot: dict | None = None  # --params: what was taken from the parameter files (summary "autopilot_parameters")
 
@@ -296,7 +297,8 @@ def _write_files(plan: FleetPlan, tmp: Path, opts: ExportOptions, t0: float, dra
                    rally=[(r.lat_deg, r.lon_deg, r.altitude_m) for r in plan.scenario.rally_points])
         write_waypoints(tmp / f"{vm.vehicle_id}.waypoints", list(vm.items), vm.home)
     if opts.scenario_file is not None:
-        _write_scenario_copy(plan, tmp / "scenario.geojson", opts.scenario_file, opts.fence_file, opts.wind_override)
+        _write_scenario_copy(plan, tmp / "scenario.geojson", opts.scenario_file, opts.fence_file, opts.wind_override,
+                             opts.air is not None)
     (tmp / "paths.geojson").write_text(json.dumps(paths_geojson(plan), allow_nan=False) + "\n")
     if opts.kml:
         (tmp / "fleet.kml").write_text(fleet_kml(plan))
@@ -307,6 +309,8 @@ def _write_files(plan: FleetPlan, tmp: Path, opts: ExportOptions, t0: float, dra
     summary["timing_model"] = timing or {"model": "geometric"}
     if opts.autopilot is not None:
         summary["autopilot_parameters"] = opts.autopilot
+    if opts.air is not None:
+        summary["air"] = opts.air
     summary["export"] = {"firmware": opts.firmware, "speed_as_true": opts.speed_as_true,
                          "xtrack_tol_m": opts.xtrack_tol_m, "exit_m": opts.exit_m, "l1_period_s": opts.l1_period_s,
                          "l1_damping": opts.l1_damping, "fence_margin_m": fence.margin_m,
@@ -385,9 +389,9 @@ def _arduplane_timed(plan: FleetPlan, missions: list[VehicleMission], l1_period_
 
 
 def _write_scenario_copy(plan: FleetPlan, dest: Path, scenario_file: Path, fence_file: Path | None,
-                         wind_override: bool) -> None:
-    """DIR/scenario.geojson: the input as planned (the fence merged, a command-line wind recorded)."""
-    if fence_file is None and not wind_override:
+                         wind_override: bool, air_override: bool = False) -> None:
+    """DIR/scenario.geojson: the input as planned (the fence merged, a command-line wind and air recorded)."""
+    if fence_file is None and not wind_override and not air_override:
         shutil.copyfile(scenario_file, dest)
         return
     if fence_file is not None:
@@ -398,6 +402,10 @@ def _write_scenario_copy(plan: FleetPlan, dest: Path, scenario_file: Path, fence
         doc = json.loads(Path(scenario_file).read_text())
     if wind_override:
         doc.setdefault("mission", {})["wind"] = plan.scenario.mission.wind.as_dict()
+    if air_override:
+        mi = plan.scenario.mission
+        doc.setdefault("mission", {}).update(air_pressure_hpa=mi.air_pressure_hpa,
+                                             air_temperature_c=mi.air_temperature_c)
     dest.write_text(json.dumps(doc, indent=1) + "\n")
 
 

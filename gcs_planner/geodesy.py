@@ -121,14 +121,21 @@ def density_ratio(alt_amsl_m: float | np.ndarray, temp_c: float | np.ndarray | N
     return (1.0 - 2.25577e-5 * h) ** 5.25588 * ISA_T0_K / (np.asarray(temp_c, dtype=float) + 273.15)
 
 
+ISA_P0_PA = 101325.0
+# g / (R L) of the standard atmosphere's troposphere: p/p_ref = (T/T_ref) ** this along a 6.5 K/km lapse
+PRESSURE_EXPONENT = 5.25588
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Atmosphere:
-    """Air for EAS <-> TAS: ISA pressure; the temperature is ``home_temp_c`` at ``home_alt_amsl_m`` falling
-    6.5 K/km above it, or the ISA temperature when ``home_temp_c`` is None. ArduPilot computes its
-    EAS2TAS the same way from its barometer's pressure and temperature."""
+    """Air for EAS <-> TAS. The temperature is ``home_temp_c`` at ``home_alt_amsl_m`` falling 6.5 K/km above it,
+    or the ISA temperature when ``home_temp_c`` is None. The pressure is ``home_pressure_hpa`` at home (a
+    barometer's reading on the airfield) falling along that lapse, or ISA's when it is None. The density ratio
+    is (p/p0)(T0/T): what a pitot's dynamic pressure makes of true airspeed."""
 
     home_alt_amsl_m: float = 0.0
     home_temp_c: float | None = None
+    home_pressure_hpa: float | None = None
 
     def temp_c(self, alt_amsl_m):
         if self.home_temp_c is None:
@@ -136,9 +143,20 @@ class Atmosphere:
         return self.home_temp_c - ISA_LAPSE_K_PER_M * (alt_amsl_m - self.home_alt_amsl_m)
 
     def density_ratio(self, alt_amsl_m):
-        if self.home_temp_c is None:
-            return density_ratio(alt_amsl_m)
-        return density_ratio(alt_amsl_m, self.temp_c(np.asarray(alt_amsl_m, float)))
+        if self.home_pressure_hpa is None:
+            if self.home_temp_c is None:
+                return density_ratio(alt_amsl_m)
+            return density_ratio(alt_amsl_m, self.temp_c(np.asarray(alt_amsl_m, float)))
+        h = np.asarray(alt_amsl_m, float)
+        t_home = float(self.temp_c(self.home_alt_amsl_m)) + 273.15
+        t = np.asarray(self.temp_c(h), float) + 273.15
+        p = self.home_pressure_hpa * 100.0 * (t / t_home) ** PRESSURE_EXPONENT
+        return p / ISA_P0_PA * ISA_T0_K / t
+
+    def describe(self) -> str:
+        p = "standard pressure" if self.home_pressure_hpa is None else f"{self.home_pressure_hpa:.2f} hPa"
+        t = "the standard temperature" if self.home_temp_c is None else f"{self.home_temp_c:g} °C"
+        return f"{p} and {t} at home ({self.home_alt_amsl_m:g} m above mean sea level), 6.5 K/km above it"
 
     def tas_to_eas(self, tas: float, alt_amsl_m: float) -> float:
         return float(tas * math.sqrt(float(self.density_ratio(alt_amsl_m))))

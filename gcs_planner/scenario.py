@@ -49,6 +49,7 @@ MISSION_DEFAULTS: dict[str, Any] = {
     "altitude_m": 300.0,
     "home_alt_amsl_m": 0.0,
     "air_temperature_c": None,
+    "air_pressure_hpa": None,
     "tracking_margin_m": 0.0,
     "wind": None,
     "shared_target_separation": "layers",
@@ -218,6 +219,7 @@ class Mission:
     clearance_m: float
     max_turn_deg: float
     air_temperature_c: float | None = None  # at home; None: ISA
+    air_pressure_hpa: float | None = None  # static pressure at home (a barometer on the airfield); None: ISA
     tracking_margin_m: float = 0.0  # how far an autopilot may fly off the planned track
     wind: Wind = CALM  # constant wind over the area (meteorological: the direction it blows from)
     # aircraft converging on one target at one instant: "layers" (each its own altitude over it) or "none"
@@ -241,7 +243,8 @@ class Mission:
 
     @property
     def atmosphere(self) -> Atmosphere:
-        return Atmosphere(home_alt_amsl_m=self.home_alt_amsl_m, home_temp_c=self.air_temperature_c)
+        return Atmosphere(home_alt_amsl_m=self.home_alt_amsl_m, home_temp_c=self.air_temperature_c,
+                          home_pressure_hpa=self.air_pressure_hpa)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -452,6 +455,9 @@ def _mission(c: _Collector, m: Any) -> dict | None:
     temp = m.get("air_temperature_c", d["air_temperature_c"])
     out["air_temperature_c"] = None if temp is None else _check_number(c, where, "mission.air_temperature_c", temp,
                                                                        lo=-60, hi=60)
+    press = m.get("air_pressure_hpa", d["air_pressure_hpa"])
+    out["air_pressure_hpa"] = None if press is None else _check_number(c, where, "mission.air_pressure_hpa", press,
+                                                                       lo=300, hi=1100)
     out["wind"] = _wind(c, where, m.get("wind", d["wind"]))
     out["shared_target_separation"] = m.get("shared_target_separation", d["shared_target_separation"])
     if out["shared_target_separation"] not in ("layers", "none"):
@@ -1087,6 +1093,7 @@ def _build(doc: Any, source: str) -> Scenario:
                       altitude_m=m["altitude_m"], home_alt_amsl_m=m["home_alt_amsl_m"], vehicle=vtype,
                       lines=int(m["lines"]), seed=int(m["seed"]), clearance_m=m["clearance_m"],
                       max_turn_deg=m["max_turn_deg"], air_temperature_c=m["air_temperature_c"],
+                      air_pressure_hpa=m["air_pressure_hpa"],
                       tracking_margin_m=m["tracking_margin_m"], wind=m["wind"],
                       shared_target_separation=m["shared_target_separation"],
                       vertical_spacing_m=m["vertical_spacing_m"], climb_rate_mps=m["climb_rate_mps"],
@@ -1098,8 +1105,10 @@ def _build(doc: Any, source: str) -> Scenario:
 
 
 def with_overrides(sc: Scenario, *, lines: int | None = None, seed: int | None = None,
-                   tracking_margin_m: float | None = None, wind: Wind | None = None) -> Scenario:
-    """A copy of the scenario with settings replaced (CLI --lines / --seed / --tracking-margin / --wind).
+                   tracking_margin_m: float | None = None, wind: Wind | None = None,
+                   air_pressure_hpa: float | None = None, air_temperature_c: float | None = None) -> Scenario:
+    """A copy of the scenario with settings replaced (CLI --lines / --seed / --tracking-margin / --wind / --air /
+    --air-temperature).
 
     A wind override is checked like the file's (ScenarioError naming the vehicle it is too strong for)."""
     mi = sc.mission
@@ -1111,7 +1120,10 @@ def with_overrides(sc: Scenario, *, lines: int | None = None, seed: int | None =
                              seed=mi.seed if seed is None else int(seed),
                              tracking_margin_m=mi.tracking_margin_m if tracking_margin_m is None
                              else float(tracking_margin_m),
-                             wind=mi.wind if wind is None else wind)
+                             wind=mi.wind if wind is None else wind,
+                             air_pressure_hpa=mi.air_pressure_hpa if air_pressure_hpa is None else air_pressure_hpa,
+                             air_temperature_c=mi.air_temperature_c if air_temperature_c is None
+                             else air_temperature_c)
     return dataclasses.replace(sc, mission=mi)
 
 

@@ -77,28 +77,40 @@ def record(vid, plane, stop: threading.Event, samples: dict, airspeed: dict, bar
 
 def fly_dir(d: Path, speedup: float = 10.0, lead_m: float = 2500.0, lead_in_m: float = 1200.0,
             params: dict[str, float] | None = None, first_instance: int = 0, timeout_s: float = 300.0,
-            log=print, during=None) -> dict:
+            log=print, during=None, prepare=None, scenario: Path | None = None) -> dict:
     """Fly a plan directory in ArduPlane SITL (see the module docstring). ``during(fleet)``, when given,
     runs in a thread once every vehicle is started (e.g. `gcs-planner fly` on the vehicles' SERIAL1) and
-    is joined before the fleet is stopped."""
+    is joined before the fleet is stopped. ``prepare(fleet)``, when given, runs once the fleet has booted and
+    before anything is read from ``d``: it may make the plan there (e.g. from the parameters it reads from the
+    vehicles); the homes then come from ``scenario``, the scenario it plans."""
     d = Path(d)
-    sc = load_scenario(d / "scenario.geojson")
-    summary = json.loads((d / "summary.json").read_text())
-    vids = [v.id for v in sc.vehicles]
-    homes, jobs = [], []
+    sc = load_scenario(scenario or d / "scenario.geojson")
+    homes: list = []
     home_alt = sc.mission.home_alt_amsl_m
     for v in sc.vehicles:
         lon, lat, _ = GEOD.fwd(v.lon_deg, v.lat_deg, v.heading_deg + 180.0, lead_m)
         homes.append((float(lat), float(lon), home_alt, v.heading_deg))
-        _, items, _ = read_plan(d / f"{v.id}.plan")
-        jobs.append((v, flown_mission(items, (v.lon_deg, v.lat_deg), v.heading_deg, v.altitude_m, lead_in_m),
-                     (float(lat), float(lon), home_alt)))
+    vids = [v.id for v in sc.vehicles]
+
+    def jobs_of() -> list:
+        jobs = []
+        for v, (lat, lon, alt, _) in zip(sc.vehicles, homes):
+            _, items, _ = read_plan(d / f"{v.id}.plan")
+            jobs.append((v, flown_mission(items, (v.lon_deg, v.lat_deg), v.heading_deg, v.altitude_m, lead_in_m),
+                         (lat, lon, alt)))
+        return jobs
+
     samples: dict[str, list] = {vid: [] for vid in vids}
     airspeed: dict[str, list] = {vid: [] for vid in vids}
     baro: dict[str, tuple[float, float]] = {}
     stop = threading.Event()
     with ArduPlaneFleet(homes, first=first_instance, sysid0=1, speedup=speedup, params=params) as fleet:
         fleet.boot(gps=True, timeout_s=120)
+        if prepare is not None:
+            prepare(fleet)
+            sc = load_scenario(d / "scenario.geojson")
+        summary = json.loads((d / "summary.json").read_text())
+        jobs = jobs_of()
         t0 = time.monotonic()
         up = fleet_upload([(v.id, p.url(1), items, home) for (v, items, home), p in zip(jobs, fleet.planes)],
                           ProtocolConfig(), {}, None, heartbeat_s=10)

@@ -3,6 +3,9 @@ format's documented layout), and `gcs-planner params` against the project's vehi
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import pytest
 
 from gcs_planner.cli import main
@@ -145,3 +148,79 @@ def test_upload_refuses_a_vehicle_whose_parameters_changed_after_planning(tmp_pa
     finally:
         for ep in eps.values():
             ep.stop()
+
+
+def test_the_atmosphere_from_a_barometer_at_home():
+    """ISA's own pressure at home gives ISA's density everywhere; a warmer day at the same pressure a thinner air
+    (ρ ∝ p/T), and 1 % less pressure 1 % less density at home."""
+    import numpy as np
+
+    from gcs_planner.geodesy import Atmosphere, density_ratio
+
+    h = np.array([500.0, 600.0, 1500.0])
+    isa_home = 1013.25 * (1 - 2.25577e-5 * 500.0) ** 5.25588
+    assert np.allclose(Atmosphere(home_alt_amsl_m=500.0, home_pressure_hpa=isa_home).density_ratio(h),
+                       density_ratio(h), rtol=1e-7)
+    t_isa = 15.0 - 6.5 * 0.5
+    warm = Atmosphere(home_alt_amsl_m=500.0, home_pressure_hpa=isa_home, home_temp_c=t_isa + 20.0)
+    assert float(warm.density_ratio(500.0)) == pytest.approx(float(density_ratio(500.0)) * (273.15 + t_isa)
+                                                             / (273.15 + t_isa + 20.0), rel=1e-7)
+    low = Atmosphere(home_alt_amsl_m=500.0, home_pressure_hpa=isa_home * 0.99)
+    assert float(low.density_ratio(500.0)) == pytest.approx(0.99 * float(density_ratio(500.0)), rel=1e-7)
+
+
+def test_params_reads_the_barometers_and_plan_takes_the_air_from_them(tmp_path, capsys):
+    from gcs_planner.mavlink.vehicle import VehicleEndpoint
+    from sitl_tests.conftest import free_udp_port
+
+    ports = [free_udp_port(), free_udp_port()]
+    baro = [(950.0, 20.0), (952.0, 22.0)]
+    eps = [VehicleEndpoint(f"udpin:127.0.0.1:{p}", 30 + k, barometer=baro[k],
+                           position=lambda: (-35.36, 149.16, 0.5, 0.0)) for k, p in enumerate(ports)]
+    for ep in eps:
+        ep.server.params.update({"WP_RADIUS": 50.0, "NAVL1_PERIOD": 15.0, "AIRSPEED_MIN": 10.0, "AIRSPEED_MAX": 30.0})
+        ep.start()
+    try:
+        out = tmp_path / "params"
+        assert main(["params", "--link", f"p1=udpout:127.0.0.1:{ports[0]}", "--link",
+                     f"p2=udpout:127.0.0.1:{ports[1]}", "--out", str(out), "--format", "mavproxy"]) == 0
+        said = capsys.readouterr().out
+        assert "p1: 4 parameters" in said and "barometer 950.00 hPa, 20.0 °C" in said, said
+    finally:
+        for ep in eps:
+            ep.stop()
+    air = json.loads((out / "air.json").read_text())["vehicles"]
+    assert air["p1"]["press_abs_hpa"] == 950.0 and air["p2"]["temperature_c"] == 22.0
+    assert air["p1"]["relative_alt_m"] == 0.5
+    plan = tmp_path / "plan"
+    assert main(["plan", str(ROOT / "missions" / "sitl4.geojson"), "--out", str(plan), "--no-plots", "-q",
+                 "--params", str(out / "p1.parm"), "--air", str(out / "air.json")]) == 0
+    s = json.loads((plan / "summary.json").read_text())
+    assert s["air"]["pressure_hpa"] == pytest.approx(951.0) and s["air"]["temperature_c"] == pytest.approx(21.0)
+    assert "p1, p2" in s["air"]["pressure_from"] and "barometers' own temperature" in s["air"]["temperature_from"]
+    copy = json.loads((plan / "scenario.geojson").read_text())["mission"]
+    assert copy["air_pressure_hpa"] == pytest.approx(951.0) and copy["air_temperature_c"] == pytest.approx(21.0)
+    # the commanded equivalent airspeed is the planned true airspeed in that air
+    from gcs_planner.geodesy import Atmosphere
+
+    v = s["vehicles"]["p1"]
+    k = 1.0 / Atmosphere(home_alt_amsl_m=500.0, home_pressure_hpa=951.0, home_temp_c=21.0).density_ratio(600.0) ** 0.5
+    assert v["commanded_true_speed_mps"] / v["commanded_speed_mps"] == pytest.approx(k, rel=1e-4)
+    assert s["air"]["tas_per_eas_at_mission_altitude"] == pytest.approx(k, rel=1e-4)
+    # --air-temperature wins over the barometers' own; a pressure on the command line over the scenario's
+    assert main(["plan", str(ROOT / "missions" / "sitl4.geojson"), "--out", str(tmp_path / "p2"), "--no-plots", "-q",
+                 "--air", "960", "--air-temperature", "5"]) == 0
+    s2 = json.loads((tmp_path / "p2" / "summary.json").read_text())["air"]
+    assert (s2["pressure_hpa"], s2["temperature_c"]) == (960.0, 5.0)
+
+
+@pytest.mark.parametrize("spec,what", [("12", "300…1100 hPa"), ("nofile.json", "neither a pressure"),
+                                       ("BADJSON", "not an air.json")])
+def test_plan_names_a_bad_air(spec, what, tmp_path, capsys):
+    if spec == "BADJSON":
+        spec = str(tmp_path / "air.json")
+        Path(spec).write_text('{"v": 1}')
+    assert main(["plan", str(ROOT / "missions" / "sitl4.geojson"), "--out", str(tmp_path / "p"), "--no-plots",
+                 "-q", "--air", spec]) == 2
+    assert what in capsys.readouterr().err
+    assert not (tmp_path / "p").exists()

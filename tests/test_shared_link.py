@@ -172,3 +172,23 @@ def test_fly_does_not_command_a_vehicle_holding_another_mission(plans, one_port,
     assert b["status"] == "failed" and b["error"].startswith("not commanded: it holds another mission")
     assert b["commands"] == [] and b["mission_check"].startswith("it holds another mission")
     assert a["mission_check"] == "holds the plan's mission" and a["status"] == "waiting"
+
+
+@pytest.mark.parametrize("autopilot,counts", [(3, True), (0, False)])
+def test_a_start_whose_answer_is_lost_counts_when_the_heartbeat_shows_the_mission(autopilot, counts):
+    """MISSION_START's COMMAND_ACK lost (as PX4 SITL's under load): ArduPilot's heartbeat then reports AUTO and
+    armed, and the start counts, said so; a vehicle whose heartbeat does not show it stays a failed start."""
+    from gcs_planner.mavlink.link import MISSION_RUNNING, Link, start_mission
+    from gcs_planner.mavlink.vehicle import VehicleEndpoint
+    from sitl_tests.conftest import free_udp_port
+
+    port = free_udp_port()
+    with VehicleEndpoint(f"udpin:127.0.0.1:{port}", 7, faults={"lose_start_ack"}, autopilot=autopilot,
+                         armed=True):
+        link = Link(f"udpout:127.0.0.1:{port}")
+        try:
+            res = start_mission(link, 7, 5.0, None)
+        finally:
+            link.close()
+    assert res["ok"] is counts, res
+    assert res["acks"]["MISSION_START"] == (MISSION_RUNNING if counts else "no ACK"), res

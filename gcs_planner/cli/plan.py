@@ -56,7 +56,89 @@ def _plan_scenario(args):
 
         margin = ARDUPLANE_TRACKING_MARGIN_M
     wind = wind_arg(args.wind)
-    return with_overrides(sc, lines=args.lines, seed=args.seed, tracking_margin_m=margin, wind=wind), wind
+    pressure, temp = _air_of_the_day(args, sc)
+    return with_overrides(sc, lines=args.lines, seed=args.seed, tracking_margin_m=margin, wind=wind,
+                          air_pressure_hpa=pressure, air_temperature_c=temp), wind
+
+
+# ArduPilot takes its barometer's temperature for the air's up to this (the sensor warms with the board)
+BARO_TEMPERATURE_CLAMP_C = 35.0
+ON_THE_GROUND_M = 15.0
+
+
+def _air_of_the_day(args, sc) -> tuple[float | None, float | None]:
+    """--air HPA | FILE (params' air.json) and --air-temperature C: the pressure and temperature at home the
+    equivalent airspeeds are planned for; args.air_info gets what summary.json lists. (None, None): the
+    scenario's own air."""
+    import json
+    import math
+
+    args.air_info = None
+    spec, temp = getattr(args, "air", None), getattr(args, "air_temperature", None)
+    if spec is None and temp is None:
+        return None, None
+    if temp is not None and not -60.0 <= temp <= 60.0:
+        raise UsageError(f"--air-temperature {temp:g}: must be in [-60, 60] °C")
+    info: dict = {}
+    pressure = None
+    if spec is not None:
+        try:
+            pressure = float(spec)
+            info["pressure_from"] = "the command line"
+        except ValueError:
+            pressure = None
+        if pressure is None:
+            path = Path(spec)
+            if not path.is_file():
+                raise UsageError(f"--air {spec}: neither a pressure in hPa nor a file (air.json of `gcs-planner "
+                                 "params`)") from None
+            try:
+                doc = json.loads(path.read_text())
+                readings = doc["vehicles"]
+                if not isinstance(readings, dict):
+                    raise TypeError("'vehicles' is not an object")
+            except (ValueError, KeyError, TypeError) as e:
+                raise UsageError(f"--air {spec}: not an air.json of `gcs-planner params` ({e})") from None
+            used, skipped = {}, []
+            for vid, r in readings.items():
+                if not isinstance(r, dict) or r.get("press_abs_hpa") is None:
+                    skipped.append(f"{vid} (no barometer reading)")
+                elif r.get("relative_alt_m") is not None and abs(r["relative_alt_m"]) > ON_THE_GROUND_M:
+                    skipped.append(f"{vid} (read {r['relative_alt_m']:g} m above its home, not on the ground)")
+                else:
+                    used[vid] = r
+            if not used:
+                raise UsageError(f"--air {spec}: no vehicle's barometer was read on the ground: "
+                                 + ", ".join(skipped))
+            pressure = sum(r["press_abs_hpa"] for r in used.values()) / len(used)
+            info.update(pressure_from=f"{spec}: the barometers of " + ", ".join(used), skipped=skipped,
+                        vehicles=used)
+            temps = [r["temperature_c"] for r in used.values() if r.get("temperature_c") is not None]
+            if temp is None and temps:
+                raw = sum(temps) / len(temps)
+                temp = min(raw, BARO_TEMPERATURE_CLAMP_C)
+                info["temperature_from"] = (f"{spec}: the barometers' own temperature {raw:.2f} °C"
+                                            + (f", taken as {BARO_TEMPERATURE_CLAMP_C:g} °C as ArduPilot does"
+                                               if raw > BARO_TEMPERATURE_CLAMP_C else "")
+                                            + " (a sensor on a warm board reads above the air: give "
+                                              "--air-temperature with the outside air's)")
+        if not 300.0 <= pressure <= 1100.0:
+            raise UsageError(f"--air: {pressure:g} hPa at home is not a barometer reading on an airfield "
+                             "(300…1100 hPa)")
+    if temp is not None and "temperature_from" not in info:
+        info["temperature_from"] = "the command line (--air-temperature)"
+    from ..geodesy import Atmosphere
+
+    mi = sc.mission
+    air = Atmosphere(home_alt_amsl_m=mi.home_alt_amsl_m,
+                     home_temp_c=temp if temp is not None else mi.air_temperature_c,
+                     home_pressure_hpa=pressure if pressure is not None else mi.air_pressure_hpa)
+    alt = mi.home_alt_amsl_m + mi.altitude_m
+    args.air_info = {"pressure_hpa": air.home_pressure_hpa, "temperature_c": air.home_temp_c,
+                     "home_alt_amsl_m": mi.home_alt_amsl_m, **info,
+                     "tas_per_eas_at_mission_altitude": round(1.0 / math.sqrt(float(air.density_ratio(alt))), 5),
+                     "described": air.describe()}
+    return pressure, temp
 
 
 def _with_autopilot_parameters(args, sc):
@@ -125,7 +207,7 @@ def _plan_and_write(args, out: Output, painter, t0: float, sc, wind) -> CommandR
                             kml=args.kml, plots=not args.no_plots, network_in_map=args.network_in_map,
                             scenario_file=Path(args.scenario), fence_file=Path(args.fence) if args.fence else None,
                             timing_model=args.timing_model, wp_radius_m=args.wp_radius,
-                            autopilot=args.autopilot,
+                            autopilot=args.autopilot, air=args.air_info,
                             wind_override=wind is not None, fence_margin_m=args.fence_margin)
     summary = export_plan(plan, args.out, options, painter=painter)
     for w in summary.get("warnings", []):
@@ -179,6 +261,14 @@ def register(add) -> None:
     sp.add_argument("--wp-radius", type=float, default=90.0, metavar="M",
                     help="the autopilot's WP_RADIUS for --timing-model arduplane (default 90, ArduPlane's)")
     add_wind_option(sp, "plan for")
+    sp.add_argument("--air", metavar="HPA|FILE",
+                    help="the air of the day: the static pressure at home in hPa (a barometer on the airfield), or "
+                         "the air.json `gcs-planner params` writes (the vehicles' own barometers, read on the "
+                         "ground, and their temperature unless --air-temperature is given). The equivalent "
+                         "airspeeds commanded for the planned true airspeeds follow from it (over the scenario's "
+                         "mission.air_pressure_hpa / air_temperature_c); summary.json lists it as \"air\"")
+    sp.add_argument("--air-temperature", type=float, metavar="C",
+                    help="the outside air temperature at home in °C (over the scenario's and --air FILE's)")
     sp.add_argument("--tracking-margin", type=float, metavar="M",
                     help="plan paths safety_distance + 2 M apart (default: the scenario's "
                          "mission.tracking_margin_m)")

@@ -555,6 +555,9 @@ def px4_landing_requirement(link: Link, ts: int, tc: int) -> int | None:
 
 
 MAV_MODE_FLAG_SAFETY_ARMED = 128
+PX4_MAIN_MODE_AUTO = 4  # PX4's custom_mode: main mode in bits 16-23, sub mode in bits 24-31
+PX4_AUTO_MISSION = 4
+MISSION_RUNNING = "no ACK, but the heartbeat shows the mission running"
 
 
 def send_command(link: Link, ts: int, tc: int, cmd: int, params: list[float], tries: int = 3,
@@ -639,8 +642,24 @@ class StartPrep:
             raise LinkError(f"{link.url}: vehicle {self.ts} refused to arm: {self.acks['ARM']}"
                             + (f" ({reason})" if reason else ""))
 
+    def _mission_running(self, timeout_s: float = 3.0) -> bool:
+        """A heartbeat of the vehicle within ``timeout_s`` that reports it armed and flying its mission (ArduPilot:
+        AUTO; PX4: AUTO.MISSION)."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            m = self.link.recv(0.2)
+            if m is None or m.get_type() != "HEARTBEAT" or m.get_srcSystem() != self.ts:
+                continue
+            mode = int(m.custom_mode)
+            running = mode == ARDUPLANE_MODE_AUTO if self.ardupilot else (
+                (mode >> 16) & 0xFF == PX4_MAIN_MODE_AUTO and (mode >> 24) & 0xFF == PX4_AUTO_MISSION)
+            if running and int(m.base_mode) & MAV_MODE_FLAG_SAFETY_ARMED:
+                return True
+        return False
+
     def go(self) -> dict:
-        """Phase two: AUTO (ArduPilot) and MAV_CMD_MISSION_START, each acknowledged."""
+        """Phase two: AUTO (ArduPilot) and MAV_CMD_MISSION_START, each acknowledged; a MISSION_START whose
+        answer never came counts when the vehicle's heartbeat then shows it armed and flying its mission."""
         cmds = []
         if self.ardupilot:
             cmds.append(("DO_SET_MODE AUTO", mavlink2.MAV_CMD_DO_SET_MODE, [1, ARDUPLANE_MODE_AUTO, 0, 0, 0, 0, 0]))
@@ -649,7 +668,11 @@ class StartPrep:
             res, said = send_command(self.link, self.ts, self.tc, cmd, p)
             self.said += said
             self.acks[name] = result_text(res)
-        return {"sysid": self.ts, "acks": self.acks, "ok": all(v == "MAV_RESULT_ACCEPTED" for v in self.acks.values()),
+            if res is None and name == "MISSION_START" and self._mission_running():
+                # the answer lost (a lossy or backed-up link) but the vehicle says it flies the mission
+                self.acks[name] = MISSION_RUNNING
+        return {"sysid": self.ts, "acks": self.acks,
+                "ok": all(v in ("MAV_RESULT_ACCEPTED", MISSION_RUNNING) for v in self.acks.values()),
                 "statustext": self.said[-5:], **({} if self.fence is None else {"fence": self.fence})}
 
 
@@ -716,3 +739,34 @@ def read_all_params(link: Link, ts: int, tc: int, bytewise: bool = False, timeou
             link.send(mavlink2.MAVLink_param_request_read_message(ts, tc, b"", idx))
     missing = "all" if count is None else f"{count - len(got)} of {count}"
     raise LinkError(f"parameters of system {ts}: {missing} still missing after {timeout_s:g} s ({rounds} rounds)")
+
+
+SCALED_PRESSURE_ID = 29
+GLOBAL_POSITION_INT_ID = 33
+MAV_CMD_REQUEST_MESSAGE = 512
+
+
+def read_air(link: Link, ts: int, tc: int, timeout_s: float = 5.0) -> dict:
+    """The vehicle's barometer: SCALED_PRESSURE (static pressure, the sensor's temperature) with where it was
+    taken (GLOBAL_POSITION_INT: altitude above mean sea level and above home), each message asked for by
+    MAV_CMD_REQUEST_MESSAGE once a second until it comes or ``timeout_s`` passes. Returns
+    press_abs_hpa, temperature_c, alt_amsl_m, relative_alt_m (None where the vehicle sent nothing)."""
+    want = {"SCALED_PRESSURE": SCALED_PRESSURE_ID, "GLOBAL_POSITION_INT": GLOBAL_POSITION_INT_ID}
+    got: dict[str, object] = {}
+    end = time.monotonic() + timeout_s
+    asked = 0.0
+    while time.monotonic() < end and len(got) < len(want):
+        if time.monotonic() - asked >= 1.0:
+            for name, mid in want.items():
+                if name not in got:
+                    link.send(mavlink2.MAVLink_command_long_message(ts, tc, MAV_CMD_REQUEST_MESSAGE, 0, mid,
+                                                                    0, 0, 0, 0, 0, 0))
+            asked = time.monotonic()
+        m = link.recv(0.1)
+        if m is not None and m.get_type() in want and m.get_srcSystem() == ts:
+            got[m.get_type()] = m
+    sp, gp = got.get("SCALED_PRESSURE"), got.get("GLOBAL_POSITION_INT")
+    return {"press_abs_hpa": None if sp is None else round(float(sp.press_abs), 3),
+            "temperature_c": None if sp is None else round(sp.temperature / 100.0, 2),
+            "alt_amsl_m": None if gp is None else round(gp.alt / 1000.0, 2),
+            "relative_alt_m": None if gp is None else round(gp.relative_alt / 1000.0, 2)}

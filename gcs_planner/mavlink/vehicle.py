@@ -21,7 +21,8 @@ booting:  ``booting_s`` > 0: for that long the heartbeat says MAV_STATE_CALIBRAT
 download: ignore_request_list, ignore_first_request_list, no_item_0, no_item_1, drop_item_1_once,
           wrong_seq_item, error_ack_on_list, abandon_download_at_1 (from item 1 on, answer no item request
           until a new MISSION_REQUEST_LIST: a server that gave the transfer up)
-commands: refuse_speed (MAV_CMD_DO_CHANGE_SPEED answered MAV_RESULT_FAILED); otherwise DO_CHANGE_SPEED is
+commands: lose_start_ack (MAV_CMD_MISSION_START starts the mission but is never answered);
+          refuse_speed (MAV_CMD_DO_CHANGE_SPEED answered MAV_RESULT_FAILED); otherwise DO_CHANGE_SPEED is
           accepted once the mission runs, for an airspeed inside AIRSPEED_MIN..AIRSPEED_MAX when those
           are in ``params`` (as ArduPlane does), and handed to ``on_speed``
 """
@@ -42,6 +43,7 @@ from .encode import item_to_msg, msg_to_item
 from .link import force_mavlink2
 
 ITEM_TIMEOUT_S = 0.5
+MAV_CMD_REQUEST_MESSAGE = 512
 ITEM_RETRIES = 10
 
 
@@ -93,6 +95,8 @@ class MissionServer:
         self.params: dict[str, float] = {}  # answered to PARAM_REQUEST_READ by name
         self.on_speed: Callable[[float], None] | None = None
         self.speeds: list[tuple[float, int]] = []  # every DO_CHANGE_SPEED airspeed and the result sent
+        # MAV_CMD_REQUEST_MESSAGE: message id -> a function building that message (answered after the ACK)
+        self.message_sources: dict[int, Callable[[], object]] = {}
 
     def _ack(self, code: int, mission_type: int = 0) -> None:
         self.send(mavlink2.MAVLink_mission_ack_message(self.peer[0], self.peer[1], code, mission_type))
@@ -265,6 +269,12 @@ class MissionServer:
             self.speeds.append((eas, result))
             if ok and self.on_speed is not None:
                 self.on_speed(eas)
+        elif cmd == MAV_CMD_REQUEST_MESSAGE:
+            source = self.message_sources.get(int(msg.param1))
+            self.send(mavlink2.MAVLink_command_ack_message(cmd, 0 if source else 3, 0, 0, self.peer[0], self.peer[1]))
+            if source is not None:
+                self.send(source())
+            return
         elif cmd == mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             self.mode = ArduPlaneMode.RTL  # reported in the heartbeat; the simulated aircraft is told by on_rtl
             result = 0
@@ -278,6 +288,8 @@ class MissionServer:
             if cmd == mavlink2.MAV_CMD_MISSION_START:
                 self.started = True
                 self.mode = ArduPlaneMode.AUTO
+                if "lose_start_ack" in self.faults:  # started, but the answer never arrives
+                    return
             result = 0 if ok else 3
         self.send(mavlink2.MAVLink_command_ack_message(cmd, result, 0, 0, self.peer[0], self.peer[1]))
 
@@ -338,8 +350,10 @@ class VehicleEndpoint:
                  telemetry_hz: float = 10.0, error_code: int = 6, item_timeout_s: float = ITEM_TIMEOUT_S,
                  item_retries: int = ITEM_RETRIES, time_fn: Callable[[], float] | None = None,
                  armed: bool = False, booting_s: float = 0.0, booting_status: bool = True,
-                 stream_before_start: bool = False) -> None:
-        """``stream_before_start``: telemetry from the start (an aircraft on its runway), not only once started."""
+                 stream_before_start: bool = False, barometer: tuple[float, float] | None = None) -> None:
+        """``stream_before_start``: telemetry from the start (an aircraft on its runway), not only once started.
+        ``barometer``: (hPa, °C) sent as SCALED_PRESSURE when asked for by MAV_CMD_REQUEST_MESSAGE (a made-up
+        reading: practice vehicles have no air), as GLOBAL_POSITION_INT is when ``position`` is given."""
         self.time_fn = time_fn
         self.stream_before_start = stream_before_start
         self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=1, dialect="common")
@@ -360,6 +374,22 @@ class VehicleEndpoint:
         self._lock = threading.Lock()
         self.boot = time.monotonic()
         self.silent_until = 0.0  # host monotonic s: nothing is sent before it (a vehicle rebooting)
+        if barometer is not None:
+            self.server.message_sources[29] = lambda: mavlink2.MAVLink_scaled_pressure_message(
+                self._time_ms(), float(barometer[0]), 0.0, int(round(barometer[1] * 100)))
+        if position is not None:
+            self.server.message_sources[33] = self._position_message
+
+    def _time_ms(self) -> int:
+        return int((self.time_fn() if self.time_fn else time.monotonic() - self.boot) * 1000) & 0xFFFFFFFF
+
+    def _position_message(self, p=None):
+        p = self.position() if p is None else p
+        lat, lon, alt, hdg = p[:4]
+        vn, ve = (p[4], p[5]) if len(p) > 4 else (0.0, 0.0)
+        return mavlink2.MAVLink_global_position_int_message(
+            self._time_ms(), int(round(lat * 1e7)), int(round(lon * 1e7)), int(alt * 1000), int(alt * 1000),
+            int(round(vn * 100)), int(round(ve * 100)), 0, int(round(hdg * 100)) % 36000)
 
     def _unsigned(self, mav, msg_id) -> bool:
         self.rejected += 1
@@ -403,13 +433,9 @@ class VehicleEndpoint:
             if self.position is not None and now >= next_pos and now >= self.silent_until and (
                     self.server.started or self.stream_before_start):
                 p = self.position()
-                lat, lon, alt, hdg = p[:4]
+                _, _, alt, hdg = p[:4]
                 vn, ve = (p[4], p[5]) if len(p) > 4 else (0.0, 0.0)
-                t_ms = (self.time_fn() if self.time_fn else now - self.boot) * 1000
-                self._send(mavlink2.MAVLink_global_position_int_message(
-                    int(t_ms) & 0xFFFFFFFF, int(round(lat * 1e7)), int(round(lon * 1e7)),
-                    int(alt * 1000), int(alt * 1000), int(round(vn * 100)), int(round(ve * 100)), 0,
-                    int(round(hdg * 100)) % 36000))
+                self._send(self._position_message(p))
                 if len(p) > 6:
                     self._send(mavlink2.MAVLink_vfr_hud_message(float(p[6]), float(math.hypot(vn, ve)),
                                                                 int(round(hdg)) % 360, 50, float(alt), 0.0))
