@@ -156,6 +156,9 @@ class ArduPlane:
         """GLOBAL_POSITION_INT on SERIAL0 at ``hz`` from now on, kept in ``positions`` as (vehicle time s, lat,
         lon, altitude above home m, host Unix time)."""
         self.positions = []
+        # every other stream on this port off first: a busy host then keeps up with the port, and the fixes' host
+        # times (the vehicle clock's mapping) are not those of a backlog (heartbeats and STATUSTEXT still come)
+        self.monitor.mav.request_data_stream_send(self.sysid, 1, 0, 0, 0)  # MAV_DATA_STREAM_ALL, stop
         self.monitor.mav.command_long_send(self.sysid, 1, 511, 0, 33, 1e6 / hz, 0, 0, 0, 0, 0)
         return self.positions
 

@@ -40,6 +40,7 @@ BACKGROUND_DAYS = {
                                                "--first-instance", "8"]),
 }
 _days: dict[str, tuple[subprocess.Popen, Path]] = {}
+DAYS_AHEAD_BY = 4  # niceness the rest of the suite runs at once the days are started
 
 
 def pytest_collection_finish(session):
@@ -52,6 +53,11 @@ def pytest_collection_finish(session):
         proc = subprocess.Popen([sys.executable, *(c.format(out=out) for c in cmd)], cwd=ROOT, stdout=log,
                                 stderr=subprocess.STDOUT, start_new_session=True)
         _days[name] = (proc, out)
+    if _days:
+        # the days fly in real (or sped-up) time on this machine's two cores beside the whole suite: this process
+        # and everything it starts from now on yields to them, so that a busy stretch of the suite (numba's first
+        # compile, a fleet of MAVSDK servers) cannot starve a day's `fly` or its measuring harness for seconds
+        os.nice(DAYS_AHEAD_BY)
 
 
 def background_day(name: str):

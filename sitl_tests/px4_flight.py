@@ -373,8 +373,11 @@ def _start_pacer(sc, summary, routes, jobs, stagger_s, rec, epochs, fleet, vids)
 def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m: float = 1000.0,
                 params: dict[str, int | float] | None = None, first_instance: int = 0, timeout_s: float = 600.0,
                 log=print, stagger_s: dict[str, float] | None = None, speed_scale: dict[str, float] | None = None,
-                during=None, own_starts: bool = False) -> dict:
+                during=None, own_starts: bool = False, prepare=None, scenario: Path | None = None) -> dict:
     """Fly a plan directory (planned with ``--firmware px4``) in PX4 SITL; see the module docstring.
+    ``prepare(fleet, gcs)``, when given, runs once the fleet is up and its parameters set, before anything is
+    read from ``d`` (it may plan there; ``gcs``: vehicle -> ground-station URL); the starts then come from
+    ``scenario``, the scenario it plans.
 
     Disturbances the plan does not know: ``stagger_s`` releases a vehicle that many seconds after the
     others (its run-in paced by RunInPacer; the result's ``pacing`` says how well); ``speed_scale``
@@ -388,16 +391,23 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
     of all at SIH's start point: half the flying before the release (the tests' choice; the benches
     keep the common start their documented figures come from)."""
     d = Path(d)
-    sc = load_scenario(d / "scenario.geojson")
-    summary = json.loads((d / "summary.json").read_text())
+    sc = load_scenario(scenario or d / "scenario.geojson")
     vids = [v.id for v in sc.vehicles]
     # with a stagger, routes of equal length from the common waypoint, paced to the stagger (RunInPacer)
     starts = ({v.id: own_start((v.lon_deg, v.lat_deg), v.heading_deg, lead_m) for v in sc.vehicles} if own_starts
               else {v.id: PX4_HOME[:2] for v in sc.vehicles})
-    leads = equal_run_ins(sc, summary, lead_m, lead_in_m, starts) if stagger_s is not None else {}
-    jobs, routes = _px4_jobs(d, sc, leads, lead_m, lead_in_m, starts, speed_scale)
-    if during is not None:  # `fly` checks each vehicle holds DIR's mission: DIR's files become the flown ones
-        _write_flown(d, sc, jobs, starts)
+
+    def load():
+        sc = load_scenario(d / "scenario.geojson")
+        summary = json.loads((d / "summary.json").read_text())
+        leads = equal_run_ins(sc, summary, lead_m, lead_in_m, starts) if stagger_s is not None else {}
+        jobs, routes = _px4_jobs(d, sc, leads, lead_m, lead_in_m, starts, speed_scale)
+        if during is not None:  # `fly` checks each vehicle holds DIR's mission: DIR's files become the flown ones
+            _write_flown(d, sc, jobs, starts)
+        return sc, summary, jobs, routes
+
+    if prepare is None:
+        sc, summary, jobs, routes = load()
     samples: dict[str, list] = {vid: [] for vid in vids}
     hud: dict[str, list] = {vid: [] for vid in vids}
     rx: dict[str, list] = {vid: [] for vid in vids}  # (host monotonic s, vehicle clock s) per position message
@@ -408,6 +418,9 @@ def fly_dir_px4(d: Path, speedup: float = 5.0, lead_m: float = 2500.0, lead_in_m
     homes = [(*starts[vid], PX4_HOME[2]) for vid in vids]
     with PX4Fleet(len(vids), first=first_instance, speedup=speedup, homes=homes if own_starts else None) as fleet:
         gcs, confirmed, path_params = _ground_links(fleet, vids, params)
+        if prepare is not None:  # e.g. the plan made from the parameters read from the vehicles
+            prepare(fleet, gcs)
+            sc, summary, jobs, routes = load()
         t0 = time.monotonic()
         todo = [(vid, gcs[vid], items, (home[1], home[0], home[2])) for (vid, items), home in zip(jobs, homes)]
         up = _upload_fleet(fleet, vids, todo, log)

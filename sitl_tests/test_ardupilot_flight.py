@@ -25,6 +25,16 @@ from .sitl_flight import fly_dir
 pytestmark = requires_sitl
 
 
+def _set_on(plane, name: str, value: float) -> None:
+    """PARAM_SET on one SITL vehicle, its echo checked."""
+    link = Link(plane.url(1))
+    try:
+        hb = link.heartbeat(10)
+        assert set_param(link, hb.get_srcSystem(), hb.get_srcComponent(), name, value) == value
+    finally:
+        link.close()
+
+
 def _plan_from_the_vehicles(d, extra: tuple = (), refusal: dict | None = None):
     """A ``prepare(fleet)`` for fly_dir: `gcs-planner params` reads every SITL vehicle's parameters and `plan`
     plans sitl4 from them (the timing model, L1 period and damping, WP_RADIUS, roll and airspeed limits). With
@@ -37,22 +47,12 @@ def _plan_from_the_vehicles(d, extra: tuple = (), refusal: dict | None = None):
                      *[f"--params=p{k + 1}={pdir}/p{k + 1}.parm" for k in range(len(fleet.planes))], *extra]) == 0
         if refusal is None:
             return
-        link = Link(fleet.planes[0].url(1))
-        try:
-            hb = link.heartbeat(10)
-            assert set_param(link, hb.get_srcSystem(), hb.get_srcComponent(), "WP_RADIUS", 80.0) == 80.0
-        finally:
-            link.close()
+        _set_on(fleet.planes[0], "WP_RADIUS", 80.0)
         err = io.StringIO()
         with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
             refusal["rc"] = main(["upload", str(d), *links])
         refusal["stderr"] = err.getvalue()
-        link = Link(fleet.planes[0].url(1))
-        try:
-            hb = link.heartbeat(10)
-            assert set_param(link, hb.get_srcSystem(), hb.get_srcComponent(), "WP_RADIUS", 50.0) == 50.0
-        finally:
-            link.close()
+        _set_on(fleet.planes[0], "WP_RADIUS", 50.0)
 
     return prepare
 
