@@ -158,6 +158,11 @@ def fly_day(scenario: Path, out: Path, speedup: float = 1.0, first: int = 20, wi
                    < 1.0 for p in planes.values()) and fly.poll() is not None:
                 break
             time.sleep(1.0)
+        # ArduPlane says "Distance from LAND point" just after "Auto disarmed": until every one has said it (or 10 s)
+        said_by = time.time() + 10.0
+        while time.time() < said_by and not all(any("Distance from LAND point" in t for t in p.statustext[-20:])
+                                                for p in planes.values()):
+            time.sleep(0.2)
         if fly.poll() is None:
             fly.terminate()
         fly_out = fly.communicate(timeout=30)[0]
