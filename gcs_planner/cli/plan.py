@@ -66,11 +66,39 @@ BARO_TEMPERATURE_CLAMP_C = 35.0
 ON_THE_GROUND_M = 15.0
 
 
+def _barometers_of(spec: str) -> tuple[float, float | None, dict]:
+    """--air FILE: the mean pressure and temperature of the barometers `gcs-planner params` read on the ground
+    (air.json), and what summary.json lists of them."""
+    import json
+
+    path = Path(spec)
+    if not path.is_file():
+        raise UsageError(f"--air {spec}: neither a pressure in hPa nor a file (air.json of `gcs-planner params`)")
+    try:
+        readings = json.loads(path.read_text())["vehicles"]
+        if not isinstance(readings, dict):
+            raise TypeError("'vehicles' is not an object")
+    except (ValueError, KeyError, TypeError) as e:
+        raise UsageError(f"--air {spec}: not an air.json of `gcs-planner params` ({e})") from None
+    used, skipped = {}, []
+    for vid, r in readings.items():
+        if not isinstance(r, dict) or r.get("press_abs_hpa") is None:
+            skipped.append(f"{vid} (no barometer reading)")
+        elif r.get("relative_alt_m") is not None and abs(r["relative_alt_m"]) > ON_THE_GROUND_M:
+            skipped.append(f"{vid} (read {r['relative_alt_m']:g} m above its home, not on the ground)")
+        else:
+            used[vid] = r
+    if not used:
+        raise UsageError(f"--air {spec}: no vehicle's barometer was read on the ground: " + ", ".join(skipped))
+    temps = [r["temperature_c"] for r in used.values() if r.get("temperature_c") is not None]
+    return (sum(r["press_abs_hpa"] for r in used.values()) / len(used), sum(temps) / len(temps) if temps else None,
+            {"pressure_from": f"{spec}: the barometers of " + ", ".join(used), "skipped": skipped, "vehicles": used})
+
+
 def _air_of_the_day(args, sc) -> tuple[float | None, float | None]:
     """--air HPA | FILE (params' air.json) and --air-temperature C: the pressure and temperature at home the
     equivalent airspeeds are planned for; args.air_info gets what summary.json lists. (None, None): the
     scenario's own air."""
-    import json
     import math
 
     args.air_info = None
@@ -86,40 +114,12 @@ def _air_of_the_day(args, sc) -> tuple[float | None, float | None]:
             pressure = float(spec)
             info["pressure_from"] = "the command line"
         except ValueError:
-            pressure = None
-        if pressure is None:
-            path = Path(spec)
-            if not path.is_file():
-                raise UsageError(f"--air {spec}: neither a pressure in hPa nor a file (air.json of `gcs-planner "
-                                 "params`)") from None
-            try:
-                doc = json.loads(path.read_text())
-                readings = doc["vehicles"]
-                if not isinstance(readings, dict):
-                    raise TypeError("'vehicles' is not an object")
-            except (ValueError, KeyError, TypeError) as e:
-                raise UsageError(f"--air {spec}: not an air.json of `gcs-planner params` ({e})") from None
-            used, skipped = {}, []
-            for vid, r in readings.items():
-                if not isinstance(r, dict) or r.get("press_abs_hpa") is None:
-                    skipped.append(f"{vid} (no barometer reading)")
-                elif r.get("relative_alt_m") is not None and abs(r["relative_alt_m"]) > ON_THE_GROUND_M:
-                    skipped.append(f"{vid} (read {r['relative_alt_m']:g} m above its home, not on the ground)")
-                else:
-                    used[vid] = r
-            if not used:
-                raise UsageError(f"--air {spec}: no vehicle's barometer was read on the ground: "
-                                 + ", ".join(skipped))
-            pressure = sum(r["press_abs_hpa"] for r in used.values()) / len(used)
-            info.update(pressure_from=f"{spec}: the barometers of " + ", ".join(used), skipped=skipped,
-                        vehicles=used)
-            temps = [r["temperature_c"] for r in used.values() if r.get("temperature_c") is not None]
-            if temp is None and temps:
-                raw = sum(temps) / len(temps)
-                temp = min(raw, BARO_TEMPERATURE_CLAMP_C)
-                info["temperature_from"] = (f"{spec}: the barometers' own temperature {raw:.2f} °C"
+            pressure, baro_temp, info = _barometers_of(spec)
+            if temp is None and baro_temp is not None:
+                temp = min(baro_temp, BARO_TEMPERATURE_CLAMP_C)
+                info["temperature_from"] = (f"{spec}: the barometers' own temperature {baro_temp:.2f} °C"
                                             + (f", taken as {BARO_TEMPERATURE_CLAMP_C:g} °C as ArduPilot does"
-                                               if raw > BARO_TEMPERATURE_CLAMP_C else "")
+                                               if baro_temp > BARO_TEMPERATURE_CLAMP_C else "")
                                             + " (a sensor on a warm board reads above the air: give "
                                               "--air-temperature with the outside air's)")
         if not 300.0 <= pressure <= 1100.0:

@@ -344,7 +344,7 @@ class VehicleFollower(threading.Thread):
                 break
             except LinkError as e:
                 problem = f"its mission could not be read ({e}; {attempt} attempts)"
-                if self.stop_ev.wait(1.0):
+                if attempt == MISSION_CHECK_ATTEMPTS or self.stop_ev.wait(1.0):
                     break
         st.mission_check = problem or "holds the plan's mission"
         if problem:

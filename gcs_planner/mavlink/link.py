@@ -555,9 +555,8 @@ def px4_landing_requirement(link: Link, ts: int, tc: int) -> int | None:
 
 
 MAV_MODE_FLAG_SAFETY_ARMED = 128
-PX4_MAIN_MODE_AUTO = 4  # PX4's custom_mode: main mode in bits 16-23, sub mode in bits 24-31
-PX4_AUTO_MISSION = 4
 MISSION_RUNNING = "no ACK, but the heartbeat shows the mission running"
+MISSION_MODE_NAME = {ARDUPILOT: "AUTO", PX4: "MISSION"}  # a heartbeat's mode (mavutil's names) flying the mission
 
 
 def send_command(link: Link, ts: int, tc: int, cmd: int, params: list[float], tries: int = 3,
@@ -609,6 +608,7 @@ class StartPrep:
         if checked is not None:
             checked.wait(timeout=heartbeat_s + ready_s + 60)
         self.ardupilot = int(hb.autopilot) == MAV_AUTOPILOT_ARDUPILOTMEGA
+        self.family = autopilot_family(hb)
         self.acks: dict[str, str] = {}
         self.said: list[str] = []
         lands = expect is not None and any(it.command == MAV_CMD_NAV_LAND for it in expect)
@@ -650,9 +650,7 @@ class StartPrep:
             m = self.link.recv(0.2)
             if m is None or m.get_type() != "HEARTBEAT" or m.get_srcSystem() != self.ts:
                 continue
-            mode = int(m.custom_mode)
-            running = mode == ARDUPLANE_MODE_AUTO if self.ardupilot else (
-                (mode >> 16) & 0xFF == PX4_MAIN_MODE_AUTO and (mode >> 24) & 0xFF == PX4_AUTO_MISSION)
+            running = MISSION_MODE_NAME.get(self.family) == mavutil.mode_string_v10(m)
             if running and int(m.base_mode) & MAV_MODE_FLAG_SAFETY_ARMED:
                 return True
         return False
@@ -741,17 +739,13 @@ def read_all_params(link: Link, ts: int, tc: int, bytewise: bool = False, timeou
     raise LinkError(f"parameters of system {ts}: {missing} still missing after {timeout_s:g} s ({rounds} rounds)")
 
 
-SCALED_PRESSURE_ID = 29
-GLOBAL_POSITION_INT_ID = 33
-MAV_CMD_REQUEST_MESSAGE = 512
-
-
 def read_air(link: Link, ts: int, tc: int, timeout_s: float = 5.0) -> dict:
     """The vehicle's barometer: SCALED_PRESSURE (static pressure, the sensor's temperature) with where it was
     taken (GLOBAL_POSITION_INT: altitude above mean sea level and above home), each message asked for by
     MAV_CMD_REQUEST_MESSAGE once a second until it comes or ``timeout_s`` passes. Returns
     press_abs_hpa, temperature_c, alt_amsl_m, relative_alt_m (None where the vehicle sent nothing)."""
-    want = {"SCALED_PRESSURE": SCALED_PRESSURE_ID, "GLOBAL_POSITION_INT": GLOBAL_POSITION_INT_ID}
+    want = {"SCALED_PRESSURE": mavlink2.MAVLINK_MSG_ID_SCALED_PRESSURE,
+            "GLOBAL_POSITION_INT": mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT}
     got: dict[str, object] = {}
     end = time.monotonic() + timeout_s
     asked = 0.0
@@ -759,7 +753,7 @@ def read_air(link: Link, ts: int, tc: int, timeout_s: float = 5.0) -> dict:
         if time.monotonic() - asked >= 1.0:
             for name, mid in want.items():
                 if name not in got:
-                    link.send(mavlink2.MAVLink_command_long_message(ts, tc, MAV_CMD_REQUEST_MESSAGE, 0, mid,
+                    link.send(mavlink2.MAVLink_command_long_message(ts, tc, mavlink2.MAV_CMD_REQUEST_MESSAGE, 0, mid,
                                                                     0, 0, 0, 0, 0, 0))
             asked = time.monotonic()
         m = link.recv(0.1)

@@ -43,7 +43,6 @@ from .encode import item_to_msg, msg_to_item
 from .link import force_mavlink2
 
 ITEM_TIMEOUT_S = 0.5
-MAV_CMD_REQUEST_MESSAGE = 512
 ITEM_RETRIES = 10
 
 
@@ -269,7 +268,7 @@ class MissionServer:
             self.speeds.append((eas, result))
             if ok and self.on_speed is not None:
                 self.on_speed(eas)
-        elif cmd == MAV_CMD_REQUEST_MESSAGE:
+        elif cmd == mavlink2.MAV_CMD_REQUEST_MESSAGE:
             source = self.message_sources.get(int(msg.param1))
             self.send(mavlink2.MAVLink_command_ack_message(cmd, 0 if source else 3, 0, 0, self.peer[0], self.peer[1]))
             if source is not None:
@@ -375,10 +374,11 @@ class VehicleEndpoint:
         self.boot = time.monotonic()
         self.silent_until = 0.0  # host monotonic s: nothing is sent before it (a vehicle rebooting)
         if barometer is not None:
-            self.server.message_sources[29] = lambda: mavlink2.MAVLink_scaled_pressure_message(
-                self._time_ms(), float(barometer[0]), 0.0, int(round(barometer[1] * 100)))
+            self.server.message_sources[mavlink2.MAVLINK_MSG_ID_SCALED_PRESSURE] = (
+                lambda: mavlink2.MAVLink_scaled_pressure_message(self._time_ms(), float(barometer[0]), 0.0,
+                                                                 int(round(barometer[1] * 100))))
         if position is not None:
-            self.server.message_sources[33] = self._position_message
+            self.server.message_sources[mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT] = self._position_message
 
     def _time_ms(self) -> int:
         return int((self.time_fn() if self.time_fn else time.monotonic() - self.boot) * 1000) & 0xFFFFFFFF
