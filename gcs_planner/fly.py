@@ -173,35 +173,27 @@ def line_coords(p: np.ndarray, origin: np.ndarray, angle: float) -> tuple[float,
 class Progress:
     """Monotone position along a planned path from noisy, possibly off-track positions."""
 
-    def __init__(self, track: PlannedTrack, back_m: float = 30.0, ahead_min_m: float = 300.0) -> None:
+    def __init__(self, track: PlannedTrack, back_m: float = 30.0, ahead_min_m: float = 300.0,
+                 tables=None) -> None:
         self.tr = track
         self.s = 0.0
         self.t: float | None = None
         self.back = back_m
         self.ahead_min = ahead_min_m
         self.offset_m = 0.0  # distance of the last position from the path
+        self._tab = tables  # control.TrackTables of the track alone (made at the first update when not given)
 
     def update(self, xy, t: float, max_speed_mps: float) -> float:
-        tr = self.tr
+        from .control import TrackTables
+
+        if self._tab is None:
+            self._tab = TrackTables([self.tr])
         ahead = self.ahead_min if self.t is None else max(self.ahead_min, 2.0 * max_speed_mps * max(t - self.t, 0.0))
-        lo, hi = self.s - self.back, self.s + ahead
-        k0 = max(int(np.searchsorted(tr.s, lo, "right")) - 1, 0)
-        k1 = min(int(np.searchsorted(tr.s, hi, "left")), len(tr.s) - 1)
-        a = tr.xy[k0:k1]
-        b = tr.xy[k0 + 1:k1 + 1]
-        if len(a) == 0:
-            self.t = t
-            return self.s
-        ab = b - a
-        l2 = np.maximum((ab * ab).sum(1), 1e-12)
-        q = np.asarray(xy, float)
-        u = np.clip(((q - a) * ab).sum(1) / l2, 0.0, 1.0)
-        foot = a + ab * u[:, None]
-        dist = np.hypot(*(q - foot).T)
-        k = int(np.argmin(dist))
-        s_new = float(tr.s[k0 + k] + u[k] * math.sqrt(l2[k]))
-        self.offset_m = float(dist[k])
-        self.s = min(max(self.s, s_new), tr.length_m)
+        s, off = self._tab.progress(np.zeros(1, int), np.array([self.s]), np.array([ahead]),
+                                    np.asarray(xy, float)[None, :], self.back)
+        if np.isfinite(off[0]):
+            self.offset_m = float(off[0])
+        self.s = float(s[0])
         self.t = t
         return self.s
 
@@ -313,8 +305,9 @@ class WindEstimate:
         if self.source != "estimate" or self.t is None:
             self.w = est
         else:
-            a = 1.0 - math.exp(-max(t - self.t, 0.0) / self.tau)
-            self.w = self.w + a * (est - self.w)
+            from .control import smoothed_wind
+
+            self.w = smoothed_wind(self.w, est, np.float64(t - self.t), self.tau)
         self.source = "estimate"
         self.t = t
 
@@ -340,13 +333,15 @@ class SpeedCommander:
 
     def decide(self, t: float, eas: float, force: bool = False) -> float | None:
         """The EAS to command now, or None (too soon, or too small a change)."""
-        eas = self.clamp(eas)
-        if t - self.last_t < self.min_interval_s:
+        from .control import command_rule
+
+        send, eas = command_rule(np.float64(t), np.float64(eas), np.float64(self.last_t),
+                                 np.float64(math.nan if self.last_eas is None else self.last_eas),
+                                 self.lo_eas, self.hi_eas, bool(force), self.min_interval_s, self.deadband_mps)
+        if not send:
             return None
-        if not force and self.last_eas is not None and abs(eas - self.last_eas) < self.deadband_mps:
-            return None
-        self.last_eas, self.last_t = eas, t
-        return eas
+        self.last_eas, self.last_t = float(eas), t
+        return float(eas)
 
     def narrow(self, lo_eas: float | None, hi_eas: float | None) -> None:
         """Narrow the window to the autopilot's own limits (AIRSPEED_MIN / AIRSPEED_MAX)."""

@@ -62,21 +62,19 @@ MUTATIONS = (
              "    if len(sent) != len(got):\n        return [f\"the vehicle holds",
              "    if False:\n        return [f\"the vehicle holds", ("tests/test_readback.py", BITE)),
     # fly's command rule
-    Mutation("force skips the command interval", "gcs_planner/fly.py",
-             "if t - self.last_t < self.min_interval_s:", "if not force and t - self.last_t < self.min_interval_s:",
+    Mutation("force skips the command interval", "gcs_planner/control.py",
+             "due = (t - last_t) >= min_interval_s", "due = force | ((t - last_t) >= min_interval_s)",
              (BITE, "tests/test_fly.py")),
-    Mutation("deadband against the unclamped request", "gcs_planner/fly.py",
-             "        eas = self.clamp(eas)\n        if t - self.last_t < self.min_interval_s:\n"
-             "            return None\n"
-             "        if not force and self.last_eas is not None and abs(eas - self.last_eas) < self.deadband_mps:",
-             "        want, eas = eas, self.clamp(eas)\n        if t - self.last_t < self.min_interval_s:\n"
-             "            return None\n"
-             "        if not force and self.last_eas is not None and abs(want - self.last_eas) < self.deadband_mps:",
+    Mutation("deadband against the unclamped request", "gcs_planner/control.py",
+             "    eas = np.minimum(np.maximum(eas, lo), hi)\n    due = (t - last_t) >= min_interval_s\n"
+             "    changed = force | ~np.isfinite(last_eas) | (np.abs(eas - last_eas) >= deadband_mps)",
+             "    want, eas = eas, np.minimum(np.maximum(eas, lo), hi)\n    due = (t - last_t) >= min_interval_s\n"
+             "    changed = force | ~np.isfinite(last_eas) | (np.abs(want - last_eas) >= deadband_mps)",
              (BITE, "tests/test_fly.py")),
-    Mutation("no deadband", "gcs_planner/fly.py", "abs(eas - self.last_eas) < self.deadband_mps",
-             "abs(eas - self.last_eas) < 0.0", (BITE, "tests/test_fly.py")),
-    Mutation("no clamp to the window", "gcs_planner/fly.py",
-             "return min(max(eas, self.lo_eas), self.hi_eas)", "return eas", (BITE, "tests/test_fly.py")),
+    Mutation("no deadband", "gcs_planner/control.py", "(np.abs(eas - last_eas) >= deadband_mps)",
+             "(np.abs(eas - last_eas) >= 0.0)", (BITE, "tests/test_fly.py")),
+    Mutation("no clamp to the window", "gcs_planner/control.py",
+             "    eas = np.minimum(np.maximum(eas, lo), hi)\n", "    eas = eas\n", (BITE, "tests/test_fly.py")),
     # the mission files' round trips
     Mutation(".plan reader ignores autoContinue", "gcs_planner/mavlink/files.py",
              'autocontinue=bool(it.get("autoContinue", True))', "autocontinue=True",

@@ -1,6 +1,6 @@
 """Command-line interface: ``gcs-planner <command> ...`` (also ``python -m gcs_planner``).
 
-One module per command (``validate``, ``network``, ``plan``, ``verify``, ``simulate``, ``fly``,
+One module per command (``validate``, ``network``, ``plan``, ``verify``, ``simulate``, ``assess``, ``fly``,
 ``upload``, ``practice``, ``download``, ``start``), each with its ``register(add)`` and its ``cmd_*``
 returning an ``outcome.CommandResult``; ``common`` holds what every command shares and ``links`` what
 the commands that talk to vehicles share. ``main`` turns a command's result, or the error that ended
@@ -18,10 +18,11 @@ import traceback
 from .. import __version__
 from ..errors import GcsPlannerError, UsageError
 from ..outcome import EXIT_CODES, CommandResult, Outcome, exit_code
-from . import download, fly, network, params, plan, practice, simulate, start, upload, validate, verify
+from . import assess, download, fly, network, params, plan, practice, simulate, start, upload, validate, verify
 from .common import EXIT_CODES_HELP, Output
 
-COMMANDS = (validate, network, plan, verify, simulate, fly, upload, practice, download, start, params)  # --help's order
+# --help's order
+COMMANDS = (validate, network, plan, verify, simulate, assess, fly, upload, practice, download, start, params)
 
 __all__ = ["build_parser", "main", "run"]
 

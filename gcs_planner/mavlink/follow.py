@@ -16,6 +16,7 @@ from enum import StrEnum
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from .. import control
 from ..errors import LinkError
 from ..fly import (
     AIRSPEED_RESPONSE_S,
@@ -26,12 +27,8 @@ from ..fly import (
     Progress,
     SpeedCommander,
     WindEstimate,
-    blended_airspeed,
-    lag_compensated,
     lead_progress,
     line_coords,
-    needed_airspeed,
-    remaining_timing,
     wind_from_ned,
     wind_xy_from_message,
 )
@@ -262,7 +259,8 @@ class VehicleFollower(threading.Thread):
         self.hb_s = heartbeat_s
         self.restore = restore
         self.stop_ev = stop
-        self.prog = Progress(st.track)
+        self.tables = control.TrackTables([st.track])  # the decision's form of the track (control.py)
+        self.prog = Progress(st.track, tables=self.tables)
         st.wind = WindEstimate(planned_wind_xy)
         tr = st.track
         self.cmdr = SpeedCommander(lo_eas=atmosphere.tas_to_eas(tr.vmin_tas, tr.alt_amsl_m),
@@ -628,16 +626,19 @@ class VehicleFollower(threading.Thread):
         released = st.release_t is not None
         if tr.from_runway and not released and (st.alt_m is None or st.alt_m < AIRBORNE_FRACTION * tr.base_alt_m):
             return  # on the runway or climbing out: the take-off is the autopilot's
-        timing = remaining_timing(tr, st.s, xy, released, st.wind.w, lead_s=st.lead_s if tr.from_runway else None)
         cur_eas = st.cmd_eas if st.cmd_eas is not None else tr.planned_eas
         cur_tas = self.air.eas_to_tas(cur_eas, tr.alt_amsl_m)
-        st.predicted_error_s = t + timing.time(cur_tas) - t_req
         lo = self.air.eas_to_tas(self.cmdr.lo_eas, tr.alt_amsl_m)
         hi = self.air.eas_to_tas(self.cmdr.hi_eas, tr.alt_amsl_m)
-        va = blended_airspeed(tr, t - start, st.s, xy, released, st.wind.w, timing, t_req - t, lo, hi)
-        va = lag_compensated(va, self.tas, t_req - t, lo, hi, st.airspeed_lag_s)
+        one = np.zeros(1, int)
+        va, side, rem, air = control.decide(
+            self.tables, one, np.array([t - start]), np.array([st.s]), xy[None, :], np.array([released]),
+            np.asarray(st.wind.w, float)[None, :], np.array([st.lead_s]), np.array([t_req - t]), np.array([lo]),
+            np.array([hi]), np.array([math.nan if self.tas is None else self.tas]), np.array([st.airspeed_lag_s]))
+        st.predicted_error_s = t + float(air.time(rem, np.array([cur_tas]))[0]) - t_req
+        va = float(va[0])
         # the window is short of what the arrival itself needs
-        st.authority = needed_airspeed(timing, t_req - t, lo, hi)[1]
+        st.authority = {control.FASTEST: "fastest", control.SLOWEST: "slowest"}.get(int(side[0]))
         if self.pending is not None:
             return
         eas = self.air.tas_to_eas(va, tr.alt_amsl_m)

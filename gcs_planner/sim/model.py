@@ -96,6 +96,24 @@ class FleetSim:
         self.start_s = np.zeros(n)
         self.done_at = np.full(n, np.nan)  # when each reached its last waypoint (a landing's touchdown)
         self.lands = np.zeros(n, bool)  # its last waypoint is a landing: it stops there, on the ground
+        # per aircraft: the wind it flies in (params.wind_mps unless changed), and its true airspeed against the
+        # command: tas = command x speed_factor + speed_offset (an airspeed sensor's bias, TECS's tracking error)
+        self.wind = np.tile(np.asarray(params.wind_mps, float), (n, 1))
+        self.speed_factor = np.ones(n)
+        self.speed_offset = np.zeros(n)
+
+    def tiled(self, copies: int) -> FleetSim:
+        """This fleet ``copies`` times over in one simulation (aircraft ``r * n + i`` is copy r of aircraft i),
+        each copy then free to fly its own wind and airspeed errors (``assess``'s runs side by side)."""
+        out = object.__new__(FleetSim)
+        for k, v in vars(self).items():
+            if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == self.n:
+                v = np.tile(v, (copies,) + (1,) * (v.ndim - 1))
+            elif isinstance(v, np.ndarray):
+                v = v.copy()
+            setattr(out, k, v)
+        out.n = self.n * copies
+        return out
 
     @property
     def airborne(self) -> np.ndarray:
@@ -133,12 +151,12 @@ class FleetSim:
         leg = np.minimum(self.leg, self.count - 1)
         a = self.wp[ar, leg - 1]
         b = self.wp[ar, leg]
-        v_cmd = self.spd[ar, leg - 1] * self.leg_tas[ar, leg]
+        v_cmd = self.spd[ar, leg - 1] * self.leg_tas[ar, leg] * self.speed_factor + self.speed_offset
         if p.turn_speed_loss:
             v_cmd = v_cmd * (1.0 - p.turn_speed_loss * (1.0 / np.cos(self.bank) - 1.0))
         # airspeed: first-order lag
         self.v += (v_cmd - self.v) * (1.0 - math.exp(-dt / p.speed_time_constant_s))
-        wind = np.asarray(p.wind_mps, float)
+        wind = self.wind
         vel = self.v[:, None] * np.column_stack([np.cos(self.psi), np.sin(self.psi)]) + wind
         gs = np.hypot(vel[:, 0], vel[:, 1])
         # L1 guidance on the leg a -> b
