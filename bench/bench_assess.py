@@ -43,7 +43,8 @@ def main() -> int:
             s = doc["engine"]["seconds"]
             m = doc["modes"]
             rows.append(f"| {name} | {a.runs} x 2 | {s:.1f} | {2 * a.runs / s / cores:.1f} | "
-                        f"{m['open_loop']['fleet']['p_all_on_time']:.3f} | {m['with_fly']['fleet']['p_all_on_time']:.3f} | "
+                        f"{m['open_loop']['fleet']['p_all_on_time']:.3f} | "
+                        f"{m['with_fly']['fleet']['p_all_on_time']:.3f} | "
                         f"{min(v['p_on_time'] for v in m['with_fly']['vehicles'].values()):.3f} |")
             print(rows[-1], flush=True)
         import distributed
@@ -51,8 +52,8 @@ def main() -> int:
         dask_rows = []
         base = None
         for n in (1, 2):
-            with distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                                          silence_logs=40) as cl, distributed.Client(cl) as c:
+            with distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                          dashboard_address=None, silence_logs=40) as cl, distributed.Client(cl) as c:
                 t0 = time.perf_counter()
                 assess.study(specs["fig6"], a.dask_runs, chunk=25, scheduler=c)
                 s = time.perf_counter() - t0
