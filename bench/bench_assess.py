@@ -65,7 +65,8 @@ def main() -> int:
         f"`assess` on this machine ({cores} cores, local processes, chunks of 250 runs): wind error 3 m/s per "
         "component, release error 10 s, open loop and with fly's controller (10 Hz telemetry, 0.1 s latency). "
         "*runs/s/core*: flights of both modes per second per core.", "",
-        "| plan | runs x modes | seconds | runs/s/core | P(all on time) open loop | with fly | worst vehicle with fly |",
+        "| plan | runs x modes | seconds | runs/s/core | P(all on time) open loop | with fly "
+        "| worst vehicle with fly |",
         "| --- | --- | --- | --- | --- | --- | --- |", *rows, "",
         f"The same fig6 study ({a.dask_runs} runs, chunks of 25) on a Dask LocalCluster (a real scheduler and worker "
         "processes, one thread each), in the same run:", "",
