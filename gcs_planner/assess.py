@@ -41,6 +41,7 @@ RELEASE_CLIP = 5.0  # release errors beyond this many sigma are clipped (the sim
 NOISE_DT_S = 0.5  # gusts and tracking errors are drawn at this step and held in between
 RECORD_DT_S = 0.25  # separation is measured at this step
 MODES = ("open_loop", "with_fly")
+SHORT_CHECK_S = 60.0  # a run is "window short" when fly's decision this long before the arrival is at a window end
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -149,6 +150,15 @@ class Study:
             self.target_leg.append(int(np.nonzero(dd < 1.0)[0][0]))
         self.target_leg = np.array(self.target_leg)
 
+    def authority(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per vehicle, in the plan's wind: how many seconds late at its release the speed window's fastest end
+        can still take out, and how many early its slowest end can (the whole path at one airspeed)."""
+        k = np.arange(self.V)
+        rem = self.tab.remaining(k, np.zeros(self.V), self.tab.release_xy, np.ones(self.V, bool))
+        air = control.Air(self.tab, rem, np.tile(self.w_plan, (self.V, 1)))
+        lo, hi = self.lo_eas * self.tas_per_eas, self.hi_eas * self.tas_per_eas
+        return self.required - air.time(rem, hi), air.time(rem, lo) - self.required
+
     def draws(self, run: int) -> dict:
         """Run ``run``'s dispersion: always the same numbers, drawn in the same order."""
         d, V = self.spec.dispersion, self.V
@@ -225,6 +235,7 @@ def run_chunk(spec: StudySpec, mode: str, runs: list[int], record: bool = False)
     last_t = np.full(n, -np.inf)
     last_eas = np.full(n, np.nan)
     force = np.zeros(n, bool)
+    short = np.zeros(n, bool)  # the last decision SHORT_CHECK_S or more before the arrival found the window short
     released = np.zeros(n, bool)
     done = np.zeros(n, bool)
     lo = st.lo_eas[vi] * st.tas_per_eas[vi]
@@ -267,9 +278,11 @@ def run_chunk(spec: StudySpec, mode: str, runs: list[int], record: bool = False)
                 # only where the command rule could send now (the decision itself keeps no state): exact
                 i = i[(t_fix - last_t[i]) >= COMMAND_INTERVAL_S]
                 if len(i):
-                    va, _, _, _ = control.decide(
+                    va, side, _, _ = control.decide(
                         st.tab, vi[i], t_fix - st.lead_s, s[i], pos[i], np.ones(len(i), bool), w_est[i], None,
                         required[i] - t_fix, lo[i], hi[i], tas_rep[i], np.full(len(i), st.lag))
+                    early = (required[i] - t_fix) > SHORT_CHECK_S
+                    short[i[early]] = side[early] != control.INSIDE
                     eas = va / st.tas_per_eas[vi[i]]
                     send, eas = control.command_rule(np.full(len(i), t_fix), eas, last_t[i], last_eas[i],
                                                      st.lo_eas[vi[i]], st.hi_eas[vi[i]], force[i],
@@ -309,7 +322,7 @@ def run_chunk(spec: StudySpec, mode: str, runs: list[int], record: bool = False)
         if not np.isnan(arrival).any() and sim.t > np.nanmax(arrival) + 5.0:
             break
     err = (arrival - required).reshape(R, V)
-    out = {"runs": list(runs), "error_s": err, "min_distance_m": min_d,
+    out = {"runs": list(runs), "error_s": err, "min_distance_m": min_d, "window_short": short.reshape(R, V),
            "release_s": release.reshape(R, V), "wind_error_mps": wind0 - st.w_plan}
     if record:
         out["tracks"] = [(t, p.reshape(R, V, 2)) for t, p in tracks]
@@ -327,10 +340,12 @@ def _merge(parts: list[dict], n_runs: int, V: int) -> dict:
     mind = np.full(n_runs, np.inf)
     rel = np.zeros((n_runs, V))
     wind = np.zeros((n_runs, 2))
+    short = np.zeros((n_runs, V), bool)
     for p in parts:
         r = np.asarray(p["runs"])
+        short[r] = p["window_short"]
         err[r], mind[r], rel[r], wind[r] = p["error_s"], p["min_distance_m"], p["release_s"], p["wind_error_mps"]
-    return {"error_s": err, "min_distance_m": mind, "release_s": rel, "wind_error_mps": wind}
+    return {"error_s": err, "min_distance_m": mind, "release_s": rel, "wind_error_mps": wind, "window_short": short}
 
 
 def run_local(spec: StudySpec, tasks: list[tuple[str, list[int]]], workers: int, progress=None) -> tuple[list, dict]:
@@ -469,6 +484,18 @@ def summarize(st: Study, merged: dict, n_runs: int, info: dict) -> dict:
                                for r in worst]
         closest = int(np.argmin(mind)) if st.V > 1 else None
         fleet["closest_run"] = closest
+        if mode == "with_fly":
+            late, early = st.authority()
+            rel = m["release_s"]
+            for i, vid in enumerate(st.vids):
+                sh = m["window_short"][:, i]
+                per[vid]["p_window_short"] = round(float(sh.mean()), 4)
+                per[vid]["p_on_time_where_window_enough"] = (round(float(ok[~sh, i].mean()), 4) if (~sh).any()
+                                                             else None)
+                per[vid]["authority_s"] = {"late": round(float(late[i]), 2), "early": round(float(early[i]), 2)}
+                # releases alone beyond what the speed window can take out (wind errors come on top)
+                per[vid]["p_release_beyond_authority"] = round(float(((rel[:, i] > late[i])
+                                                                      | (-rel[:, i] > early[i])).mean()), 4)
         doc["modes"][mode] = {"vehicles": per, "fleet": fleet,
                               "runs": {"error_s": [[None if np.isnan(x) else round(float(x), 4) for x in row]
                                                    for row in err],

@@ -115,8 +115,12 @@ def cmd_assess(args, out) -> CommandResult:
         out.text(f"{m}: P(all on time) {f['p_all_on_time']:.3f}{sep}")
         for vid, v in r["vehicles"].items():
             q = v["error_s"]
+            why = ("" if "authority_s" not in v else
+                   f"; the window takes out {v['authority_s']['late']:.1f} s late / {v['authority_s']['early']:.1f} s "
+                   f"early; short of it in {100 * v['p_window_short']:.1f} % of runs, on time in "
+                   f"{100 * (v['p_on_time_where_window_enough'] or 0):.1f} % of the others")
             out.text(f"  {vid}: P(on time) {v['p_on_time']:.3f}, error p5 {q.get('p5', math.nan):+.2f} "
-                     f"median {q.get('p50', math.nan):+.2f} p95 {q.get('p95', math.nan):+.2f} s")
+                     f"median {q.get('p50', math.nan):+.2f} p95 {q.get('p95', math.nan):+.2f} s{why}")
         w = f["worst_runs"][0]
         out.text(f"  worst run {w['run']} (replay: --replay {w['run']})")
     out.text(f"wrote {d / 'assess.json'}" + ("" if args.no_page else f" and {d / 'assess.html'}"))
