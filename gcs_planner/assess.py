@@ -195,18 +195,25 @@ def study_of(spec: StudySpec) -> Study:
     return _CACHE[k]
 
 
-def run_chunk(spec: StudySpec, mode: str, runs: list[int], record: bool = False) -> dict:
+def run_chunk(spec: StudySpec, mode: str, runs: list[int], record: bool = False,
+              given: dict[int, dict] | None = None) -> dict:
     """Fly runs ``runs`` in ``mode`` ("open_loop" / "with_fly"): per run the arrival errors (s, nan: never
     arrived) and the least 3D distance between two aircraft before they arrive; ``record``: also their
-    tracks every RECORD_DT_S and the commands sent."""
+    tracks every RECORD_DT_S and the commands sent. ``given``: run -> {"wind": (2,) local m/s, "release":
+    (V,) s} in place of those draws (a flight measured elsewhere, flown again here)."""
     st = study_of(spec)
     d, V, R = spec.dispersion, st.V, len(runs)
     n = V * R
-    dr = [st.draws(r) for r in runs]
+    dr = [st.draws(r) | (given or {}).get(r, {}) for r in runs]
+    lead = st.lead_s
+    if given:
+        dt0 = st.params.dt_s
+        lead = max(lead, math.ceil(max(-float(np.min(x["release"])) for x in dr) / dt0) * dt0)
+    t_end = st.t_end + (lead - st.lead_s) + max(0.0, max(float(np.max(x["release"])) for x in dr))
     sim = st.sim0.tiled(R)
     dt = st.params.dt_s
     release = np.concatenate([x["release"] for x in dr])
-    sim.start_s = st.lead_s + release
+    sim.start_s = lead + release
     sim.speed_factor = 1.0 + np.concatenate([x["bias"] for x in dr])
     wind0 = st.w_plan + np.array([x["wind"] for x in dr])  # (R, 2)
     K = st.n_noise
@@ -215,7 +222,7 @@ def run_chunk(spec: StudySpec, mode: str, runs: list[int], record: bool = False)
                               d.tracking_tau_s).reshape(R, V, K)
     vi = np.tile(np.arange(V), R)  # each row's vehicle
     ri = np.repeat(np.arange(R), V)  # each row's run (in this chunk)
-    required = st.lead_s + st.required[vi]
+    required = lead + st.required[vi]
     tgt, app = st.tgt_xy[vi], st.app[vi]
     tleg = st.target_leg[vi]
     arrival = np.full(n, np.nan)
@@ -245,7 +252,7 @@ def run_chunk(spec: StudySpec, mode: str, runs: list[int], record: bool = False)
     sent: list = []
     tracks: list = []
     step = 0
-    while sim.t < st.t_end:
+    while sim.t < t_end:
         k = min(int(sim.t / NOISE_DT_S), st.n_noise - 1)
         sim.wind = wind0[ri] + gust[ri, :, k]
         sim.speed_offset = track_err[ri, vi, k]
@@ -279,7 +286,7 @@ def run_chunk(spec: StudySpec, mode: str, runs: list[int], record: bool = False)
                 i = i[(t_fix - last_t[i]) >= COMMAND_INTERVAL_S]
                 if len(i):
                     va, side, _, _ = control.decide(
-                        st.tab, vi[i], t_fix - st.lead_s, s[i], pos[i], np.ones(len(i), bool), w_est[i], None,
+                        st.tab, vi[i], t_fix - lead, s[i], pos[i], np.ones(len(i), bool), w_est[i], None,
                         required[i] - t_fix, lo[i], hi[i], tas_rep[i], np.full(len(i), st.lag))
                     early = (required[i] - t_fix) > SHORT_CHECK_S
                     short[i[early]] = side[early] != control.INSIDE
@@ -292,7 +299,7 @@ def run_chunk(spec: StudySpec, mode: str, runs: list[int], record: bool = False)
                         last_t[j], last_eas[j], force[j] = t_fix, eas[send], False
                         cmds.append((step + lat, j, eas[send]))
                         if record:
-                            sent.extend((int(ri[r]), int(vi[r]), round(t_fix - st.lead_s, 3), round(float(e), 3))
+                            sent.extend((int(ri[r]), int(vi[r]), round(t_fix - lead, 3), round(float(e), 3))
                                         for r, e in zip(j, eas[send]))
         while cmds and cmds[0][0] <= step:
             _, j, eas = cmds.pop(0)
@@ -318,7 +325,7 @@ def run_chunk(spec: StudySpec, mode: str, runs: list[int], record: bool = False)
                 dd = np.sqrt(((p[:, a] - p[:, b]) ** 2).sum(1) + (z[:, a] - z[:, b]) ** 2)
                 min_d = np.minimum(min_d, np.where(fl[:, a] & fl[:, b], dd, np.inf))
             if record:
-                tracks.append((round(sim.t - st.lead_s, 3), sim.pos.copy()))
+                tracks.append((round(sim.t - lead, 3), sim.pos.copy()))
         if not np.isnan(arrival).any() and sim.t > np.nanmax(arrival) + 5.0:
             break
     err = (arrival - required).reshape(R, V)
