@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Assurance-study speed: fig6 and fig11 (sequential) planned, then ``assess`` with 1000 runs open loop and
 with fly's controller (wind error 3 m/s, release error 10 s), on this machine's cores; then the same study
-of fig6 (200 runs) on a Dask LocalCluster of 1 and of 2 worker processes (speed-up), in the same run.
+of fig6 (400 runs, chunks of 50) on a Dask LocalCluster of 1 and of 2 worker processes (speed-up), in the same run.
 
     python3 bench/bench_assess.py [--runs 1000] [--write]   (--write: docs/benchmarks.md section "assess")
 """
@@ -23,7 +23,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=1000)
-    ap.add_argument("--dask-runs", type=int, default=200)
+    ap.add_argument("--dask-runs", type=int, default=400)
     ap.add_argument("--write", action="store_true")
     a = ap.parse_args()
     from gcs_planner import assess
@@ -47,6 +47,15 @@ def main() -> int:
                         f"{m['with_fly']['fleet']['p_all_on_time']:.3f} | "
                         f"{min(v['p_on_time'] for v in m['with_fly']['vehicles'].values()):.3f} |")
             print(rows[-1], flush=True)
+        sweep = []
+        for sigma in (0.25, 0.5, 1.0, 2.0, 3.0):
+            sp = assess.spec_from_dir(Path(tmp) / "fig6", assess.Dispersion(wind_sigma_mps=sigma), seed=1)
+            doc = assess.study(sp, a.runs, ("open_loop", "with_fly"), chunk=250, workers=cores)
+            m = doc["modes"]
+            sweep.append(f"| {sigma:g} | {m['open_loop']['fleet']['p_all_on_time']:.3f} | "
+                         f"{min(v['p_on_time'] for v in m['open_loop']['vehicles'].values()):.3f} | "
+                         f"{m['with_fly']['fleet']['p_all_on_time']:.3f} |")
+            print(sweep[-1], flush=True)
         import distributed
 
         dask_rows = []
@@ -55,7 +64,7 @@ def main() -> int:
             with distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                           dashboard_address=None, silence_logs=40) as cl, distributed.Client(cl) as c:
                 t0 = time.perf_counter()
-                assess.study(specs["fig6"], a.dask_runs, chunk=25, scheduler=c)
+                assess.study(specs["fig6"], a.dask_runs, chunk=50, scheduler=c)
                 s = time.perf_counter() - t0
             base = base or s
             dask_rows.append(f"| {n} | {a.dask_runs} x 2 | {s:.1f} | {base / s:.2f} |")
@@ -68,7 +77,11 @@ def main() -> int:
         "| plan | runs x modes | seconds | runs/s/core | P(all on time) open loop | with fly "
         "| worst vehicle with fly |",
         "| --- | --- | --- | --- | --- | --- | --- |", *rows, "",
-        f"The same fig6 study ({a.dask_runs} runs, chunks of 25) on a Dask LocalCluster (a real scheduler and worker "
+        f"fig6, wind error only ({a.runs} runs each, seed 1): P(on time) open loop falls with the error; with fly "
+        "it holds while the speed window is enough.", "",
+        "| wind error m/s | P(all on time) open loop | worst vehicle open loop | P(all on time) with fly |",
+        "| --- | --- | --- | --- |", *sweep, "",
+        f"The same fig6 study ({a.dask_runs} runs, chunks of 50) on a Dask LocalCluster (a real scheduler and worker "
         "processes, one thread each), in the same run:", "",
         "| workers | runs x modes | seconds | speed-up |", "| --- | --- | --- | --- |", *dask_rows])
     print(text)

@@ -82,6 +82,7 @@ class TrackTables:
             a, b = self.off[k], self.off[k + 1]
             self.prefix[a + 1:b] = np.cumsum(w[a:b - 1], axis=0)
         self.length = np.array([p.s[-1] for p in parts])
+        self.total = self.weights(np.arange(len(parts)), self.length)  # Q of each whole track
         self.ab = np.zeros_like(self.xy)  # each point's segment vector (to the next point) and its squared length
         self.ab[:-1] = np.diff(self.xy, axis=0)
         self.l2 = np.maximum((self.ab * self.ab).sum(1), 1e-12)
@@ -153,12 +154,14 @@ class TrackTables:
         runway = ~released & self.from_runway[track] & (lead_s is not None)
         direct = ~released & ~runway
         s0 = np.where(released, s, 0.0)
-        end = self.length[track] if s_end is None else np.minimum(np.maximum(s_end, s0), self.length[track])
-        q = self.weights(track, end) - self.weights(track, s0)
+        if s_end is None:  # to the target: the whole track's Q (the same sum as weights(track, length))
+            q = self.total[track] - self.weights(track, s0)
+        else:
+            q = self.weights(track, np.minimum(np.maximum(s_end, s0), self.length[track])) - self.weights(track, s0)
         if runway.any():
             li = self.lead_index[track[runway]]
             ls = np.asarray(lead_s, float)[runway]
-            q[runway] += self.weights(li, self.length[li]) - self.weights(li, ls)
+            q[runway] += self.total[li] - self.weights(li, ls)
         d = self.release_xy[track] - xy
         dist = np.where(direct, np.hypot(d[:, 0], d[:, 1]), 0.0)
         dist = np.where(dist > 1e-6, dist, 0.0)
@@ -180,10 +183,14 @@ class Remaining:
 class Air:
     """The wind of each row seen by the quadrature nodes and by each row's straight piece."""
 
-    def __init__(self, tab: TrackTables, rem: Remaining, w: np.ndarray) -> None:
+    def __init__(self, tab: TrackTables, rem: Remaining, w: np.ndarray, nodes: Air | None = None) -> None:
+        """``nodes``: an Air of the same rows and wind, whose node terms are reused."""
         w = np.asarray(w, float)
-        self.along = w[:, :1] * tab.cphi + w[:, 1:] * tab.sphi
-        self.cross2 = (-w[:, :1] * tab.sphi + w[:, 1:] * tab.cphi) ** 2
+        if nodes is not None:
+            self.along, self.cross2 = nodes.along, nodes.cross2
+        else:
+            self.along = w[:, :1] * tab.cphi + w[:, 1:] * tab.sphi
+            self.cross2 = (-w[:, :1] * tab.sphi + w[:, 1:] * tab.cphi) ** 2
         c, s = np.cos(rem.course), np.sin(rem.course)
         self.along1 = w[:, 0] * c + w[:, 1] * s
         self.cross1 = (-w[:, 0] * s + w[:, 1] * c) ** 2
@@ -220,12 +227,15 @@ def needed_airspeed(air: Air, rem: Remaining, t_left: np.ndarray, lo: np.ndarray
     inside = (t_hi <= t_left) & (t_left <= t_lo) & (t_left > 0)
     side = np.where(inside, INSIDE, np.where((t_left > 0) & (t_lo < t_left), SLOWEST, FASTEST))
     va = np.where(side == SLOWEST, lo, hi).astype(float)
-    if inside.any():
+    if inside.all():
+        i, r, sub = slice(None), rem, air
+    elif inside.any():
         i = np.nonzero(inside)[0]
         r = rem.take(i)
         sub = Air.__new__(Air)
         sub.along, sub.cross2 = air.along[i], air.cross2[i]
         sub.along1, sub.cross1 = air.along1[i], air.cross1[i]
+    if inside.any():
         a, b, tl, ta, tb = lo[i], hi[i], t_left[i], t_lo[i], t_hi[i]
         span = ta - tb
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -249,7 +259,7 @@ def blended_airspeed(tab: TrackTables, track: np.ndarray, t_mission: np.ndarray,
     va_arr, side = needed_airspeed(air, rem, t_left, lo, hi)
     s_goal, dt_goal = tab.schedule_goal(track, t_mission)
     sched = tab.remaining(track, s, xy, released, s_goal)
-    va_sched, _ = needed_airspeed(Air(tab, sched, w), sched, dt_goal, lo, hi)
+    va_sched, _ = needed_airspeed(Air(tab, sched, w, nodes=air), sched, dt_goal, lo, hi)
     va_sched = np.where(released & (s_goal <= s), lo, va_sched)
     spare = 0.5 * np.minimum(va_arr - lo, hi - va_arr)
     out = np.minimum(np.maximum(va_sched, va_arr - spare), va_arr + spare)

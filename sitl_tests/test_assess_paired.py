@@ -33,7 +33,10 @@ from .conftest import ROOT, free_udp_port
 from .fleet_process import FleetProcess
 
 PAIR_FACTOR = 20.0
-LEAD_IN_S = 3.0  # each aircraft starts this long before its release point (fly sees it cross the release line)
+# each aircraft starts this long before its release point, so that fly sees it cross the release line; short, so
+# that fly's commands before the release (the study's aircraft are released at their planned airspeed) cannot
+# matter: with 3 s, an aircraft commanded to its fastest before the release arrived 0.12 s earlier than the study's
+LEAD_IN_S = 0.3
 GO_S = 5.0
 PAIRS = int(os.environ.get("GCS_PLANNER_ASSESS_PAIRS", "4"))  # 20: the measurement in docs/assess.md
 DISPERSION = assess.Dispersion(wind_sigma_mps=5.0)  # some runs beyond the +-5 % window's reach
