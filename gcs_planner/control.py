@@ -297,8 +297,14 @@ def smoothed_wind(w: np.ndarray, est: np.ndarray, dt: np.ndarray, tau_s: float) 
 def command_rule(t: np.ndarray, eas: np.ndarray, last_t: np.ndarray, last_eas: np.ndarray, lo: np.ndarray,
                  hi: np.ndarray, force: np.ndarray, min_interval_s: float, deadband_mps: float
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """fly.SpeedCommander.decide for many rows: (send?, the clamped EAS). ``last_eas`` nan: none yet."""
+    """fly.SpeedCommander.decide for many rows: (send?, the clamped EAS). ``last_eas`` nan: none yet.
+
+    A request clamped to an end of the window is sent even when it is within the deadband of the last
+    command: otherwise an aircraft that needs all of its authority flies up to ``deadband_mps`` short of it
+    for the rest of the flight (seen: 0.14 m/s above the slowest speed for 270 s, 0.3 s early)."""
+    want = eas
     eas = np.minimum(np.maximum(eas, lo), hi)
     due = (t - last_t) >= min_interval_s
-    changed = force | ~np.isfinite(last_eas) | (np.abs(eas - last_eas) >= deadband_mps)
+    at_end = (want != eas) & (eas != last_eas)
+    changed = force | ~np.isfinite(last_eas) | (np.abs(eas - last_eas) >= deadband_mps) | at_end
     return due & changed, eas

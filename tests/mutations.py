@@ -66,13 +66,12 @@ MUTATIONS = (
              "due = (t - last_t) >= min_interval_s", "due = force | ((t - last_t) >= min_interval_s)",
              (BITE, "tests/test_fly.py")),
     Mutation("deadband against the unclamped request", "gcs_planner/control.py",
-             "    eas = np.minimum(np.maximum(eas, lo), hi)\n    due = (t - last_t) >= min_interval_s\n"
-             "    changed = force | ~np.isfinite(last_eas) | (np.abs(eas - last_eas) >= deadband_mps)",
-             "    want, eas = eas, np.minimum(np.maximum(eas, lo), hi)\n    due = (t - last_t) >= min_interval_s\n"
-             "    changed = force | ~np.isfinite(last_eas) | (np.abs(want - last_eas) >= deadband_mps)",
+             "(np.abs(eas - last_eas) >= deadband_mps) | at_end", "(np.abs(want - last_eas) >= deadband_mps) | at_end",
              (BITE, "tests/test_fly.py")),
     Mutation("no deadband", "gcs_planner/control.py", "(np.abs(eas - last_eas) >= deadband_mps)",
              "(np.abs(eas - last_eas) >= 0.0)", (BITE, "tests/test_fly.py")),
+    Mutation("a window end within the deadband never sent", "gcs_planner/control.py",
+             "at_end = (want != eas) & (eas != last_eas)", "at_end = want != want", (BITE, "tests/test_fly.py")),
     Mutation("no clamp to the window", "gcs_planner/control.py",
              "    eas = np.minimum(np.maximum(eas, lo), hi)\n", "    eas = eas\n", (BITE, "tests/test_fly.py")),
     # the mission files' round trips

@@ -94,6 +94,12 @@ def test_speed_commander_interval_deadband_window_and_force():
     assert c.decide(2.5, 25.1, force=True) == 25.1  # forced (after the mission's own speed item ran)
     assert c.decide(5.0, 40.0) == 28.0  # never outside the window
     assert c.decide(7.5, 1.0) == 22.0
+    assert c.decide(10.0, 1.0) is None  # at the window's end already
+    c2 = SpeedCommander(lo_eas=22.0, hi_eas=28.0)
+    assert c2.decide(0.0, 27.9) == 27.9
+    assert c2.decide(2.5, 27.95) is None  # inside the window: the deadband holds
+    assert c2.decide(5.0, 29.0) == 28.0  # beyond it: the window's end, however close the last command was
+    assert c2.decide(7.5, 29.0) is None
     c.narrow(23.0, 30.0)  # the autopilot's AIRSPEED_MIN/MAX narrow it; a wider max does not widen it
     assert (c.lo_eas, c.hi_eas) == (23.0, 28.0)
     with pytest.raises(ValueError, match="do not overlap"):
