@@ -23,6 +23,7 @@ import numpy as np
 
 SCHEDULE_HORIZON_S = 30.0  # get back onto the planned schedule within this long (or by the arrival)
 NEWTON_STEPS = 4
+END_TOLERANCE_MPS = 1e-6  # a command this close to an end of the speed window is that end
 KEY_STRIDE = 1e7  # track k's arc lengths are searched as s + k * KEY_STRIDE in one sorted array
 QUADRATURE_TOLERANCE = 1e-6
 
@@ -302,9 +303,11 @@ def command_rule(t: np.ndarray, eas: np.ndarray, last_t: np.ndarray, last_eas: n
     A request clamped to an end of the window is sent even when it is within the deadband of the last
     command: otherwise an aircraft that needs all of its authority flies up to ``deadband_mps`` short of it
     for the rest of the flight (seen: 0.14 m/s above the slowest speed for 270 s, 0.3 s early)."""
-    want = eas
     eas = np.minimum(np.maximum(eas, lo), hi)
     due = (t - last_t) >= min_interval_s
-    at_end = (want != eas) & (eas != last_eas)
+    # at an end (within rounding: the request is often the end's TAS turned back into EAS)
+    end = np.where(eas <= lo + END_TOLERANCE_MPS, lo, np.where(eas >= hi - END_TOLERANCE_MPS, hi, np.nan))
+    eas = np.where(np.isnan(end), eas, end)
+    at_end = np.isfinite(end) & (eas != last_eas)
     changed = force | ~np.isfinite(last_eas) | (np.abs(eas - last_eas) >= deadband_mps) | at_end
     return due & changed, eas

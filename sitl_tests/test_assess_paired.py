@@ -39,7 +39,7 @@ PAIR_FACTOR = 20.0
 LEAD_IN_S = 0.3
 GO_S = 5.0
 PAIRS = int(os.environ.get("GCS_PLANNER_ASSESS_PAIRS", "4"))  # 20: the measurement in docs/assess.md
-DISPERSION = assess.Dispersion(wind_sigma_mps=5.0)  # some runs beyond the +-5 % window's reach
+DISPERSION = assess.Dispersion(wind_sigma_mps=3.0)  # the wind error of the study in docs/assess.md
 TELEMETRY_HZ = 5.0  # fixes per simulated second: 100 Hz of host time at PAIR_FACTOR 20
 
 

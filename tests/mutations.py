@@ -71,7 +71,7 @@ MUTATIONS = (
     Mutation("no deadband", "gcs_planner/control.py", "(np.abs(eas - last_eas) >= deadband_mps)",
              "(np.abs(eas - last_eas) >= 0.0)", (BITE, "tests/test_fly.py")),
     Mutation("a window end within the deadband never sent", "gcs_planner/control.py",
-             "at_end = (want != eas) & (eas != last_eas)", "at_end = want != want", (BITE, "tests/test_fly.py")),
+             "at_end = np.isfinite(end) & (eas != last_eas)", "at_end = end != end", (BITE, "tests/test_fly.py")),
     Mutation("no clamp to the window", "gcs_planner/control.py",
              "    eas = np.minimum(np.maximum(eas, lo), hi)\n", "    eas = eas\n", (BITE, "tests/test_fly.py")),
     # the mission files' round trips

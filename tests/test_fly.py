@@ -100,6 +100,9 @@ def test_speed_commander_interval_deadband_window_and_force():
     assert c2.decide(2.5, 27.95) is None  # inside the window: the deadband holds
     assert c2.decide(5.0, 29.0) == 28.0  # beyond it: the window's end, however close the last command was
     assert c2.decide(7.5, 29.0) is None
+    c3 = SpeedCommander(lo_eas=22.0, hi_eas=28.0)
+    assert c3.decide(0.0, 22.1) == 22.1
+    assert c3.decide(2.5, 22.0 + 1e-12) == 22.0  # the end itself (as it comes back from TAS): sent, as the end
     c.narrow(23.0, 30.0)  # the autopilot's AIRSPEED_MIN/MAX narrow it; a wider max does not widen it
     assert (c.lo_eas, c.hi_eas) == (23.0, 28.0)
     with pytest.raises(ValueError, match="do not overlap"):
