@@ -48,7 +48,7 @@ def main() -> int:
                         f"{min(v['p_on_time'] for v in m['with_fly']['vehicles'].values()):.3f} |")
             print(rows[-1], flush=True)
         sweep = []
-        for sigma in (0.25, 0.5, 1.0, 2.0, 3.0):
+        for sigma in (0.5, 1.5, 3.0):
             sp = assess.spec_from_dir(Path(tmp) / "fig6", assess.Dispersion(wind_sigma_mps=sigma), seed=1)
             doc = assess.study(sp, a.runs, ("open_loop", "with_fly"), chunk=250, workers=cores)
             m = doc["modes"]
