@@ -115,8 +115,8 @@ def test_help_lists_exit_codes():
         assert re.search(rf"^  {code} +{word}", r.stdout, re.M), code
     # the command list: one entry per command, "    NAME  what it does"
     listed = re.findall(r"^    ([a-z]+)  +\S", r.stdout, re.M)
-    every = ["validate", "network", "plan", "verify", "simulate", "fly", "upload", "practice", "download", "start",
-             "params"]
+    every = ["validate", "network", "plan", "verify", "simulate", "assess", "fly", "upload", "practice", "download",
+             "start", "params"]
     assert sorted(listed) == sorted(every)
     for cmd in every:
         r2 = subprocess.run([sys.executable, "-m", "gcs_planner", cmd, "--help"], capture_output=True, text=True)
