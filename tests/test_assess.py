@@ -13,10 +13,11 @@ import pytest
 
 from gcs_planner import assess, control
 from gcs_planner.cli import main
-from gcs_planner.fly import Progress, blended_airspeed, load_tracks, needed_airspeed, remaining_timing
+from gcs_planner.fly import Progress, load_tracks
 from gcs_planner.scenario import load_scenario
 
 from .conftest import ROOT, sequential_doc, small_doc
+from .fly_reference import blended_airspeed, needed_airspeed, remaining_timing
 
 
 def _plan(tmp_path_factory, doc, name):

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from gcs_planner import control
 from gcs_planner.fly import (
     PlannedTrack,
     Progress,
@@ -15,8 +16,6 @@ from gcs_planner.fly import (
     WindEstimate,
     measured_distance_3d,
     measured_separation,
-    needed_airspeed,
-    remaining_timing,
     wind_from_ned,
 )
 from gcs_planner.geodesy import LocalFrame
@@ -66,24 +65,41 @@ def test_progress_is_monotone_and_does_not_jump_to_a_nearby_leg():
     assert s == pytest.approx(tr.length_m - 1025.0, abs=10.0)
 
 
+class _Rest:
+    """The rest of one vehicle's flight as fly's decision sees it (control.py, one row)."""
+
+    def __init__(self, tr, s, xy, released, w):
+        self.tab = control.TrackTables([tr])
+        self.rem = self.tab.remaining(np.zeros(1, int), np.array([s]), np.asarray(xy, float)[None],
+                                      np.array([released]))
+        self.air = control.Air(self.tab, self.rem, np.asarray(w, float)[None])
+
+    def time(self, va):
+        return float(self.air.time(self.rem, np.array([va]))[0])
+
+    def needed(self, t_left, lo, hi):
+        va, side = control.needed_airspeed(self.air, self.rem, np.array([t_left]), np.array([lo]), np.array([hi]))
+        names = {control.INSIDE: None, control.SLOWEST: "slowest", control.FASTEST: "fastest"}
+        return float(va[0]), names[int(side[0])]
+
+
 def test_remaining_time_in_wind_and_before_release():
     tr = _track([[0, 0], [10_000, 0]])
     w = np.array([-5.0, 0.0])  # headwind on an eastbound path
-    timing = remaining_timing(tr, 4000.0, np.array([4000.0, 5.0]), True, w)
-    assert timing.time(25.0) == pytest.approx(6000.0 / 20.0)
-    va, side = needed_airspeed(timing, 6000.0 / 21.0, 22.5, 27.5)
+    rest = _Rest(tr, 4000.0, np.array([4000.0, 5.0]), True, w)
+    assert rest.time(25.0) == pytest.approx(6000.0 / 20.0)
+    va, side = rest.needed(6000.0 / 21.0, 22.5, 27.5)
     assert side is None and va == pytest.approx(26.0)
     # not released yet: the straight leg to the release point (1 km behind it) first
-    pre = remaining_timing(tr, 0.0, np.array([-1000.0, 0.0]), False, w)
-    assert pre.time(25.0) == pytest.approx(11_000.0 / 20.0)
+    assert _Rest(tr, 0.0, np.array([-1000.0, 0.0]), False, w).time(25.0) == pytest.approx(11_000.0 / 20.0)
 
 
 def test_needed_airspeed_names_the_side_when_the_window_is_not_enough():
     tr = _track([[0, 0], [10_000, 0]])
-    timing = remaining_timing(tr, 0.0, np.zeros(2), True, np.zeros(2))
-    assert needed_airspeed(timing, 1000.0, 22.5, 27.5) == (22.5, "slowest")  # would need 10 m/s
-    assert needed_airspeed(timing, 300.0, 22.5, 27.5) == (27.5, "fastest")
-    assert needed_airspeed(timing, -1.0, 22.5, 27.5) == (27.5, "fastest")
+    rest = _Rest(tr, 0.0, np.zeros(2), True, np.zeros(2))
+    assert rest.needed(1000.0, 22.5, 27.5) == (22.5, "slowest")  # would need 10 m/s
+    assert rest.needed(300.0, 22.5, 27.5) == (27.5, "fastest")
+    assert rest.needed(-1.0, 22.5, 27.5) == (27.5, "fastest")
 
 
 def test_speed_commander_interval_deadband_window_and_force():
@@ -196,7 +212,7 @@ def test_progress_and_arrival_prediction_on_a_recorded_sitl_flight():
     # the true wind in this frame (250 deg / 5 m/s, SITL's) and the plan's true airspeed
     frame = LocalFrame.around(np.asarray(rec["path"]["geometry"]["coordinates"], float))
     w = local_wind_vector(Wind(250.0, 5.0), frame)
-    left = remaining_timing(tr, p2.s, xy[k], True, w).time(rec["summary_vehicle"]["airspeed_mps"])
+    left = _Rest(tr, p2.s, xy[k], True, w).time(rec["summary_vehicle"]["airspeed_mps"])
     print(f"predicted at half way {t[k] + left:.2f} s, flown {t_arr:.2f} s")
     assert t[k] + left == pytest.approx(t_arr, abs=1.0), (t[k] + left, t_arr)
 
