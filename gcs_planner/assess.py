@@ -80,7 +80,8 @@ class StudySpec:
 
     def key(self) -> str:
         h = hashlib.sha256(json.dumps(self.files, sort_keys=True).encode())
-        h.update(repr((self.dispersion, self.seed, self.telemetry_hz, self.latency_s, self.autopilot)).encode())
+        h.update(repr((self.dispersion, self.seed, self.telemetry_hz, self.latency_s, self.tolerance_s,
+                       self.autopilot)).encode())
         return h.hexdigest()[:16]
 
 

@@ -187,6 +187,12 @@ def test_assess_refuses_bad_input_and_writes_nothing(small_plan, tmp_path, capsy
     assert main(["assess", str(small_plan), "--runs", "4", "--replay", "9"]) == 2
     assert main(["assess", str(tmp_path), "--runs", "4"]) == 2
     assert "summary.json" in capsys.readouterr().err
+    partial = tmp_path / "partial"
+    partial.mkdir()
+    for name in ("summary.json", "paths.geojson", "scenario.geojson"):
+        (partial / name).write_text((small_plan / name).read_text())
+    assert main(["assess", str(partial), "--runs", "4"]) == 2  # its missions are missing
+    assert "a.plan" in capsys.readouterr().err
     assert sorted(p.name for p in small_plan.iterdir()) == before
 
 

@@ -70,8 +70,11 @@ def cmd_assess(args, out) -> CommandResult:
     if not (args.telemetry_hz > 0 and args.latency >= 0 and args.tolerance > 0):
         raise UsageError("--telemetry-hz and --tolerance must be > 0 and --latency >= 0")
     modes = ("open_loop",) if args.open_loop else ("with_fly",) if args.with_fly else assess.MODES
-    spec = assess.spec_from_dir(d, dispersion_of(args), args.seed, telemetry_hz=args.telemetry_hz,
-                                latency_s=args.latency, tolerance_s=args.tolerance, autopilot=args.autopilot)
+    try:
+        spec = assess.spec_from_dir(d, dispersion_of(args), args.seed, telemetry_hz=args.telemetry_hz,
+                                    latency_s=args.latency, tolerance_s=args.tolerance, autopilot=args.autopilot)
+    except (OSError, KeyError, json.JSONDecodeError) as e:
+        raise UsageError(f"{d}: not a complete plan directory ({type(e).__name__}: {e})") from None
     try:
         assess.study_of(spec)
     except ValueError as e:
