@@ -5,8 +5,6 @@ a real Dask cluster (LocalCluster: a scheduler and two worker processes, one kil
 from __future__ import annotations
 
 import json
-import os
-import signal
 
 import numpy as np
 import pytest
@@ -196,25 +194,61 @@ def test_assess_refuses_bad_input_and_writes_nothing(small_plan, tmp_path, capsy
     assert sorted(p.name for p in small_plan.iterdir()) == before
 
 
-@pytest.mark.slow
-def test_a_dask_cluster_gives_the_local_result_and_survives_a_killed_worker(seq_plan):
-    distributed = pytest.importorskip("distributed")
-    spec = assess.spec_from_dir(seq_plan, assess.Dispersion(wind_sigma_mps=2, release_sigma_s=2), seed=11)
-    local = assess.study(spec, 200, chunk=50, workers=2)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                                  silence_logs=40) as cluster, distributed.Client(cluster) as client:
-        pids = client.run(os.getpid)
-        killed = []
+DASK_STUDY = """
+import json, os, signal, sys
+from pathlib import Path
+import distributed
+from gcs_planner import assess
+spec = assess.spec_from_dir(Path(sys.argv[1]), assess.Dispersion(wind_sigma_mps=2, release_sigma_s=2), seed=11)
+with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                              silence_logs=40) as cluster, distributed.Client(cluster) as client:
+    pids = client.run(os.getpid)
+    killed = []
+    def progress(done, total):
+        if done == 2 and not killed:  # 6 of the 8 tasks still to run: one of them on the victim
+            killed.append(sorted(pids.values())[0])
+            os.kill(killed[0], signal.SIGKILL)
+    doc = assess.study(spec, 200, chunk=50, scheduler=client, progress=progress)
+doc["killed"] = killed
+Path(sys.argv[2]).write_text(json.dumps(doc))
+"""
 
-        def progress(done, total):
-            if done == 2 and not killed:  # 6 of the 8 tasks still to run: one of them on the victim
-                victim = sorted(pids.values())[0]
-                os.kill(victim, signal.SIGKILL)
-                killed.append(victim)
-        doc = assess.study(spec, 200, chunk=50, scheduler=client, progress=progress)
-    assert killed
+
+@pytest.mark.slow
+def test_a_dask_cluster_gives_the_local_result_and_survives_a_killed_worker(seq_plan, tmp_path):
+    """The cluster lives in a process of its own: distributed leaves threads behind in the process that used
+    it, and with other threads running this process would no longer fork (forked.usable) for the tests after."""
+    import importlib.util
+    import subprocess
+    import sys
+
+    if importlib.util.find_spec("distributed") is None:
+        pytest.skip("dask's distributed is not installed (pip install 'gcs-planner[assess]')")
+    out = tmp_path / "dask.json"
+    r = subprocess.run([sys.executable, "-c", DASK_STUDY, str(seq_plan), str(out)], capture_output=True, text=True,
+                       timeout=600, cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-3000:]
+    doc = json.loads(out.read_text())
+    spec = assess.spec_from_dir(seq_plan, assess.Dispersion(wind_sigma_mps=2, release_sigma_s=2), seed=11)
+    local = json.loads(json.dumps(assess.study(spec, 200, chunk=50, workers=2)))
+    assert doc["killed"]
     eng = doc["engine"]
     assert eng["engine"] == "dask" and eng["workers_lost"], eng
     print("workers lost", eng["workers_lost"], "tasks run again", eng["tasks_run_again"])
     for mode in assess.MODES:
         assert doc["modes"][mode] == local["modes"][mode], mode
+
+
+def test_a_study_leaves_no_thread_behind(small_plan):
+    """A study's engines (and the cluster above, in its own process) leave this process as they found it:
+    with other threads running it could no longer fork, and the tests after would skip their forked paths."""
+    import threading
+
+    from gcs_planner import forked
+
+    before = threading.active_count()
+    spec = assess.spec_from_dir(small_plan, assess.Dispersion(wind_sigma_mps=1), seed=1)
+    assess.study(spec, 4, ("open_loop",), chunk=2, workers=2)
+    assert threading.active_count() == before
+    if before == 1:
+        assert forked.usable()
