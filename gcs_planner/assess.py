@@ -125,7 +125,6 @@ class Study:
         self.V = len(self.vids)
         self.track_list = [self.tracks[v] for v in self.vids]
         self.w_plan = np.asarray(local_wind_vector(self.sc.mission.wind, self.sc.frame), float)
-        vmax = max(tr.vmax_tas for tr in self.track_list)
         d = spec.dispersion
         wmax = float(np.hypot(*self.w_plan)) + 4.0 * (d.wind_sigma_mps + d.gust_sigma_mps) * math.sqrt(2)
         self.tab = control.TrackTables(self.track_list, wmax / min(tr.vmin_tas for tr in self.track_list))
@@ -139,7 +138,6 @@ class Study:
         self.lo_eas = np.array([air.tas_to_eas(tr.vmin_tas, tr.alt_amsl_m) for tr in self.track_list])
         self.hi_eas = np.array([air.tas_to_eas(tr.vmax_tas, tr.alt_amsl_m) for tr in self.track_list])
         self.tas_per_eas = np.array([air.eas_to_tas(1.0, a) for a in self.alt])
-        self.vmax = vmax
         self.lag = 5.0 if spec.autopilot == "px4" else 0.0  # fly.AIRSPEED_RESPONSE_S by autopilot
         self.lead_s = RELEASE_CLIP * d.release_sigma_s  # simulated time before the mission clock's zero
         self.lead_s = math.ceil(self.lead_s / self.params.dt_s) * self.params.dt_s
@@ -258,13 +256,13 @@ def run_chunk(spec: StudySpec, mode: str, runs: list[int], record: bool = False,
         sim.wind = wind0[ri] + gust[ri, :, k]
         sim.speed_offset = track_err[ri, vi, k]
         if closed and step % tel_every == 0:
-            vel = sim.v[:, None] * np.column_stack([np.cos(sim.psi), np.sin(sim.psi)]) + sim.wind
-            fixes.append((step + lat, sim.t, sim.pos.copy(), vel, sim.psi.copy(),
+            heading = np.column_stack([np.cos(sim.psi), np.sin(sim.psi)])
+            fixes.append((step + lat, sim.t, sim.pos.copy(), sim.v[:, None] * heading + sim.wind, heading,
                           sim.v / sim.speed_factor, sim.airborne.copy()))
         while closed and fixes and fixes[0][0] <= step:
-            _, t_fix, pos, vel, psi, tas_rep, air = fixes.pop(0)
+            _, t_fix, pos, vel, heading, tas_rep, air = fixes.pop(0)
             # wind from the velocity: ground velocity minus the reported airspeed along the heading
-            est = vel - tas_rep[:, None] * np.column_stack([np.cos(psi), np.sin(psi)])
+            est = vel - tas_rep[:, None] * heading
             smooth = control.smoothed_wind(w_est, est, t_fix - np.nan_to_num(w_t), WIND_TIME_CONSTANT_S)
             w_est = np.where(w_has[:, None], smooth, est)
             w_has[:], w_t[:] = True, t_fix
@@ -274,9 +272,8 @@ def run_chunk(spec: StudySpec, mode: str, runs: list[int], record: bool = False,
             act = released & ~done
             if act.any():
                 i = np.nonzero(act)[0]
-                vmax = st.vmax + np.hypot(w_est[i, 0], w_est[i, 1]) + 5.0
-                ahead = np.where(np.isnan(t_prev[i]), 300.0, np.maximum(300.0, 2.0 * vmax * np.maximum(
-                    t_fix - np.nan_to_num(t_prev[i]), 0.0)))
+                ahead = control.progress_ahead(t_fix - t_prev[i],
+                                               control.max_ground_speed(st.tab.vmax_tas[vi[i]], w_est[i]))
                 s[i], _ = st.tab.progress(vi[i], s[i], ahead, pos[i])
                 t_prev[i] = t_fix
                 along = ((pos[i] - tgt[i]) * app[i]).sum(1)

@@ -24,6 +24,7 @@ import numpy as np
 SCHEDULE_HORIZON_S = 30.0  # get back onto the planned schedule within this long (or by the arrival)
 NEWTON_STEPS = 4
 END_TOLERANCE_MPS = 1e-6  # a command this close to an end of the speed window is that end
+PROGRESS_AHEAD_MIN_M = 300.0  # the projection's window reaches at least this far ahead
 KEY_STRIDE = 1e7  # track k's arc lengths are searched as s + k * KEY_STRIDE in one sorted array
 QUADRATURE_TOLERANCE = 1e-6
 
@@ -93,6 +94,7 @@ class TrackTables:
         self.times_key = np.concatenate([tm + k * KEY_STRIDE for k, tm in enumerate(times)])
         self.times_s = np.concatenate([t.s for t in self.tracks])
         self.required = np.array([t.required_s for t in self.tracks])
+        self.vmax_tas = np.array([t.vmax_tas for t in self.tracks])
         self.release_xy = np.array([t.release_xy for t in self.tracks])
         self.from_runway = self.lead_index >= 0
 
@@ -287,6 +289,19 @@ def lag_compensated(va: np.ndarray, tas_now: np.ndarray, t_left: np.ndarray, lo:
     with np.errstate(invalid="ignore", divide="ignore"):
         comp = np.minimum(np.maximum(va + (va - tas_now) * tau_s / (t_left - tau_s), lo), hi)
     return np.where(use, comp, va)
+
+
+def progress_ahead(since_s, max_speed_mps, ahead_min_m: float = PROGRESS_AHEAD_MIN_M):
+    """How far beyond the last progress the next projection looks: twice what the aircraft can fly since the
+    last one (``since_s`` nan: no last one yet), at least ``ahead_min_m``."""
+    return np.where(np.isnan(since_s), ahead_min_m,
+                    np.maximum(ahead_min_m, 2.0 * max_speed_mps * np.maximum(np.nan_to_num(since_s), 0.0)))
+
+
+def max_ground_speed(vmax_tas, w: np.ndarray):
+    """The fastest ground speed the projection allows for: the window's fastest airspeed, the wind, 5 m/s."""
+    w = np.asarray(w, float)
+    return vmax_tas + np.hypot(w[..., 0], w[..., 1]) + 5.0
 
 
 def smoothed_wind(w: np.ndarray, est: np.ndarray, dt: np.ndarray, tau_s: float) -> np.ndarray:

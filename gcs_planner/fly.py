@@ -165,23 +165,25 @@ def line_coords(p: np.ndarray, origin: np.ndarray, angle: float) -> tuple[float,
 class Progress:
     """Monotone position along a planned path from noisy, possibly off-track positions."""
 
-    def __init__(self, track: PlannedTrack, back_m: float = 30.0, ahead_min_m: float = 300.0,
+    def __init__(self, track: PlannedTrack, back_m: float = 30.0, ahead_min_m: float | None = None,
                  tables=None) -> None:
+        from .control import PROGRESS_AHEAD_MIN_M
+
         self.tr = track
         self.s = 0.0
         self.t: float | None = None
         self.back = back_m
-        self.ahead_min = ahead_min_m
+        self.ahead_min = PROGRESS_AHEAD_MIN_M if ahead_min_m is None else ahead_min_m
         self.offset_m = 0.0  # distance of the last position from the path
         self._tab = tables  # control.TrackTables of the track alone (made at the first update when not given)
 
     def update(self, xy, t: float, max_speed_mps: float) -> float:
-        from .control import TrackTables
+        from .control import TrackTables, progress_ahead
 
         if self._tab is None:
             self._tab = TrackTables([self.tr])
-        ahead = self.ahead_min if self.t is None else max(self.ahead_min, 2.0 * max_speed_mps * max(t - self.t, 0.0))
-        s, off = self._tab.progress(np.zeros(1, int), np.array([self.s]), np.array([ahead]),
+        ahead = progress_ahead(np.array([math.nan if self.t is None else t - self.t]), max_speed_mps, self.ahead_min)
+        s, off = self._tab.progress(np.zeros(1, int), np.array([self.s]), ahead,
                                     np.asarray(xy, float)[None, :], self.back)
         if np.isfinite(off[0]):
             self.offset_m = float(off[0])
@@ -232,9 +234,6 @@ class SpeedCommander:
     last_eas: float | None = None
     last_t: float = -math.inf
     sent: list = field(default_factory=list)
-
-    def clamp(self, eas: float) -> float:
-        return min(max(eas, self.lo_eas), self.hi_eas)
 
     def decide(self, t: float, eas: float, force: bool = False) -> float | None:
         """The EAS to command now, or None (too soon, or too small a change)."""

@@ -572,7 +572,7 @@ class VehicleFollower(threading.Thread):
                 self.force_next = True  # the mission's own DO_CHANGE_SPEED has just run: command again
             self.prev_rel = (t, rel[0])
         if st.release_t is not None:
-            self.prog.update(xy, t, tr.vmax_tas + float(np.hypot(*st.wind.w)) + 5.0)
+            self.prog.update(xy, t, float(control.max_ground_speed(tr.vmax_tas, st.wind.w)))
             st.s = self.prog.s
         st.xy, st.t = xy, t
         if self.journal is not None:
