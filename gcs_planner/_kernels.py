@@ -330,7 +330,8 @@ def contract(indptr, idx, wt, vline, step, keep, tptr, tsrc, tw):  # pragma: no 
         bounds[p] += bounds[p - 1]
     fill = np.empty(max_place + 1, np.int64)
     fill[0] = 0
-    fill[1:] = bounds[:-1]
+    for p in range(1, max_place + 1):  # a loop: numba takes seconds to compile a slice assignment
+        fill[p] = bounds[p - 1]
     n_lev = bounds[-1]
     lev = np.empty(n_lev, np.int64)
     lev_w = np.empty(n_lev)
