@@ -26,6 +26,7 @@ from gcs_planner.geodesy import GEOD
 from gcs_planner.items import MissionItem
 from gcs_planner.manifest import write_manifest
 from gcs_planner.mavlink.files import read_plan, write_plan, write_waypoints
+from gcs_planner.mavlink.follow import OFFSET_SETTLE_S, OFFSET_WINDOW_S
 from gcs_planner.scenario import load_scenario
 from gcs_planner.wind import wind_from_local
 
@@ -37,7 +38,11 @@ PAIR_FACTOR = 20.0
 # that fly's commands before the release (the study's aircraft are released at their planned airspeed) cannot
 # matter: with 3 s, an aircraft commanded to its fastest before the release arrived 0.12 s earlier than the study's
 LEAD_IN_S = 0.3
-GO_S = 5.0
+# fly measures each vehicle's clock for OFFSET_SETTLE_S + OFFSET_WINDOW_S host seconds before it commands
+# anything (80 simulated seconds at PAIR_FACTOR 20): the fleet goes once that is done, and fly has had its
+# start-up (imports, the missions read back) before it. With 5 s, the first command came 18 s after the
+# release, and a pair whose window was too short differed by 0.9 s: the study commands from its first fix.
+GO_S = OFFSET_SETTLE_S + OFFSET_WINDOW_S + 8.0
 PAIRS = int(os.environ.get("GCS_PLANNER_ASSESS_PAIRS", "4"))  # 20: the measurement in docs/assess.md
 DISPERSION = assess.Dispersion(wind_sigma_mps=3.0)  # the wind error of the study in docs/assess.md
 TELEMETRY_HZ = 5.0  # fixes per simulated second: 100 Hz of host time at PAIR_FACTOR 20
