@@ -432,6 +432,40 @@ def test_an_ack_after_the_timeout_answers_the_command_given_up_on():
     assert "refused" in st.error
 
 
+def test_a_window_end_acknowledged_is_not_sent_again():
+    """An aircraft that needs all of its authority is commanded the window's end once: the ACK keeps the
+    exact speed sent as the one in force, not the record's rounding (compared against it, the end was sent
+    again every 2 s: 15 commands a minute per aircraft, seen in bench_fly_scale). A new request goes out
+    once it moves off the end by the deadband."""
+    import dataclasses
+    import threading
+    from types import SimpleNamespace
+
+    from gcs_planner.geodesy import Atmosphere
+    from gcs_planner.mavlink.follow import FleetClock, VehicleFollow, VehicleFollower
+
+    tr = dataclasses.replace(_track(np.column_stack([np.linspace(0.0, 5000.0, 51), np.zeros(51)])),
+                             alt_amsl_m=600.0)
+    st = VehicleFollow(vid="a", url="udpout:127.0.0.1:1", track=tr)
+    air = Atmosphere()
+    f = VehicleFollower(st, FleetClock(), SimpleNamespace(frame=None), air, sysid=None, signing_key=None,
+                        heartbeat_s=2.0, restore=False, stop=threading.Event(), planned_wind_xy=np.zeros(2))
+    sent = []
+    f._send_cmd = lambda cmd, params: sent.append(params[1])
+    hi = f.cmdr.hi_eas
+    assert round(hi, 3) != hi  # the case: the end's EAS is not a whole millimetre per second
+    for k in range(10):  # a request beyond the fastest end at every fix for 20 s, each command acknowledged
+        t = 0.5 * k * 4
+        eas = f.cmdr.decide(t, hi + 1.0)
+        if eas is not None:
+            f._command(t, eas)
+            f._handle(SimpleNamespace(get_type=lambda: "COMMAND_ACK", command=178, result=0))
+    assert sent == [hi] and st.cmd_eas == hi
+    from gcs_planner.fly import DEADBAND_MPS
+
+    assert f.cmdr.decide(22.0, hi - DEADBAND_MPS - 0.01) == pytest.approx(hi - DEADBAND_MPS - 0.01)
+
+
 def test_a_backlog_is_read_at_once_and_the_airspeed_decided_on_its_newest_fix():
     """A link that fell behind (80 fixes and a COMMAND_ACK waiting): the follower reads all of it in one go,
     in order, decides the airspeed once, on the newest fix, and takes the ACK for the command waiting for

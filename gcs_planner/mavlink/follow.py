@@ -275,6 +275,7 @@ class VehicleFollower(threading.Thread):
         self.tas: float | None = None
         self.heading: float | None = None
         self.pending: dict | None = None
+        self.sent_eas: float | None = None  # the EAS of the last DO_CHANGE_SPEED sent, unrounded
         self.force_next = False
         self.remeasure = False  # its clock is being measured again (after a reboot): a short window
         self.clock_ok = False  # its clock is established (measured, or resumed from the journal and checked)
@@ -433,8 +434,9 @@ class VehicleFollower(threading.Thread):
                     st.refusals += 1
                     st.error = f"DO_CHANGE_SPEED {rec['eas_mps']:.2f} m/s refused: {result_text(code)} ({code})"
                     self.cmdr.last_eas = None
-                else:  # the vehicle flies that speed
-                    st.cmd_eas = self.cmdr.last_eas = rec["eas_mps"]
+                else:  # the vehicle flies that speed: the exact one sent (the record's is rounded, and a
+                    # window end compared against its rounding would be sent again every interval)
+                    st.cmd_eas = self.cmdr.last_eas = self.sent_eas if self.sent_eas is not None else rec["eas_mps"]
                 self.pending = None
         elif t == "HEARTBEAT" and m.get_srcComponent() == self.tc:
             mode = mode_name(m)
@@ -654,7 +656,7 @@ class VehicleFollower(threading.Thread):
         if note:
             rec["note"] = note
         self.st.commands.append(rec)
-        self.pending = rec
+        self.pending, self.sent_eas = rec, float(eas)
         self._send_cmd(MAV_CMD_DO_CHANGE_SPEED, [0.0, float(eas), -1.0, 0.0, 0.0, 0.0, 0.0])
         self._write("cmd", i=len(self.st.commands) - 1, t=t, cmd=MAV_CMD_DO_CHANGE_SPEED, eas=rec["eas_mps"],
                     tas=rec["tas_mps"], note=note or None, lat_ms=(rec["host_t"] - self.rx_host) * 1000.0)
