@@ -17,11 +17,12 @@ coordinate over bare trees), peak RSS.
 
     python3 bench/bench_scale.py --goals [--repeat 3] [--write]
 
-The large-fleet goals only: 12 and 24 aircraft x 1000 lines over 80 x 16 km, and 12 over 80 x 24
-km (1.73 M vertices: the network size the 12-aircraft goal names), ``--repeat`` fresh processes each,
+The large-fleet goals only: 12 and 24 aircraft x 1000 lines over 80 x 16 km, 12 over 80 x 24 km
+(1.73 M vertices) and 48 over 80 x 32 km (three per target), ``--repeat`` fresh processes each,
 interleaved with the same plans made without the compiled search (GCS_PLANNER_SSSP=scipy, the
-baseline in the same run); median / min / max plan seconds, peak RSS and the memory all processes held
-together (docs section "goals").
+baseline in the same run) and, for 12 x 1000, with an empty compile cache (a fresh machine's first
+plan); median / min / max plan seconds, peak RSS and the memory all processes held together (docs
+section "goals").
 """
 
 from __future__ import annotations
@@ -30,8 +31,10 @@ import argparse
 import json
 import os
 import resource
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -40,14 +43,20 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
 
-def child(n: int, lines: int, height_km: int = 16) -> None:
+# each fleet size's layout: (area height km, aircraft per target); up to 24 aircraft two per target over 80 x
+# 16 km, 48 and 96 three per target (headings 120 deg apart) over 80 x 32 and 80 x 64 km
+LAYOUT = {4: (16, 2), 8: (16, 2), 12: (16, 2), 24: (16, 2), 48: (32, 3), 96: (64, 3)}
+
+
+def child(n: int, lines: int, height_km: int | None = None, per_target: int | None = None) -> None:
     from scenarios import fleet_doc
     from scipy.sparse.csgraph import dijkstra
 
     from gcs_planner.coordinate import plan_mission
     from gcs_planner.scenario import parse_scenario
 
-    sc = parse_scenario(fleet_doc(n, lines, height_km=height_km))
+    h, per = LAYOUT.get(n, (16, 2))
+    sc = parse_scenario(fleet_doc(n, lines, height_km=height_km or h, per_target=per_target or per))
     t0 = time.perf_counter()
     try:
         plan = plan_mission(sc)
@@ -73,29 +82,48 @@ def child(n: int, lines: int, height_km: int = 16) -> None:
                       + resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}))
 
 
+def _env(mode: str, numba_cache: str) -> dict:
+    """A child's environment: the compiled search with the given numba cache (an empty one: "cold", a fresh
+    machine's first plan), or scipy's (the baseline)."""
+    env = dict(os.environ)
+    env.pop("GCS_PLANNER_SSSP", None)
+    env["NUMBA_CACHE_DIR"] = numba_cache
+    if mode == "scipy":
+        env["GCS_PLANNER_SSSP"] = "scipy"
+    return env
+
+
 def goals(repeat: int, write: bool) -> int:
     import statistics
 
     got: dict[tuple[int, int, str], list[dict]] = {}
     # the 12-aircraft goal is for a network of about 1.7 M vertices: 80 x 24 km gives 1.73 M
-    layouts = ((12, 16), (12, 24), (24, 16))
+    layouts = ((12, 16), (12, 24), (24, 16), (48, 32))
+    warm_cache = tempfile.mkdtemp(prefix="gcs-bench-numba-")  # the compiled loops' cache of the warm rows
+    subprocess.run([sys.executable, __file__, "--child", "4", "1000"], env=_env("compiled", warm_cache),
+                   check=True, capture_output=True)  # fills it: what every later plan on this machine finds
     for k in range(repeat):  # interleaved, so that load changes touch both alike
         for n, height in layouts:
-            for mode in ("compiled", "scipy"):
-                env = dict(os.environ)
-                env.pop("GCS_PLANNER_SSSP", None)
-                if mode == "scipy":
-                    env["GCS_PLANNER_SSSP"] = "scipy"
-                out, mb = run_sampled([sys.executable, __file__, "--child", str(n), "1000", str(height)], env)
+            modes = ("compiled", "cold", "scipy") if (n, height) == (12, 16) else ("compiled", "scipy")
+            for mode in modes:
+                cache = tempfile.mkdtemp(prefix="gcs-bench-numba-") if mode == "cold" else warm_cache
+                out, mb = run_sampled([sys.executable, __file__, "--child", str(n), "1000", str(height)],
+                                      _env(mode, cache))
+                if mode == "cold":
+                    shutil.rmtree(cache, ignore_errors=True)
                 r = json.loads(out.strip().splitlines()[-1])
                 r["all_processes_mb"] = mb
                 got.setdefault((n, height, mode), []).append(r)
                 print(n, height, mode, k, r["total_s"], file=sys.stderr, flush=True)
-    limit = {12: (5.0, 2048), 24: (6.0, 3072)}
+    shutil.rmtree(warm_cache, ignore_errors=True)
+    limit = {12: (2.5, 2048), 24: (3.0, 3072), 48: (6.0, 2048)}
     lines_out = ["## Large-fleet goals (`python3 bench/bench_scale.py --goals`)", "",
                  f"{repeat} fresh processes per row, interleaved, on this machine (2 cores); planning only. "
                  "*scipy* is the same planner with `GCS_PLANNER_SSSP=scipy` (scipy's Dijkstra and numpy passes, "
-                 "as before sssp.py), in the same run. *peak RSS*: the planning process's peak plus its "
+                 "as before sssp.py), in the same run; *cold* the compiled search with an empty compile cache "
+                 "(`NUMBA_CACHE_DIR` a fresh directory: a fresh machine's first plan), the others with one filled "
+                 "before the run. The 48-aircraft layout takes three aircraft per target (16 targets, approach "
+                 "headings 120 deg apart). *peak RSS*: the planning process's peak plus its "
                  "children's largest (pages they share counted twice); *all processes*: what they held "
                  "together at most, each page once (the machine's anonymous and shared memory and page "
                  f"tables, sampled every {MEMORY_EVERY_S:g} s, above what they were before).", "",
@@ -105,7 +133,9 @@ def goals(repeat: int, write: bool) -> int:
     for (n, height, mode), rs in got.items():
         t = [r["total_s"] for r in rs]
         med = statistics.median
-        goal = f"≤ {limit[n][0]:g} s, ≤ {limit[n][1]} MB" if mode == "compiled" else "baseline"
+        warm = statistics.median(r["total_s"] for r in got[(n, height, "compiled")])
+        goal = {"compiled": f"≤ {limit[n][0]:g} s, ≤ {limit[n][1]} MB", "scipy": "baseline",
+                "cold": f"≤ 1.5 x warm: {med(t) / warm:.2f} x"}[mode]
         lines_out.append(f"| {n} x 1000 (80 x {height} km) | {rs[0]['vertices']:,} | {mode} | {med(t):.2f} | "
                          f"{min(t):.2f} | {max(t):.2f} | "
                          f"{med(r['network_s'] for r in rs):.2f} | {med(r['search_s'] for r in rs):.2f} | "

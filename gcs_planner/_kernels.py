@@ -362,3 +362,60 @@ def contract(indptr, idx, wt, vline, step, keep, tptr, tsrc, tw):  # pragma: no 
         if lev_group[i] == -1:
             lev_group[i] = g  # no other in-edge: the group past the last
     return kept, kept_id, cptr, cind, cdata, lev, bounds, lev_w, lev_group, o_src, o_w, o_first[:g]
+
+
+def _signatures() -> dict:
+    """Each loop's argument types as the planner calls it (``rc``: a read-only array, ``wc``: a writable
+    one, C order): compile_all compiles exactly these, so that a plan after it compiles nothing
+    (tests/test_sssp.py checks that against a plan)."""
+    from numba import types as t
+
+    def rc(dtype, ndim=1):
+        return t.Array(dtype, ndim, "C", readonly=True)
+
+    def wc(dtype, ndim=1):
+        return t.Array(dtype, ndim, "C")
+
+    i32, i64, f64, b1 = t.int32, t.int64, t.float64, t.boolean
+    return {
+        "search": [(wc(i64), wc(i32), wc(f64), wc(i64), f64, i64, wc(f64, 2))],
+        "contract": [(rc(i64), rc(i64), rc(f64), rc(i64), i64, rc(i64), rc(i64), rc(i64), rc(f64))],
+        "expand": [(wc(f64), wc(i64), wc(f64), wc(i64), wc(i64), wc(f64), wc(i64), wc(i64), wc(f64))],
+        "predecessors_two": [(wc(i32), wc(i32), d, wc(i32), wc(i64), wc(f64), wc(i64), wc(f64))
+                             for d in (wc(f64), rc(f64))],
+        "predecessors_finish": [(wc(i32), d, i64, i64) for d in (wc(f64), rc(f64))],
+        "runs": [(wc(i32), wc(b1), b1, wc(i32))],
+        "walk": [(wc(i64), wc(i64), wc(f64), rc(f64), i64, wc(b1), i64, i64, i64, wc(i64))],
+        "window": [(rc(f64), rc(f64), f64, f64, wc(i64), wc(f64))],
+        "closest": [(rc(f64, 2), wc(i64), wc(f64), rc(f64, 2), wc(i64), wc(b1, 2), wc(i64, 2))],
+    }
+
+
+def uncached() -> set[str] | None:
+    """The loops (by name) not all of whose signatures numba's cache holds for this machine's CPU; None
+    when that cannot be told (numba's cache index is internal: then the caller assumes they are)."""
+    try:
+        out = set()
+        for name, sigs in _signatures().items():
+            f = globals()[name]
+            magic = f.targetctx.codegen().magic_tuple()
+            have = {key[0] for key in f._cache._cache_file._load_index() if key[1] == magic}
+            if not all(tuple(s) in have for s in sigs):
+                out.add(name)
+        return out
+    except Exception:  # noqa: BLE001 - any change in numba's internals: no answer
+        return None
+
+
+def compile_all() -> None:
+    """Compile (or load) every loop for every signature in _signatures(), into numba's cache."""
+    for name, sigs in _signatures().items():
+        for s in sigs:
+            globals()[name].compile(tuple(s))
+
+
+if __name__ == "__main__":  # python -m gcs_planner._kernels: what sssp.py starts in the background
+    import os
+
+    os.nice(19)  # the planning process that started it keeps the cores
+    compile_all()

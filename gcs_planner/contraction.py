@@ -98,7 +98,7 @@ def contract(graph: sp.csr_array, graph_t: sp.csr_array, vline: np.ndarray, step
              keep: list[int]) -> Contraction:
     """Contract ``graph`` (CSR, searched from the vertices ``keep``, which stay); ``graph_t`` is its
     transpose (the in-edges). ``vline`` gives each vertex's line; a line's vertices are consecutive."""
-    k = sssp.kernels()
+    k = sssp.kernels("contract")
     if k is not None:
         return _contract_compiled(k, graph, graph_t, vline, step, keep)
     n = graph.shape[0]
@@ -224,7 +224,7 @@ def kept_distance_batches(c: Contraction, sources: list[int], batch: int = 4):
 def expand_tree(c: Contraction, dk: np.ndarray, source: int, dist: np.ndarray, pred: np.ndarray | None) -> None:
     """One tree of the full network from its kept-vertex distances ``dk``, written into ``dist`` (and
     ``pred`` unless None)."""
-    k = sssp.kernels()
+    k = sssp.kernels("expand")
     if k is not None and c.other_start is None:
         k.expand(dist, c.kept, dk, c.lev, c.lev_prev, c.lev_w, c.lev_group, c.other_src, c.other_w)
     else:
@@ -254,7 +254,7 @@ def predecessors(c: InEdges, d: np.ndarray, source: int, out: np.ndarray | None 
     written into ``out`` when given."""
     pred = np.empty(c.n_vertices, np.int32) if out is None else out
     v2, a, wa, b, wb = c.two
-    k = sssp.kernels()
+    k = sssp.kernels("predecessors_two", "predecessors_finish")
     if k is not None:
         k.predecessors_two(pred, c.template, d, v2, a, wa, b, wb)
     else:

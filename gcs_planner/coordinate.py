@@ -285,7 +285,7 @@ def _candidates(trees: Trees, i: int, j: int, goal: float, lo: float, hi: float,
     members are picked without the whole network's through-lengths."""
     from .sssp import kernels
 
-    k = kernels()
+    k = kernels("window")
     if k is None:
         return candidate_order(trees.fwd_dist[i] + trees.rev_dist[j], goal, lo, hi, limit=limit)
     n = trees.fwd_dist.shape[1]
@@ -411,7 +411,7 @@ def prolongation_matrix(sc: Scenario, trees_of: dict[str, Trees], cols: list[tup
     from .sssp import kernels
 
     out = np.zeros(cost.shape)
-    fast = kernels()  # loaded for large networks: all pairs of a half of the fleet in one compiled pass
+    fast = kernels("closest")  # loaded for large networks: all pairs of a half of the fleet in one compiled pass
     if fast is not None:
         return _prolongation_compiled(fast, sc, trees_of, cols, cost, tau, ok, out, release)
 

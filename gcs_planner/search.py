@@ -88,7 +88,7 @@ class _DerivedTrees:
         """walk_runs(*get(which, row), v), the same vertices, found without the whole tree's tables."""
         from .sssp import kernels
 
-        k = kernels()
+        k = kernels("walk")
         if k is None:
             return walk_runs(*self.get(which, row), v)
         g = self._in_csr[which]
@@ -232,7 +232,7 @@ def _runs(pred: np.ndarray, same_line: np.ndarray, forward: bool, out: np.ndarra
 
     n = len(pred)
     run = np.empty(n, np.int32) if out is None else out
-    k = kernels()
+    k = kernels("runs")
     if k is not None:
         k.runs(pred, same_line, forward, run)
         return run

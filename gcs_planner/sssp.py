@@ -18,12 +18,15 @@ the distances are bitwise scipy's (``tests/test_sssp.py`` checks that on random 
 ``bench/bench_sssp.py`` on a fleet network). Predecessors are not computed here; contraction.py
 reads them from the distances.
 
-numba compiles the loops once per machine (about 1 s, cached beside this file or in numba's user
-cache); loading them in a process takes about 0.2 s and the first call of any of them 0.3 s (numba's
-run-time set-up, once per process), which pays only on large searches: search.py loads them (warm)
-from COMPILED_MIN_WORK vertices x trees, and warm() makes that first call too, so the tree workers
-forked afterwards start without it (fleet24's trees: 3.05 s against 3.16 s median of 8). Without
-numba, or with ``GCS_PLANNER_SSSP=scipy``, scipy's Dijkstra and numpy do the same work.
+numba compiles the loops once per machine into its cache (beside this file or in numba's user cache):
+some 9 s of one core for all of them. A process that finds them all there loads them in about 0.2 s and
+makes numba's first call (0.3 s, its run-time set-up) in warm(), so that the tree workers forked
+afterwards start without it; search.py loads them from COMPILED_MIN_WORK vertices x trees. A process
+that finds any missing (a fresh machine, a new version) compiles only COLD_FIRST (beside the network's
+build) and COLD_BESIDE_TREES (while the tree workers search), uses the others' numpy forms (bitwise the
+same), and starts a niced background process that compiles them all for the next plan
+(tests/test_sssp.py checks all three). Without numba, or with ``GCS_PLANNER_SSSP=scipy``, scipy's
+Dijkstra and numpy do the same work.
 """
 
 from __future__ import annotations
@@ -47,6 +50,36 @@ def enabled() -> bool:
     return find_spec("numba") is not None
 
 
+# on an empty compile cache (a fresh machine's first large plan), the loops compiled in this process: the
+# search and the trees' expansion (1.3 s, beside the network's build); every other loop's numpy form does its
+# work in this process (bitwise the same), while a niced background process (python -m gcs_planner._kernels)
+# compiles them all into the cache for the next plan
+COLD_FIRST = ("search", "expand")
+COLD_BESIDE_TREES = ("walk",)  # compiled while the tree workers search (warm_closest), on a cold cache
+_ready: set[str] | None = None  # the loops usable in this process; None: all of them (the cache held them)
+_background = False  # this process has started the background compile
+BACKGROUND_ENV = "GCS_PLANNER_NO_BACKGROUND_COMPILE"  # "1": no background compile (the loops as in a cold run)
+
+
+def _compile_in_background() -> None:
+    """Start the niced compile of every loop into numba's cache, detached (through sh, so that it is
+    nobody's child here and outlives this process: a plan that ends first leaves it to finish). Once
+    per process; not when BACKGROUND_ENV is "1"."""
+    global _background  # noqa: PLW0603 - once per process
+    if _background or os.environ.get(BACKGROUND_ENV, "") == "1" or not os.path.exists("/bin/sh"):
+        return
+    import shlex
+    import subprocess
+    import sys
+
+    _background = True
+    cmd = f"{shlex.quote(sys.executable)} -m {__package__}._kernels </dev/null >/dev/null 2>&1 &"
+    try:
+        subprocess.run(["/bin/sh", "-c", cmd], check=False, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        pass
+
+
 def warm() -> bool:
     """Import numba and the compiled loops now, and make numba's first call: call before forking workers,
     so that they inherit both.
@@ -58,7 +91,16 @@ def warm() -> bool:
         import importlib
 
         k = importlib.import_module(f"{__package__}._kernels")  # numba compiles or loads the loops here
-        _prime(k)
+        missing = k.uncached()
+        if missing:  # a fresh machine (or a new version): compile only what the trees need most, now
+            global _ready  # noqa: PLW0603 - once per process
+            _ready = (set(k._signatures()) - missing) | set(COLD_FIRST)
+            _compile_in_background()
+            for name in COLD_FIRST:
+                for sig in k._signatures()[name]:
+                    getattr(k, name).compile(tuple(sig))
+        else:
+            _prime(k)
     except Exception as e:  # noqa: BLE001 - a numba that cannot compile or cache here must not stop a plan
         _failed = f"{type(e).__name__}: {e}"
         import warnings
@@ -66,6 +108,20 @@ def warm() -> bool:
         warnings.warn(f"gcs-planner: the compiled search is off, scipy's Dijkstra is used instead ({_failed})",
                       RuntimeWarning, stacklevel=2)
         return False
+    return True
+
+
+def warm_all() -> bool:
+    """warm(), and every loop compiled (or loaded) in this process even on an empty cache: what the tests
+    comparing each loop with its numpy form use. False as warm()."""
+    if not warm():
+        return False
+    global _ready  # noqa: PLW0603 - once per process
+    if _ready is not None:
+        from . import _kernels as k
+
+        k.compile_all()
+        _ready = None
     return True
 
 
@@ -90,7 +146,14 @@ def warm_closest() -> None:
     """The parent's first use of coordinate's closest-path search over the trees (read-only arrays, a
     signature of its own that numba loads from its cache): search.py makes it while its forked workers
     compute the trees. A few ms once warm() has made numba's first call in this process."""
-    if not enabled():
+    if _ready is not None and kernels() is not None:  # a cold cache: the path walk's loop instead (0.8 s)
+        from . import _kernels as k
+
+        for name in COLD_BESIDE_TREES:
+            for sig in k._signatures()[name]:
+                getattr(k, name).compile(tuple(sig))
+            _ready.add(name)
+    if kernels("closest") is None:
         return
     from . import _kernels as k
 
@@ -101,20 +164,23 @@ def warm_closest() -> None:
     k.closest(fwd, i, np.zeros(1), rev, i, np.ones((1, 1), bool), np.zeros((1, 1), np.intp))
 
 
-def kernels():
-    """The compiled loops (gcs_planner._kernels) if they are in use in this process, else None: loaded
-    by warm() for large networks only, so that small ones never import numba."""
+def kernels(*names: str):
+    """The compiled loops (gcs_planner._kernels) if they are in use in this process and ``names`` among
+    them are ready (compiled or in the cache: see COLD_FIRST), else None: loaded by warm() for large
+    networks only, so that small ones never import numba."""
     import sys
 
     mod = sys.modules.get("gcs_planner._kernels")
-    return mod if mod is not None and enabled() else None
+    if mod is None or not enabled():
+        return None
+    return mod if _ready is None or _ready.issuperset(names) else None
 
 
 def distances(graph, sources: list[int]) -> np.ndarray:
     """Distances from each source to every vertex of ``graph`` (CSR, weights > 0): one row per source,
     inf where unreachable; the same values as ``scipy.sparse.csgraph.dijkstra``. The compiled search
     once warm() has loaded it in this process, else scipy's."""
-    k = kernels()
+    k = kernels("search")
     if k is None or not len(sources):
         return _scipy(graph, sources)
     indptr, indices, data = graph.indptr, graph.indices, graph.data

@@ -323,7 +323,7 @@ def test_compiled_trees_in_a_pool_equal_serial(small_trees, monkeypatch, one_con
     from gcs_planner import search, sssp
 
     sc, net, _ = small_trees
-    if not sssp.warm():
+    if not sssp.warm_all():
         pytest.skip("no compiled search here (numba missing or switched off)")
     monkeypatch.setattr(search, "COMPILED_MIN_WORK", 0)
     one = shortest_path_trees(net, ["a", "b"], ["t1#0", "t2#0"], workers=1, contract=True)

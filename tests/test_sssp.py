@@ -34,7 +34,7 @@ def _random_graph(rng, n: int, m: int, weights: str) -> sp.csr_array:
 
 @pytest.mark.parametrize("weights", ["tiny", "long", "uniform"])
 def test_bucketed_search_gives_scipys_distances_bit_for_bit(weights):
-    assert sssp.warm() and sssp.kernels() is not None  # distances() uses the compiled search once loaded
+    assert sssp.warm_all() and sssp.kernels() is not None  # distances() uses the compiled search once loaded
     rng = np.random.default_rng({"tiny": 1, "long": 2, "uniform": 3}[weights])
     for _ in range(40):
         n = int(rng.integers(1, 600))
@@ -99,10 +99,10 @@ def test_compiled_tree_passes_equal_the_numpy_ones(seed, lines, wind, monkeypatc
     numpy, in both directions, are identical arrays."""
     net = _net(seed, lines, wind)
     vids, keys = sorted(net.release_vertex), sorted(net.target_vertex)
-    assert sssp.warm()
+    assert sssp.warm_all()
     fast = search.shortest_path_trees(net, vids, keys, workers=1, contract=True)
     assert sssp.kernels() is not None
-    monkeypatch.setattr(sssp, "kernels", lambda: None)
+    monkeypatch.setattr(sssp, "kernels", lambda *names: None)
     monkeypatch.setenv(sssp.ENV_SWITCH, "scipy")
     slow = search.shortest_path_trees(net, vids, keys, workers=1, contract=True)
     for name in ("fwd_dist", "rev_dist", "fwd_pred", "rev_pred", "fwd_run", "rev_run"):
@@ -127,10 +127,10 @@ def test_compiled_contraction_gives_the_numpy_tables(seed, lines, wind, monkeypa
     for step, g, gt, roots in ((1, net.graph, rg, sorted(net.release_vertex.values())),
                                (-1, rg, net.graph, sorted(net.target_vertex.values()))):
         keep = roots + [0, net.n_vertices - 1] + [int(v) for v in rng.integers(0, net.n_vertices, 20)]
-        assert sssp.warm()
+        assert sssp.warm_all()
         fast = _tables(contraction.contract(g, gt, net.vline, step, keep))
         with monkeypatch.context() as m:
-            m.setattr(sssp, "kernels", lambda: None)
+            m.setattr(sssp, "kernels", lambda *names: None)
             slow = _tables(contraction.contract(g, gt, net.vline, step, keep))
         assert fast.keys() == slow.keys()
         assert len(slow["lev_bounds"]) > 3 and slow["n_groups"] > 0  # runs of several vertices, other in-edges
@@ -148,7 +148,7 @@ def test_compiled_contraction_of_a_line_without_choices():
     the source when every vertex continues the run."""
     g = sp.csr_array((np.array([1.0, 2.0, 4.0]), np.array([1, 2, 3]), np.array([0, 1, 2, 3, 3])), shape=(4, 4))
     gt = g.T.tocsr()
-    assert sssp.warm()
+    assert sssp.warm_all()
     c = contraction.contract(g, gt, np.zeros(4, np.int64), 1, [0])
     assert c.kept.tolist() == [0, 3] and c.kept_id.tolist() == [0, -1, -1, 1]
     assert c.graph.toarray().tolist() == [[0.0, 7.0], [0.0, 0.0]]
@@ -163,11 +163,11 @@ def test_compiled_predecessors_of_derived_trees_equal_the_numpy_ones(monkeypatch
     rg = net.reversed_graph()
     roots = sorted(net.release_vertex.values())
     c = contraction.contract(net.graph, rg, net.vline, 1, roots)
-    assert sssp.warm()
+    assert sssp.warm_all()
     dist, pred = contraction.trees(c, roots)
     same = search._same_line(net)["fwd"]
     runs = [search._runs(p, same, True) for p in pred]
-    monkeypatch.setattr(sssp, "kernels", lambda: None)
+    monkeypatch.setattr(sssp, "kernels", lambda *names: None)
     dist2, pred2 = contraction.trees(c, roots)
     assert np.array_equal(dist, dist2) and np.array_equal(pred, pred2)
     for p, r in zip(pred2, runs):
@@ -190,14 +190,14 @@ def test_compiled_prolongation_matrix_equals_the_numpy_one(mission, lines, monke
     trees = search.shortest_path_trees(net, [v.id for v in sc.vehicles], sorted({c[2] for c in cols}))
     trees_of = {v.id: trees for v in sc.vehicles}
     cost = np.array([[trees.length(v.id, c[2]) / v.type.speed_mps for c in cols] for v in sc.vehicles])
-    assert sssp.warm()
+    assert sssp.warm_all()
     for q in (-1, -2, -3):
         tau = float(np.sort(cost[np.isfinite(cost)])[q])
         ok = cost <= tau
         ok[0, np.nonzero(ok[0])[0][:1]] = False  # a forbidden pair the search must leave out
         fast = coordinate.prolongation_matrix(sc, trees_of, cols, cost, tau, ok)
         with monkeypatch.context() as m:
-            m.setattr(sssp, "kernels", lambda: None)
+            m.setattr(sssp, "kernels", lambda *names: None)
             slow = coordinate.prolongation_matrix(sc, trees_of, cols, cost, tau, ok)
         assert np.array_equal(fast, slow)
 
@@ -223,7 +223,7 @@ def test_compiled_walk_gives_the_paths_of_stored_trees(seed, lines, wind, monkey
     without the compiled loops, in both directions."""
     net = _net(seed, lines, wind)
     vids, keys = sorted(net.release_vertex), sorted(net.target_vertex)
-    assert sssp.warm()
+    assert sssp.warm_all()
     stored = search.shortest_path_trees(net, vids, keys, workers=1, contract=True, derive_pred=False)
     walked = search.shortest_path_trees(net, vids, keys, workers=1, contract=True, derive_pred=True)
     assert walked.fwd_pred is None and walked.derived is not None
@@ -238,7 +238,7 @@ def test_compiled_walk_gives_the_paths_of_stored_trees(seed, lines, wind, monkey
             assert np.array_equal(walked.path_via(vid, key, int(p)), ref), (vid, key, p)
             seen += len(ref)
     with monkeypatch.context() as m:  # the same trees' paths with the tables derived in numpy
-        m.setattr(sssp, "kernels", lambda: None)
+        m.setattr(sssp, "kernels", lambda *names: None)
         vid, key = pairs[0]
         for p in np.nonzero(np.isfinite(stored.fwd_dist[0] + stored.rev_dist[0]))[0][::97]:
             assert np.array_equal(walked.path_via(vid, key, int(p)), stored.path_via(vid, key, int(p)))
@@ -259,7 +259,7 @@ def test_compiled_trees_store_no_predecessors_and_plan_the_same(monkeypatch):
         m.setenv(sssp.ENV_SWITCH, "scipy")
         ref = plan_mission(sc)
     monkeypatch.setattr(search, "COMPILED_MIN_WORK", 0)
-    assert sssp.warm()
+    assert sssp.warm_all()
     net = ref.networks[0]
     trees = search.shortest_path_trees(net, [v.id for v in sc.vehicles], sorted(net.target_vertex), workers=1)
     assert trees.fwd_pred is None and trees.rev_run is None and trees.derived is not None
@@ -281,7 +281,7 @@ def test_compiled_candidate_window_orders_like_numpy(limit, monkeypatch):
     net = _net(10, 150, False)
     vids, keys = sorted(net.release_vertex), sorted(net.target_vertex)
     trees = search.shortest_path_trees(net, vids, keys, workers=1)
-    assert sssp.warm()
+    assert sssp.warm_all()
     lp = trees.fwd_dist[0] + trees.rev_dist[1]
     short = float(np.min(lp))
     for lo, hi in ((short, short * 1.02), (short * 1.05, short * 1.3), (short * 0.5, short * 3.0)):
@@ -290,6 +290,73 @@ def test_compiled_candidate_window_orders_like_numpy(limit, monkeypatch):
         ref = coordinate.candidate_order(lp, goal, lo, hi, limit=limit)
         assert len(ref) > 0 and np.array_equal(fast, ref), (lo, hi, limit)
     with monkeypatch.context() as m:
-        m.setattr(sssp, "kernels", lambda: None)
+        m.setattr(sssp, "kernels", lambda *names: None)
         slow = coordinate._candidates(trees, 0, 1, goal, lo, hi, limit)
         assert np.array_equal(slow, ref)
+
+
+_COLD_CHILD = """
+import json, sys
+from numba.core import event
+compiled = []
+class Seen(event.Listener):
+    def on_start(self, e):
+        pass
+    def on_end(self, e):
+        f = e.data["dispatcher"].py_func
+        if f.__module__ == "gcs_planner._kernels":  # not numba's own overloads (np.empty's etc.)
+            compiled.append(f.__name__)
+event.register("numba:compile", Seen())
+from gcs_planner import search
+search.COMPILED_MIN_WORK = 0  # fig6 searched as a large network is: compiled, contracted
+search.CONTRACT_MIN_VERTICES = 0
+search.CONTRACT_MIN_TREES_COMPILED = 1
+from gcs_planner.cli import main
+code = main(["plan", sys.argv[1], "--out", sys.argv[2], "--no-plots", "-q"])
+print(json.dumps({"code": code, "compiled": sorted(set(compiled))}))
+"""
+
+
+@pytest.mark.slow
+def test_an_empty_compile_cache_compiles_little_and_fills_it_in_the_background(tmp_path):
+    """A fresh machine's first plan (numba's cache empty): only sssp.COLD_FIRST and COLD_BESIDE_TREES
+    (with the loops they call) are compiled in it, the others' numpy forms give the same files as a
+    plan with everything compiled, and the background compile it starts leaves a cache with which the
+    next plan compiles nothing."""
+    import json
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from .conftest import ROOT
+
+    cache = tmp_path / "numba-cache"
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
+    env.pop(sssp.ENV_SWITCH, None)
+    env.pop(sssp.BACKGROUND_ENV, None)
+    fig6 = str(ROOT / "missions" / "fig6.geojson")
+
+    def plan(out):
+        r = subprocess.run([sys.executable, "-c", _COLD_CHILD, fig6, str(tmp_path / out)], capture_output=True,
+                           text=True, env=env, cwd=ROOT, timeout=300)
+        assert r.returncode == 0, r.stderr
+        return json.loads(r.stdout.strip().splitlines()[-1])
+
+    cold = plan("cold")
+    assert cold["code"] == 0
+    expected = set(sssp.COLD_FIRST) | set(sssp.COLD_BESIDE_TREES) | {"_pred_of"}  # walk's callee
+    assert set(cold["compiled"]) == expected, cold["compiled"]
+    check = [sys.executable, "-c", "import gcs_planner._kernels as k; print(sorted(k.uncached()))"]
+    for _ in range(240):  # the background compile: some 10 s on an idle machine
+        left = subprocess.run(check, capture_output=True, text=True, env=env, check=True).stdout.strip()
+        if left == "[]":
+            break
+        time.sleep(0.5)
+    assert left == "[]"
+    warm = plan("warm")
+    assert warm == {"code": 0, "compiled": []}
+    files = sorted(p.name for p in (tmp_path / "cold").iterdir() if p.suffix in (".plan", ".waypoints"))
+    assert files
+    for name in files:
+        assert (tmp_path / "cold" / name).read_bytes() == (tmp_path / "warm" / name).read_bytes(), name
