@@ -414,8 +414,24 @@ def compile_all() -> None:
             globals()[name].compile(tuple(s))
 
 
-if __name__ == "__main__":  # python -m gcs_planner._kernels: what sssp.py starts in the background
+def _compile_once() -> None:
+    """compile_all at the lowest priority, unless another process is doing it for the same cache (a lock
+    file per cache location in the temporary directory): several cold plans at once start one compile."""
+    import fcntl
+    import hashlib
     import os
+    import tempfile
 
     os.nice(19)  # the planning process that started it keeps the cores
-    compile_all()
+    where = f"{os.environ.get('NUMBA_CACHE_DIR', '')}|{os.path.abspath(__file__)}"
+    name = f"gcs-planner-compile-{os.getuid()}-{hashlib.sha1(where.encode()).hexdigest()[:12]}.lock"
+    with open(os.path.join(tempfile.gettempdir(), name), "w") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            return  # another process compiles them
+        compile_all()
+
+
+if __name__ == "__main__":  # python -m gcs_planner._kernels: what sssp.py starts in the background
+    _compile_once()
