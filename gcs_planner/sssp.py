@@ -57,6 +57,7 @@ def enabled() -> bool:
 COLD_FIRST = ("search", "expand")
 COLD_BESIDE_TREES = ("walk",)  # compiled while the tree workers search (warm_closest), on a cold cache
 _ready: set[str] | None = None  # the loops usable in this process; None: all of them (the cache held them)
+_here: set[str] = set()  # the loops compiled in this process
 _background = False  # this process has started the background compile
 BACKGROUND_ENV = "GCS_PLANNER_NO_BACKGROUND_COMPILE"  # "1": no background compile (the loops as in a cold run)
 
@@ -92,14 +93,16 @@ def warm() -> bool:
 
         k = importlib.import_module(f"{__package__}._kernels")  # numba compiles or loads the loops here
         missing = k.uncached()
+        global _ready  # noqa: PLW0603 - once per process
         if missing:  # a fresh machine (or a new version): compile only what the trees need most, now
-            global _ready  # noqa: PLW0603 - once per process
-            _ready = (set(k._signatures()) - missing) | set(COLD_FIRST)
+            _ready = (set(k._signatures()) - missing) | set(COLD_FIRST) | _here
             _compile_in_background()
             for name in COLD_FIRST:
                 for sig in k._signatures()[name]:
                     getattr(k, name).compile(tuple(sig))
-        else:
+            _here.update(COLD_FIRST)
+        else:  # all in the cache (since a background compile, too): all of them used from here on
+            _ready = None
             _prime(k)
     except Exception as e:  # noqa: BLE001 - a numba that cannot compile or cache here must not stop a plan
         _failed = f"{type(e).__name__}: {e}"
@@ -121,6 +124,7 @@ def warm_all() -> bool:
         from . import _kernels as k
 
         k.compile_all()
+        _here.update(k._signatures())
         _ready = None
     return True
 
@@ -153,6 +157,7 @@ def warm_closest() -> None:
             for sig in k._signatures()[name]:
                 getattr(k, name).compile(tuple(sig))
             _ready.add(name)
+            _here.add(name)
     if kernels("closest") is None:
         return
     from . import _kernels as k
