@@ -110,7 +110,7 @@ class ArduPlane:
             time.sleep(0.2)
         log = open(self.workdir / "sitl.log", "wb")  # noqa: SIM115 - closed with the process
         self.proc = subprocess.Popen(self.cmd, cwd=self.workdir, stdout=log, stderr=subprocess.STDOUT,
-                                     start_new_session=True)
+                                     process_group=0)
         end = time.monotonic() + wait_listen_s
         while not _listening(self.port(0)):
             if self.proc.poll() is not None:

@@ -58,6 +58,20 @@ def pytest_collection_finish(session):
         # and everything it starts from now on yields to them, so that a busy stretch of the suite (numba's first
         # compile, a fleet of MAVSDK servers) cannot starve a day's `fly` or its measuring harness for seconds
         os.nice(DAYS_AHEAD_BY)
+        _yield_to_other_sessions(DAYS_AHEAD_BY)
+
+
+def _yield_to_other_sessions(niceness: int) -> None:
+    """Linux's autogroup scheduling shares the processor between sessions first, so a process's own nice acts
+    only inside its session: each day is a session of its own (its autopilots in it: they are started in a
+    process group of their own, not a session), and this session is given the niceness as a whole
+    (/proc/self/autogroup), or the days get no more than an equal share beside the suite's busy stretches (seen:
+    a day's fly without telemetry for 8 s, PX4's mission download timing out, in the suite's first minutes)."""
+    try:
+        with open("/proc/self/autogroup", "w") as f:
+            f.write(str(niceness))
+    except OSError:  # no autogroup scheduling here, or not allowed: the process's nice is what there is
+        pass
 
 
 def background_day(name: str):

@@ -83,7 +83,7 @@ class PX4:
         self.log = open(self.workdir / "px4.log", "wb")  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen([str(self.bin_dir / "px4"), "-i", str(self.instance), "-d", str(self.etc_dir)],
                                      cwd=self.workdir, env=env, stdin=subprocess.DEVNULL, stdout=self.log,
-                                     stderr=subprocess.STDOUT, start_new_session=True)
+                                     stderr=subprocess.STDOUT, process_group=0)
         return self
 
     def output(self) -> str:
