@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from .harness import set_session_niceness
+
 ROOT = Path(__file__).resolve().parent.parent
 MISSIONS = sorted((ROOT / "missions").glob("*.geojson"))
 
@@ -35,7 +37,7 @@ def pytest_collection_modifyitems(config, items):
 BACKGROUND_DAYS = {
     "arduplane": ("test_runway_day.py", "ARDUPILOT_SITL",
                   ["-m", "sitl_tests.runway_day", str(ROOT / "missions" / "sitl4-runway.geojson"), "{out}",
-                   "--speedup", "1", "--first-instance", "24", "--wind", "200", "2"]),
+                   "--speedup", "1", "--first-instance", "24", "--wind", "200", "2", "--priority", "5"]),
     "px4": ("test_runway_day.py", "PX4_SITL", ["-m", "sitl_tests.px4_runway_day", "{out}", "--speedup", "5",
                                                "--first-instance", "8"]),
 }
@@ -58,20 +60,11 @@ def pytest_collection_finish(session):
         # and everything it starts from now on yields to them, so that a busy stretch of the suite (numba's first
         # compile, a fleet of MAVSDK servers) cannot starve a day's `fly` or its measuring harness for seconds
         os.nice(DAYS_AHEAD_BY)
-        _yield_to_other_sessions(DAYS_AHEAD_BY)
-
-
-def _yield_to_other_sessions(niceness: int) -> None:
-    """Linux's autogroup scheduling shares the processor between sessions first, so a process's own nice acts
-    only inside its session: each day is a session of its own (its autopilots in it: they are started in a
-    process group of their own, not a session), and this session is given the niceness as a whole
-    (/proc/self/autogroup), or the days get no more than an equal share beside the suite's busy stretches (seen:
-    a day's fly without telemetry for 8 s, PX4's mission download timing out, in the suite's first minutes)."""
-    try:
-        with open("/proc/self/autogroup", "w") as f:
-            f.write(str(niceness))
-    except OSError:  # no autogroup scheduling here, or not allowed: the process's nice is what there is
-        pass
+        # under autogroup scheduling that nice acts only inside this session, and each day is a session of its
+        # own (its autopilots in it, started in process groups): the session as a whole yields too, or a day
+        # gets no more than an equal share beside the suite's busy stretches (seen: a day's fly without
+        # telemetry for 8 s, PX4's mission download timing out, in the suite's first minutes)
+        set_session_niceness(DAYS_AHEAD_BY)
 
 
 def background_day(name: str):

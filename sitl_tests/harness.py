@@ -1,4 +1,5 @@
-"""Test helpers: an in-memory link with a virtual clock, and a lossy UDP proxy."""
+"""Test helpers: an in-memory link with a virtual clock, a lossy UDP proxy, and a session's share of the
+processor."""
 
 from __future__ import annotations
 
@@ -268,3 +269,15 @@ class FrameFaultProxy:
             buf += data
             for f in split_frames(buf):
                 self._route(False, f)
+
+
+def set_session_niceness(niceness: int) -> bool:
+    """Give this process's whole session (its autogroup) a niceness: under Linux's autogroup scheduling the
+    processor is shared between sessions first, and a process's own nice acts only inside its session.
+    Lowering it below 0 needs root (CAP_SYS_NICE). False where there is no autogroup or it is not allowed."""
+    try:
+        with open("/proc/self/autogroup", "w") as f:
+            f.write(str(niceness))
+        return True
+    except OSError:
+        return False

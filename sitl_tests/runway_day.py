@@ -33,6 +33,7 @@ from .ardupilot import ArduPlaneFleet
 from .conftest import ROOT
 
 AIRBORNE_M = 2.0
+ARRIVAL_CLOCK_S = 60.0  # host seconds either side of the arrival the vehicle's clock is placed from
 
 
 def _run(args: list[str], **kw) -> subprocess.CompletedProcess:
@@ -65,7 +66,8 @@ def measure(d: Path, positions: dict, said: dict, zero_unix: float, factor: floa
     for vid, rec in positions.items():
         a = np.array(rec, float)
         tb, lat, lon, alt, host = a.T
-        t = tb - vehicle_clock_at(tb, host, zero_unix, factor)
+        c_day = vehicle_clock_at(tb, host, zero_unix, factor)
+        t = tb - c_day
         x, y = sc.frame.to_xy(lon, lat)
         xy = np.column_stack([x, y])
         tracks[vid] = (t, xy, alt)
@@ -78,10 +80,17 @@ def measure(d: Path, positions: dict, said: dict, zero_unix: float, factor: floa
         lateral = np.abs(rel[:, 0] * u[1] - rel[:, 1] * u[0])
         k = np.nonzero((along[:-1] < 0) & (along[1:] >= 0) & (lateral[1:] < 300.0)
                        & (t[1:] > info["release_time_s"]))[0]
-        arrival = None
+        arrival, slip = None, None
         if len(k):
             k = int(k[0])
-            arrival = float(t[k] + (-along[k]) / (along[k + 1] - along[k]) * (t[k + 1] - t[k]))
+            # on the vehicle's clock as it ran around the arrival: a simulator starved of the processor falls
+            # behind the wall clock for good (seen: 2.3 s in a minute), which a line through the whole day
+            # would spread over it
+            near = np.abs(host - host[k]) <= ARRIVAL_CLOCK_S
+            c_here = vehicle_clock_at(tb[near], host[near], zero_unix, factor)
+            slip = c_day - c_here  # how far behind the whole day's line the clock ran at the arrival
+            t_here = tb - c_here
+            arrival = float(t_here[k] + (-along[k]) / (along[k + 1] - along[k]) * (t_here[k + 1] - t_here[k]))
         up = np.nonzero(alt > AIRBORNE_M)[0]
         takeoff = float(t[up[0]]) if len(up) else None
         down = float(t[up[-1] + 1]) if len(up) and up[-1] + 1 < len(t) else None
@@ -92,6 +101,7 @@ def measure(d: Path, positions: dict, said: dict, zero_unix: float, factor: floa
                     "arrival_s": None if arrival is None else round(arrival, 3),
                     "required_arrival_s": info["arrival_time_s"],
                     "arrival_error_s": None if arrival is None else round(arrival - info["arrival_time_s"], 3),
+                    "clock_behind_day_line_s": None if slip is None else round(slip, 3),
                     "touchdown_s": None if down is None else round(down, 1),
                     "planned_touchdown_s": info["landing_time_s"],
                     "disarmed": any("disarmed" in s.lower() for s in said[vid]),
@@ -187,10 +197,17 @@ def main() -> int:
     ap.add_argument("--speedup", type=float, default=1.0)
     ap.add_argument("--first-instance", type=int, default=20)
     ap.add_argument("--wind", type=float, nargs=2, default=(200.0, 2.0), metavar=("FROM_DEG", "SPEED"))
+    ap.add_argument("--priority", type=int, default=0,
+                    help="run this session (the day, its autopilots and commands) at niceness -N: beside a busy "
+                         "machine the real-time simulators otherwise fall behind the wall clock (needs root)")
     a = ap.parse_args()
     import signal
 
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stopped: the SITL instances are stopped too
+    if a.priority:
+        from .harness import set_session_niceness
+
+        set_session_niceness(-a.priority)
     try:
         res = fly_day(a.scenario, a.out, a.speedup, a.first_instance, tuple(a.wind))
     except Exception as e:  # noqa: BLE001 - the waiting test reads the reason
