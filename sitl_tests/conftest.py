@@ -17,10 +17,20 @@ ROOT = Path(__file__).resolve().parent.parent
 MISSIONS = sorted((ROOT / "missions").glob("*.geojson"))
 
 
+_handed_out: set[int] = set()
+
+
 def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """A UDP port free now, and never one this process handed out before: the kernel can give the same
+    ephemeral port to two binds in a row once the first is closed (seen: two practice vehicles of one fleet
+    on one port, and `start` reading the other's mission)."""
+    while True:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        if port not in _handed_out:
+            _handed_out.add(port)
+            return port
 
 
 def pytest_collection_modifyitems(config, items):
