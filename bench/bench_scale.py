@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """How planning cost grows with the fleet and the network: bench/scenarios.fleet_doc layouts with 4, 8,
-12 and 24 aircraft at 300, 600 and 1000 lines, each planned once (no export) in a fresh process, with
-the bare cost of its 2n Dijkstra trees measured on the same network in the same process.
+12 and 24 aircraft at 300, 600 and 1000 lines, and 48 and 96 at 1000 lines (three per target, over 80 x 32
+and 80 x 64 km), each planned once (no export) in a fresh process, with the bare cost of its 2n Dijkstra
+trees measured on the same network in the same process.
 
     python3 bench/bench_scale.py [--write]   (--write: docs/benchmarks.md section "scale" and
                                               docs/scale.png)
@@ -228,30 +229,35 @@ def main() -> int:
     if a.goals:
         return goals(a.repeat, a.write)
     rows = []
-    for lines in (300, 600, 1000):
-        for n in (4, 8, 12, 24):
-            out = subprocess.run([sys.executable, __file__, "--child", str(n), str(lines)], capture_output=True,
-                                 text=True, check=True).stdout
-            r = json.loads(out.strip().splitlines()[-1])
-            rows.append(r)
-            print(r, file=sys.stderr, flush=True)
+    cases = [(n, lines) for lines in (300, 600, 1000) for n in (4, 8, 12, 24)] + [(48, 1000), (96, 1000)]
+    for n, lines in cases:
+        out, mb = run_sampled([sys.executable, __file__, "--child", str(n), str(lines)])
+        r = json.loads(out.strip().splitlines()[-1])
+        r["all_processes_mb"] = mb
+        rows.append(r)
+        print(r, file=sys.stderr, flush=True)
     head = ("| aircraft | lines | vertices | edges | attempts | network s | trees s | rest s | plan s | "
-            "bare 2n Dijkstra s | compute / Dijkstra | peak RSS MB |")
+            "bare 2n Dijkstra s | compute / Dijkstra | peak RSS MB | all processes MB |")
     lines_out = ["## Scale: cost against fleet size and network size", "",
                  "`python3 bench/bench_scale.py` on this machine (2 cores), one fresh process per row, "
                  "planning only (no export); layouts from `bench/scenarios.py` (aircraft on the edges of an "
-                 "80 x 16 km area, half as many targets inside with two approach headings each). *trees* is "
+                 "80 x 16 km area, half as many targets inside with two approach headings each; 48 and 96 "
+                 "aircraft over 80 x 32 and 80 x 64 km, a third as many targets with three headings 120 deg "
+                 "apart). *trees* is "
                  "the planner's search phase (2n trees per network tried), *bare* the 2n scipy Dijkstra "
                  "calls alone on the final network, one process: on large networks the planner searches the "
                  "contracted network with sssp.py's compiled search in two forked processes, hence ratios well "
-                 "below 1.", "", head, "|" + " --- |" * 12]
+                 "below 1. *peak RSS*: the planning process's peak plus its children's largest (pages they share "
+                 "counted twice); *all processes*: what they held together at most, each page once (sampled).",
+                 "", head, "|" + " --- |" * 13]
     for r in rows:
         if not r["ok"]:
-            lines_out.append(f"| {r['n']} | {r['lines']} | infeasible after {r['s']:.1f} s | | | | | | | | | |")
+            lines_out.append(f"| {r['n']} | {r['lines']} | infeasible after {r['s']:.1f} s | | | | | | | | | | |")
             continue
         lines_out.append(f"| {r['n']} | {r['lines']} | {r['vertices']:,} | {r['edges']:,} | {r['attempts']} | "
                          f"{r['network_s']:.2f} | {r['search_s']:.2f} | {r['rest_s']:.2f} | {r['total_s']:.2f} | "
-                         f"{r['bare_dijkstra_s']:.2f} | {r['ratio']:.2f} | {r['rss_mb']:.0f} |")
+                         f"{r['bare_dijkstra_s']:.2f} | {r['ratio']:.2f} | {r['rss_mb']:.0f} | "
+                         f"{r['all_processes_mb']:.0f} |")
     fb = fallback()
     print(fb, file=sys.stderr, flush=True)
     lines_out += ["", f"Infeasible 24-aircraft case (safety distance 4000 m) through the whole fallback schedule "
