@@ -31,6 +31,7 @@ from gcs_planner.scenario import load_scenario
 
 from .ardupilot import ArduPlaneFleet
 from .conftest import ROOT
+from .harness import set_session_niceness
 
 AIRBORNE_M = 2.0
 ARRIVAL_CLOCK_S = 60.0  # host seconds either side of the arrival the vehicle's clock is placed from
@@ -205,8 +206,6 @@ def main() -> int:
 
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stopped: the SITL instances are stopped too
     if a.priority:
-        from .harness import set_session_niceness
-
         set_session_niceness(-a.priority)
     try:
         res = fly_day(a.scenario, a.out, a.speedup, a.first_instance, tuple(a.wind))

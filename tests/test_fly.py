@@ -441,6 +441,7 @@ def test_a_window_end_acknowledged_is_not_sent_again():
     import threading
     from types import SimpleNamespace
 
+    from gcs_planner.fly import DEADBAND_MPS
     from gcs_planner.geodesy import Atmosphere
     from gcs_planner.mavlink.follow import FleetClock, VehicleFollow, VehicleFollower
 
@@ -455,14 +456,12 @@ def test_a_window_end_acknowledged_is_not_sent_again():
     hi = f.cmdr.hi_eas
     assert round(hi, 3) != hi  # the case: the end's EAS is not a whole millimetre per second
     for k in range(10):  # a request beyond the fastest end at every fix for 20 s, each command acknowledged
-        t = 0.5 * k * 4
+        t = 2.0 * k
         eas = f.cmdr.decide(t, hi + 1.0)
         if eas is not None:
             f._command(t, eas)
             f._handle(SimpleNamespace(get_type=lambda: "COMMAND_ACK", command=178, result=0))
     assert sent == [hi] and st.cmd_eas == hi
-    from gcs_planner.fly import DEADBAND_MPS
-
     assert f.cmdr.decide(22.0, hi - DEADBAND_MPS - 0.01) == pytest.approx(hi - DEADBAND_MPS - 0.01)
 
 
