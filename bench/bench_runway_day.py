@@ -105,7 +105,8 @@ parameters but the SITL file, in 2 m/s from 200° the plan does not know: `plan`
 (each aircraft started at its take-off time) → `fly` (the mission clock from `start`'s DIR/start.json), until
 all have landed and disarmed. Times are the mission clock's; arrivals and distances from the test's own
 telemetry (GLOBAL_POSITION_INT at 10 Hz on each SERIAL0), each arrival on its vehicle's clock as it ran in
-the two minutes around it (a simulator short of processor time falls behind the wall clock). The touchdowns come {late} after the plan's: the
+the two minutes around it (a simulator short of processor time falls behind the wall clock). The touchdowns
+come {late} after the plan's: the
 plan flies the final approach at the cruise speed, ArduPlane slows to its landing speed.
 
 {ardu}
