@@ -14,6 +14,7 @@ import shapely
 from shapely.geometry import LineString, Polygon
 from shapely.ops import split
 
+from .geodesy import densify_lonlat
 from .mavlink.fencing import Geofence
 
 DEFAULT_FENCE_MARGIN_M = 5.0  # without a scenario to size it (fence_margin_for does)
@@ -32,6 +33,7 @@ def fence_margin_for(sc, xtrack_tol_m: float) -> tuple[float, str | None]:
                         f"({sc.mission.clearance_m:g} m) allows; half a second of flight is {want:.0f} m, and an "
                         "autopilot may begin its breach action that late (raise clearance_m for more)")
     return margin, None
+FENCE_QUAD_SEGS = 2  # chords per quarter circle of a grown corner (few fence items)
 SIMPLIFY_M = 0.5  # grown polygons are simplified by this much (fewer fence items, within the margin's rounding)
 
 
@@ -56,6 +58,14 @@ def _ring_lonlat(frame, poly: Polygon) -> tuple[tuple[float, float], ...]:
     return tuple((round(float(a), 7), round(float(b), 7)) for a, b in zip(np.atleast_1d(lat), np.atleast_1d(lon)))
 
 
+def grown_exclusion(poly: Polygon, margin_m: float):
+    """An obstacle grown by ``margin_m`` for the fence: round corners (a few chords each, their ends on the
+    circle), so that no point of the fence is more than the margin (and SIMPLIFY_M) from the obstacle. A mitred
+    corner reaches out to twice the margin, into the room a path keeps from the obstacle's corner: a flight
+    29 m from a corner, with 25 m of clearance, would breach a 22 m mitred fence there."""
+    return poly.buffer(margin_m, quad_segs=FENCE_QUAD_SEGS, join_style="round").simplify(SIMPLIFY_M)
+
+
 def scenario_fence(sc, margin_m: float = DEFAULT_FENCE_MARGIN_M) -> Geofence:
     """The scenario's geofence with every exclusion grown by ``margin_m``."""
     frame = sc.frame
@@ -66,7 +76,7 @@ def scenario_fence(sc, margin_m: float = DEFAULT_FENCE_MARGIN_M) -> Geofence:
     inclusion = (tuple((round(float(lat), 7), round(float(lon), 7)) for lon, lat in ring),)
     exclusion = []
     for o in sc.obstacles:
-        grown = o.polygon.buffer(margin_m, join_style="mitre", mitre_limit=2.0).simplify(SIMPLIFY_M)
+        grown = grown_exclusion(o.polygon, margin_m)
         for part in shapely.get_parts(grown):
             for piece in hole_free(part):
                 exclusion.append(_ring_lonlat(frame, shapely.geometry.polygon.orient(piece)))
@@ -81,10 +91,11 @@ def fence_problem(sc, fence: Geofence, line_xy: np.ndarray) -> str | None:
     line = LineString(line_xy)
 
     def local(ring):
-        lat = np.array([p[0] for p in ring])
-        lon = np.array([p[1] for p in ring])
-        x, y = frame.to_xy(lon, lat)
-        return Polygon(np.column_stack([x, y]))
+        # autopilots take a fence edge as straight in latitude and longitude (PX4's ring test runs on them,
+        # ArduPilot's on north/east offsets scaled by latitude): an edge along a parallel is that parallel, not
+        # the local frame's chord between its ends (79 km of it at 47.45 deg: 134 m apart in the middle)
+        lonlat = np.array([(p[1], p[0]) for p in ring] + [(ring[0][1], ring[0][0])], float)
+        return Polygon(frame.points_xy(densify_lonlat(lonlat)))
 
     for k, ring in enumerate(fence.inclusion):
         if not local(ring).buffer(1.0).contains(line):
