@@ -29,7 +29,7 @@ from .errors import InfeasibleError
 from .layers import AltitudeProfile, altitude_samples, assign_layers
 from .network import Network, build_network, path_points, prefetch_curves
 from .scenario import Scenario, VehicleType
-from .search import Trees, shortest_path_trees, warm_beside_build, while_the_network_is_built
+from .search import Trees, predicted_network_bytes, shortest_path_trees, warm_beside_build, while_the_network_is_built
 from .separation import approach_lower_bounds, chunk_boxes, closest_approach, shared_target_exemption, stack_boxes
 from .trajectory import SAFETY_DT_S as SAFETY_DT
 from .trajectory import Trajectory, make_trajectory
@@ -751,7 +751,8 @@ def _trees_for(sc: Scenario, cols: list, rng, lines: int, progress, timings: dic
 
     try:
         if warm_beside_build(lines, max(n_trees.values())):
-            nets = forked.beside(build, partial(while_the_network_is_built, lines, sum(n_trees.values())))
+            nets = forked.beside(build, partial(while_the_network_is_built, lines, sum(n_trees.values())),
+                                 result_bytes=len(types) * predicted_network_bytes(lines))
         else:
             nets = build()
         timings["network"] += time.perf_counter() - t0

@@ -155,18 +155,23 @@ def side_by_side(here: Callable[[], None], there: Callable[[], None]) -> bool:
     return status == 0
 
 
-def beside(there: Callable[[], object], here: Callable[[], object]) -> object:
+def beside(there: Callable[[], object], here: Callable[[], object], result_bytes: int = 0) -> object:
     """``there()`` computed in a forked child while ``here()`` runs in this process; returns there's result.
 
     The result comes back by memory, not through a pipe: the child pickles it (protocol 5) with every
     large array's bytes out of band, writes those into a memfd made before the fork, and sends only the
     small pickle; this process maps the memfd privately (copy-on-write) and unpickles the arrays onto
-    that mapping without copying them. If the child fails in any way (``there`` raises, a crash, a
-    result that cannot be pickled), ``there()`` runs here afterwards, so that a real error is raised in
-    this process with its own traceback. An exception in ``here`` kills the child and is raised.
-    Fork only when ``usable()``.
+    that mapping without copying them. ``result_bytes``: what the result's arrays are expected to take;
+    once ``here()`` is done, this process makes that much of the memfd's pages while the child still
+    works (_make_result_pages), so that the child's writes are copies only (a network of 1000 lines:
+    200 MB, 0.38 s written into new pages against 0.05 s into made ones). If the child fails in any way
+    (``there`` raises, a crash, a result that cannot be pickled), ``there()`` runs here afterwards, so
+    that a real error is raised in this process with its own traceback. An exception in ``here`` kills the
+    child and is raised. Fork only when ``usable()``.
     """
     fd = os.memfd_create("gcs-planner-result")
+    if result_bytes > 0:
+        os.ftruncate(fd, int(result_bytes))
     head_r, head_w = os.pipe()
 
     def run() -> int:
@@ -183,6 +188,8 @@ def beside(there: Callable[[], object], here: Callable[[], object]) -> object:
     os.close(head_w)
     try:
         here()
+        if result_bytes > 0:
+            _make_result_pages(fd, head_r, int(result_bytes))
         with os.fdopen(head_r, "rb") as f:
             head_r = -1
             head = f.read()
@@ -205,6 +212,26 @@ def beside(there: Callable[[], object], here: Callable[[], object]) -> object:
     return there()
 
 
+def _make_result_pages(fd: int, head_r: int, nbytes: int) -> None:
+    """The first ``nbytes`` of the result memfd's pages made now, unless the child has sent its result
+    already (``head_r`` readable). The memfd is ``nbytes`` long from before the fork (beside), the child
+    only lengthens it, and this process cuts it to the result's size once the child is done
+    (_receive_result), so pages made beyond the result are given back."""
+    import mmap
+    import select
+
+    if select.select([head_r], [], [], 0)[0]:
+        return
+    try:  # the file is that long from before the fork, and the child only ever lengthens it
+        mm = mmap.mmap(fd, nbytes, flags=mmap.MAP_SHARED)
+    except (OSError, ValueError):
+        return
+    try:
+        populate(mm)
+    finally:
+        mm.close()
+
+
 _RESULT_ALIGN = 64
 _WRITE_CHUNK = 1 << 26
 
@@ -219,7 +246,8 @@ def _send_result(result: object, fd: int, head_w: int) -> None:
     for r in raws:
         layout.append((off, r.nbytes))
         off += -(-r.nbytes // _RESULT_ALIGN) * _RESULT_ALIGN
-    os.ftruncate(fd, max(off, 1))
+    if os.fstat(fd).st_size < max(off, 1):  # never shorter: its parent may be making its pages (beside)
+        os.ftruncate(fd, max(off, 1))
     for (o, n), r in zip(layout, raws, strict=True):  # pwrite: the kernel fills the pages, no faults here
         done = 0
         while done < n:
@@ -236,8 +264,11 @@ def _receive_result(head: bytes, fd: int) -> object:
     import pickle
 
     body, layout, size = pickle.loads(head)
-    if os.fstat(fd).st_size < size:
+    have = os.fstat(fd).st_size
+    if have < size:
         raise ValueError("result memory is short")
+    if have > max(size, 1):  # pages made for a larger result than came (beside's result_bytes) given back
+        os.ftruncate(fd, max(size, 1))
     mm = mmap.mmap(fd, max(size, 1), flags=mmap.MAP_PRIVATE)
     view = memoryview(mm)
     return pickle.loads(body, buffers=[view[o:o + n] for o, n in layout])

@@ -193,6 +193,15 @@ def warm_beside_build(n_lines: int, n_trees: int) -> bool:
             and sssp.enabled())
 
 
+NETWORK_BYTES_PER_VERTEX = 138  # a network's arrays (network/build.py), about 1.5 edges a vertex: 190 MB for 1.4 M
+
+
+def predicted_network_bytes(n_lines: int) -> int:
+    """What the arrays of a network of ``n_lines`` lines are predicted to take (PREDICTED_VERTICES_PER_LINE2,
+    the low end of the range: pages made for more than comes are wasted work)."""
+    return int(NETWORK_BYTES_PER_VERTEX * PREDICTED_VERTICES_PER_LINE2 * n_lines ** 2)
+
+
 def while_the_network_is_built(n_lines: int, n_trees: int) -> None:
     """What this process does while a forked child builds a network of ``n_lines`` lines on which
     ``n_trees`` trees are to be searched (coordinate.py, when warm_beside_build): the compiled search

@@ -43,6 +43,36 @@ def test_result_comes_from_the_child_while_here_runs_here():
     assert out["a"][0] == -1.0
 
 
+@pytest.mark.parametrize("expect", [64 << 20, 4096])
+def test_pages_made_for_the_result_are_cut_to_what_came(monkeypatch, expect):
+    import time
+
+    parent = os.getpid()
+    cuts = []
+    real = os.ftruncate
+
+    def ftruncate(fd, n):
+        if os.getpid() == parent:
+            cuts.append(n)
+        return real(fd, n)
+
+    monkeypatch.setattr(os, "ftruncate", ftruncate)
+
+    def there():
+        time.sleep(0.3)  # the parent makes the pages meanwhile
+        return _result() | {"pid": os.getpid()}
+
+    out = forked.beside(there, lambda: None, result_bytes=expect)
+    assert out.pop("pid") != parent
+    _same(out, _result())
+    nbytes = 300_000 * 8  # the largest array; the result is a little more
+    assert cuts[0] == expect
+    if expect > nbytes:  # more pages than the result needed: given back once it came
+        assert len(cuts) == 2 and nbytes < cuts[1] < 2 * nbytes
+    else:  # the child lengthened the memfd itself; nothing to give back
+        assert cuts == [expect]
+
+
 def test_a_child_that_fails_has_its_result_computed_here():
     parent = os.getpid()
     calls = []
