@@ -48,8 +48,12 @@ BACKGROUND_DAYS = {
     "arduplane": ("test_runway_day.py", "ARDUPILOT_SITL",
                   ["-m", "sitl_tests.runway_day", str(ROOT / "missions" / "sitl4-runway.geojson"), "{out}",
                    "--speedup", "1", "--first-instance", "24", "--wind", "200", "2", "--priority", "5"]),
-    "px4": ("test_runway_day.py", "PX4_SITL", ["-m", "sitl_tests.px4_runway_day", "{out}", "--speedup", "5",
-                                               "--first-instance", "8"]),
+    # PX4's SIH in lockstep takes 0.15 of a core per instance at speed 1 and 0.56 at speed 5 (measured): at 5 the
+    # three took 1.7 cores beside the ArduPlane day and the suite, and the suite's first minutes starved both days
+    # (an upload timing out after 300 s, ArduPlane's clocks 16 s behind); at 1 its 14 minutes end before the
+    # ArduPlane day's 16
+    "px4": ("test_runway_day.py", "PX4_SITL", ["-m", "sitl_tests.px4_runway_day", "{out}", "--speedup", "1",
+                                               "--first-instance", "8", "--priority", "5"]),
 }
 _days: dict[str, tuple[subprocess.Popen, Path]] = {}
 DAYS_AHEAD_BY = 4  # niceness the rest of the suite runs at once the days are started

@@ -6,7 +6,7 @@ The scenario is missions/sitl4-runway.geojson with three of its aircraft at the 
 (its trim airspeed, 15 m/s, inside its FW_AIRSPD_MIN..MAX as shipped), the layout drawn in towards the
 runway (0.6 scale), in the standard atmosphere SIH flies in; home (SIH's start point) on the runway threshold.
 
-Run as ``python -m sitl_tests.px4_runway_day OUT_DIR [--speedup K] [--first-instance N]``: writes
+Run as ``python -m sitl_tests.px4_runway_day OUT_DIR [--speedup K] [--first-instance N] [--priority P]``: writes
 OUT_DIR/px4_runway_day.json.
 """
 
@@ -27,6 +27,7 @@ from gcs_planner.mavlink.link import Link
 from gcs_planner.scenario import load_scenario
 
 from .conftest import ROOT, free_udp_port
+from .harness import set_session_niceness
 from .px4 import SITL_ONBOARD_STREAMS, PX4Fleet
 from .sitl_flight import _msg_interval
 
@@ -188,10 +189,15 @@ def main() -> int:
     ap.add_argument("out", type=Path)
     ap.add_argument("--speedup", type=float, default=5.0)
     ap.add_argument("--first-instance", type=int, default=8)
+    ap.add_argument("--priority", type=int, default=0,
+                    help="run this session (the day, its autopilots and commands) at niceness -N: beside a busy "
+                         "machine the lockstep simulators otherwise run slow and their links time out (needs root)")
     a = ap.parse_args()
     import signal
 
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stopped: the SITL instances are stopped too
+    if a.priority:
+        set_session_niceness(-a.priority)
     res = fly_px4_day(a.out, a.speedup, a.first_instance)
     print(json.dumps({k: v for k, v in res.items() if k != "px4_said"}, indent=2))
     return 0
