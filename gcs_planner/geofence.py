@@ -33,6 +33,8 @@ def fence_margin_for(sc, xtrack_tol_m: float) -> tuple[float, str | None]:
                         f"({sc.mission.clearance_m:g} m) allows; half a second of flight is {want:.0f} m, and an "
                         "autopilot may begin its breach action that late (raise clearance_m for more)")
     return margin, None
+
+
 FENCE_QUAD_SEGS = 2  # chords per quarter circle of a grown corner (few fence items)
 SIMPLIFY_M = 0.5  # grown polygons are simplified by this much (fewer fence items, within the margin's rounding)
 
