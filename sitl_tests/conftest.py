@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from . import lanes
 from .harness import set_session_niceness
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -21,16 +22,24 @@ _handed_out: set[int] = set()
 
 
 def free_udp_port() -> int:
-    """A UDP port free now, and never one this process handed out before: the kernel can give the same
-    ephemeral port to two binds in a row once the first is closed (seen: two practice vehicles of one fleet
-    on one port, and `start` reading the other's mission)."""
-    while True:
+    """A UDP port free now, from this process's own range (lanes.port_range: the processes running tests side
+    by side never hand out the same port), and never one this process handed out before: the kernel can give
+    the same ephemeral port to two binds in a row once the first is closed (seen: two practice vehicles of one
+    fleet on one port, and `start` reading the other's mission)."""
+    lo, hi = lanes.port_range()
+    start = lo + (os.getpid() * 97) % (hi - lo + 1)  # processes sharing a range (a test's helpers) start apart
+    for k in range(hi - lo + 1):
+        port = lo + (start - lo + k) % (hi - lo + 1)
+        if port in _handed_out:
+            continue
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-        if port not in _handed_out:
-            _handed_out.add(port)
-            return port
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+        _handed_out.add(port)
+        return port
+    raise RuntimeError(f"no free UDP port left in {lo}-{hi}")
 
 
 def pytest_collection_modifyitems(config, items):
@@ -60,6 +69,7 @@ DAYS_AHEAD_BY = 4  # niceness the rest of the suite runs at once the days are st
 
 
 def pytest_collection_finish(session):
+    lanes.divide(session, session.items)
     files = {Path(str(item.path)).name for item in session.items}
     for name, (test_file, env, cmd) in BACKGROUND_DAYS.items():
         if test_file not in files or not os.environ.get(env):
@@ -67,7 +77,8 @@ def pytest_collection_finish(session):
         out = Path(tempfile.mkdtemp(prefix=f"gcs-day-{name}-"))
         log = open(out / "log.txt", "w")  # noqa: SIM115 - closed with the process (pytest_sessionfinish)
         proc = subprocess.Popen([sys.executable, *(c.format(out=out) for c in cmd)], cwd=ROOT, stdout=log,
-                                stderr=subprocess.STDOUT, start_new_session=True)
+                                stderr=subprocess.STDOUT, start_new_session=True,
+                                env=dict(os.environ, **lanes.ports_env(f"day-{name}")))
         _days[name] = (proc, out)
     if _days:
         # the days fly in real (or sped-up) time on this machine's two cores beside the whole suite: this process
@@ -86,8 +97,22 @@ def background_day(name: str):
     return _days.get(name)
 
 
+def pytest_runtest_setup(item):
+    lanes.start_before(item)
+
+
+def pytest_runtest_logreport(report):
+    lanes.record(report)
+
+
+def pytest_terminal_summary(terminalreporter):
+    lanes.summary(terminalreporter)
+
+
 def pytest_sessionfinish(session, exitstatus):
     import signal
+
+    lanes.stop_all()
 
     for proc, _ in _days.values():
         if proc.poll() is None:
