@@ -70,6 +70,7 @@ DAYS_AHEAD_BY = 4  # niceness the rest of the suite runs at once the days are st
 
 def pytest_collection_finish(session):
     lanes.divide(session, session.items)
+    lanes.start_collected()  # before this process yields to the days below: a light lane stays ahead of tests/
     files = {Path(str(item.path)).name for item in session.items}
     for name, (test_file, env, cmd) in BACKGROUND_DAYS.items():
         if test_file not in files or not os.environ.get(env):

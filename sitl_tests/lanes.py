@@ -2,16 +2,16 @@
 
 Most SITL tests wait on real time (an autopilot flying, a lossy link retrying): run one after another they
 leave this machine's two cores idle most of the time (86 % of a half minute sampled in the middle of them),
-and they are most of the suite's time. So the files of each lane (LANES) are run by a child pytest started
-when the first sitl_tests test of this session is reached (by then the CPU-bound tests/ are done), while this
-process runs the remaining SITL tests; each test of a lane is reported here under its own name, with the
+and they are most of the suite's time. So the files of each lane (LANES) are run by a child pytest, started
+when the tests are collected or when the first sitl_tests test of this session is reached, while this
+process runs the others; each test of a lane is reported here under its own name, with the
 outcome, failure text or skip reason the child recorded for it (``LaneItem``), once that test is done there.
 
 A lane is only used when this session runs other tests beside it and ``GCS_TESTS_IN_LANES`` is not ``0``
 (``GCS_TESTS_IN_LANES=0``: every test in this process, one after another);
 a lane's child never starts lanes of its own. Each process gets its own range of UDP ports for
 conftest.free_udp_port (``GCS_TEST_PORTS``), and the lanes' files use SITL instance numbers no other file
-running at the same time uses (ArduPlane 0-5 and 10-13 in "links", PX4 0-2 and 6 in "px4"; see each file).
+running at the same time uses (ArduPlane 0-5 and 10-13 in "uploads", PX4 6 in "light"; see each file).
 """
 
 from __future__ import annotations
@@ -30,12 +30,16 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 HERE = Path(__file__).resolve().parent
 
-# two lanes beside this process: PX4's flights (their SIH at speed 3-5 takes most of a core), and the uploads
-# through lossy links (waiting on retries, hardly any processor); this process keeps the ArduPlane flights and
-# the closed loops. Seconds run one after another (a full run here): px4 524, links 666, the rest 558
+# Two lanes beside this process, chosen by the processor they take (machine-wide busy cores sampled while each
+# file ran alone, one after another: PX4's flights 1.5-1.8, the ArduPlane flights at 5-10x 1.1-2.0, the lossy
+# uploads 0.15-0.5): running the flights side by side starves them (seen: PX4's parameters and heartbeats timing
+# out, load average 40), so they stay here, one after another, and only the light files go to lanes.
+# "light" starts as soon as the tests are collected and runs beside the processor-bound tests/ (it is ahead
+# of them in this session, 0.2 of a core); "uploads" starts at the first sitl_tests test. Its files'
+# seconds run one after another: light 342, uploads 432, what stays here 974.
 LANES = {
-    "px4": ("test_px4.py", "test_px4_flight.py", "test_px4_fly.py", "test_px4_fence.py"),
-    "links": ("test_transport.py", "test_one_port.py", "test_ardupilot.py"),
+    "light": ("collected", ("test_transport.py", "test_px4_fence.py")),
+    "uploads": ("sitl", ("test_ardupilot.py", "test_one_port.py")),
 }
 IN_LANE_ENV = "GCS_TESTS_LANE"  # set in a lane's child: the name of its lane
 RESULTS_ENV = "GCS_TESTS_LANE_RESULTS"  # set in a lane's child: where it writes its tests' reports
@@ -43,7 +47,7 @@ SWITCH_ENV = "GCS_TESTS_IN_LANES"  # "0": every test in this process, one after 
 PORTS_ENV = "GCS_TEST_PORTS"  # "LO-HI": the UDP ports conftest.free_udp_port hands out in this process
 LANE_TIMEOUT_S = 2400.0  # a lane that has not finished after this is stopped and its remaining tests fail
 # below Linux's ephemeral ports (32768 on): no port the kernel picks for a bind to port 0 is in them
-PORT_RANGES = {"": (20000, 22999), "px4": (23000, 25999), "links": (26000, 28999), "day-arduplane": (29000, 30499),
+PORT_RANGES = {"": (20000, 22999), "light": (23000, 25999), "uploads": (26000, 28999), "day-arduplane": (29000, 30499),
                "day-px4": (30500, 31999)}
 
 
@@ -64,7 +68,7 @@ def ports_env(name: str) -> dict[str, str]:
 def lane_of(path: Path) -> str | None:
     if path.parent != HERE:
         return None
-    return next((name for name, files in LANES.items() if path.name in files), None)
+    return next((name for name, (_, files) in LANES.items() if path.name in files), None)
 
 
 @dataclass
@@ -198,6 +202,13 @@ def divide(session, items: list) -> None:
         for it in its:
             tail.append(LaneItem.from_parent(it.parent, name=it.name, lane=lane, original=it))
     items[:] = rest + tail
+
+
+def start_collected() -> None:
+    """Start the lanes that run from the collection on (LANES: "collected")."""
+    for name, lane in _lanes.items():
+        if LANES[name][0] == "collected" and lane.proc is None:
+            lane.start()
 
 
 def start_before(item) -> None:
