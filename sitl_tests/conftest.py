@@ -22,24 +22,16 @@ _handed_out: set[int] = set()
 
 
 def free_udp_port() -> int:
-    """A UDP port free now, from this process's own range (lanes.port_range: the processes running tests side
-    by side never hand out the same port), and never one this process handed out before: the kernel can give
-    the same ephemeral port to two binds in a row once the first is closed (seen: two practice vehicles of one
-    fleet on one port, and `start` reading the other's mission)."""
-    lo, hi = lanes.port_range()
-    start = lo + (os.getpid() * 97) % (hi - lo + 1)  # processes sharing a range (a test's helpers) start apart
-    for k in range(hi - lo + 1):
-        port = lo + (start - lo + k) % (hi - lo + 1)
-        if port in _handed_out:
-            continue
+    """A UDP port free now, and never one this process handed out before: the kernel can give the same
+    ephemeral port to two binds in a row once the first is closed (seen: two practice vehicles of one fleet
+    on one port, and `start` reading the other's mission)."""
+    while True:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            try:
-                s.bind(("127.0.0.1", port))
-            except OSError:
-                continue
-        _handed_out.add(port)
-        return port
-    raise RuntimeError(f"no free UDP port left in {lo}-{hi}")
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        if port not in _handed_out:
+            _handed_out.add(port)
+            return port
 
 
 def pytest_collection_modifyitems(config, items):
@@ -78,8 +70,7 @@ def pytest_collection_finish(session):
         out = Path(tempfile.mkdtemp(prefix=f"gcs-day-{name}-"))
         log = open(out / "log.txt", "w")  # noqa: SIM115 - closed with the process (pytest_sessionfinish)
         proc = subprocess.Popen([sys.executable, *(c.format(out=out) for c in cmd)], cwd=ROOT, stdout=log,
-                                stderr=subprocess.STDOUT, start_new_session=True,
-                                env=dict(os.environ, **lanes.ports_env(f"day-{name}")))
+                                stderr=subprocess.STDOUT, start_new_session=True)
         _days[name] = (proc, out)
     if _days:
         # the days fly in real (or sped-up) time on this machine's two cores beside the whole suite: this process

@@ -9,8 +9,7 @@ outcome, failure text or skip reason the child recorded for it (``LaneItem``), o
 
 A lane is only used when this session runs other tests beside it and ``GCS_TESTS_IN_LANES`` is not ``0``
 (``GCS_TESTS_IN_LANES=0``: every test in this process, one after another);
-a lane's child never starts lanes of its own. Each process gets its own range of UDP ports for
-conftest.free_udp_port (``GCS_TEST_PORTS``), and the lanes' files use SITL instance numbers no other file
+a lane's child never starts lanes of its own. The lanes' files use SITL instance numbers no other file
 running at the same time uses (ArduPlane 0-5 and 10-13 in "uploads", PX4 6 in "light"; see each file).
 """
 
@@ -37,6 +36,9 @@ HERE = Path(__file__).resolve().parent
 # "light" starts as soon as the tests are collected and runs beside the processor-bound tests/ (it is ahead
 # of them in this session, 0.2 of a core); "uploads" starts at the first sitl_tests test. Its files'
 # seconds run one after another: light 342, uploads 432, what stays here 974.
+# the main process's files that take most of the processor (PX4's flights at 3-5x, 1.5-1.8 cores): run after
+# the lane tests, which wait for their lanes to end, so that no lane runs beside them
+LAST = ("test_px4_flight.py", "test_px4_fly.py")
 LANES = {
     "light": ("collected", ("test_transport.py", "test_px4_fence.py")),
     "uploads": ("sitl", ("test_ardupilot.py", "test_one_port.py")),
@@ -44,27 +46,7 @@ LANES = {
 IN_LANE_ENV = "GCS_TESTS_LANE"  # set in a lane's child: the name of its lane
 RESULTS_ENV = "GCS_TESTS_LANE_RESULTS"  # set in a lane's child: where it writes its tests' reports
 SWITCH_ENV = "GCS_TESTS_IN_LANES"  # "0": every test in this process, one after another
-PORTS_ENV = "GCS_TEST_PORTS"  # "LO-HI": the UDP ports conftest.free_udp_port hands out in this process
 LANE_TIMEOUT_S = 2400.0  # a lane that has not finished after this is stopped and its remaining tests fail
-# below Linux's ephemeral ports (32768 on): no port the kernel picks for a bind to port 0 is in them
-PORT_RANGES = {"": (20000, 22999), "light": (23000, 25999), "uploads": (26000, 28999), "day-arduplane": (29000, 30499),
-               "day-px4": (30500, 31999)}
-
-
-def port_range() -> tuple[int, int]:
-    """This process's UDP ports for free_udp_port (GCS_TEST_PORTS, else the main process's)."""
-    spec = os.environ.get(PORTS_ENV)
-    if spec:
-        lo, hi = (int(x) for x in spec.split("-"))
-        return lo, hi
-    return PORT_RANGES[""]
-
-
-def ports_env(name: str) -> dict[str, str]:
-    """The environment entry giving a process started beside this one the port range ``name``."""
-    return {PORTS_ENV: "{}-{}".format(*PORT_RANGES[name])}
-
-
 def lane_of(path: Path) -> str | None:
     if path.parent != HERE:
         return None
@@ -91,7 +73,7 @@ class Lane:
         return self.out / "log.txt"
 
     def start(self) -> None:
-        env = dict(os.environ, **{IN_LANE_ENV: self.name, RESULTS_ENV: str(self.results)}, **ports_env(self.name))
+        env = dict(os.environ, **{IN_LANE_ENV: self.name, RESULTS_ENV: str(self.results)})
         args = self.out / "nodeids.txt"
         args.write_text("\n".join(self.nodeids) + "\n")
         with open(self.log, "w") as log:
@@ -184,7 +166,8 @@ _lanes: dict[str, Lane] = {}
 
 
 def divide(session, items: list) -> None:
-    """Replace the items of each lane's files by LaneItems (moved to the end), when lanes are in use here."""
+    """Replace the items of each lane's files by LaneItems (moved to the end, before the LAST files'), when lanes
+    are in use here."""
     if os.environ.get(IN_LANE_ENV) or os.environ.get(SWITCH_ENV, "1") == "0":
         return
     by_lane: dict[str, list] = {}
@@ -195,13 +178,16 @@ def divide(session, items: list) -> None:
     moved = {id(it) for its in by_lane.values() for it in its}
     if not by_lane or len(moved) == len(items):
         return  # nothing would run beside a lane
+    last = [it for it in items if id(it) not in moved and Path(str(it.path)).resolve().parent == HERE
+            and Path(str(it.path)).name in LAST]
+    moved |= {id(it) for it in last}
     rest = [it for it in items if id(it) not in moved]
     tail = []
     for name, its in by_lane.items():
         lane = _lanes[name] = Lane(name, [it.nodeid for it in its])
         for it in its:
             tail.append(LaneItem.from_parent(it.parent, name=it.name, lane=lane, original=it))
-    items[:] = rest + tail
+    items[:] = rest + tail + last
 
 
 def start_collected() -> None:
@@ -237,10 +223,12 @@ def summary(terminalreporter) -> None:
     for lane in _lanes.values():
         if lane.proc is None:
             continue
-        lane._poll()
-        took = (lane.ended or time.monotonic()) - lane.started
+        import re
+
+        ran = re.findall(r" in ([\d.]+)s \(", lane.log_tail(400))  # the child's own last line
+        took = f"{float(ran[-1]):.0f} s" if ran else "did not finish"
         terminalreporter.write_line(f"lane {lane.name}: {len(lane.nodeids)} tests in a pytest of their own, "
-                                    f"{took:.0f} s, exit {lane.proc.poll()}, log {lane.log}")
+                                    f"{took}, exit {lane.proc.poll()}, log {lane.log}")
 
 
 def record(report) -> None:
