@@ -168,7 +168,7 @@ _lanes: dict[str, Lane] = {}
 def divide(session, items: list) -> None:
     """Replace the items of each lane's files by LaneItems (moved to the end, before the LAST files'), when lanes
     are in use here."""
-    if os.environ.get(IN_LANE_ENV) or os.environ.get(SWITCH_ENV, "1") == "0":
+    if os.environ.get(IN_LANE_ENV) or os.environ.get(SWITCH_ENV, "1") == "0" or session.config.option.collectonly:
         return
     by_lane: dict[str, list] = {}
     for it in items:
