@@ -34,19 +34,21 @@ HERE = Path(__file__).resolve().parent
 # uploads 0.15-0.5): running the flights side by side starves them (seen: PX4's parameters and heartbeats timing
 # out, load average 40), so they stay here, one after another, and only the light files go to lanes.
 # "light" starts as soon as the tests are collected and runs beside the processor-bound tests/ (it is ahead
-# of them in this session, 0.2 of a core); "uploads" starts at the first sitl_tests test. Its files'
+# of them in this session, 0.2 of a core); "uploads" starts at the first sitl_tests test. Their files'
 # seconds run one after another: light 342, uploads 432, what stays here 974.
-# the main process's files that take most of the processor (PX4's flights at 3-5x, 1.5-1.8 cores): run after
-# the lane tests, which wait for their lanes to end, so that no lane runs beside them
-LAST = ("test_px4_flight.py", "test_px4_fly.py")
 LANES = {
     "light": ("collected", ("test_transport.py", "test_px4_fence.py")),
     "uploads": ("sitl", ("test_ardupilot.py", "test_one_port.py")),
 }
+# the main process's files that take most of the processor (PX4's flights at 3-5x, 1.5-1.8 cores): run after
+# the lane tests, which wait for their lanes to end, so that no lane runs beside them
+LAST = ("test_px4_flight.py", "test_px4_fly.py")
 IN_LANE_ENV = "GCS_TESTS_LANE"  # set in a lane's child: the name of its lane
 RESULTS_ENV = "GCS_TESTS_LANE_RESULTS"  # set in a lane's child: where it writes its tests' reports
 SWITCH_ENV = "GCS_TESTS_IN_LANES"  # "0": every test in this process, one after another
 LANE_TIMEOUT_S = 2400.0  # a lane that has not finished after this is stopped and its remaining tests fail
+
+
 def lane_of(path: Path) -> str | None:
     if path.parent != HERE:
         return None
