@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -49,6 +50,22 @@ SWITCH_ENV = "GCS_TESTS_IN_LANES"  # "0": every test in this process, one after 
 LANE_TIMEOUT_S = 2400.0  # a lane that has not finished after this is stopped and its remaining tests fail
 
 
+def stop_group(proc: subprocess.Popen, wait_s: float) -> None:
+    """SIGTERM to the process group a process leads, SIGKILL after ``wait_s`` if it is still there."""
+    import signal
+
+    if proc.poll() is not None:
+        return
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(timeout=wait_s)
+    except ProcessLookupError:
+        pass
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
 def lane_of(path: Path) -> str | None:
     if path.parent != HERE:
         return None
@@ -76,8 +93,6 @@ class Lane:
 
     def start(self) -> None:
         env = dict(os.environ, **{IN_LANE_ENV: self.name, RESULTS_ENV: str(self.results)})
-        args = self.out / "nodeids.txt"
-        args.write_text("\n".join(self.nodeids) + "\n")
         with open(self.log, "w") as log:
             self.proc = subprocess.Popen([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-q",
                                           "-o", "addopts=", "--durations=8", *self.nodeids], cwd=ROOT, env=env,
@@ -112,15 +127,8 @@ class Lane:
             time.sleep(0.2)
 
     def stop(self) -> None:
-        import signal
-
-        if self.proc is not None and self.proc.poll() is None:
-            try:
-                os.killpg(self.proc.pid, signal.SIGTERM)
-                self.proc.wait(timeout=30)
-            except (ProcessLookupError, subprocess.TimeoutExpired):
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait()
+        if self.proc is not None:
+            stop_group(self.proc, 30.0)
         if self.ended is None:
             self.ended = time.monotonic()
 
@@ -225,9 +233,7 @@ def summary(terminalreporter) -> None:
     for lane in _lanes.values():
         if lane.proc is None:
             continue
-        import re
-
-        ran = re.findall(r" in ([\d.]+)s \(", lane.log_tail(400))  # the child's own last line
+        ran = re.findall(r" in ([\d.]+)s\b", lane.log_tail(400))  # the child's own last line
         took = f"{float(ran[-1]):.0f} s" if ran else "did not finish"
         terminalreporter.write_line(f"lane {lane.name}: {len(lane.nodeids)} tests in a pytest of their own, "
                                     f"{took}, exit {lane.proc.poll()}, log {lane.log}")
