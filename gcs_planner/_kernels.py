@@ -213,12 +213,41 @@ def _block_min(f, q, g, p0, p1):  # pragma: no cover - compiled by numba
 
 
 @njit(cache=True, nogil=True)
-def closest(fwd, frows, goals, rev, crows, allowed, best_k):  # pragma: no cover - compiled by numba
+def bounds(x, sb, lo, hi):  # pragma: no cover - compiled by numba
+    """The least and the largest value of each block of ``sb`` consecutive entries of ``x`` (the last
+    block may be shorter), into the float32 ``lo`` and ``hi`` rounded outwards (half the memory; a bound
+    looser by at most a float32 step, some 0.01 m at 100 km): what closest prunes its blocks by."""
+    n = len(x)
+    for b in range((n + sb - 1) // sb):
+        p0 = b * sb
+        p1 = min(p0 + sb, n)
+        mn = np.inf
+        mx = -np.inf
+        for p in range(p0, p1):
+            v = x[p]
+            mn = v if v < mn else mn
+            mx = v if v > mx else mx
+        a = np.float32(mn)
+        if a > mn:
+            a = np.nextafter(a, np.float32(-np.inf))
+        z = np.float32(mx)
+        if z < mx:
+            z = np.nextafter(z, np.float32(np.inf))
+        lo[b] = a
+        hi[b] = z
+
+
+@njit(cache=True, nogil=True)
+def closest(fwd, frows, goals, rev, crows, allowed, best_k, flo, fhi, rlo, rhi, sb):  # pragma: no cover
     """coordinate.prolongation_matrix's search: for each allowed pair (vehicle a, column b) the first
     vertex p of least |fwd[frows[a], p] + rev[crows[b], p] - goals[a]| (0 when every length is
-    infinite), into ``best_k[a, b]``. Block by block over the vertices, so that every tree is read
-    from memory once for all pairs (the blocks of all trees stay in cache); in each block the least
-    value first (_block_min), the vertex only where it beats the best so far."""
+    infinite), into ``best_k[a, b]``. Chunk by chunk over the vertices, so that every tree is read
+    from memory once for all pairs (the chunks of all trees stay in cache). Within a chunk, each block
+    of ``sb`` vertices is skipped when the blocks' bounds (``flo``/``fhi``: bounds() of each fwd row,
+    ``rlo``/``rhi`` of each rev row) show that no sum in it can come closer to the goal than the best
+    so far: rounding is monotonic, so fl(f + q) lies within [fl(lo_f + lo_q), fl(hi_f + hi_q)] and a
+    skipped block holds no vertex a full scan would pick. In a block scanned the least value first
+    (_block_min), the vertex only where it beats the best so far."""
     n = fwd.shape[1]
     mi, mj = len(frows), len(crows)
     bv = np.full((mi, mj), np.inf)
@@ -228,20 +257,31 @@ def closest(fwd, frows, goals, rev, crows, allowed, best_k):  # pragma: no cover
     step = 4096
     for p0 in range(0, n, step):
         p1 = min(p0 + step, n)
+        k0, k1 = p0 // sb, (p1 + sb - 1) // sb
         for a in range(mi):
-            f = fwd[frows[a]]
+            fr = frows[a]
+            f = fwd[fr]
             g = goals[a]
             for b in range(mj):
                 if not allowed[a, b]:
                     continue
-                q = rev[crows[b]]
-                m = _block_min(f, q, g, p0, p1)
-                if m < bv[a, b]:
-                    for p in range(p0, p1):
-                        if abs((f[p] + q[p]) - g) == m:
-                            best_k[a, b] = p
-                            break
-                    bv[a, b] = m
+                cr = crows[b]
+                q = rev[cr]
+                best = bv[a, b]
+                for k in range(k0, k1):
+                    if (np.float64(flo[fr, k]) + rlo[cr, k] - g >= best
+                            or g - (np.float64(fhi[fr, k]) + rhi[cr, k]) >= best):
+                        continue
+                    s0 = k * sb
+                    s1 = min(s0 + sb, n)
+                    m = _block_min(f, q, g, s0, s1)
+                    if m < best:
+                        for p in range(s0, s1):
+                            if abs((f[p] + q[p]) - g) == m:
+                                best_k[a, b] = p
+                                break
+                        best = m
+                bv[a, b] = best
 
 
 @njit(cache=True, nogil=True)
@@ -376,7 +416,7 @@ def _signatures() -> dict:
     def wc(dtype, ndim=1):
         return t.Array(dtype, ndim, "C")
 
-    i32, i64, f64, b1 = t.int32, t.int64, t.float64, t.boolean
+    i32, i64, f32, f64, b1 = t.int32, t.int64, t.float32, t.float64, t.boolean
     return {
         "search": [(wc(i64), wc(i32), wc(f64), wc(i64), f64, i64, wc(f64, 2))],
         "contract": [(rc(i64), rc(i64), rc(f64), rc(i64), i64, rc(i64), rc(i64), rc(i64), rc(f64))],
@@ -387,7 +427,9 @@ def _signatures() -> dict:
         "runs": [(wc(i32), wc(b1), b1, wc(i32))],
         "walk": [(wc(i64), wc(i64), wc(f64), rc(f64), i64, wc(b1), i64, i64, i64, wc(i64))],
         "window": [(rc(f64), rc(f64), f64, f64, wc(i64), wc(f64))],
-        "closest": [(rc(f64, 2), wc(i64), wc(f64), rc(f64, 2), wc(i64), wc(b1, 2), wc(i64, 2))],
+        "bounds": [(rc(f64), i64, wc(f32), wc(f32))],
+        "closest": [(rc(f64, 2), wc(i64), wc(f64), rc(f64, 2), wc(i64), wc(b1, 2), wc(i64, 2), wc(f32, 2),
+                     wc(f32, 2), wc(f32, 2), wc(f32, 2), i64)],
     }
 
 

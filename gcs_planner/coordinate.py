@@ -348,6 +348,9 @@ def closest_through_length(lp: np.ndarray, lo: float, hi: float, goal: float) ->
     return float(lp[first[0]]) if len(first) else float("nan")
 
 
+# vertices per block the compiled closest-path search skips or scans (_kernels.closest): on the 48-aircraft
+# bench layout it scans 4 % of the blocks of 32 (8 % of 64, 14 % of 128), 0.36 s against 1.63 s a full scan
+CLOSEST_BLOCK = 32
 CLOSEST_CHUNK = 16384  # vertices per block of the closest-path search (a block of every target fits in cache)
 
 
@@ -411,7 +414,8 @@ def prolongation_matrix(sc: Scenario, trees_of: dict[str, Trees], cols: list[tup
     from .sssp import kernels
 
     out = np.zeros(cost.shape)
-    fast = kernels("closest")  # loaded for large networks: all pairs of a half of the fleet in one compiled pass
+    # loaded for large networks: all pairs of a half of the fleet in one compiled pass
+    fast = kernels("closest", "bounds")
     if fast is not None:
         return _prolongation_compiled(fast, sc, trees_of, cols, cost, tau, ok, out, release)
 
@@ -444,6 +448,8 @@ def _prolongation_compiled(fast, sc: Scenario, trees_of: dict[str, Trees], cols:
         half = (len(members) + 1) // 2
         jobs += [m for m in (members[:half], members[half:]) if m]
 
+    bounds = {id(t): t.block_bounds(CLOSEST_BLOCK) for t in trees_of.values()}  # before the threads share them
+
     def part(members: list[int]) -> None:
         trees = trees_of[sc.vehicles[members[0]].id]
         windows = [_window(tau if release is None else tau - float(release[i]), sc.vehicles[i].type,
@@ -452,7 +458,7 @@ def _prolongation_compiled(fast, sc: Scenario, trees_of: dict[str, Trees], cols:
         crows = np.array([trees.sink_index(c[2]) for c in cols], np.intp)
         best_k = np.zeros((len(members), len(cols)), np.intp)
         fast.closest(trees.fwd_dist, frows, np.array([w[2] for w in windows]), trees.rev_dist, crows,
-                     np.ascontiguousarray(ok[members]), best_k)
+                     np.ascontiguousarray(ok[members]), best_k, *bounds[id(trees)], CLOSEST_BLOCK)
         for a, i in enumerate(members):
             veh = sc.vehicles[i]
             js = np.nonzero(ok[i])[0]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
@@ -33,6 +33,17 @@ class Trees:
     fwd_run: np.ndarray | None = None  # first vertex of the straight run of tree edges ending at each vertex
     rev_run: np.ndarray | None = None  # last vertex of the straight run of reversed-tree edges starting at each
     derived: _DerivedTrees | None = None
+    _bounds: dict = field(default_factory=dict, compare=False, repr=False)  # block_bounds's, made once
+
+    def block_bounds(self, sb: int) -> tuple[np.ndarray, ...]:
+        """(lo, hi) of every forward row, then of every reversed row: the least and largest distance of each
+        block of ``sb`` consecutive vertices (_kernels.bounds), which the compiled closest-path search
+        prunes by; made once per block size, the rows on two threads. Needs the compiled loops."""
+        with _BOUNDS_LOCK:
+            got = self._bounds.get(sb)
+            if got is None:
+                got = self._bounds[sb] = _block_bounds(self.fwd_dist, sb) + _block_bounds(self.rev_dist, sb)
+            return got
 
     def source_index(self, vid: str) -> int:
         return self.sources.index(vid)
@@ -64,6 +75,22 @@ class Trees:
         else:
             head, tail = walk_runs(*self.tree("fwd", i), p)[::-1], walk_runs(*self.tree("rev", j), p)
         return np.concatenate([head, tail[1:]])
+
+
+_BOUNDS_LOCK = threading.Lock()
+
+
+def _block_bounds(rows: np.ndarray, sb: int) -> tuple[np.ndarray, np.ndarray]:
+    from concurrent.futures import ThreadPoolExecutor
+
+    from .sssp import kernels
+
+    k = kernels("bounds")
+    nb = -(-rows.shape[1] // sb)
+    lo, hi = np.empty((len(rows), nb), np.float32), np.empty((len(rows), nb), np.float32)
+    with ThreadPoolExecutor(max_workers=2) as pool:  # the loop releases the GIL
+        list(pool.map(lambda r: k.bounds(rows[r], sb, lo[r], hi[r]), range(len(rows))))
+    return lo, hi
 
 
 class _DerivedTrees:

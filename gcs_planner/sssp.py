@@ -158,7 +158,7 @@ def warm_closest() -> None:
                 getattr(k, name).compile(tuple(sig))
             _ready.add(name)
             _here.add(name)
-    if kernels("closest") is None:
+    if kernels("closest", "bounds") is None:
         return
     from . import _kernels as k
 
@@ -166,7 +166,10 @@ def warm_closest() -> None:
     for a in (fwd, rev):
         a.setflags(write=False)
     i = np.zeros(1, np.intp)
-    k.closest(fwd, i, np.zeros(1), rev, i, np.ones((1, 1), bool), np.zeros((1, 1), np.intp))
+    lo, hi = np.zeros(1, np.float32), np.zeros(1, np.float32)
+    k.bounds(fwd[0], 1, lo, hi)
+    b = np.zeros((1, 1), np.float32)
+    k.closest(fwd, i, np.zeros(1), rev, i, np.ones((1, 1), bool), np.zeros((1, 1), np.intp), b, b, b, b, 1)
 
 
 def kernels(*names: str):

@@ -202,6 +202,54 @@ def test_compiled_prolongation_matrix_equals_the_numpy_one(mission, lines, monke
         assert np.array_equal(fast, slow)
 
 
+@pytest.mark.parametrize("sb", [1, 3, 32, 5000])
+def test_compiled_closest_skips_only_blocks_without_a_better_vertex(sb):
+    """_kernels.closest prunes blocks of ``sb`` vertices by their bounds; whatever the block size, each
+    pair's vertex is the first of least |f + q - goal| over all vertices (ties between vertices, equal
+    sums reached in other blocks, unreachable vertices, forbidden pairs and rows without a finite sum
+    included)."""
+    assert sssp.warm_all()
+    from gcs_planner import _kernels as k
+
+    rng = np.random.default_rng(sb)
+    n = 9000
+    fwd = np.round(rng.random((5, n)) * 200.0)  # coarse values: many equal sums, in several blocks
+    rev = np.round(rng.random((4, n)) * 200.0)
+    fwd[3] += 1e5 + 1e-3 * rng.random(n)  # values no float32 holds: the bounds rounded outwards
+    goals_far = 1e5 + 150.0
+    fwd[:, rng.choice(n, 3000, replace=False)] = np.inf
+    rev[1, :] = np.inf  # a column reached from nowhere
+    rev[2, 4000:] = np.inf
+    for a in (fwd, rev):
+        a.setflags(write=False)
+    frows, crows = np.array([4, 0, 2, 3]), np.array([3, 1, 2, 0])
+    goals = np.array([150.5, 10.0, 390.0, goals_far])
+    allowed = np.ones((4, 4), bool)
+    allowed[1, 2] = False
+    lo_f, hi_f = (np.empty((5, -(-n // sb)), np.float32) for _ in range(2))
+    lo_r, hi_r = (np.empty((4, -(-n // sb)), np.float32) for _ in range(2))
+    for r in range(5):
+        k.bounds(fwd[r], sb, lo_f[r], hi_f[r])
+    for r in range(4):
+        k.bounds(rev[r], sb, lo_r[r], hi_r[r])
+    for x, lo, hi in ((fwd[3], lo_f[3], hi_f[3]), (rev[0], lo_r[0], hi_r[0])):  # outwards: a true bound
+        pad = (-len(x)) % sb
+        blocks = np.concatenate([x, np.full(pad, np.nan)]).reshape(-1, sb)
+        assert (lo.astype(float) <= np.nanmin(blocks, axis=1)).all()
+        assert (hi.astype(float) >= np.nanmax(blocks, axis=1)).all()
+    got = np.full((4, 4), -1, np.intp)
+    k.closest(fwd, frows, goals, rev, crows, allowed, got, lo_f, hi_f, lo_r, hi_r, sb)
+    for a, fr in enumerate(frows):
+        for b, cr in enumerate(crows):
+            if not allowed[a, b]:
+                assert got[a, b] == 0
+                continue
+            dev = np.abs(fwd[fr] + rev[cr] - goals[a])
+            want = int(np.argmin(dev)) if np.isfinite(dev).any() else 0
+            assert got[a, b] == want, (a, b)
+    assert got[0, 1] == 0  # the unreachable column
+
+
 def test_a_compiled_search_that_cannot_load_leaves_scipy(monkeypatch):
     """numba installed but unable to load the loops here (no cache location, a broken install): a
     warning, then scipy's Dijkstra and numpy for the rest of the process, never a failed plan."""
