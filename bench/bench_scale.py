@@ -49,7 +49,10 @@ sys.path.insert(0, str(ROOT / "bench"))
 LAYOUT = {4: (16, 2), 8: (16, 2), 12: (16, 2), 24: (16, 2), 48: (32, 3), 96: (64, 3)}
 
 
-def child(n: int, lines: int, height_km: int | None = None, per_target: int | None = None) -> None:
+def child(n: int, lines: int, height_km: int | None = None, per_target: int | None = None,
+          baseline: bool = True) -> None:
+    """One plan in this process; with ``baseline`` then the bare Dijkstra trees on its network (the goals
+    leave them out: their memory would count as the plan's)."""
     from scenarios import fleet_doc
     from scipy.sparse.csgraph import dijkstra
 
@@ -70,10 +73,12 @@ def child(n: int, lines: int, height_km: int | None = None, per_target: int | No
     net = plan.networks[0]
     src = list(net.release_vertex.values()) + [net.target_vertex[f"{v.target_id}#{v.approach_index}"]
                                               for v in plan.vehicles]
-    t1 = time.perf_counter()
-    dijkstra(net.graph, directed=True, indices=src[: len(sc.vehicles)])
-    dijkstra(net.reversed_graph(), directed=True, indices=src[len(sc.vehicles):])
-    bare = time.perf_counter() - t1
+    bare = float("nan")
+    if baseline:
+        t1 = time.perf_counter()
+        dijkstra(net.graph, directed=True, indices=src[: len(sc.vehicles)])
+        dijkstra(net.reversed_graph(), directed=True, indices=src[len(sc.vehicles):])
+        bare = time.perf_counter() - t1
     ts = plan.timings_s
     print(json.dumps({"n": n, "lines": lines, "ok": ok, "vertices": net.n_vertices, "edges": net.n_edges,
                       "attempts": len(plan.attempts), "network_s": ts["network"], "search_s": ts["search"],
@@ -108,8 +113,8 @@ def goals(repeat: int, write: bool) -> int:
             modes = ("compiled", "cold", "scipy") if (n, height) == (12, 16) else ("compiled", "scipy")
             for mode in modes:
                 cache = tempfile.mkdtemp(prefix="gcs-bench-numba-") if mode == "cold" else warm_cache
-                out, mb = run_sampled([sys.executable, __file__, "--child", str(n), "1000", str(height)],
-                                      _env(mode, cache))
+                out, mb = run_sampled([sys.executable, __file__, "--child", str(n), "1000", str(height),
+                                       "--no-baseline"], _env(mode, cache))
                 if mode == "cold":
                     shutil.rmtree(cache, ignore_errors=True)
                 r = json.loads(out.strip().splitlines()[-1])
@@ -219,9 +224,10 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=3, help="--goals: processes per row")
     ap.add_argument("--child", nargs="+", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--fallback-child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--no-baseline", action="store_true", help=argparse.SUPPRESS)  # --child: no bare Dijkstra
     a = ap.parse_args()
     if a.child:
-        child(*a.child)
+        child(*a.child, baseline=not a.no_baseline)
         return 0
     if a.fallback_child:
         fallback_child()

@@ -284,6 +284,253 @@ def closest(fwd, frows, goals, rev, crows, allowed, best_k, flo, fhi, rlo, rhi, 
                 bv[a, b] = best
 
 
+# Kept-vertex rows (search.py's Trees on large networks store only the contracted graph's distances):
+# ``ex`` is a contraction.Expansion's tables (kept_id, w, group, g_start, g_src, g_w) and ``step`` its
+# direction; a contracted vertex's distance is min(its other in-edges from kept vertices, its line
+# neighbour's + the straight edge), contraction._expand's very operations, so every value is bitwise the
+# expanded tree's.
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _contracted(d, kd, w, group, g_start, g_src, g_w, v):  # pragma: no cover - compiled by numba
+    """The distance of contracted vertex ``v`` whose line neighbour (v - step) has distance ``d``."""
+    a = d + w[v]
+    g = group[v]
+    for e in range(g_start[g], g_start[g + 1]):
+        o = kd[g_src[e]] + g_w[e]
+        if o < a:
+            a = o
+    return a
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _value(kd, kept_id, w, group, g_start, g_src, g_w, step, v):  # pragma: no cover - compiled by numba
+    u = v
+    while kept_id[u] < 0:
+        u -= step
+    d = kd[kept_id[u]]
+    while u != v:
+        u += step
+        d = _contracted(d, kd, w, group, g_start, g_src, g_w, u)
+    return d
+
+
+@njit(cache=True, nogil=True)
+def value(kd, ex, step, v):  # pragma: no cover - compiled by numba
+    """The full network's distance of vertex ``v`` from the kept-vertex row ``kd``: back along its line to
+    the kept vertex its run starts at, then forward through the run."""
+    kept_id, w, group, g_start, g_src, g_w = ex
+    return _value(kd, kept_id, w, group, g_start, g_src, g_w, step, v)
+
+
+@njit(cache=True, nogil=True)
+def values(kd, ex, step, vs, out):  # pragma: no cover - compiled by numba
+    """value() of each vertex of ``vs``, into ``out``."""
+    kept_id, w, group, g_start, g_src, g_w = ex
+    for i in range(len(vs)):
+        out[i] = _value(kd, kept_id, w, group, g_start, g_src, g_w, step, vs[i])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _block(kd, kept_id, w, group, g_start, g_src, g_w, step, s0, s1, buf):  # pragma: no cover - numba
+    if step == 1:
+        d = _value(kd, kept_id, w, group, g_start, g_src, g_w, step, s0)
+        buf[0] = d
+        for v in range(s0 + 1, s1):
+            k = kept_id[v]
+            d = kd[k] if k >= 0 else _contracted(d, kd, w, group, g_start, g_src, g_w, v)
+            buf[v - s0] = d
+    else:
+        d = _value(kd, kept_id, w, group, g_start, g_src, g_w, step, s1 - 1)
+        buf[s1 - 1 - s0] = d
+        for v in range(s1 - 2, s0 - 1, -1):
+            k = kept_id[v]
+            d = kd[k] if k >= 0 else _contracted(d, kd, w, group, g_start, g_src, g_w, v)
+            buf[v - s0] = d
+
+
+@njit(cache=True, nogil=True)
+def expand_block(kd, ex, step, s0, s1, buf):  # pragma: no cover - compiled by numba
+    """The distances of vertices s0 .. s1 - 1 into buf[0 : s1 - s0], each run in its own direction."""
+    kept_id, w, group, g_start, g_src, g_w = ex
+    _block(kd, kept_id, w, group, g_start, g_src, g_w, step, s0, s1, buf)
+
+
+@njit(cache=True, nogil=True)
+def window_kept(fk, fex, rk, rex, flo, fhi, rlo, rhi, sb, lo, hi, idx, val):  # pragma: no cover - numba
+    """window() over kept-vertex rows (forward ``fk``, reversed ``rk``): blocks of ``sb`` vertices whose
+    bounds (float32, rounded outwards) put every sum outside [lo, hi] are skipped, the others expanded.
+    coordinate._candidates asks for a part of the window around its goal at a time: [goal - D, goal + D]
+    within it, the members strictly within D of the goal filtered there."""
+    fid, fw, fgr, fgs, fsrc, fgw = fex
+    rid, rw, rgr, rgs, rsrc, rgw = rex
+    n = len(fid)
+    fb = np.empty(sb)
+    qb = np.empty(sb)
+    k = 0
+    for b in range((n + sb - 1) // sb):
+        if (np.float64(flo[b]) + rlo[b] > hi) or (np.float64(fhi[b]) + rhi[b] < lo):
+            continue
+        s0 = b * sb
+        s1 = min(s0 + sb, n)
+        _block(fk, fid, fw, fgr, fgs, fsrc, fgw, 1, s0, s1, fb)
+        _block(rk, rid, rw, rgr, rgs, rsrc, rgw, -1, s0, s1, qb)
+        for i in range(s1 - s0):
+            v = fb[i] + qb[i]
+            if v >= lo and v <= hi:
+                idx[k] = s0 + i
+                val[k] = v
+                k += 1
+    return k
+
+
+@njit(cache=True, nogil=True)
+def closest_kept(fk, frows, goals, rk, crows, allowed, best_k, best_v, flo, fhi, rlo, rhi, sb, fex, rex,
+                 c0, c1):  # pragma: no cover - compiled by numba
+    """closest() over kept-vertex rows, for the vertices c0 .. c1 - 1 (c0 a multiple of ``sb``), also writing
+    each pair's least deviation into ``best_v``. Each pair starts from the block its bounds make most
+    promising (scanned first, so that the sweep prunes from its start); the sweep then skips the blocks
+    whose bound exceeds the best so far and takes an equal value found in an earlier block, so the pick
+    is still the first vertex of least deviation. The blocks scanned are expanded once per row and chunk
+    (each chunk's blocks of every row stay in cache)."""
+    fid, fw, fgr, fgs, fsrc, fgw = fex
+    rid, rw, rgr, rgs, rsrc, rgw = rex
+    mi, mj = len(frows), len(crows)
+    kb0 = c0 // sb
+    kb1 = (c1 + sb - 1) // sb
+    fb = np.empty(sb)
+    qb = np.empty(sb)
+    at = np.full((mi, mj), -1, np.int64)  # the block of each pair's pick so far
+    for a in range(mi):
+        fr = frows[a]
+        g = goals[a]
+        for b in range(mj):
+            best_k[a, b] = 0
+            best_v[a, b] = np.inf
+            if not allowed[a, b] or c0 >= c1:
+                continue
+            cr = crows[b]
+            kbest = -1
+            lb_best = np.inf
+            w_best = np.inf
+            for k in range(kb0, kb1):
+                lo = np.float64(flo[fr, k]) + rlo[cr, k]
+                hi = np.float64(fhi[fr, k]) + rhi[cr, k]
+                lb = max(lo - g, g - hi, 0.0)
+                wd = hi - lo
+                if lb < lb_best or (lb == lb_best and wd < w_best):
+                    kbest, lb_best, w_best = k, lb, wd
+            if kbest < 0 or lb_best == np.inf:
+                continue
+            s0 = kbest * sb
+            s1 = min(s0 + sb, c1)
+            _block(fk[fr], fid, fw, fgr, fgs, fsrc, fgw, 1, s0, s1, fb)
+            _block(rk[cr], rid, rw, rgr, rgs, rsrc, rgw, -1, s0, s1, qb)
+            m = _block_min(fb, qb, g, 0, s1 - s0)
+            if m < np.inf:
+                for p in range(s1 - s0):
+                    if abs((fb[p] + qb[p]) - g) == m:
+                        best_k[a, b] = s0 + p
+                        break
+                best_v[a, b] = m
+                at[a, b] = kbest
+    nsb = max(1, 4096 // sb)
+    step = nsb * sb
+    fbuf = np.empty((mi, step))
+    rbuf = np.empty((mj, step))
+    fdone = np.zeros((mi, nsb), np.bool_)
+    rdone = np.zeros((mj, nsb), np.bool_)
+    for p0 in range(c0, c1, step):
+        p1 = min(p0 + step, c1)
+        fdone[:, :] = False
+        rdone[:, :] = False
+        k0 = p0 // sb
+        for a in range(mi):
+            fr = frows[a]
+            g = goals[a]
+            f = fbuf[a]
+            for b in range(mj):
+                if not allowed[a, b]:
+                    continue
+                cr = crows[b]
+                q = rbuf[b]
+                best = best_v[a, b]
+                for kk in range((p1 - p0 + sb - 1) // sb):
+                    k = k0 + kk
+                    if (np.float64(flo[fr, k]) + rlo[cr, k] - g > best
+                            or g - (np.float64(fhi[fr, k]) + rhi[cr, k]) > best):
+                        continue
+                    if k == at[a, b]:
+                        continue  # scanned already
+                    s0 = p0 + kk * sb
+                    s1 = min(s0 + sb, p1)
+                    o0, o1 = s0 - p0, s1 - p0
+                    if not fdone[a, kk]:
+                        _block(fk[fr], fid, fw, fgr, fgs, fsrc, fgw, 1, s0, s1, f[o0:o1])
+                        fdone[a, kk] = True
+                    if not rdone[b, kk]:
+                        _block(rk[cr], rid, rw, rgr, rgs, rsrc, rgw, -1, s0, s1, q[o0:o1])
+                        rdone[b, kk] = True
+                    m = _block_min(f, q, g, o0, o1)
+                    if m < best or (m == best and m < np.inf and k < at[a, b]):
+                        for p in range(o0, o1):
+                            if abs((f[p] + q[p]) - g) == m:
+                                best_k[a, b] = p0 + p
+                                break
+                        best = m
+                        at[a, b] = k
+                best_v[a, b] = best
+
+
+@njit(cache=True, nogil=True)
+def _pred_kept(indptr, indices, data, kd, kept_id, w, group, g_start, g_src, g_w, step, source, v,
+               no_pred):  # pragma: no cover - compiled by numba
+    """_pred_of with the distances read from a kept-vertex row."""
+    dv = _value(kd, kept_id, w, group, g_start, g_src, g_w, step, v)
+    if v == source or dv == np.inf:
+        return no_pred
+    j0, j1 = indptr[v], indptr[v + 1]
+    if j0 == j1:
+        return no_pred
+    best = indices[j0]
+    bd = _value(kd, kept_id, w, group, g_start, g_src, g_w, step, best)
+    bc = bd + data[j0]
+    for j in range(j0 + 1, j1):
+        u = indices[j]
+        du = _value(kd, kept_id, w, group, g_start, g_src, g_w, step, u)
+        c = du + data[j]
+        if c < bc or (c == bc and du < bd):
+            best, bd, bc = u, du, c
+    return best
+
+
+@njit(cache=True, nogil=True)
+def walk_kept(indptr, indices, data, kd, ex, source, same_line, step, v, no_pred, out):  # pragma: no cover
+    """walk() over the tree of a kept-vertex row."""
+    kept_id, w, group, g_start, g_src, g_w = ex
+    n = len(kept_id)
+    k = 0
+    out[k] = v
+    k += 1
+    while True:
+        a = v
+        u = _pred_kept(indptr, indices, data, kd, kept_id, w, group, g_start, g_src, g_w, step, source, a, no_pred)
+        while u == a - step and same_line[a]:
+            a = u
+            u = _pred_kept(indptr, indices, data, kd, kept_id, w, group, g_start, g_src, g_w, step, source, a,
+                           no_pred)
+        if a != v:
+            out[k] = a
+            k += 1
+        if u < 0:
+            return k
+        if k >= n:
+            return -1
+        out[k] = u
+        k += 1
+        v = u
+
+
 @njit(cache=True, nogil=True)
 def contract(indptr, idx, wt, vline, step, keep, tptr, tsrc, tw):  # pragma: no cover - compiled by numba
     """contraction.contract's tables in a few passes over the vertices (the numpy form makes some twenty
@@ -417,6 +664,7 @@ def _signatures() -> dict:
         return t.Array(dtype, ndim, "C")
 
     i32, i64, f32, f64, b1 = t.int32, t.int64, t.float32, t.float64, t.boolean
+    ex = t.Tuple((rc(i32), rc(f64), rc(i32), rc(i64), rc(i32), rc(f64)))  # contraction.Expansion.tables
     return {
         "search": [(wc(i64), wc(i32), wc(f64), wc(i64), f64, i64, wc(f64, 2))],
         "contract": [(rc(i64), rc(i64), rc(f64), rc(i64), i64, rc(i64), rc(i64), rc(i64), rc(f64))],
@@ -428,8 +676,16 @@ def _signatures() -> dict:
         "walk": [(wc(i64), wc(i64), wc(f64), rc(f64), i64, wc(b1), i64, i64, i64, wc(i64))],
         "window": [(rc(f64), rc(f64), f64, f64, wc(i64), wc(f64))],
         "bounds": [(rc(f64), i64, wc(f32), wc(f32))],
-        "closest": [(rc(f64, 2), wc(i64), wc(f64), rc(f64, 2), wc(i64), wc(b1, 2), wc(i64, 2), wc(f32, 2),
-                     wc(f32, 2), wc(f32, 2), wc(f32, 2), i64)],
+        "value": [(rc(f64), ex, i64, i64)],
+        "values": [(rc(f64), ex, i64, wc(i64), wc(f64))],
+        "expand_block": [(rc(f64), ex, i64, i64, i64, wc(f64))],
+        "window_kept": [(rc(f64), ex, rc(f64), ex, rc(f32), rc(f32), rc(f32), rc(f32), i64, f64, f64, wc(i64),
+                         wc(f64))],
+        "closest_kept": [(rc(f64, 2), wc(i64), wc(f64), rc(f64, 2), wc(i64), wc(b1, 2), wc(i64, 2), wc(f64, 2),
+                          rc(f32, 2), rc(f32, 2), rc(f32, 2), rc(f32, 2), i64, ex, ex, i64, i64)],
+        "walk_kept": [(wc(i64), wc(i64), wc(f64), rc(f64), ex, i64, wc(b1), i64, i64, i64, wc(i64))],
+        "closest": [(rc(f64, 2), wc(i64), wc(f64), rc(f64, 2), wc(i64), wc(b1, 2), wc(i64, 2), rc(f32, 2),
+                     rc(f32, 2), rc(f32, 2), rc(f32, 2), i64)],
     }
 
 

@@ -94,6 +94,47 @@ class Contraction:
         return self.inn
 
 
+@dataclass(frozen=True, slots=True)
+class Expansion:
+    """What reads a full-network distance from a row of kept-vertex distances (one search direction):
+    the compiled loops' ``ex`` tuple (_kernels.value and the others). A contracted vertex's distance is
+    min(its other in-edges, all from kept vertices; its line neighbour's (v - step) + the straight edge),
+    as _expand computes it."""
+
+    step: int
+    kept_id: np.ndarray  # int32, network index -> kept index (-1: contracted)
+    w: np.ndarray  # float64: the straight in-edge's weight of each contracted vertex (0 for kept ones)
+    group: np.ndarray  # int32: each contracted vertex's group of other in-edges (len(g_start) - 2: none)
+    g_start: np.ndarray  # int64: each group's first edge, then twice the edge count (the empty "none" group)
+    g_src: np.ndarray  # int32: kept index of each other in-edge's source
+    g_w: np.ndarray  # float64: its weight
+
+    @property
+    def tables(self) -> tuple:
+        return self.kept_id, self.w, self.group, self.g_start, self.g_src, self.g_w
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.kept_id)
+
+
+def expansion(c: Contraction) -> Expansion:
+    """The Expansion of a contraction's trees (read-only arrays, the compiled loops' signature)."""
+    n = c.n_vertices
+    w = np.zeros(n)
+    w[c.lev] = c.lev_w
+    group = np.full(n, c.n_groups, np.int32)
+    group[c.lev] = c.lev_group
+    ne = len(c.other_src)
+    starts = np.arange(c.n_groups) if c.other_start is None else np.asarray(c.other_start)
+    g_start = np.concatenate([starts, [ne, ne]]).astype(np.int64)
+    g_src = c.kept_id[c.other_src]
+    if (g_src < 0).any():
+        raise AssertionError("a contracted vertex's other in-edge comes from a contracted vertex; this is a bug")
+    return Expansion(c.step, read_only(c.kept_id, np.int32), read_only(w, np.float64), read_only(group, np.int32),
+                     read_only(g_start, np.int64), read_only(g_src, np.int32), read_only(c.other_w, np.float64))
+
+
 def contract(graph: sp.csr_array, graph_t: sp.csr_array, vline: np.ndarray, step: int,
              keep: list[int]) -> Contraction:
     """Contract ``graph`` (CSR, searched from the vertices ``keep``, which stay); ``graph_t`` is its

@@ -29,7 +29,14 @@ from .errors import InfeasibleError
 from .layers import AltitudeProfile, altitude_samples, assign_layers
 from .network import Network, build_network, path_points, prefetch_curves
 from .scenario import Scenario, VehicleType
-from .search import Trees, predicted_network_bytes, shortest_path_trees, warm_beside_build, while_the_network_is_built
+from .search import (
+    KEPT_BLOCK,
+    Trees,
+    predicted_network_bytes,
+    shortest_path_trees,
+    warm_beside_build,
+    while_the_network_is_built,
+)
 from .separation import approach_lower_bounds, chunk_boxes, closest_approach, shared_target_exemption, stack_boxes
 from .trajectory import SAFETY_DT_S as SAFETY_DT
 from .trajectory import Trajectory, make_trajectory
@@ -285,12 +292,42 @@ def _candidates(trees: Trees, i: int, j: int, goal: float, lo: float, hi: float,
     members are picked without the whole network's through-lengths."""
     from .sssp import kernels
 
+    n = trees.net.n_vertices
+    if trees.kept_only:
+        return _candidates_kept(trees, i, j, goal, lo, hi, limit)
     k = kernels("window")
     if k is None:
         return candidate_order(trees.fwd_dist[i] + trees.rev_dist[j], goal, lo, hi, limit=limit)
-    n = trees.fwd_dist.shape[1]
     ok, vals = np.empty(n, np.intp), np.empty(n)
     m = k.window(trees.fwd_dist[i], trees.rev_dist[j], lo, hi, ok, vals)
+    return order_members(ok[:m], vals[:m], goal, limit)
+
+
+KEPT_WINDOW_START_M = 16.0  # the first distance from the goal _candidates_kept reads the window within
+
+
+def _candidates_kept(trees: Trees, i: int, j: int, goal: float, lo: float, hi: float, limit: int) -> np.ndarray:
+    """_candidates over kept-only trees: the window's members within a distance D of the goal first (only
+    the blocks whose bounds reach that part of the window are expanded), D growing 4x until the length
+    groups more than 2e-6 m inside it number ``limit``; by candidate_order's argument those are the
+    first ``limit`` of the whole window's order. Once D spans the whole window, that order itself."""
+    from . import _kernels as k
+
+    flo, fhi, rlo, rhi = trees.block_bounds(KEPT_BLOCK)
+    n = trees.net.n_vertices
+    ok, vals = np.empty(n, np.intp), np.empty(n)
+    args = (trees.fwd_kept[i], trees.fwd_ex.tables, trees.rev_kept[j], trees.rev_ex.tables, flo[i], fhi[i], rlo[j],
+            rhi[j], KEPT_BLOCK)
+    d = KEPT_WINDOW_START_M
+    while goal - d > lo or goal + d < hi:
+        m = k.window_kept(*args, max(lo, goal - d), min(hi, goal + d), ok, vals)
+        near = np.abs(vals[:m] - goal) < d
+        inner, iv = _distinct_closest(ok[:m][near], vals[:m][near], goal)
+        inner = inner[np.abs(iv - goal) < d - 2e-6]
+        if len(inner) >= limit:
+            return inner[:limit]
+        d *= 4.0
+    m = k.window_kept(*args, lo, hi, ok, vals)
     return order_members(ok[:m], vals[:m], goal, limit)
 
 
@@ -350,7 +387,7 @@ def closest_through_length(lp: np.ndarray, lo: float, hi: float, goal: float) ->
 
 # vertices per block the compiled closest-path search skips or scans (_kernels.closest): on the 48-aircraft
 # bench layout it scans 4 % of the blocks of 32 (8 % of 64, 14 % of 128), 0.36 s against 1.63 s a full scan
-CLOSEST_BLOCK = 32
+CLOSEST_BLOCK = KEPT_BLOCK  # 32
 CLOSEST_CHUNK = 16384  # vertices per block of the closest-path search (a block of every target fits in cache)
 
 
@@ -385,6 +422,21 @@ def _closest_row(fwd: np.ndarray, rev: np.ndarray, rows, lo: float, hi: float, g
         best_v[better] = v[better]
         best_k[better] = k[better] + c0
     return _closest_values(fwd, rev, rows, best_k, lo, hi, goal)
+
+
+def _closest_values_of(trees: Trees, i: int, rows: np.ndarray, best_k: np.ndarray, lo: float, hi: float,
+                       goal: float) -> list[float]:
+    """_closest_values of forward tree ``i`` and the reversed trees ``rows`` of ``trees``, reading only the
+    vertices picked (a whole through-length only where the closest falls outside the window)."""
+    out = []
+    for r, k in zip(rows, best_k):
+        best = trees.value("fwd", i, int(k)) + trees.value("rev", int(r), int(k))
+        if not np.isfinite(best):
+            best = float("nan")
+        elif not lo <= best <= hi:  # the closest is outside the speed window: look inside it
+            best = closest_through_length(trees.through(i, int(r)), lo, hi, goal)
+        out.append(best)
+    return out
 
 
 def _closest_values(fwd: np.ndarray, rev: np.ndarray, rows: np.ndarray, best_k: np.ndarray, lo: float, hi: float,
@@ -422,11 +474,11 @@ def prolongation_matrix(sc: Scenario, trees_of: dict[str, Trees], cols: list[tup
     def row(i: int) -> None:
         veh = sc.vehicles[i]
         trees = trees_of[veh.id]
-        fwd = trees.fwd_dist[trees.source_index(veh.id)]
+        fwd = trees.row("fwd", trees.source_index(veh.id))
         js = np.nonzero(ok[i])[0]
         rows = [trees.sink_index(cols[j][2]) for j in js]
         tau_i = tau if release is None else tau - float(release[i])
-        best = _closest_row(fwd, trees.rev_dist, rows, *_window(tau_i, veh.type, sc.mission.wind.speed_mps))
+        best = _closest_row(fwd, trees.rows("rev"), rows, *_window(tau_i, veh.type, sc.mission.wind.speed_mps))
         for j, b in zip(js, best):
             out[i, j] = NO_PATH_PENALTY_S if np.isnan(b) else b / veh.type.speed_mps - cost[i, j]
 
@@ -450,22 +502,53 @@ def _prolongation_compiled(fast, sc: Scenario, trees_of: dict[str, Trees], cols:
 
     bounds = {id(t): t.block_bounds(CLOSEST_BLOCK) for t in trees_of.values()}  # before the threads share them
 
-    def part(members: list[int]) -> None:
+    def inputs(members: list[int]):
         trees = trees_of[sc.vehicles[members[0]].id]
         windows = [_window(tau if release is None else tau - float(release[i]), sc.vehicles[i].type,
                            sc.mission.wind.speed_mps) for i in members]
         frows = np.array([trees.source_index(sc.vehicles[i].id) for i in members], np.intp)
         crows = np.array([trees.sink_index(c[2]) for c in cols], np.intp)
-        best_k = np.zeros((len(members), len(cols)), np.intp)
-        fast.closest(trees.fwd_dist, frows, np.array([w[2] for w in windows]), trees.rev_dist, crows,
-                     np.ascontiguousarray(ok[members]), best_k, *bounds[id(trees)], CLOSEST_BLOCK)
+        return trees, windows, frows, crows, np.array([w[2] for w in windows]), np.ascontiguousarray(ok[members])
+
+    def fill(members: list[int], trees: Trees, windows, frows, crows, best_k: np.ndarray) -> None:
         for a, i in enumerate(members):
             veh = sc.vehicles[i]
             js = np.nonzero(ok[i])[0]
-            best = _closest_values(trees.fwd_dist[frows[a]], trees.rev_dist, crows[js], best_k[a, js], *windows[a])
+            best = _closest_values_of(trees, int(frows[a]), crows[js], best_k[a, js], *windows[a])
             for j, b in zip(js, best):
                 out[i, j] = NO_PATH_PENALTY_S if np.isnan(b) else b / veh.type.speed_mps - cost[i, j]
 
+    def part(members: list[int]) -> None:
+        trees, windows, frows, crows, goals, allowed = inputs(members)
+        best_k = np.zeros((len(members), len(cols)), np.intp)
+        fast.closest(trees.fwd_dist, frows, goals, trees.rev_dist, crows, allowed, best_k, *bounds[id(trees)],
+                     CLOSEST_BLOCK)
+        fill(members, trees, windows, frows, crows, best_k)
+
+    def kept_part(members: list[int]) -> None:
+        # every vehicle of the network at once, the vertices in two halves (one per thread): each tree's
+        # blocks are expanded by one thread only; the halves' picks are merged (the first half's on a tie)
+        trees, windows, frows, crows, goals, allowed = inputs(members)
+        from . import _kernels as k
+
+        n = trees.net.n_vertices
+        cut = min(n, -(-(n // 2) // CLOSEST_BLOCK) * CLOSEST_BLOCK)
+        shape = (len(members), len(cols))
+        got = [(np.zeros(shape, np.intp), np.zeros(shape)) for _ in range(2)]
+
+        def half(h: int) -> None:
+            k.closest_kept(trees.fwd_kept, frows, goals, trees.rev_kept, crows, allowed, *got[h], *bounds[id(trees)],
+                           CLOSEST_BLOCK, trees.fwd_ex.tables, trees.rev_ex.tables, *((0, cut), (cut, n))[h])
+
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            list(pool.map(half, (0, 1)))
+        (k0, v0), (k1, v1) = got
+        fill(members, trees, windows, frows, crows, np.where(v1 < v0, k1, k0))
+
+    kept = [m for m in by_trees.values() if trees_of[sc.vehicles[m[0]].id].kept_only]
+    for members in kept:
+        kept_part(members)
+    jobs = [m for m in jobs if not trees_of[sc.vehicles[m[0]].id].kept_only]
     with ThreadPoolExecutor(max_workers=2) as pool:
         list(pool.map(part, jobs))
     return out
@@ -507,7 +590,7 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
     tracks = [] if memo is None else memo.setdefault(("tracks",) + made, [])
     approaches = {} if memo is None else memo.setdefault(("approaches",) + made, {})
     if len(cands) == 0:  # why not: read from the through-lengths (a failure, so computing them again is cheap)
-        lp = trees.fwd_dist[i] + trees.rev_dist[j]
+        lp = trees.through(i, j)
         if w_xy is None:
             return Conflict(vid, f"{vid}: no network path of length {lo:.0f}..{hi:.0f} m to {key.split('#')[0]}",
                             ConflictKind.WINDOW, _window_advice(lp, lo, hi, goal, vtype))
@@ -552,7 +635,7 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
         if ok:
             return Fit(int(p), verts, pts, v, n_tried + 1, traj, smp, boxes)
     if not worst:  # in wind: no candidate's airspeed fell inside the window
-        lp = trees.fwd_dist[i] + trees.rev_dist[j]
+        lp = trees.through(i, j)
         miss = _wind_miss(vid, key, t_req, vtype, wind, trees, lp, goal)
         return Conflict(vid, miss, ConflictKind.WINDOW, WIND_ADVICE)
     who = ", ".join(f"{k} ({n}x)" for k, n in sorted(worst.items(), key=lambda kv: -kv[1]))

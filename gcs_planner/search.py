@@ -10,7 +10,9 @@ import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
 from . import contraction
+from .arrays import read_only
 from .network import Network
+from .sssp import distances as sssp_distances
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -26,8 +28,12 @@ class Trees:
     net: Network
     sources: tuple[str, ...]
     sinks: tuple[str, ...]
-    fwd_dist: np.ndarray
-    rev_dist: np.ndarray
+    fwd_dist: np.ndarray | None  # None when the trees keep only their kept vertices' distances (fwd_kept)
+    rev_dist: np.ndarray | None
+    fwd_kept: np.ndarray | None = None  # kept-vertex rows (see shortest_path_trees), with their expansions
+    rev_kept: np.ndarray | None = None
+    fwd_ex: contraction.Expansion | None = None
+    rev_ex: contraction.Expansion | None = None
     fwd_pred: np.ndarray | None = None
     rev_pred: np.ndarray | None = None
     fwd_run: np.ndarray | None = None  # first vertex of the straight run of tree edges ending at each vertex
@@ -41,8 +47,9 @@ class Trees:
         prunes by; made once per block size, the rows on two threads. Needs the compiled loops."""
         with _BOUNDS_LOCK:
             got = self._bounds.get(sb)
-            if got is None:
-                got = self._bounds[sb] = _block_bounds(self.fwd_dist, sb) + _block_bounds(self.rev_dist, sb)
+            if got is None:  # kept-only trees come with KEPT_BLOCK's from their workers
+                got = self._bounds[sb] = (_block_bounds(self.rows("fwd"), sb)
+                                          + _block_bounds(self.rows("rev"), sb))
             return got
 
     def source_index(self, vid: str) -> int:
@@ -51,9 +58,49 @@ class Trees:
     def sink_index(self, key: str) -> int:
         return self.sinks.index(key)
 
+    @property
+    def kept_only(self) -> bool:
+        """Only the kept vertices' distances are stored (fwd_kept, rev_kept): see shortest_path_trees."""
+        return self.fwd_dist is None
+
+    def value(self, which: str, row: int, v: int) -> float:
+        """The distance of vertex ``v`` in forward tree ``row`` (which="fwd") or reversed tree ``row``."""
+        if not self.kept_only:
+            return float((self.fwd_dist if which == "fwd" else self.rev_dist)[row, v])
+        from . import _kernels as k
+
+        ex = self.fwd_ex if which == "fwd" else self.rev_ex
+        return float(k.value((self.fwd_kept if which == "fwd" else self.rev_kept)[row], ex.tables, ex.step, int(v)))
+
+    def row(self, which: str, row: int) -> np.ndarray:
+        """Forward tree ``row``'s (or reversed tree ``row``'s) distances of every vertex (expanded from the kept
+        vertices' when only those are stored: a new array each call)."""
+        if not self.kept_only:
+            return (self.fwd_dist if which == "fwd" else self.rev_dist)[row]
+        from . import _kernels as k
+
+        ex = self.fwd_ex if which == "fwd" else self.rev_ex
+        out = np.empty(ex.n_vertices)
+        if len(out):
+            k.expand_block((self.fwd_kept if which == "fwd" else self.rev_kept)[row], ex.tables, ex.step, 0,
+                           len(out), out)
+        return out
+
+    def rows(self, which: str) -> np.ndarray:
+        """All of one direction's trees' distances of every vertex (see row): one row per tree."""
+        full = self.fwd_dist if which == "fwd" else self.rev_dist
+        if full is not None:
+            return full
+        n = len(self.sources if which == "fwd" else self.sinks)
+        return np.stack([self.row(which, r) for r in range(n)]) if n else np.zeros((0, self.net.n_vertices))
+
+    def through(self, i: int, j: int) -> np.ndarray:
+        """Every vertex's through-length: forward tree ``i``'s distance + reversed tree ``j``'s."""
+        return self.row("fwd", i) + self.row("rev", j)
+
     def length(self, vid: str, key: str) -> float:
         """Shortest path length vehicle -> target replica (inf when unreachable)."""
-        return float(self.fwd_dist[self.source_index(vid), self.net.target_vertex[key]])
+        return self.value("fwd", self.source_index(vid), self.net.target_vertex[key])
 
     def tree(self, which: str, row: int) -> tuple[np.ndarray, np.ndarray]:
         """(predecessors, straight-run table) of forward tree ``row`` (which="fwd") or reversed tree ``row``."""
@@ -90,7 +137,7 @@ def _block_bounds(rows: np.ndarray, sb: int) -> tuple[np.ndarray, np.ndarray]:
     lo, hi = np.empty((len(rows), nb), np.float32), np.empty((len(rows), nb), np.float32)
     with ThreadPoolExecutor(max_workers=2) as pool:  # the loop releases the GIL
         list(pool.map(lambda r: k.bounds(rows[r], sb, lo[r], hi[r]), range(len(rows))))
-    return lo, hi
+    return read_only(lo, np.float32), read_only(hi, np.float32)
 
 
 class _DerivedTrees:
@@ -102,12 +149,13 @@ class _DerivedTrees:
     KEEP = 4
 
     def __init__(self, net: Network, rgraph, same: dict[str, np.ndarray], roots: dict[str, list[int]],
-                 dist: dict[str, np.ndarray]):
+                 dist: dict[str, np.ndarray], kept: dict[str, tuple] | None = None):
         self._in_csr = {"fwd": rgraph, "rev": net.graph}  # each direction's in-edges, as CSR rows
         self._inn: dict[str, contraction.InEdges] = {}
         self._same = same
         self._roots = roots
-        self._dist = dist
+        self._dist = dist  # each direction's full rows, or (kept-only trees) empty, with ``kept`` instead:
+        self._kept = kept  # direction -> (kept-vertex rows, contraction.Expansion)
         self._cache: OrderedDict[tuple[str, int], tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self._lock = threading.Lock()
 
@@ -115,14 +163,23 @@ class _DerivedTrees:
         """walk_runs(*get(which, row), v), the same vertices, found without the whole tree's tables."""
         from .sssp import kernels
 
-        k = kernels("walk")
-        if k is None:
-            return walk_runs(*self.get(which, row), v)
         g = self._in_csr[which]
-        d = self._dist[which][row]
-        out = np.empty(len(d) + 1, np.int64)
-        n = k.walk(g.indptr, g.indices, g.data, d, self._roots[which][row], self._same[which],
-                   1 if which == "fwd" else -1, int(v), contraction.NO_PRED, out)
+        step = 1 if which == "fwd" else -1
+        if self._kept is not None:  # distances read from the kept vertices' as the walk goes
+            from . import _kernels as k
+
+            kd, ex = self._kept[which]
+            out = np.empty(ex.n_vertices + 1, np.int64)
+            n = k.walk_kept(g.indptr, g.indices, g.data, kd[row], ex.tables, self._roots[which][row],
+                            self._same[which], step, int(v), contraction.NO_PRED, out)
+        else:
+            k = kernels("walk")
+            if k is None:
+                return walk_runs(*self.get(which, row), v)
+            d = self._dist[which][row]
+            out = np.empty(len(d) + 1, np.int64)
+            n = k.walk(g.indptr, g.indices, g.data, d, self._roots[which][row], self._same[which], step, int(v),
+                       contraction.NO_PRED, out)
         if n < 0:
             raise RuntimeError("predecessor cycle")
         return out[:n].copy()
@@ -135,7 +192,8 @@ class _DerivedTrees:
                 return self._cache[key]
             if which not in self._inn:
                 self._inn[which] = contraction.in_edges(self._in_csr[which])
-            pred = contraction.predecessors(self._inn[which], self._dist[which][row], self._roots[which][row])
+            d = self._dist[which][row] if self._kept is None else self._full_row(which, row)
+            pred = contraction.predecessors(self._inn[which], d, self._roots[which][row])
             run = _runs(pred, self._same[which], which == "fwd")
             for a in (pred, run):
                 a.setflags(write=False)
@@ -143,6 +201,15 @@ class _DerivedTrees:
             while len(self._cache) > self.KEEP:
                 self._cache.popitem(last=False)
             return pred, run
+
+
+    def _full_row(self, which: str, row: int) -> np.ndarray:
+        from . import _kernels as k
+
+        kd, ex = self._kept[which]
+        out = np.empty(ex.n_vertices)
+        k.expand_block(kd[row], ex.tables, ex.step, 0, len(out), out)
+        return out
 
 
 def _same_line(net: Network) -> dict[str, np.ndarray]:
@@ -240,7 +307,11 @@ def while_the_network_is_built(n_lines: int, n_trees: int) -> None:
     from . import forked, sssp
 
     sssp.warm()
-    nbytes = int(RESERVED_VERTICES_PER_LINE2 * n_lines ** 2) * n_trees * np.dtype(np.float64).itemsize
+    # the kept-only trees' rows and bounds (KEPT_SHARE of the vertices, and a float32 pair per KEPT_BLOCK),
+    # or the full rows
+    nv = int(RESERVED_VERTICES_PER_LINE2 * n_lines ** 2)
+    per_vertex = KEPT_SHARE * 8 + 8 / KEPT_BLOCK if kept_rows(nv, n_trees) else 8
+    nbytes = int(nv * n_trees * per_vertex)
     if nbytes <= RESERVE_BESIDE_BUILD_MAX_BYTES:
         forked.reserve(nbytes)
 
@@ -312,10 +383,10 @@ def _tree_rows(job: _TreeJob, which: str, rows: list[int]) -> None:
         _runs(p[k], same, which == "fwd", out=run[r])
 
 
-_WORKER_JOB: _TreeJob | None = None  # set only inside a forked worker process, by _init_worker
+_WORKER_JOB: _TreeJob | _KeptJob | None = None  # set only inside a forked worker process, by _init_worker
 
 
-def _init_worker(job: _TreeJob) -> None:
+def _init_worker(job: _TreeJob | _KeptJob) -> None:
     global _WORKER_JOB  # noqa: PLW0603 - the worker process's own copy; the parent never writes it
     _WORKER_JOB = job
 
@@ -379,6 +450,106 @@ def _all_trees(net: Network, rgraph, same: dict, src: list[int], dst: list[int],
     return out
 
 
+KEPT_BLOCK = 32  # vertices per block of the kept-only trees' bounds (coordinate.CLOSEST_BLOCK)
+KEPT_TASK_TREES = 4  # trees per task of the kept-only trees' pool (the two workers share the tasks out)
+# the compiled loops the kept-only trees need: their search, and every reader of their distances
+KEPT_KERNELS = ("search", "contract", "expand", "bounds", "value", "values", "expand_block", "window_kept",
+                "closest_kept", "walk_kept")
+KEPT_SHARE = 0.5  # kept vertices / all vertices of a contracted Mikado network (0.50 on the bench layouts)
+# full rows from this size on are not stored: the kept vertices' rows instead (shortest_path_trees). Below it
+# the full rows' pages are made beside the network's build (RESERVE_BESIDE_BUILD_MAX_BYTES) and the readers
+# of full rows are faster (12 x 1000: tie rule 0.07 against 0.24 s, candidates 0.11 against 0.25 s); above it
+# the workers would make 1.75 GB of pages themselves (48 x 1000: trees 9.5-10.2 -> 7.0-7.3 s here, with the
+# tie rule 1.9 -> 2.5 s, measured side by side while this machine ran slow)
+KEPT_MIN_BYTES = 1 << 30
+
+
+def kept_rows(n_vertices: int, n_trees: int) -> bool:
+    """Whether trees over ``n_vertices`` vertices, ``n_trees`` of them, keep only their kept vertices' rows:
+    their full rows would take KEPT_MIN_BYTES or more, and every loop they need is compiled (KEPT_KERNELS)."""
+    from . import sssp
+
+    return n_vertices * n_trees * 8 >= KEPT_MIN_BYTES and sssp.kernels(*KEPT_KERNELS) is not None
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class _KeptJob:
+    """What the kept-only trees' workers read and write (see _kept_trees)."""
+
+    built: dict  # "fwd"/"rev" -> Contraction
+    roots: dict  # "fwd"/"rev" -> network vertex of each tree's root
+    kept: dict  # "fwd"/"rev" -> kept-vertex distance rows (shared memory when forked workers write them)
+    bounds: dict  # "fwd"/"rev" -> (lo, hi) float32 rows of KEPT_BLOCK bounds (_kernels.bounds)
+
+
+_SCRATCH: list = []  # this process's full-row buffer for the kept-only trees' expansion
+
+
+def _kept_task(job: _KeptJob, which: str, r0: int, r1: int) -> None:
+    """Trees r0 .. r1 - 1 of one direction: their kept vertices' distances straight into the job's rows;
+    each expanded once into a scratch row (reused) for its block bounds."""
+    from .sssp import kernels
+
+    c = job.built[which]
+    rows = job.kept[which]
+    sssp_distances(c.graph, [int(c.kept_id[s]) for s in job.roots[which][r0:r1]], out=rows[r0:r1])
+    if not _SCRATCH or len(_SCRATCH[0]) != c.n_vertices:
+        _SCRATCH[:] = [np.empty(c.n_vertices)]
+    full = _SCRATCH[0]
+    view = read_only(full, np.float64)
+    k = kernels("bounds")
+    lo, hi = job.bounds[which]
+    for r in range(r0, r1):
+        contraction.expand_tree(c, rows[r], job.roots[which][r], full, None)
+        k.bounds(view, KEPT_BLOCK, lo[r], hi[r])
+
+
+def _kept_worker(task: tuple[str, int, int]) -> None:
+    assert _WORKER_JOB is not None
+    _kept_task(_WORKER_JOB, *task)
+
+
+def _kept_trees(net: Network, rgraph, src: list[int], dst: list[int], workers: int) -> tuple[dict, dict, dict]:
+    """The trees of both directions as kept-vertex rows: (rows, expansions, bounds) by direction. Both
+    contractions are made here first, on two threads (the compiled contraction releases the GIL), so that
+    the rows can be allocated at their size and the workers share one copy of each; the trees are then
+    dealt out KEPT_TASK_TREES at a time to a pool of ``workers`` (forked: they inherit it all), or made
+    here with one worker."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from . import forked, sssp
+
+    roots = {"fwd": list(src), "rev": list(dst)}
+
+    def con(which: str) -> contraction.Contraction:
+        g, gt = (net.graph, rgraph) if which == "fwd" else (rgraph, net.graph)
+        return contraction.contract(g, gt, net.vline, 1 if which == "fwd" else -1, roots[which])
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        built = dict(zip(("fwd", "rev"), pool.map(con, ("fwd", "rev"))))
+    alloc = forked.shared_array if workers > 1 else (lambda shape, dtype: np.empty(shape, dtype))
+    nb = -(-net.n_vertices // KEPT_BLOCK)
+    kept = {w: alloc((len(roots[w]), len(built[w].kept)), np.float64) for w in roots}
+    bounds = {w: (alloc((len(roots[w]), nb), np.float32), alloc((len(roots[w]), nb), np.float32)) for w in roots}
+    job = _KeptJob(built=built, roots=roots, kept=kept, bounds=bounds)
+    tasks = [(w, r0, min(r0 + KEPT_TASK_TREES, len(roots[w]))) for w in ("fwd", "rev")
+             for r0 in range(0, len(roots[w]), KEPT_TASK_TREES)]
+    if workers > 1:
+        import multiprocessing as mp
+
+        with mp.get_context("fork").Pool(workers, initializer=_init_worker, initargs=(job,)) as pool:
+            done = pool.map_async(_kept_worker, tasks, chunksize=1)
+            sssp.warm_closest()  # the parent's numba start-up, while the workers search
+            done.get()
+    else:
+        for t in tasks:
+            _kept_task(job, *t)
+    ex = {w: contraction.expansion(built[w]) for w in roots}
+    for a in (*kept.values(), *(b for pair in bounds.values() for b in pair)):
+        a.setflags(write=False)
+    return kept, ex, bounds
+
+
 def _one_contraction_at_a_time(nv: int, counts: dict[str, int], use: dict[str, bool]) -> bool:
     """Whether a pool's two workers search one direction after the other over one contraction made here,
     instead of one direction each over its own: when the trees' distances alone take more than
@@ -424,7 +595,7 @@ def _dealt(which: str, n: int, workers: int) -> list[tuple[str, list[int]]]:
 
 def shortest_path_trees(net: Network, vehicle_ids: list[str], target_keys: list[str],
                         workers: int | None = None, contract: bool | None = None,
-                        derive_pred: bool | None = None) -> Trees:
+                        derive_pred: bool | None = None, kept: bool | None = None) -> Trees:
     """2n Dijkstra trees (scipy.sparse.csgraph): forward per vehicle, reversed per target replica.
 
     Problems from PARALLEL_MIN_WORK vertices x trees on use both cores: the trees are split between
@@ -442,6 +613,13 @@ def shortest_path_trees(net: Network, vehicle_ids: list[str], target_keys: list[
     use (its walk finds each path vertex's predecessor as it goes: no per-tree pass, a third less
     memory) or when storing them would take more than PRED_MEMORY_BYTES; ``derive_pred`` forces
     either way.
+
+    Where the compiled search runs with every loop in the cache (KEPT_KERNELS) and the full rows would
+    take KEPT_MIN_BYTES or more (kept_rows), the trees keep only their kept vertices' distances
+    (``fwd_kept``/``rev_kept``: half the memory, no full rows written) with the tables that read any
+    vertex's from them (``fwd_ex``/``rev_ex``: Trees.value, Trees.row, and the compiled readers in
+    coordinate.py), and each tree's block bounds (Trees.block_bounds), made by the workers as they go;
+    ``kept`` forces it (True; with the compiled loops) or the full rows (False).
     """
 
     src = [net.release_vertex[v] for v in vehicle_ids]
@@ -461,6 +639,17 @@ def shortest_path_trees(net: Network, vehicle_ids: list[str], target_keys: list[
     if derive_pred is None:  # with the compiled loops, a path's predecessors are found as it is walked
         derive_pred = compiled or (len(src) + len(dst)) * nv * 8 > PRED_MEMORY_BYTES
     rgraph, same = net.reversed_graph(), _same_line(net)  # once, for the searches and the derived trees
+    if kept is None:
+        kept = compiled and derive_pred and all(use.values()) and kept_rows(nv, len(src) + len(dst))
+    elif kept and not (sssp.warm() and sssp.kernels(*KEPT_KERNELS) is not None):
+        raise ValueError("kept-only trees need the compiled loops (numba, and sssp.warm_all in this process)")
+    if kept:
+        rows, ex, bounds = _kept_trees(net, rgraph, src, dst, workers)
+        derived = _DerivedTrees(net, rgraph, same, {"fwd": src, "rev": dst}, {},
+                                kept={w: (rows[w], ex[w]) for w in rows})
+        return Trees(net=net, sources=tuple(vehicle_ids), sinks=tuple(target_keys), fwd_dist=None, rev_dist=None,
+                     fwd_kept=rows["fwd"], rev_kept=rows["rev"], fwd_ex=ex["fwd"], rev_ex=ex["rev"],
+                     derived=derived, _bounds={KEPT_BLOCK: (*bounds["fwd"], *bounds["rev"])})
     out = _all_trees(net, rgraph, same, src, dst, workers, use, compiled, with_pred=not derive_pred)
     for a in (*out["fwd"], *out["rev"]):
         if a is not None:

@@ -169,6 +169,7 @@ def warm_closest() -> None:
     lo, hi = np.zeros(1, np.float32), np.zeros(1, np.float32)
     k.bounds(fwd[0], 1, lo, hi)
     b = np.zeros((1, 1), np.float32)
+    b.setflags(write=False)
     k.closest(fwd, i, np.zeros(1), rev, i, np.ones((1, 1), bool), np.zeros((1, 1), np.intp), b, b, b, b, 1)
 
 
@@ -184,16 +185,22 @@ def kernels(*names: str):
     return mod if _ready is None or _ready.issuperset(names) else None
 
 
-def distances(graph, sources: list[int]) -> np.ndarray:
+def distances(graph, sources: list[int], out: np.ndarray | None = None) -> np.ndarray:
     """Distances from each source to every vertex of ``graph`` (CSR, weights > 0): one row per source,
     inf where unreachable; the same values as ``scipy.sparse.csgraph.dijkstra``. The compiled search
-    once warm() has loaded it in this process, else scipy's."""
+    once warm() has loaded it in this process, else scipy's. Written into ``out`` (C order, a row per
+    source) when given."""
     k = kernels("search")
     if k is None or not len(sources):
-        return _scipy(graph, sources)
+        got = _scipy(graph, sources)
+        if out is None:
+            return got
+        out[...] = got.reshape(out.shape)
+        return out
     indptr, indices, data = graph.indptr, graph.indices, graph.data
     n = graph.shape[0]
-    out = np.empty((len(sources), n))
+    if out is None:
+        out = np.empty((len(sources), n))
     if n == 0:
         return out
     if len(data) == 0:
@@ -206,7 +213,7 @@ def distances(graph, sources: list[int]) -> np.ndarray:
     ok = k.search(indptr.astype(np.int64, copy=False), indices.astype(np.int32, copy=False),
                   data.astype(np.float64, copy=False), np.asarray(sources, dtype=np.int64), delta, slots, out)
     if not ok:  # the entry pool ran out (not seen on flight networks): scipy's answer instead
-        return _scipy(graph, sources)
+        out[...] = _scipy(graph, sources)
     return out
 
 

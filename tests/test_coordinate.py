@@ -304,6 +304,7 @@ def test_no_reserve_beside_a_build_above_its_cap(monkeypatch):
     monkeypatch.setattr(sssp, "warm", lambda: True)
     asked = []
     monkeypatch.setattr(forked, "reserve", lambda n: asked.append(n) or True)
+    monkeypatch.setattr(sssp, "kernels", lambda *names: None)  # no compiled readers: full rows whatever the size
     per_tree = int(search.RESERVED_VERTICES_PER_LINE2 * 1000 ** 2) * 8
     search.while_the_network_is_built(1000, 48)  # fleet24: 48 trees over 1000 lines, 0.58 GB
     assert asked == [per_tree * 48] and per_tree * 48 <= search.RESERVE_BESIDE_BUILD_MAX_BYTES
@@ -313,6 +314,15 @@ def test_no_reserve_beside_a_build_above_its_cap(monkeypatch):
     monkeypatch.setattr(search, "RESERVE_BESIDE_BUILD_MAX_BYTES", 4 * per_tree * 48)
     search.while_the_network_is_built(2000, 48)
     assert asked == [4 * per_tree * 48]
+    # with every compiled loop there, trees whose full rows take KEPT_MIN_BYTES keep their kept vertices' rows
+    # (and block bounds) only: that is what is reserved
+    monkeypatch.setattr(sssp, "kernels", lambda *names: object())
+    asked.clear()
+    search.while_the_network_is_built(1000, 48)
+    assert asked == [per_tree * 48]  # below KEPT_MIN_BYTES: full rows still
+    search.while_the_network_is_built(2000, 48)
+    kept_bytes = 4 * per_tree // 8 * 48 * (search.KEPT_SHARE * 8 + 8 / search.KEPT_BLOCK)
+    assert 4 * per_tree * 48 >= search.KEPT_MIN_BYTES and asked[1:] == [int(kept_bytes)]
 
 
 @pytest.mark.parametrize("one_contraction", [False, True])

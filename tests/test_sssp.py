@@ -343,6 +343,85 @@ def test_compiled_candidate_window_orders_like_numpy(limit, monkeypatch):
         assert np.array_equal(slow, ref)
 
 
+@pytest.mark.parametrize("seed,lines,wind", [(5, 120, False), (6, 200, True)])
+def test_kept_only_trees_read_as_the_full_ones(seed, lines, wind):
+    """Trees that store only their kept vertices' distances give every vertex's distance, block bounds,
+    shortest lengths, paths and prolongation candidates of the full rows, bit for bit, made in this
+    process or by two forked workers."""
+    from gcs_planner import coordinate
+
+    assert sssp.warm_all()
+    net = _net(seed, lines, wind)
+    vids, keys = sorted(net.release_vertex), sorted(net.target_vertex)
+    full = search.shortest_path_trees(net, vids, keys, workers=1, contract=True, derive_pred=True, kept=False)
+    rng = np.random.default_rng(seed)
+    for workers in (1, 2):
+        kept = search.shortest_path_trees(net, vids, keys, workers=workers, kept=True)
+        assert kept.kept_only and kept.fwd_dist is None and not full.kept_only
+        assert kept.fwd_kept.shape[1] < net.n_vertices  # only the kept vertices' distances are stored
+        for which in ("fwd", "rev"):
+            assert np.array_equal(kept.rows(which), full.rows(which))
+        for a, b in zip(kept.block_bounds(search.KEPT_BLOCK), full.block_bounds(search.KEPT_BLOCK), strict=True):
+            assert np.array_equal(a, b)
+        for i, vid in enumerate(vids):
+            for j, key in enumerate(keys):
+                assert kept.length(vid, key) == full.length(vid, key)
+                lp = full.through(i, j)
+                reach = np.flatnonzero(np.isfinite(lp))
+                for p in rng.choice(reach, min(15, len(reach)), replace=False):
+                    assert np.array_equal(kept.path_via(vid, key, int(p)), full.path_via(vid, key, int(p)))
+                short = float(lp[reach].min())
+                for lo, hi in ((short, short * 1.02), (short * 1.05, short * 1.3), (short * 0.5, short * 3.0)):
+                    goal = 0.5 * (lo + hi)
+                    for limit in (1, 40, 10_000):
+                        got = coordinate._candidates(kept, i, j, goal, lo, hi, limit)
+                        assert np.array_equal(got, coordinate._candidates(full, i, j, goal, lo, hi, limit))
+
+
+def test_kept_only_trees_give_the_same_tie_rule_and_plan(monkeypatch):
+    """A fleet planned with kept-only trees (forced on a small layout) has the full rows' tie-rule matrix,
+    entry for entry at several thresholds, and the same plan."""
+    import sys
+
+    from gcs_planner import coordinate
+    from gcs_planner.coordinate import plan_mission
+
+    from .conftest import ROOT
+
+    sys.path.insert(0, str(ROOT / "bench"))
+    from scenarios import fleet_doc
+
+    assert sssp.warm_all()
+    sc = parse_scenario(fleet_doc(8, 250))
+    net = build_network(sc, sc.vehicles[0].type, np.random.default_rng(1), n_lines=250)
+    cols = coordinate.replica_columns(sc)
+    vids, keys = [v.id for v in sc.vehicles], sorted({c[2] for c in cols})
+    full = search.shortest_path_trees(net, vids, keys, contract=True, derive_pred=True, kept=False)
+    kept = search.shortest_path_trees(net, vids, keys, kept=True)
+    cost = np.array([[full.length(v.id, c[2]) / v.type.speed_mps for c in cols] for v in sc.vehicles])
+    for q in (-1, -3, -8):
+        tau = float(np.sort(cost[np.isfinite(cost)])[q])
+        ok = cost <= tau
+        ok[0, np.flatnonzero(ok[0])[:1]] = False  # a forbidden pair
+        a = coordinate.prolongation_matrix(sc, dict.fromkeys(vids, full), cols, cost, tau, ok)
+        b = coordinate.prolongation_matrix(sc, dict.fromkeys(vids, kept), cols, cost, tau, ok)
+        assert np.array_equal(a, b), q
+    monkeypatch.setattr(search, "COMPILED_MIN_WORK", 0)
+    monkeypatch.setattr(search, "KEPT_MIN_BYTES", 1 << 62)
+    ref = plan_mission(sc)
+    monkeypatch.setattr(search, "KEPT_MIN_BYTES", 0)
+    seen = []
+    real = search.shortest_path_trees
+    monkeypatch.setattr(coordinate, "shortest_path_trees", lambda *a, **k: seen.append(real(*a, **k)) or seen[-1])
+    got = plan_mission(sc)
+    assert seen and all(t.kept_only for t in seen)
+    assert got.mission_time_s == ref.mission_time_s
+    for a, b in zip(ref.vehicles, got.vehicles, strict=True):
+        assert (a.vehicle_id, a.target_id, a.via_vertex, a.speed_mps) == (b.vehicle_id, b.target_id, b.via_vertex,
+                                                                          b.speed_mps)
+        assert np.array_equal(a.vertices, b.vertices)
+
+
 _COLD_CHILD = """
 import json, sys
 from numba.core import event
@@ -359,6 +438,7 @@ from gcs_planner import search
 search.COMPILED_MIN_WORK = 0  # fig6 searched as a large network is: compiled, contracted
 search.CONTRACT_MIN_VERTICES = 0
 search.CONTRACT_MIN_TREES_COMPILED = 1
+search.KEPT_MIN_BYTES = 0  # and its trees kept-only where every loop is in the cache (the warm plan)
 from gcs_planner.cli import main
 code = main(["plan", sys.argv[1], "--out", sys.argv[2], "--no-plots", "-q"])
 print(json.dumps({"code": code, "compiled": sorted(set(compiled))}))
