@@ -70,6 +70,9 @@ def child(n: int, lines: int, height_km: int | None = None, per_target: int | No
                           "s": time.perf_counter() - t0}))
         return
     total = time.perf_counter() - t0
+    print(PLANNED, flush=True)
+    rss_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # the plan's, before the baseline's
+              + resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024)
     net = plan.networks[0]
     src = list(net.release_vertex.values()) + [net.target_vertex[f"{v.target_id}#{v.approach_index}"]
                                               for v in plan.vehicles]
@@ -84,8 +87,7 @@ def child(n: int, lines: int, height_km: int | None = None, per_target: int | No
                       "attempts": len(plan.attempts), "network_s": ts["network"], "search_s": ts["search"],
                       "rest_s": ts["assign"] + ts["coordinate"], "total_s": total, "bare_dijkstra_s": bare,
                       "ratio": (ts["search"] + ts["assign"] + ts["coordinate"]) / bare,
-                      "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-                      + resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}))
+                      "rss_mb": rss_mb}))
 
 
 def _env(mode: str, numba_cache: str) -> dict:
@@ -192,18 +194,37 @@ def process_memory_mb() -> float:
     return (got["AnonPages"] + got["Shmem"] + got["PageTables"]) / 1024
 
 
+PLANNED = "# planned"  # what a child prints once its plan is made: the memory sampled up to then is the plan's
+
+
 def run_sampled(cmd: list[str], env: dict | None = None) -> tuple[str, float]:
     """Run ``cmd``; its stdout, and the peak of the machine's process memory (process_memory_mb, sampled
-    every MEMORY_EVERY_S) above what it was before: what the command's processes hold together
-    (meaningful on an otherwise quiet machine)."""
+    every MEMORY_EVERY_S) above what it was before, up to the line PLANNED if the command prints it
+    (what comes after, the bare Dijkstra baseline, is not the plan's): what the command's processes hold
+    together (meaningful on an otherwise quiet machine)."""
+    import threading
+
     time.sleep(1)  # what an earlier child held is given back
     before = process_memory_mb()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env)
+    lines: list[str] = []
+    planned = threading.Event()
+
+    def read() -> None:
+        for line in proc.stdout:
+            lines.append(line)
+            if line.startswith(PLANNED):
+                planned.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
     peak = before
     while proc.poll() is None:
-        peak = max(peak, process_memory_mb())
+        if not planned.is_set():
+            peak = max(peak, process_memory_mb())
         time.sleep(MEMORY_EVERY_S)
-    out = proc.stdout.read()
+    reader.join()
+    out = "".join(lines)
     if proc.returncode:
         raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode})")
     return out, peak - before
@@ -254,7 +275,8 @@ def main() -> int:
                  "calls alone on the final network, one process: on large networks the planner searches the "
                  "contracted network with sssp.py's compiled search in two forked processes, hence ratios well "
                  "below 1. *peak RSS*: the planning process's peak plus its children's largest (pages they share "
-                 "counted twice); *all processes*: what they held together at most, each page once (sampled).",
+                 "counted twice); *all processes*: what they held together at most, each page once (sampled); "
+                 "both of the plan alone, before its bare Dijkstra run.",
                  "", head, "|" + " --- |" * 13]
     for r in rows:
         if not r["ok"]:
