@@ -9,6 +9,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
 from gcs_planner import contraction, search, sssp
+from gcs_planner.arrays import read_only
 from gcs_planner.network import build_network
 from gcs_planner.scenario import parse_scenario
 
@@ -378,17 +379,47 @@ def test_kept_only_trees_read_as_the_full_ones(seed, lines, wind):
                         assert np.array_equal(got, coordinate._candidates(full, i, j, goal, lo, hi, limit))
 
 
+def test_kept_rows_read_vertices_with_several_other_in_edges():
+    """Vertex 2 (line 0: 0 -> 1 -> 2 -> 3) is contracted and reached by two transitions besides its straight
+    in-edge (5 -> 2, 8 -> 2): the expansion tables' group of several edges gives the expanded trees'
+    distance of every vertex, whole or block by block, in both directions."""
+    assert sssp.warm_all()
+    from gcs_planner import _kernels as k
+
+    edges = {(0, 1): 1.0, (1, 2): 1.0, (2, 3): 1.0, (4, 5): 2.0, (5, 6): 2.0, (7, 8): 1.0, (8, 9): 1.0,
+             (0, 5): 0.25, (0, 8): 0.5, (5, 2): 0.75, (8, 2): 0.25, (6, 7): 3.0}
+    n = 10
+    g = sp.csr_array((list(edges.values()), ([e[0] for e in edges], [e[1] for e in edges])), shape=(n, n))
+    vline = np.array([0, 0, 0, 0, 1, 1, 1, 2, 2, 2])
+    gt = g.T.tocsr()
+    for graph, graph_t, step, roots in ((g, gt, 1, [0, 4]), (gt, g, -1, [3, 9])):
+        c = contraction.contract(graph, graph_t, vline, step, roots)
+        ex = contraction.expansion(c)
+        dist, _ = contraction.trees(c, roots)
+        if step == 1:
+            assert c.kept_id[2] < 0 and np.diff(ex.g_start)[ex.group[2]] == 2  # the group of two edges
+        for r in range(len(roots)):
+            kd = read_only(dist[r][c.kept], np.float64)
+            got = np.empty(n)
+            k.values(kd, ex.tables, step, np.arange(n, dtype=np.int64), got)
+            assert np.array_equal(got, dist[r])
+            for sb in (1, 3):
+                for s0 in range(0, n, sb):
+                    buf = np.empty(min(sb, n - s0))
+                    k.expand_block(kd, ex.tables, step, s0, s0 + len(buf), buf)
+                    assert np.array_equal(buf, dist[r][s0:s0 + len(buf)])
+    assert contraction.trees(contraction.contract(g, gt, vline, 1, [0]), [0])[0][0][2] == 0.75  # via 8 -> 2, not 5 -> 2 (1.0)
+
+
 def test_kept_only_trees_give_the_same_tie_rule_and_plan(monkeypatch):
     """A fleet planned with kept-only trees (forced on a small layout) has the full rows' tie-rule matrix,
     entry for entry at several thresholds, and the same plan."""
-    import sys
-
     from gcs_planner import coordinate
     from gcs_planner.coordinate import plan_mission
 
     from .conftest import ROOT
 
-    sys.path.insert(0, str(ROOT / "bench"))
+    monkeypatch.syspath_prepend(str(ROOT / "bench"))
     from scenarios import fleet_doc
 
     assert sssp.warm_all()
