@@ -388,52 +388,17 @@ def window_kept(fk, fex, rk, rex, flo, fhi, rlo, rhi, sb, lo, hi, idx, val):  # 
 def closest_kept(fk, frows, goals, rk, crows, allowed, best_k, best_v, flo, fhi, rlo, rhi, sb, fex, rex,
                  c0, c1):  # pragma: no cover - compiled by numba
     """closest() over kept-vertex rows, for the vertices c0 .. c1 - 1 (c0 a multiple of ``sb``), also writing
-    each pair's least deviation into ``best_v``. Each pair starts from the block its bounds make most
-    promising (scanned first, so that the sweep prunes from its start); the sweep then skips the blocks
-    whose bound exceeds the best so far and takes an equal value found in an earlier block, so the pick
-    is still the first vertex of least deviation. The blocks scanned are expanded once per row and chunk
-    (each chunk's blocks of every row stay in cache)."""
+    each pair's least deviation into ``best_v``: the blocks scanned are expanded once per row and chunk
+    (each chunk's blocks of every row stay in cache). On the 48-aircraft bench layout half of all blocks
+    of a row are scanned for one pair or another. (Starting each pair from the block its bounds make
+    most promising, to prune from the start, scanned no fewer blocks: 5.7 % of the pairs' either way.)"""
     fid, fw, fgr, fgs, fsrc, fgw = fex
     rid, rw, rgr, rgs, rsrc, rgw = rex
     mi, mj = len(frows), len(crows)
-    kb0 = c0 // sb
-    kb1 = (c1 + sb - 1) // sb
-    fb = np.empty(sb)
-    qb = np.empty(sb)
-    at = np.full((mi, mj), -1, np.int64)  # the block of each pair's pick so far
     for a in range(mi):
-        fr = frows[a]
-        g = goals[a]
         for b in range(mj):
             best_k[a, b] = 0
             best_v[a, b] = np.inf
-            if not allowed[a, b] or c0 >= c1:
-                continue
-            cr = crows[b]
-            kbest = -1
-            lb_best = np.inf
-            w_best = np.inf
-            for k in range(kb0, kb1):
-                lo = np.float64(flo[fr, k]) + rlo[cr, k]
-                hi = np.float64(fhi[fr, k]) + rhi[cr, k]
-                lb = max(lo - g, g - hi, 0.0)
-                wd = hi - lo
-                if lb < lb_best or (lb == lb_best and wd < w_best):
-                    kbest, lb_best, w_best = k, lb, wd
-            if kbest < 0 or lb_best == np.inf:
-                continue
-            s0 = kbest * sb
-            s1 = min(s0 + sb, c1)
-            _block(fk[fr], fid, fw, fgr, fgs, fsrc, fgw, 1, s0, s1, fb)
-            _block(rk[cr], rid, rw, rgr, rgs, rsrc, rgw, -1, s0, s1, qb)
-            m = _block_min(fb, qb, g, 0, s1 - s0)
-            if m < np.inf:
-                for p in range(s1 - s0):
-                    if abs((fb[p] + qb[p]) - g) == m:
-                        best_k[a, b] = s0 + p
-                        break
-                best_v[a, b] = m
-                at[a, b] = kbest
     nsb = max(1, 4096 // sb)
     step = nsb * sb
     fbuf = np.empty((mi, step))
@@ -457,11 +422,9 @@ def closest_kept(fk, frows, goals, rk, crows, allowed, best_k, best_v, flo, fhi,
                 best = best_v[a, b]
                 for kk in range((p1 - p0 + sb - 1) // sb):
                     k = k0 + kk
-                    if (np.float64(flo[fr, k]) + rlo[cr, k] - g > best
-                            or g - (np.float64(fhi[fr, k]) + rhi[cr, k]) > best):
+                    if (np.float64(flo[fr, k]) + rlo[cr, k] - g >= best
+                            or g - (np.float64(fhi[fr, k]) + rhi[cr, k]) >= best):
                         continue
-                    if k == at[a, b]:
-                        continue  # scanned already
                     s0 = p0 + kk * sb
                     s1 = min(s0 + sb, p1)
                     o0, o1 = s0 - p0, s1 - p0
@@ -472,13 +435,12 @@ def closest_kept(fk, frows, goals, rk, crows, allowed, best_k, best_v, flo, fhi,
                         _block(rk[cr], rid, rw, rgr, rgs, rsrc, rgw, -1, s0, s1, q[o0:o1])
                         rdone[b, kk] = True
                     m = _block_min(f, q, g, o0, o1)
-                    if m < best or (m == best and m < np.inf and k < at[a, b]):
+                    if m < best:
                         for p in range(o0, o1):
                             if abs((f[p] + q[p]) - g) == m:
                                 best_k[a, b] = p0 + p
                                 break
                         best = m
-                        at[a, b] = k
                 best_v[a, b] = best
 
 

@@ -408,7 +408,8 @@ def test_kept_rows_read_vertices_with_several_other_in_edges():
                     buf = np.empty(min(sb, n - s0))
                     k.expand_block(kd, ex.tables, step, s0, s0 + len(buf), buf)
                     assert np.array_equal(buf, dist[r][s0:s0 + len(buf)])
-    assert contraction.trees(contraction.contract(g, gt, vline, 1, [0]), [0])[0][0][2] == 0.75  # via 8 -> 2, not 5 -> 2 (1.0)
+    # via 8 -> 2, not 5 -> 2 (1.0)
+    assert contraction.trees(contraction.contract(g, gt, vline, 1, [0]), [0])[0][0][2] == 0.75
 
 
 def test_kept_only_trees_give_the_same_tie_rule_and_plan(monkeypatch):
