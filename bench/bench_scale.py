@@ -131,7 +131,8 @@ def goals(repeat: int, write: bool) -> int:
                  "as before sssp.py), in the same run; *cold* the compiled search with an empty compile cache "
                  "(`NUMBA_CACHE_DIR` a fresh directory: a fresh machine's first plan), the others with one filled "
                  "before the run. The 48-aircraft layout takes three aircraft per target (16 targets, approach "
-                 "headings 120 deg apart). *peak RSS*: the planning process's peak plus its "
+                 "headings 120 deg apart); its trees keep only their kept vertices' rows (full rows would take "
+                 "1.75 GB: search.KEPT_MIN_BYTES). *peak RSS*: the planning process's peak plus its "
                  "children's largest (pages they share counted twice); *all processes*: what they held "
                  "together at most, each page once (the machine's anonymous and shared memory and page "
                  f"tables, sampled every {MEMORY_EVERY_S:g} s, above what they were before).", "",
