@@ -21,8 +21,7 @@ MISSIONS = sorted((ROOT / "missions").glob("*.geojson"))
 _handed_out: set[int] = set()
 # The ports free_udp_port hands out: below the kernel's ephemeral ports (32768-60999 on Linux), which any
 # socket that sends without binding gets (a lane's or a flight day's udpout link could otherwise take a
-# port between a test picking it and binding it: the likely cause of a params test whose fake vehicle was
-# never reached, seen once beside the lanes),
+# port between a test picking it and binding it: seen once, a params test's fake vehicle never reached),
 # and above the SITL instances' fixed ports; one slice of them per process of the suite (PORT_SLICE_ENV,
 # set by lanes.py and for the flight days), so that processes running side by side never pick the same.
 PORT_RANGE = (20000, 32000)
