@@ -19,42 +19,12 @@ MISSIONS = sorted((ROOT / "missions").glob("*.geojson"))
 
 
 _handed_out: set[int] = set()
-# The ports free_udp_port hands out: below the kernel's ephemeral ports (32768-60999 on Linux), which any
-# socket that sends without binding gets (a lane's or a flight day's udpout link could otherwise take a
-# port between a test picking it and binding it: seen once, a params test's fake vehicle never reached),
-# and above the SITL instances' fixed ports; one slice of them per process of the suite (PORT_SLICE_ENV,
-# set by lanes.py and for the flight days), so that processes running side by side never pick the same.
-PORT_RANGE = (20000, 32000)
-PORT_SLICES = 8
-PORT_SLICE_ENV = "GCS_TESTS_PORT_SLICE"
-PORT_SLICE = {"days": {"arduplane": 3, "px4": 4}}  # the main process 0; lanes.py numbers its lanes 1, 2, ...
-
-
-def _port_slice() -> list[int]:
-    """This process's slice of PORT_RANGE, from an offset of its own (a helper process a test starts, such as
-    px4_fly_process, inherits its parent's slice: the two scan it from different places)."""
-    k = int(os.environ.get(PORT_SLICE_ENV, "0") or 0) % PORT_SLICES
-    width = (PORT_RANGE[1] - PORT_RANGE[0]) // PORT_SLICES
-    ports = list(range(PORT_RANGE[0] + k * width, PORT_RANGE[0] + (k + 1) * width))
-    at = (os.getpid() * 97) % width
-    return ports[at:] + ports[:at]
 
 
 def free_udp_port() -> int:
-    """A UDP port free now, from this process's slice of PORT_RANGE (_port_slice), and never one this
-    process handed out before (the kernel gives the same port to two binds in a row once the first is closed: seen, two
-    practice vehicles of one fleet on one port, and `start` reading the other's mission). Should the
-    slice run out, an ephemeral port from the kernel."""
-    for port in _port_slice():
-        if port in _handed_out:
-            continue
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            try:
-                s.bind(("127.0.0.1", port))
-            except OSError:
-                continue
-        _handed_out.add(port)
-        return port
+    """A UDP port free now, and never one this process handed out before: the kernel can give the same
+    ephemeral port to two binds in a row once the first is closed (seen: two practice vehicles of one fleet
+    on one port, and `start` reading the other's mission)."""
     while True:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(("127.0.0.1", 0))
@@ -99,9 +69,8 @@ def pytest_collection_finish(session):
             continue
         out = Path(tempfile.mkdtemp(prefix=f"gcs-day-{name}-"))
         log = open(out / "log.txt", "w")  # noqa: SIM115 - closed with the process (pytest_sessionfinish)
-        env = dict(os.environ, **{PORT_SLICE_ENV: str(PORT_SLICE["days"][name])})
         proc = subprocess.Popen([sys.executable, *(c.format(out=out) for c in cmd)], cwd=ROOT, stdout=log,
-                                stderr=subprocess.STDOUT, start_new_session=True, env=env)
+                                stderr=subprocess.STDOUT, start_new_session=True)
         _days[name] = (proc, out)
     if _days:
         # the days fly in real (or sped-up) time on this machine's two cores beside the whole suite: this process

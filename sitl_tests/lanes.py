@@ -92,10 +92,7 @@ class Lane:
         return self.out / "log.txt"
 
     def start(self) -> None:
-        # ports from a slice of their own (conftest.free_udp_port): lane k's is k, after the main process's 0
-        port_slice = str(1 + list(LANES).index(self.name))
-        env = dict(os.environ, **{IN_LANE_ENV: self.name, RESULTS_ENV: str(self.results),
-                                  "GCS_TESTS_PORT_SLICE": port_slice})
+        env = dict(os.environ, **{IN_LANE_ENV: self.name, RESULTS_ENV: str(self.results)})
         with open(self.log, "w") as log:
             self.proc = subprocess.Popen([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-q",
                                           "-o", "addopts=", "--durations=8", *self.nodeids], cwd=ROOT, env=env,
