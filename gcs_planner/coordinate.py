@@ -491,7 +491,8 @@ def _prolongation_compiled(fast, sc: Scenario, trees_of: dict[str, Trees], cols:
                            cost: np.ndarray, tau: float, ok: np.ndarray, out: np.ndarray,
                            release: np.ndarray | None = None) -> np.ndarray:
     """prolongation_matrix with _kernels.closest: the vehicles sharing a network in two halves, one per
-    thread; the same closest vertex per pair as _closest_row, then the same values."""
+    thread (over kept-only trees, _kernels.closest_kept: all of them, the vertices in two halves); the
+    same closest vertex per pair as _closest_row, then the same values."""
     by_trees: dict[int, list[int]] = {}
     for i, v in enumerate(sc.vehicles):
         by_trees.setdefault(id(trees_of[v.id]), []).append(i)

@@ -63,8 +63,10 @@ def test_params_command_reads_every_parameter_of_each_vehicle(tmp_path):
     from gcs_planner.mavlink.vehicle import VehicleEndpoint
     from sitl_tests.conftest import free_udp_port
 
-    ports = [free_udp_port(), free_udp_port()]
-    eps = [VehicleEndpoint(f"udpin:127.0.0.1:{p}", 20 + k) for k, p in enumerate(ports)]
+    # each fake vehicle bound to a port the kernel picks as it binds (no other process's socket can take it
+    # between a pick and the bind: the lanes run beside this test)
+    eps = [VehicleEndpoint("udpin:127.0.0.1:0", 20 + k) for k in range(2)]
+    ports = [ep.conn.port.getsockname()[1] for ep in eps]
     for k, ep in enumerate(eps):
         ep.server.params.update({f"P{i:03d}": float(i + k) for i in range(120)} | {"WP_RADIUS": 60.0 + k})
         ep.start()
