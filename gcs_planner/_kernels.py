@@ -212,6 +212,23 @@ def _block_min(f, q, g, p0, p1):  # pragma: no cover - compiled by numba
     return m2 if m2 < m0 else m0
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _cannot_beat(flo, fhi, rlo, rhi, fr, cr, k, g, best):  # pragma: no cover - compiled by numba
+    """Block k's bounds (forward row fr, reversed row cr) put every through-length in it at least ``best``
+    from the goal ``g``: rounding is monotonic, so fl(f + q) lies within [fl(lo_f + lo_q), fl(hi_f + hi_q)]."""
+    return (np.float64(flo[fr, k]) + rlo[cr, k] - g >= best
+            or g - (np.float64(fhi[fr, k]) + rhi[cr, k]) >= best)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _first_at(f, q, g, m, p0, p1):  # pragma: no cover - compiled by numba
+    """The first p0 <= p < p1 whose |f[p] + q[p] - g| is ``m`` (p1 if none)."""
+    for p in range(p0, p1):
+        if abs((f[p] + q[p]) - g) == m:
+            return p
+    return p1
+
+
 @njit(cache=True, nogil=True)
 def bounds(x, sb, lo, hi):  # pragma: no cover - compiled by numba
     """The least and the largest value of each block of ``sb`` consecutive entries of ``x`` (the last
@@ -269,17 +286,13 @@ def closest(fwd, frows, goals, rev, crows, allowed, best_k, flo, fhi, rlo, rhi, 
                 q = rev[cr]
                 best = bv[a, b]
                 for k in range(k0, k1):
-                    if (np.float64(flo[fr, k]) + rlo[cr, k] - g >= best
-                            or g - (np.float64(fhi[fr, k]) + rhi[cr, k]) >= best):
+                    if _cannot_beat(flo, fhi, rlo, rhi, fr, cr, k, g, best):
                         continue
                     s0 = k * sb
                     s1 = min(s0 + sb, n)
                     m = _block_min(f, q, g, s0, s1)
                     if m < best:
-                        for p in range(s0, s1):
-                            if abs((f[p] + q[p]) - g) == m:
-                                best_k[a, b] = p
-                                break
+                        best_k[a, b] = _first_at(f, q, g, m, s0, s1)
                         best = m
                 bv[a, b] = best
 
@@ -422,8 +435,7 @@ def closest_kept(fk, frows, goals, rk, crows, allowed, best_k, best_v, flo, fhi,
                 best = best_v[a, b]
                 for kk in range((p1 - p0 + sb - 1) // sb):
                     k = k0 + kk
-                    if (np.float64(flo[fr, k]) + rlo[cr, k] - g >= best
-                            or g - (np.float64(fhi[fr, k]) + rhi[cr, k]) >= best):
+                    if _cannot_beat(flo, fhi, rlo, rhi, fr, cr, k, g, best):
                         continue
                     s0 = p0 + kk * sb
                     s1 = min(s0 + sb, p1)
@@ -436,10 +448,7 @@ def closest_kept(fk, frows, goals, rk, crows, allowed, best_k, best_v, flo, fhi,
                         rdone[b, kk] = True
                     m = _block_min(f, q, g, o0, o1)
                     if m < best:
-                        for p in range(o0, o1):
-                            if abs((f[p] + q[p]) - g) == m:
-                                best_k[a, b] = p0 + p
-                                break
+                        best_k[a, b] = p0 + _first_at(f, q, g, m, o0, o1)
                         best = m
                 best_v[a, b] = best
 
