@@ -77,14 +77,8 @@ class Trees:
         vertices' when only those are stored: a new array each call)."""
         if not self.kept_only:
             return (self.fwd_dist if which == "fwd" else self.rev_dist)[row]
-        from . import _kernels as k
-
-        ex = self.fwd_ex if which == "fwd" else self.rev_ex
-        out = np.empty(ex.n_vertices)
-        if len(out):
-            k.expand_block((self.fwd_kept if which == "fwd" else self.rev_kept)[row], ex.tables, ex.step, 0,
-                           len(out), out)
-        return out
+        return _expanded((self.fwd_kept if which == "fwd" else self.rev_kept)[row],
+                         self.fwd_ex if which == "fwd" else self.rev_ex)
 
     def rows(self, which: str) -> np.ndarray:
         """All of one direction's trees' distances of every vertex (see row): one row per tree."""
@@ -204,12 +198,18 @@ class _DerivedTrees:
 
 
     def _full_row(self, which: str, row: int) -> np.ndarray:
-        from . import _kernels as k
-
         kd, ex = self._kept[which]
-        out = np.empty(ex.n_vertices)
-        k.expand_block(kd[row], ex.tables, ex.step, 0, len(out), out)
-        return out
+        return _expanded(kd[row], ex)
+
+
+def _expanded(kd: np.ndarray, ex: contraction.Expansion) -> np.ndarray:
+    """Every vertex's distance of the tree whose kept-vertex row is ``kd`` (a new array)."""
+    from . import _kernels as k
+
+    out = np.empty(ex.n_vertices)
+    if len(out):
+        k.expand_block(kd, ex.tables, ex.step, 0, len(out), out)
+    return out
 
 
 def _same_line(net: Network) -> dict[str, np.ndarray]:
