@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import os
+import threading
+
 import numpy as np
 
 
@@ -17,6 +22,24 @@ def unique(a) -> np.ndarray:
     np.not_equal(s[1:], s[:-1], out=keep[1:])
     return s[keep]
 
+
+
+def stable_argsort(key: np.ndarray) -> np.ndarray:
+    """``np.argsort(key, kind="stable")`` of a 1-D array without NaN: the same permutation, from numpy's
+    unstable sort (vectorised: a network's 1.4 M vertex keys in 0.04 s against 0.13 s) with each run of
+    equal keys put back in index order."""
+    order = np.argsort(key)
+    ks = key[order]
+    eq = ks[1:] == ks[:-1]
+    if not eq.any():
+        return order
+    tied = np.zeros(len(ks), bool)
+    tied[1:] = eq
+    tied[:-1] |= eq
+    at = np.flatnonzero(tied)
+    run = np.cumsum(np.concatenate([[True], ~eq]))[at]  # the run of equal keys each tied place is in
+    order[at] = order[at][np.lexsort((order[at], run))]
+    return order
 
 def halves(run, n: int, min_n: int) -> list:
     """``[run(0, n)]``, or ``[run(0, n // 2), run(n // 2, n)]`` on two threads from ``n >= min_n`` on a
@@ -59,3 +82,53 @@ def read_only(a, dtype) -> np.ndarray:
     v = np.asarray(a, dtype).view()
     v.setflags(write=False)
     return v
+
+
+_PAGES = threading.Lock()
+_pages_depth = 0
+_pages_before: bool | None = None
+
+
+def _hugepage_switch():
+    """numpy's switch for asking the kernel for transparent huge pages on its large arrays (madvise), or
+    None where this numpy has none."""
+    core = getattr(np, "_core", None) or getattr(np, "core", None)
+    ma = getattr(core, "multiarray", None)
+    get, put = getattr(ma, "_get_madvise_hugepage", None), getattr(ma, "_set_madvise_hugepage", None)
+    return None if get is None or put is None else (get, put)
+
+
+@contextlib.contextmanager
+def small_pages():
+    """While the block runs (and in the processes it forks), numpy's new arrays use ordinary 4 KiB pages
+    instead of transparent huge pages. numpy asks for huge pages on every large array; where the kernel
+    compacts memory to find them on the first write (defrag "madvise", the usual setting), a page of
+    fresh memory costs far more: 2.4-2.6 ms a MB against 0.47 ms a MB on the development machine
+    (docs/benchmarks.md), and a plan's arrays are mostly fresh and written once. The search over them is
+    no slower (measured). A NUMPY_MADVISE_HUGEPAGE in the environment is the user's choice and is kept.
+    Nested and threaded uses restore the setting once the last one ends."""
+    global _pages_depth, _pages_before  # noqa: PLW0603 - one process-wide numpy setting, under _PAGES
+    switch = None if "NUMPY_MADVISE_HUGEPAGE" in os.environ else _hugepage_switch()
+    if switch is None:
+        yield
+        return
+    with _PAGES:
+        if _pages_depth == 0:
+            _pages_before = bool(switch[1](False))
+        _pages_depth += 1
+    try:
+        yield
+    finally:
+        with _PAGES:
+            _pages_depth -= 1
+            if _pages_depth == 0:
+                switch[1](_pages_before)
+
+
+def on_small_pages(fn):
+    """``fn`` run inside small_pages()."""
+    @functools.wraps(fn)
+    def run(*args, **kwargs):
+        with small_pages():
+            return fn(*args, **kwargs)
+    return run

@@ -23,6 +23,7 @@ from functools import partial
 import numpy as np
 
 from . import runway
+from .arrays import on_small_pages
 from .assign import Assignment, bottleneck_assignment, cut_off
 from .checks import min_separation
 from .errors import InfeasibleError
@@ -882,6 +883,7 @@ def _try_orders(sc: Scenario, trees_of: dict, cols: list, asg: Assignment, cost:
     return res
 
 
+@on_small_pages
 def plan_mission(sc: Scenario, *, lines: int | None = None, seed: int | None = None, fallback: bool = True,
                  progress: Callable[[str], None] | None = None) -> FleetPlan:
     """Plan a scenario; raises InfeasibleError (with every attempt) when nothing works."""

@@ -12,7 +12,7 @@ import scipy.sparse as sp
 import shapely
 
 from .. import forked
-from ..arrays import halves, intersection, unique
+from ..arrays import halves, intersection, on_small_pages, stable_argsort, unique
 from ..scenario import Scenario, VehicleType
 from ..wind import Wind, ground_speed, local_wind_vector
 from . import clothoid as cl
@@ -432,7 +432,7 @@ def _vertices(lines: LineSet, tr: _Transitions, sp_lines: np.ndarray, scale: flo
     v_s = np.concatenate([tr.s_a, tr.s_b, lines.special_s[sp_lines]])
     # the transition ends' free pieces are known already (_candidate_transitions); the special points' here
     v_piece = np.concatenate([tr.piece_a, tr.piece_b, iv.which(sp_lines, lines.special_s[sp_lines])])
-    order = np.argsort(v_line * scale + v_s, kind="stable")
+    order = stable_argsort(v_line * scale + v_s)
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
     v_line, v_s = v_line[order], v_s[order]
@@ -490,6 +490,7 @@ def _csr(e: dict, nv: int) -> sp.csr_array:
                         shape=(nv, nv))
 
 
+@on_small_pages
 def build_network(sc: Scenario, vtype: VehicleType, rng: np.random.Generator, *, n_lines: int | None = None,
                   progress: Callable[[str], None] | None = None) -> Network:
     """Build the flight network of one vehicle type.
