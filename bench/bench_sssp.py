@@ -133,8 +133,14 @@ def main() -> int:
         times.append(t)
     base = float(np.mean(times))
     rows.append(("scipy Dijkstra, full network, with predecessors", 0.0, base, "reference"))
-    t_build, c = _best(lambda: contraction.contract(net.graph, rg, net.vline, 1, sources), repeat=1)
     sssp.warm()
+
+    def contracted():
+        made = contraction.contract(net.graph, rg, net.vline, 1, sources)
+        made.search_layout()  # the compiled search's reading of it, made once per contraction
+        return made
+
+    t_build, c = _best(contracted, repeat=1)
     sssp.distances(net.graph, sources[:1])  # numba's start-up in this process, not timed
     contraction.trees(c, sources[:1])
     for label, switch in ((f"scipy Dijkstra, contracted ({len(c.kept):,} kept vertices), numpy passes, with "
@@ -149,11 +155,13 @@ def main() -> int:
             err = max(err, _diff(d[0], ref[s]))
         rows.append((label, t_build, float(np.mean(times)), _check(err)))
     times, err = [], 0.0
+    t_lay, lay = _best(lambda: sssp.layout(net.graph), repeat=1)
     for s in sources:
-        t, d = _best(lambda s=s: sssp.distances(net.graph, [s]))
+        t, d = _best(lambda s=s: sssp.distances(net.graph, [s], fast=lay))
         times.append(t)
         err = max(err, _diff(d[0], ref[s]))
-    rows.append(("bucketed search (sssp.py), full network (distances only)", 0.0, float(np.mean(times)), _check(err)))
+    rows.append(("bucketed search (sssp.py), full network (distances only)", t_lay, float(np.mean(times)),
+                 _check(err)))
     for name, (build, run) in _candidates(net.n_vertices, net.graph.tocoo(), sources).items():
         t_build, g = _best(build, repeat=1)
         times, err = [], 0.0

@@ -7,10 +7,12 @@ from numba import njit
 
 
 @njit(cache=True, nogil=True)
-def search(indptr, indices, data, sources, delta, slots, out):  # pragma: no cover - compiled by numba
-    """Distances from each of ``sources`` into the rows of ``out``; False if the entry pool ran out."""
-    n = len(indptr) - 1
-    cap = n + len(indices) + 1
+def search(nbr, nw, xptr, xidx, xw, sources, delta, slots, out):  # pragma: no cover - compiled by numba
+    """Distances from each of ``sources`` into the rows of ``out``; False if the entry pool ran out. The graph
+    as sssp.Layout holds it: each vertex's first two out-edges side by side (``nbr``, ``nw``), the edges of
+    vertices with more in the CSR rows ``xptr``/``xidx``/``xw``, in the graph's own order either way."""
+    n = nbr.shape[0]
+    cap = 3 * n + len(xidx) + 1  # at least one entry per vertex and edge
     ent_v = np.empty(cap, np.int32)
     ent_next = np.empty(cap, np.int64)
     head = np.empty(slots, np.int64)
@@ -42,9 +44,20 @@ def search(indptr, indices, data, sources, delta, slots, out):  # pragma: no cov
                 du = dist[u]
                 if np.int64(du / delta) != base:
                     continue  # stale: u was improved into a lower bucket and settled there
-                for j in range(indptr[u], indptr[u + 1]):
-                    v = indices[j]
-                    nd = du + data[j]
+                first = nbr[u, 0]
+                if first >= -1:  # up to two edges, side by side
+                    j0, j1 = 0, 0
+                else:  # more: the overflow row
+                    j0, j1 = xptr[-2 - first], xptr[-1 - first]
+                for a in range(2 if first >= -1 else j1 - j0):
+                    if first >= -1:
+                        v = nbr[u, a]
+                        if v < 0:
+                            break
+                        nd = du + nw[u, a]
+                    else:
+                        v = xidx[j0 + a]
+                        nd = du + xw[j0 + a]
                     if nd < dist[v]:
                         dist[v] = nd
                         if free != -1:
@@ -637,7 +650,7 @@ def _signatures() -> dict:
     i32, i64, f32, f64, b1 = t.int32, t.int64, t.float32, t.float64, t.boolean
     ex = t.Tuple((rc(i32), rc(f64), rc(i32), rc(i64), rc(i32), rc(f64)))  # contraction.Expansion.tables
     return {
-        "search": [(wc(i64), wc(i32), wc(f64), wc(i64), f64, i64, wc(f64, 2))],
+        "search": [(wc(i32, 2), wc(f64, 2), wc(i64), wc(i32), wc(f64), wc(i64), f64, i64, wc(f64, 2))],
         "contract": [(rc(i64), rc(i64), rc(f64), rc(i64), i64, rc(i64), rc(i64), rc(i64), rc(f64))],
         "expand": [(wc(f64), wc(i64), wc(f64), wc(i64), wc(i64), wc(f64), wc(i64), wc(i64), wc(f64))],
         "predecessors_two": [(wc(i32), wc(i32), d, wc(i32), wc(i64), wc(f64), wc(i64), wc(f64))

@@ -82,10 +82,18 @@ class Contraction:
     n_groups: int
     graph_t: sp.csr_array  # the searched graph's transpose (its in-edges)
     inn: InEdges | None = None  # in_edges(graph_t), made when a tree's predecessors are first needed
+    fast: sssp.Layout | None = None  # the graph as the compiled search reads it (search_layout), made once
 
     @property
     def n_vertices(self) -> int:
         return len(self.kept_id)
+
+    def search_layout(self) -> sssp.Layout | None:
+        """sssp.layout(graph), made once (a process that forks tree workers makes it first, so that they
+        share it); None where the compiled search is not in use, or the graph has no edge."""
+        if self.fast is None and sssp.kernels("search") is not None and self.graph.nnz:
+            object.__setattr__(self, "fast", sssp.layout(self.graph))  # a cache on a frozen dataclass
+        return self.fast
 
     def in_edge_tables(self) -> InEdges:
         """in_edges(graph_t), made once (only trees that store their predecessors read it)."""
@@ -252,7 +260,7 @@ def trees(c: Contraction, sources: list[int]) -> tuple[np.ndarray, np.ndarray]:
 def kept_distances(c: Contraction, sources: list[int]) -> np.ndarray:
     """Shortest distances over the contracted graph (sssp.py: scipy's Dijkstra's values, found faster):
     one row of kept-vertex distances per source."""
-    return sssp.distances(c.graph, [int(c.kept_id[s]) for s in sources])
+    return sssp.distances(c.graph, [int(c.kept_id[s]) for s in sources], fast=c.search_layout())
 
 
 def kept_distance_batches(c: Contraction, sources: list[int], batch: int = 4):

@@ -477,6 +477,7 @@ class _KeptJob:
     """What the kept-only trees' workers read and write (see _kept_trees)."""
 
     built: dict  # "fwd"/"rev" -> Contraction
+    ex: dict  # "fwd"/"rev" -> its contraction.Expansion
     roots: dict  # "fwd"/"rev" -> network vertex of each tree's root
     kept: dict  # "fwd"/"rev" -> kept-vertex distance rows (shared memory when forked workers write them)
     bounds: dict  # "fwd"/"rev" -> (lo, hi) float32 rows of KEPT_BLOCK bounds (_kernels.bounds)
@@ -487,12 +488,14 @@ _SCRATCH: list = []  # this process's full-row buffer for the kept-only trees' e
 
 def _kept_task(job: _KeptJob, which: str, r0: int, r1: int) -> None:
     """Trees r0 .. r1 - 1 of one direction: their kept vertices' distances straight into the job's rows;
-    each expanded once into a scratch row (reused) for its block bounds."""
+    each expanded once into a scratch row (reused) for its block bounds (the contraction's level passes,
+    contraction.expand_tree: faster than a pass that expands block by block without the row)."""
     from .sssp import kernels
 
     c = job.built[which]
     rows = job.kept[which]
-    sssp_distances(c.graph, [int(c.kept_id[s]) for s in job.roots[which][r0:r1]], out=rows[r0:r1])
+    sssp_distances(c.graph, [int(c.kept_id[s]) for s in job.roots[which][r0:r1]], out=rows[r0:r1],
+                   fast=c.search_layout())
     if not _SCRATCH or len(_SCRATCH[0]) != c.n_vertices:
         _SCRATCH[:] = [np.empty(c.n_vertices)]
     full = _SCRATCH[0]
@@ -521,17 +524,21 @@ def _kept_trees(net: Network, rgraph, src: list[int], dst: list[int], workers: i
 
     roots = {"fwd": list(src), "rev": list(dst)}
 
-    def con(which: str) -> contraction.Contraction:
+    def con(which: str) -> tuple[contraction.Contraction, contraction.Expansion]:
         g, gt = (net.graph, rgraph) if which == "fwd" else (rgraph, net.graph)
-        return contraction.contract(g, gt, net.vline, 1 if which == "fwd" else -1, roots[which])
+        c = contraction.contract(g, gt, net.vline, 1 if which == "fwd" else -1, roots[which])
+        c.search_layout()  # here, for the workers to share
+        return c, contraction.expansion(c)
 
     with ThreadPoolExecutor(max_workers=2) as pool:
-        built = dict(zip(("fwd", "rev"), pool.map(con, ("fwd", "rev"))))
+        made = dict(zip(("fwd", "rev"), pool.map(con, ("fwd", "rev"))))
+    built = {w: m[0] for w, m in made.items()}
+    ex = {w: m[1] for w, m in made.items()}
     alloc = forked.shared_array if workers > 1 else (lambda shape, dtype: np.empty(shape, dtype))
     nb = -(-net.n_vertices // KEPT_BLOCK)
     kept = {w: alloc((len(roots[w]), len(built[w].kept)), np.float64) for w in roots}
     bounds = {w: (alloc((len(roots[w]), nb), np.float32), alloc((len(roots[w]), nb), np.float32)) for w in roots}
-    job = _KeptJob(built=built, roots=roots, kept=kept, bounds=bounds)
+    job = _KeptJob(built=built, ex=ex, roots=roots, kept=kept, bounds=bounds)
     tasks = [(w, r0, min(r0 + KEPT_TASK_TREES, len(roots[w]))) for w in ("fwd", "rev")
              for r0 in range(0, len(roots[w]), KEPT_TASK_TREES)]
     if workers > 1:
@@ -544,7 +551,6 @@ def _kept_trees(net: Network, rgraph, src: list[int], dst: list[int], workers: i
     else:
         for t in tasks:
             _kept_task(job, *t)
-    ex = {w: contraction.expansion(built[w]) for w in roots}
     for a in (*kept.values(), *(b for pair in bounds.values() for b in pair)):
         a.setflags(write=False)
     return kept, ex, bounds
@@ -564,6 +570,7 @@ def _contract_here(job: _TreeJob, which: str) -> None:
     g, gt = (job.graph, job.rgraph) if which == "fwd" else (job.rgraph, job.graph)
     srcs = job.src if which == "fwd" else job.dst
     job.built[which] = contraction.contract(g, gt, job.vline, 1 if which == "fwd" else -1, list(srcs))
+    job.built[which].search_layout()
 
 
 def _split_with_child(job: _TreeJob, tasks: list[tuple[str, list[int]]]) -> None:

@@ -32,6 +32,7 @@ Dijkstra and numpy do the same work.
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -134,8 +135,8 @@ def _prime(k) -> None:
     from the cache): made here, on a one-edge graph, so that the processes forked afterwards (search.py's
     tree workers) start with it done instead of each paying it."""
     out = np.empty((1, 2))
-    k.search(np.array([0, 1, 1], np.int64), np.array([1], np.int32), np.array([1.0]), np.array([0], np.int64),
-             1.0, 4, out)
+    k.search(np.array([[1, -1], [-1, -1]], np.int32), np.array([[1.0, 0.0], [0.0, 0.0]]), np.zeros(1, np.int64),
+             np.zeros(0, np.int32), np.zeros(0), np.array([0], np.int64), 1.0, 4, out)
     # and the contraction's tables and expansion (contraction.py), which each tree worker calls first: loading
     # a compiled loop from numba's cache costs some 0.04 s per process
     from .arrays import read_only
@@ -185,11 +186,57 @@ def kernels(*names: str):
     return mod if _ready is None or _ready.issuperset(names) else None
 
 
-def distances(graph, sources: list[int], out: np.ndarray | None = None) -> np.ndarray:
+@dataclass(frozen=True, slots=True)
+class Layout:
+    """A graph as the compiled search reads it: each vertex's first two out-edges side by side, one row of
+    ``nbr`` (target vertices, -1: none) and of ``w`` (weights) per vertex, so that a settled vertex's edges
+    come in two cache lines instead of three arrays' (CSR: indptr, indices, data); nearly every vertex
+    of a contracted Mikado network has exactly two (kept exit vertices: the line and the transition).
+    A vertex with more has ``nbr[v, 0] = -2 - r`` and all its edges in row ``r`` of the CSR overflow
+    ``xptr``/``xidx``/``xw``. Edges keep the graph's order. ``delta`` and ``slots``: the search's bucket
+    width and circular slot count for these weights. A fifth less time a tree than the CSR arrays
+    (bench/bench_sssp.py)."""
+
+    nbr: np.ndarray
+    w: np.ndarray
+    xptr: np.ndarray
+    xidx: np.ndarray
+    xw: np.ndarray
+    delta: float
+    slots: int
+
+    @property
+    def n_vertices(self) -> int:
+        return self.nbr.shape[0]
+
+
+def layout(graph) -> Layout:
+    """The Layout of ``graph`` (CSR, weights > 0, at least one edge)."""
+    n = graph.shape[0]
+    ip, ix, wt = graph.indptr, graph.indices, graph.data
+    deg = np.diff(ip)
+    nbr = np.full((n, 2), -1, np.int32)
+    w = np.zeros((n, 2))
+    for col in (0, 1):
+        has = np.flatnonzero((deg > col) & (deg <= 2))
+        nbr[has, col] = ix[ip[has] + col]
+        w[has, col] = wt[ip[has] + col]
+    many = np.flatnonzero(deg > 2)
+    nbr[many, 0] = -2 - np.arange(len(many), dtype=np.int32)
+    in_many = np.repeat(deg > 2, deg)
+    xptr = np.concatenate([[0], np.cumsum(deg[many])]).astype(np.int64)
+    w_max = float(wt.max())
+    delta = max(float(wt.mean()), w_max / (BUCKET_SLOTS_MAX - 2))
+    slots = 1 << int(np.ceil(np.log2(w_max / delta + 2)))
+    return Layout(nbr, w, xptr, ix[in_many].astype(np.int32), wt[in_many].astype(np.float64), delta, slots)
+
+
+def distances(graph, sources: list[int], out: np.ndarray | None = None, fast: Layout | None = None) -> np.ndarray:
     """Distances from each source to every vertex of ``graph`` (CSR, weights > 0): one row per source,
     inf where unreachable; the same values as ``scipy.sparse.csgraph.dijkstra``. The compiled search
     once warm() has loaded it in this process, else scipy's. Written into ``out`` (C order, a row per
-    source) when given."""
+    source) when given. ``fast``: the graph's Layout, made once by a caller that searches it again
+    (contraction.Contraction.layout), else made here."""
     k = kernels("search")
     if k is None or not len(sources):
         got = _scipy(graph, sources)
@@ -197,21 +244,18 @@ def distances(graph, sources: list[int], out: np.ndarray | None = None) -> np.nd
             return got
         out[...] = got.reshape(out.shape)
         return out
-    indptr, indices, data = graph.indptr, graph.indices, graph.data
     n = graph.shape[0]
     if out is None:
         out = np.empty((len(sources), n))
     if n == 0:
         return out
-    if len(data) == 0:
+    if len(graph.data) == 0:
         out.fill(np.inf)
         out[np.arange(len(sources)), sources] = 0.0
         return out
-    w_max = float(data.max())
-    delta = max(float(data.mean()), w_max / (BUCKET_SLOTS_MAX - 2))
-    slots = 1 << int(np.ceil(np.log2(w_max / delta + 2)))
-    ok = k.search(indptr.astype(np.int64, copy=False), indices.astype(np.int32, copy=False),
-                  data.astype(np.float64, copy=False), np.asarray(sources, dtype=np.int64), delta, slots, out)
+    lay = layout(graph) if fast is None else fast
+    ok = k.search(lay.nbr, lay.w, lay.xptr, lay.xidx, lay.xw, np.asarray(sources, dtype=np.int64), lay.delta,
+                  lay.slots, out)
     if not ok:  # the entry pool ran out (not seen on flight networks): scipy's answer instead
         out[...] = _scipy(graph, sources)
     return out
