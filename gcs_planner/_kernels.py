@@ -201,6 +201,24 @@ def window(f, q, lo, hi, idx, val):  # pragma: no cover - compiled by numba
 
 
 @njit(cache=True, nogil=True)
+def window_pruned(f, q, flo, fhi, rlo, rhi, sb, lo, hi, idx, val):  # pragma: no cover - compiled by numba
+    """window() with the rows' block bounds (float32, rounded outwards): a block of ``sb`` vertices whose
+    bounds put every sum outside [lo, hi] holds no member and is skipped; the same members, ascending."""
+    n = len(f)
+    k = 0
+    for b in range((n + sb - 1) // sb):
+        if (np.float64(flo[b]) + rlo[b] > hi) or (np.float64(fhi[b]) + rhi[b] < lo):
+            continue
+        for p in range(b * sb, min(b * sb + sb, n)):
+            v = f[p] + q[p]
+            if v >= lo and v <= hi:
+                idx[k] = p
+                val[k] = v
+                k += 1
+    return k
+
+
+@njit(cache=True, nogil=True)
 def _block_min(f, q, g, p0, p1):  # pragma: no cover - compiled by numba
     """min over p0 <= p < p1 of |f[p] + q[p] - g|, in four independent running minima (a minimum is
     exact in any order; one chain of compares is 2.6 times slower here)."""
@@ -659,6 +677,7 @@ def _signatures() -> dict:
         "runs": [(wc(i32), wc(b1), b1, wc(i32))],
         "walk": [(wc(i64), wc(i64), wc(f64), rc(f64), i64, wc(b1), i64, i64, i64, wc(i64))],
         "window": [(rc(f64), rc(f64), f64, f64, wc(i64), wc(f64))],
+        "window_pruned": [(rc(f64), rc(f64), rc(f32), rc(f32), rc(f32), rc(f32), i64, f64, f64, wc(i64), wc(f64))],
         "bounds": [(rc(f64), i64, wc(f32), wc(f32))],
         "value": [(rc(f64), ex, i64, i64)],
         "values": [(rc(f64), ex, i64, wc(i64), wc(f64))],

@@ -300,7 +300,13 @@ def _candidates(trees: Trees, i: int, j: int, goal: float, lo: float, hi: float,
     if k is None:
         return candidate_order(trees.fwd_dist[i] + trees.rev_dist[j], goal, lo, hi, limit=limit)
     ok, vals = np.empty(n, np.intp), np.empty(n)
-    m = k.window(trees.fwd_dist[i], trees.rev_dist[j], lo, hi, ok, vals)
+    bounds = trees.made_bounds(CLOSEST_BLOCK) if kernels("window_pruned") is not None else None
+    if bounds is None:  # (sequential missions: no tie rule made them, and one window is not worth making them)
+        m = k.window(trees.fwd_dist[i], trees.rev_dist[j], lo, hi, ok, vals)
+    else:  # made for the tie rule: the blocks without a member are skipped
+        flo, fhi, rlo, rhi = bounds
+        m = k.window_pruned(trees.fwd_dist[i], trees.rev_dist[j], flo[i], fhi[i], rlo[j], rhi[j], CLOSEST_BLOCK, lo,
+                            hi, ok, vals)
     return order_members(ok[:m], vals[:m], goal, limit)
 
 

@@ -52,6 +52,11 @@ class Trees:
                                           + _block_bounds(self.rows("rev"), sb))
             return got
 
+    def made_bounds(self, sb: int) -> tuple[np.ndarray, ...] | None:
+        """block_bounds(sb) if they have been made already, else None (never makes them)."""
+        with _BOUNDS_LOCK:
+            return self._bounds.get(sb)
+
     def source_index(self, vid: str) -> int:
         return self.sources.index(vid)
 

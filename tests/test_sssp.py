@@ -342,6 +342,42 @@ def test_compiled_candidate_window_orders_like_numpy(limit, monkeypatch):
         m.setattr(sssp, "kernels", lambda *names: None)
         slow = coordinate._candidates(trees, 0, 1, goal, lo, hi, limit)
         assert np.array_equal(slow, ref)
+    # once the tie rule has made the block bounds, the window skips the blocks without a member
+    assert trees.made_bounds(coordinate.CLOSEST_BLOCK) is None
+    trees.block_bounds(coordinate.CLOSEST_BLOCK)
+    assert trees.made_bounds(coordinate.CLOSEST_BLOCK) is not None
+    for lo, hi in ((short, short * 1.02), (short * 1.05, short * 1.3), (short * 0.5, short * 3.0)):
+        goal = 0.5 * (lo + hi)
+        pruned = coordinate._candidates(trees, 0, 1, goal, lo, hi, limit)
+        assert np.array_equal(pruned, coordinate.candidate_order(lp, goal, lo, hi, limit=limit)), (lo, hi, limit)
+
+
+@pytest.mark.parametrize("sb", [1, 3, 32, 5000])
+def test_pruned_window_gives_the_full_windows_members(sb):
+    """_kernels.window_pruned skips only blocks without a member: the same members, in order, as window(),
+    for narrow and wide windows, rows with unreachable vertices and values no float32 holds."""
+    from gcs_planner import _kernels as k
+
+    assert sssp.warm_all()
+    rng = np.random.default_rng(sb)
+    n = 2000
+    f = np.cumsum(rng.random(n) * 3.0) + rng.random(n) * 1e-3  # a row that grows along the vertices
+    q = (np.cumsum(rng.random(n) * 3.0) + 1e-7)[::-1].copy()
+    f[rng.integers(0, n, 40)] = np.inf
+    f, q = read_only(f, np.float64), read_only(q, np.float64)
+    (flo, fhi), (rlo, rhi) = (search._block_bounds(np.atleast_2d(r), sb) for r in (f, q))
+    s = f + q
+    fin = s[np.isfinite(s)]
+    skipped = 0
+    for lo, hi in ((fin.min(), fin.min() + 1.0), (np.median(fin) - 5, np.median(fin) + 5), (0.0, np.inf),
+                   (fin.max() + 1, fin.max() + 2)):
+        a_idx, a_val = np.empty(n, np.intp), np.empty(n)
+        b_idx, b_val = np.empty(n, np.intp), np.empty(n)
+        ma = k.window(f, q, lo, hi, a_idx, a_val)
+        mb = k.window_pruned(f, q, flo[0], fhi[0], rlo[0], rhi[0], sb, lo, hi, b_idx, b_val)
+        assert ma == mb and np.array_equal(a_idx[:ma], b_idx[:mb]) and np.array_equal(a_val[:ma], b_val[:mb])
+        skipped += sum(1 for b in range(-(-n // sb)) if flo[0][b] + np.float64(rlo[0][b]) > hi)
+    assert sb == 5000 or skipped > 0  # the narrow windows do skip blocks
 
 
 @pytest.mark.parametrize("seed,lines,wind", [(5, 120, False), (6, 200, True)])
