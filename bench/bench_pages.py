@@ -6,7 +6,11 @@ that does to a network's build (arrays.small_pages: planning and network builds 
 Each figure is measured in a fresh process (memory a process has freed and takes again is cheap; the
 first write into memory new to it is not): ms per MB of a numpy array written once, and the build of the
 12-aircraft bench network (1000 lines) with ``NUMPY_MADVISE_HUGEPAGE=1`` (numpy's default: huge pages)
-against ``0`` (4 KiB pages, what small_pages sets), interleaved, medians.
+against ``0`` (4 KiB pages, what small_pages sets), interleaved, medians. What fresh huge pages cost
+depends on what the machine did just before: here, right after another process freed as much memory they
+are cheap, after a few seconds idle (the freed memory given back to the hypervisor) they are not; so each
+figure is taken after ``--idle`` seconds without work (a plan started by hand), and the arrays once more
+right after the same process ran before.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import os
 import statistics
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -43,7 +48,8 @@ print(json.dumps({{"build_s": t, "graph_s": net.stats["timings_s"]["graph"], "sy
 """
 
 
-def _run(code: str, huge: bool) -> dict:
+def _run(code: str, huge: bool, idle: float = 0.0) -> dict:
+    time.sleep(idle)
     env = dict(os.environ, NUMPY_MADVISE_HUGEPAGE="1" if huge else "0")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -52,18 +58,23 @@ def _run(code: str, huge: bool) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeat", type=int, default=3, help="fresh processes per figure (default 3)")
+    ap.add_argument("--idle", type=float, default=5.0, help="seconds without work before each process (default 5)")
     ap.add_argument("--write", action="store_true", help="rewrite this bench's section of docs/benchmarks.md")
     a = ap.parse_args(argv)
     rows = []
-    for label, code, keys in (
-            ("a numpy array of 1024 MB written once", _TOUCH.format(mb=1024), ("ms_per_mb",)),
-            ("a numpy array of 256 MB written once", _TOUCH.format(mb=256), ("ms_per_mb",)),
-            ("the 12-aircraft bench network's build (1000 lines)",
-             _BUILD.format(root=str(ROOT), bench=str(ROOT / "bench")), ("build_s", "graph_s", "sys_s"))):
+    touch = _TOUCH.format(mb=1024)
+    for label, code, keys, idle, twice in (
+            (f"a numpy array of 1024 MB written once, after {a.idle:g} s idle", touch, ("ms_per_mb",), a.idle, False),
+            ("the same, right after the same process ran and freed it", touch, ("ms_per_mb",), a.idle, True),
+            (f"the 12-aircraft bench network's build (1000 lines), after {a.idle:g} s idle",
+             _BUILD.format(root=str(ROOT), bench=str(ROOT / "bench")), ("build_s", "graph_s", "sys_s"), a.idle,
+             False)):
         got = {True: [], False: []}
         for _ in range(a.repeat):
             for huge in (True, False):
-                got[huge].append(_run(code, huge))
+                got[huge].append(_run(code, huge, idle))
+                if twice:
+                    got[huge][-1] = _run(code, huge)
                 print(f"{label}, huge pages {huge}: {got[huge][-1]}", file=sys.stderr, flush=True)
         med = {h: {k: statistics.median(r[k] for r in got[h]) for k in keys} for h in got}
         rows.append((label, med))
@@ -71,7 +82,10 @@ def main(argv: list[str] | None = None) -> int:
            f"Each figure the median of {a.repeat} fresh processes, interleaved, on this machine. *huge pages*: "
            "numpy's default (`NUMPY_MADVISE_HUGEPAGE=1`); *4 KiB pages*: what `arrays.small_pages` sets while a "
            "plan or a network build runs (`NUMPY_MADVISE_HUGEPAGE=0`). small_pages keeps a variable set in the "
-           "environment, so the variable decides the network build's pages here.", "",
+           "environment, so the variable decides the network build's pages here. Fresh huge pages are cheap "
+           "right after another process freed as much memory, and dear once the machine has sat idle for a few "
+           "seconds (its freed memory given back to the hypervisor), which is how a plan started by hand finds "
+           "it; 4 KiB pages cost about the same either way.", "",
            "| what | huge pages | 4 KiB pages |", "| --- | --- | --- |"]
     units = {"ms_per_mb": ("ms a MB", 2), "build_s": ("s build", 3), "graph_s": ("s graph phase", 3),
              "sys_s": ("s in the kernel", 2)}

@@ -102,10 +102,11 @@ def _hugepage_switch():
 def small_pages():
     """While the block runs (and in the processes it forks), numpy's new arrays use ordinary 4 KiB pages
     instead of transparent huge pages. numpy asks for huge pages on every large array; where the kernel
-    compacts memory to find them on the first write (defrag "madvise", the usual setting), a page of
-    fresh memory costs far more: 2.4-2.6 ms a MB against 0.47 ms a MB on the development machine
-    (docs/benchmarks.md), and a plan's arrays are mostly fresh and written once. The search over them is
-    no slower (measured). A NUMPY_MADVISE_HUGEPAGE in the environment is the user's choice and is kept.
+    has to find 2 MB at a time (compaction, or a hypervisor backing the guest's memory), a fresh huge page
+    costs far more on its first write: on the development machine, after a few seconds idle, 2.4 ms a MB
+    against 0.46 (bench/bench_pages.py; 0.16 against 0.45 right after another process freed as much), and
+    a plan's arrays are mostly fresh and written once. The searches over them are no slower (measured).
+    A NUMPY_MADVISE_HUGEPAGE in the environment is the user's choice and is kept.
     Nested and threaded uses restore the setting once the last one ends."""
     global _pages_depth, _pages_before  # noqa: PLW0603 - one process-wide numpy setting, under _PAGES
     switch = None if "NUMPY_MADVISE_HUGEPAGE" in os.environ else _hugepage_switch()
