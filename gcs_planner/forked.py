@@ -24,6 +24,39 @@ def usable() -> bool:
     return sys.platform.startswith("linux") and (os.cpu_count() or 1) >= 2 and threading.active_count() == 1
 
 
+
+LOW_PRIORITY_NICE = 19  # the niceness of low_priority's thread
+
+
+def low_priority(fn: Callable[[], object]) -> Callable[[], object]:
+    """``fn`` made to run in a thread of its own at the lowest priority (Linux gives each thread its own
+    niceness, so this process's other threads keep theirs), joined before the call returns, its result
+    returned and its exception raised: for what this process does beside a forked child it waits for
+    (beside's ``here``: loading the compiled search and making pages while a network is built), so that the
+    child and its helpers keep the cores and this work takes the time they leave. On a 12-aircraft network
+    of 1000 lines the build runs in three processes on two cores at times; with this, plans of
+    ``bench_scale.py --goals``'s 12 x 1000 took 2.85 s against 3.01 s (medians of 6, interleaved). Where a
+    thread's priority cannot be set, ``fn`` just runs in it."""
+    def run() -> object:
+        got: list = []
+
+        def body() -> None:
+            with contextlib.suppress(OSError, AttributeError):
+                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), LOW_PRIORITY_NICE)
+            try:
+                got.append((True, fn()))
+            except BaseException as e:  # noqa: BLE001 - raised in the caller's thread below
+                got.append((False, e))
+
+        t = threading.Thread(target=body, name="gcs-planner-low-priority", daemon=True)
+        t.start()
+        t.join()
+        ok, value = got[0]
+        if not ok:
+            raise value
+        return value
+    return run
+
 MADV_POPULATE_WRITE = 23  # Linux 5.14+: map (and zero) every page of a range in one call, ready for writing
 _reserved: list = []  # [mmap, next free offset] while reserve()'s memory is being handed out
 

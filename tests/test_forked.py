@@ -173,3 +173,25 @@ def test_nothing_is_reserved_beyond_a_share_of_the_available_memory(monkeypatch)
     assert not a.any()
     assert forked.reserve(200_000) and forked._reserved[1] == 0
     forked.release_reserve()
+
+
+def test_low_priority_runs_in_a_niced_thread_and_gives_back_its_result_or_error():
+    import threading
+
+    here = threading.get_native_id()
+    mine = os.getpriority(os.PRIO_PROCESS, here)
+    seen = {}
+
+    def work():
+        seen["thread"] = threading.get_native_id()
+        seen["nice"] = os.getpriority(os.PRIO_PROCESS, seen["thread"])
+        return 42
+
+    assert forked.low_priority(work)() == 42
+    assert seen["thread"] != here and seen["nice"] == forked.LOW_PRIORITY_NICE
+    assert os.getpriority(os.PRIO_PROCESS, here) == mine  # the caller's own priority is untouched
+    assert forked.usable()  # the thread is over: forking is safe again
+    with pytest.raises(KeyError):
+        forked.low_priority(lambda: {}["missing"])()
+    # as beside's here: the network comes from the child while the niced work runs here
+    assert forked.beside(lambda: {"n": 3}, forked.low_priority(work)) == {"n": 3}
