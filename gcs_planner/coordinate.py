@@ -848,8 +848,7 @@ def _trees_for(sc: Scenario, cols: list, rng, lines: int, progress, timings: dic
 
     try:
         if warm_beside_build(lines, max(n_trees.values())):
-            nets = forked.beside(build, forked.low_priority(partial(while_the_network_is_built, lines,
-                                                                    sum(n_trees.values()))),
+            nets = forked.beside(build, partial(while_the_network_is_built, lines, sum(n_trees.values())),
                                  result_bytes=len(types) * predicted_network_bytes(lines))
         else:
             nets = build()

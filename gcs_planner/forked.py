@@ -32,11 +32,11 @@ def low_priority(fn: Callable[[], object]) -> Callable[[], object]:
     """``fn`` made to run in a thread of its own at the lowest priority (Linux gives each thread its own
     niceness, so this process's other threads keep theirs), joined before the call returns, its result
     returned and its exception raised: for what this process does beside a forked child it waits for
-    (beside's ``here``: loading the compiled search and making pages while a network is built), so that the
+    (search.while_the_network_is_built: making the trees' pages while a network is built), so that the
     child and its helpers keep the cores and this work takes the time they leave. On a 12-aircraft network
-    of 1000 lines the build runs in three processes on two cores at times; with this, plans of
-    ``bench_scale.py --goals``'s 12 x 1000 took 2.85 s against 3.01 s (medians of 6, interleaved). Where a
-    thread's priority cannot be set, ``fn`` just runs in it."""
+    of 1000 lines the build runs in two processes at times, beside this one; with its pages made at this
+    priority, plans of ``bench_scale.py --goals``'s 12 x 1000 took 2.90 s against 3.01 s (medians of 6,
+    interleaved). Where a thread's priority cannot be set, ``fn`` just runs in it."""
     def run() -> object:
         got: list = []
 

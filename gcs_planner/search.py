@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
@@ -307,8 +308,11 @@ def while_the_network_is_built(n_lines: int, n_trees: int) -> None:
     loaded and warmed up (sssp.warm), and the trees' distances' shared memory reserved with its pages
     made (forked.reserve, RESERVED_VERTICES_PER_LINE2 x lines^2 vertices a tree): otherwise each of the
     tree workers' first writes into a page is a page fault, 0.2-0.4 s of fleet24's trees here. Not
-    reserved when that is more than RESERVE_BESIDE_BUILD_MAX_BYTES (memory before time). The caller
-    ends the reserve (forked.release_reserve) once the trees are made."""
+    reserved when that is more than RESERVE_BESIDE_BUILD_MAX_BYTES (memory before time). The pages are made
+    at the lowest priority (forked.low_priority: the build runs in two processes at times, and this one's
+    page-making would take a core from them); the compiled search is loaded (or, on an empty cache, its
+    first loops compiled) at the normal one, as the trees wait for it. The caller ends the reserve
+    (forked.release_reserve) once the trees are made."""
     from . import forked, sssp
 
     sssp.warm()
@@ -317,8 +321,8 @@ def while_the_network_is_built(n_lines: int, n_trees: int) -> None:
     nv = int(RESERVED_VERTICES_PER_LINE2 * n_lines ** 2)
     per_vertex = KEPT_SHARE * 8 + 8 / KEPT_BLOCK if kept_rows(nv, n_trees) else 8
     nbytes = int(nv * n_trees * per_vertex)
-    if nbytes <= RESERVE_BESIDE_BUILD_MAX_BYTES:
-        forked.reserve(nbytes)
+    if nbytes <= RESERVE_BESIDE_BUILD_MAX_BYTES:  # at the lowest priority: the build keeps the cores
+        forked.low_priority(partial(forked.reserve, nbytes))()
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
