@@ -186,12 +186,10 @@ def walk(indptr, indices, data, d, source, same_line, step, v, no_pred, out):  #
         v = u
 
 
-@njit(cache=True, nogil=True)
-def window(f, q, lo, hi, idx, val):  # pragma: no cover - compiled by numba
-    """coordinate.candidate_order's window: the vertices p with lo <= f[p] + q[p] <= hi, ascending, into
-    ``idx`` and their sums into ``val``; returns how many."""
-    k = 0
-    for p in range(len(f)):
+@njit(cache=True, nogil=True, inline="always")
+def _members(f, q, p0, p1, lo, hi, idx, val, k):  # pragma: no cover - compiled by numba
+    """The window's members among vertices p0 .. p1 - 1 written from ``k`` on; returns the new count."""
+    for p in range(p0, p1):
         v = f[p] + q[p]
         if v >= lo and v <= hi:
             idx[k] = p
@@ -201,20 +199,21 @@ def window(f, q, lo, hi, idx, val):  # pragma: no cover - compiled by numba
 
 
 @njit(cache=True, nogil=True)
+def window(f, q, lo, hi, idx, val):  # pragma: no cover - compiled by numba
+    """coordinate.candidate_order's window: the vertices p with lo <= f[p] + q[p] <= hi, ascending, into
+    ``idx`` and their sums into ``val``; returns how many."""
+    return _members(f, q, 0, len(f), lo, hi, idx, val, 0)
+
+
+@njit(cache=True, nogil=True)
 def window_pruned(f, q, flo, fhi, rlo, rhi, sb, lo, hi, idx, val):  # pragma: no cover - compiled by numba
     """window() with the rows' block bounds (float32, rounded outwards): a block of ``sb`` vertices whose
     bounds put every sum outside [lo, hi] holds no member and is skipped; the same members, ascending."""
     n = len(f)
     k = 0
     for b in range((n + sb - 1) // sb):
-        if (np.float64(flo[b]) + rlo[b] > hi) or (np.float64(fhi[b]) + rhi[b] < lo):
-            continue
-        for p in range(b * sb, min(b * sb + sb, n)):
-            v = f[p] + q[p]
-            if v >= lo and v <= hi:
-                idx[k] = p
-                val[k] = v
-                k += 1
+        if not ((np.float64(flo[b]) + rlo[b] > hi) or (np.float64(fhi[b]) + rhi[b] < lo)):
+            k = _members(f, q, b * sb, min(b * sb + sb, n), lo, hi, idx, val, k)
     return k
 
 
