@@ -23,7 +23,6 @@ def unique(a) -> np.ndarray:
     return s[keep]
 
 
-
 def stable_argsort(key: np.ndarray) -> np.ndarray:
     """``np.argsort(key, kind="stable")`` of a 1-D array without NaN: the same permutation, from numpy's
     unstable sort (vectorised: a network's 1.4 M vertex keys in 0.04 s against 0.13 s) with each run of
@@ -40,6 +39,7 @@ def stable_argsort(key: np.ndarray) -> np.ndarray:
     run = np.cumsum(np.concatenate([[True], ~eq]))[at]  # the run of equal keys each tied place is in
     order[at] = order[at][np.lexsort((order[at], run))]
     return order
+
 
 def halves(run, n: int, min_n: int) -> list:
     """``[run(0, n)]``, or ``[run(0, n // 2), run(n // 2, n)]`` on two threads from ``n >= min_n`` on a

@@ -24,7 +24,6 @@ def usable() -> bool:
     return sys.platform.startswith("linux") and (os.cpu_count() or 1) >= 2 and threading.active_count() == 1
 
 
-
 LOW_PRIORITY_NICE = 19  # the niceness of low_priority's thread
 
 
@@ -56,6 +55,7 @@ def low_priority(fn: Callable[[], object]) -> Callable[[], object]:
             raise value
         return value
     return run
+
 
 MADV_POPULATE_WRITE = 23  # Linux 5.14+: map (and zero) every page of a range in one call, ready for writing
 _reserved: list = []  # [mmap, next free offset] while reserve()'s memory is being handed out

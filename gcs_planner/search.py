@@ -486,7 +486,6 @@ class _KeptJob:
     """What the kept-only trees' workers read and write (see _kept_trees)."""
 
     built: dict  # "fwd"/"rev" -> Contraction
-    ex: dict  # "fwd"/"rev" -> its contraction.Expansion
     roots: dict  # "fwd"/"rev" -> network vertex of each tree's root
     kept: dict  # "fwd"/"rev" -> kept-vertex distance rows (shared memory when forked workers write them)
     bounds: dict  # "fwd"/"rev" -> (lo, hi) float32 rows of KEPT_BLOCK bounds (_kernels.bounds)
@@ -547,7 +546,7 @@ def _kept_trees(net: Network, rgraph, src: list[int], dst: list[int], workers: i
     nb = -(-net.n_vertices // KEPT_BLOCK)
     kept = {w: alloc((len(roots[w]), len(built[w].kept)), np.float64) for w in roots}
     bounds = {w: (alloc((len(roots[w]), nb), np.float32), alloc((len(roots[w]), nb), np.float32)) for w in roots}
-    job = _KeptJob(built=built, ex=ex, roots=roots, kept=kept, bounds=bounds)
+    job = _KeptJob(built=built, roots=roots, kept=kept, bounds=bounds)
     tasks = [(w, r0, min(r0 + KEPT_TASK_TREES, len(roots[w]))) for w in ("fwd", "rev")
              for r0 in range(0, len(roots[w]), KEPT_TASK_TREES)]
     if workers > 1:

@@ -236,7 +236,7 @@ def distances(graph, sources: list[int], out: np.ndarray | None = None, fast: La
     inf where unreachable; the same values as ``scipy.sparse.csgraph.dijkstra``. The compiled search
     once warm() has loaded it in this process, else scipy's. Written into ``out`` (C order, a row per
     source) when given. ``fast``: the graph's Layout, made once by a caller that searches it again
-    (contraction.Contraction.layout), else made here."""
+    (contraction.Contraction.search_layout), else made here."""
     k = kernels("search")
     if k is None or not len(sources):
         got = _scipy(graph, sources)
