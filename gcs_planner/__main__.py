@@ -1,17 +1,13 @@
 import sys
 
-# SIGTERM is a stop like Ctrl-C from the first moment on (exit 143): also while the commands' modules load.
-# A signal that comes while this package itself is imported ends with the same codes (nothing is open yet).
+# SIGINT and SIGTERM end the start-up at once with 130 / 143 (outcome.exit_at_once_on_signals): also while the
+# commands' modules load. One that comes while this package itself is imported ends with the same codes.
 try:
-    from .outcome import EXIT_CODES, Outcome, Terminated, terminate_as_interrupt
+    from .outcome import exit_at_once_on_signals
 
-    terminate_as_interrupt()
+    exit_at_once_on_signals()
     from .cli import run
-except KeyboardInterrupt as e:
-    try:
-        code = EXIT_CODES[Outcome.TERMINATED if isinstance(e, Terminated) else Outcome.INTERRUPTED]
-    except NameError:  # before outcome was imported: only Ctrl-C can be the cause
-        code = 130
-    sys.exit(code)
+except KeyboardInterrupt:  # Ctrl-C before that handler was in place (SIGTERM's default ends the process)
+    sys.exit(130)
 
 run()

@@ -96,16 +96,26 @@ class Journal:
             except (OSError, ValueError):  # closed under it
                 return
 
-    def close(self) -> None:
+    def end(self, reason: str) -> dict:
+        """The run's ``end`` record, then the journal closed, under one lock: no follower's record can come
+        after the end."""
+        return self.close(final={"reason": reason})
+
+    def close(self, final: dict | None = None) -> dict | None:
         self._stop.set()
         self._now.set()
+        rec = None
         with self.lock:
             if self.closed:
-                return
+                return None
+            if final is not None:
+                rec = {"k": "end", "u": round(time.time(), 4), **_plain(final)}
+                self.f.write(json.dumps(rec, separators=(",", ":"), allow_nan=False) + "\n")
             self.f.flush()
             os.fsync(self.f.fileno())
             self.f.close()
             self.closed = True
+        return rec
 
 
 def read_journal(path: Path) -> list[dict]:

@@ -59,6 +59,43 @@ def terminate_as_interrupt() -> None:
     signal.signal(signal.SIGTERM, on_sigterm)
 
 
+def _exit_now(signum, frame):
+    import os
+    import signal
+
+    os.write(2, b"terminated\n" if signum == signal.SIGTERM else b"interrupted\n")
+    os._exit(EXIT_CODES[Outcome.TERMINATED if signum == signal.SIGTERM else Outcome.INTERRUPTED])
+
+
+def exit_at_once_on_signals() -> None:
+    """From now on SIGINT and SIGTERM end this process at once with 130 / 143, saying so on stderr: for a
+    command's start-up (its modules loading, its command line and input files read), where nothing is written
+    yet. Raised as an exception there, an interrupt can surface as something else: seen, numpy's C extensions
+    failing to import (exit 1), and CPython ending a process that had handled the interrupt with SIGINT
+    itself (exit -2) once the interrupt had passed through an import. :func:`interrupt_on_signals` ends this
+    once the command begins its work."""
+    import signal
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _exit_now)
+
+
+def exits_at_once_on_signals() -> bool:
+    """:func:`exit_at_once_on_signals` is in force (this process's console start-up)."""
+    import signal
+
+    return signal.getsignal(signal.SIGINT) is _exit_now
+
+
+def interrupt_on_signals() -> None:
+    """From now on SIGINT raises KeyboardInterrupt and SIGTERM Terminated in the main thread: the command stops
+    in order (what it wrote finished or removed, its report made)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    terminate_as_interrupt()
+
+
 @dataclass(frozen=True, slots=True)
 class Crash:
     """An exception that escaped a worker (a vehicle's upload, start or follower): a bug, kept whole."""

@@ -152,18 +152,18 @@ def test_fly_stops_within_two_seconds_of_a_signal_at_any_moment(sig, code, tmp_p
             assert main(["upload", str(d), *links, "-q"]) == 0
             assert main(["start", str(d), *links, "-q"]) == 0
             fleet.go(time.time() + 1.0)
-            for after in (0.0, 0.3, 0.8, 1.5, 3.0, 6.0):
+            for after in (0.0, 0.3, 0.8, 1.2, 1.6, 2.0, 3.0, 6.0):
                 p = subprocess.Popen(_fly_cmd(d, links, "--start-time", f"{time.time() + 2.0:.3f}", "--new"),
                                      cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
                 caught = _catching_signals(p)
                 time.sleep(after)
                 os.kill(p.pid, sig)
                 t = time.monotonic()
-                p.communicate(timeout=30)
+                _, err = p.communicate(timeout=30)
                 took = time.monotonic() - t
                 print(f"signal {sig.name} {after} s after fly caught signals ({caught:.3f} s after its launch): "
                       f"exit {p.returncode} in {took:.2f} s")
-                assert p.returncode == code and took <= 2.0, (after, p.returncode, took)
+                assert p.returncode == code and took <= 2.0, (after, p.returncode, took, err[-3000:])
                 jp = d / "fly.journal"
                 recs = read_journal(jp) if jp.exists() else []
                 if any(r["k"] == "run" and r["pid"] == p.pid for r in recs):

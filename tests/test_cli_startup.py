@@ -99,3 +99,36 @@ def test_a_plan_loads_neither_numpy_ma_nor_pymavlink(tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip().splitlines()[-1] == "False False"
+
+
+@pytest.mark.parametrize("sig,code,said", [("SIGINT", 130, "interrupted"), ("SIGTERM", 143, "terminated")])
+def test_a_signal_during_the_start_up_ends_the_process_at_once(sig, code, said):
+    """Until a command begins its work, SIGINT and SIGTERM end the process at once with their exit codes (an
+    interrupt raised inside an import can come out as another error); a command's work then gets the orderly
+    stop (KeyboardInterrupt / Terminated), and `fly` keeps the start-up's handling until its journal opens."""
+    code_ = ("import os, signal, sys, time\n"
+             "from gcs_planner import outcome\n"
+             "outcome.exit_at_once_on_signals()\n"
+             "assert outcome.exits_at_once_on_signals()\n"
+             f"os.kill(os.getpid(), signal.{sig})\n"
+             "time.sleep(5)\n"
+             "print('not ended')\n")
+    r = subprocess.run([sys.executable, "-c", code_], capture_output=True, text=True, timeout=60)
+    assert (r.returncode, r.stdout, r.stderr) == (code, "", said + "\n")
+    # the command's work: the orderly stop's exceptions; `fly` marked to end its start-up itself
+    code_ = ("import signal, sys\n"
+             "from gcs_planner import outcome\n"
+             "from gcs_planner.cli import _dispatch, build_parser\n"
+             "from gcs_planner.cli.fly import cmd_fly\n"
+             "outcome.exit_at_once_on_signals()\n"
+             "seen = []\n"
+             "def fn(args, out):\n"
+             "    seen.append(outcome.exits_at_once_on_signals())\n"
+             f"    signal.raise_signal(signal.{sig})\n"
+             "args = build_parser().parse_args(['validate', 'x.geojson'])\n"
+             "args.fn = fn\n"
+             "rc = _dispatch(args)\n"
+             "print(seen, rc, cmd_fly.ends_start_up_itself)\n")
+    r = subprocess.run([sys.executable, "-c", code_], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 0 and r.stdout.split() == ["[False]", str(code), "True"], (r.stdout, r.stderr)
+    assert r.stderr == "interrupted\n"

@@ -27,7 +27,7 @@ COMMANDS = (validate, network, plan, verify, simulate, assess, fly, upload, prac
 __all__ = ["build_parser", "main", "run"]
 
 # commands whose process may end without the interpreter's teardown once they have returned (see run)
-FAST_EXIT_COMMANDS = frozenset({"plan"})
+FAST_EXIT_COMMANDS = frozenset({"plan", "fly"})
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -58,19 +58,21 @@ def build_parser() -> argparse.ArgumentParser:
 def run() -> None:
     """The console entry point (``gcs-planner``, ``python -m gcs_planner``): ``main``, then the exit.
 
-    After ``plan`` (FAST_EXIT_COMMANDS) the process ends at once with ``os._exit`` once stdout and
-    stderr are flushed: by then every file is written and closed and the output directory moved in,
-    no thread or child process is left, and tearing down the interpreter (a large plan's arrays, the
-    compiled search) took 0.25-0.4 s of the command's time on fleet12 for nothing. Every other
-    command exits normally. Before anything, imports no command uses (numpy's
+    After ``plan`` and ``fly`` (FAST_EXIT_COMMANDS) the process ends at once with ``os._exit`` once stdout
+    and stderr are flushed. After ``plan`` every file is written and closed and the output directory moved
+    in, no thread or child process is left, and tearing down the interpreter (a large plan's arrays, the
+    compiled search) took 0.25-0.4 s of the command's time on fleet12 for nothing. After ``fly`` the journal
+    is closed and fsync'd and fly.json written; what is left are followers still blocked in a read (daemon
+    threads) and their sockets. The teardown took 0.5-0.8 s of a stop beside two CPU burners, against the 2 s
+    a signal's stop may take. Every other command exits normally. Before anything, imports no command uses (numpy's
     rarely used subpackages, scipy.sparse.linalg) are deferred to their first use (startup.py: about
     0.2 s of every start)."""
     import signal
 
-    from ..outcome import terminate_as_interrupt
+    from ..outcome import exit_at_once_on_signals
     from .startup import defer_unused_imports
 
-    terminate_as_interrupt()  # a stop like Ctrl-C (exit 143): commands end as they do on Ctrl-C
+    exit_at_once_on_signals()  # until the command begins its work (_dispatch); then a stop like Ctrl-C
     rc = None
     while True:  # a signal before or after the command ran (its own end has its exit code) ends it too
         try:
@@ -103,7 +105,11 @@ def main(argv: list[str] | None = None, *, _fast_exit: bool = False) -> int:
 
 
 def _dispatch(args) -> int:
+    from ..outcome import exits_at_once_on_signals, interrupt_on_signals
+
     out = Output(args)
+    if exits_at_once_on_signals() and not getattr(args.fn, "ends_start_up_itself", False):
+        interrupt_on_signals()  # the command's work begins: SIGINT and SIGTERM stop it in order (exit 130 / 143)
     try:
         result = args.fn(args, out)
     except (GcsPlannerError, KeyboardInterrupt, Exception) as e:  # noqa: BLE001 - every end has its exit code

@@ -96,6 +96,7 @@ def _orderly_signals():
     """SIGINT raises KeyboardInterrupt and SIGTERM outcome.Terminated in the main thread, at any moment: `fly`
     stops commanding, journals the end, writes fly.json and exits 130 / 143. Further signals are ignored, and
     should that shutdown be stuck, the process ends SHUTDOWN_DEADLINE_S after the first one regardless."""
+    import faulthandler
     import os
     import signal
     import threading
@@ -115,25 +116,70 @@ def _orderly_signals():
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         code = 143 if signum == signal.SIGTERM else 130
-        t = threading.Timer(SHUTDOWN_DEADLINE_S, lambda: os._exit(code))
+
+        def deadline():
+            os.write(2, f"fly: still not stopped {SHUTDOWN_DEADLINE_S:g} s after the signal; ending now (exit "
+                        f"{code}). Where it was (please report this):\n".encode())
+            faulthandler.dump_traceback(all_threads=True)
+            os._exit(code)
+
+        t = threading.Timer(SHUTDOWN_DEADLINE_S, deadline)
         t.daemon = True
         t.start()
+        _SIGNALLED.append(signum)
         raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
 
+    _SIGNALLED.clear()
     return {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+_SIGNALLED: list[int] = []  # the signal _orderly_signals' handler took, once it has
+
+
+def _raise_if_signalled() -> None:
+    """The signal's exception raised again: in case the one its handler raised was swallowed by whatever ran
+    at that moment (seen: `fly` going on after a SIGINT, until the deadline ended it without its end record)."""
+    import signal
+
+    from ..outcome import Terminated
+
+    if _SIGNALLED:
+        raise Terminated() if _SIGNALLED[0] == signal.SIGTERM else KeyboardInterrupt()
 
 
 def cmd_fly(args, out) -> CommandResult:
     import signal
 
+    from ..outcome import exits_at_once_on_signals, interrupt_on_signals
+
     if args.report:
+        if exits_at_once_on_signals():
+            interrupt_on_signals()
         return _report_only(args, out)
-    prev = _orderly_signals()
+    prev: dict = {}
     try:
-        return _fly(args, out)
+        return _fly(args, out, prev)
     finally:
-        for sig, h in (prev or {}).items():
+        for sig, h in prev.items():
             signal.signal(sig, h)
+
+
+# run from the console, `fly` reads its inputs and loads its modules with SIGINT and SIGTERM ending it at once
+# (outcome.exit_at_once_on_signals: nothing is written yet); from its journal's first record on they stop it in
+# order (_orderly_signals)
+cmd_fly.ends_start_up_itself = True
+
+
+def _load_flight_modules() -> None:
+    """Every module a flight needs, loaded before the journal opens: an interrupt during an import can come out
+    as another error (seen: numpy's C extensions failing to import), and once the journal is open an interrupt
+    must end the run in order. scipy.optimize is the controller's airspeed solve (wind.py imports it on first
+    use, which keeps it off `plan`'s start-up): loaded here, its 0.2-0.4 s under the GIL cannot stall the
+    follower threads just as the vehicle clocks are being measured (seen: vehicles seconds apart)."""
+    import scipy.optimize  # noqa: F401
+
+    from ..mavlink import follow, link, replay, shared  # noqa: F401
+    from . import fly_live  # noqa: F401
 
 
 def _pid_alive(pid) -> bool:
@@ -197,7 +243,8 @@ def _new_record(d: Path) -> None:
         (d / name).unlink(missing_ok=True)
 
 
-def _fly(args, out) -> CommandResult:
+def _fly(args, out, prev_signals: dict) -> CommandResult:
+    """``prev_signals`` is filled with the signal handlers this replaced, for the caller to put back."""
     import os
     import threading
 
@@ -208,18 +255,20 @@ def _fly(args, out) -> CommandResult:
     d, sc, tracks, links = _fly_inputs(args, out)
     mission_s = max(tr.required_s for tr in tracks.values())
     prior = _journal_choice(args, d, out, mission_s)
+    _load_flight_modules()
     if prior is None:
         _new_record(d)
     journal = Journal(d / JOURNAL)
     clock = FleetClock(args.time_factor, journal=journal)
     run = 1 + max((r["run"] for r in prior or () if r.get("k") == "run"), default=0)
-    journal.write("run", run=run, u0=clock.u0, factor=clock.factor, pid=os.getpid(),
-                  resume=run - 1 if prior is not None else None, vehicles=links, tolerance=args.tolerance)
     states: dict = {}
     crashes: list = []
     interrupted: BaseException | None = None
     error: Exception | None = None
+    prev_signals.update(_orderly_signals() or {})  # from here on a signal ends the run in order, its end journalled
     try:
+        journal.write("run", run=run, u0=clock.u0, factor=clock.factor, pid=os.getpid(),
+                      resume=run - 1 if prior is not None else None, vehicles=links, tolerance=args.tolerance)
         _fly_live(args, out, d, sc, tracks, links, journal, clock, prior, states)
     except KeyboardInterrupt as e:  # also outcome.Terminated (SIGTERM)
         interrupted = e
@@ -229,8 +278,7 @@ def _fly(args, out) -> CommandResult:
         reason = ("terminated (SIGTERM)" if isinstance(interrupted, Terminated) else
                   "interrupted (SIGINT)" if interrupted is not None else
                   f"internal error: {type(error).__name__}: {error}" if error is not None else "done")
-        journal.write("end", reason=reason)
-        journal.close()
+        journal.end(reason)  # the last record: a follower still running writes nothing after it
         crashes = [st.crash for st in states.values()]
     if error is not None:
         try:
@@ -260,11 +308,6 @@ def _fly(args, out) -> CommandResult:
 def _fly_live(args, out, d: Path, sc, tracks, links, journal, clock, prior, states: dict) -> None:
     """Connect, follow and command until every vehicle arrived or is gone; ``states`` filled in as it goes."""
     import threading
-
-    # the controller's airspeed solve needs scipy.optimize (wind.py imports it on first use, which keeps
-    # it off `plan`'s start-up): import it before the follower threads start, or its 0.2-0.4 s under the
-    # GIL stalls every link just as the vehicle clocks are being measured (seen: vehicles seconds apart)
-    import scipy.optimize  # noqa: F401
 
     from ..mavlink.follow import VehicleFollow, follower_threads, resumed_status
     from ..mavlink.link import read_signing_key
@@ -456,6 +499,7 @@ def _fly_watch(args, out, sc, states: dict, clock, timeout: float, journal, op=N
     done_at = None
     while True:
         time.sleep(0.05)
+        _raise_if_signalled()
         now = clock.now()
         if op is not None:
             for line in op.answers():
