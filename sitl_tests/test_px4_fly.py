@@ -33,10 +33,34 @@ ALIGNMENT_S = 0.5  # what the harness's independent reading of the clocks may ad
 PACED_S = 2.5  # releases vs the designed stagger, with the run-ins paced (measured: 1.2 s)
 
 
+def _paced_off(res) -> dict:
+    """The releases' offsets from the designed stagger beyond PACED_S (empty when the flight was paced as
+    designed)."""
+    rel = {vid: r["release_s"] for vid, r in res["common"]["vehicles"].items()}
+    if any(t is None for t in rel.values()):
+        return {vid: t for vid, t in rel.items() if t is None}
+    want = {vid: (res.get("stagger_s") or {}).get(vid, 0.0) for vid in rel}
+    first = min(rel, key=rel.get)
+    off = {vid: (rel[vid] - rel[first]) - (want[vid] - want[first]) for vid in rel}
+    return {vid: round(o, 2) for vid, o in off.items() if abs(o) > PACED_S}
+
+
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
-    """The flight in a fresh interpreter (px4_fly_process.py says why), `fly` in one of its own."""
-    return fly_in_own_process(ROOT / "missions" / "uav25.geojson", tmp_path_factory.mktemp("px4fly"), LEAD_M, SPEEDUP)
+    """The flight in a fresh interpreter (px4_fly_process.py says why), `fly` in one of its own. Flown once
+    more when its releases did not come as designed: then the experiment did not take place (seen once in a
+    full suite: one SIH instance's climb stalled for about 40 s of its own clock, its release 20 s late,
+    beyond what pacing the run-ins can make up), and `fly` is judged on a flight that had the designed
+    disturbances only. test_the_disturbances_were_real checks the flight that is judged."""
+    for attempt in (1, 2):
+        got = fly_in_own_process(ROOT / "missions" / "uav25.geojson", tmp_path_factory.mktemp("px4fly"), LEAD_M,
+                                 SPEEDUP)
+        off = _paced_off(got[1])
+        if not off:
+            break
+        print(f"flight {attempt}: releases off the designed stagger by {off} s (more than {PACED_S} s)"
+              + ("; flying again" if attempt == 1 else ""))
+    return got
 
 
 def test_fly_brings_the_px4_fleet_on_time(flown):
@@ -60,10 +84,7 @@ def test_the_disturbances_were_real(flown):
     rel = {vid: r["release_s"] for vid, r in res["common"]["vehicles"].items()}
     assert max(rel.values()) - min(rel.values()) >= 3.0, rel
     assert res["speed_scale"] and res["stagger_s"]
-    want = {vid: res["stagger_s"].get(vid, 0.0) for vid in rel}
-    first = min(rel, key=rel.get)
-    for vid in rel:
-        assert abs((rel[vid] - rel[first]) - (want[vid] - want[first])) <= PACED_S, (rel, want, res["pacing"])
+    assert not _paced_off(res), (rel, res["stagger_s"], res["pacing"])
     for vid in res["speed_scale"]:  # its mission's DO_CHANGE_SPEED at the release was overridden after it
         r = fly["vehicles"][vid]
         after = [c for c in r["commands"]
