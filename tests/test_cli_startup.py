@@ -131,4 +131,29 @@ def test_a_signal_during_the_start_up_ends_the_process_at_once(sig, code, said):
              "print(seen, rc, cmd_fly.ends_start_up_itself)\n")
     r = subprocess.run([sys.executable, "-c", code_], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert r.returncode == 0 and r.stdout.split() == ["[False]", str(code), "True"], (r.stdout, r.stderr)
-    assert r.stderr == "interrupted\n"
+    assert r.stderr == said + "\n"
+
+
+def test_the_console_script_handles_signals_before_the_commands_load():
+    """`gcs-planner` (pyproject's script) puts the start-up's signal handling in place before gcs_planner.cli
+    (every command's module, about 0.1 s) loads: a Ctrl-C then ends it with 130, not a traceback."""
+    import tomllib
+
+    scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+    assert scripts["gcs-planner"] == "gcs_planner.console:run"
+    code = ("import sys, importlib.abc\n"
+            "from gcs_planner import outcome\n"
+            "seen = []\n"
+            "class Watch(importlib.abc.MetaPathFinder):\n"
+            "    def find_spec(self, name, path, target=None):\n"
+            "        if name == 'gcs_planner.cli':\n"
+            "            seen.append(outcome.exits_at_once_on_signals())\n"
+            "sys.meta_path.insert(0, Watch())\n"
+            "import gcs_planner.console as c\n"
+            "sys.argv = ['gcs-planner', '--version']\n"
+            "try:\n"
+            "    c.run()\n"
+            "except SystemExit as e:\n"
+            "    print(seen, e.code)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 0 and r.stdout.split("\n")[-2] == "[True] 0", (r.stdout, r.stderr)

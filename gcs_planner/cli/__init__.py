@@ -17,7 +17,7 @@ import traceback
 
 from .. import __version__
 from ..errors import GcsPlannerError, UsageError
-from ..outcome import EXIT_CODES, CommandResult, Outcome, exit_code
+from ..outcome import EXIT_CODES, CommandResult, Outcome, Terminated, exit_code
 from . import assess, download, fly, network, params, plan, practice, simulate, start, upload, validate, verify
 from .common import EXIT_CODES_HELP, Output
 
@@ -56,7 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run() -> None:
-    """The console entry point (``gcs-planner``, ``python -m gcs_planner``): ``main``, then the exit.
+    """The console entry point (``gcs-planner`` through console.py, ``python -m gcs_planner``): ``main``, then
+    the exit.
 
     After ``plan`` and ``fly`` (FAST_EXIT_COMMANDS) the process ends at once with ``os._exit`` once stdout
     and stderr are flushed. After ``plan`` every file is written and closed and the output directory moved
@@ -129,7 +130,7 @@ def _report_error(args, e: BaseException) -> int:
     """The message (and with --json the error object) of what ended a command; its exit code."""
     code = exit_code(e)
     if isinstance(e, KeyboardInterrupt):
-        print("interrupted", file=sys.stderr)
+        print("terminated" if isinstance(e, Terminated) else "interrupted", file=sys.stderr)
         return code
     if isinstance(e, BrokenPipeError):  # a reader gone (| head): nothing to report
         return exit_code(CommandResult())
