@@ -41,9 +41,11 @@ LANES = {
     "light": ("collected", ("test_transport.py", "test_px4_fence.py")),
     "uploads": ("sitl", ("test_ardupilot.py", "test_one_port.py")),
 }
-# the main process's files that take most of the processor (PX4's flights at 3-5x, 1.5-1.8 cores): run after
-# the lane tests, which wait for their lanes to end, so that no lane runs beside them
-LAST = ("test_px4_flight.py", "test_px4_fly.py")
+# the main process's files that take most of the processor (PX4's flights at 3-5x, 1.5-1.8 cores), and the
+# paired study whose 20x practice fleet must not be starved (beside the lanes and the flight days, one pair's
+# arrivals differed by 0.129 s against 0.044 s on a quiet machine): run after the lane tests, which wait for
+# their lanes to end, so that no lane runs beside them
+LAST = ("test_assess_paired.py", "test_px4_flight.py", "test_px4_fly.py")
 IN_LANE_ENV = "GCS_TESTS_LANE"  # set in a lane's child: the name of its lane
 RESULTS_ENV = "GCS_TESTS_LANE_RESULTS"  # set in a lane's child: where it writes its tests' reports
 SWITCH_ENV = "GCS_TESTS_IN_LANES"  # "0": every test in this process, one after another
