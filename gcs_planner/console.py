@@ -11,9 +11,14 @@ from __future__ import annotations
 
 
 def run() -> None:
-    from .outcome import exit_at_once_on_signals
+    """Also ``python -m gcs_planner``'s (__main__.py)."""
+    import sys
 
-    exit_at_once_on_signals()
-    from .cli import run as run_cli
+    try:
+        from .outcome import exit_at_once_on_signals
 
+        exit_at_once_on_signals()
+        from .cli import run as run_cli
+    except KeyboardInterrupt:  # Ctrl-C before that handler was in place (SIGTERM's default ends the process)
+        sys.exit(130)
     run_cli()

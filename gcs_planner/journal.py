@@ -65,9 +65,13 @@ class Journal:
         self._syncer = threading.Thread(target=self._sync_loop, daemon=True, name="fly-journal")
         self._syncer.start()
 
-    def write(self, kind: str, **fields) -> dict:
+    @staticmethod
+    def _record(kind: str, fields: dict) -> tuple[dict, str]:
         rec = {"k": kind, "u": round(time.time(), 4), **_plain(fields)}
-        line = json.dumps(rec, separators=(",", ":"), allow_nan=False) + "\n"
+        return rec, json.dumps(rec, separators=(",", ":"), allow_nan=False) + "\n"
+
+    def write(self, kind: str, **fields) -> dict:
+        rec, line = self._record(kind, fields)
         with self.lock:
             if self.closed:
                 return rec
@@ -96,26 +100,23 @@ class Journal:
             except (OSError, ValueError):  # closed under it
                 return
 
-    def end(self, reason: str) -> dict:
+    def end(self, reason: str) -> None:
         """The run's ``end`` record, then the journal closed, under one lock: no follower's record can come
         after the end."""
-        return self.close(final={"reason": reason})
+        self.close(end_reason=reason)
 
-    def close(self, final: dict | None = None) -> dict | None:
+    def close(self, end_reason: str | None = None) -> None:
         self._stop.set()
         self._now.set()
-        rec = None
         with self.lock:
             if self.closed:
-                return None
-            if final is not None:
-                rec = {"k": "end", "u": round(time.time(), 4), **_plain(final)}
-                self.f.write(json.dumps(rec, separators=(",", ":"), allow_nan=False) + "\n")
+                return
+            if end_reason is not None:
+                self.f.write(self._record("end", {"reason": end_reason})[1])
             self.f.flush()
             os.fsync(self.f.fileno())
             self.f.close()
             self.closed = True
-        return rec
 
 
 def read_journal(path: Path) -> list[dict]:

@@ -96,6 +96,13 @@ def interrupt_on_signals() -> None:
     terminate_as_interrupt()
 
 
+def work_begins() -> None:
+    """A command's work begins: the console start-up's handling (if in force) gives way to the orderly stop
+    (:func:`interrupt_on_signals`); signal handlers set otherwise (a test's, a program's own) are left alone."""
+    if exits_at_once_on_signals():
+        interrupt_on_signals()
+
+
 @dataclass(frozen=True, slots=True)
 class Crash:
     """An exception that escaped a worker (a vehicle's upload, start or follower): a bug, kept whole."""

@@ -106,11 +106,11 @@ def main(argv: list[str] | None = None, *, _fast_exit: bool = False) -> int:
 
 
 def _dispatch(args) -> int:
-    from ..outcome import exits_at_once_on_signals, interrupt_on_signals
+    from ..outcome import work_begins
 
     out = Output(args)
-    if exits_at_once_on_signals() and not getattr(args.fn, "ends_start_up_itself", False):
-        interrupt_on_signals()  # the command's work begins: SIGINT and SIGTERM stop it in order (exit 130 / 143)
+    if not getattr(args.fn, "ends_start_up_itself", False):
+        work_begins()  # SIGINT and SIGTERM stop the command in order from here (exit 130 / 143)
     try:
         result = args.fn(args, out)
     except (GcsPlannerError, KeyboardInterrupt, Exception) as e:  # noqa: BLE001 - every end has its exit code

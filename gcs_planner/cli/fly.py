@@ -150,11 +150,10 @@ def _raise_if_signalled() -> None:
 def cmd_fly(args, out) -> CommandResult:
     import signal
 
-    from ..outcome import exits_at_once_on_signals, interrupt_on_signals
+    from ..outcome import work_begins
 
     if args.report:
-        if exits_at_once_on_signals():
-            interrupt_on_signals()
+        work_begins()
         return _report_only(args, out)
     prev: dict = {}
     try:
