@@ -3,7 +3,8 @@
 Threshold algorithm: binary search over the sorted distinct costs for the smallest threshold
 under which a perfect matching exists (scipy's Hopcroft-Karp ``maximum_bipartite_matching``).
 Tie rule among all bottleneck-optimal assignments: the one needing the least total prolongation
-(``linear_sum_assignment`` over the pairs with cost <= the bottleneck). Without further
+(``linear_sum_assignment`` over the pairs with cost <= the bottleneck that some such assignment uses:
+``usable_pairs``; the others can be in none, so their prolongation is never asked for). Without further
 information every vehicle is prolonged up to the bottleneck, so that is the assignment with the
 largest total cost; a caller that knows how long each pair's prolonged path would really be passes
 ``prolongation`` (a function of the bottleneck and the allowed-pair mask returning the matrix to
@@ -21,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import scipy
 import scipy.sparse as sp
-from scipy.sparse.csgraph import maximum_bipartite_matching
+from scipy.sparse.csgraph import breadth_first_order, connected_components, maximum_bipartite_matching
 
 from .arrays import unique
 
@@ -60,13 +61,45 @@ def _matching(mask: np.ndarray) -> np.ndarray:
     return m
 
 
+def usable_pairs(ok: np.ndarray, matching: np.ndarray | None = None) -> np.ndarray:
+    """The pairs of ``ok`` (rows <= columns, every row matchable) that belong to at least one matching of
+    every row within ``ok``. ``matching``: one such matching (the column of each row), found here if None.
+
+    Pair (i, j) outside the matching M belongs to one iff giving j to i can be made up for: the column
+    M(i) frees is taken back along an alternating cycle (j and M(i) in one strongly connected component
+    of the digraph with an arc j -> j' wherever the row holding j has the pair (that row, j')), or the
+    chain of rows displaced from j ends at a column M leaves free (j reaches a free column there)."""
+    n, m = ok.shape
+    if matching is None:
+        matching = _matching(ok)
+    if (matching < 0).any():
+        raise ValueError("usable_pairs: some row has no column in a matching of every row")
+    owner = np.full(m, -1, np.int64)
+    owner[matching] = np.arange(n)
+    held = np.flatnonzero(owner >= 0)
+    # arcs j -> j' for every held column j and every pair of its holder
+    rr, cc = np.nonzero(ok[owner[held]])
+    arcs = sp.csr_array((np.ones(len(rr), np.int8), (held[rr], cc)), shape=(m, m))
+    _, comp = connected_components(arcs, directed=True, connection="strong")
+    # columns from which a free column can be reached: searched backwards from the free ones
+    free = np.flatnonzero(owner < 0)
+    to_free = np.zeros(m, bool)
+    if len(free):
+        back = sp.csr_array((np.ones(len(rr), np.int8), (cc, held[rr])), shape=(m + 1, m + 1)).tolil()
+        back[m, free] = 1  # one extra vertex before every free column
+        to_free[breadth_first_order(back.tocsr(), m, directed=True, return_predecessors=False)[1:]] = True
+    usable = ok & (to_free[None, :] | (comp[None, :] == comp[matching][:, None]))
+    usable[np.arange(n), matching] = True
+    return usable
+
+
 def bottleneck_assignment(cost: np.ndarray, forbidden: set[tuple[int, int]] | None = None,
                           prolongation: Callable[[float, np.ndarray], np.ndarray] | None = None
                           ) -> Assignment | None:
     """Optimal bottleneck assignment of every row to a distinct column (rows <= columns).
 
     ``inf`` marks impossible pairs, ``forbidden`` excludes further pairs. None if no assignment exists.
-    ``prolongation(tau, ok)`` gives the prolongation of every allowed pair (finite where ``ok``);
+    ``prolongation(tau, ok)`` gives the prolongation of every usable pair (finite where ``ok``: usable_pairs);
     the default is ``tau - cost``.
     """
     c = np.array(cost, dtype=float)
@@ -94,8 +127,8 @@ def bottleneck_assignment(cost: np.ndarray, forbidden: set[tuple[int, int]] | No
         else:
             hi = mid
     tau = vals[lo]
-    ok = c <= tau
-    # disallowed pairs are infinite, which linear_sum_assignment treats as forbidden
+    ok = usable_pairs(c <= tau)
+    # pairs no assignment under tau can use are infinite, which linear_sum_assignment treats as forbidden
     if prolongation is None:
         w = np.where(ok, tau - c, np.inf)
     else:

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gcs_planner import coordinate
-from gcs_planner.assign import bottleneck_assignment, cut_off
+from gcs_planner.assign import bottleneck_assignment, cut_off, usable_pairs
 from gcs_planner.cli import main
 from gcs_planner.coordinate import (
     NO_PATH_PENALTY_S,
@@ -92,7 +92,11 @@ def test_lbap_tie_rule_with_real_prolongations(seed):
     a = bottleneck_assignment(c, prolongation=prolong)
     best = brute_bottleneck(c)
     assert a.bottleneck == best and seen["tau"] == best
-    assert np.array_equal(seen["ok"], c <= best)
+    used = np.zeros((n, n), bool)  # the pairs some bottleneck-optimal assignment uses: all it is asked about
+    for p in itertools.permutations(range(n)):
+        if max(c[i, p[i]] for i in range(n)) <= best:
+            used[np.arange(n), list(p)] = True
+    assert np.array_equal(seen["ok"], used)
     want = min(sum(best - c[i, p[i]] + extra[i, p[i]] for i in range(n))
                for p in itertools.permutations(range(n)) if max(c[i, p[i]] for i in range(n)) <= best)
     assert sum(best - c[i, a.cols[i]] + extra[i, a.cols[i]] for i in range(n)) == pytest.approx(want)
@@ -786,3 +790,22 @@ def test_give_back_freed_memory_calls_the_allocator(monkeypatch):
 
     monkeypatch.setattr(ctypes, "CDLL", NoTrim)
     assert forked.give_back_freed_memory() is False
+
+
+@pytest.mark.parametrize("seed", range(60))
+def test_usable_pairs_are_the_pairs_of_some_full_matching(seed):
+    """usable_pairs against every injective assignment of the rows, square and with spare columns."""
+    rng = np.random.default_rng(7100 + seed)
+    n = int(rng.integers(1, 6))
+    m = n + int(rng.integers(0, 3))
+    ok = rng.random((n, m)) < rng.uniform(0.2, 0.8)
+    want = np.zeros((n, m), bool)
+    for p in itertools.permutations(range(m), n):
+        if all(ok[i, p[i]] for i in range(n)):
+            want[np.arange(n), list(p)] = True
+    if not want.any():
+        with pytest.raises(ValueError, match="no column"):
+            usable_pairs(ok)
+        return
+    got = usable_pairs(ok)
+    assert np.array_equal(got, want), (ok.astype(int), got.astype(int), want.astype(int))
