@@ -38,6 +38,9 @@ import numpy as np
 
 ENV_SWITCH = "GCS_PLANNER_SSSP"  # "scipy": always scipy's Dijkstra (the baseline the benches compare against)
 BUCKET_SLOTS_MAX = 4096  # circular bucket slots at most; delta grows with the longest edge to respect it
+# the bucket width against the mean edge weight: on the contracted bench networks a half re-settles 1.1 vertices
+# a vertex against 1.3 with the mean, 3-10 % less time a tree (0.25: 1.03, but more empty buckets)
+DELTA_OF_MEAN = 0.5
 
 _failed: str | None = None  # why the compiled loops could not be loaded in this process
 
@@ -226,7 +229,7 @@ def layout(graph) -> Layout:
     in_many = np.repeat(deg > 2, deg)
     xptr = np.concatenate([[0], np.cumsum(deg[many])]).astype(np.int64)
     w_max = float(wt.max())
-    delta = max(float(wt.mean()), w_max / (BUCKET_SLOTS_MAX - 2))
+    delta = max(float(wt.mean()) * DELTA_OF_MEAN, w_max / (BUCKET_SLOTS_MAX - 2))
     slots = 1 << int(np.ceil(np.log2(w_max / delta + 2)))
     return Layout(nbr, w, xptr, ix[in_many].astype(np.int32), wt[in_many].astype(np.float64), delta, slots)
 
