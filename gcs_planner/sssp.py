@@ -38,8 +38,9 @@ import numpy as np
 
 ENV_SWITCH = "GCS_PLANNER_SSSP"  # "scipy": always scipy's Dijkstra (the baseline the benches compare against)
 BUCKET_SLOTS_MAX = 4096  # circular bucket slots at most; delta grows with the longest edge to respect it
-# the bucket width against the mean edge weight: on the contracted bench networks a half re-settles 1.1 vertices
-# a vertex against 1.3 with the mean, 3-10 % less time a tree (0.25: 1.03, but more empty buckets)
+# the bucket width against the mean edge weight: on the contracted 48-aircraft bench network a half settles each
+# vertex 1.11 times against 1.32 with the mean; 1-11 % less time a tree on the 12-, 24- and 48-aircraft
+# networks (medians of 3, both directions); a quarter (1.03 settles) was no faster on the smaller ones
 DELTA_OF_MEAN = 0.5
 
 _failed: str | None = None  # why the compiled loops could not be loaded in this process
