@@ -573,6 +573,44 @@ def _min_separation(sc: Scenario, plans: list[VehiclePlan]) -> tuple[float, tupl
                            for p in plans}, sc.mission.separation_rule)
 
 
+def _fit_key(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, vtype: VehicleType,
+             budget: int) -> tuple:
+    """What _fit_vehicle's candidates depend on, the key of its memo: (trees, rows, goal, window, budget)."""
+    lo, hi, goal = _window(t_req, vtype, sc.mission.wind.speed_mps)
+    return id(trees), trees.source_index(vid), trees.sink_index(key), goal, lo, hi, budget
+
+
+def _first_candidates_beside(sc: Scenario, jobs: list[tuple], budget: int, memo: dict) -> None:
+    """Every vehicle's candidate list and its first candidate's track, as _fit_vehicle makes them, into
+    ``memo``: on two threads, before the vehicles are fixed one after the other (neither depends on the
+    vehicles fixed; the compiled window search and most of the track's making release the GIL). Large
+    networks only (the compiled loops in use). ``jobs``: (trees, vehicle id, replica key, flight time,
+    type, pre-release samples) of each vehicle. A failure is left for _fit_vehicle to meet in its turn."""
+    from .sssp import kernels
+
+    todo = [j for j in jobs if _fit_key(sc, j[0], j[1], j[2], j[3], j[4], budget) not in memo]
+    if len(todo) < 2 or kernels("window") is None:
+        return
+
+    def one(job: tuple) -> None:
+        trees, vid, key, t_req, vtype, pre = job
+        made = _fit_key(sc, trees, vid, key, t_req, vtype, budget)
+        _, i, j, goal, lo, hi, _ = made
+        try:
+            cands = _candidates(trees, i, j, goal, lo, hi, budget)
+            tracks: list = []
+            if len(cands):
+                next(_candidate_tracks(trees, vid, key, cands[:budget], t_req, airspeed_window(vtype), tracks,
+                                       None if pre is None else pre[0]), None)
+        except Exception:  # noqa: BLE001 - _fit_vehicle meets it again, in the vehicles' order
+            return
+        memo[made] = cands
+        memo.setdefault(("tracks",) + made, tracks)
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        list(pool.map(one, todo))
+
+
 def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, vtype: VehicleType,
                  fixed: list[_Fixed], target_xy: np.ndarray, budget: int = MAX_CANDIDATES,
                  memo: dict | None = None, pre: tuple[np.ndarray, int] | None = None) -> Fit | Conflict:
@@ -582,12 +620,10 @@ def _fit_vehicle(sc: Scenario, trees: Trees, vid: str, key: str, t_req: float, v
     fixed), each candidate's track, and its closest approach to each vehicle fixed on a given path.
     ``pre``: from a runway, the samples before the release on the mission clock (on the runway, then the
     departure) and how many of them are on the ground: the tracks compared are on the mission clock."""
-    i = trees.source_index(vid)
-    j = trees.sink_index(key)
     wind = sc.mission.wind
     w_xy = trees.net.wind_xy
-    lo, hi, goal = _window(t_req, vtype, wind.speed_mps)
-    made = (id(trees), i, j, goal, lo, hi, budget)
+    made = _fit_key(sc, trees, vid, key, t_req, vtype, budget)
+    _, i, j, goal, lo, hi, _ = made
     cands = None if memo is None else memo.get(made)
     if cands is None:
         cands = _candidates(trees, i, j, goal, lo, hi, budget)
@@ -780,6 +816,10 @@ def _coordinate(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, 
     plans: dict[int, VehiclePlan] = {}
     stats = {"candidates_tried": {}}
     rel = {i: 0.0 if launch is None else launch[vids[i]].release_time_s for i in range(len(vids))}
+    pres = {i: None if launch is None else _before_release(launch[vids[i]]) for i in order}
+    if memo is not None:
+        _first_candidates_beside(sc, [(trees_of[vids[i]], vids[i], cols[asg.cols[i]][2], t_req[i] - rel[i],
+                                       sc.vehicles[i].type, pres[i]) for i in order], budget, memo)
     for i in order:
         vid = vids[i]
         veh = sc.vehicles[i]
@@ -787,7 +827,7 @@ def _coordinate(sc: Scenario, trees_of: dict[str, Trees], cols: list[tuple[str, 
         tgt = sc.target(tid)
         txy = np.asarray(tgt.xy)
         trees = trees_of[vid]
-        pre = None if launch is None else _before_release(launch[vid])
+        pre = pres[i]
         fit = _fit_vehicle(sc, trees, vid, key, t_req[i] - rel[i], veh.type, fixed, txy, budget, memo, pre)
         if isinstance(fit, Conflict):
             return dataclasses.replace(fit, vehicle_index=i, pair=(i, asg.cols[i]))

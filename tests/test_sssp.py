@@ -490,6 +490,39 @@ def test_kept_only_trees_give_the_same_tie_rule_and_plan(monkeypatch):
         assert np.array_equal(a.vertices, b.vertices)
 
 
+def test_candidates_made_beside_give_the_plan_made_one_vehicle_at_a_time(monkeypatch):
+    """The candidate lists and first tracks made on two threads before the vehicles are fixed
+    (coordinate._first_candidates_beside) give the plan of the vehicles' own, one after the other."""
+    from gcs_planner import coordinate
+    from gcs_planner.coordinate import plan_mission
+
+    from .conftest import ROOT
+
+    monkeypatch.syspath_prepend(str(ROOT / "bench"))
+    from scenarios import fleet_doc
+
+    assert sssp.warm_all()
+    monkeypatch.setattr(search, "COMPILED_MIN_WORK", 0)
+    sc = parse_scenario(fleet_doc(8, 250))
+    made = []
+    real = coordinate._first_candidates_beside
+
+    def beside(sc_, jobs, budget, memo):
+        real(sc_, jobs, budget, memo)
+        made.append((len(jobs), sum(isinstance(k[0], int) for k in memo)))  # (vehicles, candidate lists made)
+
+    monkeypatch.setattr(coordinate, "_first_candidates_beside", beside)
+    got = plan_mission(sc)
+    assert made and made[0] == (len(sc.vehicles), len(sc.vehicles))
+    monkeypatch.setattr(coordinate, "_first_candidates_beside", lambda *a: None)
+    ref = plan_mission(sc)
+    assert got.mission_time_s == ref.mission_time_s
+    for a, b in zip(ref.vehicles, got.vehicles, strict=True):
+        assert (a.vehicle_id, a.target_id, a.via_vertex, a.speed_mps) == (b.vehicle_id, b.target_id, b.via_vertex,
+                                                                          b.speed_mps)
+        assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.trajectory.x, b.trajectory.x)
+
+
 _COLD_CHILD = """
 import json, sys
 from numba.core import event
