@@ -95,6 +95,28 @@ def give_back_freed_memory() -> bool:
         return False
 
 
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters
+HEAP_MMAP_THRESHOLD = 32 << 20  # glibc's largest: arrays up to 32 MB from the heap
+HEAP_TRIM_THRESHOLD = (1 << 31) - 1  # freed memory at the heap's top kept up to 2 GB
+
+
+def keep_freed_memory() -> bool:
+    """Let this process's allocator keep the pages of what is freed, for the next arrays (glibc's mallopt):
+    every array up to 32 MB from the heap, and the heap's top not given back. A process that makes many
+    short-lived arrays of a few MB then faults in fresh pages once, not once per array: on this machine a
+    fresh page's first write costs 0.46 ms a MB (arrays.small_pages). For a child that ends when its work
+    is done (the network's build, coordinate.py), whose memory goes with it; the planning process itself
+    keeps glibc's default. False where there is no glibc."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        return bool(libc.mallopt(M_MMAP_THRESHOLD, HEAP_MMAP_THRESHOLD)) and bool(
+            libc.mallopt(M_TRIM_THRESHOLD, HEAP_TRIM_THRESHOLD))
+    except (OSError, AttributeError):
+        return False
+
+
 def reserve(nbytes: int) -> bool:
     """Shared memory for the next shared_array calls, its pages made now (populate): for a process that has
     a core idle now and large shared arrays to fill later (coordinate.py: during the network build, for
