@@ -195,3 +195,34 @@ def test_low_priority_runs_in_a_niced_thread_and_gives_back_its_result_or_error(
         forked.low_priority(lambda: {}["missing"])()
     # as beside's here: the network comes from the child while the niced work runs here
     assert forked.beside(lambda: {"n": 3}, forked.low_priority(work)) == {"n": 3}
+
+
+_FREED = """
+import sys
+import numpy as np
+from gcs_planner import forked
+def rss():
+    return int(open("/proc/self/statm").read().split()[1]) * 4096
+if sys.argv[1] == "keep":
+    assert forked.keep_freed_memory()
+a = np.ones(3 << 20)  # 24 MB, written
+before = rss()
+del a
+print(before - rss())
+"""
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/statm"), reason="no /proc here")
+@pytest.mark.skipif(__import__("platform").libc_ver()[0] != "glibc", reason="not glibc's allocator")
+def test_a_process_that_keeps_freed_memory_keeps_a_freed_arrays_pages():
+    """forked.keep_freed_memory (the network build's child): a freed 24 MB array's pages stay with the
+    process for the next arrays; with glibc's default a fresh process gives them back at once."""
+    import subprocess
+    import sys
+
+    def given_back(mode: str) -> int:
+        out = subprocess.run([sys.executable, "-c", _FREED, mode], capture_output=True, text=True, check=True)
+        return int(out.stdout)
+
+    assert given_back("default") >= 20 << 20
+    assert given_back("keep") < 1 << 20
