@@ -61,17 +61,16 @@ def _matching(mask: np.ndarray) -> np.ndarray:
     return m
 
 
-def usable_pairs(ok: np.ndarray, matching: np.ndarray | None = None) -> np.ndarray:
+def usable_pairs(ok: np.ndarray) -> np.ndarray:
     """The pairs of ``ok`` (rows <= columns, every row matchable) that belong to at least one matching of
-    every row within ``ok``. ``matching``: one such matching (the column of each row), found here if None.
+    every row within ``ok``.
 
     Pair (i, j) outside the matching M belongs to one iff giving j to i can be made up for: the column
     M(i) frees is taken back along an alternating cycle (j and M(i) in one strongly connected component
     of the digraph with an arc j -> j' wherever the row holding j has the pair (that row, j')), or the
     chain of rows displaced from j ends at a column M leaves free (j reaches a free column there)."""
     n, m = ok.shape
-    if matching is None:
-        matching = _matching(ok)
+    matching = _matching(ok)
     if (matching < 0).any():
         raise ValueError("usable_pairs: some row has no column in a matching of every row")
     owner = np.full(m, -1, np.int64)
@@ -85,9 +84,10 @@ def usable_pairs(ok: np.ndarray, matching: np.ndarray | None = None) -> np.ndarr
     free = np.flatnonzero(owner < 0)
     to_free = np.zeros(m, bool)
     if len(free):
-        back = sp.csr_array((np.ones(len(rr), np.int8), (cc, held[rr])), shape=(m + 1, m + 1)).tolil()
-        back[m, free] = 1  # one extra vertex before every free column
-        to_free[breadth_first_order(back.tocsr(), m, directed=True, return_predecessors=False)[1:]] = True
+        # the arcs reversed, and one extra vertex m with an arc to every free column
+        src, dst = np.concatenate([cc, np.full(len(free), m)]), np.concatenate([held[rr], free])
+        back = sp.csr_array((np.ones(len(src), np.int8), (src, dst)), shape=(m + 1, m + 1))
+        to_free[breadth_first_order(back, m, directed=True, return_predecessors=False)[1:]] = True
     usable = ok & (to_free[None, :] | (comp[None, :] == comp[matching][:, None]))
     usable[np.arange(n), matching] = True
     return usable

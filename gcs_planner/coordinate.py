@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
-import os
 import re
 import time
 from collections.abc import Callable
@@ -889,15 +888,8 @@ def _trees_for(sc: Scenario, cols: list, rng, lines: int, progress, timings: dic
 
     try:
         if warm_beside_build(lines, max(n_trees.values())):
-            planner = os.getpid()
-
-            def build_in_child() -> dict:
-                if os.getpid() != planner:  # not when beside() builds here after a failed child
-                    forked.keep_freed_memory()  # the child's heap goes with it
-                return build()
-
-            nets = forked.beside(build_in_child, partial(while_the_network_is_built, lines, sum(n_trees.values())),
-                                 result_bytes=len(types) * predicted_network_bytes(lines))
+            nets = forked.beside(build, partial(while_the_network_is_built, lines, sum(n_trees.values())),
+                                 result_bytes=len(types) * predicted_network_bytes(lines), keep_freed=True)
         else:
             nets = build()
         timings["network"] += time.perf_counter() - t0

@@ -105,8 +105,8 @@ def keep_freed_memory() -> bool:
     every array up to 32 MB from the heap, and the heap's top not given back. A process that makes many
     short-lived arrays of a few MB then faults in fresh pages once, not once per array: on this machine a
     fresh page's first write costs 0.46 ms a MB (arrays.small_pages). For a child that ends when its work
-    is done (the network's build, coordinate.py), whose memory goes with it; the planning process itself
-    keeps glibc's default. False where there is no glibc."""
+    is done (beside's ``keep_freed``: the network's build), whose memory goes with it; the planning process
+    itself keeps glibc's default. False where there is no glibc."""
     import ctypes
 
     try:
@@ -210,7 +210,8 @@ def side_by_side(here: Callable[[], None], there: Callable[[], None]) -> bool:
     return status == 0
 
 
-def beside(there: Callable[[], object], here: Callable[[], object], result_bytes: int = 0) -> object:
+def beside(there: Callable[[], object], here: Callable[[], object], result_bytes: int = 0,
+           keep_freed: bool = False) -> object:
     """``there()`` computed in a forked child while ``here()`` runs in this process; returns there's result.
 
     The result comes back by memory, not through a pipe: the child pickles it (protocol 5) with every
@@ -222,7 +223,8 @@ def beside(there: Callable[[], object], here: Callable[[], object], result_bytes
     200 MB, 0.38 s written into new pages against 0.05 s into made ones). If the child fails in any way
     (``there`` raises, a crash, a result that cannot be pickled), ``there()`` runs here afterwards, so
     that a real error is raised in this process with its own traceback. An exception in ``here`` kills the
-    child and is raised. Fork only when ``usable()``.
+    child and is raised. ``keep_freed``: the child's allocator keeps what it frees (keep_freed_memory; its
+    memory goes with it; not this process's when there() runs here). Fork only when ``usable()``.
     """
     fd = os.memfd_create("gcs-planner-result")
     if result_bytes > 0:
@@ -231,6 +233,8 @@ def beside(there: Callable[[], object], here: Callable[[], object], result_bytes
 
     def run() -> int:
         os.close(head_r)
+        if keep_freed:
+            keep_freed_memory()
         _send_result(there(), fd, head_w)
         return 0
 
